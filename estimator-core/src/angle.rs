@@ -1,0 +1,41 @@
+//! Angle wrapping. States and outputs marked `#[angle]` live on the circle; the filter keeps them in
+//! the half-open interval (-pi, pi] so that innovations and errors are the short way round.
+
+use std::f64::consts::{PI, TAU};
+
+/// Wraps an angle to (-pi, pi].
+///
+/// ```
+/// use estimator_core::wrap_angle;
+/// use std::f64::consts::PI;
+/// assert!((wrap_angle(3.0 * PI / 2.0) + PI / 2.0).abs() < 1e-15);
+/// assert_eq!(wrap_angle(-PI), PI);
+/// assert_eq!(wrap_angle(PI), PI);
+/// ```
+pub fn wrap_angle(a: f64) -> f64 {
+    if a > -PI && a <= PI {
+        return a;
+    }
+    // pi - [0, 2pi) is (-pi, pi]; rem_euclid can round up to exactly TAU, hence the second guard.
+    let w = PI - (PI - a).rem_euclid(TAU);
+    if w <= -PI { w + TAU } else { w }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn wrapping_lands_in_half_open_interval_and_keeps_the_angle() {
+        for i in -2000..2000 {
+            let a = i as f64 * 0.0137 * PI;
+            let w = wrap_angle(a);
+            assert!(w > -PI && w <= PI, "{a} -> {w}");
+            let turns = (a - w) / TAU;
+            assert!(
+                (turns - turns.round()).abs() < 1e-9,
+                "{a} -> {w} is not a whole number of turns away"
+            );
+        }
+    }
+}

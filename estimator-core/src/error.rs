@@ -1,0 +1,60 @@
+//! The typed errors of the runtime. Every error leaves the filter exactly as it was before the call,
+//! so a caller can log it and carry on with the next sample.
+
+/// Why a `predict` or `update` call was rejected.
+// The variant docs say what each field holds; documenting `name` and `value` again adds nothing.
+#[allow(missing_docs)]
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum EstimatorError {
+    /// An input signal is NaN or infinite.
+    #[error("input `{name}` is not finite ({value})")]
+    NonFiniteInput { name: &'static str, value: f64 },
+    /// The time step is NaN or infinite.
+    #[error("time step dt = {dt} is not finite")]
+    NonFiniteTimeStep { dt: f64 },
+    /// The time step is negative: the events were not merged in time order.
+    #[error("time step dt = {dt} is negative; events must be processed in time order")]
+    NegativeTimeStep { dt: f64 },
+    /// A measured output is NaN or infinite.
+    #[error("output `{name}` of observation `{observation}` is not finite ({value})")]
+    NonFiniteMeasurement {
+        observation: &'static str,
+        name: &'static str,
+        value: f64,
+    },
+    /// A per-measurement datum (for example a landmark coordinate) is NaN or infinite.
+    #[error("data `{name}` of observation `{observation}` is not finite ({value})")]
+    NonFiniteData {
+        observation: &'static str,
+        name: &'static str,
+        value: f64,
+    },
+    /// The innovation covariance S = H P H' + R is not positive definite (singular or not finite).
+    #[error(
+        "innovation covariance S of observation `{observation}` is singular or not positive definite"
+    )]
+    SingularInnovation { observation: &'static str },
+    /// The model produced a NaN or infinite state, Jacobian or covariance (for example a landmark at
+    /// the sensor's position, where the bearing is undefined, or a time step far too large).
+    #[error("{step} produced a non-finite value in `{name}`")]
+    NonFiniteResult {
+        step: &'static str,
+        name: &'static str,
+    },
+    /// The measurement failed the chi-square gate.
+    #[error(
+        "observation `{observation}` rejected by the gate: NIS {nis:.3} > threshold {threshold:.3}"
+    )]
+    Gated {
+        observation: &'static str,
+        nis: f64,
+        threshold: f64,
+    },
+    /// An initial value is invalid (a negative or non-finite standard deviation, a non-finite mean).
+    #[error("initial `{field}` of `{name}` is invalid: {reason}")]
+    InvalidInit {
+        field: &'static str,
+        name: &'static str,
+        reason: &'static str,
+    },
+}

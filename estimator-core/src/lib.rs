@@ -1,0 +1,30 @@
+//! Extended Kalman filters that estimate a system's state and its unknown model parameters together.
+//!
+//! Declare a model once with [`model!`]; it generates typed structs for the states, inputs,
+//! parameters and measurements, and one [`Ekf`] per `filter` over the augmented state
+//! X = [states; estimated parameters]. Jacobians come from forward-mode dual numbers.
+//! See the README for the model language and a worked example.
+#![deny(missing_docs)]
+
+pub mod angle;
+pub mod ekf;
+pub mod error;
+pub mod integrate;
+pub mod model;
+
+pub use angle::wrap_angle;
+pub use ekf::{Ekf, Init, Innovation, ProcessJacobians};
+pub use error::EstimatorError;
+pub use estimator_macros::model;
+pub use model::{Filter, Model, ModelScalar, NamedVector, Observation};
+pub use nalgebra;
+
+/// What generated code names; not part of the public API.
+#[doc(hidden)]
+pub mod __private {
+    pub use crate::integrate::{euler, rk4};
+    pub use crate::model::{Filter, Model, ModelScalar, NamedVector, Observation};
+    pub use nalgebra::SVector;
+    pub use num_dual::DualNum;
+    pub use num_traits::Signed;
+}

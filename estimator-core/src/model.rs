@@ -1,0 +1,85 @@
+//! The contracts between the code that `model!` generates and the generic filter. The macro
+//! implements these traits with the user's equations; everything numeric lives in the runtime.
+
+use nalgebra::SVector;
+use num_dual::DualNum;
+
+/// A scalar the model equations are evaluated with: `f64` for values, dual numbers for Jacobians.
+pub trait ModelScalar: DualNum<Primitive = f64> + Copy {}
+impl<D: DualNum<Primitive = f64> + Copy> ModelScalar for D {}
+
+/// A struct of `K` named `f64` fields that maps to and from a static vector, in declaration order.
+///
+/// Every struct that `model!` generates (states, inputs, parameters, measurements, per-measurement
+/// data, augmented vectors) implements it, so the runtime never needs to know a field by name.
+pub trait NamedVector<const K: usize>: Copy {
+    /// The field names, in vector order.
+    const NAMES: [&'static str; K];
+    /// Which components are angles, wrapped to (-pi, pi].
+    const ANGLES: [bool; K] = [false; K];
+    /// Returns the fields as a vector.
+    fn to_vector(&self) -> SVector<f64, K>;
+    /// Builds the struct from a vector.
+    fn from_vector(v: &SVector<f64, K>) -> Self;
+}
+
+/// A process model x(k+1) = f(x(k), u(k), p) with `NX` states, `NU` inputs and `NP` parameters.
+pub trait Model<const NX: usize, const NU: usize, const NP: usize> {
+    /// The model's name, for messages.
+    const NAME: &'static str;
+    /// The typed state.
+    type State: NamedVector<NX>;
+    /// The typed input.
+    type Input: NamedVector<NU>;
+    /// The typed parameters; `Default` gives the declared nominal values.
+    type Params: NamedVector<NP> + Default;
+    /// The measurement noise (standard deviations) of every observation model of the model.
+    type Noise: Copy;
+
+    /// Advances the state by one step of length `dt`. For a model declared in continuous time this
+    /// is the chosen integrator (Euler or RK4) applied to the user's derivative.
+    fn process<D: ModelScalar>(
+        x: &SVector<D, NX>,
+        u: &SVector<D, NU>,
+        p: &SVector<D, NP>,
+        dt: f64,
+    ) -> SVector<D, NX>;
+}
+
+/// An observation model z = h(x, p; data) with `NZ` outputs and `ND` per-measurement data.
+///
+/// The implementing type is the typed measurement itself, so `ekf.update(&z, &data)` infers the model.
+pub trait Observation<const NX: usize, const NP: usize, const NZ: usize, const ND: usize>:
+    NamedVector<NZ>
+{
+    /// The observation's name, for messages.
+    const NAME: &'static str;
+    /// The per-measurement data, for example the position of the landmark that was observed.
+    type Data: NamedVector<ND>;
+    /// The model-wide noise table this observation takes its standard deviations from.
+    type Noise: Copy;
+
+    /// Picks this observation's standard deviations out of the model's noise table.
+    fn noise_std(noise: &Self::Noise) -> Self;
+
+    /// Predicts the measurement.
+    fn observe<D: ModelScalar>(
+        x: &SVector<D, NX>,
+        p: &SVector<D, NP>,
+        data: &SVector<f64, ND>,
+    ) -> SVector<D, NZ>;
+}
+
+/// One filter generated from a model: which parameters it appends to the state.
+///
+/// The augmented state is X = [x; p_e] with `N` = `NX` + the number of estimated parameters.
+pub trait Filter<const NX: usize, const NU: usize, const NP: usize, const N: usize> {
+    /// The filter's name, for messages.
+    const NAME: &'static str;
+    /// The model the filter runs.
+    type Model: Model<NX, NU, NP>;
+    /// The typed augmented vector, with one field per state and estimated parameter.
+    type Augmented: NamedVector<N> + Default;
+    /// Indices, into the parameter vector, of the parameters appended to the state (in order).
+    const ESTIMATED: &'static [usize];
+}

@@ -1,0 +1,74 @@
+//! The syntax tree of a model declaration, as parsed. Every name keeps its span so that the checks
+//! can point at the offending token. Bodies hold raw `syn` expressions; `check` lowers them.
+
+use syn::{Attribute, Expr, Ident, Visibility};
+
+/// A whole `model Name { ... }` declaration.
+pub struct ModelDecl {
+    pub docs: Vec<Attribute>,
+    pub vis: Visibility,
+    pub name: Ident,
+    pub states: Vec<Var>,
+    pub inputs: Vec<Var>,
+    pub params: Vec<Param>,
+    pub process: Option<Process>,
+    pub observations: Vec<ObservationDecl>,
+    pub filters: Vec<FilterDecl>,
+}
+
+/// A declared state, input, parameter or output name with its attributes.
+pub struct Var {
+    pub docs: Vec<Attribute>,
+    pub name: Ident,
+    /// `#[angle]`, with the attribute kept to report misuse at it.
+    pub angle: Option<Attribute>,
+}
+
+/// A parameter and its nominal value.
+pub struct Param {
+    pub var: Var,
+    pub nominal: Expr,
+}
+
+/// How the process model is given.
+pub enum Discretisation {
+    /// `process(dt) { x = ...; }`: assignments give x(k+1); `dt` names the sample time.
+    Discrete { dt: Ident },
+    /// `dynamics(euler) { x = ...; }`: assignments give dx/dt.
+    Euler,
+    /// `dynamics(rk4) { x = ...; }`: assignments give dx/dt.
+    Rk4,
+}
+
+/// The process model block.
+pub struct Process {
+    pub kind: Discretisation,
+    pub body: Vec<Stmt>,
+}
+
+/// One statement of a body.
+pub enum Stmt {
+    /// `let name = expr;`
+    Let {
+        attrs: Vec<Attribute>,
+        name: Ident,
+        expr: Expr,
+    },
+    /// `target = expr;`, optionally with `#[angle]` (outputs only).
+    Assign { target: Var, expr: Expr },
+}
+
+/// `observation Name(data, ...) { output = ...; }`
+pub struct ObservationDecl {
+    pub docs: Vec<Attribute>,
+    pub name: Ident,
+    pub data: Vec<Ident>,
+    pub body: Vec<Stmt>,
+}
+
+/// `filter Name estimates { param, ... }`
+pub struct FilterDecl {
+    pub docs: Vec<Attribute>,
+    pub name: Ident,
+    pub estimates: Vec<Ident>,
+}

@@ -1,0 +1,677 @@
+//! Checks: the meaning of a parsed model. Each rule is one function; errors are collected in a
+//! `Ctxt` and reported together, each at the offending token. The bodies are lowered to the small
+//! expression language of `ir`, so that expansion only ever sees a valid model.
+
+use crate::ast::*;
+use crate::ir::*;
+use std::collections::HashMap;
+use syn::spanned::Spanned;
+use syn::{BinOp, Expr, Ident, Lit, UnOp};
+
+/// Collects errors so that one run reports every mistake, each at its own token.
+#[derive(Default)]
+pub struct Ctxt {
+    errors: Vec<syn::Error>,
+}
+
+impl Ctxt {
+    pub fn error(&mut self, span: proc_macro2::Span, msg: impl std::fmt::Display) {
+        self.errors.push(syn::Error::new(span, msg));
+    }
+
+    pub fn error_spanned(&mut self, tokens: &dyn quote::ToTokens, msg: impl std::fmt::Display) {
+        self.errors
+            .push(syn::Error::new_spanned(tokens.to_token_stream(), msg));
+    }
+
+    pub fn finish(self) -> Result<(), syn::Error> {
+        let mut errors = self.errors.into_iter();
+        match errors.next() {
+            None => Ok(()),
+            Some(mut first) => {
+                first.extend(errors);
+                Err(first)
+            }
+        }
+    }
+}
+
+/// What a name in a body refers to.
+#[derive(Clone, Copy, PartialEq, Debug)]
+enum Kind {
+    State,
+    Input,
+    Param,
+    Data,
+    SampleTime,
+    Local,
+}
+
+impl Kind {
+    fn describe(self) -> &'static str {
+        match self {
+            Kind::State => "a state",
+            Kind::Input => "an input",
+            Kind::Param => "a parameter",
+            Kind::Data => "a per-measurement datum",
+            Kind::SampleTime => "the sample time",
+            Kind::Local => "a `let` binding",
+        }
+    }
+}
+
+/// Checks the whole model and lowers it; `Err` carries every error found.
+pub fn check(model: ModelDecl) -> syn::Result<Model> {
+    let mut cx = Ctxt::default();
+    check_not_empty(&mut cx, &model);
+    let mut globals = HashMap::new();
+    declare_unique(
+        &mut cx,
+        &mut globals,
+        model.states.iter().map(|v| &v.name),
+        Kind::State,
+    );
+    declare_unique(
+        &mut cx,
+        &mut globals,
+        model.inputs.iter().map(|v| &v.name),
+        Kind::Input,
+    );
+    declare_unique(
+        &mut cx,
+        &mut globals,
+        model.params.iter().map(|p| &p.var.name),
+        Kind::Param,
+    );
+    check_angle_attrs(&mut cx, &model);
+    check_type_names(&mut cx, &model);
+
+    let process = match &model.process {
+        Some(process) => Some(lower_process(&mut cx, &model, &globals, process)),
+        None => {
+            cx.error(
+                model.name.span(),
+                format!("model `{}` has no process model; add `process(dt) {{ ... }}` or `dynamics(rk4) {{ ... }}`", model.name),
+            );
+            None
+        }
+    };
+    let observations = model
+        .observations
+        .iter()
+        .map(|o| lower_observation(&mut cx, &globals, o))
+        .collect();
+    let filters = model
+        .filters
+        .iter()
+        .map(|f| lower_filter(&mut cx, &model, &globals, f))
+        .collect();
+    cx.finish()?;
+    Ok(Model {
+        decl: model,
+        process: process.expect("checked"),
+        observations,
+        filters,
+    })
+}
+
+/// `model M { }`: a model needs at least one state.
+fn check_not_empty(cx: &mut Ctxt, model: &ModelDecl) {
+    if model.states.is_empty() {
+        cx.error(
+            model.name.span(),
+            format!(
+                "model `{}` declares no states; add `states {{ ... }}`",
+                model.name
+            ),
+        );
+    }
+}
+
+/// `states { x, x }`, `inputs { x }`: every name is declared once across states, inputs and parameters.
+fn declare_unique<'a>(
+    cx: &mut Ctxt,
+    scope: &mut HashMap<String, Kind>,
+    names: impl Iterator<Item = &'a Ident>,
+    kind: Kind,
+) {
+    for name in names {
+        match scope.get(&name.to_string()) {
+            Some(prev) => cx.error(
+                name.span(),
+                format!(
+                    "duplicate name `{name}`: already declared as {}",
+                    prev.describe()
+                ),
+            ),
+            None => {
+                scope.insert(name.to_string(), kind);
+            }
+        }
+    }
+}
+
+/// `inputs { #[angle] v }`: only states, parameters and observation outputs can be angles.
+fn check_angle_attrs(cx: &mut Ctxt, model: &ModelDecl) {
+    for input in &model.inputs {
+        if let Some(attr) = &input.angle {
+            cx.error(
+                attr.span(),
+                "`#[angle]` applies to states, parameters and observation outputs, not to inputs",
+            );
+        }
+    }
+}
+
+/// `observation Unicycle(..)`: generated type names must not collide.
+fn check_type_names(cx: &mut Ctxt, model: &ModelDecl) {
+    let mut seen: HashMap<String, &'static str> = HashMap::new();
+    seen.insert(model.name.to_string(), "the model");
+    for (name, what) in model
+        .observations
+        .iter()
+        .map(|o| (&o.name, "an observation"))
+        .chain(model.filters.iter().map(|f| (&f.name, "a filter")))
+    {
+        match seen.get(&name.to_string()) {
+            Some(prev) => cx.error(
+                name.span(),
+                format!("duplicate name `{name}`: already used by {prev}"),
+            ),
+            None => {
+                seen.insert(name.to_string(), what);
+            }
+        }
+    }
+}
+
+fn lower_process(
+    cx: &mut Ctxt,
+    model: &ModelDecl,
+    globals: &HashMap<String, Kind>,
+    process: &Process,
+) -> ProcessIr {
+    let mut scope = globals.clone();
+    if let Discretisation::Discrete { dt } = &process.kind {
+        declare_unique(cx, &mut scope, std::iter::once(dt), Kind::SampleTime);
+    }
+    let block = if matches!(process.kind, Discretisation::Discrete { .. }) {
+        "process"
+    } else {
+        "dynamics"
+    };
+    let mut assigned: Vec<Option<Ex>> = model.states.iter().map(|_| None).collect();
+    let mut lets = Vec::new();
+    let mut order = Vec::new();
+    for stmt in &process.body {
+        match stmt {
+            Stmt::Let { attrs, name, expr } => {
+                let ex = lower_let(cx, &mut scope, attrs, name, expr, block);
+                lets.push((name.clone(), ex));
+                order.push(StmtIr::Let(lets.len() - 1));
+            }
+            Stmt::Assign { target, expr } => {
+                let ex = lower_expr(cx, &scope, expr, block, false);
+                let Some(idx) = check_process_target(cx, model, globals, target, block) else {
+                    continue;
+                };
+                if assigned[idx].is_some() {
+                    cx.error(
+                        target.name.span(),
+                        format!("state `{}` has two equations in `{block}`", target.name),
+                    );
+                }
+                assigned[idx] = Some(ex);
+                order.push(StmtIr::Assign(idx));
+            }
+        }
+    }
+    let mut equations = Vec::new();
+    for (state, eq) in model.states.iter().zip(assigned) {
+        match eq {
+            Some(eq) => equations.push(eq),
+            None => {
+                cx.error(
+                    state.name.span(),
+                    format!("state `{}` has no equation in `{block}`", state.name),
+                );
+                equations.push(Ex::Float(syn::parse_quote!(0.0)));
+            }
+        }
+    }
+    ProcessIr {
+        lets,
+        equations,
+        order,
+    }
+}
+
+/// `process(dt) { v = ...; }`: a process equation assigns a state, never an input or a parameter.
+fn check_process_target(
+    cx: &mut Ctxt,
+    model: &ModelDecl,
+    globals: &HashMap<String, Kind>,
+    target: &Var,
+    block: &str,
+) -> Option<usize> {
+    if let Some(attr) = &target.angle {
+        cx.error(
+            attr.span(),
+            "mark the state as `#[angle]` in `states { ... }`, not in its equation",
+        );
+    }
+    let name = &target.name;
+    match globals.get(&name.to_string()) {
+        Some(Kind::State) => model.states.iter().position(|s| s.name == *name),
+        Some(Kind::Input) => {
+            cx.error(
+                name.span(),
+                format!("cannot assign to input `{name}`: inputs are known signals"),
+            );
+            None
+        }
+        Some(Kind::Param) => {
+            cx.error(
+                name.span(),
+                format!(
+                    "cannot assign to parameter `{name}`: parameters are constant; to estimate it, list it in a `filter ... estimates {{ {name} }}`"
+                ),
+            );
+            None
+        }
+        _ => {
+            cx.error(
+                name.span(),
+                format!(
+                    "`{name}` is not a state of `{}`; `{block}` assigns states only",
+                    model.name
+                ),
+            );
+            None
+        }
+    }
+}
+
+/// `let x = ...;` where `x` is already a name: `let` introduces a new name.
+fn lower_let(
+    cx: &mut Ctxt,
+    scope: &mut HashMap<String, Kind>,
+    attrs: &[syn::Attribute],
+    name: &Ident,
+    expr: &Expr,
+    block: &str,
+) -> Ex {
+    if let Some(attr) = attrs.first() {
+        cx.error(attr.span(), "a `let` binding takes no attributes");
+    }
+    let ex = lower_expr(cx, scope, expr, block, false);
+    declare_unique(cx, scope, std::iter::once(name), Kind::Local);
+    ex
+}
+
+fn lower_observation(
+    cx: &mut Ctxt,
+    globals: &HashMap<String, Kind>,
+    obs: &ObservationDecl,
+) -> ObservationIr {
+    let block = format!("observation `{}`", obs.name);
+    let mut scope = globals.clone();
+    declare_unique(cx, &mut scope, obs.data.iter(), Kind::Data);
+    let mut lets = Vec::new();
+    let mut outputs: Vec<(Var, Ex)> = Vec::new();
+    let mut order = Vec::new();
+    for stmt in &obs.body {
+        match stmt {
+            Stmt::Let { attrs, name, expr } => {
+                let ex = lower_let(cx, &mut scope, attrs, name, expr, &block);
+                lets.push((name.clone(), ex));
+                order.push(StmtIr::Let(lets.len() - 1));
+            }
+            Stmt::Assign { target, expr } => {
+                let ex = lower_expr(cx, &scope, expr, &block, true);
+                if outputs.iter().any(|(v, _)| v.name == target.name) {
+                    cx.error(
+                        target.name.span(),
+                        format!("output `{}` is assigned twice in {block}", target.name),
+                    );
+                    continue;
+                }
+                outputs.push((
+                    Var {
+                        docs: target.docs.clone(),
+                        name: target.name.clone(),
+                        angle: target.angle.clone(),
+                    },
+                    ex,
+                ));
+                order.push(StmtIr::Assign(outputs.len() - 1));
+            }
+        }
+    }
+    if outputs.is_empty() {
+        cx.error(
+            obs.name.span(),
+            format!(
+                "observation `{}` has no outputs; assign at least one, as in `range = ...;`",
+                obs.name
+            ),
+        );
+    }
+    ObservationIr {
+        lets,
+        outputs,
+        order,
+    }
+}
+
+/// `filter F estimates { c }`: a filter estimates declared parameters, each once.
+fn lower_filter(
+    cx: &mut Ctxt,
+    model: &ModelDecl,
+    globals: &HashMap<String, Kind>,
+    filter: &FilterDecl,
+) -> FilterIr {
+    let mut estimated: Vec<usize> = Vec::new();
+    for name in &filter.estimates {
+        match globals.get(&name.to_string()) {
+            Some(Kind::Param) => {
+                let idx = model
+                    .params
+                    .iter()
+                    .position(|p| p.var.name == *name)
+                    .expect("declared");
+                if estimated.contains(&idx) {
+                    cx.error(
+                        name.span(),
+                        format!("filter `{}` lists `{name}` twice", filter.name),
+                    );
+                } else {
+                    estimated.push(idx);
+                }
+            }
+            Some(kind) => cx.error(
+                name.span(),
+                format!(
+                    "filter `{}` estimates `{name}`, which is {}; filters estimate parameters",
+                    filter.name,
+                    kind.describe()
+                ),
+            ),
+            None => cx.error(
+                name.span(),
+                format!(
+                    "filter `{}` estimates `{name}`, which is not a parameter of `{}`{}",
+                    filter.name,
+                    model.name,
+                    suggest(name, globals)
+                ),
+            ),
+        }
+    }
+    FilterIr { estimated }
+}
+
+/// Methods of the model language, by how they take their arguments.
+fn method_kind(name: &str) -> Option<MethodKind> {
+    Some(match name {
+        "sin" | "cos" | "tan" | "asin" | "acos" | "atan" | "sinh" | "cosh" | "tanh" | "asinh"
+        | "acosh" | "atanh" | "sqrt" | "cbrt" | "exp" | "exp2" | "exp_m1" | "ln" | "log2"
+        | "log10" | "ln_1p" | "recip" => MethodKind::Unary,
+        "abs" | "signum" => MethodKind::Signed,
+        "atan2" | "powd" => MethodKind::Dual(1),
+        "mul_add" => MethodKind::Dual(2),
+        "powi" => MethodKind::Int,
+        "powf" | "log" => MethodKind::Const,
+        _ => return None,
+    })
+}
+
+const METHODS: &str = "sin, cos, tan, asin, acos, atan, atan2, sinh, cosh, tanh, asinh, acosh, atanh, sqrt, cbrt, exp, exp2, exp_m1, ln, log, log2, log10, ln_1p, recip, abs, signum, powi, powf, powd, mul_add";
+
+/// A constant is a path (`std::f64::consts::PI`) or an upper-case name (`G`), evaluated as `f64`.
+fn is_constant(path: &syn::Path) -> bool {
+    path.segments.len() > 1
+        || path
+            .get_ident()
+            .is_some_and(|i| !i.to_string().chars().any(|c| c.is_lowercase()))
+}
+
+/// Lowers one body expression, reporting every unsupported construct and unknown name in it.
+fn lower_expr(
+    cx: &mut Ctxt,
+    scope: &HashMap<String, Kind>,
+    expr: &Expr,
+    block: &str,
+    observation: bool,
+) -> Ex {
+    let lower = |cx: &mut Ctxt, e: &Expr| lower_expr(cx, scope, e, block, observation);
+    match expr {
+        Expr::Paren(p) => Ex::Paren(Box::new(lower(cx, &p.expr))),
+        Expr::Group(g) => Ex::Paren(Box::new(lower(cx, &g.expr))),
+        Expr::Lit(l) => match &l.lit {
+            Lit::Float(f) => Ex::Float(f.clone()),
+            Lit::Int(i) => {
+                let msg = format!(
+                    "integer literal `{i}` in arithmetic; write `{}.0`",
+                    i.base10_digits()
+                );
+                cx.error(i.span(), msg);
+                Ex::Float(syn::parse_quote!(0.0))
+            }
+            other => {
+                cx.error(
+                    other.span(),
+                    "unsupported literal in a model body; bodies compute with `f64` numbers",
+                );
+                Ex::Float(syn::parse_quote!(0.0))
+            }
+        },
+        Expr::Path(p) if p.qself.is_none() => {
+            if let Some(ident) = p.path.get_ident() {
+                match scope.get(&ident.to_string()) {
+                    Some(Kind::Input) if observation => {
+                        cx.error(
+                            ident.span(),
+                            format!("input `{ident}` cannot be used in {block}: observations depend on states, parameters and data"),
+                        );
+                        return Ex::Var(ident.clone());
+                    }
+                    Some(_) => return Ex::Var(ident.clone()),
+                    None if !is_constant(&p.path) => {
+                        cx.error(
+                            ident.span(),
+                            format!(
+                                "unknown name `{ident}` in {}; it is not a state, input, parameter or `let` binding{}",
+                                block_name(block),
+                                suggest(ident, scope)
+                            ),
+                        );
+                        return Ex::Var(ident.clone());
+                    }
+                    None => {}
+                }
+            }
+            Ex::Const(p.path.clone())
+        }
+        Expr::Unary(u) => match u.op {
+            UnOp::Neg(_) => Ex::Neg(Box::new(lower(cx, &u.expr))),
+            _ => unsupported(cx, expr, "only `-` is supported as a unary operator"),
+        },
+        Expr::Binary(b) => {
+            let op = match b.op {
+                BinOp::Add(_) | BinOp::Sub(_) | BinOp::Mul(_) | BinOp::Div(_) => b.op,
+                op => {
+                    cx.error_spanned(
+                        &op,
+                        format!(
+                            "unsupported operator `{}` in a model body; use `+`, `-`, `*` and `/`",
+                            quote::quote!(#op).to_string().replace(' ', "")
+                        ),
+                    );
+                    return Ex::Float(syn::parse_quote!(0.0));
+                }
+            };
+            Ex::Binary(
+                Box::new(lower(cx, &b.left)),
+                op,
+                Box::new(lower(cx, &b.right)),
+            )
+        }
+        Expr::MethodCall(m) => {
+            let receiver = lower(cx, &m.receiver);
+            let name = m.method.to_string();
+            let Some(kind) = method_kind(&name) else {
+                cx.error(
+                    m.method.span(),
+                    format!("unsupported method `{name}`; the model language supports {METHODS}"),
+                );
+                return receiver;
+            };
+            if m.turbofish.is_some() {
+                cx.error(m.method.span(), format!("`{name}` takes no type arguments"));
+            }
+            let expected = match kind {
+                MethodKind::Unary | MethodKind::Signed => 0,
+                MethodKind::Dual(n) => n,
+                MethodKind::Int | MethodKind::Const => 1,
+            };
+            if m.args.len() != expected {
+                cx.error(
+                    m.method.span(),
+                    format!(
+                        "`{name}` takes {expected} argument{}, found {}",
+                        if expected == 1 { "" } else { "s" },
+                        m.args.len()
+                    ),
+                );
+                return receiver;
+            }
+            let args = m
+                .args
+                .iter()
+                .map(|a| match kind {
+                    MethodKind::Int => match a {
+                        Expr::Lit(syn::ExprLit { lit: Lit::Int(i), .. }) => Ex::Int(i.clone()),
+                        _ => {
+                            cx.error(a.span(), format!("the exponent of `powi` must be an integer literal, as in `x.powi(2)`"));
+                            Ex::Float(syn::parse_quote!(0.0))
+                        }
+                    },
+                    MethodKind::Const => match a {
+                        Expr::Lit(syn::ExprLit { lit: Lit::Float(f), .. }) => Ex::Float(f.clone()),
+                        Expr::Path(p) if is_constant(&p.path) && !p.path.get_ident().is_some_and(|i| scope.contains_key(&i.to_string())) => {
+                            Ex::Const(p.path.clone())
+                        }
+                        _ => {
+                            cx.error(
+                                a.span(),
+                                format!("the argument of `{name}` must be a constant `f64`, as in `x.{name}(2.5)`; for a variable exponent use `x.powd(y)`"),
+                            );
+                            Ex::Float(syn::parse_quote!(0.0))
+                        }
+                    },
+                    _ => lower(cx, a),
+                })
+                .collect();
+            Ex::Method {
+                receiver: Box::new(receiver),
+                method: m.method.clone(),
+                kind,
+                args,
+            }
+        }
+        Expr::Call(c) => unsupported(
+            cx,
+            &c.func,
+            "function calls are not supported in a model body; use method syntax, as in `x.sin()` or `y.atan2(x)`",
+        ),
+        Expr::If(i) => unsupported_at(
+            cx,
+            i.if_token.span,
+            "`if` is not supported in a model body: the equations must be smooth for the Jacobians",
+        ),
+        Expr::Match(m) => unsupported_at(
+            cx,
+            m.match_token.span,
+            "`match` is not supported in a model body: the equations must be smooth for the Jacobians",
+        ),
+        Expr::Closure(c) => unsupported_at(
+            cx,
+            c.or1_token.span,
+            "closures are not supported in a model body",
+        ),
+        Expr::Field(f) => unsupported(
+            cx,
+            expr,
+            &format!(
+                "field access is not supported in a model body; declare `{}` as a state, input, parameter or observation data",
+                {
+                    let member = &f.member;
+                    quote::quote!(#member).to_string()
+                }
+            ),
+        ),
+        Expr::Macro(m) => unsupported(cx, &m.mac.path, "macros are not supported in a model body"),
+        Expr::Assign(a) => unsupported_at(
+            cx,
+            a.eq_token.span,
+            "an equation is `name = expression;`, one per statement",
+        ),
+        _ => unsupported(
+            cx,
+            expr,
+            "unsupported syntax in a model body; bodies are arithmetic (`+ - * /`), method calls, literals and names",
+        ),
+    }
+}
+
+fn block_name(block: &str) -> String {
+    if block.starts_with("observation") {
+        block.to_string()
+    } else {
+        format!("`{block}`")
+    }
+}
+
+fn unsupported(cx: &mut Ctxt, tokens: &dyn quote::ToTokens, msg: &str) -> Ex {
+    cx.error_spanned(tokens, msg);
+    Ex::Float(syn::parse_quote!(0.0))
+}
+
+fn unsupported_at(cx: &mut Ctxt, span: proc_macro2::Span, msg: &str) -> Ex {
+    cx.error(span, msg);
+    Ex::Float(syn::parse_quote!(0.0))
+}
+
+/// "; did you mean `phi`?" for a name one or two edits away from a known one.
+fn suggest(name: &Ident, scope: &HashMap<String, Kind>) -> String {
+    let name = name.to_string();
+    let best = scope
+        .keys()
+        .map(|k| (edit_distance(&name, k), k))
+        .filter(|(d, k)| *d <= 2 && *d < k.len())
+        .min_by(|a, b| a.0.cmp(&b.0).then(a.1.cmp(b.1)));
+    match best {
+        Some((_, k)) => format!("; did you mean `{k}`?"),
+        None => String::new(),
+    }
+}
+
+fn edit_distance(a: &str, b: &str) -> usize {
+    let b: Vec<char> = b.chars().collect();
+    let mut row: Vec<usize> = (0..=b.len()).collect();
+    for (i, ca) in a.chars().enumerate() {
+        let mut prev = row[0];
+        row[0] = i + 1;
+        for j in 0..b.len() {
+            let cur = row[j + 1];
+            row[j + 1] = if ca == b[j] {
+                prev
+            } else {
+                1 + prev.min(row[j]).min(row[j + 1])
+            };
+            prev = cur;
+        }
+    }
+    row[b.len()]
+}

@@ -1,0 +1,500 @@
+//! Expansion: a checked model to Rust items. It emits typed structs, one generic function per
+//! process and observation model holding the user's equations, and per filter a spec type and
+//! aliases of the runtime's `Ekf`. It never reports user errors; `check` has run.
+
+use crate::ast::{Discretisation, Var};
+use crate::ir::*;
+use proc_macro2::{Literal, TokenStream};
+use quote::{ToTokens, format_ident, quote, quote_spanned};
+use syn::spanned::Spanned;
+use syn::{Attribute, Ident};
+
+/// The runtime's hidden module, named by absolute path so expansion works from any crate.
+fn rt() -> TokenStream {
+    quote!(::estimator_core::__private)
+}
+
+fn lit(n: usize) -> Literal {
+    Literal::usize_unsuffixed(n)
+}
+
+pub fn expand(model: &Model) -> TokenStream {
+    let decl = &model.decl;
+    let rt = rt();
+    let vis = &decl.vis;
+    let name = &decl.name;
+    let docs = &decl.docs;
+    let state_ty = format_ident!("{}State", name);
+    let input_ty = format_ident!("{}Input", name);
+    let params_ty = format_ident!("{}Params", name);
+    let noise_ty = format_ident!("{}Noise", name);
+    let (nx, nu, np) = (
+        lit(decl.states.len()),
+        lit(decl.inputs.len()),
+        lit(decl.params.len()),
+    );
+
+    let fields = |vars: &[&Var]| vars.iter().map(|v| Field::of(v)).collect::<Vec<_>>();
+    let states: Vec<&Var> = decl.states.iter().collect();
+    let inputs: Vec<&Var> = decl.inputs.iter().collect();
+    let params: Vec<&Var> = decl.params.iter().map(|p| &p.var).collect();
+    let nominal: Vec<TokenStream> = decl
+        .params
+        .iter()
+        .map(|p| p.nominal.to_token_stream())
+        .collect();
+
+    let state_struct = named_struct(
+        vis,
+        &state_ty,
+        &format!("The state of [`{name}`]."),
+        &fields(&states),
+        None,
+    );
+    let input_struct = named_struct(
+        vis,
+        &input_ty,
+        &format!("The inputs of [`{name}`]: known signals."),
+        &fields(&inputs),
+        None,
+    );
+    let params_struct = named_struct(
+        vis,
+        &params_ty,
+        &format!("The parameters of [`{name}`]; `Default` gives the declared nominal values."),
+        &fields(&params),
+        Some(nominal),
+    );
+
+    let process = expand_process(model);
+    let observations = model
+        .observations
+        .iter()
+        .zip(&decl.observations)
+        .map(|(o, d)| expand_observation(model, o, d));
+    let noise_fields: Vec<Ident> = decl
+        .observations
+        .iter()
+        .map(|o| format_ident!("{}", snake_case(&o.name.to_string())))
+        .collect();
+    let noise_types: Vec<&Ident> = decl.observations.iter().map(|o| &o.name).collect();
+    let noise_docs: Vec<String> = decl
+        .observations
+        .iter()
+        .map(|o| format!("Standard deviation of each output of [`{}`].", o.name))
+        .collect();
+    let filters = model
+        .filters
+        .iter()
+        .zip(&decl.filters)
+        .map(|(f, d)| expand_filter(model, f, d));
+    let name_str = name.to_string();
+
+    quote! {
+        #(#docs)*
+        #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+        #vis struct #name;
+
+        #state_struct
+        #input_struct
+        #params_struct
+
+        #[doc = concat!("Measurement noise of every observation model of [`", #name_str, "`].")]
+        #[derive(Debug, Clone, Copy, PartialEq, Default)]
+        #vis struct #noise_ty {
+            #( #[doc = #noise_docs] pub #noise_fields: #noise_types, )*
+        }
+
+        impl #rt::Model<#nx, #nu, #np> for #name {
+            const NAME: &'static str = #name_str;
+            type State = #state_ty;
+            type Input = #input_ty;
+            type Params = #params_ty;
+            type Noise = #noise_ty;
+            #process
+        }
+
+        #(#observations)*
+        #(#filters)*
+    }
+}
+
+/// One named `f64` field of a generated struct.
+struct Field {
+    name: Ident,
+    docs: Vec<Attribute>,
+    angle: bool,
+}
+
+impl Field {
+    fn of(v: &Var) -> Self {
+        Field {
+            name: v.name.clone(),
+            docs: v.docs.clone(),
+            angle: v.angle.is_some(),
+        }
+    }
+}
+
+/// A struct of named `f64` fields with index constants and its `NamedVector` impl.
+fn named_struct(
+    vis: &syn::Visibility,
+    ty: &Ident,
+    doc: &str,
+    fields: &[Field],
+    default: Option<Vec<TokenStream>>,
+) -> TokenStream {
+    let rt = rt();
+    let k = lit(fields.len());
+    let names: Vec<&Ident> = fields.iter().map(|f| &f.name).collect();
+    let name_strs: Vec<String> = names.iter().map(|n| n.to_string()).collect();
+    let docs = fields.iter().map(|f| &f.docs);
+    let angles = fields.iter().map(|f| f.angle);
+    let idx: Vec<Literal> = (0..fields.len()).map(lit).collect();
+    let consts: Vec<Ident> = names
+        .iter()
+        .map(|n| format_ident!("{}", n.to_string().to_uppercase()))
+        .collect();
+    let const_docs = name_strs
+        .iter()
+        .map(|n| format!("Index of `{n}` in the vector form."));
+    let (derive_default, default_impl) = match default {
+        None => (quote!(Default,), quote!()),
+        Some(values) => (
+            quote!(),
+            quote! {
+                impl ::core::default::Default for #ty {
+                    fn default() -> Self {
+                        Self { #( #names: #values, )* }
+                    }
+                }
+            },
+        ),
+    };
+    quote! {
+        #[doc = #doc]
+        #[derive(Debug, Clone, Copy, PartialEq, #derive_default)]
+        #vis struct #ty {
+            #( #(#docs)* pub #names: f64, )*
+        }
+
+        impl #ty {
+            #( #[doc = #const_docs] pub const #consts: usize = #idx; )*
+            /// Number of components.
+            pub const DIM: usize = #k;
+        }
+
+        impl #rt::NamedVector<#k> for #ty {
+            const NAMES: [&'static str; #k] = [#(#name_strs),*];
+            const ANGLES: [bool; #k] = [#(#angles),*];
+            fn to_vector(&self) -> #rt::SVector<f64, #k> {
+                <#rt::SVector<f64, #k>>::from([#(self.#names),*])
+            }
+            #[allow(unused_variables)]
+            fn from_vector(v: &#rt::SVector<f64, #k>) -> Self {
+                Self { #( #names: v[#idx], )* }
+            }
+        }
+
+        #default_impl
+    }
+}
+
+/// `let name: __D = source[i];` for each name.
+fn bind(names: &[&Ident], source: &Ident) -> TokenStream {
+    let idx = (0..names.len()).map(lit);
+    quote!( #( let #names: __D = #source[#idx]; )* )
+}
+
+fn bind_consts(names: &[&Ident], source: &Ident) -> TokenStream {
+    let idx = (0..names.len()).map(lit);
+    quote!( #( let #names: __D = <__D as ::core::convert::From<f64>>::from(#source[#idx]); )* )
+}
+
+fn emit(ex: &Ex) -> TokenStream {
+    let rt = rt();
+    match ex {
+        Ex::Var(i) => quote!(#i),
+        Ex::Const(p) => quote_spanned!(p.span()=> <__D as ::core::convert::From<f64>>::from(#p)),
+        Ex::Float(f) => quote_spanned!(f.span()=> <__D as ::core::convert::From<f64>>::from(#f)),
+        Ex::Int(i) => quote!(#i),
+        Ex::Neg(e) => {
+            let e = emit(e);
+            quote!((-#e))
+        }
+        Ex::Paren(e) => {
+            let e = emit(e);
+            quote!((#e))
+        }
+        Ex::Binary(l, op, r) => {
+            let (l, r) = (emit(l), emit(r));
+            quote!((#l #op #r))
+        }
+        Ex::Method {
+            receiver,
+            method,
+            kind,
+            args,
+        } => {
+            let receiver = emit(receiver);
+            let args = args.iter().map(|a| match (kind, a) {
+                // `powf` and `log` take a plain f64 constant.
+                (MethodKind::Const, Ex::Float(f)) => quote!(#f),
+                (MethodKind::Const, Ex::Const(p)) => quote!(#p),
+                _ => emit(a),
+            });
+            match kind {
+                MethodKind::Signed => {
+                    quote_spanned!(method.span()=> #rt::Signed::#method(&#receiver))
+                }
+                _ => quote_spanned!(method.span()=> #rt::DualNum::#method(&#receiver #(, #args)*)),
+            }
+        }
+    }
+}
+
+fn emit_lets(lets: &[(Ident, Ex)], i: usize) -> TokenStream {
+    let (name, ex) = &lets[i];
+    let ex = emit(ex);
+    quote!(let #name: __D = #ex;)
+}
+
+fn expand_process(model: &Model) -> TokenStream {
+    let decl = &model.decl;
+    let rt = rt();
+    let (nx, nu, np) = (
+        lit(decl.states.len()),
+        lit(decl.inputs.len()),
+        lit(decl.params.len()),
+    );
+    let process = decl.process.as_ref().expect("checked");
+    let states: Vec<&Ident> = decl.states.iter().map(|s| &s.name).collect();
+    let inputs: Vec<&Ident> = decl.inputs.iter().map(|s| &s.name).collect();
+    let params: Vec<&Ident> = decl.params.iter().map(|p| &p.var.name).collect();
+    let next: Vec<Ident> = states
+        .iter()
+        .map(|s| format_ident!("__next_{}", s))
+        .collect();
+    let ir = &model.process;
+    let body = ir.order.iter().map(|s| match s {
+        StmtIr::Let(i) => emit_lets(&ir.lets, *i),
+        StmtIr::Assign(i) => {
+            let (n, ex) = (&next[*i], emit(&ir.equations[*i]));
+            quote!(let #n: __D = #ex;)
+        }
+    });
+    let (x, u, p) = (
+        format_ident!("__x"),
+        format_ident!("__u"),
+        format_ident!("__p"),
+    );
+    let bind_states = bind(&states, &x);
+    let bind_inputs = bind(&inputs, &u);
+    let bind_params = bind(&params, &p);
+    let ret = quote!(<#rt::SVector<__D, #nx>>::from([#(#next),*]));
+    let inner = match &process.kind {
+        Discretisation::Discrete { dt } => quote! {
+            #bind_states
+            let #dt: __D = <__D as ::core::convert::From<f64>>::from(__dt);
+            #(#body)*
+            #ret
+        },
+        kind => {
+            let integrator = match kind {
+                Discretisation::Euler => format_ident!("euler"),
+                _ => format_ident!("rk4"),
+            };
+            quote! {
+                #rt::#integrator(#x, __dt, |#x: &#rt::SVector<__D, #nx>| {
+                    #bind_states
+                    #(#body)*
+                    #ret
+                })
+            }
+        }
+    };
+    quote! {
+        #[allow(unused_variables, non_snake_case, unused_parens, clippy::all)]
+        fn process<__D: #rt::ModelScalar>(
+            #x: &#rt::SVector<__D, #nx>,
+            #u: &#rt::SVector<__D, #nu>,
+            #p: &#rt::SVector<__D, #np>,
+            __dt: f64,
+        ) -> #rt::SVector<__D, #nx> {
+            #bind_inputs
+            #bind_params
+            #inner
+        }
+    }
+}
+
+fn expand_observation(
+    model: &Model,
+    ir: &ObservationIr,
+    obs: &crate::ast::ObservationDecl,
+) -> TokenStream {
+    let decl = &model.decl;
+    let rt = rt();
+    let vis = &decl.vis;
+    let name = &obs.name;
+    let data_ty = format_ident!("{}Data", name);
+    let noise_ty = format_ident!("{}Noise", decl.name);
+    let noise_field = format_ident!("{}", snake_case(&name.to_string()));
+    let (nx, np) = (lit(decl.states.len()), lit(decl.params.len()));
+    let (nz, nd) = (lit(ir.outputs.len()), lit(obs.data.len()));
+    let states: Vec<&Ident> = decl.states.iter().map(|s| &s.name).collect();
+    let params: Vec<&Ident> = decl.params.iter().map(|p| &p.var.name).collect();
+    let data: Vec<&Ident> = obs.data.iter().collect();
+    let outs: Vec<Ident> = ir
+        .outputs
+        .iter()
+        .map(|(v, _)| format_ident!("__out_{}", v.name))
+        .collect();
+    let body = ir.order.iter().map(|s| match s {
+        StmtIr::Let(i) => emit_lets(&ir.lets, *i),
+        StmtIr::Assign(i) => {
+            let (n, ex) = (&outs[*i], emit(&ir.outputs[*i].1));
+            quote!(let #n: __D = #ex;)
+        }
+    });
+    let (x, p, d) = (
+        format_ident!("__x"),
+        format_ident!("__p"),
+        format_ident!("__data"),
+    );
+    let bind_states = bind(&states, &x);
+    let bind_params = bind(&params, &p);
+    let bind_data = bind_consts(&data, &d);
+    let out_fields: Vec<Field> = ir.outputs.iter().map(|(v, _)| Field::of(v)).collect();
+    let data_fields: Vec<Field> = data
+        .iter()
+        .map(|n| Field {
+            name: (*n).clone(),
+            docs: vec![],
+            angle: false,
+        })
+        .collect();
+    let meas_doc = format!(
+        "A measurement of observation `{name}` of [`{}`] (also its noise, as standard deviations).",
+        decl.name
+    );
+    let meas_struct = named_struct(vis, name, &meas_doc, &out_fields, None);
+    let data_struct = named_struct(
+        vis,
+        &data_ty,
+        &format!("The per-measurement data of observation [`{name}`]."),
+        &data_fields,
+        None,
+    );
+    let name_str = name.to_string();
+    let docs = &obs.docs;
+    quote! {
+        #(#docs)*
+        #meas_struct
+        #data_struct
+
+        impl #rt::Observation<#nx, #np, #nz, #nd> for #name {
+            const NAME: &'static str = #name_str;
+            type Data = #data_ty;
+            type Noise = #noise_ty;
+            fn noise_std(noise: &#noise_ty) -> Self {
+                noise.#noise_field
+            }
+            #[allow(unused_variables, non_snake_case, unused_parens, clippy::all)]
+            fn observe<__D: #rt::ModelScalar>(
+                #x: &#rt::SVector<__D, #nx>,
+                #p: &#rt::SVector<__D, #np>,
+                #d: &#rt::SVector<f64, #nd>,
+            ) -> #rt::SVector<__D, #nz> {
+                #bind_states
+                #bind_params
+                #bind_data
+                #(#body)*
+                <#rt::SVector<__D, #nz>>::from([#(#outs),*])
+            }
+        }
+    }
+}
+
+fn expand_filter(model: &Model, ir: &FilterIr, filter: &crate::ast::FilterDecl) -> TokenStream {
+    let decl = &model.decl;
+    let rt = rt();
+    let vis = &decl.vis;
+    let model_name = &decl.name;
+    let name = &filter.name;
+    let spec = format_ident!("{}Spec", name);
+    let augmented = format_ident!("{}Augmented", name);
+    let init = format_ident!("{}Init", name);
+    let (nx, nu, np) = (
+        lit(decl.states.len()),
+        lit(decl.inputs.len()),
+        lit(decl.params.len()),
+    );
+    let n = lit(decl.states.len() + ir.estimated.len());
+    let mut fields: Vec<Field> = decl.states.iter().map(Field::of).collect();
+    fields.extend(ir.estimated.iter().map(|&i| Field::of(&decl.params[i].var)));
+    let estimated = ir.estimated.iter().map(|&i| lit(i));
+    let aug_doc = format!(
+        "The augmented state of filter [`{name}`]: the states of [`{model_name}`], then the parameters it estimates."
+    );
+    let aug_struct = named_struct(vis, &augmented, &aug_doc, &fields, None);
+    let docs = &filter.docs;
+    let name_str = name.to_string();
+    let estimated_list = if ir.estimated.is_empty() {
+        "no parameter".to_string()
+    } else {
+        ir.estimated
+            .iter()
+            .map(|&i| format!("`{}`", decl.params[i].var.name))
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    let alias_doc =
+        format!("An EKF of [`{model_name}`] that estimates {estimated_list} beside the states.");
+    let init_doc = format!("How filter [`{name}`] starts.");
+    let spec_doc = format!("The filter specification behind [`{name}`].");
+    let state_ty = format_ident!("{}Input", model_name);
+    let params_ty = format_ident!("{}Params", model_name);
+    let noise_ty = format_ident!("{}Noise", model_name);
+    quote! {
+        #aug_struct
+
+        #[doc = #spec_doc]
+        #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+        #vis struct #spec;
+
+        impl #rt::Filter<#nx, #nu, #np, #n> for #spec {
+            const NAME: &'static str = #name_str;
+            type Model = #model_name;
+            type Augmented = #augmented;
+            const ESTIMATED: &'static [usize] = &[#(#estimated),*];
+        }
+
+        #(#docs)*
+        #[doc = #alias_doc]
+        #vis type #name = ::estimator_core::Ekf<#spec, #nx, #nu, #np, #n>;
+
+        #[doc = #init_doc]
+        #vis type #init = ::estimator_core::Init<#augmented, #state_ty, #params_ty, #noise_ty>;
+    }
+}
+
+/// `RangeBearing` -> `range_bearing`, `GPS` -> `gps`, `GpsFix` -> `gps_fix`.
+pub fn snake_case(name: &str) -> String {
+    let chars: Vec<char> = name.chars().collect();
+    let mut out = String::new();
+    for (i, &c) in chars.iter().enumerate() {
+        if c.is_uppercase() {
+            let prev_lower =
+                i > 0 && (chars[i - 1].is_lowercase() || chars[i - 1].is_ascii_digit());
+            let next_lower = chars.get(i + 1).is_some_and(|n| n.is_lowercase());
+            if i > 0 && (prev_lower || (chars[i - 1].is_uppercase() && next_lower)) {
+                out.push('_');
+            }
+            out.extend(c.to_lowercase());
+        } else {
+            out.push(c);
+        }
+    }
+    out
+}

@@ -1,0 +1,278 @@
+//! Parsing: tokens to the syntax tree in `ast`. Syntax only; meaning is checked in `check`.
+//! Section keywords (`states`, `process`, ...) are plain identifiers, not Rust keywords.
+
+use crate::ast::*;
+use syn::parse::{Parse, ParseStream};
+use syn::punctuated::Punctuated;
+use syn::{Attribute, Expr, Ident, Token, Visibility, braced, parenthesized};
+
+const SECTIONS: &str =
+    "`states`, `inputs`, `params`, `process`, `dynamics`, `observation` or `filter`";
+
+impl Parse for ModelDecl {
+    fn parse(input: ParseStream) -> syn::Result<Self> {
+        let attrs = input.call(Attribute::parse_outer)?;
+        let docs = docs_only(attrs)?;
+        let vis: Visibility = input.parse()?;
+        let kw: Ident = input.parse()?;
+        if kw != "model" {
+            return Err(syn::Error::new(
+                kw.span(),
+                format!("expected `model`, found `{kw}`"),
+            ));
+        }
+        let name: Ident = input.parse()?;
+        let content;
+        braced!(content in input);
+        let mut model = ModelDecl {
+            docs,
+            vis,
+            name,
+            states: Vec::new(),
+            inputs: Vec::new(),
+            params: Vec::new(),
+            process: None,
+            observations: Vec::new(),
+            filters: Vec::new(),
+        };
+        let mut seen: Vec<String> = Vec::new();
+        while !content.is_empty() {
+            let attrs = content.call(Attribute::parse_outer)?;
+            let kw: Ident = content.parse()?;
+            let section = kw.to_string();
+            let once = matches!(
+                section.as_str(),
+                "states" | "inputs" | "params" | "process" | "dynamics"
+            );
+            if once && seen.contains(&section) {
+                return Err(syn::Error::new(
+                    kw.span(),
+                    format!("duplicate section `{section}`"),
+                ));
+            }
+            if (section == "process" && seen.iter().any(|s| s == "dynamics"))
+                || (section == "dynamics" && seen.iter().any(|s| s == "process"))
+            {
+                return Err(syn::Error::new(
+                    kw.span(),
+                    "a model has one process model: either `process(dt)` (discrete time) or `dynamics(...)` (continuous time)",
+                ));
+            }
+            seen.push(section.clone());
+            match section.as_str() {
+                "states" => {
+                    no_attrs(&attrs, &kw)?;
+                    model.states = parse_vars(&content)?;
+                }
+                "inputs" => {
+                    no_attrs(&attrs, &kw)?;
+                    model.inputs = parse_vars(&content)?;
+                }
+                "params" => {
+                    no_attrs(&attrs, &kw)?;
+                    model.params = parse_params(&content)?;
+                }
+                "process" => {
+                    no_attrs(&attrs, &kw)?;
+                    let args;
+                    parenthesized!(args in content);
+                    let dt: Ident = args.parse()?;
+                    if !args.is_empty() {
+                        return Err(
+                            args.error("`process` takes one name, the sample time: `process(dt)`")
+                        );
+                    }
+                    let body = parse_body(&content)?;
+                    model.process = Some(Process {
+                        kind: Discretisation::Discrete { dt },
+                        body,
+                    });
+                }
+                "dynamics" => {
+                    no_attrs(&attrs, &kw)?;
+                    let args;
+                    parenthesized!(args in content);
+                    let method: Ident = args.parse()?;
+                    let kind = match method.to_string().as_str() {
+                        "euler" => Discretisation::Euler,
+                        "rk4" => Discretisation::Rk4,
+                        other => {
+                            return Err(syn::Error::new(
+                                method.span(),
+                                format!("unknown integrator `{other}`; expected `euler` or `rk4`"),
+                            ));
+                        }
+                    };
+                    if !args.is_empty() {
+                        return Err(args.error(
+                            "`dynamics` takes one integrator: `dynamics(euler)` or `dynamics(rk4)`",
+                        ));
+                    }
+                    let body = parse_body(&content)?;
+                    model.process = Some(Process { kind, body });
+                }
+                "observation" => {
+                    let docs = docs_only(attrs)?;
+                    let name: Ident = content.parse()?;
+                    let args;
+                    parenthesized!(args in content);
+                    let data = Punctuated::<Ident, Token![,]>::parse_terminated(&args)?
+                        .into_iter()
+                        .collect();
+                    let body = parse_body(&content)?;
+                    model.observations.push(ObservationDecl {
+                        docs,
+                        name,
+                        data,
+                        body,
+                    });
+                }
+                "filter" => {
+                    let docs = docs_only(attrs)?;
+                    let name: Ident = content.parse()?;
+                    let kw: Ident = content.parse()?;
+                    if kw != "estimates" {
+                        return Err(syn::Error::new(
+                            kw.span(),
+                            format!(
+                                "expected `estimates`, found `{kw}`: write `filter {name} estimates {{ ... }}`"
+                            ),
+                        ));
+                    }
+                    let list;
+                    braced!(list in content);
+                    let estimates = Punctuated::<Ident, Token![,]>::parse_terminated(&list)?
+                        .into_iter()
+                        .collect();
+                    model.filters.push(FilterDecl {
+                        docs,
+                        name,
+                        estimates,
+                    });
+                }
+                other => {
+                    return Err(syn::Error::new(
+                        kw.span(),
+                        format!("unknown section `{other}`; expected {SECTIONS}"),
+                    ));
+                }
+            }
+        }
+        Ok(model)
+    }
+}
+
+/// Splits attributes into docs and `#[angle]`; anything else is an error at the attribute.
+fn split_attrs(attrs: Vec<Attribute>) -> syn::Result<(Vec<Attribute>, Option<Attribute>)> {
+    let mut docs = Vec::new();
+    let mut angle = None;
+    for attr in attrs {
+        if attr.path().is_ident("doc") {
+            docs.push(attr);
+        } else if attr.path().is_ident("angle") {
+            attr.meta.require_path_only()?;
+            angle = Some(attr);
+        } else {
+            return Err(syn::Error::new_spanned(
+                attr.path(),
+                format!(
+                    "unknown attribute `#[{}]`; the model language knows `#[angle]` and doc comments",
+                    quote::ToTokens::to_token_stream(attr.path())
+                        .to_string()
+                        .replace(' ', "")
+                ),
+            ));
+        }
+    }
+    Ok((docs, angle))
+}
+
+fn docs_only(attrs: Vec<Attribute>) -> syn::Result<Vec<Attribute>> {
+    let (docs, angle) = split_attrs(attrs)?;
+    if let Some(attr) = angle {
+        return Err(syn::Error::new_spanned(
+            attr,
+            "`#[angle]` applies to states, parameters and observation outputs",
+        ));
+    }
+    Ok(docs)
+}
+
+fn no_attrs(attrs: &[Attribute], kw: &Ident) -> syn::Result<()> {
+    match attrs.first() {
+        Some(attr) => Err(syn::Error::new_spanned(
+            attr,
+            format!("section `{kw}` takes no attributes"),
+        )),
+        None => Ok(()),
+    }
+}
+
+fn parse_var(input: ParseStream) -> syn::Result<Var> {
+    let (docs, angle) = split_attrs(input.call(Attribute::parse_outer)?)?;
+    let name: Ident = input.parse()?;
+    Ok(Var { docs, name, angle })
+}
+
+fn parse_vars(input: ParseStream) -> syn::Result<Vec<Var>> {
+    let content;
+    braced!(content in input);
+    Ok(
+        Punctuated::<Var, Token![,]>::parse_terminated_with(&content, parse_var)?
+            .into_iter()
+            .collect(),
+    )
+}
+
+fn parse_params(input: ParseStream) -> syn::Result<Vec<Param>> {
+    let content;
+    braced!(content in input);
+    let parse_param = |input: ParseStream| -> syn::Result<Param> {
+        let var = parse_var(input)?;
+        if !input.peek(Token![=]) {
+            return Err(syn::Error::new(
+                var.name.span(),
+                format!(
+                    "parameter `{}` needs a nominal value: `{} = 0.0`",
+                    var.name, var.name
+                ),
+            ));
+        }
+        input.parse::<Token![=]>()?;
+        let nominal: Expr = input.parse()?;
+        Ok(Param { var, nominal })
+    };
+    Ok(
+        Punctuated::<Param, Token![,]>::parse_terminated_with(&content, parse_param)?
+            .into_iter()
+            .collect(),
+    )
+}
+
+fn parse_body(input: ParseStream) -> syn::Result<Vec<Stmt>> {
+    let content;
+    braced!(content in input);
+    let mut stmts = Vec::new();
+    while !content.is_empty() {
+        let attrs = content.call(Attribute::parse_outer)?;
+        if content.peek(Token![let]) {
+            content.parse::<Token![let]>()?;
+            let name: Ident = content.parse()?;
+            content.parse::<Token![=]>()?;
+            let expr: Expr = content.parse()?;
+            content.parse::<Token![;]>()?;
+            stmts.push(Stmt::Let { attrs, name, expr });
+        } else {
+            let (docs, angle) = split_attrs(attrs)?;
+            let name: Ident = content.parse()?;
+            content.parse::<Token![=]>()?;
+            let expr: Expr = content.parse()?;
+            content.parse::<Token![;]>()?;
+            stmts.push(Stmt::Assign {
+                target: Var { docs, name, angle },
+                expr,
+            });
+        }
+    }
+    Ok(stmts)
+}
