@@ -32,10 +32,7 @@ mod tests {
             let w = wrap_angle(a);
             assert!(w > -PI && w <= PI, "{a} -> {w}");
             let turns = (a - w) / TAU;
-            assert!(
-                (turns - turns.round()).abs() < 1e-9,
-                "{a} -> {w} is not a whole number of turns away"
-            );
+            assert!((turns - turns.round()).abs() < 1e-9, "{a} -> {w} is not a whole number of turns away");
         }
     }
 }

@@ -70,29 +70,21 @@ where
     _filter: PhantomData<F>,
 }
 
-impl<F, const NX: usize, const NU: usize, const NP: usize, const N: usize> Clone
-    for Ekf<F, NX, NU, NP, N>
+impl<F, const NX: usize, const NU: usize, const NP: usize, const N: usize> Clone for Ekf<F, NX, NU, NP, N>
 where
     F: Filter<NX, NU, NP, N>,
 {
     fn clone(&self) -> Self {
-        Self {
-            _filter: PhantomData,
-            ..*self
-        }
+        Self { _filter: PhantomData, ..*self }
     }
 }
 
-impl<F, const NX: usize, const NU: usize, const NP: usize, const N: usize> std::fmt::Debug
-    for Ekf<F, NX, NU, NP, N>
+impl<F, const NX: usize, const NU: usize, const NP: usize, const N: usize> std::fmt::Debug for Ekf<F, NX, NU, NP, N>
 where
     F: Filter<NX, NU, NP, N>,
 {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct(F::NAME)
-            .field("x", &self.x)
-            .field("P", &self.p)
-            .finish_non_exhaustive()
+        f.debug_struct(F::NAME).field("x", &self.x).field("P", &self.p).finish_non_exhaustive()
     }
 }
 
@@ -120,11 +112,7 @@ fn check_std<const K: usize>(
         } else {
             continue;
         };
-        return Err(EstimatorError::InvalidInit {
-            field,
-            name: names[i],
-            reason,
-        });
+        return Err(EstimatorError::InvalidInit { field, name: names[i], reason });
     }
     Ok(())
 }
@@ -196,21 +184,11 @@ where
         let drift = init.drift.to_vector();
         check_std(&drift, &names, "drift")?;
         let input_std = init.input_std.to_vector();
-        check_std(
-            &input_std,
-            &<<F::Model as Model<NX, NU, NP>>::Input as NamedVector<NU>>::NAMES,
-            "input_std",
-        )?;
+        check_std(&input_std, &<<F::Model as Model<NX, NU, NP>>::Input as NamedVector<NU>>::NAMES, "input_std")?;
         let params = init.params.to_vector();
-        check_finite(
-            &params,
-            &<<F::Model as Model<NX, NU, NP>>::Params as NamedVector<NP>>::NAMES,
-            |name, _| EstimatorError::InvalidInit {
-                field: "params",
-                name,
-                reason: "not finite",
-            },
-        )?;
+        check_finite(&params, &<<F::Model as Model<NX, NU, NP>>::Params as NamedVector<NP>>::NAMES, |name, _| {
+            EstimatorError::InvalidInit { field: "params", name, reason: "not finite" }
+        })?;
         let mut x = mean;
         wrap_angles(&mut x, &<F::Augmented as NamedVector<N>>::ANGLES);
         Ok(Self {
@@ -234,12 +212,7 @@ where
     }
 
     /// The augmented process model: the states move by f, the estimated parameters stay (random walk).
-    fn augmented_process<D: ModelScalar>(
-        &self,
-        x: &SVector<D, N>,
-        u: &SVector<D, NU>,
-        dt: f64,
-    ) -> SVector<D, N> {
+    fn augmented_process<D: ModelScalar>(&self, x: &SVector<D, N>, u: &SVector<D, NU>, dt: f64) -> SVector<D, N> {
         let xs: SVector<D, NX> = x.fixed_rows::<NX>(0).into_owned();
         let next = <F::Model as Model<NX, NU, NP>>::process(&xs, u, &self.full_params(x), dt);
         let mut out = *x;
@@ -261,32 +234,16 @@ where
     }
 
     /// Computes f(X, u), J = df/dX and Ju = df/du at the current estimate, by forward-mode autodiff.
-    pub fn process_jacobians(
-        &self,
-        u: &<F::Model as Model<NX, NU, NP>>::Input,
-        dt: f64,
-    ) -> ProcessJacobians<N, NU> {
+    pub fn process_jacobians(&self, u: &<F::Model as Model<NX, NU, NP>>::Input, dt: f64) -> ProcessJacobians<N, NU> {
         self.process_jacobians_vec(&u.to_vector(), dt, true)
     }
 
-    fn process_jacobians_vec(
-        &self,
-        u: &SVector<f64, NU>,
-        dt: f64,
-        with_input: bool,
-    ) -> ProcessJacobians<N, NU> {
+    fn process_jacobians_vec(&self, u: &SVector<f64, NU>, dt: f64, with_input: bool) -> ProcessJacobians<N, NU> {
         let u_const = u.map(DualVec::from_re);
-        let (mean, state) = jacobian(
-            |x: SVector<DualSVec64<N>, N>| self.augmented_process(&x, &u_const, dt),
-            &self.x,
-        );
+        let (mean, state) = jacobian(|x: SVector<DualSVec64<N>, N>| self.augmented_process(&x, &u_const, dt), &self.x);
         let input = if with_input {
             let x_const = self.x.map(DualVec::from_re);
-            jacobian(
-                |u: SVector<DualSVec64<NU>, NU>| self.augmented_process(&x_const, &u, dt),
-                u,
-            )
-            .1
+            jacobian(|u: SVector<DualSVec64<NU>, NU>| self.augmented_process(&x_const, &u, dt), u).1
         } else {
             SMatrix::zeros()
         };
@@ -302,10 +259,7 @@ where
         O: Observation<NX, NP, NZ, ND>,
     {
         let d = data.to_vector();
-        jacobian(
-            |x: SVector<DualSVec64<N>, N>| self.augmented_observation::<O, _, NZ, ND>(&x, &d),
-            &self.x,
-        )
+        jacobian(|x: SVector<DualSVec64<N>, N>| self.augmented_observation::<O, _, NZ, ND>(&x, &d), &self.x)
     }
 
     /// Computes f(X, u), J and Ju by central finite differences with step `h`, independently of
@@ -344,11 +298,7 @@ where
     ///
     /// Returns an error, and changes nothing, if `u` or `dt` is not finite, `dt` is negative, or the
     /// model produces a non-finite value.
-    pub fn predict(
-        &mut self,
-        u: &<F::Model as Model<NX, NU, NP>>::Input,
-        dt: f64,
-    ) -> Result<(), EstimatorError> {
+    pub fn predict(&mut self, u: &<F::Model as Model<NX, NU, NP>>::Input, dt: f64) -> Result<(), EstimatorError> {
         if !dt.is_finite() {
             return Err(EstimatorError::NonFiniteTimeStep { dt });
         }
@@ -356,11 +306,9 @@ where
             return Err(EstimatorError::NegativeTimeStep { dt });
         }
         let u = u.to_vector();
-        check_finite(
-            &u,
-            &<<F::Model as Model<NX, NU, NP>>::Input as NamedVector<NU>>::NAMES,
-            |name, value| EstimatorError::NonFiniteInput { name, value },
-        )?;
+        check_finite(&u, &<<F::Model as Model<NX, NU, NP>>::Input as NamedVector<NU>>::NAMES, |name, value| {
+            EstimatorError::NonFiniteInput { name, value }
+        })?;
         let with_input = self.input_cov.iter().any(|&q| q != 0.0);
         let jac = self.process_jacobians_vec(&u, dt, with_input);
         let mut p = jac.state * self.p * jac.state.transpose();
@@ -376,24 +324,13 @@ where
         self.commit("predict", x, symmetrise(&p))
     }
 
-    fn commit(
-        &mut self,
-        step: &'static str,
-        x: SVector<f64, N>,
-        p: SMatrix<f64, N, N>,
-    ) -> Result<(), EstimatorError> {
+    fn commit(&mut self, step: &'static str, x: SVector<f64, N>, p: SMatrix<f64, N, N>) -> Result<(), EstimatorError> {
         let names = <F::Augmented as NamedVector<N>>::NAMES;
         if let Some(i) = x.iter().position(|a| !a.is_finite()) {
-            return Err(EstimatorError::NonFiniteResult {
-                step,
-                name: names[i],
-            });
+            return Err(EstimatorError::NonFiniteResult { step, name: names[i] });
         }
         if let Some(k) = p.iter().position(|a| !a.is_finite()) {
-            return Err(EstimatorError::NonFiniteResult {
-                step,
-                name: names[k % N],
-            });
+            return Err(EstimatorError::NonFiniteResult { step, name: names[k % N] });
         }
         self.x = x;
         self.p = p;
@@ -410,8 +347,7 @@ where
         O: Observation<NX, NP, NZ, ND, Noise = <F::Model as Model<NX, NU, NP>>::Noise>,
     {
         let r = diagonal_covariance(&O::noise_std(&self.noise).to_vector());
-        self.prepare_update(z, data, &r)
-            .map(|(innovation, ..)| innovation)
+        self.prepare_update(z, data, &r).map(|(innovation, ..)| innovation)
     }
 
     #[allow(clippy::type_complexity)]
@@ -426,27 +362,16 @@ where
     {
         let observation = O::NAME;
         let z = z.to_vector();
-        check_finite(&z, &O::NAMES, |name, value| {
-            EstimatorError::NonFiniteMeasurement {
-                observation,
-                name,
-                value,
-            }
-        })?;
+        check_finite(&z, &O::NAMES, |name, value| EstimatorError::NonFiniteMeasurement { observation, name, value })?;
         let d = data.to_vector();
-        check_finite(&d, &<O::Data as NamedVector<ND>>::NAMES, |name, value| {
-            EstimatorError::NonFiniteData {
-                observation,
-                name,
-                value,
-            }
+        check_finite(&d, &<O::Data as NamedVector<ND>>::NAMES, |name, value| EstimatorError::NonFiniteData {
+            observation,
+            name,
+            value,
         })?;
         let (h, hj) = self.observation_jacobian::<O, NZ, ND>(data);
         if h.iter().chain(hj.iter()).any(|a| !a.is_finite()) {
-            return Err(EstimatorError::NonFiniteResult {
-                step: "update",
-                name: observation,
-            });
+            return Err(EstimatorError::NonFiniteResult { step: "update", name: observation });
         }
         let mut residual = z - h;
         wrap_angles(&mut residual, &O::ANGLES);
@@ -455,9 +380,7 @@ where
         if s.iter().any(|a| !a.is_finite()) {
             return Err(EstimatorError::SingularInnovation { observation });
         }
-        let chol = s
-            .cholesky()
-            .ok_or(EstimatorError::SingularInnovation { observation })?;
+        let chol = s.cholesky().ok_or(EstimatorError::SingularInnovation { observation })?;
         // K = P H' S^-1, computed as the solution of S K' = H P (S and P are symmetric).
         let k = chol.solve(&pht.transpose()).transpose();
         let nis = residual.dot(&chol.solve(&residual));
@@ -466,15 +389,7 @@ where
         // Joseph form: stays symmetric positive semi-definite even when K is not the optimal gain.
         let ikh = SMatrix::<f64, N, N>::identity() - k * hj;
         let p = symmetrise(&(ikh * self.p * ikh.transpose() + k * r * k.transpose()));
-        Ok((
-            Innovation {
-                residual,
-                covariance: s,
-                nis,
-            },
-            x,
-            p,
-        ))
+        Ok((Innovation { residual, covariance: s, nis }, x, p))
     }
 
     /// Corrects the estimate with a measurement `z` of observation `O`, using the noise given at
@@ -531,22 +446,16 @@ where
         O: Observation<NX, NP, NZ, ND>,
     {
         let std = std.to_vector();
-        check_finite(&std, &O::NAMES, |name, value| {
-            EstimatorError::NonFiniteMeasurement {
-                observation: O::NAME,
-                name,
-                value,
-            }
+        check_finite(&std, &O::NAMES, |name, value| EstimatorError::NonFiniteMeasurement {
+            observation: O::NAME,
+            name,
+            value,
         })?;
         let (innovation, x, p) = self.prepare_update(z, data, &diagonal_covariance(&std))?;
         if let Some(threshold) = gate
             && !(innovation.nis <= threshold)
         {
-            return Err(EstimatorError::Gated {
-                observation: O::NAME,
-                nis: innovation.nis,
-                threshold,
-            });
+            return Err(EstimatorError::Gated { observation: O::NAME, nis: innovation.nis, threshold });
         }
         self.commit("update", x, p)?;
         Ok(innovation)
@@ -565,11 +474,7 @@ where
     /// Replaces the covariance. Returns [`EstimatorError::InvalidInit`] if it is not finite and
     /// symmetric, or if it is not positive semi-definite (a Cholesky factorisation of P + eps I fails).
     pub fn set_covariance(&mut self, p: SMatrix<f64, N, N>) -> Result<(), EstimatorError> {
-        let invalid = |reason| EstimatorError::InvalidInit {
-            field: "covariance",
-            name: F::NAME,
-            reason,
-        };
+        let invalid = |reason| EstimatorError::InvalidInit { field: "covariance", name: F::NAME, reason };
         if p.iter().any(|a| !a.is_finite()) {
             return Err(invalid("not finite"));
         }
@@ -577,10 +482,7 @@ where
             return Err(invalid("not symmetric"));
         }
         let eps = 1e-12 * p.diagonal().abs().max().max(1e-300);
-        if (p + SMatrix::<f64, N, N>::identity() * eps)
-            .cholesky()
-            .is_none()
-        {
+        if (p + SMatrix::<f64, N, N>::identity() * eps).cholesky().is_none() {
             return Err(invalid("not positive semi-definite"));
         }
         self.p = p;
@@ -595,12 +497,10 @@ where
     /// Replaces the augmented mean, angles wrapped. Returns [`EstimatorError::InvalidInit`] if it is not finite.
     pub fn set_estimate(&mut self, estimate: &F::Augmented) -> Result<(), EstimatorError> {
         let mut x = estimate.to_vector();
-        check_finite(&x, &<F::Augmented as NamedVector<N>>::NAMES, |name, _| {
-            EstimatorError::InvalidInit {
-                field: "mean",
-                name,
-                reason: "not finite",
-            }
+        check_finite(&x, &<F::Augmented as NamedVector<N>>::NAMES, |name, _| EstimatorError::InvalidInit {
+            field: "mean",
+            name,
+            reason: "not finite",
         })?;
         wrap_angles(&mut x, &<F::Augmented as NamedVector<N>>::ANGLES);
         self.x = x;
@@ -623,20 +523,11 @@ where
     }
 
     /// Sets the values of the parameters the filter does not estimate; estimated ones are ignored.
-    pub fn set_known_params(
-        &mut self,
-        params: <F::Model as Model<NX, NU, NP>>::Params,
-    ) -> Result<(), EstimatorError> {
+    pub fn set_known_params(&mut self, params: <F::Model as Model<NX, NU, NP>>::Params) -> Result<(), EstimatorError> {
         let p = params.to_vector();
-        check_finite(
-            &p,
-            &<<F::Model as Model<NX, NU, NP>>::Params as NamedVector<NP>>::NAMES,
-            |name, _| EstimatorError::InvalidInit {
-                field: "params",
-                name,
-                reason: "not finite",
-            },
-        )?;
+        check_finite(&p, &<<F::Model as Model<NX, NU, NP>>::Params as NamedVector<NP>>::NAMES, |name, _| {
+            EstimatorError::InvalidInit { field: "params", name, reason: "not finite" }
+        })?;
         self.params = p;
         Ok(())
     }

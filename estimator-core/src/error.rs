@@ -17,44 +17,21 @@ pub enum EstimatorError {
     NegativeTimeStep { dt: f64 },
     /// A measured output is NaN or infinite.
     #[error("output `{name}` of observation `{observation}` is not finite ({value})")]
-    NonFiniteMeasurement {
-        observation: &'static str,
-        name: &'static str,
-        value: f64,
-    },
+    NonFiniteMeasurement { observation: &'static str, name: &'static str, value: f64 },
     /// A per-measurement datum (for example a landmark coordinate) is NaN or infinite.
     #[error("data `{name}` of observation `{observation}` is not finite ({value})")]
-    NonFiniteData {
-        observation: &'static str,
-        name: &'static str,
-        value: f64,
-    },
+    NonFiniteData { observation: &'static str, name: &'static str, value: f64 },
     /// The innovation covariance S = H P H' + R is not positive definite (singular or not finite).
-    #[error(
-        "innovation covariance S of observation `{observation}` is singular or not positive definite"
-    )]
+    #[error("innovation covariance S of observation `{observation}` is singular or not positive definite")]
     SingularInnovation { observation: &'static str },
     /// The model produced a NaN or infinite state, Jacobian or covariance (for example a landmark at
     /// the sensor's position, where the bearing is undefined, or a time step far too large).
     #[error("{step} produced a non-finite value in `{name}`")]
-    NonFiniteResult {
-        step: &'static str,
-        name: &'static str,
-    },
+    NonFiniteResult { step: &'static str, name: &'static str },
     /// The measurement failed the chi-square gate.
-    #[error(
-        "observation `{observation}` rejected by the gate: NIS {nis:.3} > threshold {threshold:.3}"
-    )]
-    Gated {
-        observation: &'static str,
-        nis: f64,
-        threshold: f64,
-    },
+    #[error("observation `{observation}` rejected by the gate: NIS {nis:.3} > threshold {threshold:.3}")]
+    Gated { observation: &'static str, nis: f64, threshold: f64 },
     /// An initial value is invalid (a negative or non-finite standard deviation, a non-finite mean).
     #[error("initial `{field}` of `{name}` is invalid: {reason}")]
-    InvalidInit {
-        field: &'static str,
-        name: &'static str,
-        reason: &'static str,
-    },
+    InvalidInit { field: &'static str, name: &'static str, reason: &'static str },
 }

@@ -38,20 +38,13 @@ pub trait Model<const NX: usize, const NU: usize, const NP: usize> {
 
     /// Advances the state by one step of length `dt`. For a model declared in continuous time this
     /// is the chosen integrator (Euler or RK4) applied to the user's derivative.
-    fn process<D: ModelScalar>(
-        x: &SVector<D, NX>,
-        u: &SVector<D, NU>,
-        p: &SVector<D, NP>,
-        dt: f64,
-    ) -> SVector<D, NX>;
+    fn process<D: ModelScalar>(x: &SVector<D, NX>, u: &SVector<D, NU>, p: &SVector<D, NP>, dt: f64) -> SVector<D, NX>;
 }
 
 /// An observation model z = h(x, p; data) with `NZ` outputs and `ND` per-measurement data.
 ///
 /// The implementing type is the typed measurement itself, so `ekf.update(&z, &data)` infers the model.
-pub trait Observation<const NX: usize, const NP: usize, const NZ: usize, const ND: usize>:
-    NamedVector<NZ>
-{
+pub trait Observation<const NX: usize, const NP: usize, const NZ: usize, const ND: usize>: NamedVector<NZ> {
     /// The observation's name, for messages.
     const NAME: &'static str;
     /// The per-measurement data, for example the position of the landmark that was observed.
@@ -63,11 +56,7 @@ pub trait Observation<const NX: usize, const NP: usize, const NZ: usize, const N
     fn noise_std(noise: &Self::Noise) -> Self;
 
     /// Predicts the measurement.
-    fn observe<D: ModelScalar>(
-        x: &SVector<D, NX>,
-        p: &SVector<D, NP>,
-        data: &SVector<f64, ND>,
-    ) -> SVector<D, NZ>;
+    fn observe<D: ModelScalar>(x: &SVector<D, NX>, p: &SVector<D, NP>, data: &SVector<f64, ND>) -> SVector<D, NZ>;
 }
 
 /// One filter generated from a model: which parameters it appends to the state.

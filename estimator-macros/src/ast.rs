@@ -49,11 +49,7 @@ pub struct Process {
 /// One statement of a body.
 pub enum Stmt {
     /// `let name = expr;`
-    Let {
-        attrs: Vec<Attribute>,
-        name: Ident,
-        expr: Expr,
-    },
+    Let { attrs: Vec<Attribute>, name: Ident, expr: Expr },
     /// `target = expr;`, optionally with `#[angle]` (outputs only).
     Assign { target: Var, expr: Expr },
 }

@@ -20,8 +20,7 @@ impl Ctxt {
     }
 
     pub fn error_spanned(&mut self, tokens: &dyn quote::ToTokens, msg: impl std::fmt::Display) {
-        self.errors
-            .push(syn::Error::new_spanned(tokens.to_token_stream(), msg));
+        self.errors.push(syn::Error::new_spanned(tokens.to_token_stream(), msg));
     }
 
     pub fn finish(self) -> Result<(), syn::Error> {
@@ -63,26 +62,21 @@ impl Kind {
 /// Checks the whole model and lowers it; `Err` carries every error found.
 pub fn check(model: ModelDecl) -> syn::Result<Model> {
     let mut cx = Ctxt::default();
+    if is_empty(&model) {
+        cx.error(
+            model.name.span(),
+            format!(
+                "model `{}` is empty; declare its `states`, `inputs`, `params`, a `process` and its `observation`s",
+                model.name
+            ),
+        );
+        return Err(cx.finish().expect_err("one error"));
+    }
     check_not_empty(&mut cx, &model);
     let mut globals = HashMap::new();
-    declare_unique(
-        &mut cx,
-        &mut globals,
-        model.states.iter().map(|v| &v.name),
-        Kind::State,
-    );
-    declare_unique(
-        &mut cx,
-        &mut globals,
-        model.inputs.iter().map(|v| &v.name),
-        Kind::Input,
-    );
-    declare_unique(
-        &mut cx,
-        &mut globals,
-        model.params.iter().map(|p| &p.var.name),
-        Kind::Param,
-    );
+    declare_unique(&mut cx, &mut globals, model.states.iter().map(|v| &v.name), Kind::State);
+    declare_unique(&mut cx, &mut globals, model.inputs.iter().map(|v| &v.name), Kind::Input);
+    declare_unique(&mut cx, &mut globals, model.params.iter().map(|p| &p.var.name), Kind::Param);
     check_angle_attrs(&mut cx, &model);
     check_type_names(&mut cx, &model);
 
@@ -91,40 +85,29 @@ pub fn check(model: ModelDecl) -> syn::Result<Model> {
         None => {
             cx.error(
                 model.name.span(),
-                format!("model `{}` has no process model; add `process(dt) {{ ... }}` or `dynamics(rk4) {{ ... }}`", model.name),
+                format!(
+                    "model `{}` has no process model; add `process(dt) {{ ... }}` or `dynamics(rk4) {{ ... }}`",
+                    model.name
+                ),
             );
             None
         }
     };
-    let observations = model
-        .observations
-        .iter()
-        .map(|o| lower_observation(&mut cx, &globals, o))
-        .collect();
-    let filters = model
-        .filters
-        .iter()
-        .map(|f| lower_filter(&mut cx, &model, &globals, f))
-        .collect();
+    let observations = model.observations.iter().map(|o| lower_observation(&mut cx, &globals, o)).collect();
+    let filters = model.filters.iter().map(|f| lower_filter(&mut cx, &model, &globals, f)).collect();
     cx.finish()?;
-    Ok(Model {
-        decl: model,
-        process: process.expect("checked"),
-        observations,
-        filters,
-    })
+    Ok(Model { decl: model, process: process.expect("checked"), observations, filters })
 }
 
-/// `model M { }`: a model needs at least one state.
+/// `model M { }`: nothing declared at all is one mistake, not one per missing section.
+fn is_empty(model: &ModelDecl) -> bool {
+    model.states.is_empty() && model.process.is_none() && model.observations.is_empty() && model.filters.is_empty()
+}
+
+/// `model M { inputs { v } ... }`: a model needs at least one state.
 fn check_not_empty(cx: &mut Ctxt, model: &ModelDecl) {
     if model.states.is_empty() {
-        cx.error(
-            model.name.span(),
-            format!(
-                "model `{}` declares no states; add `states {{ ... }}`",
-                model.name
-            ),
-        );
+        cx.error(model.name.span(), format!("model `{}` declares no states; add `states {{ ... }}`", model.name));
     }
 }
 
@@ -137,13 +120,9 @@ fn declare_unique<'a>(
 ) {
     for name in names {
         match scope.get(&name.to_string()) {
-            Some(prev) => cx.error(
-                name.span(),
-                format!(
-                    "duplicate name `{name}`: already declared as {}",
-                    prev.describe()
-                ),
-            ),
+            Some(prev) => {
+                cx.error(name.span(), format!("duplicate name `{name}`: already declared as {}", prev.describe()))
+            }
             None => {
                 scope.insert(name.to_string(), kind);
             }
@@ -155,10 +134,7 @@ fn declare_unique<'a>(
 fn check_angle_attrs(cx: &mut Ctxt, model: &ModelDecl) {
     for input in &model.inputs {
         if let Some(attr) = &input.angle {
-            cx.error(
-                attr.span(),
-                "`#[angle]` applies to states, parameters and observation outputs, not to inputs",
-            );
+            cx.error(attr.span(), "`#[angle]` applies to states, parameters and observation outputs, not to inputs");
         }
     }
 }
@@ -174,10 +150,7 @@ fn check_type_names(cx: &mut Ctxt, model: &ModelDecl) {
         .chain(model.filters.iter().map(|f| (&f.name, "a filter")))
     {
         match seen.get(&name.to_string()) {
-            Some(prev) => cx.error(
-                name.span(),
-                format!("duplicate name `{name}`: already used by {prev}"),
-            ),
+            Some(prev) => cx.error(name.span(), format!("duplicate name `{name}`: already used by {prev}")),
             None => {
                 seen.insert(name.to_string(), what);
             }
@@ -185,21 +158,12 @@ fn check_type_names(cx: &mut Ctxt, model: &ModelDecl) {
     }
 }
 
-fn lower_process(
-    cx: &mut Ctxt,
-    model: &ModelDecl,
-    globals: &HashMap<String, Kind>,
-    process: &Process,
-) -> ProcessIr {
+fn lower_process(cx: &mut Ctxt, model: &ModelDecl, globals: &HashMap<String, Kind>, process: &Process) -> ProcessIr {
     let mut scope = globals.clone();
     if let Discretisation::Discrete { dt } = &process.kind {
         declare_unique(cx, &mut scope, std::iter::once(dt), Kind::SampleTime);
     }
-    let block = if matches!(process.kind, Discretisation::Discrete { .. }) {
-        "process"
-    } else {
-        "dynamics"
-    };
+    let block = if matches!(process.kind, Discretisation::Discrete { .. }) { "process" } else { "dynamics" };
     let mut assigned: Vec<Option<Ex>> = model.states.iter().map(|_| None).collect();
     let mut lets = Vec::new();
     let mut order = Vec::new();
@@ -216,10 +180,7 @@ fn lower_process(
                     continue;
                 };
                 if assigned[idx].is_some() {
-                    cx.error(
-                        target.name.span(),
-                        format!("state `{}` has two equations in `{block}`", target.name),
-                    );
+                    cx.error(target.name.span(), format!("state `{}` has two equations in `{block}`", target.name));
                 }
                 assigned[idx] = Some(ex);
                 order.push(StmtIr::Assign(idx));
@@ -231,19 +192,12 @@ fn lower_process(
         match eq {
             Some(eq) => equations.push(eq),
             None => {
-                cx.error(
-                    state.name.span(),
-                    format!("state `{}` has no equation in `{block}`", state.name),
-                );
+                cx.error(state.name.span(), format!("state `{}` has no equation in `{block}`", state.name));
                 equations.push(Ex::Float(syn::parse_quote!(0.0)));
             }
         }
     }
-    ProcessIr {
-        lets,
-        equations,
-        order,
-    }
+    ProcessIr { lets, equations, order }
 }
 
 /// `process(dt) { v = ...; }`: a process equation assigns a state, never an input or a parameter.
@@ -255,19 +209,13 @@ fn check_process_target(
     block: &str,
 ) -> Option<usize> {
     if let Some(attr) = &target.angle {
-        cx.error(
-            attr.span(),
-            "mark the state as `#[angle]` in `states { ... }`, not in its equation",
-        );
+        cx.error(attr.span(), "mark the state as `#[angle]` in `states { ... }`, not in its equation");
     }
     let name = &target.name;
     match globals.get(&name.to_string()) {
         Some(Kind::State) => model.states.iter().position(|s| s.name == *name),
         Some(Kind::Input) => {
-            cx.error(
-                name.span(),
-                format!("cannot assign to input `{name}`: inputs are known signals"),
-            );
+            cx.error(name.span(), format!("cannot assign to input `{name}`: inputs are known signals"));
             None
         }
         Some(Kind::Param) => {
@@ -282,10 +230,7 @@ fn check_process_target(
         _ => {
             cx.error(
                 name.span(),
-                format!(
-                    "`{name}` is not a state of `{}`; `{block}` assigns states only",
-                    model.name
-                ),
+                format!("`{name}` is not a state of `{}`; `{block}` assigns states only", model.name),
             );
             None
         }
@@ -309,11 +254,7 @@ fn lower_let(
     ex
 }
 
-fn lower_observation(
-    cx: &mut Ctxt,
-    globals: &HashMap<String, Kind>,
-    obs: &ObservationDecl,
-) -> ObservationIr {
+fn lower_observation(cx: &mut Ctxt, globals: &HashMap<String, Kind>, obs: &ObservationDecl) -> ObservationIr {
     let block = format!("observation `{}`", obs.name);
     let mut scope = globals.clone();
     declare_unique(cx, &mut scope, obs.data.iter(), Kind::Data);
@@ -330,18 +271,11 @@ fn lower_observation(
             Stmt::Assign { target, expr } => {
                 let ex = lower_expr(cx, &scope, expr, &block, true);
                 if outputs.iter().any(|(v, _)| v.name == target.name) {
-                    cx.error(
-                        target.name.span(),
-                        format!("output `{}` is assigned twice in {block}", target.name),
-                    );
+                    cx.error(target.name.span(), format!("output `{}` is assigned twice in {block}", target.name));
                     continue;
                 }
                 outputs.push((
-                    Var {
-                        docs: target.docs.clone(),
-                        name: target.name.clone(),
-                        angle: target.angle.clone(),
-                    },
+                    Var { docs: target.docs.clone(), name: target.name.clone(), angle: target.angle.clone() },
                     ex,
                 ));
                 order.push(StmtIr::Assign(outputs.len() - 1));
@@ -351,40 +285,21 @@ fn lower_observation(
     if outputs.is_empty() {
         cx.error(
             obs.name.span(),
-            format!(
-                "observation `{}` has no outputs; assign at least one, as in `range = ...;`",
-                obs.name
-            ),
+            format!("observation `{}` has no outputs; assign at least one, as in `range = ...;`", obs.name),
         );
     }
-    ObservationIr {
-        lets,
-        outputs,
-        order,
-    }
+    ObservationIr { lets, outputs, order }
 }
 
 /// `filter F estimates { c }`: a filter estimates declared parameters, each once.
-fn lower_filter(
-    cx: &mut Ctxt,
-    model: &ModelDecl,
-    globals: &HashMap<String, Kind>,
-    filter: &FilterDecl,
-) -> FilterIr {
+fn lower_filter(cx: &mut Ctxt, model: &ModelDecl, globals: &HashMap<String, Kind>, filter: &FilterDecl) -> FilterIr {
     let mut estimated: Vec<usize> = Vec::new();
     for name in &filter.estimates {
         match globals.get(&name.to_string()) {
             Some(Kind::Param) => {
-                let idx = model
-                    .params
-                    .iter()
-                    .position(|p| p.var.name == *name)
-                    .expect("declared");
+                let idx = model.params.iter().position(|p| p.var.name == *name).expect("declared");
                 if estimated.contains(&idx) {
-                    cx.error(
-                        name.span(),
-                        format!("filter `{}` lists `{name}` twice", filter.name),
-                    );
+                    cx.error(name.span(), format!("filter `{}` lists `{name}` twice", filter.name));
                 } else {
                     estimated.push(idx);
                 }
@@ -414,9 +329,10 @@ fn lower_filter(
 /// Methods of the model language, by how they take their arguments.
 fn method_kind(name: &str) -> Option<MethodKind> {
     Some(match name {
-        "sin" | "cos" | "tan" | "asin" | "acos" | "atan" | "sinh" | "cosh" | "tanh" | "asinh"
-        | "acosh" | "atanh" | "sqrt" | "cbrt" | "exp" | "exp2" | "exp_m1" | "ln" | "log2"
-        | "log10" | "ln_1p" | "recip" => MethodKind::Unary,
+        "sin" | "cos" | "tan" | "asin" | "acos" | "atan" | "sinh" | "cosh" | "tanh" | "asinh" | "acosh" | "atanh"
+        | "sqrt" | "cbrt" | "exp" | "exp2" | "exp_m1" | "ln" | "log2" | "log10" | "ln_1p" | "recip" => {
+            MethodKind::Unary
+        }
         "abs" | "signum" => MethodKind::Signed,
         "atan2" | "powd" => MethodKind::Dual(1),
         "mul_add" => MethodKind::Dual(2),
@@ -430,20 +346,11 @@ const METHODS: &str = "sin, cos, tan, asin, acos, atan, atan2, sinh, cosh, tanh,
 
 /// A constant is a path (`std::f64::consts::PI`) or an upper-case name (`G`), evaluated as `f64`.
 fn is_constant(path: &syn::Path) -> bool {
-    path.segments.len() > 1
-        || path
-            .get_ident()
-            .is_some_and(|i| !i.to_string().chars().any(|c| c.is_lowercase()))
+    path.segments.len() > 1 || path.get_ident().is_some_and(|i| !i.to_string().chars().any(|c| c.is_lowercase()))
 }
 
 /// Lowers one body expression, reporting every unsupported construct and unknown name in it.
-fn lower_expr(
-    cx: &mut Ctxt,
-    scope: &HashMap<String, Kind>,
-    expr: &Expr,
-    block: &str,
-    observation: bool,
-) -> Ex {
+fn lower_expr(cx: &mut Ctxt, scope: &HashMap<String, Kind>, expr: &Expr, block: &str, observation: bool) -> Ex {
     let lower = |cx: &mut Ctxt, e: &Expr| lower_expr(cx, scope, e, block, observation);
     match expr {
         Expr::Paren(p) => Ex::Paren(Box::new(lower(cx, &p.expr))),
@@ -451,18 +358,12 @@ fn lower_expr(
         Expr::Lit(l) => match &l.lit {
             Lit::Float(f) => Ex::Float(f.clone()),
             Lit::Int(i) => {
-                let msg = format!(
-                    "integer literal `{i}` in arithmetic; write `{}.0`",
-                    i.base10_digits()
-                );
+                let msg = format!("integer literal `{i}` in arithmetic; write `{}.0`", i.base10_digits());
                 cx.error(i.span(), msg);
                 Ex::Float(syn::parse_quote!(0.0))
             }
             other => {
-                cx.error(
-                    other.span(),
-                    "unsupported literal in a model body; bodies compute with `f64` numbers",
-                );
+                cx.error(other.span(), "unsupported literal in a model body; bodies compute with `f64` numbers");
                 Ex::Float(syn::parse_quote!(0.0))
             }
         },
@@ -511,11 +412,7 @@ fn lower_expr(
                     return Ex::Float(syn::parse_quote!(0.0));
                 }
             };
-            Ex::Binary(
-                Box::new(lower(cx, &b.left)),
-                op,
-                Box::new(lower(cx, &b.right)),
-            )
+            Ex::Binary(Box::new(lower(cx, &b.left)), op, Box::new(lower(cx, &b.right)))
         }
         Expr::MethodCall(m) => {
             let receiver = lower(cx, &m.receiver);
@@ -573,12 +470,7 @@ fn lower_expr(
                     _ => lower(cx, a),
                 })
                 .collect();
-            Ex::Method {
-                receiver: Box::new(receiver),
-                method: m.method.clone(),
-                kind,
-                args,
-            }
+            Ex::Method { receiver: Box::new(receiver), method: m.method.clone(), kind, args }
         }
         Expr::Call(c) => unsupported(
             cx,
@@ -595,11 +487,7 @@ fn lower_expr(
             m.match_token.span,
             "`match` is not supported in a model body: the equations must be smooth for the Jacobians",
         ),
-        Expr::Closure(c) => unsupported_at(
-            cx,
-            c.or1_token.span,
-            "closures are not supported in a model body",
-        ),
+        Expr::Closure(c) => unsupported_at(cx, c.or1_token.span, "closures are not supported in a model body"),
         Expr::Field(f) => unsupported(
             cx,
             expr,
@@ -612,11 +500,9 @@ fn lower_expr(
             ),
         ),
         Expr::Macro(m) => unsupported(cx, &m.mac.path, "macros are not supported in a model body"),
-        Expr::Assign(a) => unsupported_at(
-            cx,
-            a.eq_token.span,
-            "an equation is `name = expression;`, one per statement",
-        ),
+        Expr::Assign(a) => {
+            unsupported_at(cx, a.eq_token.span, "an equation is `name = expression;`, one per statement")
+        }
         _ => unsupported(
             cx,
             expr,
@@ -626,11 +512,7 @@ fn lower_expr(
 }
 
 fn block_name(block: &str) -> String {
-    if block.starts_with("observation") {
-        block.to_string()
-    } else {
-        format!("`{block}`")
-    }
+    if block.starts_with("observation") { block.to_string() } else { format!("`{block}`") }
 }
 
 fn unsupported(cx: &mut Ctxt, tokens: &dyn quote::ToTokens, msg: &str) -> Ex {
@@ -665,11 +547,7 @@ fn edit_distance(a: &str, b: &str) -> usize {
         row[0] = i + 1;
         for j in 0..b.len() {
             let cur = row[j + 1];
-            row[j + 1] = if ca == b[j] {
-                prev
-            } else {
-                1 + prev.min(row[j]).min(row[j + 1])
-            };
+            row[j + 1] = if ca == b[j] { prev } else { 1 + prev.min(row[j]).min(row[j + 1]) };
             prev = cur;
         }
     }

@@ -28,36 +28,17 @@ pub fn expand(model: &Model) -> TokenStream {
     let input_ty = format_ident!("{}Input", name);
     let params_ty = format_ident!("{}Params", name);
     let noise_ty = format_ident!("{}Noise", name);
-    let (nx, nu, np) = (
-        lit(decl.states.len()),
-        lit(decl.inputs.len()),
-        lit(decl.params.len()),
-    );
+    let (nx, nu, np) = (lit(decl.states.len()), lit(decl.inputs.len()), lit(decl.params.len()));
 
     let fields = |vars: &[&Var]| vars.iter().map(|v| Field::of(v)).collect::<Vec<_>>();
     let states: Vec<&Var> = decl.states.iter().collect();
     let inputs: Vec<&Var> = decl.inputs.iter().collect();
     let params: Vec<&Var> = decl.params.iter().map(|p| &p.var).collect();
-    let nominal: Vec<TokenStream> = decl
-        .params
-        .iter()
-        .map(|p| p.nominal.to_token_stream())
-        .collect();
+    let nominal: Vec<TokenStream> = decl.params.iter().map(|p| p.nominal.to_token_stream()).collect();
 
-    let state_struct = named_struct(
-        vis,
-        &state_ty,
-        &format!("The state of [`{name}`]."),
-        &fields(&states),
-        None,
-    );
-    let input_struct = named_struct(
-        vis,
-        &input_ty,
-        &format!("The inputs of [`{name}`]: known signals."),
-        &fields(&inputs),
-        None,
-    );
+    let state_struct = named_struct(vis, &state_ty, &format!("The state of [`{name}`]."), &fields(&states), None);
+    let input_struct =
+        named_struct(vis, &input_ty, &format!("The inputs of [`{name}`]: known signals."), &fields(&inputs), None);
     let params_struct = named_struct(
         vis,
         &params_ty,
@@ -67,27 +48,13 @@ pub fn expand(model: &Model) -> TokenStream {
     );
 
     let process = expand_process(model);
-    let observations = model
-        .observations
-        .iter()
-        .zip(&decl.observations)
-        .map(|(o, d)| expand_observation(model, o, d));
-    let noise_fields: Vec<Ident> = decl
-        .observations
-        .iter()
-        .map(|o| format_ident!("{}", snake_case(&o.name.to_string())))
-        .collect();
+    let observations = model.observations.iter().zip(&decl.observations).map(|(o, d)| expand_observation(model, o, d));
+    let noise_fields: Vec<Ident> =
+        decl.observations.iter().map(|o| format_ident!("{}", snake_case(&o.name.to_string()))).collect();
     let noise_types: Vec<&Ident> = decl.observations.iter().map(|o| &o.name).collect();
-    let noise_docs: Vec<String> = decl
-        .observations
-        .iter()
-        .map(|o| format!("Standard deviation of each output of [`{}`].", o.name))
-        .collect();
-    let filters = model
-        .filters
-        .iter()
-        .zip(&decl.filters)
-        .map(|(f, d)| expand_filter(model, f, d));
+    let noise_docs: Vec<String> =
+        decl.observations.iter().map(|o| format!("Standard deviation of each output of [`{}`].", o.name)).collect();
+    let filters = model.filters.iter().zip(&decl.filters).map(|(f, d)| expand_filter(model, f, d));
     let name_str = name.to_string();
 
     quote! {
@@ -128,11 +95,7 @@ struct Field {
 
 impl Field {
     fn of(v: &Var) -> Self {
-        Field {
-            name: v.name.clone(),
-            docs: v.docs.clone(),
-            angle: v.angle.is_some(),
-        }
+        Field { name: v.name.clone(), docs: v.docs.clone(), angle: v.angle.is_some() }
     }
 }
 
@@ -151,13 +114,8 @@ fn named_struct(
     let docs = fields.iter().map(|f| &f.docs);
     let angles = fields.iter().map(|f| f.angle);
     let idx: Vec<Literal> = (0..fields.len()).map(lit).collect();
-    let consts: Vec<Ident> = names
-        .iter()
-        .map(|n| format_ident!("{}", n.to_string().to_uppercase()))
-        .collect();
-    let const_docs = name_strs
-        .iter()
-        .map(|n| format!("Index of `{n}` in the vector form."));
+    let consts: Vec<Ident> = names.iter().map(|n| format_ident!("{}", n.to_string().to_uppercase())).collect();
+    let const_docs = name_strs.iter().map(|n| format!("Index of `{n}` in the vector form."));
     let (derive_default, default_impl) = match default {
         None => (quote!(Default,), quote!()),
         Some(values) => (
@@ -230,12 +188,7 @@ fn emit(ex: &Ex) -> TokenStream {
             let (l, r) = (emit(l), emit(r));
             quote!((#l #op #r))
         }
-        Ex::Method {
-            receiver,
-            method,
-            kind,
-            args,
-        } => {
+        Ex::Method { receiver, method, kind, args } => {
             let receiver = emit(receiver);
             let args = args.iter().map(|a| match (kind, a) {
                 // `powf` and `log` take a plain f64 constant.
@@ -262,19 +215,12 @@ fn emit_lets(lets: &[(Ident, Ex)], i: usize) -> TokenStream {
 fn expand_process(model: &Model) -> TokenStream {
     let decl = &model.decl;
     let rt = rt();
-    let (nx, nu, np) = (
-        lit(decl.states.len()),
-        lit(decl.inputs.len()),
-        lit(decl.params.len()),
-    );
+    let (nx, nu, np) = (lit(decl.states.len()), lit(decl.inputs.len()), lit(decl.params.len()));
     let process = decl.process.as_ref().expect("checked");
     let states: Vec<&Ident> = decl.states.iter().map(|s| &s.name).collect();
     let inputs: Vec<&Ident> = decl.inputs.iter().map(|s| &s.name).collect();
     let params: Vec<&Ident> = decl.params.iter().map(|p| &p.var.name).collect();
-    let next: Vec<Ident> = states
-        .iter()
-        .map(|s| format_ident!("__next_{}", s))
-        .collect();
+    let next: Vec<Ident> = states.iter().map(|s| format_ident!("__next_{}", s)).collect();
     let ir = &model.process;
     let body = ir.order.iter().map(|s| match s {
         StmtIr::Let(i) => emit_lets(&ir.lets, *i),
@@ -283,11 +229,7 @@ fn expand_process(model: &Model) -> TokenStream {
             quote!(let #n: __D = #ex;)
         }
     });
-    let (x, u, p) = (
-        format_ident!("__x"),
-        format_ident!("__u"),
-        format_ident!("__p"),
-    );
+    let (x, u, p) = (format_ident!("__x"), format_ident!("__u"), format_ident!("__p"));
     let bind_states = bind(&states, &x);
     let bind_inputs = bind(&inputs, &u);
     let bind_params = bind(&params, &p);
@@ -328,11 +270,7 @@ fn expand_process(model: &Model) -> TokenStream {
     }
 }
 
-fn expand_observation(
-    model: &Model,
-    ir: &ObservationIr,
-    obs: &crate::ast::ObservationDecl,
-) -> TokenStream {
+fn expand_observation(model: &Model, ir: &ObservationIr, obs: &crate::ast::ObservationDecl) -> TokenStream {
     let decl = &model.decl;
     let rt = rt();
     let vis = &decl.vis;
@@ -345,11 +283,7 @@ fn expand_observation(
     let states: Vec<&Ident> = decl.states.iter().map(|s| &s.name).collect();
     let params: Vec<&Ident> = decl.params.iter().map(|p| &p.var.name).collect();
     let data: Vec<&Ident> = obs.data.iter().collect();
-    let outs: Vec<Ident> = ir
-        .outputs
-        .iter()
-        .map(|(v, _)| format_ident!("__out_{}", v.name))
-        .collect();
+    let outs: Vec<Ident> = ir.outputs.iter().map(|(v, _)| format_ident!("__out_{}", v.name)).collect();
     let body = ir.order.iter().map(|s| match s {
         StmtIr::Let(i) => emit_lets(&ir.lets, *i),
         StmtIr::Assign(i) => {
@@ -357,27 +291,15 @@ fn expand_observation(
             quote!(let #n: __D = #ex;)
         }
     });
-    let (x, p, d) = (
-        format_ident!("__x"),
-        format_ident!("__p"),
-        format_ident!("__data"),
-    );
+    let (x, p, d) = (format_ident!("__x"), format_ident!("__p"), format_ident!("__data"));
     let bind_states = bind(&states, &x);
     let bind_params = bind(&params, &p);
     let bind_data = bind_consts(&data, &d);
     let out_fields: Vec<Field> = ir.outputs.iter().map(|(v, _)| Field::of(v)).collect();
-    let data_fields: Vec<Field> = data
-        .iter()
-        .map(|n| Field {
-            name: (*n).clone(),
-            docs: vec![],
-            angle: false,
-        })
-        .collect();
-    let meas_doc = format!(
-        "A measurement of observation `{name}` of [`{}`] (also its noise, as standard deviations).",
-        decl.name
-    );
+    let data_fields: Vec<Field> =
+        data.iter().map(|n| Field { name: (*n).clone(), docs: vec![], angle: false }).collect();
+    let meas_doc =
+        format!("A measurement of observation `{name}` of [`{}`] (also its noise, as standard deviations).", decl.name);
     let meas_struct = named_struct(vis, name, &meas_doc, &out_fields, None);
     let data_struct = named_struct(
         vis,
@@ -425,11 +347,7 @@ fn expand_filter(model: &Model, ir: &FilterIr, filter: &crate::ast::FilterDecl) 
     let spec = format_ident!("{}Spec", name);
     let augmented = format_ident!("{}Augmented", name);
     let init = format_ident!("{}Init", name);
-    let (nx, nu, np) = (
-        lit(decl.states.len()),
-        lit(decl.inputs.len()),
-        lit(decl.params.len()),
-    );
+    let (nx, nu, np) = (lit(decl.states.len()), lit(decl.inputs.len()), lit(decl.params.len()));
     let n = lit(decl.states.len() + ir.estimated.len());
     let mut fields: Vec<Field> = decl.states.iter().map(Field::of).collect();
     fields.extend(ir.estimated.iter().map(|&i| Field::of(&decl.params[i].var)));
@@ -443,14 +361,9 @@ fn expand_filter(model: &Model, ir: &FilterIr, filter: &crate::ast::FilterDecl) 
     let estimated_list = if ir.estimated.is_empty() {
         "no parameter".to_string()
     } else {
-        ir.estimated
-            .iter()
-            .map(|&i| format!("`{}`", decl.params[i].var.name))
-            .collect::<Vec<_>>()
-            .join(", ")
+        ir.estimated.iter().map(|&i| format!("`{}`", decl.params[i].var.name)).collect::<Vec<_>>().join(", ")
     };
-    let alias_doc =
-        format!("An EKF of [`{model_name}`] that estimates {estimated_list} beside the states.");
+    let alias_doc = format!("An EKF of [`{model_name}`] that estimates {estimated_list} beside the states.");
     let init_doc = format!("How filter [`{name}`] starts.");
     let spec_doc = format!("The filter specification behind [`{name}`].");
     let state_ty = format_ident!("{}Input", model_name);
@@ -485,8 +398,7 @@ pub fn snake_case(name: &str) -> String {
     let mut out = String::new();
     for (i, &c) in chars.iter().enumerate() {
         if c.is_uppercase() {
-            let prev_lower =
-                i > 0 && (chars[i - 1].is_lowercase() || chars[i - 1].is_ascii_digit());
+            let prev_lower = i > 0 && (chars[i - 1].is_lowercase() || chars[i - 1].is_ascii_digit());
             let next_lower = chars.get(i + 1).is_some_and(|n| n.is_lowercase());
             if i > 0 && (prev_lower || (chars[i - 1].is_uppercase() && next_lower)) {
                 out.push('_');

@@ -61,10 +61,5 @@ pub enum Ex {
     Neg(Box<Ex>),
     Paren(Box<Ex>),
     Binary(Box<Ex>, BinOp, Box<Ex>),
-    Method {
-        receiver: Box<Ex>,
-        method: Ident,
-        kind: MethodKind,
-        args: Vec<Ex>,
-    },
+    Method { receiver: Box<Ex>, method: Ident, kind: MethodKind, args: Vec<Ex> },
 }

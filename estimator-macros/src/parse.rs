@@ -6,8 +6,7 @@ use syn::parse::{Parse, ParseStream};
 use syn::punctuated::Punctuated;
 use syn::{Attribute, Expr, Ident, Token, Visibility, braced, parenthesized};
 
-const SECTIONS: &str =
-    "`states`, `inputs`, `params`, `process`, `dynamics`, `observation` or `filter`";
+const SECTIONS: &str = "`states`, `inputs`, `params`, `process`, `dynamics`, `observation` or `filter`";
 
 impl Parse for ModelDecl {
     fn parse(input: ParseStream) -> syn::Result<Self> {
@@ -16,10 +15,7 @@ impl Parse for ModelDecl {
         let vis: Visibility = input.parse()?;
         let kw: Ident = input.parse()?;
         if kw != "model" {
-            return Err(syn::Error::new(
-                kw.span(),
-                format!("expected `model`, found `{kw}`"),
-            ));
+            return Err(syn::Error::new(kw.span(), format!("expected `model`, found `{kw}`")));
         }
         let name: Ident = input.parse()?;
         let content;
@@ -40,15 +36,9 @@ impl Parse for ModelDecl {
             let attrs = content.call(Attribute::parse_outer)?;
             let kw: Ident = content.parse()?;
             let section = kw.to_string();
-            let once = matches!(
-                section.as_str(),
-                "states" | "inputs" | "params" | "process" | "dynamics"
-            );
+            let once = matches!(section.as_str(), "states" | "inputs" | "params" | "process" | "dynamics");
             if once && seen.contains(&section) {
-                return Err(syn::Error::new(
-                    kw.span(),
-                    format!("duplicate section `{section}`"),
-                ));
+                return Err(syn::Error::new(kw.span(), format!("duplicate section `{section}`")));
             }
             if (section == "process" && seen.iter().any(|s| s == "dynamics"))
                 || (section == "dynamics" && seen.iter().any(|s| s == "process"))
@@ -78,15 +68,10 @@ impl Parse for ModelDecl {
                     parenthesized!(args in content);
                     let dt: Ident = args.parse()?;
                     if !args.is_empty() {
-                        return Err(
-                            args.error("`process` takes one name, the sample time: `process(dt)`")
-                        );
+                        return Err(args.error("`process` takes one name, the sample time: `process(dt)`"));
                     }
                     let body = parse_body(&content)?;
-                    model.process = Some(Process {
-                        kind: Discretisation::Discrete { dt },
-                        body,
-                    });
+                    model.process = Some(Process { kind: Discretisation::Discrete { dt }, body });
                 }
                 "dynamics" => {
                     no_attrs(&attrs, &kw)?;
@@ -104,9 +89,7 @@ impl Parse for ModelDecl {
                         }
                     };
                     if !args.is_empty() {
-                        return Err(args.error(
-                            "`dynamics` takes one integrator: `dynamics(euler)` or `dynamics(rk4)`",
-                        ));
+                        return Err(args.error("`dynamics` takes one integrator: `dynamics(euler)` or `dynamics(rk4)`"));
                     }
                     let body = parse_body(&content)?;
                     model.process = Some(Process { kind, body });
@@ -116,45 +99,32 @@ impl Parse for ModelDecl {
                     let name: Ident = content.parse()?;
                     let args;
                     parenthesized!(args in content);
-                    let data = Punctuated::<Ident, Token![,]>::parse_terminated(&args)?
-                        .into_iter()
-                        .collect();
+                    let data = Punctuated::<Ident, Token![,]>::parse_terminated(&args)?.into_iter().collect();
                     let body = parse_body(&content)?;
-                    model.observations.push(ObservationDecl {
-                        docs,
-                        name,
-                        data,
-                        body,
-                    });
+                    model.observations.push(ObservationDecl { docs, name, data, body });
                 }
                 "filter" => {
                     let docs = docs_only(attrs)?;
                     let name: Ident = content.parse()?;
+                    let expected =
+                        format!("write `filter {name} estimates {{ ... }}`, listing the parameters it estimates");
+                    if !content.peek(Ident) {
+                        return Err(content.error(format!("expected `estimates`: {expected}")));
+                    }
                     let kw: Ident = content.parse()?;
                     if kw != "estimates" {
                         return Err(syn::Error::new(
                             kw.span(),
-                            format!(
-                                "expected `estimates`, found `{kw}`: write `filter {name} estimates {{ ... }}`"
-                            ),
+                            format!("expected `estimates`, found `{kw}`: {expected}"),
                         ));
                     }
                     let list;
                     braced!(list in content);
-                    let estimates = Punctuated::<Ident, Token![,]>::parse_terminated(&list)?
-                        .into_iter()
-                        .collect();
-                    model.filters.push(FilterDecl {
-                        docs,
-                        name,
-                        estimates,
-                    });
+                    let estimates = Punctuated::<Ident, Token![,]>::parse_terminated(&list)?.into_iter().collect();
+                    model.filters.push(FilterDecl { docs, name, estimates });
                 }
                 other => {
-                    return Err(syn::Error::new(
-                        kw.span(),
-                        format!("unknown section `{other}`; expected {SECTIONS}"),
-                    ));
+                    return Err(syn::Error::new(kw.span(), format!("unknown section `{other}`; expected {SECTIONS}")));
                 }
             }
         }
@@ -177,9 +147,7 @@ fn split_attrs(attrs: Vec<Attribute>) -> syn::Result<(Vec<Attribute>, Option<Att
                 attr.path(),
                 format!(
                     "unknown attribute `#[{}]`; the model language knows `#[angle]` and doc comments",
-                    quote::ToTokens::to_token_stream(attr.path())
-                        .to_string()
-                        .replace(' ', "")
+                    quote::ToTokens::to_token_stream(attr.path()).to_string().replace(' ', "")
                 ),
             ));
         }
@@ -190,20 +158,14 @@ fn split_attrs(attrs: Vec<Attribute>) -> syn::Result<(Vec<Attribute>, Option<Att
 fn docs_only(attrs: Vec<Attribute>) -> syn::Result<Vec<Attribute>> {
     let (docs, angle) = split_attrs(attrs)?;
     if let Some(attr) = angle {
-        return Err(syn::Error::new_spanned(
-            attr,
-            "`#[angle]` applies to states, parameters and observation outputs",
-        ));
+        return Err(syn::Error::new_spanned(attr, "`#[angle]` applies to states, parameters and observation outputs"));
     }
     Ok(docs)
 }
 
 fn no_attrs(attrs: &[Attribute], kw: &Ident) -> syn::Result<()> {
     match attrs.first() {
-        Some(attr) => Err(syn::Error::new_spanned(
-            attr,
-            format!("section `{kw}` takes no attributes"),
-        )),
+        Some(attr) => Err(syn::Error::new_spanned(attr, format!("section `{kw}` takes no attributes"))),
         None => Ok(()),
     }
 }
@@ -217,11 +179,7 @@ fn parse_var(input: ParseStream) -> syn::Result<Var> {
 fn parse_vars(input: ParseStream) -> syn::Result<Vec<Var>> {
     let content;
     braced!(content in input);
-    Ok(
-        Punctuated::<Var, Token![,]>::parse_terminated_with(&content, parse_var)?
-            .into_iter()
-            .collect(),
-    )
+    Ok(Punctuated::<Var, Token![,]>::parse_terminated_with(&content, parse_var)?.into_iter().collect())
 }
 
 fn parse_params(input: ParseStream) -> syn::Result<Vec<Param>> {
@@ -232,21 +190,14 @@ fn parse_params(input: ParseStream) -> syn::Result<Vec<Param>> {
         if !input.peek(Token![=]) {
             return Err(syn::Error::new(
                 var.name.span(),
-                format!(
-                    "parameter `{}` needs a nominal value: `{} = 0.0`",
-                    var.name, var.name
-                ),
+                format!("parameter `{}` needs a nominal value: `{} = 0.0`", var.name, var.name),
             ));
         }
         input.parse::<Token![=]>()?;
         let nominal: Expr = input.parse()?;
         Ok(Param { var, nominal })
     };
-    Ok(
-        Punctuated::<Param, Token![,]>::parse_terminated_with(&content, parse_param)?
-            .into_iter()
-            .collect(),
-    )
+    Ok(Punctuated::<Param, Token![,]>::parse_terminated_with(&content, parse_param)?.into_iter().collect())
 }
 
 fn parse_body(input: ParseStream) -> syn::Result<Vec<Stmt>> {
@@ -268,10 +219,7 @@ fn parse_body(input: ParseStream) -> syn::Result<Vec<Stmt>> {
             content.parse::<Token![=]>()?;
             let expr: Expr = content.parse()?;
             content.parse::<Token![;]>()?;
-            stmts.push(Stmt::Assign {
-                target: Var { docs, name, angle },
-                expr,
-            });
+            stmts.push(Stmt::Assign { target: Var { docs, name, angle }, expr });
         }
     }
     Ok(stmts)

@@ -10,12 +10,7 @@ use std::f64::consts::PI;
 const POINTS: usize = 500;
 
 fn noise() -> UnicycleNoise {
-    UnicycleNoise {
-        range_bearing: RangeBearing {
-            range: 0.1,
-            bearing: 0.01,
-        },
-    }
+    UnicycleNoise { range_bearing: RangeBearing { range: 0.1, bearing: 0.01 } }
 }
 
 fn max_abs<const R: usize, const C: usize>(m: &SMatrix<f64, R, C>) -> f64 {
@@ -60,23 +55,10 @@ fn random_point(rng: &mut StdRng) -> Point {
 
 fn bias_ekf(p: &Point) -> BiasEkf {
     BiasEkf::new(BiasEkfInit {
-        mean: BiasEkfAugmented {
-            x: p.x,
-            y: p.y,
-            phi: p.phi,
-            b: p.b,
-        },
-        std: BiasEkfAugmented {
-            x: 1.0,
-            y: 1.0,
-            phi: 0.1,
-            b: 0.01,
-        },
+        mean: BiasEkfAugmented { x: p.x, y: p.y, phi: p.phi, b: p.b },
+        std: BiasEkfAugmented { x: 1.0, y: 1.0, phi: 0.1, b: 0.01 },
         drift: BiasEkfAugmented::default(),
-        input_std: UnicycleInput {
-            v: 0.1,
-            omega: 0.01,
-        },
+        input_std: UnicycleInput { v: 0.1, omega: 0.01 },
         params: UnicycleParams::default(),
         noise: noise(),
     })
@@ -85,25 +67,10 @@ fn bias_ekf(p: &Point) -> BiasEkf {
 
 fn offset_ekf(p: &Point) -> BiasOffsetEkf {
     BiasOffsetEkf::new(BiasOffsetEkfInit {
-        mean: BiasOffsetEkfAugmented {
-            x: p.x,
-            y: p.y,
-            phi: p.phi,
-            b: p.b,
-            d: p.d,
-        },
-        std: BiasOffsetEkfAugmented {
-            x: 1.0,
-            y: 1.0,
-            phi: 0.1,
-            b: 0.01,
-            d: 0.1,
-        },
+        mean: BiasOffsetEkfAugmented { x: p.x, y: p.y, phi: p.phi, b: p.b, d: p.d },
+        std: BiasOffsetEkfAugmented { x: 1.0, y: 1.0, phi: 0.1, b: 0.01, d: 0.1 },
         drift: BiasOffsetEkfAugmented::default(),
-        input_std: UnicycleInput {
-            v: 0.1,
-            omega: 0.01,
-        },
+        input_std: UnicycleInput { v: 0.1, omega: 0.01 },
         params: UnicycleParams::default(),
         noise: noise(),
     })
@@ -208,28 +175,12 @@ fn bias_model_j_ju_h_match_the_lecture() {
     for _ in 0..POINTS {
         let p = random_point(&mut rng);
         let ekf = bias_ekf(&p);
-        let jac = ekf.process_jacobians(
-            &UnicycleInput {
-                v: p.v,
-                omega: p.omega,
-            },
-            p.dt,
-        );
-        assert!(
-            max_abs(&(jac.state - lecture_j(&p))) < 1e-12,
-            "J differs at x={} phi={}",
-            p.x,
-            p.phi
-        );
+        let jac = ekf.process_jacobians(&UnicycleInput { v: p.v, omega: p.omega }, p.dt);
+        assert!(max_abs(&(jac.state - lecture_j(&p))) < 1e-12, "J differs at x={} phi={}", p.x, p.phi);
         assert!(max_abs(&(jac.input - lecture_ju(&p))) < 1e-12, "Ju differs");
-        let (h, hj) = ekf
-            .observation_jacobian::<RangeBearing, 2, 2>(&RangeBearingData { xa: p.xa, ya: p.ya });
+        let (h, hj) = ekf.observation_jacobian::<RangeBearing, 2, 2>(&RangeBearingData { xa: p.xa, ya: p.ya });
         let scale = max_abs(&lecture_h(&p)).max(1.0);
-        assert!(
-            max_abs(&(hj - lecture_h(&p))) < 1e-12 * scale,
-            "H differs: {hj} vs {}",
-            lecture_h(&p)
-        );
+        assert!(max_abs(&(hj - lecture_h(&p))) < 1e-12 * scale, "H differs: {hj} vs {}", lecture_h(&p));
         let range = ((p.xa - p.x).powi(2) + (p.ya - p.y).powi(2)).sqrt();
         assert!((h[0] - range).abs() < 1e-12);
     }
@@ -241,13 +192,9 @@ fn lidar_offset_h_matches_the_chain_rule() {
     for _ in 0..POINTS {
         let p = random_point(&mut rng);
         let ekf = offset_ekf(&p);
-        let (_, hj) = ekf
-            .observation_jacobian::<RangeBearing, 2, 2>(&RangeBearingData { xa: p.xa, ya: p.ya });
+        let (_, hj) = ekf.observation_jacobian::<RangeBearing, 2, 2>(&RangeBearingData { xa: p.xa, ya: p.ya });
         let expected = chain_rule_h(&p);
-        assert!(
-            max_abs(&(hj - expected)) < 1e-12 * max_abs(&expected).max(1.0),
-            "H differs: {hj} vs {expected}"
-        );
+        assert!(max_abs(&(hj - expected)) < 1e-12 * max_abs(&expected).max(1.0), "H differs: {hj} vs {expected}");
     }
 }
 
@@ -256,22 +203,11 @@ fn every_unicycle_filter_matches_finite_differences() {
     let mut rng = StdRng::seed_from_u64(3);
     for _ in 0..POINTS {
         let p = random_point(&mut rng);
-        let u = UnicycleInput {
-            v: p.v,
-            omega: p.omega,
-        };
+        let u = UnicycleInput { v: p.v, omega: p.omega };
         let data = RangeBearingData { xa: p.xa, ya: p.ya };
         let pose = PoseEkf::new(PoseEkfInit {
-            mean: PoseEkfAugmented {
-                x: p.x,
-                y: p.y,
-                phi: p.phi,
-            },
-            std: PoseEkfAugmented {
-                x: 1.0,
-                y: 1.0,
-                phi: 0.1,
-            },
+            mean: PoseEkfAugmented { x: p.x, y: p.y, phi: p.phi },
+            std: PoseEkfAugmented { x: 1.0, y: 1.0, phi: 0.1 },
             drift: PoseEkfAugmented::default(),
             input_std: UnicycleInput::default(),
             params: UnicycleParams { b: p.b, d: p.d },
@@ -281,22 +217,9 @@ fn every_unicycle_filter_matches_finite_differences() {
         macro_rules! check {
             ($ekf:expr) => {{
                 let ekf = $ekf;
-                let (ad, fd) = (
-                    ekf.process_jacobians(&u, p.dt),
-                    ekf.process_jacobians_fd(&u, p.dt, 1e-6),
-                );
-                assert!(
-                    max_abs(&(ad.state - fd.state)) < 1e-7,
-                    "J: {} vs {}",
-                    ad.state,
-                    fd.state
-                );
-                assert!(
-                    max_abs(&(ad.input - fd.input)) < 1e-7,
-                    "Ju: {} vs {}",
-                    ad.input,
-                    fd.input
-                );
+                let (ad, fd) = (ekf.process_jacobians(&u, p.dt), ekf.process_jacobians_fd(&u, p.dt, 1e-6));
+                assert!(max_abs(&(ad.state - fd.state)) < 1e-7, "J: {} vs {}", ad.state, fd.state);
+                assert!(max_abs(&(ad.input - fd.input)) < 1e-7, "Ju: {} vs {}", ad.input, fd.input);
                 let (_, h_ad) = ekf.observation_jacobian::<RangeBearing, 2, 2>(&data);
                 let (_, h_fd) = ekf.observation_jacobian_fd::<RangeBearing, 2, 2>(&data, 1e-6);
                 assert!(max_abs(&(h_ad - h_fd)) < 1e-6, "H: {h_ad} vs {h_fd}");
@@ -315,28 +238,10 @@ fn the_filters_append_exactly_their_parameters() {
     assert_eq!(BiasEkfAugmented::B, 3);
     assert_eq!(BiasOffsetEkfAugmented::D, 4);
     assert_eq!(UnicycleState::PHI, 2);
-    let p = Point {
-        x: 1.0,
-        y: 2.0,
-        phi: 0.3,
-        b: 0.01,
-        d: 0.2,
-        v: 1.0,
-        omega: 0.1,
-        dt: 0.1,
-        xa: 5.0,
-        ya: 5.0,
-    };
+    let p = Point { x: 1.0, y: 2.0, phi: 0.3, b: 0.01, d: 0.2, v: 1.0, omega: 0.1, dt: 0.1, xa: 5.0, ya: 5.0 };
     let ekf = offset_ekf(&p);
     assert_eq!(ekf.param(), UnicycleParams { b: 0.01, d: 0.2 });
-    assert_eq!(
-        ekf.state(),
-        UnicycleState {
-            x: 1.0,
-            y: 2.0,
-            phi: 0.3
-        }
-    );
+    assert_eq!(ekf.state(), UnicycleState { x: 1.0, y: 2.0, phi: 0.3 });
     assert_eq!(ekf.std().d, 0.1);
     let _: SVector<f64, 5> = *ekf.mean();
 }

@@ -1,0 +1,13 @@
+estimator_core::model! {
+    model M {
+        states { x }
+        inputs { v }
+        params { b = 0.0 }
+        process(dt) {
+            x = x + dt * v;
+        }
+        filter BiasEkf estimates { c }
+    }
+}
+
+fn main() {}

@@ -1,0 +1,12 @@
+estimator_core::model! {
+    model M {
+        states { x }
+        inputs { v }
+        process(dt) {
+            x = x + dt * v;
+            v = 0.0;
+        }
+    }
+}
+
+fn main() {}

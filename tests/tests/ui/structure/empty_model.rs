@@ -1,0 +1,7 @@
+estimator_core::model! {
+    model M {
+
+    }
+}
+
+fn main() {}

@@ -1,0 +1,8 @@
+estimator_core::model! {
+    model M {
+        states { x }
+        inputs { v }
+    }
+}
+
+fn main() {}

@@ -1,0 +1,11 @@
+estimator_core::model! {
+    model M {
+        states { x, y }
+        inputs { v }
+        process(dt) {
+            x = x + dt * v;
+        }
+    }
+}
+
+fn main() {}
