@@ -1,0 +1,72 @@
+//! On a linear model the generated EKF is the Kalman filter: it must match the closed-form linear
+//! filter, written here with plain matrices, step for step. The model also augments a constant
+//! sensor offset, which keeps the augmented system linear.
+
+use estimator_core::nalgebra::{Matrix1, Matrix3, Matrix3x1, RowVector3, Vector3};
+use rand::rngs::StdRng;
+use rand::{Rng, SeedableRng};
+
+estimator_core::model! {
+    /// A cart with position p and velocity v, pushed by a known acceleration a.
+    model Cart {
+        states { p, v }
+        inputs { a }
+        params { c = 0.0 }
+        process(dt) {
+            p = p + dt * v + 0.5 * dt * dt * a;
+            v = v + dt * a;
+        }
+        /// A position sensor with an unknown constant offset c.
+        observation Position() {
+            pos = p + c;
+        }
+        filter OffsetKf estimates { c }
+    }
+}
+
+#[test]
+fn generated_ekf_equals_the_closed_form_kalman_filter() {
+    let (sigma_a, sigma_z) = (0.3, 0.5);
+    let drift = Vector3::new(0.01, 0.02, 0.001);
+    let mut ekf = OffsetKf::new(OffsetKfInit {
+        mean: OffsetKfAugmented { p: 1.0, v: -0.5, c: 0.0 },
+        std: OffsetKfAugmented { p: 2.0, v: 1.0, c: 3.0 },
+        drift: OffsetKfAugmented { p: drift[0], v: drift[1], c: drift[2] },
+        input_std: CartInput { a: sigma_a },
+        params: CartParams::default(),
+        noise: CartNoise { position: Position { pos: sigma_z } },
+    })
+    .expect("valid init");
+
+    // The closed-form filter on X = [p, v, c].
+    let mut x = Vector3::new(1.0, -0.5, 0.0);
+    let mut p = Matrix3::from_diagonal(&Vector3::new(4.0, 1.0, 9.0));
+    let h = RowVector3::new(1.0, 0.0, 1.0);
+    let r = Matrix1::new(sigma_z * sigma_z);
+
+    let mut rng = StdRng::seed_from_u64(11);
+    for k in 0..400 {
+        let dt = rng.random_range(0.01..0.2);
+        let a = rng.random_range(-1.0..1.0);
+        ekf.predict(&CartInput { a }, dt).expect("finite");
+        let f = Matrix3::new(1.0, dt, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0);
+        let g = Matrix3x1::new(0.5 * dt * dt, dt, 0.0);
+        let q = Matrix3::from_diagonal(&(drift * dt).component_mul(&(drift * dt)));
+        x = f * x + g * a;
+        p = f * p * f.transpose() + g * (sigma_a * sigma_a) * g.transpose() + q;
+
+        let z = rng.random_range(-5.0..5.0);
+        let innovation = ekf.update(&Position { pos: z }, &PositionData {}).expect("finite");
+        let y = z - (h * x)[0];
+        let s = (h * p * h.transpose() + r)[0];
+        let gain = p * h.transpose() / s;
+        x += gain * y;
+        p = (Matrix3::identity() - gain * h) * p;
+
+        assert!((innovation.residual[0] - y).abs() < 1e-9, "step {k}: residual");
+        assert!((innovation.covariance[(0, 0)] - s).abs() < 1e-9 * s, "step {k}: S");
+        assert!((innovation.nis - y * y / s).abs() < 1e-9 * (1.0 + y * y / s), "step {k}: NIS");
+        assert!((ekf.mean() - x).abs().max() < 1e-9, "step {k}: x {} vs {x}", ekf.mean());
+        assert!((ekf.covariance() - p).abs().max() < 1e-9, "step {k}: P");
+    }
+}
