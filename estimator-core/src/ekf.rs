@@ -452,8 +452,12 @@ where
             value,
         })?;
         let (innovation, x, p) = self.prepare_update(z, data, &diagonal_covariance(&std))?;
+        // A NaN NIS compares as neither, so it fails the gate too.
+        let within = |threshold: f64| {
+            matches!(innovation.nis.partial_cmp(&threshold), Some(std::cmp::Ordering::Less | std::cmp::Ordering::Equal))
+        };
         if let Some(threshold) = gate
-            && !(innovation.nis <= threshold)
+            && !within(threshold)
         {
             return Err(EstimatorError::Gated { observation: O::NAME, nis: innovation.nis, threshold });
         }
@@ -530,6 +534,21 @@ where
         })?;
         self.params = p;
         Ok(())
+    }
+
+    /// Builds the augmented vector of this filter from a model state and parameters, for example
+    /// the ground truth of a simulation to compare the estimate with.
+    pub fn augment(
+        state: &<F::Model as Model<NX, NU, NP>>::State,
+        params: &<F::Model as Model<NX, NU, NP>>::Params,
+    ) -> F::Augmented {
+        let (x, p) = (state.to_vector(), params.to_vector());
+        let mut a = SVector::<f64, N>::zeros();
+        a.fixed_rows_mut::<NX>(0).copy_from(&x);
+        for (j, &k) in F::ESTIMATED.iter().enumerate() {
+            a[NX + j] = p[k];
+        }
+        F::Augmented::from_vector(&a)
     }
 
     /// Normalised estimation error squared against a true augmented vector, (X - X_true)' P^-1 (X - X_true),

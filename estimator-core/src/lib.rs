@@ -7,10 +7,13 @@
 #![deny(missing_docs)]
 
 pub mod angle;
+pub mod consistency;
 pub mod ekf;
 pub mod error;
 pub mod integrate;
 pub mod model;
+pub mod montecarlo;
+pub mod sim;
 
 pub use angle::wrap_angle;
 pub use ekf::{Ekf, Init, Innovation, ProcessJacobians};

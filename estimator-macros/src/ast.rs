@@ -47,11 +47,12 @@ pub struct Process {
 }
 
 /// One statement of a body.
+#[allow(clippy::large_enum_variant)] // a parse tree, built once per macro call
 pub enum Stmt {
     /// `let name = expr;`
-    Let { attrs: Vec<Attribute>, name: Ident, expr: Expr },
+    Let { attrs: Vec<Attribute>, name: Ident, expr: Box<Expr> },
     /// `target = expr;`, optionally with `#[angle]` (outputs only).
-    Assign { target: Var, expr: Expr },
+    Assign { target: Var, expr: Box<Expr> },
 }
 
 /// `observation Name(data, ...) { output = ...; }`

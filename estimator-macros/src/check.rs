@@ -450,7 +450,7 @@ fn lower_expr(cx: &mut Ctxt, scope: &HashMap<String, Kind>, expr: &Expr, block: 
                     MethodKind::Int => match a {
                         Expr::Lit(syn::ExprLit { lit: Lit::Int(i), .. }) => Ex::Int(i.clone()),
                         _ => {
-                            cx.error(a.span(), format!("the exponent of `powi` must be an integer literal, as in `x.powi(2)`"));
+                            cx.error(a.span(), "the exponent of `powi` must be an integer literal, as in `x.powi(2)`");
                             Ex::Float(syn::parse_quote!(0.0))
                         }
                     },

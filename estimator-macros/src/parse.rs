@@ -212,14 +212,14 @@ fn parse_body(input: ParseStream) -> syn::Result<Vec<Stmt>> {
             content.parse::<Token![=]>()?;
             let expr: Expr = content.parse()?;
             content.parse::<Token![;]>()?;
-            stmts.push(Stmt::Let { attrs, name, expr });
+            stmts.push(Stmt::Let { attrs, name, expr: Box::new(expr) });
         } else {
             let (docs, angle) = split_attrs(attrs)?;
             let name: Ident = content.parse()?;
             content.parse::<Token![=]>()?;
             let expr: Expr = content.parse()?;
             content.parse::<Token![;]>()?;
-            stmts.push(Stmt::Assign { target: Var { docs, name, angle }, expr });
+            stmts.push(Stmt::Assign { target: Var { docs, name, angle }, expr: Box::new(expr) });
         }
     }
     Ok(stmts)

@@ -1,3 +1,8 @@
 //! The lecture's models, declared with `model!`, with their hand-derived Jacobians checked in tests.
 
 pub mod unicycle;
+
+// The README's code blocks compile and run as doctests here.
+#[doc = include_str!("../../README.md")]
+#[cfg(doctest)]
+pub struct ReadmeDoctests;

@@ -1,0 +1,496 @@
+//! The lecture's project scenario and its four cases: the simple EKF with the bias ignored, the EKF
+//! estimating the gyro bias, the EKF estimating bias and lidar offset Lx, and the traditional
+//! calibration (average the gyro while stationary, subtract, run the simple EKF).
+
+use estimator_core::consistency::{chi2_quantile, is_observable};
+use estimator_core::sim::{self, Measurement, Sensor, Simulation};
+use estimator_core::{Ekf, EstimatorError, Filter, NamedVector, wrap_angle};
+use models::unicycle::*;
+use std::f64::consts::PI;
+
+/// Degrees to radians.
+pub fn deg(d: f64) -> f64 {
+    d * PI / 180.0
+}
+
+/// How the true gyro bias evolves.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum BiasProfile {
+    /// A constant bias [rad/s].
+    Constant(f64),
+    /// A slow, temperature-like drift from `start` towards `end` [rad/s] with time constant `tau` [s].
+    Drifting { start: f64, end: f64, tau: f64 },
+}
+
+impl BiasProfile {
+    /// The bias at time t.
+    pub fn at(&self, t: f64) -> f64 {
+        match *self {
+            BiasProfile::Constant(b) => b,
+            BiasProfile::Drifting { start, end, tau } => end + (start - end) * (-t / tau).exp(),
+        }
+    }
+}
+
+/// A platform driving a loop among landmarks, with a gyro at 200 Hz and a lidar at a few Hz.
+#[derive(Debug, Clone)]
+pub struct Scenario {
+    /// Seed of the noise.
+    pub seed: u64,
+    /// Step of the speed and gyro signals [s] (T in the lecture).
+    pub dt: f64,
+    /// Stationary period at the start [s], for the traditional calibration.
+    pub stationary: f64,
+    /// Driving time after it [s].
+    pub driving: f64,
+    /// Speed while driving [m/s].
+    pub speed: f64,
+    /// Time for one loop [s].
+    pub loop_period: f64,
+    /// True gyro bias.
+    pub bias: BiasProfile,
+    /// True lidar offset Lx [m].
+    pub lidar_offset: f64,
+    /// Landmark positions [m].
+    pub landmarks: Vec<(f64, f64)>,
+    /// Lidar period [s], maximum range [m] and half field of view [rad].
+    pub lidar_period: f64,
+    pub max_range: f64,
+    pub half_fov: f64,
+    /// Noise of the speed and gyro signals.
+    pub input_std: UnicycleInput,
+    /// Noise of the lidar.
+    pub lidar_std: RangeBearing,
+}
+
+impl Scenario {
+    /// The default scenario, like the lecture's project: a loop among six landmarks, a bias of
+    /// 0.4 deg/s, a lidar 0.4 m ahead of the axle at 5 Hz, 20 s stationary then 120 s driving.
+    pub fn lecture(seed: u64) -> Self {
+        Scenario {
+            seed,
+            dt: 0.005,
+            stationary: 20.0,
+            driving: 120.0,
+            speed: 1.0,
+            loop_period: 60.0,
+            bias: BiasProfile::Constant(deg(0.4)),
+            lidar_offset: 0.4,
+            landmarks: vec![(0.0, 18.0), (12.0, 15.0), (13.0, 2.0), (-10.0, 16.0), (-12.0, 3.0), (1.0, -4.0)],
+            lidar_period: 0.2,
+            max_range: 15.0,
+            half_fov: deg(90.0),
+            input_std: UnicycleInput { v: 0.05, omega: deg(1.0) },
+            lidar_std: RangeBearing { range: 0.05, bearing: deg(0.5) },
+        }
+    }
+
+    /// The same loop with a slowly drifting bias, from -0.3 to +0.4 deg/s ("in some dataset, the bias
+    /// is slowly time varying").
+    pub fn drifting(seed: u64) -> Self {
+        Scenario {
+            bias: BiasProfile::Drifting { start: deg(-0.3), end: deg(0.4), tau: 60.0 },
+            driving: 240.0,
+            ..Scenario::lecture(seed)
+        }
+    }
+
+    /// No landmark ever in view: the bias is not observable.
+    pub fn unobservable(seed: u64) -> Self {
+        Scenario { landmarks: vec![(200.0, 200.0)], ..Scenario::lecture(seed) }
+    }
+
+    /// Number of steps of the whole run.
+    pub fn steps(&self) -> usize {
+        ((self.stationary + self.driving) / self.dt).round() as usize
+    }
+
+    /// The true turn rate: a loop with a gentle weave, zero while stationary.
+    fn turn_rate(&self, t: f64) -> f64 {
+        if t < self.stationary {
+            return 0.0;
+        }
+        let s = t - self.stationary;
+        2.0 * PI / self.loop_period * (1.0 + 0.5 * (2.0 * PI * s / 17.0).sin())
+    }
+
+    /// Simulates the ground truth, the noisy speed and gyro, and the lidar.
+    pub fn simulate(&self) -> Data {
+        let mut rng = sim::rng(self.seed);
+        let d = self.lidar_offset;
+        let bias = self.bias;
+        let sim = sim::simulate::<Unicycle, 3, 2, 2>(
+            UnicycleState { x: 0.0, y: 0.0, phi: 0.0 },
+            self.steps(),
+            self.dt,
+            |t| UnicycleParams { b: bias.at(t), d },
+            // The gyro reads the real rate plus the bias; the model subtracts the true bias.
+            |t, _, p| {
+                let moving = t >= self.stationary;
+                UnicycleInput { v: if moving { self.speed } else { 0.0 }, omega: self.turn_rate(t) + p.b }
+            },
+            &self.input_std,
+            &mut rng,
+        );
+        let (max_range, half_fov) = (self.max_range, self.half_fov);
+        let sensor = Sensor {
+            period: self.lidar_period,
+            std: self.lidar_std,
+            candidates: self.landmarks.iter().map(|&(xa, ya)| RangeBearingData { xa, ya }).collect(),
+            visible: Box::new(move |s: &UnicycleState, l: &RangeBearingData| {
+                let (dx, dy) = (l.xa - s.x, l.ya - s.y);
+                (dx * dx + dy * dy).sqrt() <= max_range && wrap_angle(dy.atan2(dx) - s.phi).abs() <= half_fov
+            }),
+        };
+        let measurements = sim::observe::<Unicycle, RangeBearing, 3, 2, 2, 2, 2>(&sim, &sensor, &mut rng);
+        Data { scenario: self.clone(), sim, measurements }
+    }
+}
+
+/// One simulated run: truth, inputs and lidar measurements.
+pub struct Data {
+    pub scenario: Scenario,
+    pub sim: Simulation<UnicycleState, UnicycleInput, UnicycleParams>,
+    pub measurements: Vec<Measurement<RangeBearing, RangeBearingData>>,
+}
+
+/// How the filters are started and tuned.
+#[derive(Debug, Clone, Copy)]
+pub struct Tuning {
+    /// Prior standard deviation of the pose.
+    pub pose_std: (f64, f64, f64),
+    /// Prior mean and standard deviation of the bias [rad/s]: p44(0) = bias_std^2.
+    pub bias_mean: f64,
+    pub bias_std: f64,
+    /// Random-walk rate of the bias [rad/s per s]: q44 = (T * bias_drift)^2.
+    pub bias_drift: f64,
+    /// Prior mean and standard deviation of the lidar offset [m].
+    pub offset_mean: f64,
+    pub offset_std: f64,
+    /// Chi-square gate probability for lidar updates.
+    pub gate: f64,
+}
+
+impl Tuning {
+    /// The lecture's tuning: p44(0) = (1 deg/s)^2, "the bias can change up to 1 deg/s in 10 minutes".
+    pub fn lecture() -> Self {
+        Tuning {
+            pose_std: (0.05, 0.05, deg(1.0)),
+            bias_mean: 0.0,
+            bias_std: deg(1.0),
+            bias_drift: deg(1.0) / 600.0,
+            offset_mean: 0.0,
+            offset_std: 0.5,
+            gate: 0.999,
+        }
+    }
+}
+
+/// The four cases of the lecture's "let us run some cases".
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Case {
+    /// Simple EKF, bias ignored.
+    Simple,
+    /// EKF estimating the gyro bias.
+    Bias,
+    /// EKF estimating the gyro bias and the lidar offset Lx.
+    BiasOffset,
+    /// Average the gyro while stationary, subtract, run the simple EKF.
+    Calibrated,
+}
+
+impl Case {
+    /// Every case, in the lecture's order.
+    pub const ALL: [Case; 4] = [Case::Simple, Case::Bias, Case::BiasOffset, Case::Calibrated];
+
+    /// A label for tables and legends.
+    pub fn label(self) -> &'static str {
+        match self {
+            Case::Simple => "1 simple EKF (b ignored)",
+            Case::Bias => "2 EKF estimating b",
+            Case::BiasOffset => "3 EKF estimating b, Lx",
+            Case::Calibrated => "4 offline calibration",
+        }
+    }
+}
+
+/// The estimate of one parameter at the end of a run.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ParamResult {
+    /// Parameter name.
+    pub name: &'static str,
+    /// Final estimate, its sigma (0 when the filter holds it fixed) and the final truth.
+    pub estimate: f64,
+    pub sigma: f64,
+    pub truth: f64,
+    /// Prior sigma, for the observability test.
+    pub prior_sigma: f64,
+    /// Whether the filter estimates it.
+    pub estimated: bool,
+    /// Time after which the error stays within 10 % of the prior sigma, if it does.
+    pub converged_at: Option<f64>,
+}
+
+impl ParamResult {
+    /// The lecture's run-time test: did the measurements shrink the variance?
+    pub fn observable(&self) -> bool {
+        !self.estimated || is_observable(self.prior_sigma, self.sigma, 0.5)
+    }
+}
+
+/// Everything recorded from one filter over one run.
+#[derive(Debug, Clone)]
+pub struct Run {
+    pub case: Case,
+    /// Component names of the filter's augmented state.
+    pub names: Vec<&'static str>,
+    /// Snapshot times [s] and, at each, the estimate, sigmas and truth of the augmented state.
+    pub times: Vec<f64>,
+    pub estimates: Vec<Vec<f64>>,
+    pub sigmas: Vec<Vec<f64>>,
+    pub truths: Vec<Vec<f64>>,
+    /// NEES at each snapshot (dimension = names.len()).
+    pub nees: Vec<f64>,
+    /// NIS of each accepted lidar update, with its time.
+    pub nis: Vec<(f64, f64)>,
+    /// Lidar updates accepted and rejected by the gate.
+    pub accepted: usize,
+    pub gated: usize,
+    /// Position and heading RMSE over every step [m], [rad].
+    pub position_rmse: f64,
+    pub heading_rmse: f64,
+    /// Final estimate of b and Lx (estimated, calibrated or fixed).
+    pub params: Vec<ParamResult>,
+}
+
+impl Run {
+    /// Mean NEES over the snapshots.
+    pub fn mean_nees(&self) -> f64 {
+        self.nees.iter().sum::<f64>() / self.nees.len().max(1) as f64
+    }
+
+    /// Mean NIS over the accepted updates.
+    pub fn mean_nis(&self) -> f64 {
+        self.nis.iter().map(|n| n.1).sum::<f64>() / self.nis.len().max(1) as f64
+    }
+
+    /// The result for parameter `name`.
+    pub fn param(&self, name: &str) -> Option<&ParamResult> {
+        self.params.iter().find(|p| p.name == name)
+    }
+}
+
+/// Snapshot rate of the recorded traces [s].
+const SNAPSHOT: f64 = 0.1;
+
+/// Runs one filter over the data: predict at every input, update at every lidar measurement.
+pub fn run_filter<F, const N: usize>(
+    case: Case,
+    mut ekf: Ekf<F, 3, 2, 2, N>,
+    data: &Data,
+    tuning: &Tuning,
+) -> Result<Run, EstimatorError>
+where
+    F: Filter<3, 2, 2, N, Model = Unicycle>,
+{
+    let sim = &data.sim;
+    let names = <F::Augmented as NamedVector<N>>::NAMES.to_vec();
+    let prior_sigma = ekf.std().to_vector();
+    let gate = chi2_quantile(2.0, tuning.gate);
+    let every = (SNAPSHOT / sim.dt).round() as usize;
+    let mut run = Run {
+        case,
+        names,
+        times: Vec::new(),
+        estimates: Vec::new(),
+        sigmas: Vec::new(),
+        truths: Vec::new(),
+        nees: Vec::new(),
+        nis: Vec::new(),
+        accepted: 0,
+        gated: 0,
+        position_rmse: 0.0,
+        heading_rmse: 0.0,
+        params: Vec::new(),
+    };
+    let (mut sq_pos, mut sq_phi) = (0.0, 0.0);
+    let mut next = 0;
+    for k in 0..=sim.steps() {
+        while next < data.measurements.len() && data.measurements[next].step == k {
+            let m = &data.measurements[next];
+            match ekf.update_gated(&m.z, &m.data, gate) {
+                Ok(innovation) => {
+                    run.accepted += 1;
+                    run.nis.push((sim.time(k), innovation.nis));
+                }
+                Err(EstimatorError::Gated { .. }) => run.gated += 1,
+                Err(e) => return Err(e),
+            }
+            next += 1;
+        }
+        let truth = &sim.truth[k];
+        let s = ekf.state();
+        sq_pos += (s.x - truth.x).powi(2) + (s.y - truth.y).powi(2);
+        sq_phi += wrap_angle(s.phi - truth.phi).powi(2);
+        if k % every == 0 || k == sim.steps() {
+            let truth_aug = Ekf::<F, 3, 2, 2, N>::augment(truth, &sim.params[k]);
+            run.times.push(sim.time(k));
+            run.estimates.push(ekf.mean().iter().copied().collect());
+            run.sigmas.push(ekf.std().to_vector().iter().copied().collect());
+            run.truths.push(truth_aug.to_vector().iter().copied().collect());
+            run.nees.push(ekf.nees(&truth_aug).unwrap_or(f64::NAN));
+        }
+        if k < sim.steps() {
+            ekf.predict(&sim.inputs[k], sim.dt)?;
+        }
+    }
+    let count = (sim.steps() + 1) as f64;
+    run.position_rmse = (sq_pos / count).sqrt();
+    run.heading_rmse = (sq_phi / count).sqrt();
+    let truth_params = sim.params[sim.steps()];
+    let param = ekf.param();
+    let std = ekf.std().to_vector();
+    for (i, name) in ["b", "d"].into_iter().enumerate() {
+        let slot = run.names.iter().position(|n| *n == name);
+        let truth = truth_params.to_vector()[i];
+        let converged_at = slot.and_then(|j| convergence_time(&run, j, 0.1 * prior_sigma[j]));
+        run.params.push(ParamResult {
+            name,
+            estimate: param.to_vector()[i],
+            sigma: slot.map_or(0.0, |j| std[j]),
+            truth,
+            prior_sigma: slot.map_or(0.0, |j| prior_sigma[j]),
+            estimated: slot.is_some(),
+            converged_at,
+        });
+    }
+    Ok(run)
+}
+
+/// The earliest snapshot time after which |estimate - truth| stays within `tolerance`.
+fn convergence_time(run: &Run, j: usize, tolerance: f64) -> Option<f64> {
+    let mut since = None;
+    for (i, t) in run.times.iter().enumerate() {
+        if (run.estimates[i][j] - run.truths[i][j]).abs() <= tolerance {
+            since.get_or_insert(*t);
+        } else {
+            since = None;
+        }
+    }
+    since
+}
+
+/// The traditional calibration: the mean gyro reading over the stationary period.
+pub fn calibrate_bias(data: &Data) -> f64 {
+    let n = (data.scenario.stationary / data.sim.dt).floor() as usize;
+    let n = n.min(data.sim.inputs.len()).max(1);
+    data.sim.inputs[..n].iter().map(|u| u.omega).sum::<f64>() / n as f64
+}
+
+fn noise(data: &Data) -> UnicycleNoise {
+    UnicycleNoise { range_bearing: data.scenario.lidar_std }
+}
+
+/// Runs one case of the lecture on the data.
+pub fn run_case(case: Case, data: &Data, tuning: &Tuning) -> Result<Run, EstimatorError> {
+    let s = &data.scenario;
+    let x0 = data.sim.truth[0];
+    let (sx, sy, sphi) = tuning.pose_std;
+    let known_offset = UnicycleParams { b: 0.0, d: s.lidar_offset };
+    match case {
+        Case::Simple | Case::Calibrated => {
+            let b = if case == Case::Calibrated { calibrate_bias(data) } else { 0.0 };
+            let ekf = PoseEkf::new(PoseEkfInit {
+                mean: PoseEkfAugmented { x: x0.x, y: x0.y, phi: x0.phi },
+                std: PoseEkfAugmented { x: sx, y: sy, phi: sphi },
+                drift: PoseEkfAugmented::default(),
+                input_std: s.input_std,
+                params: UnicycleParams { b, ..known_offset },
+                noise: noise(data),
+            })?;
+            run_filter(case, ekf, data, tuning)
+        }
+        Case::Bias => {
+            let ekf = BiasEkf::new(BiasEkfInit {
+                mean: BiasEkfAugmented { x: x0.x, y: x0.y, phi: x0.phi, b: tuning.bias_mean },
+                std: BiasEkfAugmented { x: sx, y: sy, phi: sphi, b: tuning.bias_std },
+                drift: BiasEkfAugmented { b: tuning.bias_drift, ..Default::default() },
+                input_std: s.input_std,
+                params: known_offset,
+                noise: noise(data),
+            })?;
+            run_filter(case, ekf, data, tuning)
+        }
+        Case::BiasOffset => {
+            let ekf = BiasOffsetEkf::new(BiasOffsetEkfInit {
+                mean: BiasOffsetEkfAugmented {
+                    x: x0.x,
+                    y: x0.y,
+                    phi: x0.phi,
+                    b: tuning.bias_mean,
+                    d: tuning.offset_mean,
+                },
+                std: BiasOffsetEkfAugmented { x: sx, y: sy, phi: sphi, b: tuning.bias_std, d: tuning.offset_std },
+                drift: BiasOffsetEkfAugmented { b: tuning.bias_drift, ..Default::default() },
+                input_std: s.input_std,
+                params: UnicycleParams::default(),
+                noise: noise(data),
+            })?;
+            run_filter(case, ekf, data, tuning)
+        }
+    }
+}
+
+/// The four-case table, as printed by the main job.
+pub fn table(runs: &[Run]) -> String {
+    let mut out = String::new();
+    out.push_str(&format!(
+        "{:<26} {:>9} {:>10} {:>24} {:>8} {:>20} {:>6} {:>8} {:>8} {:>11} {:>8}\n",
+        "case",
+        "pos RMSE",
+        "head RMSE",
+        "b [deg/s] est +- sigma",
+        "b true",
+        "Lx [m] est +- sigma",
+        "Lx",
+        "t_b [s]",
+        "t_Lx [s]",
+        "mean NEES",
+        "mean NIS"
+    ));
+    for run in runs {
+        let fmt_param = |p: &ParamResult, scale: f64, prec: usize| -> String {
+            if !p.estimated {
+                let how = if run.case == Case::Calibrated && p.name == "b" { "calibrated" } else { "fixed" };
+                format!("{:.*} ({how})", prec, p.estimate * scale)
+            } else if !p.observable() {
+                format!("not observable (sigma {:.*})", prec, p.sigma * scale)
+            } else {
+                format!("{:.*} +- {:.*}", prec, p.estimate * scale, prec, p.sigma * scale)
+            }
+        };
+        let conv = |p: &ParamResult| match (p.estimated, p.converged_at) {
+            (false, _) => "-".to_string(),
+            (true, Some(t)) => format!("{t:.1}"),
+            (true, None) => "never".to_string(),
+        };
+        let (b, d) = (run.param("b").expect("b"), run.param("d").expect("d"));
+        let to_deg = 180.0 / PI;
+        out.push_str(&format!(
+            "{:<26} {:>7.3} m {:>6.2} deg {:>24} {:>8.3} {:>20} {:>6.2} {:>8} {:>8} {:>6.2} ({}) {:>8.2}\n",
+            run.case.label(),
+            run.position_rmse,
+            run.heading_rmse * to_deg,
+            fmt_param(b, to_deg, 3),
+            b.truth * to_deg,
+            fmt_param(d, 1.0, 3),
+            d.truth,
+            conv(b),
+            conv(d),
+            run.mean_nees(),
+            run.names.len(),
+            run.mean_nis(),
+        ));
+    }
+    out
+}
