@@ -154,6 +154,15 @@ pub struct Data {
     pub measurements: Vec<Measurement<RangeBearing, RangeBearingData>>,
 }
 
+/// A bias drift that tracks the drifting scenario: 0.35 deg/s per s, so q44 = (T * 0.35 deg/s/s)^2.
+///
+/// The lecture's per-step mapping q44 = (T * rate)^2 makes a random walk whose sigma grows as
+/// rate * sqrt(T * t): at T = 5 ms, following a change of R deg/s per s over a time scale tau needs
+/// a rate of about R * sqrt(tau / T) / 3. The drifting scenario changes by up to 0.7 deg/s per minute
+/// over a minute: 0.0117 * sqrt(60 / 0.005) / 3 = 0.43; Monte Carlo runs put the consistent range at
+/// 10 to 30 times the raw 0.0117, and this is 30 times.
+pub const DRIFT_TRACKING: f64 = 0.35 * PI / 180.0;
+
 /// How the filters are started and tuned.
 #[derive(Debug, Clone, Copy)]
 pub struct Tuning {
@@ -232,9 +241,10 @@ pub struct ParamResult {
 }
 
 impl ParamResult {
-    /// The lecture's run-time test: did the measurements shrink the variance?
-    pub fn observable(&self) -> bool {
-        !self.estimated || is_observable(self.prior_sigma, self.sigma, 0.5)
+    /// The lecture's run-time test: did the measurements shrink the variance to half its prior or
+    /// less? `None` when the filter does not estimate it or its prior sigma is zero (nothing to shrink).
+    pub fn observable(&self) -> Option<bool> {
+        (self.estimated && self.prior_sigma > 0.0).then(|| is_observable(self.prior_sigma, self.sigma, 0.5))
     }
 }
 
@@ -251,8 +261,8 @@ pub struct Run {
     pub truths: Vec<Vec<f64>>,
     /// NEES at each snapshot (dimension = names.len()).
     pub nees: Vec<f64>,
-    /// NIS of each accepted lidar update, with its time.
-    pub nis: Vec<(f64, f64)>,
+    /// Time, NIS and gate decision (true = accepted) of every lidar measurement.
+    pub nis: Vec<(f64, f64, bool)>,
     /// Lidar updates accepted and rejected by the gate.
     pub accepted: usize,
     pub gated: usize,
@@ -269,7 +279,7 @@ impl Run {
         self.nees.iter().sum::<f64>() / self.nees.len().max(1) as f64
     }
 
-    /// Mean NIS over the accepted updates.
+    /// Mean NIS over every measurement, gated ones included (the gate would bias it low).
     pub fn mean_nis(&self) -> f64 {
         self.nis.iter().map(|n| n.1).sum::<f64>() / self.nis.len().max(1) as f64
     }
@@ -321,9 +331,12 @@ where
             match ekf.update_gated(&m.z, &m.data, gate) {
                 Ok(innovation) => {
                     run.accepted += 1;
-                    run.nis.push((sim.time(k), innovation.nis));
+                    run.nis.push((sim.time(k), innovation.nis, true));
                 }
-                Err(EstimatorError::Gated { .. }) => run.gated += 1,
+                Err(EstimatorError::Gated { nis, .. }) => {
+                    run.gated += 1;
+                    run.nis.push((sim.time(k), nis, false));
+                }
                 Err(e) => return Err(e),
             }
             next += 1;
@@ -463,7 +476,7 @@ pub fn table(runs: &[Run]) -> String {
             if !p.estimated {
                 let how = if run.case == Case::Calibrated && p.name == "b" { "calibrated" } else { "fixed" };
                 format!("{:.*} ({how})", prec, p.estimate * scale)
-            } else if !p.observable() {
+            } else if p.observable() == Some(false) {
                 format!("not observable (sigma {:.*})", prec, p.sigma * scale)
             } else {
                 format!("{:.*} +- {:.*}", prec, p.estimate * scale, prec, p.sigma * scale)

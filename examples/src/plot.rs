@@ -172,7 +172,8 @@ pub fn consistency(path: &Path, runs: &[Run], nis_dim: usize) -> PlotResult {
         .border_style(BLACK)
         .draw()?;
 
-    let nis_max = runs.iter().flat_map(|r| r.nis.iter().map(|n| n.1)).fold(10.0f64, f64::max);
+    let nis_max =
+        runs.iter().flat_map(|r| r.nis.iter().map(|n| n.1)).filter(|v| v.is_finite()).fold(10.0f64, f64::max).min(1e6);
     let mut chart = ChartBuilder::on(&bottom)
         .caption(
             format!("NIS of the lidar updates against the 95 % chi-square bounds ({nis_dim} dof)"),
@@ -186,7 +187,9 @@ pub fn consistency(path: &Path, runs: &[Run], nis_dim: usize) -> PlotResult {
     for (i, run) in runs.iter().enumerate() {
         let c = color(i);
         chart
-            .draw_series(run.nis.iter().map(|&(t, v)| Circle::new((t, v.max(floor)), 1, c.filled())))?
+            .draw_series(
+                run.nis.iter().filter(|n| n.2).map(|&(t, v, _)| Circle::new((t, v.max(floor)), 1, c.filled())),
+            )?
             .label(run.case.label())
             .legend(move |(x, y)| Circle::new((x + 10, y), 3, c.filled()));
     }
