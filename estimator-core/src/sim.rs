@@ -157,3 +157,57 @@ where
     }
     out
 }
+
+/// Replays a simulation through a filter: at each truth sample `k`, the measurements of step `k`
+/// (gated at `gate` when given), then `on_step(k, ekf)`, then a prediction with `inputs[k]`.
+///
+/// `on_update` sees every update's outcome, so that gated and rejected measurements can be
+/// counted; any other error of an update, and any error of a prediction, ends the replay.
+#[allow(clippy::too_many_arguments)]
+pub fn replay<
+    F,
+    O,
+    const NX: usize,
+    const NU: usize,
+    const NP: usize,
+    const N: usize,
+    const NZ: usize,
+    const ND: usize,
+>(
+    ekf: &mut crate::Ekf<F, NX, NU, NP, N>,
+    sim: &Simulation<
+        <F::Model as Model<NX, NU, NP>>::State,
+        <F::Model as Model<NX, NU, NP>>::Input,
+        <F::Model as Model<NX, NU, NP>>::Params,
+    >,
+    measurements: &[Measurement<O, O::Data>],
+    gate: Option<f64>,
+    mut on_update: impl FnMut(usize, &Result<crate::Innovation<NZ>, crate::EstimatorError>),
+    mut on_step: impl FnMut(usize, &crate::Ekf<F, NX, NU, NP, N>),
+) -> Result<(), crate::EstimatorError>
+where
+    F: crate::Filter<NX, NU, NP, N>,
+    O: Observation<NX, NP, NZ, ND, Noise = <F::Model as Model<NX, NU, NP>>::Noise>,
+{
+    let mut next = 0;
+    for k in 0..=sim.steps() {
+        while next < measurements.len() && measurements[next].step == k {
+            let m = &measurements[next];
+            let outcome = match gate {
+                Some(threshold) => ekf.update_gated(&m.z, &m.data, threshold),
+                None => ekf.update(&m.z, &m.data),
+            };
+            on_update(k, &outcome);
+            match outcome {
+                Ok(_) | Err(crate::EstimatorError::Gated { .. }) => {}
+                Err(e) => return Err(e),
+            }
+            next += 1;
+        }
+        on_step(k, ekf);
+        if k < sim.steps() {
+            ekf.predict(&sim.inputs[k], sim.dt)?;
+        }
+    }
+    Ok(())
+}

@@ -4,7 +4,7 @@
 
 use estimator_core::consistency::{chi2_quantile, is_observable};
 use estimator_core::sim::{self, Measurement, Sensor, Simulation};
-use estimator_core::{Ekf, EstimatorError, Filter, NamedVector, wrap_angle};
+use estimator_core::{Ekf, EstimatorError, Filter, Innovation, NamedVector, wrap_angle};
 use models::unicycle::*;
 use std::f64::consts::PI;
 
@@ -114,6 +114,22 @@ impl Scenario {
         2.0 * PI / self.loop_period * (1.0 + 0.5 * (2.0 * PI * s / 17.0).sin())
     }
 
+    /// The scenario's lidar for any model whose state starts with (x, y, phi) and whose
+    /// observation data are a landmark's (xa, ya): every landmark within range and field of view.
+    pub fn lidar<'a, O, D: NamedVector<2>, S: NamedVector<NS>, const NS: usize>(&self, std: O) -> Sensor<'a, O, D, S> {
+        let (max_range, half_fov) = (self.max_range, self.half_fov);
+        Sensor {
+            period: self.lidar_period,
+            std,
+            candidates: self.landmarks.iter().map(|&(xa, ya)| D::from_vector(&[xa, ya].into())).collect(),
+            visible: Box::new(move |s: &S, l: &D| {
+                let (s, l) = (s.to_vector(), l.to_vector());
+                let (dx, dy) = (l[0] - s[0], l[1] - s[1]);
+                (dx * dx + dy * dy).sqrt() <= max_range && wrap_angle(dy.atan2(dx) - s[2]).abs() <= half_fov
+            }),
+        }
+    }
+
     /// Simulates the ground truth, the noisy speed and gyro, and the lidar.
     pub fn simulate(&self) -> Data {
         let mut rng = sim::rng(self.seed);
@@ -132,16 +148,7 @@ impl Scenario {
             &self.input_std,
             &mut rng,
         );
-        let (max_range, half_fov) = (self.max_range, self.half_fov);
-        let sensor = Sensor {
-            period: self.lidar_period,
-            std: self.lidar_std,
-            candidates: self.landmarks.iter().map(|&(xa, ya)| RangeBearingData { xa, ya }).collect(),
-            visible: Box::new(move |s: &UnicycleState, l: &RangeBearingData| {
-                let (dx, dy) = (l.xa - s.x, l.ya - s.y);
-                (dx * dx + dy * dy).sqrt() <= max_range && wrap_angle(dy.atan2(dx) - s.phi).abs() <= half_fov
-            }),
-        };
+        let sensor = self.lidar(self.lidar_std);
         let measurements = sim::observe::<Unicycle, RangeBearing, 3, 2, 2, 2, 2>(&sim, &sensor, &mut rng);
         Data { scenario: self.clone(), sim, measurements }
     }
@@ -324,39 +331,36 @@ where
         params: Vec::new(),
     };
     let (mut sq_pos, mut sq_phi) = (0.0, 0.0);
-    let mut next = 0;
-    for k in 0..=sim.steps() {
-        while next < data.measurements.len() && data.measurements[next].step == k {
-            let m = &data.measurements[next];
-            match ekf.update_gated(&m.z, &m.data, gate) {
-                Ok(innovation) => {
-                    run.accepted += 1;
-                    run.nis.push((sim.time(k), innovation.nis, true));
-                }
-                Err(EstimatorError::Gated { nis, .. }) => {
-                    run.gated += 1;
-                    run.nis.push((sim.time(k), nis, false));
-                }
-                Err(e) => return Err(e),
-            }
-            next += 1;
+    let (mut accepted, mut gated, mut nis) = (0, 0, Vec::new());
+    let mut snapshots = (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let on_update = |k: usize, outcome: &Result<Innovation<2>, EstimatorError>| match outcome {
+        Ok(innovation) => {
+            accepted += 1;
+            nis.push((sim.time(k), innovation.nis, true));
         }
+        Err(EstimatorError::Gated { nis: value, .. }) => {
+            gated += 1;
+            nis.push((sim.time(k), *value, false));
+        }
+        Err(_) => {}
+    };
+    let on_step = |k: usize, ekf: &Ekf<F, 3, 2, 2, N>| {
         let truth = &sim.truth[k];
         let s = ekf.state();
         sq_pos += (s.x - truth.x).powi(2) + (s.y - truth.y).powi(2);
         sq_phi += wrap_angle(s.phi - truth.phi).powi(2);
         if k % every == 0 || k == sim.steps() {
             let truth_aug = Ekf::<F, 3, 2, 2, N>::augment(truth, &sim.params[k]);
-            run.times.push(sim.time(k));
-            run.estimates.push(ekf.mean().iter().copied().collect());
-            run.sigmas.push(ekf.std().to_vector().iter().copied().collect());
-            run.truths.push(truth_aug.to_vector().iter().copied().collect());
-            run.nees.push(ekf.nees(&truth_aug).unwrap_or(f64::NAN));
+            snapshots.0.push(sim.time(k));
+            snapshots.1.push(ekf.mean().iter().copied().collect());
+            snapshots.2.push(ekf.std().to_vector().iter().copied().collect());
+            snapshots.3.push(truth_aug.to_vector().iter().copied().collect());
+            snapshots.4.push(ekf.nees(&truth_aug).unwrap_or(f64::NAN));
         }
-        if k < sim.steps() {
-            ekf.predict(&sim.inputs[k], sim.dt)?;
-        }
-    }
+    };
+    sim::replay(&mut ekf, sim, &data.measurements, Some(gate), on_update, on_step)?;
+    (run.accepted, run.gated, run.nis) = (accepted, gated, nis);
+    (run.times, run.estimates, run.sigmas, run.truths, run.nees) = snapshots;
     let count = (sim.steps() + 1) as f64;
     run.position_rmse = (sq_pos / count).sqrt();
     run.heading_rmse = (sq_phi / count).sqrt();
