@@ -1,5 +1,7 @@
 //! The lecture's models, declared with `model!`, with their hand-derived Jacobians checked in tests.
 
+pub mod pendulum;
+pub mod reference;
 pub mod unicycle;
 
 // The README's code blocks compile and run as doctests here.

@@ -1,0 +1,156 @@
+//! Generated filters against hand-written nalgebra EKFs on the same data, and the growth of the cost
+//! with the state dimension. Run with `cargo bench -p models --bench ekf`.
+
+use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
+use estimator_core::nalgebra::{Matrix2, Matrix3, Matrix4, Vector3, Vector4};
+use models::pendulum::*;
+use models::reference::{HandBiasEkf, HandPendulumEkf};
+use models::unicycle::*;
+use std::hint::black_box;
+
+mod scaling_models;
+
+const DT: f64 = 0.005;
+const U: UnicycleInput = UnicycleInput { v: 1.0, omega: 0.1 };
+const LANDMARK: RangeBearingData = RangeBearingData { xa: 10.0, ya: 5.0 };
+
+fn bias_filters() -> (BiasEkf, HandBiasEkf) {
+    let generated = BiasEkf::new(BiasEkfInit {
+        mean: BiasEkfAugmented { x: 0.0, y: 0.0, phi: 0.1, b: 0.0 },
+        std: BiasEkfAugmented { x: 0.1, y: 0.1, phi: 0.05, b: 0.02 },
+        drift: BiasEkfAugmented { b: 1e-4, ..Default::default() },
+        input_std: UnicycleInput { v: 0.05, omega: 0.02 },
+        params: UnicycleParams { b: 0.0, d: 0.4 },
+        noise: UnicycleNoise { range_bearing: RangeBearing { range: 0.1, bearing: 0.01 } },
+    })
+    .expect("valid");
+    let hand = HandBiasEkf {
+        x: Vector4::new(0.0, 0.0, 0.1, 0.0),
+        p: Matrix4::from_diagonal(&Vector4::new(0.01, 0.01, 0.0025, 0.0004)),
+        qu: Matrix2::new(0.0025, 0.0, 0.0, 0.0004),
+        drift: 1e-4,
+        r: Matrix2::new(0.01, 0.0, 0.0, 0.0001),
+        d: 0.4,
+    };
+    (generated, hand)
+}
+
+fn pendulum_filters() -> (FrictionEkf, HandPendulumEkf) {
+    let generated = FrictionEkf::new(FrictionEkfInit {
+        mean: FrictionEkfAugmented { theta: 2.5, omega: 0.0, k1: 1e-4 },
+        std: FrictionEkfAugmented { theta: 0.01, omega: 0.1, k1: 1e-4 },
+        drift: FrictionEkfAugmented { k1: 1e-5, ..Default::default() },
+        input_std: PendulumInput {},
+        params: PendulumParams::default(),
+        noise: PendulumNoise { encoder: Encoder { angle: 1e-3 } },
+    })
+    .expect("valid");
+    let hand = HandPendulumEkf {
+        x: Vector3::new(2.5, 0.0, 1e-4),
+        p: Matrix3::from_diagonal(&Vector3::new(1e-4, 1e-2, 1e-8)),
+        params: PendulumParams::default(),
+        drift: 1e-5,
+        r: 1e-6,
+    };
+    (generated, hand)
+}
+
+/// Predict plus one range-bearing update, from the same state every iteration.
+fn bias_step(c: &mut Criterion) {
+    let (generated, hand) = bias_filters();
+    let z = RangeBearing { range: 11.0, bearing: 0.35 };
+    let mut group = c.benchmark_group("bias filter: predict + range-bearing update");
+    group.bench_function("generated", |b| {
+        b.iter(|| {
+            let mut e = generated.clone();
+            e.predict(black_box(&U), black_box(DT)).expect("finite");
+            black_box(e.update(black_box(&z), black_box(&LANDMARK)).expect("finite"));
+            e
+        })
+    });
+    group.bench_function("hand-written", |b| {
+        b.iter(|| {
+            let mut e = hand;
+            e.predict(black_box(U.v), black_box(U.omega), black_box(DT));
+            black_box(e.update(
+                black_box(z.range),
+                black_box(z.bearing),
+                black_box(LANDMARK.xa),
+                black_box(LANDMARK.ya),
+            ));
+            e
+        })
+    });
+    group.finish();
+}
+
+/// One RK4 predict plus one encoder update.
+fn pendulum_step(c: &mut Criterion) {
+    let (generated, hand) = pendulum_filters();
+    let mut group = c.benchmark_group("pendulum filter (RK4): predict + encoder update");
+    group.bench_function("generated", |b| {
+        b.iter(|| {
+            let mut e = generated.clone();
+            e.predict(&PendulumInput {}, black_box(0.001)).expect("finite");
+            black_box(e.update(&Encoder { angle: black_box(2.5001) }, &EncoderData {}).expect("finite"));
+            e
+        })
+    });
+    group.bench_function("hand-written", |b| {
+        b.iter(|| {
+            let mut e = hand;
+            e.predict(black_box(0.001));
+            black_box(e.update(black_box(2.5001)));
+            e
+        })
+    });
+    group.finish();
+}
+
+macro_rules! scaling_case {
+    ($group:expr, $module:ident, $n:expr) => {{
+        use scaling_models::$module::*;
+        type Aug = SlamEkfAugmented;
+        let mut mean = <Aug as estimator_core::NamedVector<{ 3 + 2 * $n }>>::to_vector(&Aug::default());
+        let mut std = mean;
+        for i in 0..$n {
+            mean[3 + 2 * i] = 5.0 + i as f64;
+            mean[4 + 2 * i] = 3.0 - i as f64;
+        }
+        std.fill(0.1);
+        let ekf = SlamEkf::new(SlamEkfInit {
+            mean: <Aug as estimator_core::NamedVector<{ 3 + 2 * $n }>>::from_vector(&mean),
+            std: <Aug as estimator_core::NamedVector<{ 3 + 2 * $n }>>::from_vector(&std),
+            drift: Aug::default(),
+            input_std: LandmarksInput { v: 0.05, omega: 0.02 },
+            params: LandmarksParams::default(),
+            noise: LandmarksNoise { range_bearing: RangeBearing { range: 0.1, bearing: 0.01 } },
+        })
+        .expect("valid");
+        let mut select = <RangeBearingData as estimator_core::NamedVector<$n>>::to_vector(&RangeBearingData::default());
+        select[$n / 2] = 1.0;
+        let data = <RangeBearingData as estimator_core::NamedVector<$n>>::from_vector(&select);
+        let z = RangeBearing { range: 6.0, bearing: 0.5 };
+        $group.bench_with_input(BenchmarkId::from_parameter(3 + 2 * $n), &ekf, |b, ekf| {
+            b.iter(|| {
+                let mut e = ekf.clone();
+                e.predict(black_box(&LandmarksInput { v: 1.0, omega: 0.1 }), black_box(DT)).expect("finite");
+                black_box(e.update(black_box(&z), black_box(&data)).expect("finite"));
+                e
+            })
+        });
+    }};
+}
+
+/// Pose plus N landmark positions as augmented parameters: 3 + 2N states.
+fn scaling(c: &mut Criterion) {
+    let mut group = c.benchmark_group("state dimension 3 + 2N: predict + update");
+    scaling_case!(group, n1, 1);
+    scaling_case!(group, n5, 5);
+    scaling_case!(group, n10, 10);
+    scaling_case!(group, n20, 20);
+    group.finish();
+}
+
+criterion_group!(benches, bias_step, pendulum_step, scaling);
+criterion_main!(benches);

@@ -1,0 +1,167 @@
+//! Hand-written EKFs, as an expert would write them with nalgebra: the lecture's analytic J, Ju and
+//! H for the bias filter, and the RK4 chain rule for the pendulum. They share the generated
+//! filters' algebra (Joseph form, Cholesky solve, angle wrapping) but none of their code, so they
+//! serve both as the benchmark baseline and as an independent check of the generated filters.
+
+use crate::pendulum::PendulumParams;
+use estimator_core::nalgebra::{Matrix2, Matrix2x3, Matrix2x4, Matrix3, Matrix4, Matrix4x2, Vector2, Vector3, Vector4};
+use estimator_core::wrap_angle;
+
+/// The lecture's bias EKF on X = [x, y, phi, b], written by hand.
+#[derive(Debug, Clone, Copy)]
+pub struct HandBiasEkf {
+    /// Mean.
+    pub x: Vector4<f64>,
+    /// Covariance.
+    pub p: Matrix4<f64>,
+    /// Input noise covariance diag(sigma_v^2, sigma_omega^2).
+    pub qu: Matrix2<f64>,
+    /// Random-walk rate of the bias: q44 = (dt * drift)^2.
+    pub drift: f64,
+    /// Measurement noise covariance diag(sigma_r^2, sigma_bearing^2).
+    pub r: Matrix2<f64>,
+    /// Lidar offset ahead of the axle [m].
+    pub d: f64,
+}
+
+impl HandBiasEkf {
+    /// x(k+1) = x + T v cos(phi), y + T v sin(phi), phi + T (omega - b), b.
+    pub fn predict(&mut self, v: f64, omega: f64, dt: f64) {
+        let (s, c) = self.x[2].sin_cos();
+        let j = Matrix4::new(
+            1.0,
+            0.0,
+            -dt * v * s,
+            0.0, //
+            0.0,
+            1.0,
+            dt * v * c,
+            0.0, //
+            0.0,
+            0.0,
+            1.0,
+            -dt, //
+            0.0,
+            0.0,
+            0.0,
+            1.0,
+        );
+        let ju = Matrix4x2::new(dt * c, 0.0, dt * s, 0.0, 0.0, dt, 0.0, 0.0);
+        self.x = Vector4::new(
+            self.x[0] + dt * v * c,
+            self.x[1] + dt * v * s,
+            wrap_angle(self.x[2] + dt * (omega - self.x[3])),
+            self.x[3],
+        );
+        let mut p = j * self.p * j.transpose() + ju * self.qu * ju.transpose();
+        p[(3, 3)] += (dt * self.drift).powi(2);
+        self.p = (p + p.transpose()) * 0.5;
+    }
+
+    /// Range and bearing to (xa, ya) from the lidar at (x + d cos(phi), y + d sin(phi)); returns the NIS,
+    /// or `None` if S is not positive definite.
+    pub fn update(&mut self, range: f64, bearing: f64, xa: f64, ya: f64) -> Option<f64> {
+        let (s, c) = self.x[2].sin_cos();
+        let (dx, dy) = (xa - self.x[0] - self.d * c, ya - self.x[1] - self.d * s);
+        let r2 = dx * dx + dy * dy;
+        let r = r2.sqrt();
+        // H = dg/dxs * dxs/dX (chain rule), with the columns of x, y, phi, b.
+        let (dxs_dphi, dys_dphi) = (-self.d * s, self.d * c);
+        let h = Matrix2x4::new(
+            -dx / r,
+            -dy / r,
+            -(dx * dxs_dphi + dy * dys_dphi) / r,
+            0.0,
+            dy / r2,
+            -dx / r2,
+            (dy * dxs_dphi - dx * dys_dphi) / r2 - 1.0,
+            0.0,
+        );
+        let innovation = Vector2::new(range - r, wrap_angle(bearing - (dy.atan2(dx) - self.x[2])));
+        let pht = self.p * h.transpose();
+        let s_mat = h * pht + self.r;
+        let s_mat = (s_mat + s_mat.transpose()) * 0.5;
+        let chol = s_mat.cholesky()?;
+        let k = chol.solve(&pht.transpose()).transpose();
+        let nis = innovation.dot(&chol.solve(&innovation));
+        let mut x = self.x + k * innovation;
+        x[2] = wrap_angle(x[2]);
+        let ikh = Matrix4::identity() - k * h;
+        let p = ikh * self.p * ikh.transpose() + k * self.r * k.transpose();
+        self.x = x;
+        self.p = (p + p.transpose()) * 0.5;
+        Some(nis)
+    }
+}
+
+/// The pendulum's continuous dynamics g(x) and G = dg/d[theta, omega, k1].
+pub fn pendulum_dynamics(x: Vector2<f64>, k1: f64, p: &PendulumParams) -> (Vector2<f64>, Matrix2x3<f64>) {
+    let j = p.m1 * p.a1 * p.a1 + p.i1;
+    let g = Vector2::new(x[1], -(k1 * x[1] - p.a1 * p.g * p.m1 * x[0].sin()) / j);
+    let jac = Matrix2x3::new(0.0, 1.0, 0.0, p.a1 * p.g * p.m1 * x[0].cos() / j, -k1 / j, -x[1] / j);
+    (g, jac)
+}
+
+/// One RK4 step of the pendulum and its Jacobian with respect to [theta, omega, k1], by the chain
+/// rule through the four stages.
+pub fn pendulum_rk4(x: Vector2<f64>, k1: f64, p: &PendulumParams, h: f64) -> (Vector2<f64>, Matrix2x3<f64>) {
+    let seed = Matrix2x3::new(1.0, 0.0, 0.0, 0.0, 1.0, 0.0);
+    let stage = |xs: Vector2<f64>, dxs: Matrix2x3<f64>| {
+        let (g, gj) = pendulum_dynamics(xs, k1, p);
+        let gx = Matrix2::new(gj[(0, 0)], gj[(0, 1)], gj[(1, 0)], gj[(1, 1)]);
+        let mut d = gx * dxs;
+        d[(0, 2)] += gj[(0, 2)];
+        d[(1, 2)] += gj[(1, 2)];
+        (g, d)
+    };
+    let (k1v, dk1) = stage(x, seed);
+    let (k2v, dk2) = stage(x + k1v * (h / 2.0), seed + dk1 * (h / 2.0));
+    let (k3v, dk3) = stage(x + k2v * (h / 2.0), seed + dk2 * (h / 2.0));
+    let (k4v, dk4) = stage(x + k3v * h, seed + dk3 * h);
+    (x + (k1v + (k2v + k3v) * 2.0 + k4v) * (h / 6.0), seed + (dk1 + (dk2 + dk3) * 2.0 + dk4) * (h / 6.0))
+}
+
+/// The pendulum friction EKF on X = [theta, omega, k1], written by hand.
+#[derive(Debug, Clone, Copy)]
+pub struct HandPendulumEkf {
+    /// Mean.
+    pub x: Vector3<f64>,
+    /// Covariance.
+    pub p: Matrix3<f64>,
+    /// Known parameters (k1 is taken from the state).
+    pub params: PendulumParams,
+    /// Random-walk rate of k1: q33 = (dt * drift)^2.
+    pub drift: f64,
+    /// Encoder noise variance.
+    pub r: f64,
+}
+
+impl HandPendulumEkf {
+    /// One RK4 step.
+    pub fn predict(&mut self, dt: f64) {
+        let (next, j2) = pendulum_rk4(Vector2::new(self.x[0], self.x[1]), self.x[2], &self.params, dt);
+        let mut j = Matrix3::identity();
+        j.fixed_view_mut::<2, 3>(0, 0).copy_from(&j2);
+        self.x = Vector3::new(wrap_angle(next[0]), next[1], self.x[2]);
+        let mut p = j * self.p * j.transpose();
+        p[(2, 2)] += (dt * self.drift).powi(2);
+        self.p = (p + p.transpose()) * 0.5;
+    }
+
+    /// The encoder angle; returns the NIS, or `None` if S is not positive.
+    pub fn update(&mut self, angle: f64) -> Option<f64> {
+        let y = wrap_angle(angle - self.x[0]);
+        let s = self.p[(0, 0)] + self.r;
+        if !(s > 0.0) {
+            return None;
+        }
+        let k = self.p.column(0) / s;
+        let mut ikh = Matrix3::identity();
+        ikh.set_column(0, &(Vector3::new(1.0, 0.0, 0.0) - k));
+        let p = ikh * self.p * ikh.transpose() + k * self.r * k.transpose();
+        self.x += k * y;
+        self.x[0] = wrap_angle(self.x[0]);
+        self.p = (p + p.transpose()) * 0.5;
+        Some(y * y / s)
+    }
+}
