@@ -1,0 +1,212 @@
+//! Robustness: a 10-million-step soak, property tests over random states, inputs and measurements,
+//! and degenerate geometry that must give a typed error, never a poisoned state.
+
+use estimator_core::EstimatorError;
+use estimator_core::nalgebra::SMatrix;
+use models::unicycle::*;
+use proptest::prelude::*;
+use std::f64::consts::PI;
+
+const NOISE: UnicycleNoise = UnicycleNoise { range_bearing: RangeBearing { range: 0.1, bearing: 0.01 } };
+
+fn ekf_at(x: f64, y: f64, phi: f64, b: f64, d: f64) -> BiasOffsetEkf {
+    BiasOffsetEkf::new(BiasOffsetEkfInit {
+        mean: BiasOffsetEkfAugmented { x, y, phi, b, d },
+        std: BiasOffsetEkfAugmented { x: 0.5, y: 0.5, phi: 0.1, b: 0.02, d: 0.2 },
+        drift: BiasOffsetEkfAugmented { x: 0.01, y: 0.01, phi: 0.001, b: 1e-4, d: 0.0 },
+        input_std: UnicycleInput { v: 0.05, omega: 0.02 },
+        params: UnicycleParams::default(),
+        noise: NOISE,
+    })
+    .expect("valid init")
+}
+
+fn bits(e: &BiasOffsetEkf) -> Vec<u64> {
+    e.mean().iter().chain(e.covariance().iter()).map(|v| v.to_bits()).collect()
+}
+
+fn symmetric_positive_definite<const N: usize>(p: &SMatrix<f64, N, N>) -> bool {
+    (p - p.transpose()).abs().max() <= 1e-12 * p.abs().max() && p.cholesky().is_some()
+}
+
+/// 10 million predict/update steps on a loop among four landmarks: P stays symmetric positive
+/// definite and finite throughout. A small LCG drives the noise so the loop itself costs nothing.
+#[test]
+fn soak_ten_million_steps() {
+    let landmarks = [(15.0, 0.0), (0.0, 15.0), (-15.0, 0.0), (0.0, -15.0)];
+    let mut ekf = ekf_at(0.0, 0.0, 0.0, 0.0, 0.0);
+    let (mut tx, mut ty, mut tphi) = (0.0f64, 0.0f64, 0.0f64);
+    let (b_true, d_true, dt) = (0.007, 0.3, 0.005);
+    let mut state = 0x9E37_79B9_7F4A_7C15u64;
+    let mut noise = move || {
+        state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        ((state >> 11) as f64 / (1u64 << 53) as f64) - 0.5
+    };
+    let steps = 10_000_000;
+    let (mut updates, mut gated) = (0usize, 0usize);
+    for k in 0..steps {
+        let (v, omega_real) = (1.0, 0.1);
+        tx += dt * v * tphi.cos();
+        ty += dt * v * tphi.sin();
+        tphi = estimator_core::wrap_angle(tphi + dt * omega_real);
+        let u = UnicycleInput { v: v + 0.05 * noise(), omega: omega_real + b_true + 0.02 * noise() };
+        ekf.predict(&u, dt).expect("a finite prediction");
+        // One landmark update per step, cycling through the landmarks.
+        let (xa, ya) = landmarks[k % 4];
+        let (xs, ys) = (tx + d_true * tphi.cos(), ty + d_true * tphi.sin());
+        let z = RangeBearing {
+            range: ((xa - xs).powi(2) + (ya - ys).powi(2)).sqrt() + 0.1 * noise(),
+            bearing: estimator_core::wrap_angle((ya - ys).atan2(xa - xs) - tphi + 0.01 * noise()),
+        };
+        match ekf.update_gated(&z, &RangeBearingData { xa, ya }, 30.0) {
+            Ok(_) => updates += 1,
+            Err(EstimatorError::Gated { .. }) => gated += 1,
+            Err(e) => panic!("step {k}: {e}"),
+        }
+        if k % 100_000 == 0 || k == steps - 1 {
+            assert!(ekf.mean().iter().all(|v| v.is_finite()), "step {k}: non-finite mean");
+            assert!(symmetric_positive_definite(ekf.covariance()), "step {k}: P is not SPD: {}", ekf.covariance());
+        }
+    }
+    assert!(gated < steps / 100, "{gated} gated of {steps}");
+    assert_eq!(updates + gated, steps);
+    // And the filter still knows where it is and what its parameters are.
+    assert!((ekf.state().x - tx).abs() < 0.1 && (ekf.state().y - ty).abs() < 0.1);
+    assert!((ekf.param().b - b_true).abs() < 5.0 * ekf.std().b.max(1e-4));
+    assert!((ekf.param().d - d_true).abs() < 5.0 * ekf.std().d.max(1e-3));
+}
+
+#[test]
+fn degenerate_geometry_gives_typed_errors() {
+    let mut e = ekf_at(1.0, 2.0, 0.3, 0.0, 0.0);
+    let before = bits(&e);
+    // A landmark exactly at the sensor: the range Jacobian is undefined.
+    let err = e.update(&RangeBearing { range: 0.0, bearing: 0.0 }, &RangeBearingData { xa: 1.0, ya: 2.0 }).unwrap_err();
+    assert!(matches!(err, EstimatorError::NonFiniteResult { step: "update", name: "RangeBearing" }), "{err}");
+    assert_eq!(bits(&e), before);
+    // A very large dt overflows the covariance: rejected, not poisoned.
+    let err = e.predict(&UnicycleInput { v: 1e300, omega: 1.0 }, 1e300).unwrap_err();
+    assert!(matches!(err, EstimatorError::NonFiniteResult { step: "predict", .. }), "{err}");
+    assert_eq!(bits(&e), before);
+    // dt = 0 is a valid no-op: simultaneous events in a merged log.
+    e.predict(&UnicycleInput { v: 1.0, omega: 1.0 }, 0.0).expect("dt = 0 is valid");
+    assert_eq!(bits(&e), before);
+    // A near-singular S (P and R tiny) either updates finitely or is reported singular.
+    let mut tiny = ekf_at(1.0, 2.0, 0.3, 0.0, 0.0);
+    tiny.set_covariance(SMatrix::identity() * 1e-300).expect("valid");
+    let frozen = bits(&tiny);
+    let z = RangeBearing { range: 5.0, bearing: 0.5 };
+    match tiny.update_with_noise(
+        &z,
+        &RangeBearingData { xa: 5.0, ya: 5.0 },
+        &RangeBearing { range: 1e-160, bearing: 1e-160 },
+    ) {
+        Ok(i) => assert!(i.nis.is_finite() || i.nis.is_infinite()),
+        Err(err) => {
+            assert!(
+                matches!(err, EstimatorError::SingularInnovation { .. } | EstimatorError::NonFiniteResult { .. }),
+                "{err}"
+            );
+            assert_eq!(bits(&tiny), frozen);
+        }
+    }
+    assert!(tiny.mean().iter().chain(tiny.covariance().iter()).all(|v| v.is_finite()));
+}
+
+/// A call that may be valid or not, as the property tests draw them.
+#[derive(Debug, Clone)]
+enum Call {
+    Predict { v: f64, omega: f64, dt: f64 },
+    Update { range: f64, bearing: f64, xa: f64, ya: f64, gate: Option<f64> },
+}
+
+fn finite_call() -> impl Strategy<Value = Call> {
+    prop_oneof![
+        (-5.0..5.0, -3.0..3.0, 0.0..0.5).prop_map(|(v, omega, dt)| Call::Predict { v, omega, dt }),
+        (0.0..50.0, -4.0..4.0, -30.0..30.0, -30.0..30.0, prop::option::of(1.0..50.0))
+            .prop_map(|(range, bearing, xa, ya, gate)| Call::Update { range, bearing, xa, ya, gate }),
+    ]
+}
+
+fn bad_value() -> impl Strategy<Value = f64> {
+    prop_oneof![Just(f64::NAN), Just(f64::INFINITY), Just(f64::NEG_INFINITY)]
+}
+
+fn apply(e: &mut BiasOffsetEkf, call: &Call) -> Result<(), EstimatorError> {
+    match *call {
+        Call::Predict { v, omega, dt } => e.predict(&UnicycleInput { v, omega }, dt),
+        Call::Update { range, bearing, xa, ya, gate } => {
+            let (z, data) = (RangeBearing { range, bearing }, RangeBearingData { xa, ya });
+            match gate {
+                Some(g) => e.update_gated(&z, &data, g).map(drop),
+                None => e.update(&z, &data).map(drop),
+            }
+        }
+    }
+}
+
+fn start() -> impl Strategy<Value = BiasOffsetEkf> {
+    (-20.0..20.0, -20.0..20.0, -PI..PI, -0.05..0.05, -0.5..0.5).prop_map(|(x, y, phi, b, d)| ekf_at(x, y, phi, b, d))
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 256, ..ProptestConfig::default() })]
+
+    /// From finite input the filter never holds a non-finite value, and angles stay in (-pi, pi].
+    #[test]
+    fn finite_input_keeps_the_filter_finite_and_angles_wrapped(mut e in start(), calls in prop::collection::vec(finite_call(), 1..60)) {
+        for call in &calls {
+            let before = bits(&e);
+            if apply(&mut e, call).is_err() {
+                prop_assert_eq!(&bits(&e), &before, "a rejected {:?} changed the filter", call);
+            }
+            prop_assert!(e.mean().iter().chain(e.covariance().iter()).all(|v| v.is_finite()));
+            let phi = e.state().phi;
+            prop_assert!(phi > -PI && phi <= PI, "phi = {}", phi);
+        }
+    }
+
+    /// A non-finite value anywhere, or a negative dt, is rejected and changes nothing.
+    #[test]
+    fn invalid_calls_change_nothing(mut e in start(), warmup in prop::collection::vec(finite_call(), 0..10), bad in bad_value(), slot in 0usize..7, neg_dt in -10.0..-1e-9) {
+        for call in &warmup {
+            let _ = apply(&mut e, call);
+        }
+        let before = bits(&e);
+        let call = match slot {
+            0 => Call::Predict { v: bad, omega: 0.1, dt: 0.01 },
+            1 => Call::Predict { v: 1.0, omega: bad, dt: 0.01 },
+            2 => Call::Predict { v: 1.0, omega: 0.1, dt: bad },
+            3 => Call::Predict { v: 1.0, omega: 0.1, dt: neg_dt },
+            4 => Call::Update { range: bad, bearing: 0.0, xa: 5.0, ya: 5.0, gate: None },
+            5 => Call::Update { range: 5.0, bearing: bad, xa: 5.0, ya: 5.0, gate: None },
+            _ => Call::Update { range: 5.0, bearing: 0.0, xa: bad, ya: 5.0, gate: None },
+        };
+        prop_assert!(apply(&mut e, &call).is_err(), "{:?} was accepted", call);
+        prop_assert_eq!(bits(&e), before);
+    }
+
+    /// An outlier fails the gate and changes nothing; its NIS is reported.
+    #[test]
+    fn gated_outliers_change_nothing(mut e in start(), xa in -30.0..30.0, ya in -30.0..30.0, jump in 20.0..1000.0) {
+        let data = RangeBearingData { xa, ya };
+        let predicted = e.innovation(&RangeBearing { range: 0.0, bearing: 0.0 }, &data);
+        prop_assume!(predicted.is_ok());
+        let range = -predicted.expect("checked").residual[0] + jump;
+        let before = bits(&e);
+        let result = e.update_gated(&RangeBearing { range, bearing: 0.0 }, &data, 9.21);
+        prop_assert!(matches!(result, Err(EstimatorError::Gated { nis, .. }) if nis > 9.21), "{:?}", result);
+        prop_assert_eq!(bits(&e), before);
+    }
+
+    /// A singular S (zero covariance and zero measurement noise) is rejected and changes nothing.
+    #[test]
+    fn singular_innovation_changes_nothing(mut e in start(), range in 0.0..50.0, bearing in -3.0..3.0) {
+        e.set_covariance(SMatrix::zeros()).expect("zero is positive semi-definite");
+        let before = bits(&e);
+        let zero = RangeBearing { range: 0.0, bearing: 0.0 };
+        let result = e.update_with_noise(&RangeBearing { range, bearing }, &RangeBearingData { xa: 40.0, ya: 40.0 }, &zero);
+        prop_assert!(matches!(result, Err(EstimatorError::SingularInnovation { .. })), "{:?}", result);
+        prop_assert_eq!(bits(&e), before);
+    }
+}
