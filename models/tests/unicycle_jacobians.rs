@@ -245,3 +245,30 @@ fn the_filters_append_exactly_their_parameters() {
     assert_eq!(ekf.std().d, 0.1);
     let _: SVector<f64, 5> = *ekf.mean();
 }
+
+#[test]
+fn commanded_unicycle_matches_finite_differences() {
+    use models::commanded as c;
+    let mut rng = StdRng::seed_from_u64(4);
+    for _ in 0..POINTS {
+        let p = random_point(&mut rng);
+        let ekf = c::BiasScaleEkf::new(c::BiasScaleEkfInit {
+            mean: c::BiasScaleEkfAugmented { x: p.x, y: p.y, phi: p.phi, b: p.b, s: 1.0 + p.d / 5.0 },
+            std: c::BiasScaleEkfAugmented { x: 1.0, y: 1.0, phi: 0.1, b: 0.01, s: 0.1 },
+            drift: c::BiasScaleEkfAugmented::default(),
+            input_std: c::CommandedUnicycleInput { v: 0.1, omega: 0.1 },
+            params: c::CommandedUnicycleParams::default(),
+            noise: c::CommandedUnicycleNoise { range_bearing: c::RangeBearing { range: 0.1, bearing: 0.01 } },
+        })
+        .expect("valid init");
+        let u = c::CommandedUnicycleInput { v: p.v, omega: p.omega };
+        let (ad, fd) = (ekf.process_jacobians(&u, p.dt), ekf.process_jacobians_fd(&u, p.dt, 1e-6));
+        assert!(max_abs(&(ad.state - fd.state)) < 1e-7 && max_abs(&(ad.input - fd.input)) < 1e-7);
+        // d phi(k+1) / d s = T omega, d / d b = -T: the scale and bias columns by hand.
+        assert!((ad.state[(2, 4)] - p.dt * p.omega).abs() < 1e-15 && (ad.state[(2, 3)] + p.dt).abs() < 1e-15);
+        let data = c::RangeBearingData { xa: p.xa, ya: p.ya };
+        let (_, h_ad) = ekf.observation_jacobian::<c::RangeBearing, 2, 2>(&data);
+        let (_, h_fd) = ekf.observation_jacobian_fd::<c::RangeBearing, 2, 2>(&data, 1e-6);
+        assert!(max_abs(&(h_ad - h_fd)) < 1e-6);
+    }
+}
