@@ -30,6 +30,10 @@ pub struct Simulation<S, U, P> {
     pub inputs: Vec<U>,
 }
 
+/// The simulation of model `M`, with its own state, input and parameter types.
+pub type ModelSimulation<M, const NX: usize, const NU: usize, const NP: usize> =
+    Simulation<<M as Model<NX, NU, NP>>::State, <M as Model<NX, NU, NP>>::Input, <M as Model<NX, NU, NP>>::Params>;
+
 impl<S, U, P> Simulation<S, U, P> {
     /// Number of steps.
     pub fn steps(&self) -> usize {
@@ -175,11 +179,7 @@ pub fn replay<
     const ND: usize,
 >(
     ekf: &mut crate::Ekf<F, NX, NU, NP, N>,
-    sim: &Simulation<
-        <F::Model as Model<NX, NU, NP>>::State,
-        <F::Model as Model<NX, NU, NP>>::Input,
-        <F::Model as Model<NX, NU, NP>>::Params,
-    >,
+    sim: &ModelSimulation<F::Model, NX, NU, NP>,
     measurements: &[Measurement<O, O::Data>],
     gate: Option<f64>,
     mut on_update: impl FnMut(usize, &Result<crate::Innovation<NZ>, crate::EstimatorError>),

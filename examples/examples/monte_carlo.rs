@@ -33,7 +33,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
 
     let drift_tuned = Tuning { bias_drift: examples::lecture::DRIFT_TRACKING, ..tuned };
     let s = ensemble(Scenario::drifting, &drift_tuned, &[Case::Bias], args.runs, args.seed, "drifting, q44 > 0", true)?;
-    print("Warning 2a: drifting bias, q44 = (T * 0.35 deg/s per s)^2 > 0", &s);
+    print("Warning 2a: drifting bias, q44 = (T * 0.175 deg/s per s)^2 > 0", &s);
     let frozen = Tuning { bias_drift: 0.0, ..tuned };
     let s = ensemble(Scenario::drifting, &frozen, &[Case::Bias], args.runs, args.seed, "drifting, q44 = 0", true)?;
     print("Warning 2b: drifting bias, q44 = 0 (\"bias is constant\")", &s);

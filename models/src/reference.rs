@@ -152,7 +152,7 @@ impl HandPendulumEkf {
     pub fn update(&mut self, angle: f64) -> Option<f64> {
         let y = wrap_angle(angle - self.x[0]);
         let s = self.p[(0, 0)] + self.r;
-        if !(s > 0.0) {
+        if s.is_nan() || s <= 0.0 {
             return None;
         }
         let k = self.p.column(0) / s;
