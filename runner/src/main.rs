@@ -3,7 +3,7 @@
 use clap::{Args, Parser, Subcommand};
 use runner::config::{FilterKind, RunConfig};
 use runner::log::Log;
-use runner::output::{Panel, plot_parameters, plot_trajectory, write_estimates};
+use runner::output::{BandSeries, Panel, plot_trajectory, write_estimates};
 use runner::pendulum::{AUTHORS_K1, PendulumConfig, read_encoder, run_pendulum};
 use runner::readers::{read_csv, read_mrclam};
 use runner::run::{RunResult, run, summary};
@@ -123,14 +123,18 @@ fn write_outputs(out: &Path, result: &RunResult, log: &Log, title: &str) -> Resu
         .map(|(j, name)| Panel {
             title: format!("{title}: estimate of {name} with its +-2 sigma band"),
             y_label: if *name == "b" { "yaw-rate bias b [rad/s]".into() } else { "yaw-rate scale s [-]".into() },
-            times: &times,
-            estimates: predict_rows.iter().map(|r| r.values[j]).collect(),
-            sigmas: predict_rows.iter().map(|r| r.sigmas[j]).collect(),
+            series: vec![BandSeries {
+                label: "estimate",
+                times: &times,
+                estimates: predict_rows.iter().map(|r| r.values[j]).collect(),
+                sigmas: predict_rows.iter().map(|r| r.sigmas[j]).collect(),
+                color: 0,
+            }],
             reference: None,
         })
         .collect();
     if !panels.is_empty() {
-        plot_parameters(&out.join("parameters.svg"), &panels)?;
+        estimator_plots::bands(&out.join("parameters.svg"), &panels)?;
     }
     println!(
         "wrote {}/estimates.csv, trajectory.svg{}",
@@ -222,15 +226,20 @@ fn try_main() -> Result<(), Box<dyn std::error::Error>> {
                 csv.push_str(&format!("{:.3},{:.6e},{:.6e}\n", result.times[i], result.k1[i], result.sigma[i]));
             }
             std::fs::write(out.join("friction.csv"), csv)?;
+            let span = (result.times[0], result.times[result.times.len() - 1]);
             let panel = Panel {
                 title: "UW pendulum: viscous friction k1 with its +-2 sigma band".into(),
                 y_label: "k1 [N m s / rad]".into(),
-                times: &result.times,
-                estimates: result.k1.clone(),
-                sigmas: result.sigma.clone(),
-                reference: Some((AUTHORS_K1, "authors' identified k1".into())),
+                series: vec![BandSeries {
+                    label: "estimate",
+                    times: &result.times,
+                    estimates: result.k1.clone(),
+                    sigmas: result.sigma.clone(),
+                    color: 0,
+                }],
+                reference: Some(("authors' identified k1".into(), vec![(span.0, AUTHORS_K1), (span.1, AUTHORS_K1)])),
             };
-            plot_parameters(&out.join("friction.svg"), &[panel])?;
+            estimator_plots::bands(&out.join("friction.svg"), &[panel])?;
             println!("wrote {}/friction.csv, friction.svg", out.display());
         }
     }
