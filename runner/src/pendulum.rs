@@ -63,11 +63,13 @@ pub struct PendulumResult {
     pub innovation_rms: f64,
 }
 
-/// Runs the friction filter over the encoder samples.
+/// Runs the friction filter over the encoder samples (no samples: an empty result).
 pub fn run_pendulum(samples: &[(f64, f64)], c: &PendulumConfig) -> Result<PendulumResult, EstimatorError> {
-    let (t0, theta0) = samples[0];
+    let Some(&(t0, theta0)) = samples.first() else { return Ok(PendulumResult::default()) };
+    // The initial rate from the first 10 ms; one sample alone says nothing about it.
     let ahead = samples.len().min(11) - 1;
-    let omega0 = (samples[ahead].1 - theta0) / (samples[ahead].0 - t0);
+    let omega0 = if ahead > 0 { (samples[ahead].1 - theta0) / (samples[ahead].0 - t0) } else { 0.0 };
+    let omega0 = if omega0.is_finite() { omega0 } else { 0.0 };
     let mut ekf = FrictionEkf::new(FrictionEkfInit {
         mean: FrictionEkfAugmented { theta: theta0, omega: omega0, k1: c.k1_mean },
         std: FrictionEkfAugmented { theta: c.encoder_std, omega: 0.5, k1: c.k1_std },

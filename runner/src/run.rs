@@ -64,7 +64,9 @@ fn merged_events(log: &Log) -> Vec<(f64, Event)> {
 
 /// Runs the configured filter over the log. `progress` shows a bar on the terminal.
 pub fn run(log: &Log, config: &RunConfig, progress: bool) -> Result<RunResult, EstimatorError> {
-    let start = log.truth.first().map_or(log.inputs[0].t, |g| g.t.max(log.inputs[0].t));
+    // Start where both the commands and the ground truth exist (a log without inputs just holds still).
+    let first_input = log.inputs.first().map_or(f64::NEG_INFINITY, |r| r.t);
+    let start = log.truth.first().map_or(first_input.max(0.0), |g| g.t.max(first_input));
     let first = log.truth.iter().find(|g| g.t >= start).copied();
     let (x0, y0, phi0) = first.map_or((0.0, 0.0, 0.0), |g| (g.x, g.y, g.phi));
     let (p, b, s) = (config.pose_std, config.bias, config.scale);
