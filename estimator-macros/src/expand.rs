@@ -169,8 +169,87 @@ fn bind_consts(names: &[&Ident], source: &Ident) -> TokenStream {
     quote!( #( let #names: __D = <__D as ::core::convert::From<f64>>::from(#source[#idx]); )* )
 }
 
-fn emit(ex: &Ex) -> TokenStream {
+/// Names whose `sin()` and `cos()` both appear in a body: they are computed once, by `sin_cos`,
+/// as an expert would (a dual sine costs a libm `sincos` either way). `let` names are left out, so
+/// the hoisted pair can sit at the top of the body.
+fn sin_cos_hoists<'a>(exprs: impl Iterator<Item = &'a Ex>, lets: &[(Ident, Ex)]) -> Vec<Ident> {
+    fn walk(ex: &Ex, found: &mut Vec<(Ident, bool)>) {
+        match ex {
+            Ex::Neg(e) | Ex::Paren(e) => walk(e, found),
+            Ex::Binary(l, _, r) => {
+                walk(l, found);
+                walk(r, found);
+            }
+            Ex::Method { receiver, method, args, .. } => {
+                if let Ex::Var(v) = receiver.as_ref()
+                    && (method == "sin" || method == "cos")
+                {
+                    found.push((v.clone(), method == "sin"));
+                }
+                walk(receiver, found);
+                args.iter().for_each(|a| walk(a, found));
+            }
+            Ex::Var(_) | Ex::Const(_) | Ex::Float(_) | Ex::Int(_) => {}
+        }
+    }
+    let mut found = Vec::new();
+    exprs.for_each(|e| walk(e, &mut found));
+    let mut out: Vec<Ident> = Vec::new();
+    for (v, _) in &found {
+        let both = found.iter().any(|(w, sin)| w == v && *sin) && found.iter().any(|(w, sin)| w == v && !*sin);
+        if both && !lets.iter().any(|(l, _)| l == v) && !out.contains(v) {
+            out.push(v.clone());
+        }
+    }
+    out
+}
+
+/// Moves the subexpressions that read only inputs, parameters and constants out of a continuous
+/// model's derivative, so that RK4 evaluates them once per step instead of once per stage. Inputs and
+/// parameters (estimated ones too) are constant within a step, so this changes no value.
+fn hoist_invariants(ex: &Ex, invariant_var: &dyn Fn(&Ident) -> bool, hoisted: &mut Vec<(Ident, Ex)>) -> Ex {
+    fn invariant(ex: &Ex, var: &dyn Fn(&Ident) -> bool) -> bool {
+        match ex {
+            Ex::Var(v) => var(v),
+            Ex::Const(_) | Ex::Float(_) | Ex::Int(_) => true,
+            Ex::Neg(e) | Ex::Paren(e) => invariant(e, var),
+            Ex::Binary(l, _, r) => invariant(l, var) && invariant(r, var),
+            Ex::Method { receiver, args, .. } => invariant(receiver, var) && args.iter().all(|a| invariant(a, var)),
+        }
+    }
+    let leaf = matches!(ex, Ex::Var(_) | Ex::Const(_) | Ex::Float(_) | Ex::Int(_));
+    if !leaf && invariant(ex, invariant_var) {
+        let name = format_ident!("__invariant_{}", hoisted.len());
+        hoisted.push((name.clone(), ex.clone()));
+        return Ex::Var(name);
+    }
+    let mut go = |e: &Ex| Box::new(hoist_invariants(e, invariant_var, hoisted));
+    match ex {
+        Ex::Neg(e) => Ex::Neg(go(e)),
+        Ex::Paren(e) => Ex::Paren(go(e)),
+        Ex::Binary(l, op, r) => Ex::Binary(go(l), *op, go(r)),
+        Ex::Method { receiver, method, kind, args } => {
+            let receiver = go(receiver);
+            let args = args
+                .iter()
+                .map(|a| if *kind == MethodKind::Int || *kind == MethodKind::Const { a.clone() } else { *go(a) })
+                .collect();
+            Ex::Method { receiver, method: method.clone(), kind: *kind, args }
+        }
+        other => other.clone(),
+    }
+}
+
+fn emit_hoists(hoisted: &[Ident]) -> TokenStream {
     let rt = rt();
+    let (sins, coss): (Vec<Ident>, Vec<Ident>) =
+        hoisted.iter().map(|v| (format_ident!("__sin_{}", v), format_ident!("__cos_{}", v))).unzip();
+    quote!( #( let (#sins, #coss): (__D, __D) = #rt::DualNum::sin_cos(&#hoisted); )* )
+}
+
+fn emit(ex: &Ex, hoisted: &[Ident]) -> TokenStream {
+    let rt = rt();
+    let emit = |e: &Ex| emit(e, hoisted);
     match ex {
         Ex::Var(i) => quote!(#i),
         Ex::Const(p) => quote_spanned!(p.span()=> <__D as ::core::convert::From<f64>>::from(#p)),
@@ -187,6 +266,14 @@ fn emit(ex: &Ex) -> TokenStream {
         Ex::Binary(l, op, r) => {
             let (l, r) = (emit(l), emit(r));
             quote!((#l #op #r))
+        }
+        Ex::Method { receiver, method, .. }
+            if matches!(receiver.as_ref(), Ex::Var(v) if hoisted.contains(v))
+                && (method == "sin" || method == "cos") =>
+        {
+            let Ex::Var(v) = receiver.as_ref() else { unreachable!("matched above") };
+            let hoisted = format_ident!("__{}_{}", method, v, span = method.span());
+            quote!(#hoisted)
         }
         Ex::Method { receiver, method, kind, args } => {
             let receiver = emit(receiver);
@@ -206,9 +293,9 @@ fn emit(ex: &Ex) -> TokenStream {
     }
 }
 
-fn emit_lets(lets: &[(Ident, Ex)], i: usize) -> TokenStream {
+fn emit_lets(lets: &[(Ident, Ex)], i: usize, hoisted: &[Ident]) -> TokenStream {
     let (name, ex) = &lets[i];
-    let ex = emit(ex);
+    let ex = emit(ex, hoisted);
     quote!(let #name: __D = #ex;)
 }
 
@@ -221,11 +308,33 @@ fn expand_process(model: &Model) -> TokenStream {
     let inputs: Vec<&Ident> = decl.inputs.iter().map(|s| &s.name).collect();
     let params: Vec<&Ident> = decl.params.iter().map(|p| &p.var.name).collect();
     let next: Vec<Ident> = states.iter().map(|s| format_ident!("__next_{}", s)).collect();
+    // In continuous time, what reads only inputs and parameters is computed once per step.
+    let mut invariants: Vec<(Ident, Ex)> = Vec::new();
+    let (lets, equations): (Vec<(Ident, Ex)>, Vec<Ex>) = if matches!(process.kind, Discretisation::Discrete { .. }) {
+        (model.process.lets.clone(), model.process.equations.clone())
+    } else {
+        let outside = |v: &Ident| inputs.contains(&v) || params.contains(&v);
+        let lets = model
+            .process
+            .lets
+            .iter()
+            .map(|(n, e)| (n.clone(), hoist_invariants(e, &outside, &mut invariants)))
+            .collect();
+        let equations =
+            model.process.equations.iter().map(|e| hoist_invariants(e, &outside, &mut invariants)).collect();
+        (lets, equations)
+    };
+    let invariant_lets = invariants.iter().map(|(n, e)| {
+        let e = emit(e, &[]);
+        quote!(let #n: __D = #e;)
+    });
     let ir = &model.process;
+    let hoisted = sin_cos_hoists(equations.iter().chain(lets.iter().map(|l| &l.1)), &lets);
+    let hoists = emit_hoists(&hoisted);
     let body = ir.order.iter().map(|s| match s {
-        StmtIr::Let(i) => emit_lets(&ir.lets, *i),
+        StmtIr::Let(i) => emit_lets(&lets, *i, &hoisted),
         StmtIr::Assign(i) => {
-            let (n, ex) = (&next[*i], emit(&ir.equations[*i]));
+            let (n, ex) = (&next[*i], emit(&equations[*i], &hoisted));
             quote!(let #n: __D = #ex;)
         }
     });
@@ -238,6 +347,7 @@ fn expand_process(model: &Model) -> TokenStream {
         Discretisation::Discrete { dt } => quote! {
             #bind_states
             let #dt: __D = <__D as ::core::convert::From<f64>>::from(__dt);
+            #hoists
             #(#body)*
             #ret
         },
@@ -249,6 +359,7 @@ fn expand_process(model: &Model) -> TokenStream {
             quote! {
                 #rt::#integrator(#x, __dt, |#x: &#rt::SVector<__D, #nx>| {
                     #bind_states
+                    #hoists
                     #(#body)*
                     #ret
                 })
@@ -265,6 +376,7 @@ fn expand_process(model: &Model) -> TokenStream {
         ) -> #rt::SVector<__D, #nx> {
             #bind_inputs
             #bind_params
+            #(#invariant_lets)*
             #inner
         }
     }
@@ -284,10 +396,12 @@ fn expand_observation(model: &Model, ir: &ObservationIr, obs: &crate::ast::Obser
     let params: Vec<&Ident> = decl.params.iter().map(|p| &p.var.name).collect();
     let data: Vec<&Ident> = obs.data.iter().collect();
     let outs: Vec<Ident> = ir.outputs.iter().map(|(v, _)| format_ident!("__out_{}", v.name)).collect();
+    let hoisted = sin_cos_hoists(ir.outputs.iter().map(|o| &o.1).chain(ir.lets.iter().map(|l| &l.1)), &ir.lets);
+    let hoists = emit_hoists(&hoisted);
     let body = ir.order.iter().map(|s| match s {
-        StmtIr::Let(i) => emit_lets(&ir.lets, *i),
+        StmtIr::Let(i) => emit_lets(&ir.lets, *i, &hoisted),
         StmtIr::Assign(i) => {
-            let (n, ex) = (&outs[*i], emit(&ir.outputs[*i].1));
+            let (n, ex) = (&outs[*i], emit(&ir.outputs[*i].1, &hoisted));
             quote!(let #n: __D = #ex;)
         }
     });
@@ -331,6 +445,7 @@ fn expand_observation(model: &Model, ir: &ObservationIr, obs: &crate::ast::Obser
                 #bind_states
                 #bind_params
                 #bind_data
+                #hoists
                 #(#body)*
                 <#rt::SVector<__D, #nz>>::from([#(#outs),*])
             }

@@ -38,7 +38,7 @@ pub struct FilterIr {
 }
 
 /// How a method takes its arguments.
-#[derive(Clone, Copy)]
+#[derive(Clone, Copy, PartialEq)]
 pub enum MethodKind {
     /// `x.sin()`: a `DualNum` method without arguments.
     Unary,
@@ -53,6 +53,7 @@ pub enum MethodKind {
 }
 
 /// A body expression, generic over the scalar once expanded.
+#[derive(Clone)]
 pub enum Ex {
     Var(Ident),
     Const(Path),
