@@ -9,6 +9,14 @@ use runner::readers::{read_csv, read_mrclam};
 use runner::run::{RunResult, run, summary};
 use std::path::{Path, PathBuf};
 
+/// Prints a line; a closed pipe (`estimate ... | head`) ends the output quietly instead of panicking.
+macro_rules! say {
+    ($($arg:tt)*) => {{
+        use std::io::Write;
+        let _ = writeln!(std::io::stdout(), $($arg)*);
+    }};
+}
+
 #[derive(Parser)]
 #[command(name = "estimate", about = "Runs augmented EKFs on recorded logs and scores them against ground truth")]
 struct Cli {
@@ -136,7 +144,7 @@ fn write_outputs(out: &Path, result: &RunResult, log: &Log, title: &str) -> Resu
     if !panels.is_empty() {
         estimator_plots::bands(&out.join("parameters.svg"), &panels)?;
     }
-    println!(
+    say!(
         "wrote {}/estimates.csv, trajectory.svg{}",
         out.display(),
         if panels.is_empty() { "" } else { ", parameters.svg" }
@@ -157,14 +165,14 @@ fn try_main() -> Result<(), Box<dyn std::error::Error>> {
             let config = args.config()?;
             let log = read_mrclam(&dir, robot)?;
             let result = run(&log, &config, true)?;
-            println!("{}", summary(&result, &log));
+            say!("{}", summary(&result, &log));
             write_outputs(&args.out, &result, &log, &format!("MRCLAM robot {robot}"))?;
         }
         Command::Csv { inputs, observations, landmarks, truth, run: args } => {
             let config = args.config()?;
             let log = read_csv(&inputs, &observations, &landmarks, truth.as_deref())?;
             let result = run(&log, &config, true)?;
-            println!("{}", summary(&result, &log));
+            say!("{}", summary(&result, &log));
             write_outputs(&args.out, &result, &log, "CSV log")?;
         }
         Command::MrclamTable { dir, config } => {
@@ -172,10 +180,10 @@ fn try_main() -> Result<(), Box<dyn std::error::Error>> {
                 Some(path) => RunConfig::from_file(&path)?,
                 None => RunConfig::default(),
             };
-            println!(
+            say!(
                 "| robot | plain RMSE [m] / [rad] | bias RMSE [m] / [rad] | bias+scale RMSE [m] / [rad] | b (bias) [mrad/s] | b (bias+scale) [mrad/s] | s (bias+scale) | gated (bias+scale) |"
             );
-            println!("|---|---|---|---|---|---|---|---|");
+            say!("|---|---|---|---|---|---|---|---|");
             for robot in 1..=5 {
                 let log = read_mrclam(&dir, robot)?;
                 let results = FilterKind::ALL
@@ -184,7 +192,7 @@ fn try_main() -> Result<(), Box<dyn std::error::Error>> {
                     .collect::<Result<Vec<_>, _>>()?;
                 let rmse = |r: &RunResult| format!("{:.3} / {:.3}", r.position_rmse, r.heading_rmse);
                 let (b, bs) = (&results[1], &results[2]);
-                println!(
+                say!(
                     "| {robot} | {} | {} | {} | {:.2} +- {:.2} | {:.2} +- {:.2} | {:.4} +- {:.4} | {} of {} |",
                     rmse(&results[0]),
                     rmse(b),
@@ -211,7 +219,7 @@ fn try_main() -> Result<(), Box<dyn std::error::Error>> {
             let result = run_pendulum(&samples, &config)?;
             let (k1, sigma) =
                 (result.k1.last().copied().unwrap_or(f64::NAN), result.sigma.last().copied().unwrap_or(f64::NAN));
-            println!(
+            say!(
                 "{} samples over {:.1} s; viscous friction k1 = {:.4e} +- {:.1e} N m s/rad (authors: {AUTHORS_K1:.4e}, ratio {:.3}); encoder innovation RMS {:.2e} rad",
                 samples.len(),
                 samples[samples.len() - 1].0 - samples[0].0,
@@ -240,7 +248,7 @@ fn try_main() -> Result<(), Box<dyn std::error::Error>> {
                 reference: Some(("authors' identified k1".into(), vec![(span.0, AUTHORS_K1), (span.1, AUTHORS_K1)])),
             };
             estimator_plots::bands(&out.join("friction.svg"), &[panel])?;
-            println!("wrote {}/friction.csv, friction.svg", out.display());
+            say!("wrote {}/friction.csv, friction.svg", out.display());
         }
     }
     Ok(())
