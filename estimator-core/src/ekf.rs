@@ -446,10 +446,11 @@ where
         O: Observation<NX, NP, NZ, ND>,
     {
         let std = std.to_vector();
-        check_finite(&std, &O::NAMES, |name, value| EstimatorError::NonFiniteMeasurement {
-            observation: O::NAME,
-            name,
-            value,
+        check_std(&std, &O::NAMES, "noise").map_err(|e| match e {
+            EstimatorError::InvalidInit { name, reason, .. } => {
+                EstimatorError::InvalidNoise { observation: O::NAME, name, reason }
+            }
+            other => other,
         })?;
         let (innovation, x, p) = self.prepare_update(z, data, &diagonal_covariance(&std))?;
         // A NaN NIS compares as neither, so it fails the gate too.

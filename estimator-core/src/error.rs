@@ -28,6 +28,9 @@ pub enum EstimatorError {
     /// the sensor's position, where the bearing is undefined, or a time step far too large).
     #[error("{step} produced a non-finite value in `{name}`")]
     NonFiniteResult { step: &'static str, name: &'static str },
+    /// A measurement noise standard deviation is negative or not finite.
+    #[error("noise of output `{name}` of observation `{observation}` is invalid: {reason}")]
+    InvalidNoise { observation: &'static str, name: &'static str, reason: &'static str },
     /// The measurement failed the chi-square gate.
     #[error("observation `{observation}` rejected by the gate: NIS {nis:.3} > threshold {threshold:.3}")]
     Gated { observation: &'static str, nis: f64, threshold: f64 },

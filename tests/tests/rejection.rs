@@ -96,6 +96,19 @@ fn invalid_initial_values_are_named() {
     };
     let err = BiasEkf::new(init).unwrap_err();
     assert_eq!(err.to_string(), "initial `std` of `b` is invalid: a standard deviation must not be negative");
+    // A bad measurement noise is named when it is used, and changes nothing.
+    let mut e = ekf();
+    let before = bits(&e);
+    let err = e.update_with_noise(
+        &RangeBearing { range: 5.0, bearing: 0.0 },
+        &LANDMARK,
+        &RangeBearing { range: f64::NAN, bearing: 0.1 },
+    );
+    assert_eq!(
+        err.unwrap_err().to_string(),
+        "noise of output `range` of observation `RangeBearing` is invalid: not finite"
+    );
+    assert_eq!(bits(&e), before);
     init.std.b = 0.0;
     init.params.d = f64::NAN;
     assert_eq!(BiasEkf::new(init).unwrap_err().to_string(), "initial `params` of `d` is invalid: not finite");
