@@ -21,6 +21,15 @@ pub fn wrap_angle(a: f64) -> f64 {
     if w <= -PI { w + TAU } else { w }
 }
 
+/// Wraps to (-pi, pi] the components of `v` that `angles` marks.
+pub fn wrap_angles<const K: usize>(v: &mut nalgebra::SVector<f64, K>, angles: &[bool; K]) {
+    for (a, &is_angle) in v.iter_mut().zip(angles) {
+        if is_angle {
+            *a = wrap_angle(*a);
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

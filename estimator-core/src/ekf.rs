@@ -3,7 +3,7 @@
 //! only through the traits in `model`. Every call validates first and commits last, so a rejected
 //! call leaves the mean and covariance bit-for-bit as they were.
 
-use crate::angle::wrap_angle;
+use crate::angle::wrap_angles;
 use crate::error::EstimatorError;
 use crate::model::{Filter, Model, ModelScalar, NamedVector, Observation};
 use nalgebra::{SMatrix, SVector};
@@ -54,6 +54,15 @@ pub struct ProcessJacobians<const N: usize, const NU: usize> {
     pub input: SMatrix<f64, N, NU>,
 }
 
+/// A validated measurement, linearised at the current estimate.
+struct Linearised<const N: usize, const NZ: usize> {
+    innovation: Innovation<NZ>,
+    h: SMatrix<f64, NZ, N>,
+    pht: SMatrix<f64, N, NZ>,
+    r: SMatrix<f64, NZ, NZ>,
+    chol: nalgebra::Cholesky<f64, nalgebra::Const<NZ>>,
+}
+
 /// An Extended Kalman Filter over the augmented state X = [x; p_e] of filter `F`.
 ///
 /// Users name it through the alias `model!` generates (`BiasEkf`), never with its const parameters.
@@ -102,7 +111,7 @@ fn check_finite<const K: usize>(
 fn check_std<const K: usize>(
     v: &SVector<f64, K>,
     names: &[&'static str; K],
-    field: &'static str,
+    err: impl Fn(&'static str, &'static str) -> EstimatorError,
 ) -> Result<(), EstimatorError> {
     for (i, &s) in v.iter().enumerate() {
         let reason = if !s.is_finite() {
@@ -112,17 +121,9 @@ fn check_std<const K: usize>(
         } else {
             continue;
         };
-        return Err(EstimatorError::InvalidInit { field, name: names[i], reason });
+        return Err(err(names[i], reason));
     }
     Ok(())
-}
-
-fn wrap_angles<const K: usize>(v: &mut SVector<f64, K>, angles: &[bool; K]) {
-    for (a, &is_angle) in v.iter_mut().zip(angles) {
-        if is_angle {
-            *a = wrap_angle(*a);
-        }
-    }
 }
 
 /// d g / d v by central differences; differences of angle outputs are wrapped.
@@ -179,12 +180,17 @@ where
             name,
             reason: "not finite",
         })?;
+        let invalid = |field| move |name, reason| EstimatorError::InvalidInit { field, name, reason };
         let std = init.std.to_vector();
-        check_std(&std, &names, "std")?;
+        check_std(&std, &names, invalid("std"))?;
         let drift = init.drift.to_vector();
-        check_std(&drift, &names, "drift")?;
+        check_std(&drift, &names, invalid("drift"))?;
         let input_std = init.input_std.to_vector();
-        check_std(&input_std, &<<F::Model as Model<NX, NU, NP>>::Input as NamedVector<NU>>::NAMES, "input_std")?;
+        check_std(
+            &input_std,
+            &<<F::Model as Model<NX, NU, NP>>::Input as NamedVector<NU>>::NAMES,
+            invalid("input_std"),
+        )?;
         let params = init.params.to_vector();
         check_finite(&params, &<<F::Model as Model<NX, NU, NP>>::Params as NamedVector<NP>>::NAMES, |name, _| {
             EstimatorError::InvalidInit { field: "params", name, reason: "not finite" }
@@ -211,10 +217,15 @@ where
         p
     }
 
+    /// Splits an augmented vector into the model's states and its full parameter vector.
+    fn split<D: ModelScalar>(&self, x: &SVector<D, N>) -> (SVector<D, NX>, SVector<D, NP>) {
+        (x.fixed_rows::<NX>(0).into_owned(), self.full_params(x))
+    }
+
     /// The augmented process model: the states move by f, the estimated parameters stay (random walk).
     fn augmented_process<D: ModelScalar>(&self, x: &SVector<D, N>, u: &SVector<D, NU>, dt: f64) -> SVector<D, N> {
-        let xs: SVector<D, NX> = x.fixed_rows::<NX>(0).into_owned();
-        let next = <F::Model as Model<NX, NU, NP>>::process(&xs, u, &self.full_params(x), dt);
+        let (xs, p) = self.split(x);
+        let next = <F::Model as Model<NX, NU, NP>>::process(&xs, u, &p, dt);
         let mut out = *x;
         out.fixed_rows_mut::<NX>(0).copy_from(&next);
         out
@@ -229,8 +240,8 @@ where
         O: Observation<NX, NP, NZ, ND>,
         D: ModelScalar,
     {
-        let xs: SVector<D, NX> = x.fixed_rows::<NX>(0).into_owned();
-        O::observe(&xs, &self.full_params(x), data)
+        let (xs, p) = self.split(x);
+        O::observe(&xs, &p, data)
     }
 
     /// Computes f(X, u), J = df/dX and Ju = df/du at the current estimate, by forward-mode autodiff.
@@ -346,21 +357,24 @@ where
     where
         O: Observation<NX, NP, NZ, ND, Noise = <F::Model as Model<NX, NU, NP>>::Noise>,
     {
-        let r = diagonal_covariance(&O::noise_std(&self.noise).to_vector());
-        self.prepare_update(z, data, &r).map(|(innovation, ..)| innovation)
+        self.linearise(z, data, &O::noise_std(&self.noise)).map(|l| l.innovation)
     }
 
-    #[allow(clippy::type_complexity)]
-    fn prepare_update<O, const NZ: usize, const ND: usize>(
+    /// Validates a measurement and its noise and linearises h at the estimate: everything an
+    /// update needs before it decides to correct. Changes nothing.
+    fn linearise<O, const NZ: usize, const ND: usize>(
         &self,
         z: &O,
         data: &O::Data,
-        r: &SMatrix<f64, NZ, NZ>,
-    ) -> Result<(Innovation<NZ>, SVector<f64, N>, SMatrix<f64, N, N>), EstimatorError>
+        std: &O,
+    ) -> Result<Linearised<N, NZ>, EstimatorError>
     where
         O: Observation<NX, NP, NZ, ND>,
     {
         let observation = O::NAME;
+        let std = std.to_vector();
+        check_std(&std, &O::NAMES, |name, reason| EstimatorError::InvalidNoise { observation, name, reason })?;
+        let r = diagonal_covariance(&std);
         let z = z.to_vector();
         check_finite(&z, &O::NAMES, |name, value| EstimatorError::NonFiniteMeasurement { observation, name, value })?;
         let d = data.to_vector();
@@ -369,27 +383,31 @@ where
             name,
             value,
         })?;
-        let (h, hj) = self.observation_jacobian::<O, NZ, ND>(data);
-        if h.iter().chain(hj.iter()).any(|a| !a.is_finite()) {
+        let (h_value, h) = self.observation_jacobian::<O, NZ, ND>(data);
+        if h_value.iter().chain(h.iter()).any(|a| !a.is_finite()) {
             return Err(EstimatorError::NonFiniteResult { step: "update", name: observation });
         }
-        let mut residual = z - h;
+        let mut residual = z - h_value;
         wrap_angles(&mut residual, &O::ANGLES);
-        let pht = self.p * hj.transpose();
-        let s = symmetrise(&(hj * pht + r));
+        let pht = self.p * h.transpose();
+        let s = symmetrise(&(h * pht + r));
         if s.iter().any(|a| !a.is_finite()) {
             return Err(EstimatorError::SingularInnovation { observation });
         }
         let chol = s.cholesky().ok_or(EstimatorError::SingularInnovation { observation })?;
-        // K = P H' S^-1, computed as the solution of S K' = H P (S and P are symmetric).
-        let k = chol.solve(&pht.transpose()).transpose();
         let nis = residual.dot(&chol.solve(&residual));
-        let mut x = self.x + k * residual;
+        Ok(Linearised { innovation: Innovation { residual, covariance: s, nis }, h, pht, r, chol })
+    }
+
+    /// The corrected mean and covariance from a linearised measurement.
+    fn correct<const NZ: usize>(&self, l: &Linearised<N, NZ>) -> (SVector<f64, N>, SMatrix<f64, N, N>) {
+        // K = P H' S^-1, computed as the solution of S K' = H P (S and P are symmetric).
+        let k = l.chol.solve(&l.pht.transpose()).transpose();
+        let mut x = self.x + k * l.innovation.residual;
         wrap_angles(&mut x, &<F::Augmented as NamedVector<N>>::ANGLES);
         // Joseph form: stays symmetric positive semi-definite even when K is not the optimal gain.
-        let ikh = SMatrix::<f64, N, N>::identity() - k * hj;
-        let p = symmetrise(&(ikh * self.p * ikh.transpose() + k * r * k.transpose()));
-        Ok((Innovation { residual, covariance: s, nis }, x, p))
+        let ikh = SMatrix::<f64, N, N>::identity() - k * l.h;
+        (x, symmetrise(&(ikh * self.p * ikh.transpose() + k * l.r * k.transpose())))
     }
 
     /// Corrects the estimate with a measurement `z` of observation `O`, using the noise given at
@@ -445,14 +463,8 @@ where
     where
         O: Observation<NX, NP, NZ, ND>,
     {
-        let std = std.to_vector();
-        check_std(&std, &O::NAMES, "noise").map_err(|e| match e {
-            EstimatorError::InvalidInit { name, reason, .. } => {
-                EstimatorError::InvalidNoise { observation: O::NAME, name, reason }
-            }
-            other => other,
-        })?;
-        let (innovation, x, p) = self.prepare_update(z, data, &diagonal_covariance(&std))?;
+        let linearised = self.linearise(z, data, std)?;
+        let innovation = linearised.innovation;
         // A NaN NIS compares as neither, so it fails the gate too.
         let within = |threshold: f64| {
             matches!(innovation.nis.partial_cmp(&threshold), Some(std::cmp::Ordering::Less | std::cmp::Ordering::Equal))
@@ -462,6 +474,7 @@ where
         {
             return Err(EstimatorError::Gated { observation: O::NAME, nis: innovation.nis, threshold });
         }
+        let (x, p) = self.correct(&linearised);
         self.commit("update", x, p)?;
         Ok(innovation)
     }

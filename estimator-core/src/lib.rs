@@ -15,7 +15,7 @@ pub mod model;
 pub mod montecarlo;
 pub mod sim;
 
-pub use angle::wrap_angle;
+pub use angle::{wrap_angle, wrap_angles};
 pub use ekf::{Ekf, Init, Innovation, ProcessJacobians};
 pub use error::EstimatorError;
 pub use estimator_macros::model;

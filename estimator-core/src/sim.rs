@@ -2,7 +2,7 @@
 //! model's own process with the true (possibly time-varying) parameters, noisy inputs, and noisy
 //! measurements on a schedule with visibility. Deterministic from a seed.
 
-use crate::angle::wrap_angle;
+use crate::angle::wrap_angles;
 use crate::model::{Model, NamedVector, Observation};
 use rand::SeedableRng;
 use rand::rngs::StdRng;
@@ -92,11 +92,7 @@ where
         sim.inputs.push(add_noise(&u, input_std, rng));
         sim.true_inputs.push(u);
         let mut next = M::process(&x.to_vector(), &u.to_vector(), &p.to_vector(), dt);
-        for (v, &angle) in next.iter_mut().zip(&<M::State as NamedVector<NX>>::ANGLES) {
-            if angle {
-                *v = wrap_angle(*v);
-            }
-        }
+        wrap_angles(&mut next, &<M::State as NamedVector<NX>>::ANGLES);
         x = M::State::from_vector(&next);
     }
     sim.truth.push(x);
@@ -151,11 +147,7 @@ where
             }
             let h = O::observe(&x.to_vector(), &sim.params[k].to_vector(), &data.to_vector());
             let mut z = add_noise(&O::from_vector(&h), &sensor.std, rng).to_vector();
-            for (v, &angle) in z.iter_mut().zip(&O::ANGLES) {
-                if angle {
-                    *v = wrap_angle(*v);
-                }
-            }
+            wrap_angles(&mut z, &O::ANGLES);
             out.push(Measurement { step: k, z: O::from_vector(&z), data: *data });
         }
     }

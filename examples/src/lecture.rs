@@ -271,9 +271,6 @@ pub struct Run {
     pub nees: Vec<f64>,
     /// Time, NIS and gate decision (true = accepted) of every lidar measurement.
     pub nis: Vec<(f64, f64, bool)>,
-    /// Lidar updates accepted and rejected by the gate.
-    pub accepted: usize,
-    pub gated: usize,
     /// Position and heading RMSE over every step [m], [rad].
     pub position_rmse: f64,
     pub heading_rmse: f64,
@@ -282,6 +279,11 @@ pub struct Run {
 }
 
 impl Run {
+    /// Lidar measurements the gate rejected.
+    pub fn gated(&self) -> usize {
+        self.nis.iter().filter(|n| !n.2).count()
+    }
+
     /// Mean NEES over the snapshots.
     pub fn mean_nees(&self) -> f64 {
         self.nees.iter().sum::<f64>() / self.nees.len().max(1) as f64
@@ -325,24 +327,16 @@ where
         truths: Vec::new(),
         nees: Vec::new(),
         nis: Vec::new(),
-        accepted: 0,
-        gated: 0,
         position_rmse: 0.0,
         heading_rmse: 0.0,
         params: Vec::new(),
     };
     let (mut sq_pos, mut sq_phi) = (0.0, 0.0);
-    let (mut accepted, mut gated, mut nis) = (0, 0, Vec::new());
+    let mut nis = Vec::new();
     let mut snapshots = (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
     let on_update = |k: usize, outcome: &Result<Innovation<2>, EstimatorError>| match outcome {
-        Ok(innovation) => {
-            accepted += 1;
-            nis.push((sim.time(k), innovation.nis, true));
-        }
-        Err(EstimatorError::Gated { nis: value, .. }) => {
-            gated += 1;
-            nis.push((sim.time(k), *value, false));
-        }
+        Ok(innovation) => nis.push((sim.time(k), innovation.nis, true)),
+        Err(EstimatorError::Gated { nis: value, .. }) => nis.push((sim.time(k), *value, false)),
         Err(_) => {}
     };
     let on_step = |k: usize, ekf: &Ekf<F, 3, 2, 2, N>| {
@@ -360,7 +354,7 @@ where
         }
     };
     sim::replay(&mut ekf, sim, &data.measurements, Some(gate), on_update, on_step)?;
-    (run.accepted, run.gated, run.nis) = (accepted, gated, nis);
+    run.nis = nis;
     (run.times, run.estimates, run.sigmas, run.truths, run.nees) = snapshots;
     let count = (sim.steps() + 1) as f64;
     run.position_rmse = (sq_pos / count).sqrt();

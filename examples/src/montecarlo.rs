@@ -103,7 +103,7 @@ pub fn summarise(case: Case, runs: &[Run]) -> CaseSummary {
         nis_mean,
         nis_interval,
         params,
-        gated: runs.iter().map(|r| r.gated).sum(),
+        gated: runs.iter().map(Run::gated).sum(),
         position_rmse: runs.iter().map(|r| r.position_rmse).sum::<f64>() / runs.len().max(1) as f64,
     }
 }

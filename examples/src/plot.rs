@@ -63,13 +63,8 @@ pub fn consistency(path: &Path, runs: &[Run], nis_dim: usize) -> PlotResult {
     let t1 = runs.iter().filter_map(|r| r.times.last()).fold(1.0f64, |a, &b| a.max(b));
     let floor = 1e-3;
     let nees_max = runs.iter().flat_map(|r| r.nees.iter().copied()).filter(|v| v.is_finite()).fold(10.0f64, f64::max);
-    let mut chart = ChartBuilder::on(&top)
-        .caption("NEES against the 95 % chi-square bounds of each filter's dimension", ("sans-serif", 20))
-        .margin(15)
-        .x_label_area_size(40)
-        .y_label_area_size(70)
-        .build_cartesian_2d(0.0..t1, (floor..nees_max * 2.0).log_scale())?;
-    chart.configure_mesh().x_desc("time [s]").y_desc("NEES").draw()?;
+    let caption = "NEES against the 95 % chi-square bounds of each filter's dimension";
+    let mut chart = log_chart(&top, caption, "NEES", t1, floor, nees_max)?;
     for (i, run) in runs.iter().enumerate() {
         let c = color(i);
         let pts = run.times.iter().zip(&run.nees).filter(|(_, v)| v.is_finite()).map(|(t, v)| (*t, v.max(floor)));
@@ -79,25 +74,12 @@ pub fn consistency(path: &Path, runs: &[Run], nis_dim: usize) -> PlotResult {
             chart.draw_series(LineSeries::new([(0.0, bound), (t1, bound)], c.mix(0.6).stroke_width(1)))?;
         }
     }
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperLeft)
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .draw()?;
+    draw_legend(&mut chart)?;
 
     let nis_max =
         runs.iter().flat_map(|r| r.nis.iter().map(|n| n.1)).filter(|v| v.is_finite()).fold(10.0f64, f64::max).min(1e6);
-    let mut chart = ChartBuilder::on(&bottom)
-        .caption(
-            format!("NIS of the lidar updates against the 95 % chi-square bounds ({nis_dim} dof)"),
-            ("sans-serif", 20),
-        )
-        .margin(15)
-        .x_label_area_size(40)
-        .y_label_area_size(70)
-        .build_cartesian_2d(0.0..t1, (floor..nis_max * 2.0).log_scale())?;
-    chart.configure_mesh().x_desc("time [s]").y_desc("NIS").draw()?;
+    let caption = format!("NIS of the accepted lidar updates against the 95 % chi-square bounds ({nis_dim} dof)");
+    let mut chart = log_chart(&bottom, &caption, "NIS", t1, floor, nis_max)?;
     for (i, run) in runs.iter().enumerate() {
         let c = color(i);
         chart
@@ -111,12 +93,39 @@ pub fn consistency(path: &Path, runs: &[Run], nis_dim: usize) -> PlotResult {
     for bound in [lo, hi] {
         chart.draw_series(LineSeries::new([(0.0, bound), (t1, bound)], BLACK.stroke_width(2)))?;
     }
+    draw_legend(&mut chart)?;
+    root.present()?;
+    Ok(())
+}
+
+type LogChart<'a, 'b> =
+    ChartContext<'a, SVGBackend<'b>, Cartesian2d<plotters::coord::types::RangedCoordf64, LogCoord<f64>>>;
+
+/// Time on x, a positive quantity on a log y axis from `floor` to twice `max`.
+fn log_chart<'a, 'b>(
+    area: &'a DrawingArea<SVGBackend<'b>, plotters::coord::Shift>,
+    caption: &str,
+    y_label: &str,
+    t1: f64,
+    floor: f64,
+    max: f64,
+) -> Result<LogChart<'a, 'b>, Box<dyn std::error::Error>> {
+    let mut chart = ChartBuilder::on(area)
+        .caption(caption, ("sans-serif", 20))
+        .margin(15)
+        .x_label_area_size(40)
+        .y_label_area_size(70)
+        .build_cartesian_2d(0.0..t1, (floor..max * 2.0).log_scale())?;
+    chart.configure_mesh().x_desc("time [s]").y_desc(y_label).draw()?;
+    Ok(chart)
+}
+
+fn draw_legend<'a, 'b: 'a>(chart: &mut LogChart<'a, 'b>) -> PlotResult {
     chart
         .configure_series_labels()
         .position(SeriesLabelPosition::UpperLeft)
         .background_style(WHITE.mix(0.85))
         .border_style(BLACK)
         .draw()?;
-    root.present()?;
     Ok(())
 }

@@ -101,7 +101,7 @@ fn degenerate_geometry_gives_typed_errors() {
         &RangeBearingData { xa: 5.0, ya: 5.0 },
         &RangeBearing { range: 1e-160, bearing: 1e-160 },
     ) {
-        Ok(i) => assert!(i.nis.is_finite() || i.nis.is_infinite()),
+        Ok(i) => assert!(!i.nis.is_nan(), "an accepted update has a NIS"),
         Err(err) => {
             assert!(
                 matches!(err, EstimatorError::SingularInnovation { .. } | EstimatorError::NonFiniteResult { .. }),
