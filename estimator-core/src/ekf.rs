@@ -6,6 +6,7 @@
 use crate::angle::wrap_angles;
 use crate::error::EstimatorError;
 use crate::model::{Filter, Model, ModelScalar, NamedVector, Observation};
+use crate::noise::{InputNoise, ProcessNoise, Scaling};
 use nalgebra::{SMatrix, SVector};
 use num_dual::{DualSVec64, DualVec, jacobian};
 use std::marker::PhantomData;
@@ -19,12 +20,12 @@ pub struct Init<A, U, P, R> {
     pub mean: A,
     /// Standard deviation of every state and estimated parameter; P(0|0) is diagonal with these squared.
     pub std: A,
-    /// Random-walk standard deviation per unit time of every component: the process noise of one
-    /// step of length dt is q = (drift * dt)^2, as in the lecture. "The bias can change up to
-    /// 1 deg/s in 10 minutes" is `drift.b = 1.0_f64.to_radians() / 600.0`.
-    pub drift: A,
-    /// Standard deviation of the input noise, propagated through Ju.
-    pub input_std: U,
+    /// The random walk of every component: a density, sigma per sqrt(s), with q = sigma^2 dt
+    /// ([`ProcessNoise::Density`]), or the lecture's per-step rate ([`ProcessNoise::PerStepRate`]).
+    pub process_noise: ProcessNoise<A>,
+    /// The noise on the inputs, propagated through Ju: a density ([`InputNoise::Density`]) or a
+    /// per-sample standard deviation ([`InputNoise::PerSample`]).
+    pub input_noise: InputNoise<U>,
     /// Values of the parameters; those the filter does not estimate are known constants.
     pub params: P,
     /// Standard deviation of every output of every observation model.
@@ -73,8 +74,11 @@ where
     x: SVector<f64, N>,
     p: SMatrix<f64, N, N>,
     params: SVector<f64, NP>,
-    drift: SVector<f64, N>,
+    walk: SVector<f64, N>,
+    walk_scaling: Scaling,
     input_cov: SMatrix<f64, NU, NU>,
+    input_scaling: Scaling,
+    repairs: u64,
     noise: <F::Model as Model<NX, NU, NP>>::Noise,
     _filter: PhantomData<F>,
 }
@@ -113,17 +117,23 @@ fn check_std<const K: usize>(
     names: &[&'static str; K],
     err: impl Fn(&'static str, &'static str) -> EstimatorError,
 ) -> Result<(), EstimatorError> {
-    for (i, &s) in v.iter().enumerate() {
-        let reason = if !s.is_finite() {
-            "not finite"
-        } else if s < 0.0 {
-            "a standard deviation must not be negative"
-        } else {
-            continue;
-        };
-        return Err(err(names[i], reason));
+    match v.iter().enumerate().find_map(|(i, &s)| std_problem(s).map(|reason| (i, reason))) {
+        Some((i, reason)) => Err(err(names[i], reason)),
+        None => Ok(()),
     }
-    Ok(())
+}
+
+/// What is wrong with a standard deviation, if anything.
+pub(crate) fn std_problem(s: f64) -> Option<&'static str> {
+    if !s.is_finite() {
+        Some("not finite")
+    } else if s < 0.0 {
+        Some("a standard deviation must not be negative")
+    } else if !(s * s).is_finite() {
+        Some("so large that its square overflows")
+    } else {
+        None
+    }
 }
 
 /// d g / d v by central differences; differences of angle outputs are wrapped.
@@ -149,6 +159,22 @@ fn symmetrise<const K: usize>(p: &SMatrix<f64, K, K>) -> SMatrix<f64, K, K> {
     (p + p.transpose()) * 0.5
 }
 
+/// The eigen-decomposition of a symmetric matrix (dynamically sized: nalgebra's is not generic over
+/// a const dimension). Only the rare repair and `set_covariance` need it, never an ordinary step.
+fn symmetric_eigen<const K: usize>(p: &SMatrix<f64, K, K>) -> nalgebra::SymmetricEigen<f64, nalgebra::Dyn> {
+    nalgebra::DMatrix::from_column_slice(K, K, symmetrise(p).as_slice()).symmetric_eigen()
+}
+
+/// The nearest symmetric matrix whose eigenvalues are at least a floor of 1e-14 of the largest
+/// (and of 1e-300): P = V max(L, floor) V'.
+fn positive_definite<const K: usize>(p: &SMatrix<f64, K, K>) -> SMatrix<f64, K, K> {
+    let eig = symmetric_eigen(p);
+    let floor = (1e-14 * eig.eigenvalues.max()).max(1e-300);
+    let l = eig.eigenvalues.map(|v| v.max(floor));
+    let repaired = &eig.eigenvectors * nalgebra::DMatrix::from_diagonal(&l) * eig.eigenvectors.transpose();
+    symmetrise(&SMatrix::<f64, K, K>::from_column_slice(repaired.as_slice()))
+}
+
 fn diagonal_covariance<const K: usize>(std: &SVector<f64, K>) -> SMatrix<f64, K, K> {
     SMatrix::from_diagonal(&std.component_mul(std))
 }
@@ -162,7 +188,8 @@ where
     /// Creates a filter from named initial values.
     ///
     /// Returns [`EstimatorError::InvalidInit`] if a mean is not finite, or a standard deviation or
-    /// drift is negative or not finite.
+    /// noise density is negative, not finite or so large that its square overflows, and
+    /// [`EstimatorError::InvalidNoise`] if a measurement noise is.
     #[allow(clippy::type_complexity)]
     pub fn new(
         init: Init<
@@ -183,26 +210,33 @@ where
         let invalid = |field| move |name, reason| EstimatorError::InvalidInit { field, name, reason };
         let std = init.std.to_vector();
         check_std(&std, &names, invalid("std"))?;
-        let drift = init.drift.to_vector();
-        check_std(&drift, &names, invalid("drift"))?;
-        let input_std = init.input_std.to_vector();
+        let (walk, walk_scaling) = init.process_noise.split();
+        let walk = walk.to_vector();
+        check_std(&walk, &names, invalid("process_noise"))?;
+        let (input_std, input_scaling) = init.input_noise.split();
+        let input_std = input_std.to_vector();
         check_std(
             &input_std,
             &<<F::Model as Model<NX, NU, NP>>::Input as NamedVector<NU>>::NAMES,
-            invalid("input_std"),
+            invalid("input_noise"),
         )?;
         let params = init.params.to_vector();
         check_finite(&params, &<<F::Model as Model<NX, NU, NP>>::Params as NamedVector<NP>>::NAMES, |name, _| {
             EstimatorError::InvalidInit { field: "params", name, reason: "not finite" }
         })?;
+        // Every observation's noise now, not at its first update.
+        <F::Model as Model<NX, NU, NP>>::validate_noise(&init.noise)?;
         let mut x = mean;
         wrap_angles(&mut x, &<F::Augmented as NamedVector<N>>::ANGLES);
         Ok(Self {
             x,
             p: diagonal_covariance(&std),
             params,
-            drift,
+            walk,
+            walk_scaling,
             input_cov: diagonal_covariance(&input_std),
+            input_scaling,
+            repairs: 0,
             noise: init.noise,
             _filter: PhantomData,
         })
@@ -320,21 +354,73 @@ where
         check_finite(&u, &<<F::Model as Model<NX, NU, NP>>::Input as NamedVector<NU>>::NAMES, |name, value| {
             EstimatorError::NonFiniteInput { name, value }
         })?;
-        let with_input = self.input_cov.iter().any(|&q| q != 0.0);
-        let jac = self.process_jacobians_vec(&u, dt, with_input);
+        let input_factor = self.input_scaling.input_factor(dt).filter(|_| self.input_cov.iter().any(|&q| q != 0.0));
+        let jac = self.process_jacobians_vec(&u, dt, input_factor.is_some());
         let mut p = jac.state * self.p * jac.state.transpose();
-        if with_input {
-            p += jac.input * self.input_cov * jac.input.transpose();
+        if let Some(factor) = input_factor {
+            p += jac.input * (self.input_cov * factor) * jac.input.transpose();
         }
-        for i in 0..N {
-            let q = self.drift[i] * dt;
-            p[(i, i)] += q * q;
-        }
+        p += self.walk_covariance(&jac.state, dt);
         let mut x = jac.mean;
         wrap_angles(&mut x, &<F::Augmented as NamedVector<N>>::ANGLES);
         self.commit("predict", x, symmetrise(&p))
     }
 
+    /// The covariance the random walk adds over one step. Per step: diag((rate dt)^2). As a
+    /// density Qc = diag(sigma^2): the integral of Phi(s) Qc Phi(s)' over the step, to third order
+    /// in dt with M = J - I, dt [Qc + (M Qc + Qc M') / 2 + M Qc M' / 3]. It is sigma^2 dt for a
+    /// parameter that nothing moves, and exact for a random walk that feeds an integrator (a
+    /// bias into a heading, a rate into an angle), so slicing a step finer leaves P where it was.
+    fn walk_covariance(&self, j: &SMatrix<f64, N, N>, dt: f64) -> SMatrix<f64, N, N> {
+        match self.walk_scaling {
+            Scaling::PerStep => SMatrix::from_diagonal(&self.walk.map(|s| self.walk_scaling.walk_variance(s, dt))),
+            Scaling::Density if self.walk.iter().all(|&s| s == 0.0) => SMatrix::zeros(),
+            Scaling::Density => {
+                let qc = self.walk.component_mul(&self.walk);
+                let m = j - SMatrix::<f64, N, N>::identity();
+                let mq = SMatrix::<f64, N, N>::from_fn(|r, c| m[(r, c)] * qc[c]);
+                let mut q = (mq + mq.transpose()) * 0.5 + mq * m.transpose() * (1.0 / 3.0);
+                for i in 0..N {
+                    q[(i, i)] += qc[i];
+                }
+                q * dt
+            }
+        }
+    }
+
+    /// The filter as it would be after [`predict`](Self::predict)`(u, dt)`, leaving this one
+    /// untouched: scoring, snapshots and plots between measurements look through it, so how often
+    /// one looks never changes the estimate.
+    pub fn predicted(&self, u: &<F::Model as Model<NX, NU, NP>>::Input, dt: f64) -> Result<Self, EstimatorError> {
+        let mut ahead = self.clone();
+        ahead.predict(u, dt)?;
+        Ok(ahead)
+    }
+
+    /// Scales the variance of every component i by `factor_i` (>= 1 widens), keeping the
+    /// correlations: P = D P D with D = diag(sqrt(factor)). The way back from a lockout, where the
+    /// filter is surer than it should be and the gate rejects every measurement.
+    pub fn inflate_covariance(&mut self, factor: &F::Augmented) -> Result<(), EstimatorError> {
+        let f = factor.to_vector();
+        check_std(&f, &<F::Augmented as NamedVector<N>>::NAMES, |name, reason| EstimatorError::InvalidInit {
+            field: "inflation factor",
+            name,
+            reason,
+        })?;
+        let d = f.map(f64::sqrt);
+        let p = SMatrix::<f64, N, N>::from_fn(|i, j| d[i] * self.p[(i, j)] * d[j]);
+        self.commit("inflate_covariance", self.x, symmetrise(&p))
+    }
+
+    /// How many times rounding left P indefinite after a step and the filter repaired it (see
+    /// [`commit`](Self::commit)); nonzero means the model has directions with no noise at all.
+    pub fn covariance_repairs(&self) -> u64 {
+        self.repairs
+    }
+
+    /// Stores a step's result after checking it. A P that rounding made indefinite (it happens
+    /// when a direction gets no process noise and its variance shrinks towards zero) is repaired by
+    /// raising its eigenvalues to a small floor, so P stays positive definite and NEES defined.
     fn commit(&mut self, step: &'static str, x: SVector<f64, N>, p: SMatrix<f64, N, N>) -> Result<(), EstimatorError> {
         let names = <F::Augmented as NamedVector<N>>::NAMES;
         if let Some(i) = x.iter().position(|a| !a.is_finite()) {
@@ -343,8 +429,13 @@ where
         if let Some(k) = p.iter().position(|a| !a.is_finite()) {
             return Err(EstimatorError::NonFiniteResult { step, name: names[k % N] });
         }
+        let (p, repaired) = match p.cholesky() {
+            Some(_) => (p, false),
+            None => (positive_definite(&p), true),
+        };
         self.x = x;
         self.p = p;
+        self.repairs += u64::from(repaired);
         Ok(())
     }
 
@@ -489,21 +580,26 @@ where
         &self.p
     }
 
-    /// Replaces the covariance. Returns [`EstimatorError::InvalidInit`] if it is not finite and
-    /// symmetric, or if it is not positive semi-definite (a Cholesky factorisation of P + eps I fails).
+    /// Replaces the covariance. Returns [`EstimatorError::InvalidInit`], and changes nothing, if it is
+    /// not finite, not symmetric, has a negative variance, or is not positive semi-definite (an
+    /// eigenvalue below -1e-12 of the largest).
     pub fn set_covariance(&mut self, p: SMatrix<f64, N, N>) -> Result<(), EstimatorError> {
-        let invalid = |reason| EstimatorError::InvalidInit { field: "covariance", name: F::NAME, reason };
-        if p.iter().any(|a| !a.is_finite()) {
-            return Err(invalid("not finite"));
+        let names = <F::Augmented as NamedVector<N>>::NAMES;
+        let invalid = |name, reason| EstimatorError::InvalidInit { field: "covariance", name, reason };
+        if let Some(k) = p.iter().position(|a| !a.is_finite()) {
+            return Err(invalid(names[k % N], "not finite"));
         }
-        if (p - p.transpose()).abs().max() > 1e-12 * p.abs().max().max(1.0) {
-            return Err(invalid("not symmetric"));
+        if let Some(k) = (p - p.transpose()).iter().position(|d| d.abs() > 1e-12 * p.abs().max().max(1.0)) {
+            return Err(invalid(names[k % N], "not symmetric"));
         }
-        let eps = 1e-12 * p.diagonal().abs().max().max(1e-300);
-        if (p + SMatrix::<f64, N, N>::identity() * eps).cholesky().is_none() {
-            return Err(invalid("not positive semi-definite"));
+        if let Some(i) = p.diagonal().iter().position(|&v| v < 0.0) {
+            return Err(invalid(names[i], "a variance must not be negative"));
         }
-        self.p = p;
+        let eigenvalues = symmetric_eigen(&p).eigenvalues;
+        if eigenvalues.min() < -1e-12 * eigenvalues.max().max(0.0) {
+            return Err(invalid(F::NAME, "not positive semi-definite"));
+        }
+        self.p = symmetrise(&p);
         Ok(())
     }
 
@@ -566,9 +662,12 @@ where
     }
 
     /// Normalised estimation error squared against a true augmented vector, (X - X_true)' P^-1 (X - X_true),
-    /// with angle errors wrapped. `None` if P is not positive definite.
+    /// with angle errors wrapped. `None` if P is not positive definite or the truth is not finite.
     pub fn nees(&self, truth: &F::Augmented) -> Option<f64> {
         let mut e = self.x - truth.to_vector();
+        if e.iter().any(|v| !v.is_finite()) {
+            return None;
+        }
         wrap_angles(&mut e, &<F::Augmented as NamedVector<N>>::ANGLES);
         let chol = self.p.cholesky()?;
         Some(e.dot(&chol.solve(&e)))

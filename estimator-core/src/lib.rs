@@ -13,6 +13,7 @@ pub mod error;
 pub mod integrate;
 pub mod model;
 pub mod montecarlo;
+pub mod noise;
 pub mod sim;
 
 pub use angle::{wrap_angle, wrap_angles};
@@ -21,12 +22,14 @@ pub use error::EstimatorError;
 pub use estimator_macros::model;
 pub use model::{Filter, Model, ModelScalar, NamedVector, Observation};
 pub use nalgebra;
+pub use noise::{InputNoise, ProcessNoise};
 
 /// What generated code names; not part of the public API.
 #[doc(hidden)]
 pub mod __private {
+    pub use crate::EstimatorError;
     pub use crate::integrate::{euler, rk4};
-    pub use crate::model::{Filter, Model, ModelScalar, NamedVector, Observation};
+    pub use crate::model::{Filter, Model, ModelScalar, NamedVector, Observation, check_observation_noise};
     pub use nalgebra::SVector;
     pub use num_dual::DualNum;
     pub use num_traits::Signed;

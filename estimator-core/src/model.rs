@@ -39,6 +39,26 @@ pub trait Model<const NX: usize, const NU: usize, const NP: usize> {
     /// Advances the state by one step of length `dt`. For a model declared in continuous time this
     /// is the chosen integrator (Euler or RK4) applied to the user's derivative.
     fn process<D: ModelScalar>(x: &SVector<D, NX>, u: &SVector<D, NU>, p: &SVector<D, NP>, dt: f64) -> SVector<D, NX>;
+
+    /// Checks every observation's noise table entry (finite, not negative), so that a filter is
+    /// rejected when it is built rather than at every update. `model!` generates it.
+    fn validate_noise(_noise: &Self::Noise) -> Result<(), crate::EstimatorError> {
+        Ok(())
+    }
+}
+
+/// Checks the standard deviations of one observation, naming the output that is wrong.
+pub fn check_observation_noise<O, const NX: usize, const NP: usize, const NZ: usize, const ND: usize>(
+    std: &O,
+) -> Result<(), crate::EstimatorError>
+where
+    O: Observation<NX, NP, NZ, ND>,
+{
+    let v = std.to_vector();
+    if let Some((i, reason)) = v.iter().enumerate().find_map(|(i, &s)| crate::ekf::std_problem(s).map(|r| (i, r))) {
+        return Err(crate::EstimatorError::InvalidNoise { observation: O::NAME, name: O::NAMES[i], reason });
+    }
+    Ok(())
 }
 
 /// An observation model z = h(x, p; data) with `NZ` outputs and `ND` per-measurement data.

@@ -79,6 +79,10 @@ pub fn expand(model: &Model) -> TokenStream {
             type Params = #params_ty;
             type Noise = #noise_ty;
             #process
+            fn validate_noise(noise: &#noise_ty) -> ::core::result::Result<(), #rt::EstimatorError> {
+                #( #rt::check_observation_noise(&noise.#noise_fields)?; )*
+                Ok(())
+            }
         }
 
         #(#observations)*

@@ -5,6 +5,7 @@
 use estimator_core::consistency::{chi2_quantile, is_observable};
 use estimator_core::sim::{self, Measurement, Sensor, Simulation};
 use estimator_core::{Ekf, EstimatorError, Filter, Innovation, NamedVector, wrap_angle};
+use estimator_core::{InputNoise, ProcessNoise};
 use models::unicycle::*;
 use std::f64::consts::PI;
 
@@ -415,8 +416,8 @@ pub fn run_case(case: Case, data: &Data, tuning: &Tuning) -> Result<Run, Estimat
             let ekf = PoseEkf::new(PoseEkfInit {
                 mean: PoseEkfAugmented { x: x0.x, y: x0.y, phi: x0.phi },
                 std: PoseEkfAugmented { x: sx, y: sy, phi: sphi },
-                drift: PoseEkfAugmented::default(),
-                input_std: s.input_std,
+                process_noise: ProcessNoise::PerStepRate(PoseEkfAugmented::default()),
+                input_noise: InputNoise::PerSample(s.input_std),
                 params: UnicycleParams { b, ..known_offset },
                 noise: noise(data),
             })?;
@@ -426,8 +427,11 @@ pub fn run_case(case: Case, data: &Data, tuning: &Tuning) -> Result<Run, Estimat
             let ekf = BiasEkf::new(BiasEkfInit {
                 mean: BiasEkfAugmented { x: x0.x, y: x0.y, phi: x0.phi, b: tuning.bias_mean },
                 std: BiasEkfAugmented { x: sx, y: sy, phi: sphi, b: tuning.bias_std },
-                drift: BiasEkfAugmented { b: tuning.bias_drift, ..Default::default() },
-                input_std: s.input_std,
+                process_noise: ProcessNoise::PerStepRate(BiasEkfAugmented {
+                    b: tuning.bias_drift,
+                    ..Default::default()
+                }),
+                input_noise: InputNoise::PerSample(s.input_std),
                 params: known_offset,
                 noise: noise(data),
             })?;
@@ -443,8 +447,11 @@ pub fn run_case(case: Case, data: &Data, tuning: &Tuning) -> Result<Run, Estimat
                     d: tuning.offset_mean,
                 },
                 std: BiasOffsetEkfAugmented { x: sx, y: sy, phi: sphi, b: tuning.bias_std, d: tuning.offset_std },
-                drift: BiasOffsetEkfAugmented { b: tuning.bias_drift, ..Default::default() },
-                input_std: s.input_std,
+                process_noise: ProcessNoise::PerStepRate(BiasOffsetEkfAugmented {
+                    b: tuning.bias_drift,
+                    ..Default::default()
+                }),
+                input_noise: InputNoise::PerSample(s.input_std),
                 params: UnicycleParams::default(),
                 noise: noise(data),
             })?;

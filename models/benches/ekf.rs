@@ -3,6 +3,7 @@
 
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use estimator_core::nalgebra::{Matrix2, Matrix3, Matrix4, Vector3, Vector4};
+use estimator_core::{InputNoise, ProcessNoise};
 use models::pendulum::*;
 use models::reference::{HandBiasEkf, HandPendulumEkf};
 use models::unicycle::*;
@@ -18,8 +19,8 @@ fn bias_filters() -> (BiasEkf, HandBiasEkf) {
     let generated = BiasEkf::new(BiasEkfInit {
         mean: BiasEkfAugmented { x: 0.0, y: 0.0, phi: 0.1, b: 0.0 },
         std: BiasEkfAugmented { x: 0.1, y: 0.1, phi: 0.05, b: 0.02 },
-        drift: BiasEkfAugmented { b: 1e-4, ..Default::default() },
-        input_std: UnicycleInput { v: 0.05, omega: 0.02 },
+        process_noise: ProcessNoise::Density(BiasEkfAugmented { b: 1e-4, ..Default::default() }),
+        input_noise: InputNoise::Density(UnicycleInput { v: 0.05, omega: 0.02 }),
         params: UnicycleParams { b: 0.0, d: 0.4 },
         noise: UnicycleNoise { range_bearing: RangeBearing { range: 0.1, bearing: 0.01 } },
     })
@@ -39,8 +40,8 @@ fn pendulum_filters() -> (FrictionEkf, HandPendulumEkf) {
     let generated = FrictionEkf::new(FrictionEkfInit {
         mean: FrictionEkfAugmented { theta: 2.5, omega: 0.0, k1: 1e-4 },
         std: FrictionEkfAugmented { theta: 0.01, omega: 0.1, k1: 1e-4 },
-        drift: FrictionEkfAugmented { k1: 1e-5, ..Default::default() },
-        input_std: PendulumInput {},
+        process_noise: ProcessNoise::Density(FrictionEkfAugmented { k1: 1e-5, ..Default::default() }),
+        input_noise: InputNoise::Density(PendulumInput {}),
         params: PendulumParams::default(),
         noise: PendulumNoise { encoder: Encoder { angle: 1e-3 } },
     })
@@ -121,8 +122,8 @@ macro_rules! scaling_case {
         let ekf = SlamEkf::new(SlamEkfInit {
             mean: <Aug as estimator_core::NamedVector<{ 3 + 2 * $n }>>::from_vector(&mean),
             std: <Aug as estimator_core::NamedVector<{ 3 + 2 * $n }>>::from_vector(&std),
-            drift: Aug::default(),
-            input_std: LandmarksInput { v: 0.05, omega: 0.02 },
+            process_noise: ProcessNoise::Density(Aug::default()),
+            input_noise: InputNoise::Density(LandmarksInput { v: 0.05, omega: 0.02 }),
             params: LandmarksParams::default(),
             noise: LandmarksNoise { range_bearing: RangeBearing { range: 0.1, bearing: 0.01 } },
         })

@@ -14,9 +14,9 @@ pub struct HandBiasEkf {
     pub x: Vector4<f64>,
     /// Covariance.
     pub p: Matrix4<f64>,
-    /// Input noise covariance diag(sigma_v^2, sigma_omega^2).
+    /// Input noise density diag(s_v^2, s_omega^2); one step adds Ju S Ju' / dt.
     pub qu: Matrix2<f64>,
-    /// Random-walk rate of the bias: q44 = (dt * drift)^2.
+    /// Random-walk density of the bias [rad/s/sqrt(s)]: q44 = drift^2 dt.
     pub drift: f64,
     /// Measurement noise covariance diag(sigma_r^2, sigma_bearing^2).
     pub r: Matrix2<f64>,
@@ -53,8 +53,17 @@ impl HandBiasEkf {
             wrap_angle(self.x[2] + dt * (omega - self.x[3])),
             self.x[3],
         );
-        let mut p = j * self.p * j.transpose() + ju * self.qu * ju.transpose();
-        p[(3, 3)] += (dt * self.drift).powi(2);
+        let mut p = j * self.p * j.transpose();
+        if dt > 0.0 {
+            p += ju * self.qu * ju.transpose() / dt;
+        }
+        // The bias walk integrated over the step, with what it feeds into the heading
+        // (phi' = -b): var phi += q dt^3 / 3, cov(phi, b) += -q dt^2 / 2, var b += q dt.
+        let q = self.drift * self.drift;
+        p[(2, 2)] += q * dt.powi(3) / 3.0;
+        p[(2, 3)] -= q * dt * dt / 2.0;
+        p[(3, 2)] -= q * dt * dt / 2.0;
+        p[(3, 3)] += q * dt;
         self.p = (p + p.transpose()) * 0.5;
     }
 
@@ -130,7 +139,7 @@ pub struct HandPendulumEkf {
     pub p: Matrix3<f64>,
     /// Known parameters (k1 is taken from the state).
     pub params: PendulumParams,
-    /// Random-walk rate of k1: q33 = (dt * drift)^2.
+    /// Random-walk density of k1: q33 = drift^2 dt.
     pub drift: f64,
     /// Encoder noise variance.
     pub r: f64,
@@ -144,7 +153,16 @@ impl HandPendulumEkf {
         j.fixed_view_mut::<2, 3>(0, 0).copy_from(&j2);
         self.x = Vector3::new(wrap_angle(next[0]), next[1], self.x[2]);
         let mut p = j * self.p * j.transpose();
-        p[(2, 2)] += (dt * self.drift).powi(2);
+        // The friction walk over the step, with what it feeds into the angle and rate: with
+        // m = dx/dk1 over the step, q dt [m m' / 3, m / 2; m' / 2, 1].
+        let q = self.drift * self.drift;
+        for r in 0..3 {
+            for c in 0..3 {
+                let (mr, mc) = (if r < 2 { j[(r, 2)] } else { 0.0 }, if c < 2 { j[(c, 2)] } else { 0.0 });
+                let (er, ec) = (f64::from(u8::from(r == 2)), f64::from(u8::from(c == 2)));
+                p[(r, c)] += q * dt * (mr * mc / 3.0 + (mr * ec + er * mc) / 2.0 + er * ec);
+            }
+        }
         self.p = (p + p.transpose()) * 0.5;
     }
 

@@ -1,6 +1,7 @@
 //! The generated filters equal the hand-written ones step for step: same mean, covariance and NIS.
 
 use estimator_core::nalgebra::{Matrix2, Matrix3, Matrix4, Vector3, Vector4};
+use estimator_core::{InputNoise, ProcessNoise};
 use models::pendulum::*;
 use models::reference::{HandBiasEkf, HandPendulumEkf};
 use models::unicycle::*;
@@ -13,8 +14,8 @@ fn generated_bias_filter_equals_the_hand_written_one() {
     let mut generated = BiasEkf::new(BiasEkfInit {
         mean: BiasEkfAugmented { x: 0.0, y: 0.0, phi: 0.1, b: 0.0 },
         std: BiasEkfAugmented { x: 0.1, y: 0.1, phi: 0.05, b: 0.02 },
-        drift: BiasEkfAugmented { b: drift, ..Default::default() },
-        input_std: UnicycleInput { v: sv, omega: sw },
+        process_noise: ProcessNoise::Density(BiasEkfAugmented { b: drift, ..Default::default() }),
+        input_noise: InputNoise::Density(UnicycleInput { v: sv, omega: sw }),
         params: UnicycleParams { b: 0.0, d },
         noise: UnicycleNoise { range_bearing: RangeBearing { range: sr, bearing: sb } },
     })
@@ -52,8 +53,8 @@ fn generated_pendulum_filter_equals_the_hand_written_one() {
     let mut generated = FrictionEkf::new(FrictionEkfInit {
         mean: FrictionEkfAugmented { theta: 2.5, omega: 0.0, k1: 1e-4 },
         std: FrictionEkfAugmented { theta: 0.01, omega: 0.1, k1: 1e-4 },
-        drift: FrictionEkfAugmented { k1: drift, ..Default::default() },
-        input_std: PendulumInput {},
+        process_noise: ProcessNoise::Density(FrictionEkfAugmented { k1: drift, ..Default::default() }),
+        input_noise: InputNoise::Density(PendulumInput {}),
         params: PendulumParams::default(),
         noise: PendulumNoise { encoder: Encoder { angle: r } },
     })

@@ -2,6 +2,7 @@
 //! (`models::reference`) and against finite differences.
 
 use estimator_core::nalgebra::Vector2;
+use estimator_core::{InputNoise, ProcessNoise};
 use models::pendulum::*;
 use models::reference::pendulum_rk4;
 use rand::rngs::StdRng;
@@ -11,8 +12,8 @@ fn ekf(theta: f64, omega: f64, k1: f64) -> FrictionEkf {
     FrictionEkf::new(FrictionEkfInit {
         mean: FrictionEkfAugmented { theta, omega, k1 },
         std: FrictionEkfAugmented { theta: 0.01, omega: 0.1, k1: 1e-4 },
-        drift: FrictionEkfAugmented::default(),
-        input_std: PendulumInput {},
+        process_noise: ProcessNoise::Density(FrictionEkfAugmented::default()),
+        input_noise: InputNoise::Density(PendulumInput {}),
         params: PendulumParams::default(),
         noise: PendulumNoise { encoder: Encoder { angle: 1e-3 } },
     })

@@ -2,6 +2,7 @@
 //! against central finite differences, at many random points.
 
 use estimator_core::nalgebra::{SMatrix, SVector};
+use estimator_core::{InputNoise, ProcessNoise};
 use models::unicycle::*;
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
@@ -57,8 +58,8 @@ fn bias_ekf(p: &Point) -> BiasEkf {
     BiasEkf::new(BiasEkfInit {
         mean: BiasEkfAugmented { x: p.x, y: p.y, phi: p.phi, b: p.b },
         std: BiasEkfAugmented { x: 1.0, y: 1.0, phi: 0.1, b: 0.01 },
-        drift: BiasEkfAugmented::default(),
-        input_std: UnicycleInput { v: 0.1, omega: 0.01 },
+        process_noise: ProcessNoise::Density(BiasEkfAugmented::default()),
+        input_noise: InputNoise::Density(UnicycleInput { v: 0.1, omega: 0.01 }),
         params: UnicycleParams::default(),
         noise: noise(),
     })
@@ -69,8 +70,8 @@ fn offset_ekf(p: &Point) -> BiasOffsetEkf {
     BiasOffsetEkf::new(BiasOffsetEkfInit {
         mean: BiasOffsetEkfAugmented { x: p.x, y: p.y, phi: p.phi, b: p.b, d: p.d },
         std: BiasOffsetEkfAugmented { x: 1.0, y: 1.0, phi: 0.1, b: 0.01, d: 0.1 },
-        drift: BiasOffsetEkfAugmented::default(),
-        input_std: UnicycleInput { v: 0.1, omega: 0.01 },
+        process_noise: ProcessNoise::Density(BiasOffsetEkfAugmented::default()),
+        input_noise: InputNoise::Density(UnicycleInput { v: 0.1, omega: 0.01 }),
         params: UnicycleParams::default(),
         noise: noise(),
     })
@@ -208,8 +209,8 @@ fn every_unicycle_filter_matches_finite_differences() {
         let pose = PoseEkf::new(PoseEkfInit {
             mean: PoseEkfAugmented { x: p.x, y: p.y, phi: p.phi },
             std: PoseEkfAugmented { x: 1.0, y: 1.0, phi: 0.1 },
-            drift: PoseEkfAugmented::default(),
-            input_std: UnicycleInput::default(),
+            process_noise: ProcessNoise::Density(PoseEkfAugmented::default()),
+            input_noise: InputNoise::Density(UnicycleInput::default()),
             params: UnicycleParams { b: p.b, d: p.d },
             noise: noise(),
         })
@@ -255,8 +256,8 @@ fn commanded_unicycle_matches_finite_differences() {
         let ekf = c::BiasScaleEkf::new(c::BiasScaleEkfInit {
             mean: c::BiasScaleEkfAugmented { x: p.x, y: p.y, phi: p.phi, b: p.b, s: 1.0 + p.d / 5.0 },
             std: c::BiasScaleEkfAugmented { x: 1.0, y: 1.0, phi: 0.1, b: 0.01, s: 0.1 },
-            drift: c::BiasScaleEkfAugmented::default(),
-            input_std: c::CommandedUnicycleInput { v: 0.1, omega: 0.1 },
+            process_noise: ProcessNoise::Density(c::BiasScaleEkfAugmented::default()),
+            input_noise: InputNoise::Density(c::CommandedUnicycleInput { v: 0.1, omega: 0.1 }),
             params: c::CommandedUnicycleParams::default(),
             noise: c::CommandedUnicycleNoise { range_bearing: c::RangeBearing { range: 0.1, bearing: 0.01 } },
         })

@@ -4,6 +4,7 @@
 
 use crate::log::{LogError, read_text};
 use estimator_core::EstimatorError;
+use estimator_core::{InputNoise, ProcessNoise};
 use models::pendulum::*;
 use std::path::Path;
 
@@ -73,8 +74,8 @@ pub fn run_pendulum(samples: &[(f64, f64)], c: &PendulumConfig) -> Result<Pendul
     let mut ekf = FrictionEkf::new(FrictionEkfInit {
         mean: FrictionEkfAugmented { theta: theta0, omega: omega0, k1: c.k1_mean },
         std: FrictionEkfAugmented { theta: c.encoder_std, omega: 0.5, k1: c.k1_std },
-        drift: FrictionEkfAugmented { omega: c.omega_drift, ..Default::default() },
-        input_std: PendulumInput {},
+        process_noise: ProcessNoise::Density(FrictionEkfAugmented { omega: c.omega_drift, ..Default::default() }),
+        input_noise: InputNoise::Density(PendulumInput {}),
         params: PendulumParams::default(),
         noise: PendulumNoise { encoder: Encoder { angle: c.encoder_std } },
     })?;

@@ -6,6 +6,7 @@ use crate::config::{FilterKind, RunConfig};
 use crate::log::Log;
 use estimator_core::consistency::chi2_quantile;
 use estimator_core::{Ekf, EstimatorError, Filter, NamedVector, wrap_angle};
+use estimator_core::{InputNoise, ProcessNoise};
 use indicatif::{ProgressBar, ProgressStyle};
 use models::commanded::*;
 
@@ -80,8 +81,8 @@ pub fn run(log: &Log, config: &RunConfig, progress: bool) -> Result<RunResult, E
             let ekf = PlainEkf::new(PlainEkfInit {
                 mean: PlainEkfAugmented { x: x0, y: y0, phi: phi0 },
                 std: PlainEkfAugmented { x: p.x, y: p.y, phi: p.phi },
-                drift: PlainEkfAugmented::default(),
-                input_std,
+                process_noise: ProcessNoise::Density(PlainEkfAugmented::default()),
+                input_noise: InputNoise::Density(input_std),
                 params: known,
                 noise,
             })?;
@@ -91,8 +92,8 @@ pub fn run(log: &Log, config: &RunConfig, progress: bool) -> Result<RunResult, E
             let ekf = BiasEkf::new(BiasEkfInit {
                 mean: BiasEkfAugmented { x: x0, y: y0, phi: phi0, b: b.mean },
                 std: BiasEkfAugmented { x: p.x, y: p.y, phi: p.phi, b: b.std },
-                drift: BiasEkfAugmented { b: b.drift, ..Default::default() },
-                input_std,
+                process_noise: ProcessNoise::Density(BiasEkfAugmented { b: b.drift, ..Default::default() }),
+                input_noise: InputNoise::Density(input_std),
                 params: known,
                 noise,
             })?;
@@ -102,8 +103,12 @@ pub fn run(log: &Log, config: &RunConfig, progress: bool) -> Result<RunResult, E
             let ekf = BiasScaleEkf::new(BiasScaleEkfInit {
                 mean: BiasScaleEkfAugmented { x: x0, y: y0, phi: phi0, b: b.mean, s: s.mean },
                 std: BiasScaleEkfAugmented { x: p.x, y: p.y, phi: p.phi, b: b.std, s: s.std },
-                drift: BiasScaleEkfAugmented { b: b.drift, s: s.drift, ..Default::default() },
-                input_std,
+                process_noise: ProcessNoise::Density(BiasScaleEkfAugmented {
+                    b: b.drift,
+                    s: s.drift,
+                    ..Default::default()
+                }),
+                input_noise: InputNoise::Density(input_std),
                 params: known,
                 noise,
             })?;

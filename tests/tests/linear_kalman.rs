@@ -3,6 +3,7 @@
 //! sensor offset, which keeps the augmented system linear.
 
 use estimator_core::nalgebra::{Matrix1, Matrix3, Matrix3x1, RowVector3, Vector3};
+use estimator_core::{InputNoise, ProcessNoise};
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 
@@ -24,15 +25,39 @@ estimator_core::model! {
     }
 }
 
+/// Which noise convention the run uses, and the closed form of one step's noise under it.
+#[derive(Clone, Copy)]
+enum Convention {
+    Density,
+    PerStep,
+}
+
 #[test]
-fn generated_ekf_equals_the_closed_form_kalman_filter() {
+fn generated_ekf_equals_the_closed_form_kalman_filter_with_densities() {
+    closed_form(Convention::Density);
+}
+
+#[test]
+fn generated_ekf_equals_the_closed_form_kalman_filter_with_the_lecture_per_step_noise() {
+    closed_form(Convention::PerStep);
+}
+
+fn closed_form(convention: Convention) {
     let (sigma_a, sigma_z) = (0.3, 0.5);
     let drift = Vector3::new(0.01, 0.02, 0.001);
     let mut ekf = OffsetKf::new(OffsetKfInit {
         mean: OffsetKfAugmented { p: 1.0, v: -0.5, c: 0.0 },
         std: OffsetKfAugmented { p: 2.0, v: 1.0, c: 3.0 },
-        drift: OffsetKfAugmented { p: drift[0], v: drift[1], c: drift[2] },
-        input_std: CartInput { a: sigma_a },
+        process_noise: match convention {
+            Convention::Density => ProcessNoise::Density(OffsetKfAugmented { p: drift[0], v: drift[1], c: drift[2] }),
+            Convention::PerStep => {
+                ProcessNoise::PerStepRate(OffsetKfAugmented { p: drift[0], v: drift[1], c: drift[2] })
+            }
+        },
+        input_noise: match convention {
+            Convention::Density => InputNoise::Density(CartInput { a: sigma_a }),
+            Convention::PerStep => InputNoise::PerSample(CartInput { a: sigma_a }),
+        },
         params: CartParams::default(),
         noise: CartNoise { position: Position { pos: sigma_z } },
     })
@@ -51,9 +76,26 @@ fn generated_ekf_equals_the_closed_form_kalman_filter() {
         ekf.predict(&CartInput { a }, dt).expect("finite");
         let f = Matrix3::new(1.0, dt, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0);
         let g = Matrix3x1::new(0.5 * dt * dt, dt, 0.0);
-        let q = Matrix3::from_diagonal(&(drift * dt).component_mul(&(drift * dt)));
+        // Density: the exact discretisation of the continuous random walk (a velocity walk feeds
+        // the position: q_v [dt^3/3, dt^2/2; dt^2/2, dt], as FilterPy's Q_continuous_white_noise)
+        // and G S G' / dt; per step: q = (r dt)^2 and G sigma^2 G'.
+        let (q, input_var) = match convention {
+            Convention::Density => {
+                let (qp, qv, qc) = (drift[0] * drift[0], drift[1] * drift[1], drift[2] * drift[2]);
+                #[rustfmt::skip]
+                let q = Matrix3::new(
+                    qp * dt + qv * dt.powi(3) / 3.0, qv * dt * dt / 2.0, 0.0,
+                    qv * dt * dt / 2.0,              qv * dt,            0.0,
+                    0.0,                             0.0,                qc * dt,
+                );
+                (q, sigma_a * sigma_a / dt)
+            }
+            Convention::PerStep => {
+                (Matrix3::from_diagonal(&(drift * dt).component_mul(&(drift * dt))), sigma_a * sigma_a)
+            }
+        };
         x = f * x + g * a;
-        p = f * p * f.transpose() + g * (sigma_a * sigma_a) * g.transpose() + q;
+        p = f * p * f.transpose() + g * input_var * g.transpose() + q;
 
         let z = rng.random_range(-5.0..5.0);
         let innovation = ekf.update(&Position { pos: z }, &PositionData {}).expect("finite");

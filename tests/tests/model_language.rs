@@ -2,6 +2,7 @@
 //! several observation models in one model, named constants, and the less common methods.
 
 use estimator_core::nalgebra::SMatrix;
+use estimator_core::{InputNoise, ProcessNoise};
 use models::unicycle as discrete;
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
@@ -54,8 +55,8 @@ fn init_continuous(x: f64, y: f64, phi: f64, b: f64) -> BiasEkf {
     BiasEkf::new(BiasEkfInit {
         mean: BiasEkfAugmented { x, y, phi, b },
         std: BiasEkfAugmented { x: 0.1, y: 0.1, phi: 0.05, b: 0.01 },
-        drift: BiasEkfAugmented { b: 1e-4, ..Default::default() },
-        input_std: ContinuousUnicycleInput { v: 0.05, omega: 0.02 },
+        process_noise: ProcessNoise::Density(BiasEkfAugmented { b: 1e-4, ..Default::default() }),
+        input_noise: InputNoise::Density(ContinuousUnicycleInput { v: 0.05, omega: 0.02 }),
         params: ContinuousUnicycleParams::default(),
         noise: ContinuousUnicycleNoise { gps: Gps { east: 0.5, north: 0.5 }, compass: Compass { heading: 0.02 } },
     })
@@ -73,8 +74,8 @@ fn euler_discretisation_equals_the_discrete_model() {
         let lecture = discrete::BiasEkf::new(discrete::BiasEkfInit {
             mean: discrete::BiasEkfAugmented { x, y, phi, b },
             std: discrete::BiasEkfAugmented { x: 0.1, y: 0.1, phi: 0.05, b: 0.01 },
-            drift: discrete::BiasEkfAugmented::default(),
-            input_std: discrete::UnicycleInput::default(),
+            process_noise: ProcessNoise::Density(discrete::BiasEkfAugmented::default()),
+            input_noise: InputNoise::Density(discrete::UnicycleInput::default()),
             params: discrete::UnicycleParams::default(),
             noise: discrete::UnicycleNoise::default(),
         })
@@ -108,8 +109,8 @@ fn less_common_methods_differentiate_correctly() {
         let ekf = Ekf::new(EkfInit {
             mean: EkfAugmented { p, q, c },
             std: EkfAugmented { p: 0.1, q: 0.1, c: 0.1 },
-            drift: EkfAugmented::default(),
-            input_std: MethodsInput {},
+            process_noise: ProcessNoise::Density(EkfAugmented::default()),
+            input_noise: InputNoise::Density(MethodsInput {}),
             params: MethodsParams::default(),
             noise: MethodsNoise { both: Both { s: 0.1 } },
         })

@@ -1,6 +1,7 @@
 //! For statically sized models, predict and update make no heap allocation. A counting global
 //! allocator counts the allocations of this thread between two points.
 
+use estimator_core::{InputNoise, ProcessNoise};
 use models::pendulum::*;
 use models::unicycle::*;
 use std::alloc::{GlobalAlloc, Layout, System};
@@ -58,8 +59,8 @@ fn bias_filter_steps_do_not_allocate() {
     let mut ekf = BiasOffsetEkf::new(BiasOffsetEkfInit {
         mean: BiasOffsetEkfAugmented::default(),
         std: BiasOffsetEkfAugmented { x: 0.1, y: 0.1, phi: 0.05, b: 0.02, d: 0.1 },
-        drift: BiasOffsetEkfAugmented { b: 1e-4, ..Default::default() },
-        input_std: UnicycleInput { v: 0.05, omega: 0.02 },
+        process_noise: ProcessNoise::Density(BiasOffsetEkfAugmented { b: 1e-4, ..Default::default() }),
+        input_noise: InputNoise::Density(UnicycleInput { v: 0.05, omega: 0.02 }),
         params: UnicycleParams::default(),
         noise: UnicycleNoise { range_bearing: RangeBearing { range: 0.1, bearing: 0.01 } },
     })
@@ -84,8 +85,8 @@ fn pendulum_rk4_steps_do_not_allocate() {
     let mut ekf = FrictionEkf::new(FrictionEkfInit {
         mean: FrictionEkfAugmented { theta: 2.5, omega: 0.0, k1: 1e-4 },
         std: FrictionEkfAugmented { theta: 0.01, omega: 0.1, k1: 1e-4 },
-        drift: FrictionEkfAugmented::default(),
-        input_std: PendulumInput {},
+        process_noise: ProcessNoise::Density(FrictionEkfAugmented::default()),
+        input_noise: InputNoise::Density(PendulumInput {}),
         params: PendulumParams::default(),
         noise: PendulumNoise { encoder: Encoder { angle: 1e-3 } },
     })

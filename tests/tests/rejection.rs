@@ -1,18 +1,25 @@
 //! Bad input returns a typed error naming what was wrong, and leaves the filter bit-for-bit as it was.
 
 use estimator_core::EstimatorError;
+use estimator_core::{InputNoise, ProcessNoise};
 use models::unicycle::*;
 
-fn ekf() -> BiasEkf {
-    BiasEkf::new(BiasEkfInit {
+fn init() -> BiasEkfInit {
+    BiasEkfInit {
         mean: BiasEkfAugmented { x: 0.0, y: 0.0, phi: 0.5, b: 0.0 },
         std: BiasEkfAugmented { x: 0.1, y: 0.1, phi: 0.05, b: 1.0_f64.to_radians() },
-        drift: BiasEkfAugmented { b: 1.0_f64.to_radians() / 600.0, ..Default::default() },
-        input_std: UnicycleInput { v: 0.05, omega: 0.01 },
+        process_noise: ProcessNoise::Density(BiasEkfAugmented {
+            b: 1.0_f64.to_radians() / 600.0,
+            ..Default::default()
+        }),
+        input_noise: InputNoise::Density(UnicycleInput { v: 0.05, omega: 0.01 }),
         params: UnicycleParams::default(),
         noise: UnicycleNoise { range_bearing: RangeBearing { range: 0.1, bearing: 0.02 } },
-    })
-    .expect("valid init")
+    }
+}
+
+fn ekf() -> BiasEkf {
+    BiasEkf::new(init()).expect("valid init")
 }
 
 fn bits(e: &BiasEkf) -> Vec<u64> {
@@ -89,8 +96,8 @@ fn invalid_initial_values_are_named() {
     let mut init = BiasEkfInit {
         mean: BiasEkfAugmented::default(),
         std: BiasEkfAugmented { b: -1.0, ..Default::default() },
-        drift: BiasEkfAugmented::default(),
-        input_std: UnicycleInput::default(),
+        process_noise: ProcessNoise::Density(BiasEkfAugmented::default()),
+        input_noise: InputNoise::Density(UnicycleInput::default()),
         params: UnicycleParams::default(),
         noise: UnicycleNoise::default(),
     };
@@ -116,11 +123,16 @@ fn invalid_initial_values_are_named() {
 
 #[test]
 fn lecture_drift_maps_to_q44() {
-    // "The bias can change up to 1 deg/s in 10 minutes": q44 = (T * (pi/180) / 600)^2.
-    let mut e = ekf();
-    e.set_covariance(Default::default()).expect("zero is positive semi-definite");
+    // "The bias can change up to 1 deg/s in 10 minutes": q44 = (T * (pi/180) / 600)^2, per step.
+    let rate = 1.0_f64.to_radians() / 600.0;
+    let mut init = init();
+    init.std.b = 1e-6; // so that the added q44 is not lost in the rounding of a large P44
+    init.process_noise = ProcessNoise::PerStepRate(BiasEkfAugmented { b: rate, ..Default::default() });
+    let mut e = BiasEkf::new(init).expect("valid");
+    let before = e.covariance()[(3, 3)];
     let t = 0.005;
     e.predict(&U, t).expect("valid");
     let q44 = (t * (std::f64::consts::PI / 180.0) / 600.0).powi(2);
-    assert!((e.covariance()[(3, 3)] - q44).abs() < 1e-12 * q44, "{} vs {q44}", e.covariance()[(3, 3)]);
+    let added = e.covariance()[(3, 3)] - before;
+    assert!((added - q44).abs() < 1e-6 * q44, "{added} vs {q44}");
 }

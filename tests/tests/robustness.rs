@@ -3,6 +3,7 @@
 
 use estimator_core::EstimatorError;
 use estimator_core::nalgebra::SMatrix;
+use estimator_core::{InputNoise, ProcessNoise};
 use models::unicycle::*;
 use proptest::prelude::*;
 use std::f64::consts::PI;
@@ -13,8 +14,8 @@ fn ekf_at(x: f64, y: f64, phi: f64, b: f64, d: f64) -> BiasOffsetEkf {
     BiasOffsetEkf::new(BiasOffsetEkfInit {
         mean: BiasOffsetEkfAugmented { x, y, phi, b, d },
         std: BiasOffsetEkfAugmented { x: 0.5, y: 0.5, phi: 0.1, b: 0.02, d: 0.2 },
-        drift: BiasOffsetEkfAugmented { x: 0.01, y: 0.01, phi: 0.001, b: 1e-4, d: 0.0 },
-        input_std: UnicycleInput { v: 0.05, omega: 0.02 },
+        process_noise: ProcessNoise::Density(BiasOffsetEkfAugmented { x: 0.01, y: 0.01, phi: 0.001, b: 1e-4, d: 0.0 }),
+        input_noise: InputNoise::Density(UnicycleInput { v: 0.05, omega: 0.02 }),
         params: UnicycleParams::default(),
         noise: NOISE,
     })

@@ -5,7 +5,9 @@
 use super::ParamTrack;
 use crate::lecture::{Scenario, deg};
 use estimator_core::EstimatorError;
+use estimator_core::noise::{density_from_per_step_rate, density_from_sample_std};
 use estimator_core::sim;
+use estimator_core::{InputNoise, ProcessNoise};
 
 estimator_core::model! {
     /// A unicycle whose gyro reads omega + b and whose lidar is rotated by alpha from the chassis.
@@ -63,8 +65,15 @@ pub fn run(seed: u64, alpha: f64) -> Result<Tracks, EstimatorError> {
     let mut ekf = BiasAlignmentEkf::new(BiasAlignmentEkfInit {
         mean: BiasAlignmentEkfAugmented { x: 0.0, y: 0.0, phi: 0.0, b: 0.0, alpha: 0.0 },
         std: BiasAlignmentEkfAugmented { x: 0.05, y: 0.05, phi: deg(1.0), b: deg(1.0), alpha: deg(5.0) },
-        drift: BiasAlignmentEkfAugmented { b: deg(1.0) / 600.0, ..Default::default() },
-        input_std,
+        // The lecture's tuning, as densities on the scenario's sample period (same numbers per step).
+        process_noise: ProcessNoise::Density(BiasAlignmentEkfAugmented {
+            b: density_from_per_step_rate(deg(1.0) / 600.0, scenario.dt),
+            ..Default::default()
+        }),
+        input_noise: InputNoise::Density(MisalignedLidarInput {
+            v: density_from_sample_std(input_std.v, scenario.dt),
+            omega: density_from_sample_std(input_std.omega, scenario.dt),
+        }),
         params: MisalignedLidarParams::default(),
         noise: MisalignedLidarNoise { range_bearing: std },
     })?;

@@ -4,7 +4,9 @@
 
 use super::ParamTrack;
 use estimator_core::EstimatorError;
+use estimator_core::noise::density_from_per_step_rate;
 use estimator_core::sim::{self, Sensor};
+use estimator_core::{InputNoise, ProcessNoise};
 
 estimator_core::model! {
     /// A pendulum with viscous friction `k` per unit inertia; theta = 0 hangs down.
@@ -82,8 +84,12 @@ pub fn run(c: &FrictionChange) -> Result<ParamTrack, EstimatorError> {
     let mut ekf = FrictionEkf::new(FrictionEkfInit {
         mean: FrictionEkfAugmented { theta: 2.0, omega: 0.0, k: 0.0 },
         std: FrictionEkfAugmented { theta: 0.05, omega: 0.1, k: 0.5 },
-        drift: FrictionEkfAugmented { k: c.k_drift, ..Default::default() },
-        input_std: PendulumInput {},
+        // k_drift is a rate per second on the 100 Hz step; as a density: k_drift sqrt(dt).
+        process_noise: ProcessNoise::Density(FrictionEkfAugmented {
+            k: density_from_per_step_rate(c.k_drift, c.dt),
+            ..Default::default()
+        }),
+        input_noise: InputNoise::Density(PendulumInput {}),
         params: PendulumParams::default(),
         noise: PendulumNoise { encoder: Encoder { angle: c.encoder_std } },
     })?;

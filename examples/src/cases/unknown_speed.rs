@@ -4,7 +4,9 @@
 use super::ParamTrack;
 use crate::lecture::Scenario;
 use estimator_core::EstimatorError;
+use estimator_core::noise::{density_from_per_step_rate, density_from_sample_std};
 use estimator_core::sim;
+use estimator_core::{InputNoise, ProcessNoise};
 use std::f64::consts::PI;
 
 estimator_core::model! {
@@ -55,8 +57,14 @@ pub fn run(seed: u64, v_drift: f64) -> Result<ParamTrack, EstimatorError> {
     let mut ekf = SpeedEkf::new(SpeedEkfInit {
         mean: SpeedEkfAugmented { x: 0.0, y: 0.0, phi: 0.0, v: 0.0 },
         std: SpeedEkfAugmented { x: 0.05, y: 0.05, phi: 0.02, v: 2.0 },
-        drift: SpeedEkfAugmented { v: v_drift, ..Default::default() },
-        input_std: NoSpeedSensorInput { omega: scenario.input_std.omega },
+        // The speed's random-walk rate and the gyro's per-sample sigma, as densities on the sample period.
+        process_noise: ProcessNoise::Density(SpeedEkfAugmented {
+            v: density_from_per_step_rate(v_drift, scenario.dt),
+            ..Default::default()
+        }),
+        input_noise: InputNoise::Density(NoSpeedSensorInput {
+            omega: density_from_sample_std(scenario.input_std.omega, scenario.dt),
+        }),
         params: NoSpeedSensorParams::default(),
         noise: NoSpeedSensorNoise { range_bearing: std },
     })?;

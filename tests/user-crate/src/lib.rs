@@ -1,5 +1,6 @@
 //! A user's own model, declared outside the project's `models` crate with `estimator-core` alone:
 //! the lecture's pendulum whose viscous friction is unknown, in continuous time with RK4.
+use estimator_core::{InputNoise, ProcessNoise};
 
 estimator_core::model! {
     /// A pendulum with viscous friction `k`; theta = 0 hangs down. An encoder measures the angle.
@@ -78,8 +79,8 @@ pub fn run_friction_filter(seconds: f64, seed: u64) -> Result<(FrictionEkf, f64)
     let mut ekf = FrictionEkf::new(FrictionEkfInit {
         mean: FrictionEkfAugmented { theta: 1.0, omega: 0.0, k: 0.0 },
         std: FrictionEkfAugmented { theta: 0.1, omega: 0.5, k: 1.0 },
-        drift: FrictionEkfAugmented::default(),
-        input_std: PendulumInput {},
+        process_noise: ProcessNoise::Density(FrictionEkfAugmented::default()),
+        input_noise: InputNoise::Density(PendulumInput {}),
         params: PendulumParams::default(),
         noise: PendulumNoise { encoder: Encoder { angle: sigma } },
     })?;

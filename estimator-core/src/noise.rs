@@ -1,0 +1,142 @@
+//! Process and input noise, and how one step of length dt turns them into a covariance.
+//!
+//! The default is a continuous-time density, in the units of an IMU datasheet: splitting a
+//! prediction into smaller steps leaves P where it was. The lecture's per-step convention stays
+//! available under its own name, for the cases that reproduce the lecture's numbers on a fixed step.
+//!
+//! | convention | what you give | covariance of one step |
+//! |---|---|---|
+//! | [`ProcessNoise::Density`] | sigma per sqrt(s) of a random walk (a gyro's rate random walk, rad/s/sqrt(s)) | q = sigma^2 dt |
+//! | [`ProcessNoise::PerStepRate`] | the lecture's rate r (unit per s) | q = (r dt)^2 |
+//! | [`InputNoise::Density`] | the density of the noise on the input (a gyro's angle random walk, rad/s/sqrt(Hz) = rad/sqrt(s)) | Ju S Ju' / dt |
+//! | [`InputNoise::PerSample`] | a standard deviation per sample, added at every step | Ju diag(sigma^2) Ju' |
+//!
+//! A per-sample sigma measured at a sample period T is the density sigma sqrt(T) (see
+//! [`density_from_sample_std`]); the lecture's q44 = (T r)^2 on its fixed step T is the density
+//! r sqrt(T) (see [`density_from_per_step_rate`]).
+
+/// The random walk of every state and parameter of the augmented vector `A`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum ProcessNoise<A> {
+    /// Continuous-time density, sigma per sqrt(s): one step adds q = sigma^2 dt to the variance.
+    Density(A),
+    /// The lecture's per-step convention: one step adds q = (rate * dt)^2. It depends on how time
+    /// is sliced (more, smaller steps add less noise), so use it only on a fixed step.
+    PerStepRate(A),
+}
+
+/// The noise on the inputs `U`, propagated through Ju = df/du.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum InputNoise<U> {
+    /// Density of white noise on each input (unit sqrt(s)): one step adds Ju S Ju' / dt with
+    /// S = diag(density^2), to first order independent of dt.
+    Density(U),
+    /// A standard deviation per sample, the lecture's Qu: one step adds Ju diag(sigma^2) Ju'.
+    PerSample(U),
+}
+
+impl<A: Default> Default for ProcessNoise<A> {
+    /// No random walk at all.
+    fn default() -> Self {
+        ProcessNoise::Density(A::default())
+    }
+}
+
+impl<U: Default> Default for InputNoise<U> {
+    /// Noise-free inputs.
+    fn default() -> Self {
+        InputNoise::Density(U::default())
+    }
+}
+
+/// The density of a noise whose per-sample standard deviation is `sample_std` at sample period
+/// `period` [s]: sample_std * sqrt(period).
+pub fn density_from_sample_std(sample_std: f64, period: f64) -> f64 {
+    sample_std * period.sqrt()
+}
+
+/// The density that adds, on a step of `period` [s], the same variance as the lecture's
+/// q = (rate * period)^2: rate * sqrt(period).
+pub fn density_from_per_step_rate(rate: f64, period: f64) -> f64 {
+    rate * period.sqrt()
+}
+
+/// How the filter turns its stored standard deviations into one step's covariance.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Scaling {
+    Density,
+    PerStep,
+}
+
+impl Scaling {
+    /// The variance of the random walk over one step, from its standard deviation `s`.
+    pub(crate) fn walk_variance(self, s: f64, dt: f64) -> f64 {
+        match self {
+            Scaling::Density => s * s * dt,
+            Scaling::PerStep => (s * dt) * (s * dt),
+        }
+    }
+
+    /// The factor that multiplies Ju diag(s^2) Ju' for one step; `None` when the step adds nothing
+    /// (a zero step, where Ju = 0 and the density form would divide 0 by 0).
+    pub(crate) fn input_factor(self, dt: f64) -> Option<f64> {
+        match self {
+            Scaling::Density if dt > 0.0 => Some(1.0 / dt),
+            Scaling::Density => None,
+            Scaling::PerStep => Some(1.0),
+        }
+    }
+}
+
+impl<A> ProcessNoise<A> {
+    pub(crate) fn split(self) -> (A, Scaling) {
+        match self {
+            ProcessNoise::Density(a) => (a, Scaling::Density),
+            ProcessNoise::PerStepRate(a) => (a, Scaling::PerStep),
+        }
+    }
+}
+
+impl<U> InputNoise<U> {
+    pub(crate) fn split(self) -> (U, Scaling) {
+        match self {
+            InputNoise::Density(u) => (u, Scaling::Density),
+            InputNoise::PerSample(u) => (u, Scaling::PerStep),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn density_walk_adds_sigma_squared_dt_whatever_the_slicing() {
+        let one = Scaling::Density.walk_variance(0.3, 1.0);
+        let hundred: f64 = (0..100).map(|_| Scaling::Density.walk_variance(0.3, 0.01)).sum();
+        assert!((one - 0.09).abs() < 1e-15);
+        assert!((hundred - one).abs() < 1e-12 * one);
+        // The lecture's form shrinks with the step: 100 steps add 1/100 of one step's variance.
+        let per_step: f64 = (0..100).map(|_| Scaling::PerStep.walk_variance(0.3, 0.01)).sum();
+        assert!((per_step - 0.0009).abs() < 1e-15);
+    }
+
+    #[test]
+    fn input_factor_is_one_over_dt_for_densities_and_skips_zero_steps() {
+        assert_eq!(Scaling::Density.input_factor(0.25), Some(4.0));
+        assert_eq!(Scaling::Density.input_factor(0.0), None);
+        assert_eq!(Scaling::PerStep.input_factor(0.0), Some(1.0));
+        assert_eq!(Scaling::PerStep.input_factor(0.25), Some(1.0));
+    }
+
+    #[test]
+    fn conversions_match_the_per_step_forms_on_their_step() {
+        let (sigma, period) = (0.02, 0.005);
+        let d = density_from_sample_std(sigma, period);
+        // Per sample: sigma^2; as a density over the same period: d^2 / period.
+        assert!((d * d / period - sigma * sigma).abs() < 1e-18);
+        let r = 1f64.to_radians() / 600.0;
+        let d = density_from_per_step_rate(r, period);
+        assert!((Scaling::Density.walk_variance(d, period) - Scaling::PerStep.walk_variance(r, period)).abs() < 1e-24);
+    }
+}

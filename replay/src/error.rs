@@ -1,0 +1,56 @@
+//! Why a replay stopped. Every error names where: the file, the line, the column and the value
+//! (shortened), so a user can find the bad row without reading the whole log.
+
+use std::path::PathBuf;
+
+/// A failed replay.
+#[derive(Debug, thiserror::Error)]
+pub enum ReplayError {
+    /// A file could not be opened, read or written.
+    #[error("{}: {action}: {source}", path.display())]
+    Io { path: PathBuf, action: &'static str, source: std::io::Error },
+    /// A row or header is malformed.
+    #[error("{}:{line}: {message}", path.display())]
+    Parse { path: PathBuf, line: u64, message: String },
+    /// The header of a file does not match what the model needs.
+    #[error("{}: {message}", path.display())]
+    Columns { path: PathBuf, message: String },
+    /// The log's times cannot drive a filter (a gap far too long, times too large to resolve).
+    #[error("{}:{line}: {message}", path.display())]
+    Time { path: PathBuf, line: u64, message: String },
+    /// A setting of the replay is invalid.
+    #[error("invalid setting `{setting}`: {message}")]
+    Setting { setting: &'static str, message: String },
+    /// The filter rejected something the replay cannot skip (its own predict failed).
+    #[error("{context}: {source}")]
+    Filter { context: String, source: estimator_core::EstimatorError },
+    /// Writing an output (a plot) failed.
+    #[error("{}: {message}", path.display())]
+    Output { path: PathBuf, message: String },
+}
+
+/// A value as it may appear in a message: at most 40 characters, with the full length said.
+pub fn shorten(value: &str) -> String {
+    const MAX: usize = 40;
+    if value.chars().count() <= MAX {
+        return value.to_string();
+    }
+    let head: String = value.chars().take(MAX).collect();
+    format!("{head}... ({} bytes)", value.len())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::shorten;
+
+    #[test]
+    fn long_values_are_cut_and_their_length_said() {
+        assert_eq!(shorten("1.5"), "1.5");
+        let long = "9".repeat(10_000_000);
+        let s = shorten(&long);
+        assert!(s.len() < 80, "{s}");
+        assert!(s.ends_with("(10000000 bytes)"), "{s}");
+        // Cutting never splits a multi-byte character.
+        assert!(shorten(&"é".repeat(100)).starts_with(&"é".repeat(40)));
+    }
+}

@@ -1,0 +1,966 @@
+//! The replay loop: the streams are merged by time (at equal times: the new input first, then the
+//! measurements, then the truth), the filter predicts to each input and measurement with the input
+//! in force and updates at each measurement. The truth and the snapshots only look ahead with
+//! [`Ekf::predicted`]: how often one scores or snapshots never changes the estimate.
+
+use crate::error::ReplayError;
+use crate::outputs::{Decimator, Outputs, finish, line};
+use crate::source::Table;
+use crate::streams::{
+    Ahead, InputStream, KeyTable, ObservationSource, ObservationStream, Outcome, StreamReport, TruthStream,
+};
+use estimator_core::consistency::chi2_quantile;
+use estimator_core::nalgebra::{SMatrix, SVector};
+use estimator_core::{Ekf, Filter, Model, NamedVector, Observation, wrap_angle};
+use indicatif::{ProgressBar, ProgressStyle};
+use std::fmt;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+
+/// Above this magnitude [s] a double no longer resolves a microsecond: such times are almost
+/// always microseconds or nanoseconds given as seconds.
+pub const MAX_TIME: f64 = 8_589_934_592.0; // 2^33 s, the year 2242 in Unix time
+
+/// What to do when a stream's measurements have all been gated for a while: the filter is surer
+/// than it should be and would otherwise never take a measurement again.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Lockout {
+    /// How long every measurement of a stream must have been gated [s] ...
+    pub after: f64,
+    /// ... and how many at least, before it counts as a lockout.
+    pub min_gated: usize,
+    /// The recovery: the variance of every state (not the parameters) is multiplied by this,
+    /// keeping the correlations; repeated after each further `after` seconds of lockout. 1 only
+    /// reports the lockout.
+    pub inflation: f64,
+}
+
+impl Default for Lockout {
+    /// 5 s and 5 gated measurements; variances times 25 (sigmas times 5).
+    fn default() -> Self {
+        Lockout { after: 5.0, min_gated: 5, inflation: 25.0 }
+    }
+}
+
+/// The settings of a replay.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Settings {
+    /// Chi-square gate probability for every observation (`None`: no gate).
+    pub gate_probability: Option<f64>,
+    /// Period of the look-ahead rows of the estimates CSV [s] (`None`: only update rows).
+    pub snapshot_period: Option<f64>,
+    /// Lockout detection and recovery (`None`: off).
+    pub lockout: Option<Lockout>,
+    /// The longest step one predict may take [s]; longer gaps are predicted in equal sub-steps.
+    pub max_step: Option<f64>,
+    /// The longest gap between two events [s]; a longer one is an error naming the row.
+    pub max_gap: f64,
+    /// The most rows the estimates CSV may have.
+    pub max_rows: u64,
+    /// Start time: events before it are skipped and counted (`None`: the first event).
+    pub start: Option<f64>,
+    /// A progress bar on the terminal.
+    pub progress: bool,
+}
+
+impl Default for Settings {
+    fn default() -> Self {
+        Settings {
+            gate_probability: None,
+            snapshot_period: None,
+            lockout: Some(Lockout::default()),
+            max_step: None,
+            max_gap: 3600.0,
+            max_rows: 20_000_000,
+            start: None,
+            progress: false,
+        }
+    }
+}
+
+impl Settings {
+    /// Rejects settings that would panic, hang or mean nothing.
+    pub fn validate(&self) -> Result<(), ReplayError> {
+        let bad = |setting, message: String| Err(ReplayError::Setting { setting, message });
+        if let Some(p) = self.gate_probability
+            && !(p > 0.0 && p < 1.0)
+        {
+            return bad("gate_probability", format!("{p} is not a probability strictly between 0 and 1"));
+        }
+        if !(self.max_gap.is_finite() && self.max_gap > 0.0) {
+            return bad("max_gap", format!("{} s must be positive and finite", self.max_gap));
+        }
+        if let Some(period) = self.snapshot_period
+            && !(period.is_finite() && period >= 1e-6 * self.max_gap && period >= 1e-6)
+        {
+            return bad(
+                "snapshot_period",
+                format!(
+                    "{period} s must be finite and at least 1e-6 s and a millionth of max_gap ({} s)",
+                    self.max_gap
+                ),
+            );
+        }
+        if let Some(step) = self.max_step
+            && !(step.is_finite() && step >= 1e-7 * self.max_gap && step > 0.0)
+        {
+            return bad(
+                "max_step",
+                format!("{step} s must be positive and at least 1e-7 of max_gap ({} s)", self.max_gap),
+            );
+        }
+        if let Some(l) = self.lockout {
+            if !(l.after.is_finite() && l.after > 0.0) {
+                return bad("lockout.after", format!("{} s must be positive and finite", l.after));
+            }
+            if !(l.inflation.is_finite() && l.inflation >= 1.0) {
+                return bad("lockout.inflation", format!("{} must be finite and at least 1", l.inflation));
+            }
+        }
+        if let Some(t) = self.start
+            && !(t.is_finite() && t.abs() < MAX_TIME)
+        {
+            return bad("start", format!("{t} s is not a usable time"));
+        }
+        Ok(())
+    }
+}
+
+/// One lockout: when every measurement of a stream began to be gated, when it was detected, how
+/// often the covariance was inflated, and when a measurement was accepted again (`None`: never).
+#[derive(Debug, Clone, PartialEq)]
+pub struct LockoutSpan {
+    pub stream: String,
+    pub start: f64,
+    pub detected: f64,
+    pub inflations: usize,
+    pub end: Option<f64>,
+}
+
+/// The score against the truth, at the truth's times.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Score {
+    /// Truth rows scored.
+    pub count: usize,
+    /// Per component of the augmented vector: its RMSE, `None` where the truth has no column.
+    pub rmse: Vec<Option<f64>>,
+    /// NEES over the components the truth has (chi-square with `dof` degrees of freedom when the
+    /// filter is consistent): its mean, and the share of times inside the two-sided 95 % interval.
+    pub dof: usize,
+    pub nees_mean: f64,
+    pub nees_inside: f64,
+    pub nees_interval: (f64, f64),
+}
+
+/// One scored time: the estimate and the truth of the components the truth has.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrackPoint {
+    pub t: f64,
+    pub estimate: Vec<f64>,
+    pub truth: Vec<f64>,
+}
+
+/// A parameter's estimate over time, decimated, for its plot.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ParamSeries {
+    pub name: &'static str,
+    pub times: Vec<f64>,
+    pub values: Vec<f64>,
+    pub sigmas: Vec<f64>,
+}
+
+/// What a replay did.
+#[derive(Debug, Clone)]
+pub struct Report {
+    /// The filter's name and its augmented components.
+    pub filter: &'static str,
+    pub names: Vec<&'static str>,
+    /// Which components are parameters (not states).
+    pub states: usize,
+    /// The estimate and sigma at the end.
+    pub estimate: Vec<f64>,
+    pub sigma: Vec<f64>,
+    /// First and last event time [s].
+    pub span: (f64, f64),
+    pub input_rows: usize,
+    pub inputs_before_start: usize,
+    /// Input and truth rows that went back in time (skipped), and truth rows before the start.
+    pub inputs_late: usize,
+    pub truth_late: usize,
+    pub truth_before_start: usize,
+    pub streams: Vec<StreamReport>,
+    pub truth_columns: Vec<usize>,
+    pub score: Option<Score>,
+    pub lockouts: Vec<LockoutSpan>,
+    /// Times the covariance was repaired to stay positive definite.
+    pub repairs: u64,
+    /// Estimate against truth at the truth times (decimated), and the parameters over time.
+    pub track: Vec<TrackPoint>,
+    pub parameters: Vec<ParamSeries>,
+    /// Files written.
+    pub outputs: Vec<PathBuf>,
+}
+
+impl Report {
+    /// The estimate and sigma of a component by name.
+    pub fn get(&self, name: &str) -> Option<(f64, f64)> {
+        self.names.iter().position(|n| *n == name).map(|i| (self.estimate[i], self.sigma[i]))
+    }
+
+    /// The RMSE of a component by name, if the truth had it.
+    pub fn rmse(&self, name: &str) -> Option<f64> {
+        let i = self.names.iter().position(|n| *n == name)?;
+        self.score.as_ref()?.rmse[i]
+    }
+
+    /// Accepted, gated and invalid updates over every stream.
+    pub fn updates(&self) -> (usize, usize, usize) {
+        self.streams.iter().fold((0, 0, 0), |(a, g, i), s| (a + s.accepted, g + s.gated, i + s.invalid))
+    }
+}
+
+impl fmt::Display for Report {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        writeln!(f, "{} over {:.1} s ({} input rows)", self.filter, self.span.1 - self.span.0, self.input_rows)?;
+        for (i, name) in self.names.iter().enumerate().skip(self.states) {
+            writeln!(f, "  {name} = {:.6e} +- {:.2e}", self.estimate[i], self.sigma[i])?;
+        }
+        for s in &self.streams {
+            write!(
+                f,
+                "  {}: {} rows, {} accepted, {} gated, {} invalid",
+                s.label, s.rows, s.accepted, s.gated, s.invalid
+            )?;
+            if s.ignored_keys > 0 {
+                write!(f, ", {} of ignored ids", s.ignored_keys)?;
+            }
+            if s.unknown_keys > 0 {
+                write!(f, ", {} of unknown ids (e.g. {:?}) skipped", s.unknown_keys, s.unknown_examples)?;
+            }
+            if s.late > 0 {
+                write!(f, ", {} went back in time and were skipped (first on line {:?})", s.late, s.first_late_line)?;
+            }
+            if s.before_start > 0 {
+                write!(f, ", {} before the start skipped", s.before_start)?;
+            }
+            writeln!(f)?;
+            if let Some(reason) = &s.first_invalid {
+                writeln!(f, "    first invalid: {reason}")?;
+            }
+        }
+        if self.inputs_before_start > 0 {
+            writeln!(f, "  {} input rows before the start skipped (the last one is held)", self.inputs_before_start)?;
+        }
+        if self.inputs_late + self.truth_late > 0 {
+            writeln!(
+                f,
+                "  {} input rows and {} truth rows went back in time and were skipped",
+                self.inputs_late, self.truth_late
+            )?;
+        }
+        if self.truth_before_start > 0 {
+            writeln!(f, "  {} truth rows before the start not scored", self.truth_before_start)?;
+        }
+        if let Some(s) = &self.score {
+            let rmse: Vec<String> =
+                self.names.iter().zip(&s.rmse).filter_map(|(n, r)| r.map(|r| format!("{n} {r:.4}"))).collect();
+            writeln!(f, "  RMSE at {} truth times: {}", s.count, rmse.join(", "))?;
+            writeln!(
+                f,
+                "  NEES ({} dof): mean {:.2}, {:.0} % inside [{:.2}, {:.2}]",
+                s.dof,
+                s.nees_mean,
+                100.0 * s.nees_inside,
+                s.nees_interval.0,
+                s.nees_interval.1
+            )?;
+        } else {
+            writeln!(f, "  no truth: the sigmas above are the filter's own claim, unchecked")?;
+        }
+        if self.lockouts.is_empty() {
+            writeln!(f, "  no lockout")?;
+        }
+        for l in &self.lockouts {
+            let end = l.end.map_or("never recovered".to_string(), |e| format!("recovered at {e:.3} s"));
+            writeln!(
+                f,
+                "  LOCKOUT {}: every measurement gated from {:.3} s, detected {:.3} s, {} inflation(s), {end}",
+                l.stream, l.start, l.detected, l.inflations
+            )?;
+        }
+        if self.repairs > 0 {
+            writeln!(f, "  covariance repaired {} times (directions without process noise)", self.repairs)?;
+        }
+        Ok(())
+    }
+}
+
+/// A recorded log replayed through one filter.
+pub struct Replay<F, const NX: usize, const NU: usize, const NP: usize, const N: usize>
+where
+    F: Filter<NX, NU, NP, N>,
+{
+    ekf: Ekf<F, NX, NU, NP, N>,
+    inputs: Option<InputStream<NU>>,
+    observations: Vec<Box<dyn ObservationSource<F, NX, NU, NP, N>>>,
+    truth: Option<TruthStream>,
+    settings: Settings,
+    read: Arc<AtomicU64>,
+}
+
+type InputOf<F, const NX: usize, const NU: usize, const NP: usize, const N: usize> =
+    <<F as Filter<NX, NU, NP, N>>::Model as Model<NX, NU, NP>>::Input;
+
+impl<F, const NX: usize, const NU: usize, const NP: usize, const N: usize> Replay<F, NX, NU, NP, N>
+where
+    F: Filter<NX, NU, NP, N> + 'static,
+{
+    /// A replay of the filter `ekf` as initialised; add streams, then [`run`](Self::run).
+    pub fn new(ekf: Ekf<F, NX, NU, NP, N>) -> Self {
+        Replay {
+            ekf,
+            inputs: None,
+            observations: Vec::new(),
+            truth: None,
+            settings: Settings::default(),
+            read: Arc::new(AtomicU64::new(0)),
+        }
+    }
+
+    /// The byte counter the progress bar reads; give it to [`Table`]s built by hand.
+    pub fn counter(&self) -> Arc<AtomicU64> {
+        self.read.clone()
+    }
+
+    /// Opens a CSV file of this replay.
+    pub fn csv(&self, path: impl AsRef<Path>) -> Result<Table, ReplayError> {
+        Table::csv(path.as_ref(), self.counter())
+    }
+
+    /// The inputs, `time,<input names>`.
+    pub fn inputs(self, path: impl AsRef<Path>) -> Result<Self, ReplayError> {
+        let table = self.csv(path)?;
+        self.inputs_from(table)
+    }
+
+    /// The inputs from a table built by hand.
+    pub fn inputs_from(mut self, table: Table) -> Result<Self, ReplayError> {
+        let names = <InputOf<F, NX, NU, NP, N> as NamedVector<NU>>::NAMES;
+        self.inputs = Some(InputStream::new(table, &names)?);
+        Ok(self)
+    }
+
+    /// Measurements of observation `O`, `time,<output names>,<data names>`:
+    /// `.observation::<RangeBearing, _, _>("sightings.csv")`.
+    pub fn observation<O, const NZ: usize, const ND: usize>(self, path: impl AsRef<Path>) -> Result<Self, ReplayError>
+    where
+        O: Observation<NX, NP, NZ, ND, Noise = <F::Model as Model<NX, NU, NP>>::Noise> + 'static,
+    {
+        let table = self.csv(path)?;
+        self.observation_from::<O, NZ, ND>(table, None)
+    }
+
+    /// Measurements of `O`, `time,<output names>,<key>`, whose data are looked up by the integer
+    /// id in column `key` (a landmark's position by its number).
+    pub fn observation_keyed<O, const NZ: usize, const ND: usize>(
+        self,
+        path: impl AsRef<Path>,
+        key: &str,
+        table: KeyTable<ND>,
+    ) -> Result<Self, ReplayError>
+    where
+        O: Observation<NX, NP, NZ, ND, Noise = <F::Model as Model<NX, NU, NP>>::Noise> + 'static,
+    {
+        let rows = self.csv(path)?;
+        self.observation_from::<O, NZ, ND>(rows, Some((key, table)))
+    }
+
+    /// Measurements of `O` from a table built by hand, with or without a key table.
+    pub fn observation_from<O, const NZ: usize, const ND: usize>(
+        mut self,
+        table: Table,
+        keyed: Option<(&str, KeyTable<ND>)>,
+    ) -> Result<Self, ReplayError>
+    where
+        O: Observation<NX, NP, NZ, ND, Noise = <F::Model as Model<NX, NU, NP>>::Noise> + 'static,
+    {
+        let stream = ObservationStream::<O, NZ, ND>::new::<NX, NP>(table, keyed)?;
+        self.observations.push(Box::new(stream));
+        Ok(self)
+    }
+
+    /// The truth, `time,<state and parameter names>` (any of them).
+    pub fn truth(self, path: impl AsRef<Path>) -> Result<Self, ReplayError> {
+        let table = self.csv(path)?;
+        self.truth_from(table)
+    }
+
+    /// The truth from a table built by hand.
+    pub fn truth_from(mut self, table: Table) -> Result<Self, ReplayError> {
+        let augmented = <F::Augmented as NamedVector<N>>::NAMES;
+        let mut model_names: Vec<&'static str> =
+            <<F::Model as Model<NX, NU, NP>>::State as NamedVector<NX>>::NAMES.to_vec();
+        model_names.extend(<<F::Model as Model<NX, NU, NP>>::Params as NamedVector<NP>>::NAMES);
+        self.truth = Some(TruthStream::new(table, &augmented, &model_names)?);
+        Ok(self)
+    }
+
+    /// Replaces every setting.
+    pub fn settings(mut self, settings: Settings) -> Self {
+        self.settings = settings;
+        self
+    }
+
+    /// Gates every observation at chi-square probability `probability` (for example 0.999).
+    pub fn gate(mut self, probability: f64) -> Self {
+        self.settings.gate_probability = Some(probability);
+        self
+    }
+
+    /// Writes a look-ahead row every `period` seconds.
+    pub fn snapshots(mut self, period: f64) -> Self {
+        self.settings.snapshot_period = Some(period);
+        self
+    }
+
+    /// Runs the replay and writes `estimates.csv` and `parameters.svg` to `dir`, all or nothing.
+    pub fn run_to(self, dir: impl AsRef<Path>) -> Result<Report, ReplayError> {
+        let mut outputs = Outputs::new(dir.as_ref())?;
+        let mut report = self.run(Some(&mut outputs))?;
+        report.outputs = outputs.commit()?;
+        Ok(report)
+    }
+
+    /// Runs the replay; with `outputs`, stages `estimates.csv` and `parameters.svg` there (the
+    /// caller may stage more and commits).
+    pub fn run(mut self, mut outputs: Option<&mut Outputs>) -> Result<Report, ReplayError> {
+        self.settings.validate()?;
+        let settings = self.settings;
+        let names = <F::Augmented as NamedVector<N>>::NAMES;
+        let angles = <F::Augmented as NamedVector<N>>::ANGLES;
+        for o in &mut self.observations {
+            o.set_gate(settings.gate_probability);
+        }
+        // Read one row ahead in every stream.
+        if let Some(s) = &mut self.inputs {
+            s.advance()?;
+        }
+        for o in &mut self.observations {
+            o.advance()?;
+        }
+        if let Some(s) = &mut self.truth {
+            s.advance()?;
+        }
+        let total: u64 = self.inputs.iter().map(|s| s.table.size()).sum::<u64>()
+            + self.observations.iter().map(|o| o.table_size()).sum::<u64>()
+            + self.truth.iter().map(|s| s.table.size()).sum::<u64>();
+        let bar = if settings.progress { ProgressBar::new(total) } else { ProgressBar::hidden() };
+        if let Ok(style) = ProgressStyle::with_template("{msg} [{bar:40}] {percent}% ({eta})") {
+            bar.set_style(style.progress_chars("=> "));
+        }
+        bar.set_message(F::NAME);
+
+        let mut csv = match outputs.as_deref_mut() {
+            Some(o) => {
+                let (path, mut w) = o.create("estimates.csv")?;
+                let sigmas: Vec<String> = names.iter().map(|n| format!("sigma_{n}")).collect();
+                line(
+                    &path,
+                    &mut w,
+                    format_args!("time,event,source,key,{},{},nis,gate,lockout", names.join(","), sigmas.join(",")),
+                )?;
+                Some((path, w))
+            }
+            None => None,
+        };
+
+        let truth_columns: Vec<usize> =
+            self.truth.as_ref().map_or(Vec::new(), |t| t.cols.iter().map(|c| c.0).collect());
+        let mut state = LoopState::<N>::new(&truth_columns, self.observations.len());
+        let mut command = InputOf::<F, NX, NU, NP, N>::from_vector(&SVector::zeros());
+        let mut input_rows = 0usize;
+        let mut inputs_before_start = 0usize;
+        let mut params: Vec<Decimator<(f64, f64, f64)>> = (NX..N).map(|_| Decimator::new(4000)).collect();
+        let mut track = Decimator::new(5000);
+        let mut rows_written = 0u64;
+        let mut events = 0u64;
+        let mut started = false;
+        let mut now = f64::NAN;
+        let mut first_time = f64::NAN;
+        let mut next_snapshot = 0u64;
+
+        loop {
+            // The earliest row ahead; ties: inputs, then measurements (in stream order), then truth.
+            let mut best: Option<(Source, Ahead)> = None;
+            let mut offer = |source: Source, ahead: Option<Ahead>| {
+                if let Some(a) = ahead
+                    && best.is_none_or(|(_, b)| a.t < b.t)
+                {
+                    best = Some((source, a));
+                }
+            };
+            offer(Source::Input, self.inputs.as_ref().and_then(|s| s.ahead.as_ref().map(|a| a.0)));
+            for (k, o) in self.observations.iter().enumerate() {
+                offer(Source::Observation(k), o.ahead());
+            }
+            offer(Source::Truth, self.truth.as_ref().and_then(|s| s.ahead.as_ref().map(|a| a.0)));
+            let Some((source, ahead)) = best else { break };
+            let t = ahead.t;
+            events += 1;
+            if events.is_multiple_of(4096) {
+                bar.set_position(self.read.load(Ordering::Relaxed));
+            }
+            let path = match source {
+                Source::Input => self.inputs.as_ref().map(|s| s.table.path().to_path_buf()),
+                Source::Observation(k) => Some(self.observations[k].path().to_path_buf()),
+                Source::Truth => self.truth.as_ref().map(|s| s.table.path().to_path_buf()),
+            }
+            .unwrap_or_default();
+            let time_error = |message: String| ReplayError::Time { path: path.clone(), line: ahead.line, message };
+            if t.abs() >= MAX_TIME {
+                return Err(time_error(format!(
+                    "time {t:e} s is beyond {MAX_TIME:e} s, where a double no longer resolves a microsecond; \
+                     are the times in microseconds or nanoseconds? Give them in seconds"
+                )));
+            }
+            if !started {
+                let start = settings.start.unwrap_or(t);
+                if t < start {
+                    match source {
+                        Source::Input => {
+                            inputs_before_start += 1;
+                            if let Some((_, u)) = self.inputs.as_ref().and_then(|s| s.ahead.as_ref()) {
+                                command = InputOf::<F, NX, NU, NP, N>::from_vector(u);
+                            }
+                        }
+                        Source::Observation(k) => self.observations[k].report().before_start += 1,
+                        Source::Truth => state.truth_before_start += 1,
+                    }
+                    self.advance(source)?;
+                    continue;
+                }
+                started = true;
+                now = start;
+                first_time = start;
+            }
+            if t < now {
+                // The file went back in time: the filter cannot go back, so the row is skipped and counted.
+                match source {
+                    Source::Input => state.inputs_late += 1,
+                    Source::Observation(k) => {
+                        let r = self.observations[k].report();
+                        r.late += 1;
+                        r.first_late_line.get_or_insert(ahead.line);
+                    }
+                    Source::Truth => state.truth_late += 1,
+                }
+                self.advance(source)?;
+                continue;
+            }
+            if t - now > settings.max_gap {
+                return Err(time_error(format!(
+                    "time jumps from {now} s to {t} s, a gap of {:.6e} s, longer than max_gap = {} s",
+                    t - now,
+                    settings.max_gap
+                )));
+            }
+            // Look-ahead snapshots up to this event.
+            if let Some(period) = settings.snapshot_period {
+                loop {
+                    let ts = first_time + next_snapshot as f64 * period;
+                    if ts >= t {
+                        break;
+                    }
+                    next_snapshot += 1;
+                    if ts < now {
+                        continue;
+                    }
+                    let ahead_ekf = look_ahead(&self.ekf, &command, ts - now, settings.max_step)
+                        .map_err(|e| filter_error(&path, ahead.line, "snapshot", e))?;
+                    record_params(&mut params, &ahead_ekf, ts);
+                    if let Some((p, w)) = &mut csv {
+                        rows_written += 1;
+                        if rows_written > settings.max_rows {
+                            return Err(too_many_rows(settings.max_rows, period));
+                        }
+                        write_row(p, w, ts, "predict", "", None, &ahead_ekf, None, "", state.locked())?;
+                    }
+                }
+            }
+            match source {
+                Source::Input => {
+                    advance_filter(&mut self.ekf, &command, t - now, settings.max_step)
+                        .map_err(|e| filter_error(&path, ahead.line, "predict", e))?;
+                    now = t;
+                    if let Some((_, u)) = self.inputs.as_ref().and_then(|s| s.ahead.as_ref()) {
+                        command = InputOf::<F, NX, NU, NP, N>::from_vector(u);
+                    }
+                    input_rows += 1;
+                }
+                Source::Observation(k) => {
+                    advance_filter(&mut self.ekf, &command, t - now, settings.max_step)
+                        .map_err(|e| filter_error(&path, ahead.line, "predict", e))?;
+                    now = t;
+                    let key = self.observations[k].key();
+                    let outcome = self.observations[k].update(&mut self.ekf);
+                    let (label, observation) = {
+                        let r = self.observations[k].report();
+                        (r.label.clone(), r.observation)
+                    };
+                    let recovered = state.after_update(k, &label, t, &outcome, settings.lockout);
+                    record_params(&mut params, &self.ekf, t);
+                    if let Some((p, w)) = &mut csv {
+                        let (nis, gate) = match &outcome {
+                            Outcome::Accepted { nis } => (Some(*nis), "accepted"),
+                            Outcome::Gated { nis } => (Some(*nis), "gated"),
+                            Outcome::Invalid(_) => (None, "invalid"),
+                        };
+                        rows_written += 1;
+                        write_row(p, w, t, "update", observation, key, &self.ekf, nis, gate, state.locked())?;
+                    }
+                    if recovered && let Some(l) = settings.lockout {
+                        let mut factor = SVector::<f64, N>::repeat(1.0);
+                        factor.fixed_rows_mut::<NX>(0).fill(l.inflation);
+                        self.ekf
+                            .inflate_covariance(&F::Augmented::from_vector(&factor))
+                            .map_err(|e| filter_error(&path, ahead.line, "lockout recovery", e))?;
+                        if let Some((p, w)) = &mut csv {
+                            rows_written += 1;
+                            write_row(p, w, t, "recover", observation, key, &self.ekf, None, "", true)?;
+                        }
+                    }
+                }
+                Source::Truth => {
+                    let ahead_ekf = look_ahead(&self.ekf, &command, t - now, settings.max_step)
+                        .map_err(|e| filter_error(&path, ahead.line, "scoring", e))?;
+                    if let Some((_, values)) = self.truth.as_ref().and_then(|s| s.ahead.as_ref()) {
+                        state.score(&ahead_ekf, t, values, &angles, &mut track);
+                    }
+                }
+            }
+            self.advance(source)?;
+        }
+        bar.finish_and_clear();
+
+        let report_streams: Vec<StreamReport> = self.observations.iter_mut().map(|o| o.report().clone()).collect();
+        let parameters: Vec<ParamSeries> = params
+            .into_iter()
+            .enumerate()
+            .map(|(j, d)| {
+                let items = d.into_items();
+                ParamSeries {
+                    name: names[NX + j],
+                    times: items.iter().map(|i| i.0).collect(),
+                    values: items.iter().map(|i| i.1).collect(),
+                    sigmas: items.iter().map(|i| i.2).collect(),
+                }
+            })
+            .collect();
+        if let Some((p, w)) = csv {
+            finish(&p, w)?;
+        }
+        if let Some(o) = outputs {
+            o.own("parameters.svg");
+            if !parameters.is_empty() {
+                plot_parameters(o, F::NAME, &parameters)?;
+            }
+        }
+        let sigma = self.ekf.covariance().diagonal().map(f64::sqrt);
+        Ok(Report {
+            filter: F::NAME,
+            names: names.to_vec(),
+            states: NX,
+            estimate: self.ekf.mean().iter().copied().collect(),
+            sigma: sigma.iter().copied().collect(),
+            span: (first_time, now),
+            input_rows,
+            inputs_before_start,
+            inputs_late: state.inputs_late,
+            truth_late: state.truth_late,
+            truth_before_start: state.truth_before_start,
+            streams: report_streams,
+            score: state.finish(N),
+            truth_columns,
+            lockouts: state.lockouts,
+            repairs: self.ekf.covariance_repairs(),
+            track: track.into_items(),
+            parameters,
+            outputs: Vec::new(),
+        })
+    }
+
+    fn advance(&mut self, source: Source) -> Result<(), ReplayError> {
+        match source {
+            Source::Input => self.inputs.as_mut().map_or(Ok(()), |s| s.advance()),
+            Source::Observation(k) => self.observations[k].advance(),
+            Source::Truth => self.truth.as_mut().map_or(Ok(()), |s| s.advance()),
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Source {
+    Input,
+    Observation(usize),
+    Truth,
+}
+
+fn filter_error(path: &Path, line: u64, what: &str, source: estimator_core::EstimatorError) -> ReplayError {
+    ReplayError::Filter { context: format!("{}:{line}: {what}", path.display()), source }
+}
+
+fn too_many_rows(max: u64, period: f64) -> ReplayError {
+    ReplayError::Setting {
+        setting: "snapshot_period",
+        message: format!("the estimates would exceed {max} rows; raise snapshot_period ({period} s)"),
+    }
+}
+
+/// Predicts over `dt`, in equal sub-steps no longer than `max_step`.
+fn advance_filter<F, const NX: usize, const NU: usize, const NP: usize, const N: usize>(
+    ekf: &mut Ekf<F, NX, NU, NP, N>,
+    u: &InputOf<F, NX, NU, NP, N>,
+    dt: f64,
+    max_step: Option<f64>,
+) -> Result<(), estimator_core::EstimatorError>
+where
+    F: Filter<NX, NU, NP, N>,
+{
+    let steps = max_step.map_or(1.0, |h| (dt / h).ceil().max(1.0));
+    let step = dt / steps;
+    for _ in 0..steps as u64 {
+        ekf.predict(u, step)?;
+    }
+    Ok(())
+}
+
+fn look_ahead<F, const NX: usize, const NU: usize, const NP: usize, const N: usize>(
+    ekf: &Ekf<F, NX, NU, NP, N>,
+    u: &InputOf<F, NX, NU, NP, N>,
+    dt: f64,
+    max_step: Option<f64>,
+) -> Result<Ekf<F, NX, NU, NP, N>, estimator_core::EstimatorError>
+where
+    F: Filter<NX, NU, NP, N>,
+{
+    let mut ahead = ekf.clone();
+    advance_filter(&mut ahead, u, dt, max_step)?;
+    Ok(ahead)
+}
+
+fn record_params<F, const NX: usize, const NU: usize, const NP: usize, const N: usize>(
+    params: &mut [Decimator<(f64, f64, f64)>],
+    ekf: &Ekf<F, NX, NU, NP, N>,
+    t: f64,
+) where
+    F: Filter<NX, NU, NP, N>,
+{
+    for (j, d) in params.iter_mut().enumerate() {
+        let i = NX + j;
+        d.push((t, ekf.mean()[i], ekf.covariance()[(i, i)].sqrt()));
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn write_row<F, const NX: usize, const NU: usize, const NP: usize, const N: usize>(
+    path: &Path,
+    w: &mut impl Write,
+    t: f64,
+    event: &str,
+    source: &str,
+    key: Option<i64>,
+    ekf: &Ekf<F, NX, NU, NP, N>,
+    nis: Option<f64>,
+    gate: &str,
+    locked: bool,
+) -> Result<(), ReplayError>
+where
+    F: Filter<NX, NU, NP, N>,
+{
+    let mut text = String::with_capacity(32 * N);
+    use std::fmt::Write as _;
+    let _ = write!(text, "{t:.6},{event},{source},");
+    if let Some(k) = key {
+        let _ = write!(text, "{k}");
+    }
+    for v in ekf.mean().iter() {
+        let _ = write!(text, ",{v:.9e}");
+    }
+    for i in 0..N {
+        let _ = write!(text, ",{:.9e}", ekf.covariance()[(i, i)].sqrt());
+    }
+    match nis {
+        Some(n) => {
+            let _ = write!(text, ",{n:.6},{gate}");
+        }
+        None => {
+            let _ = write!(text, ",,{gate}");
+        }
+    }
+    let _ = write!(text, ",{}", u8::from(locked));
+    line(path, w, format_args!("{text}"))
+}
+
+fn plot_parameters(outputs: &mut Outputs, filter: &str, parameters: &[ParamSeries]) -> Result<(), ReplayError> {
+    let tmp = outputs.stage("parameters.svg");
+    let panels: Vec<estimator_plots::Panel> = parameters
+        .iter()
+        .map(|p| estimator_plots::Panel {
+            title: format!("{filter}: {} with its +-2 sigma band", p.name),
+            y_label: p.name.to_string(),
+            series: vec![estimator_plots::BandSeries {
+                label: "estimate",
+                times: &p.times,
+                estimates: p.values.clone(),
+                sigmas: p.sigmas.clone(),
+                color: 0,
+            }],
+            reference: None,
+        })
+        .collect();
+    estimator_plots::bands(&tmp, &panels).map_err(|e| ReplayError::Output { path: tmp.clone(), message: e.to_string() })
+}
+
+/// Scoring and lockout bookkeeping of one run.
+struct LoopState<const N: usize> {
+    truth_columns: Vec<usize>,
+    sq: Vec<f64>,
+    count: usize,
+    nees_sum: f64,
+    nees_inside: usize,
+    nees_count: usize,
+    interval: (f64, f64),
+    truth_before_start: usize,
+    truth_late: usize,
+    inputs_late: usize,
+    /// Per stream: since when, and how many, measurements have all been gated.
+    gated_since: Vec<Option<(f64, usize)>>,
+    open: Vec<Option<usize>>,
+    lockouts: Vec<LockoutSpan>,
+}
+
+impl<const N: usize> LoopState<N> {
+    fn new(truth_columns: &[usize], streams: usize) -> Self {
+        let dof = truth_columns.len().max(1) as f64;
+        LoopState {
+            truth_columns: truth_columns.to_vec(),
+            sq: vec![0.0; N],
+            count: 0,
+            nees_sum: 0.0,
+            nees_inside: 0,
+            nees_count: 0,
+            interval: (chi2_quantile(dof, 0.025), chi2_quantile(dof, 0.975)),
+            truth_before_start: 0,
+            truth_late: 0,
+            inputs_late: 0,
+            gated_since: vec![None; streams],
+            open: vec![None; streams],
+            lockouts: Vec::new(),
+        }
+    }
+
+    fn locked(&self) -> bool {
+        self.open.iter().any(Option::is_some)
+    }
+
+    /// Books an update; `true` when a lockout was detected now and the recovery is due.
+    fn after_update(&mut self, k: usize, label: &str, t: f64, outcome: &Outcome, lockout: Option<Lockout>) -> bool {
+        match outcome {
+            Outcome::Accepted { .. } => {
+                self.gated_since[k] = None;
+                if let Some(i) = self.open[k].take() {
+                    self.lockouts[i].end = Some(t);
+                }
+                false
+            }
+            Outcome::Gated { .. } => {
+                let since = self.gated_since[k].get_or_insert((t, 0));
+                since.1 += 1;
+                let Some(l) = lockout else { return false };
+                let (first, count) = *since;
+                if t - first < l.after || count < l.min_gated {
+                    return false;
+                }
+                // Restart the clock: if still locked out after another `after`, inflate again.
+                self.gated_since[k] = Some((t, 0));
+                match self.open[k] {
+                    Some(i) => self.lockouts[i].inflations += 1,
+                    None => {
+                        self.lockouts.push(LockoutSpan {
+                            stream: label.to_string(),
+                            start: first,
+                            detected: t,
+                            inflations: 1,
+                            end: None,
+                        });
+                        self.open[k] = Some(self.lockouts.len() - 1);
+                    }
+                }
+                true
+            }
+            Outcome::Invalid(_) => false,
+        }
+    }
+
+    fn score<F, const NX: usize, const NU: usize, const NP: usize>(
+        &mut self,
+        ekf: &Ekf<F, NX, NU, NP, N>,
+        t: f64,
+        truth: &[f64],
+        angles: &[bool; N],
+        track: &mut Decimator<TrackPoint>,
+    ) where
+        F: Filter<NX, NU, NP, N>,
+    {
+        // The NEES of the marginal over the truth's components: the others are decoupled with a
+        // unit variance and a zero error, so (e' P^-1 e) is that of the sub-block.
+        let mut e = SVector::<f64, N>::zeros();
+        let mut p = SMatrix::<f64, N, N>::identity();
+        let cov = ekf.covariance();
+        for (a, &i) in self.truth_columns.iter().enumerate() {
+            let d = ekf.mean()[i] - truth[a];
+            e[i] = if angles[i] { wrap_angle(d) } else { d };
+            self.sq[i] += e[i] * e[i];
+            for &j in &self.truth_columns {
+                p[(i, j)] = cov[(i, j)];
+            }
+        }
+        self.count += 1;
+        if let Some(chol) = p.cholesky() {
+            let nees = e.dot(&chol.solve(&e));
+            if nees.is_finite() {
+                self.nees_sum += nees;
+                self.nees_count += 1;
+                if nees >= self.interval.0 && nees <= self.interval.1 {
+                    self.nees_inside += 1;
+                }
+            }
+        }
+        track.push(TrackPoint {
+            t,
+            estimate: self.truth_columns.iter().map(|&i| ekf.mean()[i]).collect(),
+            truth: truth.to_vec(),
+        });
+    }
+
+    fn finish(&self, n: usize) -> Option<Score> {
+        if self.count == 0 {
+            return None;
+        }
+        let mut rmse = vec![None; n];
+        for &i in &self.truth_columns {
+            rmse[i] = Some((self.sq[i] / self.count as f64).sqrt());
+        }
+        let k = self.nees_count.max(1) as f64;
+        Some(Score {
+            count: self.count,
+            rmse,
+            dof: self.truth_columns.len(),
+            nees_mean: if self.nees_count > 0 { self.nees_sum / k } else { f64::NAN },
+            nees_inside: self.nees_inside as f64 / k,
+            nees_interval: self.interval,
+        })
+    }
+}

@@ -1,0 +1,294 @@
+//! Tables streamed from files: a header of column names, then rows, read one at a time so a log of
+//! any length takes bounded memory. Gzip (any number of members) is recognised by its magic bytes,
+//! not by the file name; a line longer than [`MAX_LINE`] is an error, not an allocation.
+
+use crate::error::{ReplayError, shorten};
+use flate2::read::MultiGzDecoder;
+use std::io::{BufRead, BufReader, Read};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+
+/// The longest line a table may have [bytes]: no log row comes near it, and a file that is one
+/// huge line (or a gzip bomb of one) stops here instead of filling memory.
+pub const MAX_LINE: u64 = 1 << 20;
+
+/// Counts the bytes read from the file itself (compressed, for gzip), for the progress bar.
+struct Counting<R> {
+    inner: R,
+    read: Arc<AtomicU64>,
+}
+
+impl<R: Read> Read for Counting<R> {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        let n = self.inner.read(buf)?;
+        self.read.fetch_add(n as u64, Ordering::Relaxed);
+        Ok(n)
+    }
+}
+
+/// Fails a read as soon as a line grows past [`MAX_LINE`].
+struct LineLimit<R> {
+    inner: R,
+    current: u64,
+}
+
+impl<R: Read> Read for LineLimit<R> {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        let n = self.inner.read(buf)?;
+        for &b in &buf[..n] {
+            if b == b'\n' {
+                self.current = 0;
+            } else {
+                self.current += 1;
+                if self.current > MAX_LINE {
+                    return Err(std::io::Error::new(
+                        std::io::ErrorKind::InvalidData,
+                        format!("a line longer than {} bytes", MAX_LINE),
+                    ));
+                }
+            }
+        }
+        Ok(n)
+    }
+}
+
+/// Opens a file for streaming: gunzipped when it starts with the gzip magic bytes, limited in line
+/// length, counting its bytes into `read`. Returns the reader and the file's size.
+pub fn open(path: &Path, read: Arc<AtomicU64>) -> Result<(Box<dyn Read>, u64), ReplayError> {
+    let io = |action, source| ReplayError::Io { path: path.to_path_buf(), action, source };
+    let file = std::fs::File::open(path).map_err(|e| io("cannot open", e))?;
+    let size = file.metadata().map_err(|e| io("cannot read its size", e))?.len();
+    let mut buffered = BufReader::new(Counting { inner: file, read });
+    let gzip = buffered.fill_buf().map_err(|e| io("cannot read", e))?.starts_with(&[0x1f, 0x8b]);
+    let inner: Box<dyn Read> = if gzip { Box::new(MultiGzDecoder::new(buffered)) } else { Box::new(buffered) };
+    Ok((Box::new(LineLimit { inner, current: 0 }), size))
+}
+
+enum Inner {
+    Csv(Box<csv::Reader<Box<dyn Read>>>, csv::StringRecord),
+    Whitespace(BufReader<Box<dyn Read>>, String, Vec<String>),
+}
+
+/// A table of named columns, read row by row.
+pub struct Table {
+    path: PathBuf,
+    columns: Vec<String>,
+    inner: Inner,
+    line: u64,
+    size: u64,
+}
+
+impl Table {
+    /// A comma-separated file whose first line names the columns. Fields are trimmed; lines
+    /// starting with `#` are comments.
+    pub fn csv(path: &Path, read: Arc<AtomicU64>) -> Result<Self, ReplayError> {
+        let (reader, size) = open(path, read)?;
+        let mut csv =
+            csv::ReaderBuilder::new().trim(csv::Trim::All).comment(Some(b'#')).flexible(false).from_reader(reader);
+        let header = csv.headers().map_err(|e| csv_error(path, e))?.clone();
+        let columns: Vec<String> = header.iter().map(str::to_string).collect();
+        if columns.iter().all(|c| c.is_empty()) {
+            return Err(ReplayError::Columns {
+                path: path.to_path_buf(),
+                message: "the file is empty: it needs a header line naming its columns".into(),
+            });
+        }
+        if columns.iter().all(|c| c.parse::<f64>().is_ok()) {
+            return Err(ReplayError::Columns {
+                path: path.to_path_buf(),
+                message: format!(
+                    "no header line: the first line `{}` is data; the file must start with the column names",
+                    shorten(&columns.join(","))
+                ),
+            });
+        }
+        let mut table = Table {
+            path: path.to_path_buf(),
+            columns,
+            inner: Inner::Csv(Box::new(csv), csv::StringRecord::new()),
+            line: 1,
+            size,
+        };
+        table.check_unique()?;
+        Ok(table)
+    }
+
+    /// A whitespace-separated file without a header (as the MRCLAM `.dat` files are), whose columns
+    /// are `columns`. Empty lines and lines starting with `#` are skipped.
+    pub fn whitespace(path: &Path, columns: &[&str], read: Arc<AtomicU64>) -> Result<Self, ReplayError> {
+        let (reader, size) = open(path, read)?;
+        let mut table = Table {
+            path: path.to_path_buf(),
+            columns: columns.iter().map(|c| c.to_string()).collect(),
+            inner: Inner::Whitespace(BufReader::new(reader), String::new(), Vec::new()),
+            line: 0,
+            size,
+        };
+        table.check_unique()?;
+        Ok(table)
+    }
+
+    fn check_unique(&mut self) -> Result<(), ReplayError> {
+        for (i, c) in self.columns.iter().enumerate() {
+            if self.columns[..i].contains(c) {
+                return Err(ReplayError::Columns {
+                    path: self.path.clone(),
+                    message: format!("column `{}` appears twice in the header", shorten(c)),
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// The file.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// The file's size on disk [bytes].
+    pub fn size(&self) -> u64 {
+        self.size
+    }
+
+    /// The column names, in file order.
+    pub fn columns(&self) -> &[String] {
+        &self.columns
+    }
+
+    /// Renames a column before it is looked up (a recording's `time_s` for the model's `time`).
+    pub fn rename(&mut self, from: &str, to: &str) {
+        for c in &mut self.columns {
+            if c == from {
+                *c = to.to_string();
+            }
+        }
+    }
+
+    /// The line number of the current row.
+    pub fn line(&self) -> u64 {
+        self.line
+    }
+
+    /// Moves to the next row; `false` at the end of the file.
+    pub fn advance(&mut self) -> Result<bool, ReplayError> {
+        let path = &self.path;
+        match &mut self.inner {
+            Inner::Csv(reader, record) => {
+                let more = reader.read_record(record).map_err(|e| csv_error(path, e))?;
+                if more {
+                    self.line = record.position().map_or(self.line + 1, |p| p.line());
+                }
+                Ok(more)
+            }
+            Inner::Whitespace(reader, buf, fields) => loop {
+                buf.clear();
+                let n = reader.read_line(buf).map_err(|e| ReplayError::Io {
+                    path: path.clone(),
+                    action: "cannot read",
+                    source: e,
+                })?;
+                if n == 0 {
+                    return Ok(false);
+                }
+                self.line += 1;
+                let text = buf.trim();
+                if text.is_empty() || text.starts_with('#') {
+                    continue;
+                }
+                fields.clear();
+                fields.extend(text.split_whitespace().map(str::to_string));
+                if fields.len() != self.columns.len() {
+                    return Err(ReplayError::Parse {
+                        path: path.clone(),
+                        line: self.line,
+                        message: format!(
+                            "expected {} fields ({}), found {}",
+                            self.columns.len(),
+                            self.columns.join(" "),
+                            fields.len()
+                        ),
+                    });
+                }
+                return Ok(true);
+            },
+        }
+    }
+
+    /// Field `i` of the current row, as text.
+    pub fn field(&self, i: usize) -> &str {
+        match &self.inner {
+            Inner::Csv(_, record) => record.get(i).unwrap_or(""),
+            Inner::Whitespace(_, _, fields) => fields.get(i).map_or("", String::as_str),
+        }
+    }
+
+    fn parse_error(&self, i: usize, what: &str) -> ReplayError {
+        ReplayError::Parse {
+            path: self.path.clone(),
+            line: self.line,
+            message: format!("column `{}`: `{}` is not {what}", self.columns[i], shorten(self.field(i))),
+        }
+    }
+
+    /// Field `i` as a finite number.
+    pub fn number(&self, i: usize) -> Result<f64, ReplayError> {
+        match self.field(i).parse::<f64>() {
+            Ok(v) if v.is_finite() => Ok(v),
+            _ => Err(self.parse_error(i, "a finite number")),
+        }
+    }
+
+    /// Field `i` as an integer id: `7`, not `7.0` or `6.9`.
+    pub fn integer(&self, i: usize) -> Result<i64, ReplayError> {
+        self.field(i).parse::<i64>().map_err(|_| self.parse_error(i, "an integer id"))
+    }
+
+    /// Finds the columns a stream needs: `required` must all be there, `optional` may be, and any
+    /// other column is an error (a misspelt name would otherwise be silently ignored).
+    pub fn resolve(&self, required: &[&str], optional: &[&str]) -> Result<Vec<Option<usize>>, ReplayError> {
+        let columns = |message: String| ReplayError::Columns { path: self.path.clone(), message };
+        if let Some(unknown) =
+            self.columns.iter().find(|c| !required.contains(&c.as_str()) && !optional.contains(&c.as_str()))
+        {
+            let mut expected: Vec<&str> = required.to_vec();
+            expected.extend(optional);
+            return Err(columns(format!(
+                "unknown column `{}`; the columns here are: {}",
+                shorten(unknown),
+                expected.join(", ")
+            )));
+        }
+        let find = |name: &str| self.columns.iter().position(|c| c == name);
+        let mut out = Vec::with_capacity(required.len() + optional.len());
+        for name in required {
+            match find(name) {
+                Some(i) => out.push(Some(i)),
+                None => {
+                    return Err(columns(format!(
+                        "missing column `{name}`; the header has: {}",
+                        shorten(&self.columns.join(","))
+                    )));
+                }
+            }
+        }
+        out.extend(optional.iter().map(|name| find(name)));
+        Ok(out)
+    }
+}
+
+fn csv_error(path: &Path, e: csv::Error) -> ReplayError {
+    let line = e.position().map_or(0, |p| p.line());
+    match e.into_kind() {
+        csv::ErrorKind::Io(source) => ReplayError::Io { path: path.to_path_buf(), action: "cannot read", source },
+        csv::ErrorKind::UnequalLengths { expected_len, len, .. } => ReplayError::Parse {
+            path: path.to_path_buf(),
+            line,
+            message: format!("expected {expected_len} fields, as in the header, found {len}"),
+        },
+        csv::ErrorKind::Utf8 { .. } => {
+            ReplayError::Parse { path: path.to_path_buf(), line, message: "the line is not valid UTF-8".into() }
+        }
+        other => ReplayError::Parse { path: path.to_path_buf(), line, message: format!("{other:?}") },
+    }
+}

@@ -1,0 +1,385 @@
+//! The typed streams of a log, each read one row ahead: the inputs (held until the next row), one
+//! stream per observation model (its data from columns of the same file or from a table keyed by an
+//! id column), and the truth. Columns are found by the model's own names.
+
+use crate::error::{ReplayError, shorten};
+use crate::source::Table;
+use estimator_core::nalgebra::SVector;
+use estimator_core::{Ekf, EstimatorError, Filter, Model, NamedVector, Observation};
+use std::collections::{BTreeMap, BTreeSet};
+use std::marker::PhantomData;
+use std::path::Path;
+
+/// The longest key table a replay loads [rows]; a landmark map or a sensor table is far smaller.
+pub const MAX_KEYS: usize = 1_000_000;
+
+/// A row read ahead: its time and line.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Ahead {
+    pub t: f64,
+    pub line: u64,
+}
+
+/// The inputs `time,<input names>`, each row held from its time until the next.
+pub(crate) struct InputStream<const NU: usize> {
+    pub table: Table,
+    time: usize,
+    cols: [usize; NU],
+    pub ahead: Option<(Ahead, SVector<f64, NU>)>,
+    pub rows: usize,
+}
+
+impl<const NU: usize> InputStream<NU> {
+    pub fn new(table: Table, names: &[&'static str; NU]) -> Result<Self, ReplayError> {
+        let mut required = vec!["time"];
+        required.extend(names.iter());
+        let found = table.resolve(&required, &[])?;
+        let cols = std::array::from_fn(|i| found[i + 1].unwrap_or_default());
+        Ok(InputStream { time: found[0].unwrap_or_default(), cols, table, ahead: None, rows: 0 })
+    }
+
+    pub fn advance(&mut self) -> Result<(), ReplayError> {
+        self.ahead = None;
+        if self.table.advance()? {
+            let t = self.table.number(self.time)?;
+            let mut u = SVector::<f64, NU>::zeros();
+            for (k, &c) in self.cols.iter().enumerate() {
+                u[k] = self.table.number(c)?;
+            }
+            self.ahead = Some((Ahead { t, line: self.table.line() }, u));
+            self.rows += 1;
+        }
+        Ok(())
+    }
+}
+
+/// Per-measurement data found by an integer id (a landmark's position by its barcode): rows
+/// `<key>,<data names>` from a file, or built in code. Keys in `ignored` are skipped and counted
+/// apart from unknown ones (MRCLAM's sightings of the other robots).
+#[derive(Debug, Clone, Default)]
+pub struct KeyTable<const ND: usize> {
+    rows: BTreeMap<i64, SVector<f64, ND>>,
+    ignored: BTreeSet<i64>,
+}
+
+impl<const ND: usize> KeyTable<ND> {
+    /// An empty table.
+    pub fn new() -> Self {
+        KeyTable { rows: BTreeMap::new(), ignored: BTreeSet::new() }
+    }
+
+    /// Reads `<key_column>,<data names>` from a table; a duplicate key is an error naming both lines.
+    pub fn read(mut table: Table, key_column: &str, data: &[&'static str; ND]) -> Result<Self, ReplayError> {
+        let mut required = vec![key_column];
+        required.extend(data.iter());
+        let found = table.resolve(&required, &[])?;
+        let mut out = KeyTable::new();
+        let mut lines = BTreeMap::new();
+        while table.advance()? {
+            let key = table.integer(found[0].unwrap_or_default())?;
+            let mut d = SVector::<f64, ND>::zeros();
+            for k in 0..ND {
+                d[k] = table.number(found[k + 1].unwrap_or_default())?;
+            }
+            if let Some(first) = lines.insert(key, table.line()) {
+                return Err(ReplayError::Parse {
+                    path: table.path().to_path_buf(),
+                    line: table.line(),
+                    message: format!("duplicate {key_column} {key}: it is already defined on line {first}"),
+                });
+            }
+            if lines.len() > MAX_KEYS {
+                return Err(ReplayError::Parse {
+                    path: table.path().to_path_buf(),
+                    line: table.line(),
+                    message: format!("more than {MAX_KEYS} keys"),
+                });
+            }
+            out.rows.insert(key, d);
+        }
+        Ok(out)
+    }
+
+    /// Adds one row; `false` (and no change) if the key is already there.
+    pub fn insert(&mut self, key: i64, data: SVector<f64, ND>) -> bool {
+        if self.rows.contains_key(&key) {
+            return false;
+        }
+        self.rows.insert(key, data);
+        true
+    }
+
+    /// Marks a key whose measurements are to be skipped (and counted).
+    pub fn ignore(&mut self, key: i64) {
+        self.ignored.insert(key);
+    }
+
+    /// The data of a key.
+    pub fn get(&self, key: i64) -> Option<&SVector<f64, ND>> {
+        self.rows.get(&key)
+    }
+
+    /// Every row, by key.
+    pub fn iter(&self) -> impl Iterator<Item = (i64, &SVector<f64, ND>)> {
+        self.rows.iter().map(|(k, v)| (*k, v))
+    }
+
+    /// Number of rows.
+    pub fn len(&self) -> usize {
+        self.rows.len()
+    }
+
+    /// No rows.
+    pub fn is_empty(&self) -> bool {
+        self.rows.is_empty()
+    }
+}
+
+enum DataSource<const ND: usize> {
+    Columns([usize; ND]),
+    Keyed { column: usize, table: KeyTable<ND> },
+}
+
+/// What became of one measurement.
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) enum Outcome {
+    Accepted { nis: f64 },
+    Gated { nis: f64 },
+    Invalid(String),
+}
+
+/// Counts of one observation stream, for the summary.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct StreamReport {
+    /// The observation's name, and with its file.
+    pub observation: &'static str,
+    pub label: String,
+    /// Rows read.
+    pub rows: usize,
+    /// Updates the gate accepted.
+    pub accepted: usize,
+    /// Updates the gate rejected.
+    pub gated: usize,
+    /// Updates the filter rejected as invalid (a landmark at the sensor), with the first reason.
+    pub invalid: usize,
+    pub first_invalid: Option<String>,
+    /// Rows whose key is in no table, with the first few keys.
+    pub unknown_keys: usize,
+    pub unknown_examples: Vec<i64>,
+    /// Rows whose key the table marks as ignored.
+    pub ignored_keys: usize,
+    /// Rows earlier than the filter's time when they came (the file went back in time), skipped.
+    pub late: usize,
+    pub first_late_line: Option<u64>,
+    /// Rows before the start of the replay, skipped.
+    pub before_start: usize,
+}
+
+/// One observation stream, with the observation's type erased so a replay can hold several.
+pub(crate) trait ObservationSource<F, const NX: usize, const NU: usize, const NP: usize, const N: usize>
+where
+    F: Filter<NX, NU, NP, N>,
+{
+    fn ahead(&self) -> Option<Ahead>;
+    fn key(&self) -> Option<i64>;
+    fn path(&self) -> &Path;
+    fn advance(&mut self) -> Result<(), ReplayError>;
+    fn set_gate(&mut self, probability: Option<f64>);
+    fn update(&mut self, ekf: &mut Ekf<F, NX, NU, NP, N>) -> Outcome;
+    fn report(&mut self) -> &mut StreamReport;
+    fn table_size(&self) -> u64;
+}
+
+/// A measurement read ahead: when, the outputs, the data and the key it was looked up by.
+type Measurement<const NZ: usize, const ND: usize> = (Ahead, SVector<f64, NZ>, SVector<f64, ND>, Option<i64>);
+
+pub(crate) struct ObservationStream<O, const NZ: usize, const ND: usize>
+where
+    O: NamedVector<NZ>,
+{
+    table: Table,
+    time: usize,
+    outs: [usize; NZ],
+    data: DataSource<ND>,
+    ahead: Option<Measurement<NZ, ND>>,
+    threshold: Option<f64>,
+    report: StreamReport,
+    _observation: PhantomData<O>,
+}
+
+impl<O, const NZ: usize, const ND: usize> ObservationStream<O, NZ, ND>
+where
+    O: NamedVector<NZ>,
+{
+    /// `keyed`: the id column of the file and the table it looks up; otherwise the data are columns.
+    pub fn new<const NX: usize, const NP: usize>(
+        table: Table,
+        keyed: Option<(&str, KeyTable<ND>)>,
+    ) -> Result<Self, ReplayError>
+    where
+        O: Observation<NX, NP, NZ, ND>,
+    {
+        let data_names = <O::Data as NamedVector<ND>>::NAMES;
+        let mut required = vec!["time"];
+        required.extend(O::NAMES.iter());
+        let data_start = required.len();
+        match &keyed {
+            Some((key, _)) => required.push(key),
+            None => required.extend(data_names.iter()),
+        }
+        let found = table.resolve(&required, &[])?;
+        let col = |i: usize| found[i].unwrap_or_default();
+        let outs = std::array::from_fn(|k| col(1 + k));
+        let data = match keyed {
+            Some((_, keys)) => DataSource::Keyed { column: col(data_start), table: keys },
+            None => DataSource::Columns(std::array::from_fn(|k| col(data_start + k))),
+        };
+        let label = format!("{} ({})", O::NAME, table.path().display());
+        Ok(ObservationStream {
+            time: col(0),
+            outs,
+            data,
+            table,
+            ahead: None,
+            threshold: None,
+            report: StreamReport { observation: O::NAME, label, ..Default::default() },
+            _observation: PhantomData,
+        })
+    }
+}
+
+impl<F, O, const NX: usize, const NU: usize, const NP: usize, const N: usize, const NZ: usize, const ND: usize>
+    ObservationSource<F, NX, NU, NP, N> for ObservationStream<O, NZ, ND>
+where
+    F: Filter<NX, NU, NP, N>,
+    O: Observation<NX, NP, NZ, ND, Noise = <F::Model as Model<NX, NU, NP>>::Noise>,
+{
+    fn ahead(&self) -> Option<Ahead> {
+        self.ahead.as_ref().map(|a| a.0)
+    }
+
+    fn key(&self) -> Option<i64> {
+        self.ahead.as_ref().and_then(|a| a.3)
+    }
+
+    fn path(&self) -> &Path {
+        self.table.path()
+    }
+
+    fn table_size(&self) -> u64 {
+        self.table.size()
+    }
+
+    fn advance(&mut self) -> Result<(), ReplayError> {
+        self.ahead = None;
+        while self.table.advance()? {
+            self.report.rows += 1;
+            let t = self.table.number(self.time)?;
+            let mut z = SVector::<f64, NZ>::zeros();
+            for (k, &c) in self.outs.iter().enumerate() {
+                z[k] = self.table.number(c)?;
+            }
+            let (d, key) = match &self.data {
+                DataSource::Columns(cols) => {
+                    let mut d = SVector::<f64, ND>::zeros();
+                    for (k, &c) in cols.iter().enumerate() {
+                        d[k] = self.table.number(c)?;
+                    }
+                    (d, None)
+                }
+                DataSource::Keyed { column, table } => {
+                    let key = self.table.integer(*column)?;
+                    match table.get(key) {
+                        Some(d) => (*d, Some(key)),
+                        None if table.ignored.contains(&key) => {
+                            self.report.ignored_keys += 1;
+                            continue;
+                        }
+                        None => {
+                            self.report.unknown_keys += 1;
+                            if self.report.unknown_examples.len() < 5 && !self.report.unknown_examples.contains(&key) {
+                                self.report.unknown_examples.push(key);
+                            }
+                            continue;
+                        }
+                    }
+                }
+            };
+            self.ahead = Some((Ahead { t, line: self.table.line() }, z, d, key));
+            return Ok(());
+        }
+        Ok(())
+    }
+
+    fn set_gate(&mut self, probability: Option<f64>) {
+        self.threshold = probability.map(|p| estimator_core::consistency::chi2_quantile(NZ as f64, p));
+    }
+
+    fn update(&mut self, ekf: &mut Ekf<F, NX, NU, NP, N>) -> Outcome {
+        let Some((_, z, d, _)) = &self.ahead else { return Outcome::Invalid("no measurement".into()) };
+        let (z, d) = (O::from_vector(z), O::Data::from_vector(d));
+        let result = match self.threshold {
+            Some(threshold) => ekf.update_gated(&z, &d, threshold),
+            None => ekf.update(&z, &d),
+        };
+        match result {
+            Ok(innovation) => {
+                self.report.accepted += 1;
+                Outcome::Accepted { nis: innovation.nis }
+            }
+            Err(EstimatorError::Gated { nis, .. }) => {
+                self.report.gated += 1;
+                Outcome::Gated { nis }
+            }
+            Err(e) => {
+                self.report.invalid += 1;
+                let reason = format!("line {}: {e}", self.table.line());
+                self.report.first_invalid.get_or_insert(reason.clone());
+                Outcome::Invalid(reason)
+            }
+        }
+    }
+
+    fn report(&mut self) -> &mut StreamReport {
+        &mut self.report
+    }
+}
+
+/// The truth `time,<names>`: any states and parameters of the model. Those the filter estimates
+/// are scored; the other parameters' columns are allowed and ignored.
+pub(crate) struct TruthStream {
+    pub table: Table,
+    time: usize,
+    /// (index into the augmented vector, column).
+    pub cols: Vec<(usize, usize)>,
+    pub ahead: Option<(Ahead, Vec<f64>)>,
+}
+
+impl TruthStream {
+    pub fn new(table: Table, augmented: &[&'static str], model_names: &[&'static str]) -> Result<Self, ReplayError> {
+        let mut optional: Vec<&str> = augmented.to_vec();
+        optional.extend(model_names.iter().filter(|n| !augmented.contains(n)));
+        let found = table.resolve(&["time"], &optional)?;
+        let cols: Vec<(usize, usize)> = (0..augmented.len()).filter_map(|i| found[1 + i].map(|c| (i, c))).collect();
+        if cols.is_empty() {
+            return Err(ReplayError::Columns {
+                path: table.path().to_path_buf(),
+                message: format!(
+                    "the truth names none of the filter's states and parameters ({})",
+                    shorten(&augmented.join(", "))
+                ),
+            });
+        }
+        Ok(TruthStream { time: found[0].unwrap_or_default(), cols, table, ahead: None })
+    }
+
+    pub fn advance(&mut self) -> Result<(), ReplayError> {
+        self.ahead = None;
+        if self.table.advance()? {
+            let t = self.table.number(self.time)?;
+            let values = self.cols.iter().map(|&(_, c)| self.table.number(c)).collect::<Result<Vec<_>, _>>()?;
+            self.ahead = Some((Ahead { t, line: self.table.line() }, values));
+        }
+        Ok(())
+    }
+}
