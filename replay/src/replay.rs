@@ -199,6 +199,8 @@ pub struct Report {
     /// Estimate against truth at the truth times (decimated), and the parameters over time.
     pub track: Vec<TrackPoint>,
     pub parameters: Vec<ParamSeries>,
+    /// The whole estimate at the snapshot times (decimated): the path, without truth too.
+    pub path: Vec<(f64, Vec<f64>)>,
     /// Files written.
     pub outputs: Vec<PathBuf>,
 }
@@ -223,7 +225,14 @@ impl Report {
 
 impl fmt::Display for Report {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        writeln!(f, "{} over {:.1} s ({} input rows)", self.filter, self.span.1 - self.span.0, self.input_rows)?;
+        writeln!(
+            f,
+            "{} over {:.1} s from t = {} s ({} input rows)",
+            self.filter,
+            self.span.1 - self.span.0,
+            self.span.0,
+            self.input_rows
+        )?;
         for (i, name) in self.names.iter().enumerate().skip(self.states) {
             writeln!(f, "  {name} = {:.6e} +- {:.2e}", self.estimate[i], self.sigma[i])?;
         }
@@ -282,12 +291,17 @@ impl fmt::Display for Report {
         if self.lockouts.is_empty() {
             writeln!(f, "  no lockout")?;
         }
+        // Times from the start: logs often carry Unix times, unreadable at a glance.
+        let t0 = self.span.0;
         for l in &self.lockouts {
-            let end = l.end.map_or("never recovered".to_string(), |e| format!("recovered at {e:.3} s"));
+            let end = l.end.map_or("NEVER RECOVERED".to_string(), |e| format!("recovered at +{:.1} s", e - t0));
             writeln!(
                 f,
-                "  LOCKOUT {}: every measurement gated from {:.3} s, detected {:.3} s, {} inflation(s), {end}",
-                l.stream, l.start, l.detected, l.inflations
+                "  LOCKOUT {}: every measurement gated from +{:.1} s, detected +{:.1} s, covariance inflated {} time(s), {end}",
+                l.stream,
+                l.start - t0,
+                l.detected - t0,
+                l.inflations
             )?;
         }
         if self.repairs > 0 {
@@ -327,6 +341,12 @@ where
             settings: Settings::default(),
             read: Arc::new(AtomicU64::new(0)),
         }
+    }
+
+    /// Shares a byte counter with [`Table`]s opened before the replay was made.
+    pub fn with_counter(mut self, counter: Arc<AtomicU64>) -> Self {
+        self.read = counter;
+        self
     }
 
     /// The byte counter the progress bar reads; give it to [`Table`]s built by hand.
@@ -484,6 +504,7 @@ where
         let mut inputs_before_start = 0usize;
         let mut params: Vec<Decimator<(f64, f64, f64)>> = (NX..N).map(|_| Decimator::new(4000)).collect();
         let mut track = Decimator::new(5000);
+        let mut path_points = Decimator::new(5000);
         let mut rows_written = 0u64;
         let mut events = 0u64;
         let mut started = false;
@@ -580,6 +601,7 @@ where
                     let ahead_ekf = look_ahead(&self.ekf, &command, ts - now, settings.max_step)
                         .map_err(|e| filter_error(&path, ahead.line, "snapshot", e))?;
                     record_params(&mut params, &ahead_ekf, ts);
+                    path_points.push((ts, ahead_ekf.mean().iter().copied().collect::<Vec<f64>>()));
                     if let Some((p, w)) = &mut csv {
                         rows_written += 1;
                         if rows_written > settings.max_rows {
@@ -620,7 +642,7 @@ where
                         rows_written += 1;
                         write_row(p, w, t, "update", observation, key, &self.ekf, nis, gate, state.locked())?;
                     }
-                    if recovered && let Some(l) = settings.lockout {
+                    if recovered && let Some(l) = settings.lockout.filter(|l| l.inflation > 1.0) {
                         let mut factor = SVector::<f64, N>::repeat(1.0);
                         factor.fixed_rows_mut::<NX>(0).fill(l.inflation);
                         self.ekf
@@ -687,6 +709,7 @@ where
             repairs: self.ekf.covariance_repairs(),
             track: track.into_items(),
             parameters,
+            path: path_points.into_items(),
             outputs: Vec::new(),
         })
     }
@@ -879,6 +902,7 @@ impl<const N: usize> LoopState<N> {
                 let since = self.gated_since[k].get_or_insert((t, 0));
                 since.1 += 1;
                 let Some(l) = lockout else { return false };
+                let recovery = l.inflation > 1.0;
                 let (first, count) = *since;
                 if t - first < l.after || count < l.min_gated {
                     return false;
@@ -886,13 +910,13 @@ impl<const N: usize> LoopState<N> {
                 // Restart the clock: if still locked out after another `after`, inflate again.
                 self.gated_since[k] = Some((t, 0));
                 match self.open[k] {
-                    Some(i) => self.lockouts[i].inflations += 1,
+                    Some(i) => self.lockouts[i].inflations += usize::from(recovery),
                     None => {
                         self.lockouts.push(LockoutSpan {
                             stream: label.to_string(),
                             start: first,
                             detected: t,
-                            inflations: 1,
+                            inflations: usize::from(recovery),
                             end: None,
                         });
                         self.open[k] = Some(self.lockouts.len() - 1);

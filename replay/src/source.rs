@@ -74,6 +74,7 @@ enum Inner {
 pub struct Table {
     path: PathBuf,
     columns: Vec<String>,
+    ignored: Vec<String>,
     inner: Inner,
     line: u64,
     size: u64,
@@ -106,6 +107,7 @@ impl Table {
         let mut table = Table {
             path: path.to_path_buf(),
             columns,
+            ignored: Vec::new(),
             inner: Inner::Csv(Box::new(csv), csv::StringRecord::new()),
             line: 1,
             size,
@@ -121,6 +123,7 @@ impl Table {
         let mut table = Table {
             path: path.to_path_buf(),
             columns: columns.iter().map(|c| c.to_string()).collect(),
+            ignored: Vec::new(),
             inner: Inner::Whitespace(BufReader::new(reader), String::new(), Vec::new()),
             line: 0,
             size,
@@ -163,6 +166,12 @@ impl Table {
                 *c = to.to_string();
             }
         }
+    }
+
+    /// Declares a column of the file that no stream reads (a recording's segment label), so it
+    /// is not reported as unknown.
+    pub fn ignore(&mut self, column: &str) {
+        self.ignored.push(column.to_string());
     }
 
     /// The line number of the current row.
@@ -248,9 +257,9 @@ impl Table {
     /// other column is an error (a misspelt name would otherwise be silently ignored).
     pub fn resolve(&self, required: &[&str], optional: &[&str]) -> Result<Vec<Option<usize>>, ReplayError> {
         let columns = |message: String| ReplayError::Columns { path: self.path.clone(), message };
-        if let Some(unknown) =
-            self.columns.iter().find(|c| !required.contains(&c.as_str()) && !optional.contains(&c.as_str()))
-        {
+        let known =
+            |c: &String| required.contains(&c.as_str()) || optional.contains(&c.as_str()) || self.ignored.contains(c);
+        if let Some(unknown) = self.columns.iter().find(|c| !known(c)) {
             let mut expected: Vec<&str> = required.to_vec();
             expected.extend(optional);
             return Err(columns(format!(

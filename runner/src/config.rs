@@ -1,6 +1,9 @@
-//! Noise and initial values of a run, from defaults, a TOML file and command-line flags (in that
-//! order of precedence, flags last). Unknown keys in the file are errors, not silently ignored.
+//! Noise and initial values of a landmark-robot run, from defaults, a TOML file and command-line
+//! flags (in that order of precedence, flags last). Unknown keys in the file are errors, and so are
+//! values that cannot work (a negative noise, a gate probability outside (0, 1)), before any data
+//! is read.
 
+use estimator_replay::{Lockout, Settings};
 use serde::Deserialize;
 use std::path::Path;
 
@@ -30,15 +33,16 @@ impl FilterKind {
     }
 }
 
-/// A standard deviation pair for the speed and the yaw rate.
+/// Noise densities of the speed [m/s sqrt(s)] and the yaw rate [rad/s sqrt(s)] commands: one step
+/// of dt adds Ju S Ju' / dt, whatever the command rate.
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct InputStd {
+pub struct InputNoise {
     pub v: f64,
     pub omega: f64,
 }
 
-/// Standard deviations of range and bearing.
+/// Standard deviations of range [m] and bearing [rad].
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct MeasurementStd {
@@ -46,23 +50,33 @@ pub struct MeasurementStd {
     pub bearing: f64,
 }
 
-/// Prior standard deviation of the initial pose (its mean is the first ground-truth pose).
+/// A pose [m, m, rad], or the prior standard deviation of one.
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct PoseStd {
+pub struct Pose {
     pub x: f64,
     pub y: f64,
     pub phi: f64,
 }
 
-/// Prior mean, standard deviation and random-walk drift (per second) of a parameter.
+/// Prior mean and standard deviation of a parameter, and its random-walk density (per sqrt(s)).
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ParamPrior {
     pub mean: f64,
     pub std: f64,
     #[serde(default)]
-    pub drift: f64,
+    pub walk: f64,
+}
+
+/// Lockout detection and recovery (see `estimator_replay::Lockout`).
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LockoutConfig {
+    pub enabled: bool,
+    pub after: f64,
+    pub min_gated: usize,
+    pub inflation: f64,
 }
 
 /// Everything a run needs besides the log.
@@ -72,48 +86,96 @@ pub struct RunConfig {
     pub filter: FilterKind,
     /// Chi-square gate probability for the landmark updates (2 degrees of freedom).
     pub gate_probability: f64,
-    /// Period of the predict-only rows of the estimates CSV [s].
+    /// Period of the look-ahead rows of the estimates CSV [s].
     pub snapshot_period: f64,
-    pub input_std: InputStd,
+    /// Longest single prediction step [s]; longer gaps between events are split.
+    pub max_step: f64,
+    /// Longest gap between two events [s]; a longer one is an error.
+    pub max_gap: f64,
+    pub input_noise: InputNoise,
     pub measurement_std: MeasurementStd,
-    pub pose_std: PoseStd,
+    /// The start pose; without it, the first truth pose (and no truth is an error).
+    pub initial_pose: Option<Pose>,
+    pub pose_std: Pose,
     pub bias: ParamPrior,
     pub scale: ParamPrior,
+    pub lockout: LockoutConfig,
 }
 
 impl Default for RunConfig {
-    /// Defaults for MRCLAM: commanded velocities are loose (the robots slip and lag), the camera's
-    /// range and bearing are good to about 0.2 m and 0.1 rad, the bias lies within a few tens of
-    /// mrad/s and the scale within 20 %. Chosen on Dataset 6 as the noise levels at which no robot's
-    /// filter diverges (tighter ones gate hundreds of measurements on robots 3 and 5).
+    /// Defaults for MRCLAM, chosen for consistency rather than for the lowest error: with them the
+    /// mean pose NEES against the Vicon truth is near its 3 degrees of freedom on Dataset 6 (the
+    /// README's table). The commands are loose (the robots slip and lag the command), the
+    /// camera's range and bearing are good to about 0.15 m and 0.05 rad, the bias is within a
+    /// few tens of mrad/s and the scale within 20 %.
     fn default() -> Self {
         RunConfig {
             filter: FilterKind::BiasScale,
             gate_probability: 0.999,
             snapshot_period: 0.1,
-            input_std: InputStd { v: 0.1, omega: 0.3 },
-            measurement_std: MeasurementStd { range: 0.2, bearing: 0.1 },
-            pose_std: PoseStd { x: 0.05, y: 0.05, phi: 0.05 },
-            bias: ParamPrior { mean: 0.0, std: 0.02, drift: 0.0 },
-            scale: ParamPrior { mean: 1.0, std: 0.2, drift: 0.0 },
+            max_step: 0.05,
+            max_gap: 600.0,
+            input_noise: InputNoise { v: 0.04, omega: 0.12 },
+            measurement_std: MeasurementStd { range: 0.5, bearing: 0.15 },
+            initial_pose: None,
+            pose_std: Pose { x: 0.05, y: 0.05, phi: 0.05 },
+            bias: ParamPrior { mean: 0.0, std: 0.02, walk: 0.0 },
+            scale: ParamPrior { mean: 1.0, std: 0.2, walk: 0.0 },
+            lockout: LockoutConfig { enabled: true, after: 5.0, min_gated: 5, inflation: 25.0 },
         }
     }
 }
 
-/// Why a configuration file was rejected.
+/// Why a configuration was rejected.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
     #[error("{}: cannot read: {source}", path.display())]
     Io { path: std::path::PathBuf, source: std::io::Error },
     #[error("{}: {message}", path.display())]
     Toml { path: std::path::PathBuf, message: String },
+    #[error("{0}")]
+    Invalid(#[from] estimator_replay::ReplayError),
 }
 
 impl RunConfig {
-    /// Reads a TOML file; keys it leaves out keep their defaults.
+    /// Reads a TOML file; keys it leaves out keep their defaults. Files over 1 MiB are refused.
     pub fn from_file(path: &Path) -> Result<Self, ConfigError> {
-        let text =
-            std::fs::read_to_string(path).map_err(|source| ConfigError::Io { path: path.to_path_buf(), source })?;
-        toml::from_str(&text).map_err(|e| ConfigError::Toml { path: path.to_path_buf(), message: e.to_string() })
+        let text = read_config(path)?;
+        let c: Self =
+            toml::from_str(&text).map_err(|e| ConfigError::Toml { path: path.to_path_buf(), message: e.to_string() })?;
+        c.settings(false)?;
+        Ok(c)
     }
+
+    /// The replay settings of this configuration; validated.
+    pub fn settings(&self, progress: bool) -> Result<Settings, estimator_replay::ReplayError> {
+        let s = Settings {
+            gate_probability: Some(self.gate_probability),
+            snapshot_period: Some(self.snapshot_period),
+            lockout: self.lockout.enabled.then_some(Lockout {
+                after: self.lockout.after,
+                min_gated: self.lockout.min_gated,
+                inflation: self.lockout.inflation,
+            }),
+            max_step: Some(self.max_step),
+            max_gap: self.max_gap,
+            progress,
+            ..Settings::default()
+        };
+        s.validate()?;
+        Ok(s)
+    }
+}
+
+/// Reads a configuration file of at most 1 MiB.
+pub fn read_config(path: &Path) -> Result<String, ConfigError> {
+    use std::io::Read;
+    let io = |source| ConfigError::Io { path: path.to_path_buf(), source };
+    let file = std::fs::File::open(path).map_err(io)?;
+    let mut text = String::new();
+    file.take(1 << 20).read_to_string(&mut text).map_err(io)?;
+    if text.len() >= 1 << 20 {
+        return Err(ConfigError::Toml { path: path.to_path_buf(), message: "larger than 1 MiB; not a configuration".into() });
+    }
+    Ok(text)
 }

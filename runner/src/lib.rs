@@ -1,9 +1,6 @@
-//! The command-line runner's library: log readers (UTIAS MRCLAM, a generic CSV layout, the UW
-//! pendulum), configuration, the time-merged filter run with scoring, and outputs.
+//! The command-line runner's library: thin users of `estimator-replay` for the landmark robot
+//! (UTIAS MRCLAM, a generic CSV layout) and the pendulum, and their configuration.
 
 pub mod config;
-pub mod log;
-pub mod output;
+pub mod landmarks;
 pub mod pendulum;
-pub mod readers;
-pub mod run;

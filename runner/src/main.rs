@@ -1,21 +1,12 @@
 //! `estimate`: runs the models crate's filters on recorded logs and scores them.
 
 use clap::{Args, Parser, Subcommand};
-use runner::config::{FilterKind, RunConfig};
-use runner::log::Log;
-use runner::output::{BandSeries, Panel, plot_trajectory, write_estimates};
-use runner::pendulum::{AUTHORS_K1, PendulumConfig, read_encoder, run_pendulum};
-use runner::readers::{read_csv, read_mrclam};
-use runner::run::{RunResult, run, summary};
-use std::path::{Path, PathBuf};
-
-/// Prints a line; a closed pipe (`estimate ... | head`) ends the output quietly instead of panicking.
-macro_rules! say {
-    ($($arg:tt)*) => {{
-        use std::io::Write;
-        let _ = writeln!(std::io::stdout(), $($arg)*);
-    }};
-}
+use estimator_replay::{Outputs, Report};
+use runner::config::{FilterKind, Pose, RunConfig};
+use runner::landmarks::{Layout, landmark_positions, plot_trajectory};
+use runner::pendulum::PendulumConfig;
+use std::io::Write;
+use std::path::PathBuf;
 
 #[derive(Parser)]
 #[command(name = "estimate", about = "Runs augmented EKFs on recorded logs and scores them against ground truth")]
@@ -28,16 +19,16 @@ struct Cli {
 enum Command {
     /// One robot of a UTIAS MRCLAM dataset folder.
     Mrclam {
-        /// The dataset folder (RobotN_*.dat, Barcodes.dat, Landmark_Groundtruth.dat; .gz accepted).
+        /// The dataset folder (RobotN_*.dat, Barcodes.dat, Landmark_Groundtruth.dat; gzip accepted).
         #[arg(long, default_value = "data/mrclam6")]
         dir: PathBuf,
         /// Robot number, 1 to 5.
-        #[arg(long, default_value_t = 2)]
+        #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u32).range(1..=5))]
         robot: u32,
         #[command(flatten)]
         run: RunArgs,
     },
-    /// A log in the generic CSV layout (see the README).
+    /// A landmark-robot log in the generic CSV layout (see the README).
     Csv {
         #[arg(long)]
         inputs: PathBuf,
@@ -58,19 +49,31 @@ enum Command {
         #[arg(long)]
         config: Option<PathBuf>,
     },
-    /// The pendulum-friction filter on the UW single-pendulum encoder recording.
+    /// The pendulum-friction filter on a single-pendulum encoder recording (default: the UW one).
     Pendulum {
         #[arg(long, default_value = "data/pendulum_uw/single_pendulum_free_swing_1kHz.csv.gz")]
         file: PathBuf,
-        /// Folder for the estimates CSV and the convergence plot.
+        /// Folder for the estimates CSV and the plots.
         #[arg(long, default_value = "out/pendulum")]
         out: PathBuf,
+        /// A TOML file of the constants (a1, m1, i1, g under [physical]), noise and priors.
+        #[arg(long)]
+        config: Option<PathBuf>,
         /// Encoder noise [rad].
         #[arg(long)]
         encoder_std: Option<f64>,
-        /// Random-walk rate of the angular rate [rad/s per s], for what the viscous model misses.
+        /// Random-walk density of the rate [rad/s per sqrt(s)], for what the viscous model misses.
         #[arg(long)]
-        omega_drift: Option<f64>,
+        omega_walk: Option<f64>,
+        /// The constants: pivot to centre of mass [m], mass [kg], inertia [kg m^2], gravity [m/s^2].
+        #[arg(long)]
+        a1: Option<f64>,
+        #[arg(long)]
+        m1: Option<f64>,
+        #[arg(long)]
+        i1: Option<f64>,
+        #[arg(long)]
+        g: Option<f64>,
     },
 }
 
@@ -82,7 +85,7 @@ struct RunArgs {
     /// A TOML file of noise and initial values; flags override it.
     #[arg(long)]
     config: Option<PathBuf>,
-    /// Chi-square gate probability for landmark updates.
+    /// Chi-square gate probability for landmark updates, in (0, 1).
     #[arg(long)]
     gate_probability: Option<f64>,
     /// Standard deviation of the range [m] and of the bearing [rad].
@@ -90,14 +93,32 @@ struct RunArgs {
     range_std: Option<f64>,
     #[arg(long)]
     bearing_std: Option<f64>,
-    /// Standard deviation of the speed [m/s] and of the yaw rate [rad/s] inputs.
+    /// Noise densities of the speed [m/s sqrt(s)] and yaw-rate [rad/s sqrt(s)] commands.
     #[arg(long)]
-    v_std: Option<f64>,
+    v_noise: Option<f64>,
     #[arg(long)]
-    omega_std: Option<f64>,
+    omega_noise: Option<f64>,
+    /// The start pose `x,y,phi` [m, m, rad]; without it, the first truth pose.
+    #[arg(long, value_parser = parse_pose, allow_hyphen_values = true)]
+    initial_pose: Option<Pose>,
+    /// Turns lockout recovery off (lockouts are still reported).
+    #[arg(long)]
+    no_recovery: bool,
     /// Folder for the estimates CSV and the plots.
     #[arg(long, default_value = "out/run")]
     out: PathBuf,
+}
+
+fn parse_pose(text: &str) -> Result<Pose, String> {
+    let v: Vec<f64> = text
+        .split(',')
+        .map(|f| f.trim().parse::<f64>().ok().filter(|v| v.is_finite()))
+        .collect::<Option<_>>()
+        .ok_or_else(|| format!("`{text}` is not three finite numbers x,y,phi"))?;
+    match v[..] {
+        [x, y, phi] => Ok(Pose { x, y, phi }),
+        _ => Err(format!("`{text}` is not three numbers x,y,phi")),
+    }
 }
 
 impl RunArgs {
@@ -110,46 +131,38 @@ impl RunArgs {
         c.gate_probability = self.gate_probability.unwrap_or(c.gate_probability);
         c.measurement_std.range = self.range_std.unwrap_or(c.measurement_std.range);
         c.measurement_std.bearing = self.bearing_std.unwrap_or(c.measurement_std.bearing);
-        c.input_std.v = self.v_std.unwrap_or(c.input_std.v);
-        c.input_std.omega = self.omega_std.unwrap_or(c.input_std.omega);
+        c.input_noise.v = self.v_noise.unwrap_or(c.input_noise.v);
+        c.input_noise.omega = self.omega_noise.unwrap_or(c.input_noise.omega);
+        c.initial_pose = self.initial_pose.or(c.initial_pose);
+        if self.no_recovery {
+            c.lockout.inflation = 1.0;
+        }
+        c.settings(false)?;
         Ok(c)
     }
 }
 
-fn write_outputs(out: &Path, result: &RunResult, log: &Log, title: &str) -> Result<(), Box<dyn std::error::Error>> {
-    std::fs::create_dir_all(out)?;
-    write_estimates(&out.join("estimates.csv"), result)?;
-    let landmarks: Vec<(f64, f64)> = log.landmarks.values().copied().collect();
-    plot_trajectory(&out.join("trajectory.svg"), result, &landmarks, title)?;
-    let predict_rows: Vec<_> = result.rows.iter().filter(|r| r.update.is_none()).collect();
-    let times: Vec<f64> = predict_rows.iter().map(|r| r.t).collect();
-    let panels: Vec<Panel> = result
-        .names
-        .iter()
-        .enumerate()
-        .skip(3)
-        .map(|(j, name)| Panel {
-            title: format!("{title}: estimate of {name} with its +-2 sigma band"),
-            y_label: if *name == "b" { "yaw-rate bias b [rad/s]".into() } else { "yaw-rate scale s [-]".into() },
-            series: vec![BandSeries {
-                label: "estimate",
-                times: &times,
-                estimates: predict_rows.iter().map(|r| r.values[j]).collect(),
-                sigmas: predict_rows.iter().map(|r| r.sigmas[j]).collect(),
-                color: 0,
-            }],
-            reference: None,
-        })
-        .collect();
-    if !panels.is_empty() {
-        estimator_plots::bands(&out.join("parameters.svg"), &panels)?;
+/// Writes to stdout, naming stdout when it fails (a full disk), except for a closed pipe
+/// (`estimate ... | head`), which ends the output quietly.
+fn say(text: &str) -> Result<(), Box<dyn std::error::Error>> {
+    let mut out = std::io::stdout().lock();
+    match writeln!(out, "{text}").and_then(|_| out.flush()) {
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => std::process::exit(0),
+        Err(e) => Err(format!("cannot write to stdout: {e}").into()),
+        Ok(()) => Ok(()),
     }
-    say!(
-        "wrote {}/estimates.csv, trajectory.svg{}",
-        out.display(),
-        if panels.is_empty() { "" } else { ", parameters.svg" }
-    );
-    Ok(())
+}
+
+fn run_landmarks(layout: &Layout, args: &RunArgs, title: &str) -> Result<(), Box<dyn std::error::Error>> {
+    use std::io::IsTerminal;
+    let config = args.config()?;
+    let mut outputs = Outputs::new(&args.out)?;
+    let report = runner::landmarks::run(layout, &config, std::io::stderr().is_terminal(), Some(&mut outputs))?;
+    plot_trajectory(&mut outputs, &report, &landmark_positions(layout)?, title)?;
+    let written = outputs.commit()?;
+    say(&format!("{report}"))?;
+    let names: Vec<String> = written.iter().map(|p| p.display().to_string()).collect();
+    say(&format!("wrote {}", names.join(", ")))
 }
 
 fn main() {
@@ -161,94 +174,68 @@ fn main() {
 
 fn try_main() -> Result<(), Box<dyn std::error::Error>> {
     match Cli::parse().command {
-        Command::Mrclam { dir, robot, run: args } => {
-            let config = args.config()?;
-            let log = read_mrclam(&dir, robot)?;
-            let result = run(&log, &config, true)?;
-            say!("{}", summary(&result, &log));
-            write_outputs(&args.out, &result, &log, &format!("MRCLAM robot {robot}"))?;
+        Command::Mrclam { dir, robot, run } => {
+            run_landmarks(&Layout::Mrclam { dir, robot }, &run, &format!("MRCLAM robot {robot}"))?;
         }
-        Command::Csv { inputs, observations, landmarks, truth, run: args } => {
-            let config = args.config()?;
-            let log = read_csv(&inputs, &observations, &landmarks, truth.as_deref())?;
-            let result = run(&log, &config, true)?;
-            say!("{}", summary(&result, &log));
-            write_outputs(&args.out, &result, &log, "CSV log")?;
+        Command::Csv { inputs, observations, landmarks, truth, run } => {
+            run_landmarks(&Layout::Csv { inputs, observations, landmarks, truth }, &run, "CSV log")?;
         }
         Command::MrclamTable { dir, config } => {
             let base = match config {
                 Some(path) => RunConfig::from_file(&path)?,
                 None => RunConfig::default(),
             };
-            say!(
-                "| robot | plain RMSE [m] / [rad] | bias RMSE [m] / [rad] | bias+scale RMSE [m] / [rad] | b (bias) [mrad/s] | b (bias+scale) [mrad/s] | s (bias+scale) | gated (bias+scale) |"
+            let mut table = String::from(
+                "| robot | plain RMSE [m] / [rad] | bias RMSE | bias+scale RMSE | b (bias) [mrad/s] | b (bias+scale) [mrad/s] | s (bias+scale) | pose NEES (bias+scale): mean, inside 95 % | gated (bias+scale) | lockouts |\n|---|---|---|---|---|---|---|---|---|---|",
             );
-            say!("|---|---|---|---|---|---|---|---|");
             for robot in 1..=5 {
-                let log = read_mrclam(&dir, robot)?;
+                let layout = Layout::Mrclam { dir: dir.clone(), robot };
                 let results = FilterKind::ALL
                     .iter()
-                    .map(|&filter| run(&log, &RunConfig { filter, ..base }, false))
-                    .collect::<Result<Vec<_>, _>>()?;
-                let rmse = |r: &RunResult| format!("{:.3} / {:.3}", r.position_rmse, r.heading_rmse);
+                    .map(|&filter| runner::landmarks::run(&layout, &RunConfig { filter, ..base }, false, None))
+                    .collect::<Result<Vec<Report>, _>>()?;
+                let rmse = |r: &Report| {
+                    let pos = (r.rmse("x").unwrap_or(f64::NAN).powi(2) + r.rmse("y").unwrap_or(f64::NAN).powi(2)).sqrt();
+                    format!("{pos:.3} / {:.3}", r.rmse("phi").unwrap_or(f64::NAN))
+                };
                 let (b, bs) = (&results[1], &results[2]);
-                say!(
-                    "| {robot} | {} | {} | {} | {:.2} +- {:.2} | {:.2} +- {:.2} | {:.4} +- {:.4} | {} of {} |",
+                let param = |r: &Report, name: &str, scale: f64, digits: usize| {
+                    r.get(name).map_or("-".into(), |(v, s)| format!("{:.digits$} +- {:.digits$}", scale * v, scale * s))
+                };
+                let nees = bs.score.as_ref().map_or("-".into(), |s| format!("{:.2}, {:.0} %", s.nees_mean, 100.0 * s.nees_inside));
+                let (accepted, gated, _) = bs.updates();
+                let lockouts: usize = results.iter().map(|r| r.lockouts.len()).sum();
+                table.push_str(&format!(
+                    "\n| {robot} | {} | {} | {} | {} | {} | {} | {nees} | {gated} of {} | {lockouts} |",
                     rmse(&results[0]),
                     rmse(b),
                     rmse(bs),
-                    1e3 * b.bias.0,
-                    1e3 * b.bias.1,
-                    1e3 * bs.bias.0,
-                    1e3 * bs.bias.1,
-                    bs.scale.0,
-                    bs.scale.1,
-                    bs.gated,
-                    bs.gated + bs.updates,
-                );
+                    param(b, "b", 1e3, 2),
+                    param(bs, "b", 1e3, 2),
+                    param(bs, "s", 1.0, 4),
+                    accepted + gated,
+                ));
             }
+            say(&table)?;
         }
-        Command::Pendulum { file, out, encoder_std, omega_drift } => {
-            let samples = read_encoder(&file)?;
-            let d = PendulumConfig::default();
-            let config = PendulumConfig {
-                encoder_std: encoder_std.unwrap_or(d.encoder_std),
-                omega_drift: omega_drift.unwrap_or(d.omega_drift),
-                ..d
+        Command::Pendulum { file, out, config, encoder_std, omega_walk, a1, m1, i1, g } => {
+            let mut c = match config {
+                Some(path) => PendulumConfig::from_file(&path)?,
+                None => PendulumConfig::default(),
             };
-            let result = run_pendulum(&samples, &config)?;
-            let (k1, sigma) =
-                (result.k1.last().copied().unwrap_or(f64::NAN), result.sigma.last().copied().unwrap_or(f64::NAN));
-            say!(
-                "{} samples over {:.1} s; viscous friction k1 = {:.4e} +- {:.1e} N m s/rad (authors: {AUTHORS_K1:.4e}, ratio {:.3}); encoder innovation RMS {:.2e} rad",
-                samples.len(),
-                samples[samples.len() - 1].0 - samples[0].0,
-                k1,
-                sigma,
-                k1 / AUTHORS_K1,
-                result.innovation_rms
-            );
-            std::fs::create_dir_all(&out)?;
-            let mut csv = String::from("time,k1,sigma_k1\n");
-            for i in 0..result.times.len() {
-                csv.push_str(&format!("{:.3},{:.6e},{:.6e}\n", result.times[i], result.k1[i], result.sigma[i]));
+            c.encoder_std = encoder_std.unwrap_or(c.encoder_std);
+            c.omega_walk = omega_walk.unwrap_or(c.omega_walk);
+            let p = &mut c.physical;
+            (p.a1, p.m1, p.i1, p.g) = (a1.unwrap_or(p.a1), m1.unwrap_or(p.m1), i1.unwrap_or(p.i1), g.unwrap_or(p.g));
+            let mut outputs = Outputs::new(&out)?;
+            let report = runner::pendulum::run(&file, &c, false, Some(&mut outputs))?;
+            let written = outputs.commit()?;
+            say(&format!("{report}"))?;
+            if let (Some(reference), Some((k1, _))) = (c.reference_k1, report.get("k1")) {
+                say(&format!("  k1 / reference ({reference:.4e}) = {:.3}", k1 / reference))?;
             }
-            std::fs::write(out.join("friction.csv"), csv)?;
-            let span = (result.times[0], result.times[result.times.len() - 1]);
-            let panel = Panel {
-                title: "UW pendulum: viscous friction k1 with its +-2 sigma band".into(),
-                y_label: "k1 [N m s / rad]".into(),
-                series: vec![BandSeries {
-                    label: "estimate",
-                    times: &result.times,
-                    estimates: result.k1.clone(),
-                    sigmas: result.sigma.clone(),
-                    color: 0,
-                }],
-                reference: Some(("authors' identified k1".into(), vec![(span.0, AUTHORS_K1), (span.1, AUTHORS_K1)])),
-            };
-            estimator_plots::bands(&out.join("friction.svg"), &[panel])?;
-            say!("wrote {}/friction.csv, friction.svg", out.display());
+            let names: Vec<String> = written.iter().map(|p| p.display().to_string()).collect();
+            say(&format!("wrote {}", names.join(", ")))?;
         }
     }
     Ok(())

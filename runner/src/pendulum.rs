@@ -1,97 +1,132 @@
-//! The UW single-pendulum recording: encoder angle at 1 kHz. The friction filter of
-//! `models::pendulum` estimates the viscous friction k1 with the authors' other parameters as known
-//! constants, for comparison with the authors' identified k1 = 2.2394e-4 N m s/rad.
+//! A single-pendulum encoder recording through `models::pendulum::FrictionEkf` (RK4), as a thin
+//! user of the replay. The physical constants are settings (defaults: the UW pendulum's, by the
+//! authors), so another pendulum needs a TOML file, not code.
+//!
+//! The recording has columns `time,angle` (the UW files' `time_s,segment,theta_rad` are read as
+//! such, the segment label ignored); the angle is pi when the arm hangs down.
 
-use crate::log::{LogError, read_text};
-use estimator_core::EstimatorError;
+use crate::config::read_config;
 use estimator_core::{InputNoise, ProcessNoise};
+use estimator_replay::{Outputs, Replay, ReplayError, Report, Settings, Table};
 use models::pendulum::*;
+use serde::Deserialize;
 use std::path::Path;
+use std::sync::Arc;
+use std::sync::atomic::AtomicU64;
 
-/// The authors' identified viscous friction [N m s / rad].
+/// The authors' identified viscous friction of the UW pendulum [N m s / rad].
 pub const AUTHORS_K1: f64 = 2.239_401_254_935_462e-4;
 
-/// Reads `time_s,segment,theta_rad[,...]` rows (a header line first).
-pub fn read_encoder(path: &Path) -> Result<Vec<(f64, f64)>, LogError> {
-    let text = read_text(path)?;
-    let mut rows = Vec::new();
-    for (i, line) in text.lines().enumerate().skip(1) {
-        if line.trim().is_empty() {
-            continue;
-        }
-        let fields: Vec<&str> = line.split(',').map(str::trim).collect();
-        let parse = |col: usize, name: &str| -> Result<f64, LogError> {
-            let field = fields.get(col).copied().unwrap_or("");
-            field.parse::<f64>().ok().filter(|v| v.is_finite()).ok_or_else(|| LogError::Parse {
-                path: path.to_path_buf(),
-                line: i + 1,
-                message: format!("column `{name}`: `{field}` is not a finite number"),
-            })
-        };
-        rows.push((parse(0, "time_s")?, parse(2, "theta_rad")?));
-    }
-    if rows.len() < 2 {
-        return Err(LogError::Invalid(format!("{}: fewer than two samples", path.display())));
-    }
-    Ok(rows)
+/// The pendulum's known constants (the model's parameters other than k1).
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Physical {
+    /// Pivot to centre of mass [m].
+    pub a1: f64,
+    /// Mass [kg].
+    pub m1: f64,
+    /// Inertia about the centre of mass [kg m^2].
+    pub i1: f64,
+    /// Gravity [m/s^2].
+    pub g: f64,
 }
 
-/// Noise and priors of the pendulum run.
-#[derive(Debug, Clone, Copy)]
+impl Default for Physical {
+    /// The UW single pendulum, by the authors' identification.
+    fn default() -> Self {
+        let p = PendulumParams::default();
+        Physical { a1: p.a1, m1: p.m1, i1: p.i1, g: 9.810_013_101_274_65 }
+    }
+}
+
+/// Noise, priors and constants of a pendulum run.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct PendulumConfig {
     /// Encoder noise [rad] (quantisation and jitter).
     pub encoder_std: f64,
-    /// Random-walk rate of the rate state [rad/s per s]: absorbs what the viscous model misses.
-    pub omega_drift: f64,
+    /// Random-walk density of the rate state [rad/s per sqrt(s)]: what the viscous model misses.
+    pub omega_walk: f64,
     /// Prior mean and sigma of k1 [N m s / rad].
     pub k1_mean: f64,
     pub k1_std: f64,
+    /// Prior sigma of the initial rate [rad/s] (its mean comes from the first 10 ms).
+    pub omega_std: f64,
+    /// Period of the look-ahead rows of the estimates CSV [s].
+    pub snapshot_period: f64,
+    /// The known constants.
+    pub physical: Physical,
+    /// The reference k1 to draw beside the estimate (the authors' for the UW pendulum).
+    pub reference_k1: Option<f64>,
 }
 
 impl Default for PendulumConfig {
     fn default() -> Self {
-        PendulumConfig { encoder_std: 1e-3, omega_drift: 2.0, k1_mean: 0.0, k1_std: 1e-3 }
-    }
-}
-
-/// The friction estimate over time.
-#[derive(Debug, Clone, Default)]
-pub struct PendulumResult {
-    pub times: Vec<f64>,
-    pub k1: Vec<f64>,
-    pub sigma: Vec<f64>,
-    /// RMS of the encoder innovations [rad].
-    pub innovation_rms: f64,
-}
-
-/// Runs the friction filter over the encoder samples (no samples: an empty result).
-pub fn run_pendulum(samples: &[(f64, f64)], c: &PendulumConfig) -> Result<PendulumResult, EstimatorError> {
-    let Some(&(t0, theta0)) = samples.first() else { return Ok(PendulumResult::default()) };
-    // The initial rate from the first 10 ms; one sample alone says nothing about it.
-    let ahead = samples.len().min(11) - 1;
-    let omega0 = if ahead > 0 { (samples[ahead].1 - theta0) / (samples[ahead].0 - t0) } else { 0.0 };
-    let omega0 = if omega0.is_finite() { omega0 } else { 0.0 };
-    let mut ekf = FrictionEkf::new(FrictionEkfInit {
-        mean: FrictionEkfAugmented { theta: theta0, omega: omega0, k1: c.k1_mean },
-        std: FrictionEkfAugmented { theta: c.encoder_std, omega: 0.5, k1: c.k1_std },
-        process_noise: ProcessNoise::Density(FrictionEkfAugmented { omega: c.omega_drift, ..Default::default() }),
-        input_noise: InputNoise::Density(PendulumInput {}),
-        params: PendulumParams::default(),
-        noise: PendulumNoise { encoder: Encoder { angle: c.encoder_std } },
-    })?;
-    let mut result = PendulumResult::default();
-    let (mut now, mut sq) = (t0, 0.0);
-    for (i, &(t, theta)) in samples.iter().enumerate() {
-        ekf.predict(&PendulumInput {}, t - now)?;
-        now = t;
-        let innovation = ekf.update(&Encoder { angle: theta }, &EncoderData {})?;
-        sq += innovation.residual[0].powi(2);
-        if i % 50 == 0 || i + 1 == samples.len() {
-            result.times.push(t);
-            result.k1.push(ekf.param().k1);
-            result.sigma.push(ekf.std().k1);
+        PendulumConfig {
+            encoder_std: 1e-3,
+            omega_walk: 0.063,
+            k1_mean: 0.0,
+            k1_std: 1e-3,
+            omega_std: 0.5,
+            snapshot_period: 0.05,
+            physical: Physical::default(),
+            reference_k1: Some(AUTHORS_K1),
         }
     }
-    result.innovation_rms = (sq / samples.len() as f64).sqrt();
-    Ok(result)
+}
+
+impl PendulumConfig {
+    /// Reads a TOML file; keys it leaves out keep their defaults.
+    pub fn from_file(path: &Path) -> Result<Self, crate::config::ConfigError> {
+        let text = read_config(path)?;
+        toml::from_str(&text)
+            .map_err(|e| crate::config::ConfigError::Toml { path: path.to_path_buf(), message: e.to_string() })
+    }
+}
+
+/// Opens the recording as `time,angle`.
+fn encoder_table(path: &Path, counter: Arc<AtomicU64>) -> Result<Table, ReplayError> {
+    let mut table = Table::csv(path, counter)?;
+    table.rename("time_s", "time");
+    table.rename("theta_rad", "angle");
+    table.ignore("segment");
+    Ok(table)
+}
+
+/// The first sample and the rate over the first 10 samples (about 10 ms at 1 kHz).
+fn first_samples(path: &Path) -> Result<(f64, f64, f64), ReplayError> {
+    let mut table = encoder_table(path, Arc::new(AtomicU64::new(0)))?;
+    let cols = table.resolve(&["time", "angle"], &[])?;
+    let (tc, ac) = (cols[0].unwrap_or_default(), cols[1].unwrap_or_default());
+    let mut samples = Vec::new();
+    while samples.len() < 11 && table.advance()? {
+        samples.push((table.number(tc)?, table.number(ac)?));
+    }
+    let Some(&(t0, theta0)) = samples.first() else {
+        return Err(ReplayError::Columns { path: path.to_path_buf(), message: "no samples".into() });
+    };
+    let &(t1, theta1) = samples.last().unwrap_or(&(t0, theta0));
+    let omega0 = if t1 > t0 { (theta1 - theta0) / (t1 - t0) } else { 0.0 };
+    Ok((t0, theta0, if omega0.is_finite() { omega0 } else { 0.0 }))
+}
+
+/// Runs the friction filter over the recording; with `outputs`, stages `estimates.csv` and
+/// `parameters.svg` there.
+pub fn run(path: &Path, c: &PendulumConfig, progress: bool, outputs: Option<&mut Outputs>) -> Result<Report, ReplayError> {
+    let (_, theta0, omega0) = first_samples(path)?;
+    let filter_error = |e| ReplayError::Filter { context: "pendulum filter".into(), source: e };
+    let Physical { a1, m1, i1, g } = c.physical;
+    let ekf = FrictionEkf::new(FrictionEkfInit {
+        mean: FrictionEkfAugmented { theta: theta0, omega: omega0, k1: c.k1_mean },
+        std: FrictionEkfAugmented { theta: c.encoder_std, omega: c.omega_std, k1: c.k1_std },
+        process_noise: ProcessNoise::Density(FrictionEkfAugmented { omega: c.omega_walk, ..Default::default() }),
+        input_noise: InputNoise::default(),
+        params: PendulumParams { k1: c.k1_mean, a1, m1, i1, g },
+        noise: PendulumNoise { encoder: Encoder { angle: c.encoder_std } },
+    })
+    .map_err(filter_error)?;
+    let settings = Settings { snapshot_period: Some(c.snapshot_period), lockout: None, progress, ..Settings::default() };
+    let replay = Replay::new(ekf).settings(settings);
+    let table = encoder_table(path, replay.counter())?;
+    replay.observation_from::<Encoder, 1, 0>(table, None)?.run(outputs)
 }
