@@ -141,8 +141,8 @@ impl RunConfig {
     /// Reads a TOML file; keys it leaves out keep their defaults. Files over 1 MiB are refused.
     pub fn from_file(path: &Path) -> Result<Self, ConfigError> {
         let text = read_config(path)?;
-        let c: Self =
-            toml::from_str(&text).map_err(|e| ConfigError::Toml { path: path.to_path_buf(), message: e.to_string() })?;
+        let c: Self = toml::from_str(&text)
+            .map_err(|e| ConfigError::Toml { path: path.to_path_buf(), message: e.to_string() })?;
         c.settings(false)?;
         Ok(c)
     }
@@ -175,7 +175,10 @@ pub fn read_config(path: &Path) -> Result<String, ConfigError> {
     let mut text = String::new();
     file.take(1 << 20).read_to_string(&mut text).map_err(io)?;
     if text.len() >= 1 << 20 {
-        return Err(ConfigError::Toml { path: path.to_path_buf(), message: "larger than 1 MiB; not a configuration".into() });
+        return Err(ConfigError::Toml {
+            path: path.to_path_buf(),
+            message: "larger than 1 MiB; not a configuration".into(),
+        });
     }
     Ok(text)
 }

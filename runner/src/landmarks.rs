@@ -166,7 +166,11 @@ fn start(layout: &Layout, config: &RunConfig) -> Result<(Option<f64>, CommandedU
     while truth.advance()? {
         let t = truth.number(col(0))?;
         if first_input.is_none_or(|t0| t >= t0) {
-            let pose = CommandedUnicycleState { x: truth.number(col(1))?, y: truth.number(col(2))?, phi: truth.number(col(3))? };
+            let pose = CommandedUnicycleState {
+                x: truth.number(col(1))?,
+                y: truth.number(col(2))?,
+                phi: truth.number(col(3))?,
+            };
             return Ok((Some(t), pose));
         }
     }
@@ -188,7 +192,8 @@ pub fn run(
     let (start, pose) = start(layout, config)?;
     let settings = estimator_replay::Settings { start, ..settings };
     let (p, b, s) = (config.pose_std, config.bias, config.scale);
-    let input_noise = InputNoise::Density(CommandedUnicycleInput { v: config.input_noise.v, omega: config.input_noise.omega });
+    let input_noise =
+        InputNoise::Density(CommandedUnicycleInput { v: config.input_noise.v, omega: config.input_noise.omega });
     let noise = CommandedUnicycleNoise {
         range_bearing: RangeBearing { range: config.measurement_std.range, bearing: config.measurement_std.bearing },
     };
@@ -224,7 +229,11 @@ pub fn run(
             let ekf = BiasScaleEkf::new(BiasScaleEkfInit {
                 mean: BiasScaleEkfAugmented { x, y, phi, b: b.mean, s: s.mean },
                 std: BiasScaleEkfAugmented { x: p.x, y: p.y, phi: p.phi, b: b.std, s: s.std },
-                process_noise: ProcessNoise::Density(BiasScaleEkfAugmented { b: b.walk, s: s.walk, ..Default::default() }),
+                process_noise: ProcessNoise::Density(BiasScaleEkfAugmented {
+                    b: b.walk,
+                    s: s.walk,
+                    ..Default::default()
+                }),
                 input_noise,
                 params,
                 noise,
@@ -263,7 +272,12 @@ pub fn landmark_positions(layout: &Layout) -> Result<Vec<(f64, f64)>, ReplayErro
 }
 
 /// The estimated path against the truth, with the landmarks, staged as `trajectory.svg`.
-pub fn plot_trajectory(outputs: &mut Outputs, report: &Report, landmarks: &[(f64, f64)], title: &str) -> Result<(), ReplayError> {
+pub fn plot_trajectory(
+    outputs: &mut Outputs,
+    report: &Report,
+    landmarks: &[(f64, f64)],
+    title: &str,
+) -> Result<(), ReplayError> {
     let tmp = outputs.stage("trajectory.svg");
     let label = format!("{} EKF", report.filter);
     // The track holds the truth's components in the filter's order: x, y first when present.
@@ -277,5 +291,6 @@ pub fn plot_trajectory(outputs: &mut Outputs, report: &Report, landmarks: &[(f64
             color: Some(0),
         },
     ];
-    estimator_plots::trajectory(&tmp, title, &paths, landmarks).map_err(|e| ReplayError::Output { path: tmp.clone(), message: e.to_string() })
+    estimator_plots::trajectory(&tmp, title, &paths, landmarks)
+        .map_err(|e| ReplayError::Output { path: tmp.clone(), message: e.to_string() })
 }

@@ -195,14 +195,18 @@ fn try_main() -> Result<(), Box<dyn std::error::Error>> {
                     .map(|&filter| runner::landmarks::run(&layout, &RunConfig { filter, ..base }, false, None))
                     .collect::<Result<Vec<Report>, _>>()?;
                 let rmse = |r: &Report| {
-                    let pos = (r.rmse("x").unwrap_or(f64::NAN).powi(2) + r.rmse("y").unwrap_or(f64::NAN).powi(2)).sqrt();
+                    let pos =
+                        (r.rmse("x").unwrap_or(f64::NAN).powi(2) + r.rmse("y").unwrap_or(f64::NAN).powi(2)).sqrt();
                     format!("{pos:.3} / {:.3}", r.rmse("phi").unwrap_or(f64::NAN))
                 };
                 let (b, bs) = (&results[1], &results[2]);
                 let param = |r: &Report, name: &str, scale: f64, digits: usize| {
                     r.get(name).map_or("-".into(), |(v, s)| format!("{:.digits$} +- {:.digits$}", scale * v, scale * s))
                 };
-                let nees = bs.score.as_ref().map_or("-".into(), |s| format!("{:.2}, {:.0} %", s.nees_mean, 100.0 * s.nees_inside));
+                let nees = bs
+                    .score
+                    .as_ref()
+                    .map_or("-".into(), |s| format!("{:.2}, {:.0} %", s.nees_mean, 100.0 * s.nees_inside));
                 let (accepted, gated, _) = bs.updates();
                 let lockouts: usize = results.iter().map(|r| r.lockouts.len()).sum();
                 table.push_str(&format!(

@@ -112,7 +112,12 @@ fn first_samples(path: &Path) -> Result<(f64, f64, f64), ReplayError> {
 
 /// Runs the friction filter over the recording; with `outputs`, stages `estimates.csv` and
 /// `parameters.svg` there.
-pub fn run(path: &Path, c: &PendulumConfig, progress: bool, outputs: Option<&mut Outputs>) -> Result<Report, ReplayError> {
+pub fn run(
+    path: &Path,
+    c: &PendulumConfig,
+    progress: bool,
+    outputs: Option<&mut Outputs>,
+) -> Result<Report, ReplayError> {
     let (_, theta0, omega0) = first_samples(path)?;
     let filter_error = |e| ReplayError::Filter { context: "pendulum filter".into(), source: e };
     let Physical { a1, m1, i1, g } = c.physical;
@@ -125,7 +130,8 @@ pub fn run(path: &Path, c: &PendulumConfig, progress: bool, outputs: Option<&mut
         noise: PendulumNoise { encoder: Encoder { angle: c.encoder_std } },
     })
     .map_err(filter_error)?;
-    let settings = Settings { snapshot_period: Some(c.snapshot_period), lockout: None, progress, ..Settings::default() };
+    let settings =
+        Settings { snapshot_period: Some(c.snapshot_period), lockout: None, progress, ..Settings::default() };
     let replay = Replay::new(ekf).settings(settings);
     let table = encoder_table(path, replay.counter())?;
     replay.observation_from::<Encoder, 1, 0>(table, None)?.run(outputs)

@@ -1,0 +1,336 @@
+//! The runner on the committed real-data slices: MRCLAM Dataset 6 (five robots, Vicon truth) and the
+//! UW pendulum.
+
+use estimator_replay::{ReplayError, Report};
+use runner::config::{FilterKind, RunConfig};
+use runner::landmarks::{Layout, run};
+use runner::pendulum::{AUTHORS_K1, PendulumConfig};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+fn data(path: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join("data").join(path)
+}
+
+fn temp_dir(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("runner-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    dir
+}
+
+fn robot(r: u32) -> Layout {
+    Layout::Mrclam { dir: data("mrclam6"), robot: r }
+}
+
+fn position_rmse(r: &Report) -> f64 {
+    (r.rmse("x").expect("x scored").powi(2) + r.rmse("y").expect("y scored").powi(2)).sqrt()
+}
+
+#[test]
+fn mrclam_barcodes_map_to_landmarks_and_skips_are_counted() {
+    // The dataset's README: robot 1 has 1534 landmark, 407 robot and 1 unknown-barcode measurements.
+    let r = run(&robot(1), &RunConfig::default(), false, None).expect("runs");
+    let s = &r.streams[0];
+    assert_eq!((s.accepted + s.gated + s.invalid, s.ignored_keys, s.unknown_keys), (1534, 407, 1));
+    assert_eq!(robot(1).landmarks().expect("readable").len(), 15);
+    let r4 = run(&robot(4), &RunConfig::default(), false, None).expect("runs");
+    let s = &r4.streams[0];
+    assert_eq!((s.accepted + s.gated + s.invalid, s.ignored_keys, s.unknown_keys), (2023, 373, 3));
+}
+
+/// The defaults are chosen for consistency: on every robot the mean pose NEES against the Vicon
+/// truth is within a factor of two of its 3 degrees of freedom, most times fall inside the 95 %
+/// interval, no lockout happens, and the bias+scale estimates are those of a 5-10 % scale error
+/// (the dataset's README regression gives 0.925 for robot 2).
+#[test]
+fn defaults_are_consistent_on_all_five_robots() {
+    for r in 1..=5 {
+        let report = run(&robot(r), &RunConfig::default(), false, None).expect("finite run");
+        let score = report.score.as_ref().expect("scored");
+        assert!(score.count > 9_000, "robot {r}: {} truth times", score.count);
+        assert_eq!(score.dof, 3);
+        assert!((1.2..6.0).contains(&score.nees_mean), "robot {r}: mean NEES {}", score.nees_mean);
+        assert!(score.nees_inside > 0.7, "robot {r}: {} inside", score.nees_inside);
+        assert!(position_rmse(&report) < 0.35, "robot {r}: position RMSE {}", position_rmse(&report));
+        assert!(report.lockouts.is_empty(), "robot {r}: {:?}", report.lockouts);
+        let (s, sigma_s) = report.get("s").expect("estimated");
+        assert!((0.85..1.0).contains(&s) && sigma_s < 0.06, "robot {r}: scale {s} +- {sigma_s}");
+        let (b, sigma_b) = report.get("b").expect("estimated");
+        assert!(b.abs() < 0.02 && sigma_b < 0.005, "robot {r}: bias {b} +- {sigma_b}");
+    }
+}
+
+/// Overconfident noise (the kind of tuning that lost robot 3 after a blind spell on a recording we
+/// do not have): without recovery the filter locks out for good and the report says so; with the
+/// default recovery every lockout ends and the error stays at the level of the other robots.
+#[test]
+fn an_overconfident_filter_locks_out_and_the_recovery_brings_it_back() {
+    let tight = RunConfig {
+        input_noise: runner::config::InputNoise { v: 0.01, omega: 0.01 },
+        measurement_std: runner::config::MeasurementStd { range: 0.1, bearing: 0.03 },
+        ..RunConfig::default()
+    };
+    let mut off = tight;
+    off.lockout.inflation = 1.0;
+    let lost = run(&robot(3), &off, false, None).expect("runs");
+    assert!(lost.lockouts.iter().any(|l| l.end.is_none()), "no lockout left open: {:?}", lost.lockouts);
+    assert!(position_rmse(&lost) > 0.5, "RMSE {}", position_rmse(&lost));
+    assert!(format!("{lost}").contains("NEVER RECOVERED"));
+    let kept = run(&robot(3), &tight, false, None).expect("runs");
+    assert!(!kept.lockouts.is_empty());
+    assert!(kept.lockouts.iter().all(|l| l.end.is_some() && l.inflations >= 1), "{:?}", kept.lockouts);
+    assert!(position_rmse(&kept) < 0.35, "RMSE {}", position_rmse(&kept));
+}
+
+/// A copy of the MRCLAM folder with robot 2's truth replaced by `truth` rows.
+fn with_truth(name: &str, keep: impl Fn(usize, f64, f64) -> bool) -> PathBuf {
+    let dir = temp_dir(name);
+    for entry in std::fs::read_dir(data("mrclam6")).expect("data") {
+        let path = entry.expect("entry").path();
+        let file = path.file_name().expect("name").to_string_lossy().to_string();
+        if file != "Robot2_Groundtruth.dat.gz" {
+            std::fs::copy(&path, dir.join(&file)).expect("copy");
+        }
+    }
+    let text = {
+        use std::io::Read;
+        let mut s = String::new();
+        flate2::read::MultiGzDecoder::new(
+            std::fs::File::open(data("mrclam6/Robot2_Groundtruth.dat.gz")).expect("open"),
+        )
+        .read_to_string(&mut s)
+        .expect("gunzip");
+        s
+    };
+    let mut out = std::fs::File::create(dir.join("Robot2_Groundtruth.dat")).expect("create");
+    let rows: Vec<&str> = text.lines().filter(|l| !l.starts_with('#')).collect();
+    let t0: f64 = rows[0].split_whitespace().next().expect("time").parse().expect("number");
+    let mut last = f64::NEG_INFINITY;
+    for (i, row) in rows.iter().enumerate() {
+        let t: f64 = row.split_whitespace().next().expect("time").parse().expect("number");
+        if keep(i, t - t0, last - t0) {
+            writeln!(out, "{row}").expect("write");
+            last = t;
+        }
+    }
+    dir
+}
+
+/// The update rows of estimates.csv: every measurement's estimate, sigma and NIS, as text.
+fn update_rows(dir: &Path, config: &RunConfig, layout: &Layout) -> Vec<String> {
+    let mut outputs = estimator_replay::Outputs::new(dir).expect("out");
+    run(layout, config, false, Some(&mut outputs)).expect("runs");
+    outputs.commit().expect("commit");
+    let text = std::fs::read_to_string(dir.join("estimates.csv")).expect("written");
+    text.lines().filter(|l| l.contains(",update,")).map(str::to_string).collect()
+}
+
+/// Looking never changes the filter: the estimates at every measurement are bit-identical whether
+/// the truth comes at the committed rate, every 5th row or 1 Hz, and whatever the snapshot period.
+#[test]
+fn scoring_and_snapshots_never_change_the_estimates() {
+    let config = RunConfig::default();
+    let base = update_rows(&temp_dir("look-base"), &config, &robot(2));
+    assert!(base.len() > 3000);
+    // The filter starts from the first truth pose after the first command (13.8 s into robot 2's
+    // truth), so every variant keeps the first 20 s whole and thins the rest.
+    let fifth = with_truth("truth-fifth", |i, t, _| t < 20.0 || i % 5 == 0);
+    let hertz = with_truth("truth-1hz", |_, t, last| t < 20.0 || t - last >= 1.0);
+    for dir in [&fifth, &hertz] {
+        let layout = Layout::Mrclam { dir: dir.clone(), robot: 2 };
+        assert_eq!(update_rows(&temp_dir("look-out"), &config, &layout), base, "{}", dir.display());
+    }
+    for period in [0.05, 1.0] {
+        let c = RunConfig { snapshot_period: period, ..config };
+        assert_eq!(update_rows(&temp_dir("look-snap"), &c, &robot(2)), base, "snapshot period {period}");
+    }
+    // The score itself is computed at the truth's own times, so it moves only a little.
+    let thin = run(&Layout::Mrclam { dir: hertz, robot: 2 }, &config, false, None).expect("runs");
+    let full = run(&robot(2), &config, false, None).expect("runs");
+    assert!((position_rmse(&thin) / position_rmse(&full) - 1.0).abs() < 0.1);
+    assert_eq!(thin.get("s"), full.get("s"), "the final estimate moved");
+}
+
+#[test]
+fn estimates_csv_has_every_component_sigma_nis_gate_and_lockout() {
+    let dir = temp_dir("csv");
+    let mut outputs = estimator_replay::Outputs::new(&dir).expect("out");
+    let r = run(&robot(2), &RunConfig { filter: FilterKind::Bias, ..RunConfig::default() }, false, Some(&mut outputs))
+        .expect("runs");
+    outputs.commit().expect("commit");
+    let text = std::fs::read_to_string(dir.join("estimates.csv")).expect("readable");
+    let mut lines = text.lines();
+    assert_eq!(
+        lines.next(),
+        Some("time,event,source,key,x,y,phi,b,sigma_x,sigma_y,sigma_phi,sigma_b,nis,gate,lockout")
+    );
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    assert!(rows.iter().all(|r| r.len() == 15));
+    let updates: Vec<_> = rows.iter().filter(|r| r[1] == "update").collect();
+    let (accepted, gated, invalid) = r.updates();
+    assert_eq!(updates.len(), accepted + gated + invalid);
+    assert_eq!(updates.iter().filter(|r| r[13] == "gated").count(), gated);
+    assert!(updates.iter().all(|r| r[12].parse::<f64>().is_ok_and(f64::is_finite) && r[3].parse::<i64>().is_ok()));
+    assert!(rows.iter().filter(|r| r[1] == "predict").count() > 8000, "snapshots every 0.1 s over 886 s");
+    std::fs::remove_dir_all(dir).ok();
+}
+
+/// The generic CSV layout, with its columns in another order, gives the same run as MRCLAM's files.
+#[test]
+fn generic_csv_layout_gives_the_same_run() {
+    let dir = temp_dir("generic");
+    let convert = |name: &str, out: &str, header: &str, order: &[usize]| {
+        use std::io::Read;
+        let mut s = String::new();
+        flate2::read::MultiGzDecoder::new(std::fs::File::open(data(&format!("mrclam6/{name}"))).expect("open"))
+            .read_to_string(&mut s)
+            .expect("gunzip");
+        let mut f = std::fs::File::create(dir.join(out)).expect("create");
+        writeln!(f, "{header}").expect("write");
+        for l in s.lines().filter(|l| !l.starts_with('#')) {
+            let fields: Vec<&str> = l.split_whitespace().collect();
+            let row: Vec<&str> = order.iter().map(|&i| fields[i]).collect();
+            writeln!(f, "{}", row.join(",")).expect("write");
+        }
+    };
+    convert("Robot2_Odometry.dat.gz", "inputs.csv", "omega,time,v", &[2, 0, 1]);
+    convert("Robot2_Measurement.dat.gz", "obs.csv", "time,bearing,range,landmark", &[0, 3, 2, 1]);
+    convert("Robot2_Groundtruth.dat.gz", "truth.csv", "time,x,y,phi", &[0, 1, 2, 3]);
+    // The landmark table by barcode, as the MRCLAM reader builds it.
+    let keys = robot(2).landmarks().expect("readable");
+    let mut f = std::fs::File::create(dir.join("landmarks.csv")).expect("create");
+    writeln!(f, "id,x,y").expect("write");
+    for (k, p) in keys.iter() {
+        writeln!(f, "{k},{},{}", p[0], p[1]).expect("write");
+    }
+    drop(f);
+    let csv = Layout::Csv {
+        inputs: dir.join("inputs.csv"),
+        observations: dir.join("obs.csv"),
+        landmarks: dir.join("landmarks.csv"),
+        truth: Some(dir.join("truth.csv")),
+    };
+    let a = run(&csv, &RunConfig::default(), false, None).expect("runs");
+    let b = run(&robot(2), &RunConfig::default(), false, None).expect("runs");
+    assert_eq!(a.estimate, b.estimate);
+    assert_eq!(a.score.as_ref().map(|s| s.nees_mean), b.score.as_ref().map(|s| s.nees_mean));
+    // The robots' barcodes are not in this table: unknown here, ignored there; the rest the same.
+    assert_eq!(a.streams[0].unknown_keys, b.streams[0].unknown_keys + b.streams[0].ignored_keys);
+    std::fs::remove_dir_all(dir).ok();
+}
+
+#[test]
+fn errors_name_the_file_line_and_column() {
+    let dir = temp_dir("bad");
+    let write = |name: &str, text: &str| std::fs::write(dir.join(name), text).expect("written");
+    write("inputs.csv", "time,v,omega\n0.0,1.0,0.1\n0.1,oops,0.1\n");
+    write("obs.csv", "time,landmark,range,bearing\n0.05,1,2.0,0.1\n");
+    write("landmarks.csv", "id,x,y\n1,3.0,0.0\n");
+    let layout = |inputs: &str| Layout::Csv {
+        inputs: dir.join(inputs),
+        observations: dir.join("obs.csv"),
+        landmarks: dir.join("landmarks.csv"),
+        truth: None,
+    };
+    let config =
+        RunConfig { initial_pose: Some(runner::config::Pose { x: 0.0, y: 0.0, phi: 0.0 }), ..Default::default() };
+    let err = run(&layout("inputs.csv"), &config, false, None).unwrap_err().to_string();
+    assert!(err.contains("inputs.csv:3: column `v`: `oops` is not a finite number"), "{err}");
+    write("short.csv", "time,v,omega\n0.0,1.0\n");
+    let err = run(&layout("short.csv"), &config, false, None).unwrap_err().to_string();
+    assert!(err.contains("short.csv:2: expected 3 fields, as in the header, found 2"), "{err}");
+    write("noheader.csv", "0.0,1.0,0.1\n0.1,1.0,0.1\n");
+    let err = run(&layout("noheader.csv"), &config, false, None).unwrap_err().to_string();
+    assert!(err.contains("noheader.csv: no header line"), "{err}");
+    write("misspelt.csv", "time,v,omgea\n0.0,1.0,0.1\n");
+    let err = run(&layout("misspelt.csv"), &config, false, None).unwrap_err().to_string();
+    assert!(err.contains("misspelt.csv: unknown column `omgea`"), "{err}");
+    // Without truth and without a start pose, the run says what to give instead of assuming (0, 0, 0).
+    let err = run(&layout("inputs.csv"), &RunConfig::default(), false, None).unwrap_err().to_string();
+    assert!(err.contains("--initial-pose"), "{err}");
+    let err = run(&Layout::Mrclam { dir: dir.join("nowhere"), robot: 1 }, &config, false, None).unwrap_err();
+    assert!(matches!(err, ReplayError::Io { .. }) && err.to_string().contains("nowhere/"), "{err}");
+    std::fs::remove_dir_all(dir).ok();
+}
+
+#[test]
+fn configuration_files_keep_defaults_and_reject_unknown_keys_and_bad_values() {
+    let dir = temp_dir("config");
+    std::fs::write(dir.join("ok.toml"), "filter = \"bias\"\n[measurement_std]\nrange = 0.3\nbearing = 0.05\n")
+        .expect("written");
+    let c = RunConfig::from_file(&dir.join("ok.toml")).expect("valid");
+    assert_eq!(c.filter, FilterKind::Bias);
+    assert_eq!(c.measurement_std.range, 0.3);
+    assert_eq!(c.input_noise, RunConfig::default().input_noise);
+    std::fs::write(dir.join("bad.toml"), "gate = 0.9\n").expect("written");
+    let err = RunConfig::from_file(&dir.join("bad.toml")).unwrap_err().to_string();
+    assert!(err.contains("bad.toml") && err.contains("unknown field `gate`"), "{err}");
+    for (text, setting) in [
+        ("gate_probability = 1.5\n", "gate_probability"),
+        ("gate_probability = nan\n", "gate_probability"),
+        ("snapshot_period = 0.0\n", "snapshot_period"),
+        ("snapshot_period = 1e-9\n", "snapshot_period"),
+    ] {
+        std::fs::write(dir.join("value.toml"), text).expect("written");
+        let err = RunConfig::from_file(&dir.join("value.toml")).unwrap_err().to_string();
+        assert!(err.contains(setting), "{text}: {err}");
+    }
+    std::fs::remove_dir_all(dir).ok();
+}
+
+/// On the real swing the friction estimate settles within 5 s and stays; it lands at 0.86 of the
+/// authors' k1, so the test asks for 0.7-1.3.
+#[test]
+fn real_pendulum_friction_is_close_to_the_authors() {
+    let file = data("pendulum_uw/single_pendulum_free_swing_1kHz.csv.gz");
+    let c = PendulumConfig::default();
+    let r = runner::pendulum::run(&file, &c, false, None).expect("finite run");
+    assert_eq!(r.streams[0].rows, 55001);
+    let (k1, sigma) = r.get("k1").expect("estimated");
+    assert!((0.7..1.3).contains(&(k1 / AUTHORS_K1)), "k1 = {k1:e}");
+    assert!(sigma < 0.1 * c.k1_std && sigma < 0.1 * k1, "sigma {sigma:e}");
+    let series = &r.parameters[0];
+    let settled: Vec<f64> =
+        series.times.iter().zip(&series.values).filter(|(t, _)| **t > 5.0).map(|(_, k)| *k).collect();
+    assert!(
+        settled.len() > 100 && settled.iter().all(|k| (k / k1 - 1.0).abs() < 0.1),
+        "the estimate wanders after 5 s"
+    );
+    // Another pendulum's constants come from the configuration, not from code: a heavier arm
+    // needs proportionally more friction for the same decay.
+    let heavier = PendulumConfig {
+        physical: runner::pendulum::Physical { m1: 2.0 * c.physical.m1, i1: 2.0 * c.physical.i1, ..c.physical },
+        ..c
+    };
+    let (k1_heavy, _) =
+        runner::pendulum::run(&file, &heavier, false, None).expect("runs").get("k1").expect("estimated");
+    assert!((k1_heavy / k1 - 2.0).abs() < 0.05, "k1 {k1_heavy:e} against {k1:e}");
+}
+
+#[test]
+fn the_cli_runs_and_reports_errors_without_panicking() {
+    let out = temp_dir("cli");
+    let exe = env!("CARGO_BIN_EXE_estimate");
+    // A stale plot from an earlier run of another filter must not survive a plain run.
+    std::fs::write(out.join("parameters.svg"), "stale").expect("write");
+    let ok = std::process::Command::new(exe)
+        .args(["mrclam", "--robot", "2", "--filter", "plain", "--out"])
+        .arg(&out)
+        .arg("--dir")
+        .arg(data("mrclam6"))
+        .output()
+        .expect("runs");
+    assert!(ok.status.success(), "{}", String::from_utf8_lossy(&ok.stderr));
+    let stdout = String::from_utf8_lossy(&ok.stdout);
+    assert!(stdout.contains("RMSE at") && stdout.contains("792 of ignored ids"), "{stdout}");
+    assert!(out.join("estimates.csv").exists() && out.join("trajectory.svg").exists());
+    assert!(!out.join("parameters.svg").exists(), "stale parameters.svg left beside a plain run");
+    let bad = std::process::Command::new(exe).args(["mrclam", "--dir", "/nonexistent"]).output().expect("runs");
+    assert_eq!(bad.status.code(), Some(1));
+    let stderr = String::from_utf8_lossy(&bad.stderr);
+    assert!(stderr.starts_with("error: /nonexistent/") && !stderr.contains("panicked"), "{stderr}");
+    let usage = std::process::Command::new(exe).args(["mrclam", "--robot", "9"]).output().expect("runs");
+    assert_eq!(usage.status.code(), Some(2));
+    std::fs::remove_dir_all(out).ok();
+}
