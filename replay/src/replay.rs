@@ -602,11 +602,12 @@ where
                         .map_err(|e| filter_error(&path, ahead.line, "snapshot", e))?;
                     record_params(&mut params, &ahead_ekf, ts);
                     path_points.push((ts, ahead_ekf.mean().iter().copied().collect::<Vec<f64>>()));
+                    // Bounded whether or not the rows are written: each costs a look-ahead.
+                    rows_written += 1;
+                    if rows_written > settings.max_rows {
+                        return Err(too_many_rows(settings.max_rows, period));
+                    }
                     if let Some((p, w)) = &mut csv {
-                        rows_written += 1;
-                        if rows_written > settings.max_rows {
-                            return Err(too_many_rows(settings.max_rows, period));
-                        }
                         write_row(p, w, ts, "predict", "", None, &ahead_ekf, None, "", state.locked())?;
                     }
                 }
