@@ -468,6 +468,9 @@ where
         let r = diagonal_covariance(&std);
         let z = z.to_vector();
         check_finite(&z, &O::NAMES, |name, value| EstimatorError::NonFiniteMeasurement { observation, name, value })?;
+        if let Some(i) = (0..NZ).find(|&i| O::ANGLES[i] && z[i].abs() > 1e6) {
+            return Err(EstimatorError::ImplausibleAngle { observation, name: O::NAMES[i], value: z[i] });
+        }
         let d = data.to_vector();
         check_finite(&d, &<O::Data as NamedVector<ND>>::NAMES, |name, value| EstimatorError::NonFiniteData {
             observation,

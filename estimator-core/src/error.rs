@@ -18,6 +18,9 @@ pub enum EstimatorError {
     /// A measured output is NaN or infinite.
     #[error("output `{name}` of observation `{observation}` is not finite ({value})")]
     NonFiniteMeasurement { observation: &'static str, name: &'static str, value: f64 },
+    /// An angle output so large that wrapping it would be meaningless (a wrong unit, a corrupt row).
+    #[error("angle `{name}` of observation `{observation}` is {value:e} rad, beyond +-1e6 rad: not an angle")]
+    ImplausibleAngle { observation: &'static str, name: &'static str, value: f64 },
     /// A per-measurement datum (for example a landmark coordinate) is NaN or infinite.
     #[error("data `{name}` of observation `{observation}` is not finite ({value})")]
     NonFiniteData { observation: &'static str, name: &'static str, value: f64 },

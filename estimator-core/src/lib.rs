@@ -29,7 +29,7 @@ pub use noise::{InputNoise, ProcessNoise};
 pub mod __private {
     pub use crate::EstimatorError;
     pub use crate::integrate::{euler, rk4};
-    pub use crate::model::{Filter, Model, ModelScalar, NamedVector, Observation, check_observation_noise};
+    pub use crate::model::{Filter, Model, ModelScalar, NamedVector, Observation, atan2, check_observation_noise};
     pub use nalgebra::SVector;
     pub use num_dual::DualNum;
     pub use num_traits::Signed;

@@ -92,3 +92,14 @@ pub trait Filter<const NX: usize, const NU: usize, const NP: usize, const N: usi
     /// Indices, into the parameter vector, of the parameters appended to the state (in order).
     const ESTIMATED: &'static [usize];
 }
+
+/// atan2(y, x) with its derivative (x dy - y dx) / (x^2 + y^2) right wherever (x, y) != (0, 0).
+/// num-dual's goes through atan(y / x), which is NaN on the whole line x = 0 (a landmark dead
+/// ahead along y); here the derivative goes through whichever of y / x and x / y is bounded,
+/// and the value is `f64::atan2`'s exactly.
+pub fn atan2<D: ModelScalar>(y: D, x: D) -> D {
+    let value = y.re().atan2(x.re());
+    let smooth = if x.re().abs() >= y.re().abs() { (y / x).atan() } else { -(x / y).atan() };
+    // Shift the value, keep the derivatives: smooth - re(smooth) has a zero real part.
+    smooth - D::from(smooth.re()) + D::from(value)
+}

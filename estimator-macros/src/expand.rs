@@ -291,6 +291,8 @@ fn emit(ex: &Ex, hoisted: &[Ident]) -> TokenStream {
                 MethodKind::Signed => {
                     quote_spanned!(method.span()=> #rt::Signed::#method(&#receiver))
                 }
+                // num-dual differentiates atan2 through atan(y / x), NaN wherever x = 0.
+                _ if method == "atan2" => quote_spanned!(method.span()=> #rt::atan2(#receiver #(, #args)*)),
                 _ => quote_spanned!(method.span()=> #rt::DualNum::#method(&#receiver #(, #args)*)),
             }
         }

@@ -1,6 +1,7 @@
 //! Bad input returns a typed error naming what was wrong, and leaves the filter bit-for-bit as it was.
 
 use estimator_core::EstimatorError;
+use estimator_core::nalgebra::SMatrix;
 use estimator_core::{InputNoise, ProcessNoise};
 use models::unicycle::*;
 
@@ -135,4 +136,97 @@ fn lecture_drift_maps_to_q44() {
     let q44 = (t * (std::f64::consts::PI / 180.0) / 600.0).powi(2);
     let added = e.covariance()[(3, 3)] - before;
     assert!((added - q44).abs() < 1e-6 * q44, "{added} vs {q44}");
+}
+
+/// What `new` now refuses up front instead of failing at every later call.
+#[test]
+fn new_rejects_noise_that_cannot_work() {
+    for (std, reason) in [(-0.1, "must not be negative"), (f64::NAN, "not finite"), (f64::INFINITY, "not finite")] {
+        let mut i = init();
+        i.noise.range_bearing.range = std;
+        let err = BiasEkf::new(i).unwrap_err().to_string();
+        assert_eq!(
+            err,
+            format!(
+                "noise of output `range` of observation `RangeBearing` is invalid: {}",
+                if reason == "not finite" { "not finite" } else { "a standard deviation must not be negative" }
+            )
+        );
+    }
+    let mut i = init();
+    i.std.x = 1e200; // its square overflows: every later step would fail
+    assert_eq!(
+        BiasEkf::new(i).unwrap_err().to_string(),
+        "initial `std` of `x` is invalid: so large that its square overflows"
+    );
+    let mut i = init();
+    i.input_noise = InputNoise::Density(UnicycleInput { v: -1.0, omega: 0.0 });
+    assert!(BiasEkf::new(i).unwrap_err().to_string().contains("`input_noise` of `v`"));
+    let mut i = init();
+    i.process_noise = ProcessNoise::PerStepRate(BiasEkfAugmented { b: f64::NAN, ..Default::default() });
+    assert!(BiasEkf::new(i).unwrap_err().to_string().contains("`process_noise` of `b`"));
+}
+
+/// `set_covariance` takes an ordinary SPD matrix and refuses an asymmetric, an indefinite and a
+/// negative-variance one, changing nothing.
+#[test]
+fn set_covariance_checks_symmetry_and_definiteness() {
+    let mut e = ekf();
+    let spd = SMatrix::<f64, 4, 4>::new(
+        0.04, 0.01, 0.0, 0.0, //
+        0.01, 0.09, 0.002, 0.0, //
+        0.0, 0.002, 0.01, -0.001, //
+        0.0, 0.0, -0.001, 0.0004,
+    );
+    e.set_covariance(spd).expect("symmetric positive definite");
+    assert_eq!(*e.covariance(), spd);
+    let before = bits(&e);
+    let mut asymmetric = spd;
+    asymmetric[(0, 1)] += 1e-6;
+    let mut indefinite = spd;
+    indefinite[(0, 1)] = 0.5;
+    indefinite[(1, 0)] = 0.5;
+    let negative = SMatrix::<f64, 4, 4>::from_diagonal(&estimator_core::nalgebra::Vector4::new(1e10, 1.0, 1.0, -1e-3));
+    for (p, reason) in [
+        (asymmetric, "`y` is invalid: not symmetric"),
+        (indefinite, "not positive semi-definite"),
+        (negative, "`b` is invalid: a variance must not be negative"),
+    ] {
+        let err = e.set_covariance(p).unwrap_err().to_string();
+        assert!(err.contains(reason), "{err}");
+        assert_eq!(bits(&e), before);
+    }
+}
+
+/// The setters are checked, and what they set is what the filter then uses.
+#[test]
+fn set_estimate_and_set_known_params_validate_and_take_effect() {
+    let mut e = ekf();
+    let before = bits(&e);
+    let mut bad = e.estimate();
+    bad.y = f64::NAN;
+    assert!(e.set_estimate(&bad).unwrap_err().to_string().contains("`mean` of `y`"));
+    assert_eq!(bits(&e), before);
+    // An angle outside (-pi, pi] is wrapped.
+    e.set_estimate(&BiasEkfAugmented { x: 1.0, y: 2.0, phi: 3.0 * std::f64::consts::PI, b: 0.01 }).expect("finite");
+    assert_eq!(e.estimate().x, 1.0);
+    assert!((e.estimate().phi - std::f64::consts::PI).abs() < 1e-12);
+    assert!(e.set_known_params(UnicycleParams { b: 0.0, d: f64::INFINITY }).is_err());
+    e.set_known_params(UnicycleParams { b: 0.5, d: 0.4 }).expect("finite");
+    // d is known, so it is taken; b is estimated, so the state's value stays.
+    assert_eq!(e.param(), UnicycleParams { b: 0.01, d: 0.4 });
+    // The initial mean is wrapped too.
+    let mut i = init();
+    i.mean.phi = -3.5;
+    let wrapped = BiasEkf::new(i).expect("valid").estimate().phi;
+    assert!((wrapped - (-3.5 + 2.0 * std::f64::consts::PI)).abs() < 1e-12, "{wrapped}");
+}
+
+#[test]
+fn nees_of_a_non_finite_truth_is_none() {
+    let e = ekf();
+    let truth = BiasEkfAugmented { x: 0.0, y: f64::NAN, phi: 0.5, b: 0.0 };
+    assert_eq!(e.nees(&truth), None);
+    let exact = e.estimate();
+    assert_eq!(e.nees(&exact), Some(0.0));
 }

@@ -211,3 +211,100 @@ proptest! {
         prop_assert_eq!(bits(&e), before);
     }
 }
+
+/// A landmark exactly in line with the sensor along an axis (xa == x or ya == y) is an ordinary
+/// sighting: H is finite and equals central differences, and the update is accepted. Only a
+/// landmark at the sensor itself is rejected.
+#[test]
+fn atan2_jacobian_is_right_dead_ahead_along_each_axis() {
+    for (xa, ya) in [(7.0, 0.0), (-7.0, 0.0), (0.0, 7.0), (0.0, -7.0), (7.0, 7.0)] {
+        for phi in [0.0, 0.3, -2.0] {
+            let mut ekf = ekf_at(0.0, 0.0, phi, 0.0, 0.0);
+            let data = RangeBearingData { xa, ya };
+            let (h, jac) = ekf.observation_jacobian::<RangeBearing, 2, 2>(&data);
+            let (h_fd, jac_fd) = ekf.observation_jacobian_fd::<RangeBearing, 2, 2>(&data, 1e-6);
+            assert!(jac.iter().all(|v| v.is_finite()), "({xa}, {ya}), phi {phi}: H = {jac}");
+            assert!((h - h_fd).abs().max() < 1e-12, "({xa}, {ya}): value {h} vs {h_fd}");
+            assert!((jac - jac_fd).abs().max() < 1e-6, "({xa}, {ya}), phi {phi}: H {jac} vs {jac_fd}");
+            let z = RangeBearing { range: h[0], bearing: h[1] };
+            ekf.update(&z, &data).expect("an exact sighting dead ahead is accepted");
+        }
+    }
+    let mut at_sensor = ekf_at(0.0, 0.0, 0.0, 0.0, 0.0);
+    let before = bits(&at_sensor);
+    let err = at_sensor.update(&RangeBearing { range: 0.0, bearing: 0.0 }, &RangeBearingData { xa: 0.0, ya: 0.0 });
+    assert!(matches!(err, Err(EstimatorError::NonFiniteResult { .. })), "{err:?}");
+    assert_eq!(bits(&at_sensor), before);
+}
+
+/// An angle of 1e300 rad is a corrupt row, not a measurement: wrapping it would feed noise to the
+/// filter. It is rejected, named, and changes nothing.
+#[test]
+fn an_absurd_angle_is_rejected_not_wrapped() {
+    let mut ekf = ekf_at(0.0, 0.0, 0.0, 0.0, 0.0);
+    let before = bits(&ekf);
+    let err = ekf.update(&RangeBearing { range: 5.0, bearing: 1e300 }, &RangeBearingData { xa: 5.0, ya: 0.0 });
+    assert_eq!(
+        err.unwrap_err().to_string(),
+        "angle `bearing` of observation `RangeBearing` is 1e300 rad, beyond +-1e6 rad: not an angle"
+    );
+    assert_eq!(bits(&ekf), before);
+}
+
+estimator_core::model! {
+    /// The Van der Pol oscillator with an unknown mu and no process noise at all: the information
+    /// about mu grows without bound, and rounding alone could make P indefinite.
+    model VanDerPol {
+        states { p, q }
+        params { mu = 1.0 }
+        dynamics(rk4) {
+            p = q;
+            q = mu * (1.0 - p * p) * q - p;
+        }
+        observation Position() { pos = p; }
+        filter MuEkf estimates { mu }
+    }
+}
+
+/// No process noise on any component: P stays symmetric positive definite at every one of 6000
+/// steps, so NEES is always defined.
+#[test]
+fn covariance_stays_positive_definite_without_any_process_noise() {
+    let mut truth = MuEkf::new(MuEkfInit {
+        mean: MuEkfAugmented { p: 2.0, q: 0.0, mu: 1.5 },
+        std: MuEkfAugmented::default(),
+        process_noise: ProcessNoise::default(),
+        input_noise: InputNoise::default(),
+        params: VanDerPolParams::default(),
+        noise: VanDerPolNoise { position: Position { pos: 0.01 } },
+    })
+    .expect("valid");
+    let mut ekf = MuEkf::new(MuEkfInit {
+        mean: MuEkfAugmented { p: 2.0, q: 0.0, mu: 1.0 },
+        std: MuEkfAugmented { p: 0.1, q: 0.1, mu: 1.0 },
+        ..MuEkfInit {
+            mean: MuEkfAugmented::default(),
+            std: MuEkfAugmented::default(),
+            process_noise: ProcessNoise::default(),
+            input_noise: InputNoise::default(),
+            params: VanDerPolParams::default(),
+            noise: VanDerPolNoise { position: Position { pos: 0.01 } },
+        }
+    })
+    .expect("valid");
+    let mut seed = 7u64;
+    let mut noise = || {
+        seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        ((seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 0.02
+    };
+    for k in 0..6000 {
+        truth.predict(&VanDerPolInput {}, 0.01).expect("finite");
+        ekf.predict(&VanDerPolInput {}, 0.01).expect("finite");
+        let z = Position { pos: truth.mean()[0] + noise() };
+        ekf.update(&z, &PositionData {}).expect("finite");
+        assert!(symmetric_positive_definite(ekf.covariance()), "step {k}: P = {}", ekf.covariance());
+        let nees = ekf.nees(&MuEkfAugmented { p: truth.mean()[0], q: truth.mean()[1], mu: 1.5 });
+        assert!(nees.is_some_and(f64::is_finite), "step {k}: NEES undefined");
+    }
+    assert!((ekf.param().mu - 1.5).abs() < 0.01, "mu = {}", ekf.param().mu);
+}
