@@ -22,14 +22,22 @@ pub fn color(i: usize) -> RGBColor {
     COLORS[i % COLORS.len()]
 }
 
-/// The range of the finite values, padded by `pad` of its span on each side.
+/// The largest magnitude an axis reaches: beyond it the span of two values could overflow, and
+/// the plotting library would spin computing its key points.
+pub const AXIS_LIMIT: f64 = 1e150;
+
+/// The range of the finite values, clamped to +-[`AXIS_LIMIT`] and padded by `pad` of its span on
+/// each side; always finite, with a nonzero span.
 pub fn padded_range(values: impl Iterator<Item = f64>, pad: f64) -> (f64, f64) {
-    let (lo, hi) =
-        values.filter(|v| v.is_finite()).fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), v| (l.min(v), h.max(v)));
+    let (lo, hi) = values
+        .filter(|v| v.is_finite())
+        .map(|v| v.clamp(-AXIS_LIMIT, AXIS_LIMIT))
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), v| (l.min(v), h.max(v)));
     if !lo.is_finite() {
         return (0.0, 1.0);
     }
-    let span = (hi - lo).max(1e-9);
+    // A span too small to show next to the values' magnitude (a constant at 1e6) still gets width.
+    let span = (hi - lo).max(1e-9 * lo.abs().max(hi.abs())).max(1e-9);
     (lo - pad * span, hi + pad * span)
 }
 
@@ -160,4 +168,35 @@ fn draw_panel(area: &DrawingArea<SVGBackend, Shift>, p: &Panel) -> PlotResult {
         .border_style(BLACK)
         .draw()?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ranges_are_finite_whatever_the_data() {
+        assert_eq!(padded_range([f64::NAN, f64::INFINITY].into_iter(), 0.1), (0.0, 1.0));
+        let (lo, hi) = padded_range([-1e308, 1e308, 0.0].into_iter(), 0.05);
+        assert!(lo.is_finite() && hi.is_finite() && lo < -1e149 && hi > 1e149, "{lo} {hi}");
+        let (lo, hi) = padded_range([2.0, 4.0].into_iter(), 0.5);
+        assert_eq!((lo, hi), (1.0, 5.0));
+        let (lo, hi) = padded_range([1e6, 1e6].into_iter(), 0.05);
+        assert!(lo < 1e6 && hi > 1e6 && hi - lo < 1.0, "{lo} {hi}");
+    }
+
+    /// Landmarks at +-1e308 made the plot spin forever; now it is drawn in bounded time.
+    #[test]
+    fn a_trajectory_with_absurd_landmarks_is_drawn() {
+        let path = std::env::temp_dir().join(format!("plots-absurd-{}.svg", std::process::id()));
+        let (tx, rx) = std::sync::mpsc::channel();
+        let p = path.clone();
+        std::thread::spawn(move || {
+            let paths = [PathSeries { label: "path", points: vec![(0.0, 0.0), (1.0, 1.0)], color: Some(0) }];
+            let _ = tx.send(trajectory(&p, "absurd", &paths, &[(1e308, -1e308), (-1e308, 1e308)]).is_ok());
+        });
+        let drawn = rx.recv_timeout(std::time::Duration::from_secs(60)).expect("the plot hangs");
+        assert!(drawn);
+        std::fs::remove_file(path).ok();
+    }
 }

@@ -143,7 +143,7 @@ impl RunConfig {
         let text = read_config(path)?;
         let c: Self = toml::from_str(&text)
             .map_err(|e| ConfigError::Toml { path: path.to_path_buf(), message: e.to_string() })?;
-        c.settings(false)?;
+        c.settings(false).map_err(|e| ConfigError::Toml { path: path.to_path_buf(), message: e.to_string() })?;
         Ok(c)
     }
 

@@ -166,6 +166,13 @@ fn run_landmarks(layout: &Layout, args: &RunArgs, title: &str) -> Result<(), Box
 }
 
 fn main() {
+    // Past a file-size limit (ulimit -f) the kernel would kill the process without a word;
+    // ignored, the write fails with EFBIG and the error names the file.
+    #[cfg(unix)]
+    // SAFETY: setting a signal's disposition to SIG_IGN at start-up, before any thread exists.
+    unsafe {
+        libc::signal(libc::SIGXFSZ, libc::SIG_IGN);
+    }
     if let Err(e) = try_main() {
         eprintln!("error: {e}");
         std::process::exit(1);

@@ -274,7 +274,7 @@ fn configuration_files_keep_defaults_and_reject_unknown_keys_and_bad_values() {
     ] {
         std::fs::write(dir.join("value.toml"), text).expect("written");
         let err = RunConfig::from_file(&dir.join("value.toml")).unwrap_err().to_string();
-        assert!(err.contains(setting), "{text}: {err}");
+        assert!(err.contains("value.toml") && err.contains(setting), "{text}: {err}");
     }
     std::fs::remove_dir_all(dir).ok();
 }
@@ -332,5 +332,60 @@ fn the_cli_runs_and_reports_errors_without_panicking() {
     assert!(stderr.starts_with("error: /nonexistent/") && !stderr.contains("panicked"), "{stderr}");
     let usage = std::process::Command::new(exe).args(["mrclam", "--robot", "9"]).output().expect("runs");
     assert_eq!(usage.status.code(), Some(2));
+    // A full disk behind stdout is an error, not an empty table and exit 0.
+    if let Ok(full) = std::fs::OpenOptions::new().write(true).open("/dev/full") {
+        let run = std::process::Command::new(exe)
+            .args(["mrclam-table", "--dir"])
+            .arg(data("mrclam6"))
+            .stdout(full)
+            .output()
+            .expect("runs");
+        assert_eq!(run.status.code(), Some(1));
+        assert!(String::from_utf8_lossy(&run.stderr).contains("cannot write to stdout"));
+    }
+    // Under a file-size limit the estimates cannot be written: a named error, the old ones intact.
+    std::fs::write(out.join("estimates.csv"), "previous results").expect("write");
+    let limited = std::process::Command::new("sh")
+        .arg("-c")
+        .arg(format!(
+            "ulimit -f 64 && exec {exe} mrclam --robot 2 --dir {} --out {}",
+            data("mrclam6").display(),
+            out.display()
+        ))
+        .output()
+        .expect("runs");
+    assert_eq!(limited.status.code(), Some(1), "{}", String::from_utf8_lossy(&limited.stderr));
+    assert!(
+        String::from_utf8_lossy(&limited.stderr).contains("estimates.csv"),
+        "{}",
+        String::from_utf8_lossy(&limited.stderr)
+    );
+    assert_eq!(std::fs::read_to_string(out.join("estimates.csv")).expect("read"), "previous results");
     std::fs::remove_dir_all(out).ok();
+}
+
+proptest::proptest! {
+    #![proptest_config(proptest::prelude::ProptestConfig { cases: 200, ..Default::default() })]
+
+    /// Generated configuration files never panic: each is accepted or rejected with the file named.
+    #[test]
+    fn generated_configurations_are_accepted_or_named(
+        lines in proptest::collection::vec(
+            proptest::prop_oneof![
+                "(gate_probability|snapshot_period|max_step|max_gap|filter) = [-0-9.eE+a-z\"]{0,12}",
+                "\\[(input_noise|measurement_std|pose_std|bias|scale|lockout|initial_pose)\\]",
+                "(v|omega|range|bearing|x|y|phi|mean|std|walk|enabled|after|min_gated|inflation) = [-0-9.eE+a-z]{0,10}",
+                "[ -~]{0,40}",
+            ],
+            0..12,
+        ),
+    ) {
+        let dir = temp_dir("prop-config");
+        let path = dir.join("c.toml");
+        std::fs::write(&path, lines.join("\n")).expect("write");
+        if let Err(e) = RunConfig::from_file(&path) {
+            let m = e.to_string();
+            proptest::prop_assert!(m.contains("c.toml"), "{}", m);
+        }
+    }
 }
