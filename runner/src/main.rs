@@ -240,6 +240,7 @@ fn try_main() -> Result<(), Box<dyn std::error::Error>> {
             (p.a1, p.m1, p.i1, p.g) = (a1.unwrap_or(p.a1), m1.unwrap_or(p.m1), i1.unwrap_or(p.i1), g.unwrap_or(p.g));
             let mut outputs = Outputs::new(&out)?;
             let report = runner::pendulum::run(&file, &c, false, Some(&mut outputs))?;
+            runner::pendulum::plot_friction(&mut outputs, &report, c.reference_k1)?;
             let written = outputs.commit()?;
             say(&format!("{report}"))?;
             if let (Some(reference), Some((k1, _))) = (c.reference_k1, report.get("k1")) {

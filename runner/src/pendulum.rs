@@ -136,3 +136,24 @@ pub fn run(
     let table = encoder_table(path, replay.counter())?;
     replay.observation_from::<Encoder, 1, 0>(table, None)?.run(outputs)
 }
+
+/// The friction estimate with its +-2 sigma band against the reference k1, staged as `friction.svg`.
+pub fn plot_friction(outputs: &mut Outputs, report: &Report, reference: Option<f64>) -> Result<(), ReplayError> {
+    let Some(k1) = report.parameters.iter().find(|p| p.name == "k1") else { return Ok(()) };
+    let tmp = outputs.stage("friction.svg");
+    let span = (k1.times.first().copied().unwrap_or(0.0), k1.times.last().copied().unwrap_or(0.0));
+    let panel = estimator_plots::Panel {
+        title: "Pendulum: viscous friction k1 with its +-2 sigma band".into(),
+        y_label: "k1 [N m s / rad]".into(),
+        series: vec![estimator_plots::BandSeries {
+            label: "estimate",
+            times: &k1.times,
+            estimates: k1.values.clone(),
+            sigmas: k1.sigmas.clone(),
+            color: 0,
+        }],
+        reference: reference.map(|r| ("reference k1".to_string(), vec![(span.0, r), (span.1, r)])),
+    };
+    estimator_plots::bands(&tmp, &[panel])
+        .map_err(|e| ReplayError::Output { path: tmp.clone(), message: e.to_string() })
+}

@@ -66,17 +66,21 @@ fn pendulum_p(densities: bool, steps: usize) -> SMatrix<f64, 3, 3> {
 #[test]
 fn unicycle_covariance_does_not_depend_on_how_the_second_is_sliced() {
     let d = spread(|n| unicycle_p(true, n));
+    eprintln!("unicycle, 1/2/10/100 steps: densities {d:?}");
     assert!(d.iter().all(|&e| e < 0.01), "density forms: relative differences {d:?}");
     // The lecture's per-step forms: 1 step adds 100 times the variance of 100 steps.
     let lecture = spread(|n| unicycle_p(false, n));
+    eprintln!("unicycle, 1/2/10/100 steps: per step {lecture:?}");
     assert!(lecture[0] > 0.5, "per-step forms should depend on the slicing: {lecture:?}");
 }
 
 #[test]
 fn rk4_pendulum_covariance_does_not_depend_on_how_the_second_is_sliced() {
     let d = spread(|n| pendulum_p(true, n));
+    eprintln!("pendulum, 1/2/10/100 steps: densities {d:?}");
     assert!(d.iter().all(|&e| e < 0.01), "density forms: relative differences {d:?}");
     let lecture = spread(|n| pendulum_p(false, n));
+    eprintln!("pendulum, 1/2/10/100 steps: per step {lecture:?}");
     assert!(lecture[0] > 0.5, "per-step forms should depend on the slicing: {lecture:?}");
 }
 
