@@ -389,3 +389,42 @@ proptest::proptest! {
         }
     }
 }
+
+/// The pendulum recording with two rows swapped and one corrupt angle: the run goes on, and the
+/// summary names what was skipped and why, by line.
+#[test]
+fn a_swapped_row_and_an_absurd_angle_are_reported_by_line() {
+    let dir = temp_dir("pendulum-bad");
+    let mut text = String::from("time_s,segment,theta_rad\n");
+    for k in 0..2000 {
+        let t = k as f64 * 1e-3;
+        let theta = std::f64::consts::PI + 0.3 * (4.0 * t).cos();
+        // Rows 101 and 102 (lines 102 and 103) swapped; line 501 a corrupt angle.
+        let line = if k == 500 { format!("{t:.4},id1,1e300\n") } else { format!("{t:.4},id1,{theta:.8}\n") };
+        text.push_str(&line);
+    }
+    let mut lines: Vec<&str> = text.lines().collect();
+    lines.swap(102, 103);
+    std::fs::write(dir.join("rec.csv"), lines.join("\n") + "\n").expect("write");
+    let r = runner::pendulum::run(&dir.join("rec.csv"), &PendulumConfig::default(), false, None).expect("runs");
+    let s = &r.streams[0];
+    assert_eq!((s.late, s.first_late_line, s.invalid), (1, Some(104), 1));
+    let reason = s.first_invalid.as_deref().expect("a reason");
+    assert!(reason.starts_with("line 502:") && reason.contains("1e300 rad"), "{reason}");
+    std::fs::remove_dir_all(dir).ok();
+}
+
+#[test]
+fn a_barcode_defined_twice_is_an_error_naming_the_line() {
+    let dir = temp_dir("barcodes");
+    for entry in std::fs::read_dir(data("mrclam6")).expect("data") {
+        let path = entry.expect("entry").path();
+        std::fs::copy(&path, dir.join(path.file_name().expect("name"))).expect("copy");
+    }
+    let mut barcodes = std::fs::read_to_string(dir.join("Barcodes.dat")).expect("read");
+    barcodes.push_str("  99 \t  14 \n");
+    std::fs::write(dir.join("Barcodes.dat"), barcodes).expect("write");
+    let err = run(&Layout::Mrclam { dir: dir.clone(), robot: 1 }, &RunConfig::default(), false, None).unwrap_err();
+    assert!(err.to_string().contains("Barcodes.dat:25: barcode 14 is already defined on line 6"), "{err}");
+    std::fs::remove_dir_all(dir).ok();
+}
