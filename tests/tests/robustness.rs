@@ -270,28 +270,20 @@ estimator_core::model! {
 /// steps, so NEES is always defined.
 #[test]
 fn covariance_stays_positive_definite_without_any_process_noise() {
-    let mut truth = MuEkf::new(MuEkfInit {
-        mean: MuEkfAugmented { p: 2.0, q: 0.0, mu: 1.5 },
-        std: MuEkfAugmented::default(),
-        process_noise: ProcessNoise::default(),
-        input_noise: InputNoise::default(),
-        params: VanDerPolParams::default(),
-        noise: VanDerPolNoise { position: Position { pos: 0.01 } },
-    })
-    .expect("valid");
-    let mut ekf = MuEkf::new(MuEkfInit {
-        mean: MuEkfAugmented { p: 2.0, q: 0.0, mu: 1.0 },
-        std: MuEkfAugmented { p: 0.1, q: 0.1, mu: 1.0 },
-        ..MuEkfInit {
-            mean: MuEkfAugmented::default(),
-            std: MuEkfAugmented::default(),
+    let filter = |mean, std| {
+        MuEkf::new(MuEkfInit {
+            mean,
+            std,
             process_noise: ProcessNoise::default(),
             input_noise: InputNoise::default(),
             params: VanDerPolParams::default(),
             noise: VanDerPolNoise { position: Position { pos: 0.01 } },
-        }
-    })
-    .expect("valid");
+        })
+        .expect("valid")
+    };
+    // The truth is the same model run without noise from the true mu.
+    let mut truth = filter(MuEkfAugmented { p: 2.0, q: 0.0, mu: 1.5 }, MuEkfAugmented::default());
+    let mut ekf = filter(MuEkfAugmented { p: 2.0, q: 0.0, mu: 1.0 }, MuEkfAugmented { p: 0.1, q: 0.1, mu: 1.0 });
     let mut seed = 7u64;
     let mut noise = || {
         seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
