@@ -666,6 +666,12 @@ where
             self.advance(source)?;
         }
         bar.finish_and_clear();
+        if !started {
+            return Err(ReplayError::Setting {
+                setting: "start",
+                message: "nothing to replay: every stream is empty or ends before the start".into(),
+            });
+        }
 
         let report_streams: Vec<StreamReport> = self.observations.iter_mut().map(|o| o.report().clone()).collect();
         let parameters: Vec<ParamSeries> = params

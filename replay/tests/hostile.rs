@@ -195,6 +195,16 @@ fn ids_are_integers_and_defined_once() {
 }
 
 #[test]
+fn an_empty_log_or_one_that_ends_before_the_start_is_an_error() {
+    let d = dir("empty");
+    std::fs::write(d.join("inputs.csv"), "time,v,omega\n").expect("write");
+    std::fs::write(d.join("obs.csv"), "time,range,bearing,xa,ya\n").expect("write");
+    assert!(err(&d, Settings::default()).contains("nothing to replay"));
+    good_log(&d);
+    assert!(err(&d, Settings { start: Some(100.0), ..Settings::default() }).contains("nothing to replay"));
+}
+
+#[test]
 fn negative_times_are_events_like_any_other() {
     let d = dir("negative");
     std::fs::write(d.join("inputs.csv"), "time,v,omega\n-2.0,0.5,0.0\n-1.0,0.5,0.0\n").expect("write");
