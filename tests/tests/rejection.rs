@@ -230,3 +230,25 @@ fn nees_of_a_non_finite_truth_is_none() {
     let exact = e.estimate();
     assert_eq!(e.nees(&exact), Some(0.0));
 }
+
+/// Inflating scales each variance by its factor and each covariance by the square root of both,
+/// so the correlations stay; a bad factor is rejected and changes nothing.
+#[test]
+fn inflate_covariance_keeps_the_correlations() {
+    let mut e = ekf();
+    e.predict(&U, 0.5).expect("valid");
+    let p = *e.covariance();
+    e.inflate_covariance(&BiasEkfAugmented { x: 4.0, y: 1.0, phi: 9.0, b: 1.0 }).expect("valid");
+    let q = e.covariance();
+    let d = [2.0, 1.0, 3.0, 1.0];
+    for i in 0..4 {
+        for j in 0..4 {
+            assert!((q[(i, j)] - d[i] * d[j] * p[(i, j)]).abs() <= 1e-15 * p[(i, j)].abs().max(1e-300), "({i}, {j})");
+        }
+    }
+    let before = bits(&e);
+    let err = e.inflate_covariance(&BiasEkfAugmented { x: -1.0, y: 1.0, phi: 1.0, b: 1.0 }).unwrap_err();
+    assert!(err.to_string().contains("inflation factor"), "{err}");
+    assert_eq!(bits(&e), before);
+    assert_eq!(e.covariance_repairs(), 0, "an ordinary filter needs no repair");
+}

@@ -299,4 +299,5 @@ fn covariance_stays_positive_definite_without_any_process_noise() {
         assert!(nees.is_some_and(f64::is_finite), "step {k}: NEES undefined");
     }
     assert!((ekf.param().mu - 1.5).abs() < 0.01, "mu = {}", ekf.param().mu);
+    assert!(ekf.covariance_repairs() > 0, "the repairs are counted");
 }
