@@ -676,3 +676,25 @@ where
         Some(e.dot(&chol.solve(&e)))
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{Matrix3, Vector3};
+
+    /// The repair raises only the eigenvalues below the floor, and moves P by no more than that.
+    #[test]
+    fn positive_definite_lifts_only_what_is_below_the_floor() {
+        let q = nalgebra::Rotation3::from_euler_angles(0.3, -0.2, 0.7).into_inner();
+        let p: Matrix3<f64> = q * Matrix3::from_diagonal(&Vector3::new(-1e-20, 1.0, 2.0)) * q.transpose();
+        assert!(p.cholesky().is_none());
+        let r = positive_definite(&p);
+        assert!(r.cholesky().is_some());
+        assert!((r - p).abs().max() < 1e-13, "moved by {}", (r - p).abs().max());
+        let eig = symmetric_eigen(&r).eigenvalues;
+        assert!((eig.min() - 2e-14).abs() < 1e-15, "smallest eigenvalue {}", eig.min());
+        // An already positive definite P comes back as it was, to rounding.
+        let spd = Matrix3::new(2.0, 0.5, 0.0, 0.5, 1.0, 0.1, 0.0, 0.1, 0.5);
+        assert!((positive_definite(&spd) - spd).abs().max() < 1e-14);
+    }
+}

@@ -186,6 +186,8 @@ pub struct Report {
     pub span: (f64, f64),
     pub input_rows: usize,
     pub inputs_before_start: usize,
+    /// When the log starts before its first input row: the time of that row (the input was zero until then).
+    pub zero_input_until: Option<f64>,
     /// Input and truth rows that went back in time (skipped), and truth rows before the start.
     pub inputs_late: usize,
     pub truth_late: usize,
@@ -261,6 +263,9 @@ impl fmt::Display for Report {
         }
         if self.inputs_before_start > 0 {
             writeln!(f, "  {} input rows before the start skipped (the last one is held)", self.inputs_before_start)?;
+        }
+        if let Some(t) = self.zero_input_until {
+            writeln!(f, "  no input row until +{:.3} s: the input was taken as zero until then", t - self.span.0)?;
         }
         if self.inputs_late + self.truth_late > 0 {
             writeln!(
@@ -501,6 +506,8 @@ where
         let mut state = LoopState::<N>::new(&truth_columns, self.observations.len());
         let mut command = InputOf::<F, NX, NU, NP, N>::from_vector(&SVector::zeros());
         let mut input_rows = 0usize;
+        // Before the first input row the input is zero; the summary says until when.
+        let mut zero_input_until = None;
         let mut inputs_before_start = 0usize;
         let mut params: Vec<Decimator<(f64, f64, f64)>> = (NX..N).map(|_| Decimator::new(4000)).collect();
         let mut track = Decimator::new(5000);
@@ -620,6 +627,9 @@ where
                     if let Some((_, u)) = self.inputs.as_ref().and_then(|s| s.ahead.as_ref()) {
                         command = InputOf::<F, NX, NU, NP, N>::from_vector(u);
                     }
+                    if input_rows == 0 && inputs_before_start == 0 && t > first_time {
+                        zero_input_until = Some(t);
+                    }
                     input_rows += 1;
                 }
                 Source::Observation(k) => {
@@ -706,6 +716,7 @@ where
             span: (first_time, now),
             input_rows,
             inputs_before_start,
+            zero_input_until,
             inputs_late: state.inputs_late,
             truth_late: state.truth_late,
             truth_before_start: state.truth_before_start,

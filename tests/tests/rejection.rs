@@ -252,3 +252,22 @@ fn inflate_covariance_keeps_the_correlations() {
     assert_eq!(bits(&e), before);
     assert_eq!(e.covariance_repairs(), 0, "an ordinary filter needs no repair");
 }
+
+/// The edges of `set_covariance`: a non-finite entry is named by its row, rounding-level asymmetry
+/// of a large P and an exactly singular P are accepted.
+#[test]
+fn set_covariance_names_rows_and_accepts_rounding() {
+    let mut e = ekf();
+    let mut p = SMatrix::<f64, 4, 4>::identity();
+    p[(2, 0)] = f64::NAN;
+    assert!(e.set_covariance(p).unwrap_err().to_string().contains("of `phi` is invalid: not finite"));
+    // A large P whose transpose differs by a rounding-level 1e-16 relative.
+    let mut big = SMatrix::<f64, 4, 4>::identity() * 1e6;
+    big[(0, 1)] = 1e5;
+    big[(1, 0)] = f64::from_bits(1e5f64.to_bits() + 1);
+    e.set_covariance(big).expect("asymmetric only by rounding");
+    // Rank one: singular, positive semi-definite.
+    let rank_one = SMatrix::<f64, 4, 4>::from_diagonal(&estimator_core::nalgebra::Vector4::new(1.0, 0.0, 0.0, 0.0));
+    e.set_covariance(rank_one).expect("positive semi-definite");
+    assert_eq!(*e.covariance(), rank_one);
+}
