@@ -270,4 +270,10 @@ fn set_covariance_names_rows_and_accepts_rounding() {
     let rank_one = SMatrix::<f64, 4, 4>::from_diagonal(&estimator_core::nalgebra::Vector4::new(1.0, 0.0, 0.0, 0.0));
     e.set_covariance(rank_one).expect("positive semi-definite");
     assert_eq!(*e.covariance(), rank_one);
+    // An eigenvalue of -1e-8 beside 1e6 is rounding (-1e-14 relative): accepted.
+    let (c, s) = (0.6f64, 0.8f64);
+    let r = SMatrix::<f64, 4, 4>::new(c, -s, 0.0, 0.0, s, c, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0);
+    let d = SMatrix::<f64, 4, 4>::from_diagonal(&estimator_core::nalgebra::Vector4::new(1e6, -1e-8, 1.0, 1.0));
+    let rounded = r * d * r.transpose();
+    e.set_covariance((rounded + rounded.transpose()) * 0.5).expect("indefinite only by rounding");
 }
