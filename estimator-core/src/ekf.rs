@@ -374,16 +374,22 @@ where
     fn walk_covariance(&self, j: &SMatrix<f64, N, N>, dt: f64) -> SMatrix<f64, N, N> {
         match self.walk_scaling {
             Scaling::PerStep => SMatrix::from_diagonal(&self.walk.map(|s| self.walk_scaling.walk_variance(s, dt))),
-            Scaling::Density if self.walk.iter().all(|&s| s == 0.0) => SMatrix::zeros(),
             Scaling::Density => {
-                let qc = self.walk.component_mul(&self.walk);
-                let m = j - SMatrix::<f64, N, N>::identity();
-                let mq = SMatrix::<f64, N, N>::from_fn(|r, c| m[(r, c)] * qc[c]);
-                let mut q = (mq + mq.transpose()) * 0.5 + mq * m.transpose() * (1.0 / 3.0);
-                for i in 0..N {
-                    q[(i, i)] += qc[i];
+                // One rank-one term per component that walks (usually a parameter or two): with
+                // m the column k of J - I, dt qc_k [m m' / 3 + (m e_k' + e_k m') / 2 + e_k e_k'].
+                let mut q = SMatrix::<f64, N, N>::zeros();
+                for k in (0..N).filter(|&k| self.walk[k] != 0.0) {
+                    let qk = self.walk[k] * self.walk[k] * dt;
+                    let mut m = j.column(k).into_owned();
+                    m[k] -= 1.0;
+                    q += m * m.transpose() * (qk / 3.0);
+                    for i in 0..N {
+                        q[(i, k)] += m[i] * (qk / 2.0);
+                        q[(k, i)] += m[i] * (qk / 2.0);
+                    }
+                    q[(k, k)] += qk;
                 }
-                q * dt
+                q
             }
         }
     }

@@ -30,13 +30,20 @@ pub enum ReplayError {
 }
 
 /// A value as it may appear in a message: at most 40 characters, with the full length said.
+/// Control characters, a byte-order mark and other invisible ones are escaped (`\u{0}`, `\u{1b}`),
+/// so a message never writes them raw to a terminal.
 pub fn shorten(value: &str) -> String {
     const MAX: usize = 40;
+    let visible = |s: &str| -> String {
+        s.chars()
+            .map(|c| if c.is_control() || c == '\u{feff}' { c.escape_unicode().to_string() } else { c.to_string() })
+            .collect()
+    };
     if value.chars().count() <= MAX {
-        return value.to_string();
+        return visible(value);
     }
     let head: String = value.chars().take(MAX).collect();
-    format!("{head}... ({} bytes)", value.len())
+    format!("{}... ({} bytes)", visible(&head), value.len())
 }
 
 #[cfg(test)]
@@ -52,5 +59,7 @@ mod tests {
         assert!(s.ends_with("(10000000 bytes)"), "{s}");
         // Cutting never splits a multi-byte character.
         assert!(shorten(&"é".repeat(100)).starts_with(&"é".repeat(40)));
+        // Invisible and control characters are shown escaped, never raw.
+        assert_eq!(shorten("\u{feff}1.5\u{0}\u{1b}[31m"), "\\u{feff}1.5\\u{0}\\u{1b}[31m");
     }
 }

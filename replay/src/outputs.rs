@@ -62,19 +62,29 @@ impl Outputs {
     /// Renames every staged file into place and removes owned files that were not staged.
     /// Returns the final paths.
     pub fn commit(mut self) -> Result<Vec<PathBuf>, ReplayError> {
-        let staged = std::mem::take(&mut self.staged);
+        // First make sure every rename can succeed, so a blocked target leaves everything as it was.
+        for (_, path) in &self.staged {
+            if path.is_dir() {
+                return Err(ReplayError::Io {
+                    path: path.clone(),
+                    action: "cannot write the output",
+                    source: std::io::Error::new(std::io::ErrorKind::IsADirectory, "a folder is in the way"),
+                });
+            }
+        }
         let mut done = Vec::new();
-        for (tmp, path) in &staged {
-            std::fs::rename(tmp, path).map_err(|source| ReplayError::Io {
+        while let Some((tmp, path)) = self.staged.first().cloned() {
+            std::fs::rename(&tmp, &path).map_err(|source| ReplayError::Io {
                 path: path.clone(),
                 action: "cannot move the finished output into place",
                 source,
             })?;
-            done.push(path.clone());
+            self.staged.remove(0);
+            done.push(path);
         }
         for name in &self.owned {
             let path = self.dir.join(name);
-            if !done.contains(&path) && path.exists() {
+            if !done.contains(&path) && path.is_file() {
                 std::fs::remove_file(&path).map_err(|source| ReplayError::Io {
                     path: path.clone(),
                     action: "cannot remove the stale output",
@@ -205,6 +215,17 @@ mod tests {
         out.commit().expect("commit");
         assert_eq!(std::fs::read_to_string(dir.join("a.csv")).expect("read"), "new\n");
         assert!(!dir.join("b.svg").exists(), "stale plot left beside new results");
+        // A folder where an output should go: nothing is replaced, no temporary is left.
+        std::fs::create_dir_all(dir.join("c.svg")).expect("dir");
+        let mut out = Outputs::new(&dir).expect("outputs");
+        for name in ["a.csv", "c.svg"] {
+            let (tmp, mut w) = out.create(name).expect("create");
+            line(&tmp, &mut w, format_args!("newer")).expect("write");
+            finish(&tmp, w).expect("finish");
+        }
+        assert!(out.commit().unwrap_err().to_string().contains("c.svg"));
+        assert_eq!(std::fs::read_to_string(dir.join("a.csv")).expect("read"), "new\n");
+        assert_eq!(std::fs::read_dir(&dir).expect("dir").count(), 2, "a temporary file was left behind");
         let _ = std::fs::remove_dir_all(&dir);
     }
 }

@@ -87,10 +87,10 @@ impl Settings {
         if let Some(p) = self.gate_probability
             && !(p > 0.0 && p < 1.0)
         {
-            return bad("gate_probability", format!("{p} is not a probability strictly between 0 and 1"));
+            return bad("gate_probability", format!("{p:e} is not a probability strictly between 0 and 1"));
         }
         if !(self.max_gap.is_finite() && self.max_gap > 0.0) {
-            return bad("max_gap", format!("{} s must be positive and finite", self.max_gap));
+            return bad("max_gap", format!("{:e} s must be positive and finite", self.max_gap));
         }
         if let Some(period) = self.snapshot_period
             && !(period.is_finite() && period >= 1e-6 * self.max_gap && period >= 1e-6)
@@ -108,21 +108,21 @@ impl Settings {
         {
             return bad(
                 "max_step",
-                format!("{step} s must be positive and at least 1e-7 of max_gap ({} s)", self.max_gap),
+                format!("{step:e} s must be positive and at least 1e-7 of max_gap ({} s)", self.max_gap),
             );
         }
         if let Some(l) = self.lockout {
             if !(l.after.is_finite() && l.after > 0.0) {
-                return bad("lockout.after", format!("{} s must be positive and finite", l.after));
+                return bad("lockout.after", format!("{:e} s must be positive and finite", l.after));
             }
-            if !(l.inflation.is_finite() && l.inflation >= 1.0) {
-                return bad("lockout.inflation", format!("{} must be finite and at least 1", l.inflation));
+            if !(1.0..=1e6).contains(&l.inflation) {
+                return bad("lockout.inflation", format!("{:e} must be between 1 and 1e6", l.inflation));
             }
         }
         if let Some(t) = self.start
             && !(t.is_finite() && t.abs() < MAX_TIME)
         {
-            return bad("start", format!("{t} s is not a usable time"));
+            return bad("start", format!("{t:e} s is not a usable time"));
         }
         Ok(())
     }
@@ -149,6 +149,8 @@ pub struct Score {
     /// NEES over the components the truth has (chi-square with `dof` degrees of freedom when the
     /// filter is consistent): its mean, and the share of times inside the two-sided 95 % interval.
     pub dof: usize,
+    /// Truth rows whose NEES is defined (finite); the mean and share are over these.
+    pub nees_count: usize,
     pub nees_mean: f64,
     pub nees_inside: f64,
     pub nees_interval: (f64, f64),
@@ -251,7 +253,10 @@ impl fmt::Display for Report {
                 write!(f, ", {} of unknown ids (e.g. {:?}) skipped", s.unknown_keys, s.unknown_examples)?;
             }
             if s.late > 0 {
-                write!(f, ", {} went back in time and were skipped (first on line {:?})", s.late, s.first_late_line)?;
+                write!(f, ", {} went back in time and were skipped", s.late)?;
+                if let Some(line) = s.first_late_line {
+                    write!(f, " (the first on line {line})")?;
+                }
             }
             if s.before_start > 0 {
                 write!(f, ", {} before the start skipped", s.before_start)?;
@@ -283,12 +288,17 @@ impl fmt::Display for Report {
             writeln!(f, "  RMSE at {} truth times: {}", s.count, rmse.join(", "))?;
             writeln!(
                 f,
-                "  NEES ({} dof): mean {:.2}, {:.0} % inside [{:.2}, {:.2}]",
+                "  NEES ({} dof): mean {:.2}, {:.0} % inside [{:.2}, {:.2}]{}",
                 s.dof,
                 s.nees_mean,
                 100.0 * s.nees_inside,
                 s.nees_interval.0,
-                s.nees_interval.1
+                s.nees_interval.1,
+                if s.nees_count < s.count {
+                    format!(", over {} of {} truth rows (the others' NEES is not finite)", s.nees_count, s.count)
+                } else {
+                    String::new()
+                }
             )?;
         } else {
             writeln!(f, "  no truth: the sigmas above are the filter's own claim, unchecked")?;
@@ -518,6 +528,12 @@ where
         let mut now = f64::NAN;
         let mut first_time = f64::NAN;
         let mut next_snapshot = 0u64;
+        // The look-ahead filter of the last snapshot or truth row, while no event has moved the
+        // filter since: the next look continues from it, so a long gap costs one pass, not one
+        // per look.
+        let mut looked: Option<(f64, Ekf<F, NX, NU, NP, N>)> = None;
+        // Where the input in force came from, for messages.
+        let mut command_at: Option<(PathBuf, u64)> = None;
 
         loop {
             // The earliest row ahead; ties: inputs, then measurements (in stream order), then truth.
@@ -561,6 +577,7 @@ where
                             inputs_before_start += 1;
                             if let Some((_, u)) = self.inputs.as_ref().and_then(|s| s.ahead.as_ref()) {
                                 command = InputOf::<F, NX, NU, NP, N>::from_vector(u);
+                                command_at = Some((path.clone(), ahead.line));
                             }
                         }
                         Source::Observation(k) => self.observations[k].report().before_start += 1,
@@ -605,9 +622,9 @@ where
                     if ts < now {
                         continue;
                     }
-                    let ahead_ekf = look_ahead(&self.ekf, &command, ts - now, settings.max_step)
-                        .map_err(|e| filter_error(&path, ahead.line, "snapshot", e))?;
-                    record_params(&mut params, &ahead_ekf, ts);
+                    let ahead_ekf = look(&mut looked, &self.ekf, now, &command, ts, settings.max_step)
+                        .map_err(|e| filter_error(&path, ahead.line, &in_force("snapshot", &command_at, NU > 0), e))?;
+                    record_params(&mut params, ahead_ekf, ts);
                     path_points.push((ts, ahead_ekf.mean().iter().copied().collect::<Vec<f64>>()));
                     // Bounded whether or not the rows are written: each costs a look-ahead.
                     rows_written += 1;
@@ -615,17 +632,19 @@ where
                         return Err(too_many_rows(settings.max_rows, period));
                     }
                     if let Some((p, w)) = &mut csv {
-                        write_row(p, w, ts, "predict", "", None, &ahead_ekf, None, "", state.locked())?;
+                        write_row(p, w, ts, "predict", "", None, ahead_ekf, None, "", state.locked())?;
                     }
                 }
             }
             match source {
                 Source::Input => {
+                    looked = None;
                     advance_filter(&mut self.ekf, &command, t - now, settings.max_step)
-                        .map_err(|e| filter_error(&path, ahead.line, "predict", e))?;
+                        .map_err(|e| filter_error(&path, ahead.line, &in_force("predict", &command_at, NU > 0), e))?;
                     now = t;
                     if let Some((_, u)) = self.inputs.as_ref().and_then(|s| s.ahead.as_ref()) {
                         command = InputOf::<F, NX, NU, NP, N>::from_vector(u);
+                        command_at = Some((path.clone(), ahead.line));
                     }
                     if input_rows == 0 && inputs_before_start == 0 && t > first_time {
                         zero_input_until = Some(t);
@@ -633,8 +652,9 @@ where
                     input_rows += 1;
                 }
                 Source::Observation(k) => {
+                    looked = None;
                     advance_filter(&mut self.ekf, &command, t - now, settings.max_step)
-                        .map_err(|e| filter_error(&path, ahead.line, "predict", e))?;
+                        .map_err(|e| filter_error(&path, ahead.line, &in_force("predict", &command_at, NU > 0), e))?;
                     now = t;
                     let key = self.observations[k].key();
                     let outcome = self.observations[k].update(&mut self.ekf);
@@ -650,8 +670,11 @@ where
                             Outcome::Gated { nis } => (Some(*nis), "gated"),
                             Outcome::Invalid(_) => (None, "invalid"),
                         };
-                        rows_written += 1;
                         write_row(p, w, t, "update", observation, key, &self.ekf, nis, gate, state.locked())?;
+                    }
+                    rows_written += 1;
+                    if rows_written > settings.max_rows {
+                        return Err(too_many_rows(settings.max_rows, settings.snapshot_period.unwrap_or(0.0)));
                     }
                     if recovered && let Some(l) = settings.lockout.filter(|l| l.inflation > 1.0) {
                         let mut factor = SVector::<f64, N>::repeat(1.0);
@@ -666,10 +689,10 @@ where
                     }
                 }
                 Source::Truth => {
-                    let ahead_ekf = look_ahead(&self.ekf, &command, t - now, settings.max_step)
-                        .map_err(|e| filter_error(&path, ahead.line, "scoring", e))?;
+                    let ahead_ekf = look(&mut looked, &self.ekf, now, &command, t, settings.max_step)
+                        .map_err(|e| filter_error(&path, ahead.line, &in_force("scoring", &command_at, NU > 0), e))?;
                     if let Some((_, values)) = self.truth.as_ref().and_then(|s| s.ahead.as_ref()) {
-                        state.score(&ahead_ekf, t, values, &angles, &mut track);
+                        state.score(ahead_ekf, t, values, &angles, &mut track);
                     }
                 }
             }
@@ -777,18 +800,34 @@ where
     Ok(())
 }
 
-fn look_ahead<F, const NX: usize, const NU: usize, const NP: usize, const N: usize>(
+/// The filter as it will be at `t`: continued from the cached look if it is not later than `t`,
+/// otherwise from the filter itself at `now`.
+fn look<'a, F, const NX: usize, const NU: usize, const NP: usize, const N: usize>(
+    cache: &'a mut Option<(f64, Ekf<F, NX, NU, NP, N>)>,
     ekf: &Ekf<F, NX, NU, NP, N>,
+    now: f64,
     u: &InputOf<F, NX, NU, NP, N>,
-    dt: f64,
+    t: f64,
     max_step: Option<f64>,
-) -> Result<Ekf<F, NX, NU, NP, N>, estimator_core::EstimatorError>
+) -> Result<&'a Ekf<F, NX, NU, NP, N>, estimator_core::EstimatorError>
 where
     F: Filter<NX, NU, NP, N>,
 {
-    let mut ahead = ekf.clone();
-    advance_filter(&mut ahead, u, dt, max_step)?;
-    Ok(ahead)
+    let (from, mut ahead) = match cache.take() {
+        Some((at, cached)) if at <= t => (at, cached),
+        _ => (now, ekf.clone()),
+    };
+    advance_filter(&mut ahead, u, t - from, max_step)?;
+    Ok(&cache.insert((t, ahead)).1)
+}
+
+/// What a failed prediction was doing, and which input row was in force.
+fn in_force(what: &str, at: &Option<(PathBuf, u64)>, inputs: bool) -> String {
+    match at {
+        Some((path, line)) => format!("{what} with the input of {}:{line} in force", path.display()),
+        None if inputs => format!("{what} with the zero input before the first input row"),
+        None => what.to_string(),
+    }
 }
 
 fn record_params<F, const NX: usize, const NU: usize, const NP: usize, const N: usize>(
@@ -1000,6 +1039,7 @@ impl<const N: usize> LoopState<N> {
             count: self.count,
             rmse,
             dof: self.truth_columns.len(),
+            nees_count: self.nees_count,
             nees_mean: if self.nees_count > 0 { self.nees_sum / k } else { f64::NAN },
             nees_inside: self.nees_inside as f64 / k,
             nees_interval: self.interval,

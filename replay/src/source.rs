@@ -13,6 +13,9 @@ use std::sync::atomic::{AtomicU64, Ordering};
 /// huge line (or a gzip bomb of one) stops here instead of filling memory.
 pub const MAX_LINE: u64 = 1 << 20;
 
+/// The most columns a table may have; a header of more is not a log.
+pub const MAX_COLUMNS: usize = 10_000;
+
 /// Counts the bytes read from the file itself (compressed, for gzip), for the progress bar.
 struct Counting<R> {
     inner: R,
@@ -67,7 +70,7 @@ pub fn open(path: &Path, read: Arc<AtomicU64>) -> Result<(Box<dyn Read>, u64), R
 
 enum Inner {
     Csv(Box<csv::Reader<Box<dyn Read>>>, csv::StringRecord),
-    Whitespace(BufReader<Box<dyn Read>>, String, Vec<String>),
+    Whitespace(BufReader<Box<dyn Read>>, Vec<u8>, Vec<String>),
 }
 
 /// A table of named columns, read row by row.
@@ -124,7 +127,7 @@ impl Table {
             path: path.to_path_buf(),
             columns: columns.iter().map(|c| c.to_string()).collect(),
             ignored: Vec::new(),
-            inner: Inner::Whitespace(BufReader::new(reader), String::new(), Vec::new()),
+            inner: Inner::Whitespace(BufReader::new(reader), Vec::new(), Vec::new()),
             line: 0,
             size,
         };
@@ -133,13 +136,13 @@ impl Table {
     }
 
     fn check_unique(&mut self) -> Result<(), ReplayError> {
-        for (i, c) in self.columns.iter().enumerate() {
-            if self.columns[..i].contains(c) {
-                return Err(ReplayError::Columns {
-                    path: self.path.clone(),
-                    message: format!("column `{}` appears twice in the header", shorten(c)),
-                });
-            }
+        let columns = |message: String| Err(ReplayError::Columns { path: self.path.clone(), message });
+        if self.columns.len() > MAX_COLUMNS {
+            return columns(format!("{} columns; a log has at most {MAX_COLUMNS}", self.columns.len()));
+        }
+        let mut seen = std::collections::HashSet::with_capacity(self.columns.len());
+        if let Some(c) = self.columns.iter().find(|c| !seen.insert(c.as_str())) {
+            return columns(format!("column `{}` appears twice in the header", shorten(c)));
         }
         Ok(())
     }
@@ -160,12 +163,20 @@ impl Table {
     }
 
     /// Renames a column before it is looked up (a recording's `time_s` for the model's `time`).
-    pub fn rename(&mut self, from: &str, to: &str) {
+    /// A file that has both names is an error: which column was meant cannot be told.
+    pub fn rename(&mut self, from: &str, to: &str) -> Result<(), ReplayError> {
+        if from != to && self.columns.iter().any(|c| c == from) && self.columns.iter().any(|c| c == to) {
+            return Err(ReplayError::Columns {
+                path: self.path.clone(),
+                message: format!("the header has both `{from}` and `{to}`, which mean the same column here"),
+            });
+        }
         for c in &mut self.columns {
             if c == from {
                 *c = to.to_string();
             }
         }
+        Ok(())
     }
 
     /// Declares a column of the file that no stream reads (a recording's segment label), so it
@@ -192,7 +203,7 @@ impl Table {
             }
             Inner::Whitespace(reader, buf, fields) => loop {
                 buf.clear();
-                let n = reader.read_line(buf).map_err(|e| ReplayError::Io {
+                let n = reader.read_until(b'\n', buf).map_err(|e| ReplayError::Io {
                     path: path.clone(),
                     action: "cannot read",
                     source: e,
@@ -201,7 +212,15 @@ impl Table {
                     return Ok(false);
                 }
                 self.line += 1;
-                let text = buf.trim();
+                let Ok(text) = std::str::from_utf8(buf) else {
+                    return Err(ReplayError::Parse {
+                        path: path.clone(),
+                        line: self.line,
+                        message: "the line is not valid UTF-8".into(),
+                    });
+                };
+                // A byte-order mark at the start of the file is not part of the first field.
+                let text = text.trim_start_matches('\u{feff}').trim();
                 if text.is_empty() || text.starts_with('#') {
                     continue;
                 }

@@ -287,3 +287,43 @@ proptest! {
         }
     }
 }
+
+/// Ten idle gaps of 599 s (each under max_gap) with 0.1 s snapshots and 0.05 s steps: each look
+/// continues from the last one, so this is 60 000 snapshots of one step each, not a re-prediction
+/// of the whole gap for every snapshot (which took minutes).
+#[test]
+fn long_idle_gaps_with_dense_snapshots_cost_one_pass() {
+    let d = dir("idle");
+    let inputs: String = (0..11).map(|k| format!("{},0.0,0.0\n", k as f64 * 599.0)).collect();
+    std::fs::write(d.join("inputs.csv"), format!("time,v,omega\n{inputs}")).expect("write");
+    std::fs::write(d.join("obs.csv"), "time,range,bearing,xa,ya\n").expect("write");
+    let r =
+        replay(&d, Settings { snapshot_period: Some(0.1), max_step: Some(0.05), ..Settings::default() }).expect("runs");
+    assert_eq!(r.input_rows, 11);
+    assert!(r.path.len() > 1000, "{} snapshot points kept", r.path.len());
+    // The snapshots are looks: the filter itself only moved at the inputs.
+    let direct = replay(&d, Settings { max_step: Some(0.05), ..Settings::default() }).expect("runs");
+    assert_eq!(r.estimate, direct.estimate);
+    assert_eq!(r.sigma, direct.sigma);
+}
+
+#[test]
+fn a_header_of_absurd_width_and_ambiguous_renames_are_errors() {
+    let d = dir("header");
+    good_log(&d);
+    let wide: Vec<String> = (0..20_000).map(|i| format!("c{i}")).collect();
+    std::fs::write(d.join("inputs.csv"), format!("{}\n", wide.join(","))).expect("write");
+    assert!(err(&d, Settings::default()).contains("20000 columns; a log has at most 10000"));
+    std::fs::write(d.join("t.csv"), "time_s,time,angle\n0,0,0\n").expect("write");
+    let mut t = estimator_replay::Table::csv(&d.join("t.csv"), Default::default()).expect("opens");
+    let e = t.rename("time_s", "time").unwrap_err().to_string();
+    assert!(e.contains("t.csv: the header has both `time_s` and `time`"), "{e}");
+}
+
+#[test]
+fn update_rows_count_against_the_row_limit_too() {
+    let d = dir("rows");
+    good_log(&d);
+    let e = err(&d, Settings { max_rows: 10, ..Settings::default() });
+    assert!(e.contains("would exceed 10 rows"), "{e}");
+}

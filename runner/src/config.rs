@@ -172,13 +172,11 @@ pub fn read_config(path: &Path) -> Result<String, ConfigError> {
     use std::io::Read;
     let io = |source| ConfigError::Io { path: path.to_path_buf(), source };
     let file = std::fs::File::open(path).map_err(io)?;
-    let mut text = String::new();
-    file.take(1 << 20).read_to_string(&mut text).map_err(io)?;
-    if text.len() >= 1 << 20 {
-        return Err(ConfigError::Toml {
-            path: path.to_path_buf(),
-            message: "larger than 1 MiB; not a configuration".into(),
-        });
+    let mut bytes = Vec::new();
+    file.take((1 << 20) + 1).read_to_end(&mut bytes).map_err(io)?;
+    let invalid = |message: &str| ConfigError::Toml { path: path.to_path_buf(), message: message.into() };
+    if bytes.len() > 1 << 20 {
+        return Err(invalid("larger than 1 MiB; not a configuration"));
     }
-    Ok(text)
+    String::from_utf8(bytes).map_err(|_| invalid("not valid UTF-8"))
 }

@@ -28,7 +28,16 @@ pub enum Layout {
 pub fn find(dir: &Path, name: &str) -> Result<PathBuf, ReplayError> {
     let plain = dir.join(name);
     let gz = dir.join(format!("{name}.gz"));
-    if plain.exists() {
+    if plain.exists() && gz.exists() {
+        Err(ReplayError::Io {
+            path: plain,
+            action: "cannot choose",
+            source: std::io::Error::new(
+                std::io::ErrorKind::AlreadyExists,
+                format!("{name}.gz is there too; remove the one that is not the recording"),
+            ),
+        })
+    } else if plain.exists() {
         Ok(plain)
     } else if gz.exists() {
         Ok(gz)
@@ -42,6 +51,25 @@ pub fn find(dir: &Path, name: &str) -> Result<PathBuf, ReplayError> {
 }
 
 impl Layout {
+    /// The inputs and the truth are read twice (once for where to start), so they must be files:
+    /// a pipe would be empty the second time.
+    pub fn check_files(&self) -> Result<(), ReplayError> {
+        #[cfg(unix)]
+        if let Layout::Csv { inputs, truth, .. } = self {
+            use std::os::unix::fs::FileTypeExt;
+            for path in std::iter::once(inputs).chain(truth) {
+                if std::fs::metadata(path).is_ok_and(|m| m.file_type().is_fifo() || m.file_type().is_char_device()) {
+                    return Err(ReplayError::Io {
+                        path: path.clone(),
+                        action: "cannot read it twice",
+                        source: std::io::Error::other("a pipe or device; give a file"),
+                    });
+                }
+            }
+        }
+        Ok(())
+    }
+
     fn mrclam(dir: &Path, name: &str, columns: &[&str], counter: &Arc<AtomicU64>) -> Result<Table, ReplayError> {
         Table::whitespace(&find(dir, name)?, columns, counter.clone())
     }
@@ -131,9 +159,9 @@ impl Layout {
             }
             Layout::Csv { landmarks, .. } => {
                 let mut table = Table::csv(landmarks, counter)?;
-                table.rename("id", "landmark");
-                table.rename("x", "xa");
-                table.rename("y", "ya");
+                table.rename("id", "landmark")?;
+                table.rename("x", "xa")?;
+                table.rename("y", "ya")?;
                 KeyTable::read(table, "landmark", &["xa", "ya"])
             }
         }
@@ -159,12 +187,20 @@ fn start(layout: &Layout, config: &RunConfig) -> Result<(Option<f64>, CommandedU
                 .into(),
         });
     };
-    let cols = truth.resolve(&["time", "x", "y", "phi"], &[])?;
+    // The truth may name the parameters too (they are scored); only the pose is needed here.
+    let cols = truth.resolve(&["time", "x", "y", "phi"], &["b", "s"])?;
     let col = |i: usize| cols[i].unwrap_or_default();
     // Start where both the commands and the truth exist: at the first truth row not before the
     // first command.
     while truth.advance()? {
         let t = truth.number(col(0))?;
+        if t.abs() >= estimator_replay::replay::MAX_TIME {
+            return Err(ReplayError::Time {
+                path: truth.path().to_path_buf(),
+                line: truth.line(),
+                message: format!("time {t:e} s: are the times in microseconds or nanoseconds? Give them in seconds"),
+            });
+        }
         if first_input.is_none_or(|t0| t >= t0) {
             let pose = CommandedUnicycleState {
                 x: truth.number(col(1))?,
@@ -188,6 +224,18 @@ pub fn run(
     progress: bool,
     outputs: Option<&mut Outputs>,
 ) -> Result<Report, ReplayError> {
+    run_with_landmarks(layout, config, progress, outputs, layout.landmarks()?)
+}
+
+/// [`run`] with the landmark table already read (it is read once, for the filter and the plot).
+pub fn run_with_landmarks(
+    layout: &Layout,
+    config: &RunConfig,
+    progress: bool,
+    outputs: Option<&mut Outputs>,
+    keys: KeyTable<2>,
+) -> Result<Report, ReplayError> {
+    layout.check_files()?;
     let settings = config.settings(progress)?;
     let (start, pose) = start(layout, config)?;
     let settings = estimator_replay::Settings { start, ..settings };
@@ -211,7 +259,7 @@ pub fn run(
                 noise,
             })
             .map_err(filter_error)?;
-            replay(ekf, layout, settings, outputs)
+            replay(ekf, layout, settings, outputs, keys)
         }
         FilterKind::Bias => {
             let ekf = BiasEkf::new(BiasEkfInit {
@@ -223,7 +271,7 @@ pub fn run(
                 noise,
             })
             .map_err(filter_error)?;
-            replay(ekf, layout, settings, outputs)
+            replay(ekf, layout, settings, outputs, keys)
         }
         FilterKind::BiasScale => {
             let ekf = BiasScaleEkf::new(BiasScaleEkfInit {
@@ -239,7 +287,7 @@ pub fn run(
                 noise,
             })
             .map_err(filter_error)?;
-            replay(ekf, layout, settings, outputs)
+            replay(ekf, layout, settings, outputs, keys)
         }
     }
 }
@@ -249,11 +297,11 @@ fn replay<F, const N: usize>(
     layout: &Layout,
     settings: estimator_replay::Settings,
     outputs: Option<&mut Outputs>,
+    keys: KeyTable<2>,
 ) -> Result<Report, ReplayError>
 where
     F: Filter<3, 2, 2, N, Model = CommandedUnicycle> + 'static,
 {
-    let keys = layout.landmarks()?;
     let replay = Replay::new(ekf).settings(settings);
     let counter = replay.counter();
     let (observations, key) = layout.observations(&counter)?;
@@ -267,8 +315,8 @@ where
 }
 
 /// The landmark positions, for the trajectory plot.
-pub fn landmark_positions(layout: &Layout) -> Result<Vec<(f64, f64)>, ReplayError> {
-    Ok(layout.landmarks()?.iter().map(|(_, p): (i64, &Vector2<f64>)| (p[0], p[1])).collect())
+pub fn landmark_positions(keys: &KeyTable<2>) -> Vec<(f64, f64)> {
+    keys.iter().map(|(_, p): (i64, &Vector2<f64>)| (p[0], p[1])).collect()
 }
 
 /// The estimated path against the truth, with the landmarks, staged as `trajectory.svg`.

@@ -4,6 +4,17 @@ use clap::{Args, Parser, Subcommand};
 use estimator_replay::{Outputs, Report};
 use runner::config::{FilterKind, Pose, RunConfig};
 use runner::landmarks::{Layout, landmark_positions, plot_trajectory};
+
+/// Every file a command of this runner writes: each command removes the others' stale ones.
+const OUTPUTS: [&str; 4] = ["estimates.csv", "parameters.svg", "trajectory.svg", "friction.svg"];
+
+fn outputs(dir: &std::path::Path) -> Result<Outputs, estimator_replay::ReplayError> {
+    let mut o = Outputs::new(dir)?;
+    for name in OUTPUTS {
+        o.own(name);
+    }
+    Ok(o)
+}
 use runner::pendulum::PendulumConfig;
 use std::io::Write;
 use std::path::PathBuf;
@@ -60,19 +71,19 @@ enum Command {
         #[arg(long)]
         config: Option<PathBuf>,
         /// Encoder noise [rad].
-        #[arg(long)]
+        #[arg(long, allow_hyphen_values = true)]
         encoder_std: Option<f64>,
         /// Random-walk density of the rate [rad/s per sqrt(s)], for what the viscous model misses.
-        #[arg(long)]
+        #[arg(long, allow_hyphen_values = true)]
         omega_walk: Option<f64>,
         /// The constants: pivot to centre of mass [m], mass [kg], inertia [kg m^2], gravity [m/s^2].
-        #[arg(long)]
+        #[arg(long, allow_hyphen_values = true)]
         a1: Option<f64>,
-        #[arg(long)]
+        #[arg(long, allow_hyphen_values = true)]
         m1: Option<f64>,
-        #[arg(long)]
+        #[arg(long, allow_hyphen_values = true)]
         i1: Option<f64>,
-        #[arg(long)]
+        #[arg(long, allow_hyphen_values = true)]
         g: Option<f64>,
     },
 }
@@ -86,17 +97,17 @@ struct RunArgs {
     #[arg(long)]
     config: Option<PathBuf>,
     /// Chi-square gate probability for landmark updates, in (0, 1).
-    #[arg(long)]
+    #[arg(long, allow_hyphen_values = true)]
     gate_probability: Option<f64>,
     /// Standard deviation of the range [m] and of the bearing [rad].
-    #[arg(long)]
+    #[arg(long, allow_hyphen_values = true)]
     range_std: Option<f64>,
-    #[arg(long)]
+    #[arg(long, allow_hyphen_values = true)]
     bearing_std: Option<f64>,
     /// Noise densities of the speed [m/s sqrt(s)] and yaw-rate [rad/s sqrt(s)] commands.
-    #[arg(long)]
+    #[arg(long, allow_hyphen_values = true)]
     v_noise: Option<f64>,
-    #[arg(long)]
+    #[arg(long, allow_hyphen_values = true)]
     omega_noise: Option<f64>,
     /// The start pose `x,y,phi` [m, m, rad]; without it, the first truth pose.
     #[arg(long, value_parser = parse_pose, allow_hyphen_values = true)]
@@ -156,9 +167,12 @@ fn say(text: &str) -> Result<(), Box<dyn std::error::Error>> {
 fn run_landmarks(layout: &Layout, args: &RunArgs, title: &str) -> Result<(), Box<dyn std::error::Error>> {
     use std::io::IsTerminal;
     let config = args.config()?;
-    let mut outputs = Outputs::new(&args.out)?;
-    let report = runner::landmarks::run(layout, &config, std::io::stderr().is_terminal(), Some(&mut outputs))?;
-    plot_trajectory(&mut outputs, &report, &landmark_positions(layout)?, title)?;
+    let mut outputs = outputs(&args.out)?;
+    let keys = layout.landmarks()?;
+    let positions = landmark_positions(&keys);
+    let progress = std::io::stderr().is_terminal();
+    let report = runner::landmarks::run_with_landmarks(layout, &config, progress, Some(&mut outputs), keys)?;
+    plot_trajectory(&mut outputs, &report, &positions, title)?;
     let written = outputs.commit()?;
     say(&format!("{report}"))?;
     let names: Vec<String> = written.iter().map(|p| p.display().to_string()).collect();
@@ -174,7 +188,8 @@ fn main() {
         libc::signal(libc::SIGXFSZ, libc::SIG_IGN);
     }
     if let Err(e) = try_main() {
-        eprintln!("error: {e}");
+        // Even a failing stderr (a full disk) must not turn the error into a panic.
+        let _ = writeln!(std::io::stderr(), "error: {e}");
         std::process::exit(1);
     }
 }
@@ -201,10 +216,9 @@ fn try_main() -> Result<(), Box<dyn std::error::Error>> {
                     .iter()
                     .map(|&filter| runner::landmarks::run(&layout, &RunConfig { filter, ..base }, false, None))
                     .collect::<Result<Vec<Report>, _>>()?;
-                let rmse = |r: &Report| {
-                    let pos =
-                        (r.rmse("x").unwrap_or(f64::NAN).powi(2) + r.rmse("y").unwrap_or(f64::NAN).powi(2)).sqrt();
-                    format!("{pos:.3} / {:.3}", r.rmse("phi").unwrap_or(f64::NAN))
+                let rmse = |r: &Report| match (r.rmse("x"), r.rmse("y"), r.rmse("phi")) {
+                    (Some(x), Some(y), Some(phi)) => format!("{:.3} / {phi:.3}", (x * x + y * y).sqrt()),
+                    _ => "- (no truth)".into(),
                 };
                 let (b, bs) = (&results[1], &results[2]);
                 let param = |r: &Report, name: &str, scale: f64, digits: usize| {
@@ -238,7 +252,7 @@ fn try_main() -> Result<(), Box<dyn std::error::Error>> {
             c.omega_walk = omega_walk.unwrap_or(c.omega_walk);
             let p = &mut c.physical;
             (p.a1, p.m1, p.i1, p.g) = (a1.unwrap_or(p.a1), m1.unwrap_or(p.m1), i1.unwrap_or(p.i1), g.unwrap_or(p.g));
-            let mut outputs = Outputs::new(&out)?;
+            let mut outputs = outputs(&out)?;
             let report = runner::pendulum::run(&file, &c, false, Some(&mut outputs))?;
             runner::pendulum::plot_friction(&mut outputs, &report, c.reference_k1)?;
             let written = outputs.commit()?;

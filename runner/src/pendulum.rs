@@ -54,6 +54,10 @@ pub struct PendulumConfig {
     pub omega_std: f64,
     /// Period of the look-ahead rows of the estimates CSV [s].
     pub snapshot_period: f64,
+    /// Longest RK4 step [s]: a gap in the recording is integrated in steps no longer than this.
+    pub max_step: f64,
+    /// Chi-square gate probability for the encoder (1 degree of freedom).
+    pub gate_probability: f64,
     /// The known constants.
     pub physical: Physical,
     /// The reference k1 to draw beside the estimate (the authors' for the UW pendulum).
@@ -69,6 +73,8 @@ impl Default for PendulumConfig {
             k1_std: 1e-3,
             omega_std: 0.5,
             snapshot_period: 0.05,
+            max_step: 0.002,
+            gate_probability: 0.999_999,
             physical: Physical::default(),
             reference_k1: Some(AUTHORS_K1),
         }
@@ -79,16 +85,45 @@ impl PendulumConfig {
     /// Reads a TOML file; keys it leaves out keep their defaults.
     pub fn from_file(path: &Path) -> Result<Self, crate::config::ConfigError> {
         let text = read_config(path)?;
-        toml::from_str(&text)
-            .map_err(|e| crate::config::ConfigError::Toml { path: path.to_path_buf(), message: e.to_string() })
+        let toml = |message: String| crate::config::ConfigError::Toml { path: path.to_path_buf(), message };
+        let c: Self = toml::from_str(&text).map_err(|e| toml(e.to_string()))?;
+        c.validate().map_err(|e| toml(e.to_string()))?;
+        Ok(c)
+    }
+
+    /// The constants must describe a pendulum, and the reference must be a friction.
+    pub fn validate(&self) -> Result<(), ReplayError> {
+        let Physical { a1, m1, i1, g } = self.physical;
+        for (setting, value, zero_ok) in [
+            ("physical.a1", a1, false),
+            ("physical.m1", m1, false),
+            ("physical.i1", i1, true),
+            ("physical.g", g, false),
+        ] {
+            if !(value.is_finite() && (value > 0.0 || zero_ok && value == 0.0)) {
+                return Err(ReplayError::Setting {
+                    setting,
+                    message: format!("{value:e} must be finite and positive"),
+                });
+            }
+        }
+        if let Some(r) = self.reference_k1
+            && !(r.is_finite() && r > 0.0)
+        {
+            return Err(ReplayError::Setting {
+                setting: "reference_k1",
+                message: format!("{r:e} must be a finite, positive friction"),
+            });
+        }
+        Ok(())
     }
 }
 
 /// Opens the recording as `time,angle`.
 fn encoder_table(path: &Path, counter: Arc<AtomicU64>) -> Result<Table, ReplayError> {
     let mut table = Table::csv(path, counter)?;
-    table.rename("time_s", "time");
-    table.rename("theta_rad", "angle");
+    table.rename("time_s", "time")?;
+    table.rename("theta_rad", "angle")?;
     table.ignore("segment");
     Ok(table)
 }
@@ -118,6 +153,7 @@ pub fn run(
     progress: bool,
     outputs: Option<&mut Outputs>,
 ) -> Result<Report, ReplayError> {
+    c.validate()?;
     let (_, theta0, omega0) = first_samples(path)?;
     let filter_error = |e| ReplayError::Filter { context: "pendulum filter".into(), source: e };
     let Physical { a1, m1, i1, g } = c.physical;
@@ -130,8 +166,14 @@ pub fn run(
         noise: PendulumNoise { encoder: Encoder { angle: c.encoder_std } },
     })
     .map_err(filter_error)?;
-    let settings =
-        Settings { snapshot_period: Some(c.snapshot_period), lockout: None, progress, ..Settings::default() };
+    let settings = Settings {
+        snapshot_period: Some(c.snapshot_period),
+        max_step: Some(c.max_step),
+        gate_probability: Some(c.gate_probability),
+        lockout: None,
+        progress,
+        ..Settings::default()
+    };
     let replay = Replay::new(ekf).settings(settings);
     let table = encoder_table(path, replay.counter())?;
     replay.observation_from::<Encoder, 1, 0>(table, None)?.run(outputs)

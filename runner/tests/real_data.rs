@@ -428,3 +428,45 @@ fn a_barcode_defined_twice_is_an_error_naming_the_line() {
     assert!(err.to_string().contains("Barcodes.dat:25: barcode 14 is already defined on line 6"), "{err}");
     std::fs::remove_dir_all(dir).ok();
 }
+
+/// A 2 s dropout in the UW recording is predicted in 2 ms RK4 steps and the first sample after it
+/// is gated if it is off: k1 stays where the whole recording puts it (one RK4 step of 2 s threw
+/// the rate to 57 rad/s and k1 13 sigma away).
+#[test]
+fn a_dropout_in_the_pendulum_recording_does_not_throw_the_estimate() {
+    use std::io::Read;
+    let dir = temp_dir("pendulum-dropout");
+    let mut text = String::new();
+    flate2::read::MultiGzDecoder::new(
+        std::fs::File::open(data("pendulum_uw/single_pendulum_free_swing_1kHz.csv.gz")).expect("open"),
+    )
+    .read_to_string(&mut text)
+    .expect("gunzip");
+    let kept: Vec<&str> = text
+        .lines()
+        .filter(|l| l.split(',').next().and_then(|t| t.parse::<f64>().ok()).is_none_or(|t| !(20.0..22.0).contains(&t)))
+        .collect();
+    std::fs::write(dir.join("rec.csv"), kept.join("\n") + "\n").expect("write");
+    let c = PendulumConfig::default();
+    let (full, _) = runner::pendulum::run(&data("pendulum_uw/single_pendulum_free_swing_1kHz.csv.gz"), &c, false, None)
+        .expect("runs")
+        .get("k1")
+        .expect("estimated");
+    let (gap, sigma) =
+        runner::pendulum::run(&dir.join("rec.csv"), &c, false, None).expect("runs").get("k1").expect("k1");
+    assert!((gap - full).abs() < 3.0 * sigma, "k1 {gap:e} +- {sigma:e} against {full:e} without the dropout");
+    std::fs::remove_dir_all(dir).ok();
+}
+
+#[test]
+fn a_recording_both_plain_and_gzipped_is_an_error_not_a_silent_choice() {
+    let dir = temp_dir("both");
+    for entry in std::fs::read_dir(data("mrclam6")).expect("data") {
+        let path = entry.expect("entry").path();
+        std::fs::copy(&path, dir.join(path.file_name().expect("name"))).expect("copy");
+    }
+    std::fs::write(dir.join("Robot1_Odometry.dat"), "1248444188.949 0.1 0.0\n").expect("write");
+    let err = run(&Layout::Mrclam { dir: dir.clone(), robot: 1 }, &RunConfig::default(), false, None).unwrap_err();
+    assert!(err.to_string().contains("Robot1_Odometry.dat.gz is there too"), "{err}");
+    std::fs::remove_dir_all(dir).ok();
+}
