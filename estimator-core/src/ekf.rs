@@ -166,7 +166,10 @@ fn symmetric_eigen<const K: usize>(p: &SMatrix<f64, K, K>) -> nalgebra::Symmetri
 }
 
 /// The nearest symmetric matrix whose eigenvalues are at least a floor of 1e-14 of the largest
-/// (and of 1e-300): P = V max(L, floor) V'.
+/// (and of 1e-300): P = V max(L, floor) V'. Rare, and kept out of line so that the ordinary step
+/// stays small enough to inline.
+#[cold]
+#[inline(never)]
 fn positive_definite<const K: usize>(p: &SMatrix<f64, K, K>) -> SMatrix<f64, K, K> {
     let eig = symmetric_eigen(p);
     let floor = (1e-14 * eig.eigenvalues.max()).max(1e-300);
