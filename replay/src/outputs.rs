@@ -12,6 +12,8 @@ use std::path::{Path, PathBuf};
 #[derive(Debug)]
 pub struct Outputs {
     dir: PathBuf,
+    /// The folder did not exist before: a run that fails removes it again if it is still empty.
+    created: bool,
     staged: Vec<(PathBuf, PathBuf)>,
     owned: Vec<String>,
 }
@@ -19,12 +21,13 @@ pub struct Outputs {
 impl Outputs {
     /// Stages outputs in `dir`, creating it if needed.
     pub fn new(dir: &Path) -> Result<Self, ReplayError> {
+        let created = !dir.exists();
         std::fs::create_dir_all(dir).map_err(|source| ReplayError::Io {
             path: dir.to_path_buf(),
             action: "cannot create the output folder",
             source,
         })?;
-        Ok(Outputs { dir: dir.to_path_buf(), staged: Vec::new(), owned: Vec::new() })
+        Ok(Outputs { dir: dir.to_path_buf(), created, staged: Vec::new(), owned: Vec::new() })
     }
 
     /// The folder.
@@ -62,6 +65,7 @@ impl Outputs {
     /// Renames every staged file into place and removes owned files that were not staged.
     /// Returns the final paths.
     pub fn commit(mut self) -> Result<Vec<PathBuf>, ReplayError> {
+        self.created = false;
         // First make sure every rename can succeed, so a blocked target leaves everything as it was.
         for (_, path) in &self.staged {
             if path.is_dir() {
@@ -101,6 +105,10 @@ impl Drop for Outputs {
     fn drop(&mut self) {
         for (tmp, _) in &self.staged {
             let _ = std::fs::remove_file(tmp);
+        }
+        if self.created {
+            // Only an empty folder is removed.
+            let _ = std::fs::remove_dir(&self.dir);
         }
     }
 }
@@ -226,6 +234,10 @@ mod tests {
         assert!(out.commit().unwrap_err().to_string().contains("c.svg"));
         assert_eq!(std::fs::read_to_string(dir.join("a.csv")).expect("read"), "new\n");
         assert_eq!(std::fs::read_dir(&dir).expect("dir").count(), 2, "a temporary file was left behind");
+        // A folder made for a run that fails is not left behind.
+        let fresh = dir.join("fresh");
+        drop(Outputs::new(&fresh).expect("outputs"));
+        assert!(!fresh.exists(), "an empty output folder was left by a failed run");
         let _ = std::fs::remove_dir_all(&dir);
     }
 }

@@ -57,7 +57,8 @@ pub struct Settings {
     pub max_step: Option<f64>,
     /// The longest gap between two events [s]; a longer one is an error naming the row.
     pub max_gap: f64,
-    /// The most rows the estimates CSV may have.
+    /// The most rows the estimates CSV may have (about 200 bytes each): a small compressed log
+    /// cannot fill the disk.
     pub max_rows: u64,
     /// Start time: events before it are skipped and counted (`None`: the first event).
     pub start: Option<f64>,
@@ -73,7 +74,7 @@ impl Default for Settings {
             lockout: Some(Lockout::default()),
             max_step: None,
             max_gap: 3600.0,
-            max_rows: 20_000_000,
+            max_rows: 5_000_000,
             start: None,
             progress: false,
         }

@@ -92,6 +92,8 @@ pub struct RunConfig {
     pub max_step: f64,
     /// Longest gap between two events [s]; a longer one is an error.
     pub max_gap: f64,
+    /// The most rows the estimates CSV may have.
+    pub max_rows: u64,
     pub input_noise: InputNoise,
     pub measurement_std: MeasurementStd,
     /// The start pose; without it, the first truth pose (and no truth is an error).
@@ -115,6 +117,7 @@ impl Default for RunConfig {
             snapshot_period: 0.1,
             max_step: 0.05,
             max_gap: 600.0,
+            max_rows: 5_000_000,
             input_noise: InputNoise { v: 0.04, omega: 0.12 },
             measurement_std: MeasurementStd { range: 0.5, bearing: 0.15 },
             initial_pose: None,
@@ -159,6 +162,7 @@ impl RunConfig {
             }),
             max_step: Some(self.max_step),
             max_gap: self.max_gap,
+            max_rows: self.max_rows,
             progress,
             ..Settings::default()
         };

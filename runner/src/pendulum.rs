@@ -155,7 +155,10 @@ pub fn run(
 ) -> Result<Report, ReplayError> {
     c.validate()?;
     let (_, theta0, omega0) = first_samples(path)?;
-    let filter_error = |e| ReplayError::Filter { context: "pendulum filter".into(), source: e };
+    let filter_error = |e| ReplayError::Filter {
+        context: "pendulum settings (encoder_std, omega_walk, k1_mean, k1_std, omega_std, physical)".into(),
+        source: e,
+    };
     let Physical { a1, m1, i1, g } = c.physical;
     let ekf = FrictionEkf::new(FrictionEkfInit {
         mean: FrictionEkfAugmented { theta: theta0, omega: omega0, k1: c.k1_mean },

@@ -343,6 +343,11 @@ fn the_cli_runs_and_reports_errors_without_panicking() {
         assert_eq!(run.status.code(), Some(1));
         assert!(String::from_utf8_lossy(&run.stderr).contains("cannot write to stdout"));
     }
+    // An error while stderr itself is full is still exit 1, never a panic (101).
+    if let Ok(full) = std::fs::OpenOptions::new().write(true).open("/dev/full") {
+        let run = std::process::Command::new(exe).args(["mrclam", "--dir", "/nonexistent"]).stderr(full).output();
+        assert_eq!(run.expect("runs").status.code(), Some(1));
+    }
     // Under a file-size limit the estimates cannot be written: a named error, the old ones intact.
     std::fs::write(out.join("estimates.csv"), "previous results").expect("write");
     let limited = std::process::Command::new("sh")
