@@ -194,6 +194,12 @@ pub struct Report {
     /// Input and truth rows that went back in time (skipped), and truth rows before the start.
     pub inputs_late: usize,
     pub truth_late: usize,
+    /// The first such row of each, by line.
+    pub inputs_first_late: Option<u64>,
+    pub truth_first_late: Option<u64>,
+    /// Comment lines skipped in the inputs and the truth.
+    pub input_comments: usize,
+    pub truth_comments: usize,
     pub truth_before_start: usize,
     pub streams: Vec<StreamReport>,
     pub truth_columns: Vec<usize>,
@@ -262,6 +268,9 @@ impl fmt::Display for Report {
             if s.before_start > 0 {
                 write!(f, ", {} before the start skipped", s.before_start)?;
             }
+            if s.comments > 0 {
+                write!(f, ", {} comment lines", s.comments)?;
+            }
             writeln!(f)?;
             if let Some(reason) = &s.first_invalid {
                 writeln!(f, "    first invalid: {reason}")?;
@@ -273,11 +282,28 @@ impl fmt::Display for Report {
         if let Some(t) = self.zero_input_until {
             writeln!(f, "  no input row until +{:.3} s: the input was taken as zero until then", t - self.span.0)?;
         }
-        if self.inputs_late + self.truth_late > 0 {
+        let first = |line: Option<u64>| line.map_or(String::new(), |l| format!(" (the first on line {l})"));
+        if self.inputs_late > 0 {
             writeln!(
                 f,
-                "  {} input rows and {} truth rows went back in time and were skipped",
-                self.inputs_late, self.truth_late
+                "  {} input rows went back in time and were skipped{}",
+                self.inputs_late,
+                first(self.inputs_first_late)
+            )?;
+        }
+        if self.truth_late > 0 {
+            writeln!(
+                f,
+                "  {} truth rows went back in time and were skipped{}",
+                self.truth_late,
+                first(self.truth_first_late)
+            )?;
+        }
+        if self.input_comments + self.truth_comments > 0 {
+            writeln!(
+                f,
+                "  comment lines skipped: {} in the inputs, {} in the truth",
+                self.input_comments, self.truth_comments
             )?;
         }
         if self.truth_before_start > 0 {
@@ -594,13 +620,19 @@ where
             if t < now {
                 // The file went back in time: the filter cannot go back, so the row is skipped and counted.
                 match source {
-                    Source::Input => state.inputs_late += 1,
+                    Source::Input => {
+                        state.inputs_late += 1;
+                        state.inputs_first_late.get_or_insert(ahead.line);
+                    }
                     Source::Observation(k) => {
                         let r = self.observations[k].report();
                         r.late += 1;
                         r.first_late_line.get_or_insert(ahead.line);
                     }
-                    Source::Truth => state.truth_late += 1,
+                    Source::Truth => {
+                        state.truth_late += 1;
+                        state.truth_first_late.get_or_insert(ahead.line);
+                    }
                 }
                 self.advance(source)?;
                 continue;
@@ -743,6 +775,10 @@ where
             zero_input_until,
             inputs_late: state.inputs_late,
             truth_late: state.truth_late,
+            inputs_first_late: state.inputs_first_late,
+            truth_first_late: state.truth_first_late,
+            input_comments: self.inputs.as_ref().map_or(0, |s| s.table.comments()),
+            truth_comments: self.truth.as_ref().map_or(0, |s| s.table.comments()),
             truth_before_start: state.truth_before_start,
             streams: report_streams,
             score: state.finish(N),
@@ -916,6 +952,8 @@ struct LoopState<const N: usize> {
     truth_before_start: usize,
     truth_late: usize,
     inputs_late: usize,
+    truth_first_late: Option<u64>,
+    inputs_first_late: Option<u64>,
     /// Per stream: since when, and how many, measurements have all been gated.
     gated_since: Vec<Option<(f64, usize)>>,
     open: Vec<Option<usize>>,
@@ -936,6 +974,8 @@ impl<const N: usize> LoopState<N> {
             truth_before_start: 0,
             truth_late: 0,
             inputs_late: 0,
+            truth_first_late: None,
+            inputs_first_late: None,
             gated_since: vec![None; streams],
             open: vec![None; streams],
             lockouts: Vec::new(),

@@ -78,6 +78,7 @@ pub struct Table {
     path: PathBuf,
     columns: Vec<String>,
     ignored: Vec<String>,
+    comments: usize,
     inner: Inner,
     line: u64,
     size: u64,
@@ -88,8 +89,7 @@ impl Table {
     /// starting with `#` are comments.
     pub fn csv(path: &Path, read: Arc<AtomicU64>) -> Result<Self, ReplayError> {
         let (reader, size) = open(path, read)?;
-        let mut csv =
-            csv::ReaderBuilder::new().trim(csv::Trim::All).comment(Some(b'#')).flexible(false).from_reader(reader);
+        let mut csv = csv::ReaderBuilder::new().trim(csv::Trim::All).flexible(true).from_reader(reader);
         let header = csv.headers().map_err(|e| csv_error(path, e))?.clone();
         let columns: Vec<String> = header.iter().map(str::to_string).collect();
         if columns.iter().all(|c| c.is_empty()) {
@@ -111,6 +111,7 @@ impl Table {
             path: path.to_path_buf(),
             columns,
             ignored: Vec::new(),
+            comments: 0,
             inner: Inner::Csv(Box::new(csv), csv::StringRecord::new()),
             line: 1,
             size,
@@ -127,6 +128,7 @@ impl Table {
             path: path.to_path_buf(),
             columns: columns.iter().map(|c| c.to_string()).collect(),
             ignored: Vec::new(),
+            comments: 0,
             inner: Inner::Whitespace(BufReader::new(reader), Vec::new(), Vec::new()),
             line: 0,
             size,
@@ -185,6 +187,11 @@ impl Table {
         self.ignored.push(column.to_string());
     }
 
+    /// Comment lines (starting with `#`) skipped so far.
+    pub fn comments(&self) -> usize {
+        self.comments
+    }
+
     /// The line number of the current row.
     pub fn line(&self) -> u64 {
         self.line
@@ -194,13 +201,29 @@ impl Table {
     pub fn advance(&mut self) -> Result<bool, ReplayError> {
         let path = &self.path;
         match &mut self.inner {
-            Inner::Csv(reader, record) => {
-                let more = reader.read_record(record).map_err(|e| csv_error(path, e))?;
-                if more {
-                    self.line = record.position().map_or(self.line + 1, |p| p.line());
+            Inner::Csv(reader, record) => loop {
+                if !reader.read_record(record).map_err(|e| csv_error(path, e))? {
+                    return Ok(false);
                 }
-                Ok(more)
-            }
+                self.line = record.position().map_or(self.line + 1, |p| p.line());
+                // Comments are counted, not dropped unseen; they may have any number of fields.
+                if record.get(0).is_some_and(|f| f.starts_with('#')) {
+                    self.comments += 1;
+                    continue;
+                }
+                if record.len() != self.columns.len() {
+                    return Err(ReplayError::Parse {
+                        path: path.clone(),
+                        line: self.line,
+                        message: format!(
+                            "expected {} fields, as in the header, found {}",
+                            self.columns.len(),
+                            record.len()
+                        ),
+                    });
+                }
+                return Ok(true);
+            },
             Inner::Whitespace(reader, buf, fields) => loop {
                 buf.clear();
                 let n = reader.read_until(b'\n', buf).map_err(|e| ReplayError::Io {
@@ -221,7 +244,11 @@ impl Table {
                 };
                 // A byte-order mark at the start of the file is not part of the first field.
                 let text = text.trim_start_matches('\u{feff}').trim();
-                if text.is_empty() || text.starts_with('#') {
+                if text.is_empty() {
+                    continue;
+                }
+                if text.starts_with('#') {
+                    self.comments += 1;
                     continue;
                 }
                 fields.clear();

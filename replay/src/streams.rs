@@ -173,6 +173,8 @@ pub struct StreamReport {
     pub first_late_line: Option<u64>,
     /// Rows before the start of the replay, skipped.
     pub before_start: usize,
+    /// Comment lines skipped.
+    pub comments: usize,
 }
 
 /// One observation stream, with the observation's type erased so a replay can hold several.
@@ -341,6 +343,7 @@ where
     }
 
     fn report(&mut self) -> &mut StreamReport {
+        self.report.comments = self.table.comments();
         &mut self.report
     }
 }

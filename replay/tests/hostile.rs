@@ -327,3 +327,23 @@ fn update_rows_count_against_the_row_limit_too() {
     let e = err(&d, Settings { max_rows: 10, ..Settings::default() });
     assert!(e.contains("would exceed 10 rows"), "{e}");
 }
+
+/// Comment lines are skipped but counted, so rows that start with `#` never vanish unseen; a data
+/// row with the wrong number of fields is still an error naming its line.
+#[test]
+fn comment_lines_are_counted_and_rows_still_checked() {
+    let d = dir("comments");
+    good_log(&d);
+    let text = std::fs::read_to_string(d.join("inputs.csv")).expect("read");
+    let commented: String = text
+        .lines()
+        .enumerate()
+        .map(|(i, l)| if i > 0 && i % 4 == 0 { format!("#{l}\n") } else { format!("{l}\n") })
+        .collect();
+    std::fs::write(d.join("inputs.csv"), format!("{commented}# a note, with, commas\n")).expect("write");
+    let r = replay(&d, Settings::default()).expect("runs");
+    assert_eq!((r.input_rows, r.input_comments), (30, 11));
+    assert!(r.to_string().contains("comment lines skipped: 11 in the inputs"));
+    std::fs::write(d.join("inputs.csv"), "time,v,omega\n0.0,1.0,0.0\n0.5,1.0\n").expect("write");
+    assert!(err(&d, Settings::default()).contains("inputs.csv:3: expected 3 fields, as in the header, found 2"));
+}
