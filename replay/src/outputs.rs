@@ -27,6 +27,7 @@ impl Outputs {
             action: "cannot create the output folder",
             source,
         })?;
+        remove_abandoned(dir);
         Ok(Outputs { dir: dir.to_path_buf(), created, staged: Vec::new(), owned: Vec::new() })
     }
 
@@ -109,6 +110,24 @@ impl Drop for Outputs {
         if self.created {
             // Only an empty folder is removed.
             let _ = std::fs::remove_dir(&self.dir);
+        }
+    }
+}
+
+/// Removes the temporary files of runs that were killed before they could clean up (`kill`,
+/// a power cut): `.<name>.<pid>.partial` whose process no longer exists. Where a process's
+/// liveness cannot be told (no `/proc`), nothing is removed.
+fn remove_abandoned(dir: &Path) {
+    let Ok(entries) = std::fs::read_dir(dir) else { return };
+    if !Path::new("/proc/self").exists() {
+        return;
+    }
+    for entry in entries.flatten() {
+        let name = entry.file_name().to_string_lossy().to_string();
+        let Some(stem) = name.strip_prefix('.').and_then(|n| n.strip_suffix(".partial")) else { continue };
+        let Some(pid) = stem.rsplit('.').next().and_then(|p| p.parse::<u32>().ok()) else { continue };
+        if pid != std::process::id() && !Path::new(&format!("/proc/{pid}")).exists() {
+            let _ = std::fs::remove_file(entry.path());
         }
     }
 }
@@ -234,6 +253,14 @@ mod tests {
         assert!(out.commit().unwrap_err().to_string().contains("c.svg"));
         assert_eq!(std::fs::read_to_string(dir.join("a.csv")).expect("read"), "new\n");
         assert_eq!(std::fs::read_dir(&dir).expect("dir").count(), 2, "a temporary file was left behind");
+        // A killed run's temporary file is removed by the next run; a live process's is kept.
+        std::fs::write(dir.join(".a.csv.4000000000.partial"), "killed").expect("write");
+        let live = dir.join(format!(".a.csv.{}.partial", std::process::id()));
+        std::fs::write(&live, "running").expect("write");
+        drop(Outputs::new(&dir).expect("outputs"));
+        assert!(!dir.join(".a.csv.4000000000.partial").exists(), "an abandoned temporary was left");
+        assert!(live.exists());
+        std::fs::remove_file(live).expect("remove");
         // A folder made for a run that fails is not left behind.
         let fresh = dir.join("fresh");
         drop(Outputs::new(&fresh).expect("outputs"));
