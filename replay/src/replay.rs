@@ -155,6 +155,9 @@ pub struct Score {
     pub nees_mean: f64,
     pub nees_inside: f64,
     pub nees_interval: (f64, f64),
+    /// Truth rows not scored because their squared error overflows, and the first one's line.
+    pub unscored: usize,
+    pub first_unscored: Option<u64>,
 }
 
 /// One scored time: the estimate and the truth of the components the truth has.
@@ -313,20 +316,32 @@ impl fmt::Display for Report {
             let rmse: Vec<String> =
                 self.names.iter().zip(&s.rmse).filter_map(|(n, r)| r.map(|r| format!("{n} {r:.4}"))).collect();
             writeln!(f, "  RMSE at {} truth times: {}", s.count, rmse.join(", "))?;
-            writeln!(
-                f,
-                "  NEES ({} dof): mean {:.2}, {:.0} % inside [{:.2}, {:.2}]{}",
-                s.dof,
-                s.nees_mean,
-                100.0 * s.nees_inside,
-                s.nees_interval.0,
-                s.nees_interval.1,
-                if s.nees_count < s.count {
-                    format!(", over {} of {} truth rows (the others' NEES is not finite)", s.nees_count, s.count)
-                } else {
-                    String::new()
-                }
-            )?;
+            if s.unscored > 0 {
+                writeln!(
+                    f,
+                    "  {} truth rows not scored: their error overflows (the first on line {})",
+                    s.unscored,
+                    s.first_unscored.unwrap_or(0)
+                )?;
+            }
+            if s.nees_count == 0 {
+                writeln!(f, "  NEES ({} dof): not defined at any truth row", s.dof)?;
+            } else {
+                writeln!(
+                    f,
+                    "  NEES ({} dof): mean {:.2}, {:.0} % inside [{:.2}, {:.2}]{}",
+                    s.dof,
+                    s.nees_mean,
+                    100.0 * s.nees_inside,
+                    s.nees_interval.0,
+                    s.nees_interval.1,
+                    if s.nees_count < s.count {
+                        format!(", over {} of {} truth rows (the others' NEES is not finite)", s.nees_count, s.count)
+                    } else {
+                        String::new()
+                    }
+                )?;
+            }
         } else {
             writeln!(f, "  no truth: the sigmas above are the filter's own claim, unchecked")?;
         }
@@ -725,7 +740,7 @@ where
                     let ahead_ekf = look(&mut looked, &self.ekf, now, &command, t, settings.max_step)
                         .map_err(|e| filter_error(&path, ahead.line, &in_force("scoring", &command_at, NU > 0), e))?;
                     if let Some((_, values)) = self.truth.as_ref().and_then(|s| s.ahead.as_ref()) {
-                        state.score(ahead_ekf, t, values, &angles, &mut track);
+                        state.score(ahead_ekf, t, ahead.line, values, &angles, &mut track);
                     }
                 }
             }
@@ -954,6 +969,8 @@ struct LoopState<const N: usize> {
     inputs_late: usize,
     truth_first_late: Option<u64>,
     inputs_first_late: Option<u64>,
+    unscored: usize,
+    first_unscored: Option<u64>,
     /// Per stream: since when, and how many, measurements have all been gated.
     gated_since: Vec<Option<(f64, usize)>>,
     open: Vec<Option<usize>>,
@@ -976,6 +993,8 @@ impl<const N: usize> LoopState<N> {
             inputs_late: 0,
             truth_first_late: None,
             inputs_first_late: None,
+            unscored: 0,
+            first_unscored: None,
             gated_since: vec![None; streams],
             open: vec![None; streams],
             lockouts: Vec::new(),
@@ -1030,6 +1049,7 @@ impl<const N: usize> LoopState<N> {
         &mut self,
         ekf: &Ekf<F, NX, NU, NP, N>,
         t: f64,
+        line: u64,
         truth: &[f64],
         angles: &[bool; N],
         track: &mut Decimator<TrackPoint>,
@@ -1044,10 +1064,19 @@ impl<const N: usize> LoopState<N> {
         for (a, &i) in self.truth_columns.iter().enumerate() {
             let d = ekf.mean()[i] - truth[a];
             e[i] = if angles[i] { wrap_angle(d) } else { d };
-            self.sq[i] += e[i] * e[i];
             for &j in &self.truth_columns {
                 p[(i, j)] = cov[(i, j)];
             }
+        }
+        // A truth so far off that its squared error overflows (a corrupt row, a wrong unit) is
+        // not scored: it would turn every RMSE into infinity. It is counted and its line named.
+        if e.iter().any(|v| !(v * v).is_finite()) {
+            self.unscored += 1;
+            self.first_unscored.get_or_insert(line);
+            return;
+        }
+        for &i in &self.truth_columns {
+            self.sq[i] += e[i] * e[i];
         }
         self.count += 1;
         if let Some(chol) = p.cholesky() {
@@ -1068,11 +1097,11 @@ impl<const N: usize> LoopState<N> {
     }
 
     fn finish(&self, n: usize) -> Option<Score> {
-        if self.count == 0 {
+        if self.count == 0 && self.unscored == 0 {
             return None;
         }
         let mut rmse = vec![None; n];
-        for &i in &self.truth_columns {
+        for &i in self.truth_columns.iter().filter(|_| self.count > 0) {
             rmse[i] = Some((self.sq[i] / self.count as f64).sqrt());
         }
         let k = self.nees_count.max(1) as f64;
@@ -1084,6 +1113,8 @@ impl<const N: usize> LoopState<N> {
             nees_mean: if self.nees_count > 0 { self.nees_sum / k } else { f64::NAN },
             nees_inside: self.nees_inside as f64 / k,
             nees_interval: self.interval,
+            unscored: self.unscored,
+            first_unscored: self.first_unscored,
         })
     }
 }

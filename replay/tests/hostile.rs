@@ -347,3 +347,28 @@ fn comment_lines_are_counted_and_rows_still_checked() {
     std::fs::write(d.join("inputs.csv"), "time,v,omega\n0.0,1.0,0.0\n0.5,1.0\n").expect("write");
     assert!(err(&d, Settings::default()).contains("inputs.csv:3: expected 3 fields, as in the header, found 2"));
 }
+
+/// A truth row so far off that its squared error overflows is not scored (it would make every RMSE
+/// infinite): it is counted and its line named; the other rows are scored as usual.
+#[test]
+fn an_absurd_truth_row_is_not_scored_but_named() {
+    let d = dir("truth");
+    good_log(&d);
+    let mut truth = String::from("time,x,y,phi\n");
+    for k in 0..20 {
+        let t = k as f64 * 0.5;
+        let x = if k == 7 { 1e200 } else { 0.5 * t };
+        truth.push_str(&format!("{t},{x},0.0,0.0\n"));
+    }
+    std::fs::write(d.join("truth.csv"), truth).expect("write");
+    let r = Replay::new(ekf())
+        .inputs(d.join("inputs.csv"))
+        .and_then(|r| r.observation::<RangeBearing, _, _>(d.join("obs.csv")))
+        .and_then(|r| r.truth(d.join("truth.csv")))
+        .and_then(|r| r.run(None))
+        .expect("runs");
+    let s = r.score.as_ref().expect("scored");
+    assert_eq!((s.count, s.unscored, s.first_unscored), (19, 1, Some(9)));
+    assert!(r.rmse("x").is_some_and(|v| v.is_finite() && v < 0.5), "{:?}", r.rmse("x"));
+    assert!(r.to_string().contains("1 truth rows not scored: their error overflows (the first on line 9)"));
+}
