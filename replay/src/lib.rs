@@ -12,8 +12,9 @@
 //! # use estimator_replay::Replay;
 //! # fn run(ekf: models::pendulum::FrictionEkf) -> Result<(), estimator_replay::ReplayError> {
 //! use models::pendulum::Encoder;
-//! let report = Replay::new(ekf)
+//! let report = Replay::new(ekf)                     // starts at the first event, from the Init given
 //!     .observation::<Encoder, _, _>("encoder.csv")?   // time,angle
+//!     .truth("truth.csv")?                             // time,theta,omega,k1 (any of them)
 //!     .gate(0.999)
 //!     .snapshots(0.1)
 //!     .run_to("out/pendulum")?;                        // estimates.csv, parameters.svg

@@ -329,7 +329,7 @@ impl fmt::Display for Report {
             } else {
                 writeln!(
                     f,
-                    "  NEES ({} dof): mean {:.2}, {:.0} % inside [{:.2}, {:.2}]{}",
+                    "  NEES ({} dof): mean {:.2}; {:.0} % of the rows inside its 95 % interval [{:.2}, {:.2}]{}",
                     s.dof,
                     s.nees_mean,
                     100.0 * s.nees_inside,
@@ -771,10 +771,11 @@ where
         if let Some((p, w)) = csv {
             finish(&p, w)?;
         }
+        let track = track.into_items();
         if let Some(o) = outputs {
             o.own("parameters.svg");
             if !parameters.is_empty() {
-                plot_parameters(o, F::NAME, &parameters)?;
+                plot_parameters(o, F::NAME, &parameters, NX, &truth_columns, &track)?;
             }
         }
         let sigma = self.ekf.covariance().diagonal().map(f64::sqrt);
@@ -800,7 +801,7 @@ where
             truth_columns,
             lockouts: state.lockouts,
             repairs: self.ekf.covariance_repairs(),
-            track: track.into_items(),
+            track,
             parameters,
             path: path_points.into_items(),
             outputs: Vec::new(),
@@ -935,11 +936,20 @@ where
     line(path, w, format_args!("{text}"))
 }
 
-fn plot_parameters(outputs: &mut Outputs, filter: &str, parameters: &[ParamSeries]) -> Result<(), ReplayError> {
+/// Every estimated parameter with its band; where the truth has the parameter, the truth beside it.
+fn plot_parameters(
+    outputs: &mut Outputs,
+    filter: &str,
+    parameters: &[ParamSeries],
+    states: usize,
+    truth_columns: &[usize],
+    track: &[TrackPoint],
+) -> Result<(), ReplayError> {
     let tmp = outputs.stage("parameters.svg");
     let panels: Vec<estimator_plots::Panel> = parameters
         .iter()
-        .map(|p| estimator_plots::Panel {
+        .enumerate()
+        .map(|(j, p)| estimator_plots::Panel {
             title: format!("{filter}: {} with its +-2 sigma band", p.name),
             y_label: p.name.to_string(),
             series: vec![estimator_plots::BandSeries {
@@ -949,7 +959,10 @@ fn plot_parameters(outputs: &mut Outputs, filter: &str, parameters: &[ParamSerie
                 sigmas: p.sigmas.clone(),
                 color: 0,
             }],
-            reference: None,
+            reference: truth_columns
+                .iter()
+                .position(|&i| i == states + j)
+                .map(|a| ("truth".to_string(), track.iter().map(|point| (point.t, point.truth[a])).collect())),
         })
         .collect();
     estimator_plots::bands(&tmp, &panels).map_err(|e| ReplayError::Output { path: tmp.clone(), message: e.to_string() })
