@@ -372,3 +372,22 @@ fn an_absurd_truth_row_is_not_scored_but_named() {
     assert!(r.rmse("x").is_some_and(|v| v.is_finite() && v < 0.5), "{:?}", r.rmse("x"));
     assert!(r.to_string().contains("1 truth rows not scored: their error overflows (the first on line 9)"));
 }
+
+/// With a parameter in the truth, its plot shows the truth beside the estimate; without, it does not.
+#[test]
+fn a_parameters_truth_is_drawn_beside_its_estimate() {
+    let d = dir("plot");
+    good_log(&d);
+    let run = |truth: &str| {
+        std::fs::write(d.join("truth.csv"), truth).expect("write");
+        Replay::new(ekf())
+            .inputs(d.join("inputs.csv"))
+            .and_then(|r| r.observation::<RangeBearing, _, _>(d.join("obs.csv")))
+            .and_then(|r| r.truth(d.join("truth.csv")))
+            .and_then(|r| r.run_to(d.join("out")))
+            .expect("runs");
+        std::fs::read_to_string(d.join("out/parameters.svg")).expect("plot")
+    };
+    assert!(run("time,x,b\n0.0,0.0,0.0\n5.0,2.5,0.0\n").contains("truth"));
+    assert!(!run("time,x\n0.0,0.0\n5.0,2.5\n").contains("truth"));
+}
