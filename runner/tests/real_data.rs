@@ -84,15 +84,21 @@ fn an_overconfident_filter_locks_out_and_the_recovery_brings_it_back() {
 }
 
 /// A copy of the MRCLAM folder with robot 2's truth replaced by `truth` rows.
-fn with_truth(name: &str, keep: impl Fn(usize, f64, f64) -> bool) -> PathBuf {
+/// A copy of the committed MRCLAM folder, without the files named in `leave_out`.
+fn mrclam_copy(name: &str, leave_out: &[&str]) -> PathBuf {
     let dir = temp_dir(name);
     for entry in std::fs::read_dir(data("mrclam6")).expect("data") {
         let path = entry.expect("entry").path();
         let file = path.file_name().expect("name").to_string_lossy().to_string();
-        if file != "Robot2_Groundtruth.dat.gz" {
+        if !leave_out.contains(&file.as_str()) {
             std::fs::copy(&path, dir.join(&file)).expect("copy");
         }
     }
+    dir
+}
+
+fn with_truth(name: &str, keep: impl Fn(usize, f64, f64) -> bool) -> PathBuf {
+    let dir = mrclam_copy(name, &["Robot2_Groundtruth.dat.gz"]);
     let text = {
         use std::io::Read;
         let mut s = String::new();
@@ -421,11 +427,7 @@ fn a_swapped_row_and_an_absurd_angle_are_reported_by_line() {
 
 #[test]
 fn a_barcode_defined_twice_is_an_error_naming_the_line() {
-    let dir = temp_dir("barcodes");
-    for entry in std::fs::read_dir(data("mrclam6")).expect("data") {
-        let path = entry.expect("entry").path();
-        std::fs::copy(&path, dir.join(path.file_name().expect("name"))).expect("copy");
-    }
+    let dir = mrclam_copy("barcodes", &[]);
     let mut barcodes = std::fs::read_to_string(dir.join("Barcodes.dat")).expect("read");
     barcodes.push_str("  99 \t  14 \n");
     std::fs::write(dir.join("Barcodes.dat"), barcodes).expect("write");
@@ -465,11 +467,7 @@ fn a_dropout_in_the_pendulum_recording_does_not_throw_the_estimate() {
 
 #[test]
 fn a_recording_both_plain_and_gzipped_is_an_error_not_a_silent_choice() {
-    let dir = temp_dir("both");
-    for entry in std::fs::read_dir(data("mrclam6")).expect("data") {
-        let path = entry.expect("entry").path();
-        std::fs::copy(&path, dir.join(path.file_name().expect("name"))).expect("copy");
-    }
+    let dir = mrclam_copy("both", &[]);
     std::fs::write(dir.join("Robot1_Odometry.dat"), "1248444188.949 0.1 0.0\n").expect("write");
     let err = run(&Layout::Mrclam { dir: dir.clone(), robot: 1 }, &RunConfig::default(), false, None).unwrap_err();
     assert!(err.to_string().contains("Robot1_Odometry.dat.gz is there too"), "{err}");
