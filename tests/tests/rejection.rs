@@ -277,3 +277,42 @@ fn set_covariance_names_rows_and_accepts_rounding() {
     let rounded = r * d * r.transpose();
     e.set_covariance((rounded + rounded.transpose()) * 0.5).expect("indefinite only by rounding");
 }
+
+/// The float just above pi wraps to pi exactly (rem_euclid rounds up to 2 pi there; the guard
+/// brings it back), and a just-negative zero stays in the interval.
+#[test]
+fn wrap_angle_rounding_guard() {
+    use estimator_core::wrap_angle;
+    use std::f64::consts::PI;
+    assert_eq!(wrap_angle(f64::from_bits(PI.to_bits() + 1)), PI);
+    let w = wrap_angle(-PI - 1e-15);
+    assert!(w > 0.0 && w <= PI, "{w}");
+}
+
+/// P is exactly symmetric after every predict and update, not only to a tolerance.
+#[test]
+fn covariance_is_exactly_symmetric() {
+    let mut e = ekf();
+    for k in 0..200 {
+        e.predict(&UnicycleInput { v: 1.0, omega: 0.3 * (k as f64 * 0.1).sin() }, 0.05).expect("valid");
+        assert_eq!(*e.covariance(), e.covariance().transpose(), "after predict {k}");
+        if k % 5 == 0 {
+            let z = RangeBearing { range: 5.0, bearing: 0.3 };
+            let _ = e.update_gated(&z, &LANDMARK, 1e9);
+            assert_eq!(*e.covariance(), e.covariance().transpose(), "after update {k}");
+        }
+    }
+}
+
+/// An innovation covariance that overflows is reported as such, and changes nothing.
+#[test]
+fn an_overflowing_innovation_covariance_is_singular_not_a_poisoned_state() {
+    let mut e = ekf();
+    let p = SMatrix::<f64, 4, 4>::from_diagonal(&estimator_core::nalgebra::Vector4::new(1e307, 1e307, 1.0, 1.0));
+    e.set_covariance(p).expect("finite and definite");
+    let before = bits(&e);
+    let std = RangeBearing { range: 1.3e154, bearing: 0.1 }; // its square, 1.69e308, is still finite
+    let err = e.update_with_noise(&RangeBearing { range: 5.0, bearing: 0.0 }, &LANDMARK, &std).unwrap_err();
+    assert!(matches!(err, EstimatorError::SingularInnovation { observation: "RangeBearing" }), "{err:?}");
+    assert_eq!(bits(&e), before);
+}
