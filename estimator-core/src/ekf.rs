@@ -112,7 +112,7 @@ fn check_finite<const K: usize>(
     }
 }
 
-fn check_std<const K: usize>(
+pub(crate) fn check_std<const K: usize>(
     v: &SVector<f64, K>,
     names: &[&'static str; K],
     err: impl Fn(&'static str, &'static str) -> EstimatorError,
@@ -124,7 +124,7 @@ fn check_std<const K: usize>(
 }
 
 /// What is wrong with a standard deviation, if anything.
-pub(crate) fn std_problem(s: f64) -> Option<&'static str> {
+fn std_problem(s: f64) -> Option<&'static str> {
     if !s.is_finite() {
         Some("not finite")
     } else if s < 0.0 {
@@ -376,7 +376,7 @@ where
     /// bias into a heading, a rate into an angle), so slicing a step finer leaves P where it was.
     fn walk_covariance(&self, j: &SMatrix<f64, N, N>, dt: f64) -> SMatrix<f64, N, N> {
         match self.walk_scaling {
-            Scaling::PerStep => SMatrix::from_diagonal(&self.walk.map(|s| self.walk_scaling.walk_variance(s, dt))),
+            Scaling::PerStep => SMatrix::from_diagonal(&self.walk.map(|s| (s * dt) * (s * dt))),
             Scaling::Density => {
                 // One rank-one term per component that walks (usually a parameter or two): with
                 // m the column k of J - I, dt qc_k [m m' / 3 + (m e_k' + e_k m') / 2 + e_k e_k'].
@@ -676,12 +676,31 @@ where
     /// Normalised estimation error squared against a true augmented vector, (X - X_true)' P^-1 (X - X_true),
     /// with angle errors wrapped. `None` if P is not positive definite or the truth is not finite.
     pub fn nees(&self, truth: &F::Augmented) -> Option<f64> {
+        self.nees_of(truth, &[true; N])
+    }
+
+    /// The NEES of the marginal over the components marked in `which` (a truth that knows only the
+    /// pose, not the parameters), chi-square with as many degrees of freedom as are marked. The
+    /// others' values in `truth` are ignored. `None` as for [`nees`](Self::nees).
+    pub fn nees_of(&self, truth: &F::Augmented, which: &[bool; N]) -> Option<f64> {
+        // Decouple the unmarked components with a unit variance and a zero error: e' P^-1 e is
+        // then that of the marked sub-block.
         let mut e = self.x - truth.to_vector();
+        let mut p = SMatrix::<f64, N, N>::identity();
+        for i in 0..N {
+            if !which[i] {
+                e[i] = 0.0;
+                continue;
+            }
+            for j in (0..N).filter(|&j| which[j]) {
+                p[(i, j)] = self.p[(i, j)];
+            }
+        }
         if e.iter().any(|v| !v.is_finite()) {
             return None;
         }
         wrap_angles(&mut e, &<F::Augmented as NamedVector<N>>::ANGLES);
-        let chol = self.p.cholesky()?;
+        let chol = p.cholesky()?;
         Some(e.dot(&chol.solve(&e)))
     }
 }

@@ -54,11 +54,11 @@ pub fn check_observation_noise<O, const NX: usize, const NP: usize, const NZ: us
 where
     O: Observation<NX, NP, NZ, ND>,
 {
-    let v = std.to_vector();
-    if let Some((i, reason)) = v.iter().enumerate().find_map(|(i, &s)| crate::ekf::std_problem(s).map(|r| (i, r))) {
-        return Err(crate::EstimatorError::InvalidNoise { observation: O::NAME, name: O::NAMES[i], reason });
-    }
-    Ok(())
+    crate::ekf::check_std(&std.to_vector(), &O::NAMES, |name, reason| crate::EstimatorError::InvalidNoise {
+        observation: O::NAME,
+        name,
+        reason,
+    })
 }
 
 /// An observation model z = h(x, p; data) with `NZ` outputs and `ND` per-measurement data.

@@ -6,7 +6,7 @@
 //!
 //! | convention | what you give | covariance of one step |
 //! |---|---|---|
-//! | [`ProcessNoise::Density`] | sigma per sqrt(s) of a random walk (a gyro's rate random walk, rad/s/sqrt(s)) | q = sigma^2 dt |
+//! | [`ProcessNoise::Density`] | sigma per sqrt(s) of a random walk (a gyro's rate random walk, rad/s/sqrt(s)) | q = sigma^2 dt, integrated with what it feeds (see `Ekf::predict`) |
 //! | [`ProcessNoise::PerStepRate`] | the lecture's rate r (unit per s) | q = (r dt)^2 |
 //! | [`InputNoise::Density`] | the density of the noise on the input (a gyro's angle random walk, rad/s/sqrt(Hz) = rad/sqrt(s)) | Ju S Ju' / dt |
 //! | [`InputNoise::PerSample`] | a standard deviation per sample, added at every step | Ju diag(sigma^2) Ju' |
@@ -18,7 +18,8 @@
 /// The random walk of every state and parameter of the augmented vector `A`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum ProcessNoise<A> {
-    /// Continuous-time density, sigma per sqrt(s): one step adds q = sigma^2 dt to the variance.
+    /// Continuous-time density, sigma per sqrt(s): one step adds q = sigma^2 dt to the variance,
+    /// and the covariance the walk builds up within the step with the states it feeds.
     Density(A),
     /// The lecture's per-step convention: one step adds q = (rate * dt)^2. It depends on how time
     /// is sliced (more, smaller steps add less noise), so use it only on a fixed step.
@@ -69,14 +70,6 @@ pub(crate) enum Scaling {
 }
 
 impl Scaling {
-    /// The variance of the random walk over one step, from its standard deviation `s`.
-    pub(crate) fn walk_variance(self, s: f64, dt: f64) -> f64 {
-        match self {
-            Scaling::Density => s * s * dt,
-            Scaling::PerStep => (s * dt) * (s * dt),
-        }
-    }
-
     /// The factor that multiplies Ju diag(s^2) Ju' for one step; `None` when the step adds nothing
     /// (a zero step, where Ju = 0 and the density form would divide 0 by 0).
     pub(crate) fn input_factor(self, dt: f64) -> Option<f64> {
@@ -111,17 +104,6 @@ mod tests {
     use super::*;
 
     #[test]
-    fn density_walk_adds_sigma_squared_dt_whatever_the_slicing() {
-        let one = Scaling::Density.walk_variance(0.3, 1.0);
-        let hundred: f64 = (0..100).map(|_| Scaling::Density.walk_variance(0.3, 0.01)).sum();
-        assert!((one - 0.09).abs() < 1e-15);
-        assert!((hundred - one).abs() < 1e-12 * one);
-        // The lecture's form shrinks with the step: 100 steps add 1/100 of one step's variance.
-        let per_step: f64 = (0..100).map(|_| Scaling::PerStep.walk_variance(0.3, 0.01)).sum();
-        assert!((per_step - 0.0009).abs() < 1e-15);
-    }
-
-    #[test]
     fn input_factor_is_one_over_dt_for_densities_and_skips_zero_steps() {
         assert_eq!(Scaling::Density.input_factor(0.25), Some(4.0));
         assert_eq!(Scaling::Density.input_factor(0.0), None);
@@ -135,8 +117,9 @@ mod tests {
         let d = density_from_sample_std(sigma, period);
         // Per sample: sigma^2; as a density over the same period: d^2 / period.
         assert!((d * d / period - sigma * sigma).abs() < 1e-18);
+        // Density d: d^2 T over one step T; the lecture's rate r: (r T)^2.
         let r = 1f64.to_radians() / 600.0;
         let d = density_from_per_step_rate(r, period);
-        assert!((Scaling::Density.walk_variance(d, period) - Scaling::PerStep.walk_variance(r, period)).abs() < 1e-24);
+        assert!((d * d * period - (r * period).powi(2)).abs() < 1e-24);
     }
 }

@@ -52,6 +52,16 @@ impl Outputs {
         tmp
     }
 
+    /// Draws a staged figure: `draw` writes to the temporary path, and a failure names it.
+    pub fn draw(
+        &mut self,
+        name: &str,
+        draw: impl FnOnce(&Path) -> Result<(), Box<dyn std::error::Error>>,
+    ) -> Result<(), ReplayError> {
+        let tmp = self.stage(name);
+        draw(&tmp).map_err(|e| ReplayError::Output { path: tmp.clone(), message: e.to_string() })
+    }
+
     /// Opens a staged file for buffered writing.
     pub fn create(&mut self, name: &str) -> Result<(PathBuf, std::io::BufWriter<std::fs::File>), ReplayError> {
         let tmp = self.stage(name);

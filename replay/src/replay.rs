@@ -1,7 +1,7 @@
 //! The replay loop: the streams are merged by time (at equal times: the new input first, then the
 //! measurements, then the truth), the filter predicts to each input and measurement with the input
-//! in force and updates at each measurement. The truth and the snapshots only look ahead with
-//! [`Ekf::predicted`]: how often one scores or snapshots never changes the estimate.
+//! in force and updates at each measurement. The truth and the snapshots only look ahead, on a copy
+//! of the filter: how often one scores or snapshots never changes the estimate.
 
 use crate::error::ReplayError;
 use crate::outputs::{Decimator, Outputs, finish, line};
@@ -10,7 +10,7 @@ use crate::streams::{
     Ahead, InputStream, KeyTable, ObservationSource, ObservationStream, Outcome, StreamReport, TruthStream,
 };
 use estimator_core::consistency::chi2_quantile;
-use estimator_core::nalgebra::{SMatrix, SVector};
+use estimator_core::nalgebra::SVector;
 use estimator_core::{Ekf, Filter, Model, NamedVector, Observation, wrap_angle};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::fmt;
@@ -99,7 +99,7 @@ impl Settings {
             return bad(
                 "snapshot_period",
                 format!(
-                    "{period} s must be finite and at least 1e-6 s and a millionth of max_gap ({} s)",
+                    "{period:e} s must be finite and at least 1e-6 s and a millionth of max_gap ({} s)",
                     self.max_gap
                 ),
             );
@@ -400,12 +400,6 @@ where
         }
     }
 
-    /// Shares a byte counter with [`Table`]s opened before the replay was made.
-    pub fn with_counter(mut self, counter: Arc<AtomicU64>) -> Self {
-        self.read = counter;
-        self
-    }
-
     /// The byte counter the progress bar reads; give it to [`Table`]s built by hand.
     pub fn counter(&self) -> Arc<AtomicU64> {
         self.read.clone()
@@ -564,7 +558,7 @@ where
         let mut params: Vec<Decimator<(f64, f64, f64)>> = (NX..N).map(|_| Decimator::new(4000)).collect();
         let mut track = Decimator::new(5000);
         let mut path_points = Decimator::new(5000);
-        let mut rows_written = 0u64;
+        let mut rows = 0u64;
         let mut events = 0u64;
         let mut started = false;
         let mut now = f64::NAN;
@@ -574,8 +568,8 @@ where
         // filter since: the next look continues from it, so a long gap costs one pass, not one
         // per look.
         let mut looked: Option<(f64, Ekf<F, NX, NU, NP, N>)> = None;
-        // Where the input in force came from, for messages.
-        let mut command_at: Option<(PathBuf, u64)> = None;
+        // The line of the input row in force, for messages.
+        let mut command_at: Option<u64> = None;
 
         loop {
             // The earliest row ahead; ties: inputs, then measurements (in stream order), then truth.
@@ -598,18 +592,20 @@ where
             if events.is_multiple_of(4096) {
                 bar.set_position(self.read.load(Ordering::Relaxed));
             }
-            let path = match source {
-                Source::Input => self.inputs.as_ref().map(|s| s.table.path().to_path_buf()),
-                Source::Observation(k) => Some(self.observations[k].path().to_path_buf()),
-                Source::Truth => self.truth.as_ref().map(|s| s.table.path().to_path_buf()),
-            }
-            .unwrap_or_default();
-            let time_error = |message: String| ReplayError::Time { path: path.clone(), line: ahead.line, message };
+            // Errors name the row; the path is looked up only when there is one.
+            let time_error = |this: &Self, message: String| ReplayError::Time {
+                path: this.source_path(source),
+                line: ahead.line,
+                message,
+            };
             if t.abs() >= MAX_TIME {
-                return Err(time_error(format!(
-                    "time {t:e} s is beyond {MAX_TIME:e} s, where a double no longer resolves a microsecond; \
-                     are the times in microseconds or nanoseconds? Give them in seconds"
-                )));
+                return Err(time_error(
+                    &self,
+                    format!(
+                        "time {t:e} s is beyond {MAX_TIME:e} s, where a double no longer resolves a microsecond; \
+                         are the times in microseconds or nanoseconds? Give them in seconds"
+                    ),
+                ));
             }
             if !started {
                 let start = settings.start.unwrap_or(t);
@@ -619,7 +615,7 @@ where
                             inputs_before_start += 1;
                             if let Some((_, u)) = self.inputs.as_ref().and_then(|s| s.ahead.as_ref()) {
                                 command = InputOf::<F, NX, NU, NP, N>::from_vector(u);
-                                command_at = Some((path.clone(), ahead.line));
+                                command_at = Some(ahead.line);
                             }
                         }
                         Source::Observation(k) => self.observations[k].report().before_start += 1,
@@ -634,31 +630,36 @@ where
             }
             if t < now {
                 // The file went back in time: the filter cannot go back, so the row is skipped and counted.
-                match source {
-                    Source::Input => {
-                        state.inputs_late += 1;
-                        state.inputs_first_late.get_or_insert(ahead.line);
-                    }
+                let (late, first) = match source {
+                    Source::Input => (&mut state.inputs_late, &mut state.inputs_first_late),
+                    Source::Truth => (&mut state.truth_late, &mut state.truth_first_late),
                     Source::Observation(k) => {
                         let r = self.observations[k].report();
-                        r.late += 1;
-                        r.first_late_line.get_or_insert(ahead.line);
+                        (&mut r.late, &mut r.first_late_line)
                     }
-                    Source::Truth => {
-                        state.truth_late += 1;
-                        state.truth_first_late.get_or_insert(ahead.line);
-                    }
-                }
+                };
+                *late += 1;
+                first.get_or_insert(ahead.line);
                 self.advance(source)?;
                 continue;
             }
             if t - now > settings.max_gap {
-                return Err(time_error(format!(
-                    "time jumps from {now} s to {t} s, a gap of {:.6e} s, longer than max_gap = {} s",
-                    t - now,
-                    settings.max_gap
-                )));
+                return Err(time_error(
+                    &self,
+                    format!(
+                        "time jumps from {now} s to {t} s, a gap of {:.6e} s, longer than max_gap = {} s",
+                        t - now,
+                        settings.max_gap
+                    ),
+                ));
             }
+            let failed = |this: &Self, what: &str, e| {
+                let context = this.in_force(what, command_at);
+                ReplayError::Filter {
+                    context: format!("{}:{}: {context}", this.source_path(source).display(), ahead.line),
+                    source: e,
+                }
+            };
             // Look-ahead snapshots up to this event.
             if let Some(period) = settings.snapshot_period {
                 loop {
@@ -671,39 +672,32 @@ where
                         continue;
                     }
                     let ahead_ekf = look(&mut looked, &self.ekf, now, &command, ts, settings.max_step)
-                        .map_err(|e| filter_error(&path, ahead.line, &in_force("snapshot", &command_at, NU > 0), e))?;
+                        .map_err(|e| failed(&self, "snapshot", e))?;
                     record_params(&mut params, ahead_ekf, ts);
                     path_points.push((ts, ahead_ekf.mean().iter().copied().collect::<Vec<f64>>()));
                     // Bounded whether or not the rows are written: each costs a look-ahead.
-                    rows_written += 1;
-                    if rows_written > settings.max_rows {
-                        return Err(too_many_rows(settings.max_rows, period));
-                    }
+                    count_row(&mut rows, settings.max_rows)?;
                     if let Some((p, w)) = &mut csv {
                         write_row(p, w, ts, "predict", "", None, ahead_ekf, None, "", state.locked())?;
                     }
                 }
             }
-            match source {
-                Source::Input => {
-                    looked = None;
-                    advance_filter(&mut self.ekf, &command, t - now, settings.max_step)
-                        .map_err(|e| filter_error(&path, ahead.line, &in_force("predict", &command_at, NU > 0), e))?;
-                    now = t;
-                    if let Some((_, u)) = self.inputs.as_ref().and_then(|s| s.ahead.as_ref()) {
-                        command = InputOf::<F, NX, NU, NP, N>::from_vector(u);
-                        command_at = Some((path.clone(), ahead.line));
-                    }
-                    if input_rows == 0 && inputs_before_start == 0 && t > first_time {
-                        zero_input_until = Some(t);
-                    }
-                    input_rows += 1;
+            if source == Source::Truth {
+                let ahead_ekf = look(&mut looked, &self.ekf, now, &command, t, settings.max_step)
+                    .map_err(|e| failed(&self, "scoring", e))?;
+                if let Some((_, values)) = self.truth.as_ref().and_then(|s| s.ahead.as_ref()) {
+                    state.score(ahead_ekf, t, ahead.line, values, &angles, &mut track);
                 }
+                self.advance(source)?;
+                continue;
+            }
+            // An input or a measurement: the filter itself moves to its time.
+            looked = None;
+            advance_filter(&mut self.ekf, &command, t - now, settings.max_step)
+                .map_err(|e| failed(&self, "predict", e))?;
+            now = t;
+            match source {
                 Source::Observation(k) => {
-                    looked = None;
-                    advance_filter(&mut self.ekf, &command, t - now, settings.max_step)
-                        .map_err(|e| filter_error(&path, ahead.line, &in_force("predict", &command_at, NU > 0), e))?;
-                    now = t;
                     let key = self.observations[k].key();
                     let outcome = self.observations[k].update(&mut self.ekf);
                     let (label, observation) = {
@@ -712,6 +706,7 @@ where
                     };
                     let recovered = state.after_update(k, &label, t, &outcome, settings.lockout);
                     record_params(&mut params, &self.ekf, t);
+                    count_row(&mut rows, settings.max_rows)?;
                     if let Some((p, w)) = &mut csv {
                         let (nis, gate) = match &outcome {
                             Outcome::Accepted { nis } => (Some(*nis), "accepted"),
@@ -720,28 +715,28 @@ where
                         };
                         write_row(p, w, t, "update", observation, key, &self.ekf, nis, gate, state.locked())?;
                     }
-                    rows_written += 1;
-                    if rows_written > settings.max_rows {
-                        return Err(too_many_rows(settings.max_rows, settings.snapshot_period.unwrap_or(0.0)));
-                    }
                     if recovered && let Some(l) = settings.lockout.filter(|l| l.inflation > 1.0) {
                         let mut factor = SVector::<f64, N>::repeat(1.0);
                         factor.fixed_rows_mut::<NX>(0).fill(l.inflation);
                         self.ekf
                             .inflate_covariance(&F::Augmented::from_vector(&factor))
-                            .map_err(|e| filter_error(&path, ahead.line, "lockout recovery", e))?;
+                            .map_err(|e| failed(&self, "lockout recovery", e))?;
+                        count_row(&mut rows, settings.max_rows)?;
                         if let Some((p, w)) = &mut csv {
-                            rows_written += 1;
                             write_row(p, w, t, "recover", observation, key, &self.ekf, None, "", true)?;
                         }
                     }
                 }
-                Source::Truth => {
-                    let ahead_ekf = look(&mut looked, &self.ekf, now, &command, t, settings.max_step)
-                        .map_err(|e| filter_error(&path, ahead.line, &in_force("scoring", &command_at, NU > 0), e))?;
-                    if let Some((_, values)) = self.truth.as_ref().and_then(|s| s.ahead.as_ref()) {
-                        state.score(ahead_ekf, t, ahead.line, values, &angles, &mut track);
+                // The truth was scored above: this is an input.
+                Source::Input | Source::Truth => {
+                    if let Some((_, u)) = self.inputs.as_ref().and_then(|s| s.ahead.as_ref()) {
+                        command = InputOf::<F, NX, NU, NP, N>::from_vector(u);
+                        command_at = Some(ahead.line);
                     }
+                    if input_rows == 0 && inputs_before_start == 0 && t > first_time {
+                        zero_input_until = Some(t);
+                    }
+                    input_rows += 1;
                 }
             }
             self.advance(source)?;
@@ -808,6 +803,25 @@ where
         })
     }
 
+    /// The file a source reads, for messages.
+    fn source_path(&self, source: Source) -> PathBuf {
+        match source {
+            Source::Input => self.inputs.as_ref().map(|s| s.table.path().to_path_buf()),
+            Source::Observation(k) => Some(self.observations[k].path().to_path_buf()),
+            Source::Truth => self.truth.as_ref().map(|s| s.table.path().to_path_buf()),
+        }
+        .unwrap_or_default()
+    }
+
+    /// What a failed prediction was doing, and which input row was in force.
+    fn in_force(&self, what: &str, line: Option<u64>) -> String {
+        match (line, &self.inputs) {
+            (Some(line), Some(s)) => format!("{what} with the input of {}:{line} in force", s.table.path().display()),
+            (None, Some(_)) => format!("{what} with the zero input before the first input row"),
+            _ => what.to_string(),
+        }
+    }
+
     fn advance(&mut self, source: Source) -> Result<(), ReplayError> {
         match source {
             Source::Input => self.inputs.as_mut().map_or(Ok(()), |s| s.advance()),
@@ -824,15 +838,16 @@ enum Source {
     Truth,
 }
 
-fn filter_error(path: &Path, line: u64, what: &str, source: estimator_core::EstimatorError) -> ReplayError {
-    ReplayError::Filter { context: format!("{}:{line}: {what}", path.display()), source }
-}
-
-fn too_many_rows(max: u64, period: f64) -> ReplayError {
-    ReplayError::Setting {
-        setting: "snapshot_period",
-        message: format!("the estimates would exceed {max} rows; raise snapshot_period ({period} s)"),
+/// Counts one more row of the estimates, failing past the limit (each row costs work, written or not).
+fn count_row(rows: &mut u64, max: u64) -> Result<(), ReplayError> {
+    *rows += 1;
+    if *rows > max {
+        return Err(ReplayError::Setting {
+            setting: "max_rows",
+            message: format!("the estimates would exceed {max} rows; raise max_rows or the snapshot period"),
+        });
     }
+    Ok(())
 }
 
 /// Predicts over `dt`, in equal sub-steps no longer than `max_step`.
@@ -872,15 +887,6 @@ where
     };
     advance_filter(&mut ahead, u, t - from, max_step)?;
     Ok(&cache.insert((t, ahead)).1)
-}
-
-/// What a failed prediction was doing, and which input row was in force.
-fn in_force(what: &str, at: &Option<(PathBuf, u64)>, inputs: bool) -> String {
-    match at {
-        Some((path, line)) => format!("{what} with the input of {}:{line} in force", path.display()),
-        None if inputs => format!("{what} with the zero input before the first input row"),
-        None => what.to_string(),
-    }
 }
 
 fn record_params<F, const NX: usize, const NU: usize, const NP: usize, const N: usize>(
@@ -945,7 +951,6 @@ fn plot_parameters(
     truth_columns: &[usize],
     track: &[TrackPoint],
 ) -> Result<(), ReplayError> {
-    let tmp = outputs.stage("parameters.svg");
     let panels: Vec<estimator_plots::Panel> = parameters
         .iter()
         .enumerate()
@@ -965,12 +970,14 @@ fn plot_parameters(
                 .map(|a| ("truth".to_string(), track.iter().map(|point| (point.t, point.truth[a])).collect())),
         })
         .collect();
-    estimator_plots::bands(&tmp, &panels).map_err(|e| ReplayError::Output { path: tmp.clone(), message: e.to_string() })
+    outputs.draw("parameters.svg", |path| estimator_plots::bands(path, &panels))
 }
 
 /// Scoring and lockout bookkeeping of one run.
 struct LoopState<const N: usize> {
     truth_columns: Vec<usize>,
+    /// The same, as a mask over the augmented vector.
+    scored: [bool; N],
     sq: Vec<f64>,
     count: usize,
     nees_sum: f64,
@@ -995,6 +1002,7 @@ impl<const N: usize> LoopState<N> {
         let dof = truth_columns.len().max(1) as f64;
         LoopState {
             truth_columns: truth_columns.to_vec(),
+            scored: std::array::from_fn(|i| truth_columns.contains(&i)),
             sq: vec![0.0; N],
             count: 0,
             nees_sum: 0.0,
@@ -1069,17 +1077,12 @@ impl<const N: usize> LoopState<N> {
     ) where
         F: Filter<NX, NU, NP, N>,
     {
-        // The NEES of the marginal over the truth's components: the others are decoupled with a
-        // unit variance and a zero error, so (e' P^-1 e) is that of the sub-block.
         let mut e = SVector::<f64, N>::zeros();
-        let mut p = SMatrix::<f64, N, N>::identity();
-        let cov = ekf.covariance();
+        let mut full = *ekf.mean();
         for (a, &i) in self.truth_columns.iter().enumerate() {
             let d = ekf.mean()[i] - truth[a];
             e[i] = if angles[i] { wrap_angle(d) } else { d };
-            for &j in &self.truth_columns {
-                p[(i, j)] = cov[(i, j)];
-            }
+            full[i] = truth[a];
         }
         // A truth so far off that its squared error overflows (a corrupt row, a wrong unit) is
         // not scored: it would turn every RMSE into infinity. It is counted and its line named.
@@ -1092,14 +1095,12 @@ impl<const N: usize> LoopState<N> {
             self.sq[i] += e[i] * e[i];
         }
         self.count += 1;
-        if let Some(chol) = p.cholesky() {
-            let nees = e.dot(&chol.solve(&e));
-            if nees.is_finite() {
-                self.nees_sum += nees;
-                self.nees_count += 1;
-                if nees >= self.interval.0 && nees <= self.interval.1 {
-                    self.nees_inside += 1;
-                }
+        // The NEES of the marginal over the components the truth has.
+        if let Some(nees) = ekf.nees_of(&F::Augmented::from_vector(&full), &self.scored).filter(|v| v.is_finite()) {
+            self.nees_sum += nees;
+            self.nees_count += 1;
+            if nees >= self.interval.0 && nees <= self.interval.1 {
+                self.nees_inside += 1;
             }
         }
         track.push(TrackPoint {

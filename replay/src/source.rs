@@ -3,6 +3,7 @@
 //! not by the file name; a line longer than [`MAX_LINE`] is an error, not an allocation.
 
 use crate::error::{ReplayError, shorten};
+use estimator_core::nalgebra::SVector;
 use flate2::read::MultiGzDecoder;
 use std::io::{BufRead, BufReader, Read};
 use std::path::{Path, PathBuf};
@@ -70,7 +71,8 @@ pub fn open(path: &Path, read: Arc<AtomicU64>) -> Result<(Box<dyn Read>, u64), R
 
 enum Inner {
     Csv(Box<csv::Reader<Box<dyn Read>>>, csv::StringRecord),
-    Whitespace(BufReader<Box<dyn Read>>, Vec<u8>, Vec<String>),
+    /// The line's bytes (valid UTF-8) and the byte ranges of its fields.
+    Whitespace(BufReader<Box<dyn Read>>, Vec<u8>, Vec<(usize, usize)>),
 }
 
 /// A table of named columns, read row by row.
@@ -199,6 +201,26 @@ impl Table {
 
     /// Moves to the next row; `false` at the end of the file.
     pub fn advance(&mut self) -> Result<bool, ReplayError> {
+        if !self.next_row()? {
+            return Ok(false);
+        }
+        let found = match &self.inner {
+            Inner::Csv(_, record) => record.len(),
+            Inner::Whitespace(_, _, fields) => fields.len(),
+        };
+        if found != self.columns.len() {
+            return Err(ReplayError::Parse {
+                path: self.path.clone(),
+                line: self.line,
+                message: format!("expected {} fields ({}), found {found}", self.columns.len(), self.columns.join(", ")),
+            });
+        }
+        Ok(true)
+    }
+
+    /// Reads up to the next row that is not blank or a comment (comments are counted, and may
+    /// have any number of fields).
+    fn next_row(&mut self) -> Result<bool, ReplayError> {
         let path = &self.path;
         match &mut self.inner {
             Inner::Csv(reader, record) => loop {
@@ -206,21 +228,9 @@ impl Table {
                     return Ok(false);
                 }
                 self.line = record.position().map_or(self.line + 1, |p| p.line());
-                // Comments are counted, not dropped unseen; they may have any number of fields.
                 if record.get(0).is_some_and(|f| f.starts_with('#')) {
                     self.comments += 1;
                     continue;
-                }
-                if record.len() != self.columns.len() {
-                    return Err(ReplayError::Parse {
-                        path: path.clone(),
-                        line: self.line,
-                        message: format!(
-                            "expected {} fields, as in the header, found {}",
-                            self.columns.len(),
-                            record.len()
-                        ),
-                    });
                 }
                 return Ok(true);
             },
@@ -243,28 +253,21 @@ impl Table {
                     });
                 };
                 // A byte-order mark at the start of the file is not part of the first field.
-                let text = text.trim_start_matches('\u{feff}').trim();
-                if text.is_empty() {
+                let body = text.trim_start_matches('\u{feff}').trim();
+                if body.is_empty() {
                     continue;
                 }
-                if text.starts_with('#') {
+                if body.starts_with('#') {
                     self.comments += 1;
                     continue;
                 }
+                // Byte ranges into the line rather than a String per field.
+                let base = text.as_ptr() as usize;
                 fields.clear();
-                fields.extend(text.split_whitespace().map(str::to_string));
-                if fields.len() != self.columns.len() {
-                    return Err(ReplayError::Parse {
-                        path: path.clone(),
-                        line: self.line,
-                        message: format!(
-                            "expected {} fields ({}), found {}",
-                            self.columns.len(),
-                            self.columns.join(" "),
-                            fields.len()
-                        ),
-                    });
-                }
+                fields.extend(body.split_whitespace().map(|f| {
+                    let start = f.as_ptr() as usize - base;
+                    (start, start + f.len())
+                }));
                 return Ok(true);
             },
         }
@@ -274,7 +277,9 @@ impl Table {
     pub fn field(&self, i: usize) -> &str {
         match &self.inner {
             Inner::Csv(_, record) => record.get(i).unwrap_or(""),
-            Inner::Whitespace(_, _, fields) => fields.get(i).map_or("", String::as_str),
+            Inner::Whitespace(_, buf, fields) => {
+                fields.get(i).and_then(|&(a, b)| std::str::from_utf8(&buf[a..b]).ok()).unwrap_or("")
+            }
         }
     }
 
@@ -292,6 +297,15 @@ impl Table {
             Ok(v) if v.is_finite() => Ok(v),
             _ => Err(self.parse_error(i, "a finite number")),
         }
+    }
+
+    /// The fields at `cols` as finite numbers.
+    pub fn numbers<const K: usize>(&self, cols: &[usize; K]) -> Result<SVector<f64, K>, ReplayError> {
+        let mut v = SVector::<f64, K>::zeros();
+        for (k, &c) in cols.iter().enumerate() {
+            v[k] = self.number(c)?;
+        }
+        Ok(v)
     }
 
     /// Field `i` as an integer id: `7`, not `7.0` or `6.9`.
@@ -336,11 +350,6 @@ fn csv_error(path: &Path, e: csv::Error) -> ReplayError {
     let line = e.position().map_or(0, |p| p.line());
     match e.into_kind() {
         csv::ErrorKind::Io(source) => ReplayError::Io { path: path.to_path_buf(), action: "cannot read", source },
-        csv::ErrorKind::UnequalLengths { expected_len, len, .. } => ReplayError::Parse {
-            path: path.to_path_buf(),
-            line,
-            message: format!("expected {expected_len} fields, as in the header, found {len}"),
-        },
         csv::ErrorKind::Utf8 { .. } => {
             ReplayError::Parse { path: path.to_path_buf(), line, message: "the line is not valid UTF-8".into() }
         }

@@ -26,7 +26,6 @@ pub(crate) struct InputStream<const NU: usize> {
     time: usize,
     cols: [usize; NU],
     pub ahead: Option<(Ahead, SVector<f64, NU>)>,
-    pub rows: usize,
 }
 
 impl<const NU: usize> InputStream<NU> {
@@ -35,19 +34,15 @@ impl<const NU: usize> InputStream<NU> {
         required.extend(names.iter());
         let found = table.resolve(&required, &[])?;
         let cols = std::array::from_fn(|i| found[i + 1].unwrap_or_default());
-        Ok(InputStream { time: found[0].unwrap_or_default(), cols, table, ahead: None, rows: 0 })
+        Ok(InputStream { time: found[0].unwrap_or_default(), cols, table, ahead: None })
     }
 
     pub fn advance(&mut self) -> Result<(), ReplayError> {
         self.ahead = None;
         if self.table.advance()? {
             let t = self.table.number(self.time)?;
-            let mut u = SVector::<f64, NU>::zeros();
-            for (k, &c) in self.cols.iter().enumerate() {
-                u[k] = self.table.number(c)?;
-            }
+            let u = self.table.numbers(&self.cols)?;
             self.ahead = Some((Ahead { t, line: self.table.line() }, u));
-            self.rows += 1;
         }
         Ok(())
     }
@@ -75,12 +70,10 @@ impl<const ND: usize> KeyTable<ND> {
         let found = table.resolve(&required, &[])?;
         let mut out = KeyTable::new();
         let mut lines = BTreeMap::new();
+        let cols: [usize; ND] = std::array::from_fn(|k| found[k + 1].unwrap_or_default());
         while table.advance()? {
             let key = table.integer(found[0].unwrap_or_default())?;
-            let mut d = SVector::<f64, ND>::zeros();
-            for k in 0..ND {
-                d[k] = table.number(found[k + 1].unwrap_or_default())?;
-            }
+            let d = table.numbers(&cols)?;
             if let Some(first) = lines.insert(key, table.line()) {
                 return Err(ReplayError::Parse {
                     path: table.path().to_path_buf(),
@@ -277,18 +270,9 @@ where
         while self.table.advance()? {
             self.report.rows += 1;
             let t = self.table.number(self.time)?;
-            let mut z = SVector::<f64, NZ>::zeros();
-            for (k, &c) in self.outs.iter().enumerate() {
-                z[k] = self.table.number(c)?;
-            }
+            let z = self.table.numbers(&self.outs)?;
             let (d, key) = match &self.data {
-                DataSource::Columns(cols) => {
-                    let mut d = SVector::<f64, ND>::zeros();
-                    for (k, &c) in cols.iter().enumerate() {
-                        d[k] = self.table.number(c)?;
-                    }
-                    (d, None)
-                }
+                DataSource::Columns(cols) => (self.table.numbers(cols)?, None),
                 DataSource::Keyed { column, table } => {
                     let key = self.table.integer(*column)?;
                     match table.get(key) {

@@ -51,6 +51,14 @@ fn replay(d: &Path, settings: Settings) -> Result<Report, ReplayError> {
         .run(None)
 }
 
+/// The good log with `truth.csv` beside it, ready to run.
+fn with_truth(d: &Path) -> Result<Replay<BiasEkfSpec, 3, 2, 2, 4>, ReplayError> {
+    Replay::new(ekf())
+        .inputs(d.join("inputs.csv"))?
+        .observation::<RangeBearing, _, _>(d.join("obs.csv"))?
+        .truth(d.join("truth.csv"))
+}
+
 fn err(d: &Path, settings: Settings) -> String {
     replay(d, settings).expect_err("must be rejected").to_string()
 }
@@ -117,7 +125,7 @@ fn settings_that_would_hang_or_panic_are_rejected_before_reading() {
     }
     // A snapshot grid that would write more rows than allowed stops with advice, not a full disk.
     let e = err(&d, Settings { snapshot_period: Some(0.005), max_rows: 1000, ..Settings::default() });
-    assert!(e.contains("raise snapshot_period"), "{e}");
+    assert!(e.starts_with("invalid setting `max_rows`") && e.contains("raise max_rows or the snapshot period"), "{e}");
 }
 
 #[test]
@@ -345,7 +353,7 @@ fn comment_lines_are_counted_and_rows_still_checked() {
     assert_eq!((r.input_rows, r.input_comments), (30, 11));
     assert!(r.to_string().contains("comment lines skipped: 11 in the inputs"));
     std::fs::write(d.join("inputs.csv"), "time,v,omega\n0.0,1.0,0.0\n0.5,1.0\n").expect("write");
-    assert!(err(&d, Settings::default()).contains("inputs.csv:3: expected 3 fields, as in the header, found 2"));
+    assert!(err(&d, Settings::default()).contains("inputs.csv:3: expected 3 fields (time, v, omega), found 2"));
 }
 
 /// A truth row so far off that its squared error overflows is not scored (it would make every RMSE
@@ -361,12 +369,7 @@ fn an_absurd_truth_row_is_not_scored_but_named() {
         truth.push_str(&format!("{t},{x},0.0,0.0\n"));
     }
     std::fs::write(d.join("truth.csv"), truth).expect("write");
-    let r = Replay::new(ekf())
-        .inputs(d.join("inputs.csv"))
-        .and_then(|r| r.observation::<RangeBearing, _, _>(d.join("obs.csv")))
-        .and_then(|r| r.truth(d.join("truth.csv")))
-        .and_then(|r| r.run(None))
-        .expect("runs");
+    let r = with_truth(&d).and_then(|r| r.run(None)).expect("runs");
     let s = r.score.as_ref().expect("scored");
     assert_eq!((s.count, s.unscored, s.first_unscored), (19, 1, Some(9)));
     assert!(r.rmse("x").is_some_and(|v| v.is_finite() && v < 0.5), "{:?}", r.rmse("x"));
@@ -380,12 +383,7 @@ fn a_parameters_truth_is_drawn_beside_its_estimate() {
     good_log(&d);
     let run = |truth: &str| {
         std::fs::write(d.join("truth.csv"), truth).expect("write");
-        Replay::new(ekf())
-            .inputs(d.join("inputs.csv"))
-            .and_then(|r| r.observation::<RangeBearing, _, _>(d.join("obs.csv")))
-            .and_then(|r| r.truth(d.join("truth.csv")))
-            .and_then(|r| r.run_to(d.join("out")))
-            .expect("runs");
+        with_truth(&d).and_then(|r| r.run_to(d.join("out"))).expect("runs");
         std::fs::read_to_string(d.join("out/parameters.svg")).expect("plot")
     };
     assert!(run("time,x,b\n0.0,0.0,0.0\n5.0,2.5,0.0\n").contains("truth"));

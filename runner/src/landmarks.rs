@@ -326,7 +326,6 @@ pub fn plot_trajectory(
     landmarks: &[(f64, f64)],
     title: &str,
 ) -> Result<(), ReplayError> {
-    let tmp = outputs.stage("trajectory.svg");
     let label = format!("{} EKF", report.filter);
     // The track holds the truth's components in the filter's order: x, y first when present.
     let has_xy = report.truth_columns.starts_with(&[0, 1]);
@@ -339,6 +338,5 @@ pub fn plot_trajectory(
             color: Some(0),
         },
     ];
-    estimator_plots::trajectory(&tmp, title, &paths, landmarks)
-        .map_err(|e| ReplayError::Output { path: tmp.clone(), message: e.to_string() })
+    outputs.draw("trajectory.svg", |path| estimator_plots::trajectory(path, title, &paths, landmarks))
 }

@@ -185,7 +185,6 @@ pub fn run(
 /// The friction estimate with its +-2 sigma band against the reference k1, staged as `friction.svg`.
 pub fn plot_friction(outputs: &mut Outputs, report: &Report, reference: Option<f64>) -> Result<(), ReplayError> {
     let Some(k1) = report.parameters.iter().find(|p| p.name == "k1") else { return Ok(()) };
-    let tmp = outputs.stage("friction.svg");
     let span = (k1.times.first().copied().unwrap_or(0.0), k1.times.last().copied().unwrap_or(0.0));
     let panel = estimator_plots::Panel {
         title: "Pendulum: viscous friction k1 with its +-2 sigma band".into(),
@@ -199,6 +198,5 @@ pub fn plot_friction(outputs: &mut Outputs, report: &Report, reference: Option<f
         }],
         reference: reference.map(|r| ("reference k1".to_string(), vec![(span.0, r), (span.1, r)])),
     };
-    estimator_plots::bands(&tmp, &[panel])
-        .map_err(|e| ReplayError::Output { path: tmp.clone(), message: e.to_string() })
+    outputs.draw("friction.svg", |path| estimator_plots::bands(path, &[panel]))
 }

@@ -245,7 +245,7 @@ fn errors_name_the_file_line_and_column() {
     assert!(err.contains("inputs.csv:3: column `v`: `oops` is not a finite number"), "{err}");
     write("short.csv", "time,v,omega\n0.0,1.0\n");
     let err = run(&layout("short.csv"), &config, false, None).unwrap_err().to_string();
-    assert!(err.contains("short.csv:2: expected 3 fields, as in the header, found 2"), "{err}");
+    assert!(err.contains("short.csv:2: expected 3 fields (time, v, omega), found 2"), "{err}");
     write("noheader.csv", "0.0,1.0,0.1\n0.1,1.0,0.1\n");
     let err = run(&layout("noheader.csv"), &config, false, None).unwrap_err().to_string();
     assert!(err.contains("noheader.csv: no header line"), "{err}");

@@ -316,3 +316,19 @@ fn an_overflowing_innovation_covariance_is_singular_not_a_poisoned_state() {
     assert!(matches!(err, EstimatorError::SingularInnovation { observation: "RangeBearing" }), "{err:?}");
     assert_eq!(bits(&e), before);
 }
+
+/// The marginal NEES over (x, phi) equals e' S^-1 e with S the 2x2 sub-block of P, inverted by
+/// hand; the unmarked components' truth (even NaN) does not enter.
+#[test]
+fn marginal_nees_is_that_of_the_sub_block() {
+    let mut e = ekf();
+    e.predict(&U, 0.7).expect("valid");
+    let (x, p) = (*e.mean(), *e.covariance());
+    let truth = BiasEkfAugmented { x: x[0] + 0.03, y: f64::NAN, phi: x[2] - 0.02, b: f64::NAN };
+    let (e0, e2) = (-0.03, 0.02);
+    let (a, b, d) = (p[(0, 0)], p[(0, 2)], p[(2, 2)]);
+    let by_hand = (d * e0 * e0 - 2.0 * b * e0 * e2 + a * e2 * e2) / (a * d - b * b);
+    let nees = e.nees_of(&truth, &[true, false, true, false]).expect("defined");
+    assert!((nees - by_hand).abs() < 1e-9 * by_hand, "{nees} vs {by_hand}");
+    assert_eq!(e.nees(&truth), None, "the full NEES needs every component");
+}
