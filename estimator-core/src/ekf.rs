@@ -4,6 +4,7 @@
 //! call leaves the mean and covariance bit-for-bit as they were.
 
 use crate::angle::wrap_angles;
+use crate::covariance;
 use crate::error::EstimatorError;
 use crate::model::{Filter, Model, ModelScalar, NamedVector, Observation};
 use crate::noise::{InputNoise, ProcessNoise, Scaling};
@@ -55,12 +56,25 @@ pub struct ProcessJacobians<const N: usize, const NU: usize> {
     pub input: SMatrix<f64, N, NU>,
 }
 
+/// Where a filter's Jacobians come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Jacobians {
+    /// The model's generated `linearise` functions: derivatives taken symbolically at compile
+    /// time, or dual numbers for a model declared with `#[jacobians(autodiff)]`.
+    #[default]
+    Generated,
+    /// Dual numbers through the augmented model at run time, whatever the model declares: the
+    /// independent check of the generated Jacobians.
+    DualNumbers,
+}
+
 /// A validated measurement, linearised at the current estimate.
 struct Linearised<const N: usize, const NZ: usize> {
     innovation: Innovation<NZ>,
     h: SMatrix<f64, NZ, N>,
     pht: SMatrix<f64, N, NZ>,
-    r: SMatrix<f64, NZ, NZ>,
+    /// The measurement variances, diag(R).
+    r: SVector<f64, NZ>,
     chol: nalgebra::Cholesky<f64, nalgebra::Const<NZ>>,
 }
 
@@ -76,9 +90,10 @@ where
     params: SVector<f64, NP>,
     walk: SVector<f64, N>,
     walk_scaling: Scaling,
-    input_cov: SMatrix<f64, NU, NU>,
+    input_var: SVector<f64, NU>,
     input_scaling: Scaling,
     repairs: u64,
+    jacobians: Jacobians,
     noise: <F::Model as Model<NX, NU, NP>>::Noise,
     _filter: PhantomData<F>,
 }
@@ -188,6 +203,29 @@ where
 {
     const CONSISTENT: () = assert!(N == NX + F::ESTIMATED.len(), "augmented dimension mismatch");
 
+    /// The components the step moves: the states the model does not leave still. Estimated
+    /// parameters stay, so their rows of J are the identity's.
+    const MOVING: [bool; N] = {
+        let mut moving = [false; N];
+        let mut i = 0;
+        while i < NX {
+            moving[i] = !<F::Model as Model<NX, NU, NP>>::STILL[i];
+            i += 1;
+        }
+        moving
+    };
+
+    /// Which parameters the filter estimates: the only columns of df/dp and dh/dp it needs.
+    const ESTIMATED_MASK: [bool; NP] = {
+        let mut mask = [false; NP];
+        let mut j = 0;
+        while j < F::ESTIMATED.len() {
+            mask[F::ESTIMATED[j]] = true;
+            j += 1;
+        }
+        mask
+    };
+
     /// Creates a filter from named initial values.
     ///
     /// Returns [`EstimatorError::InvalidInit`] if a mean is not finite, or a standard deviation or
@@ -237,9 +275,10 @@ where
             params,
             walk,
             walk_scaling,
-            input_cov: diagonal_covariance(&input_std),
+            input_var: input_std.component_mul(&input_std),
             input_scaling,
             repairs: 0,
+            jacobians: Jacobians::Generated,
             noise: init.noise,
             _filter: PhantomData,
         })
@@ -281,12 +320,44 @@ where
         O::observe(&xs, &p, data)
     }
 
-    /// Computes f(X, u), J = df/dX and Ju = df/du at the current estimate, by forward-mode autodiff.
+    /// The filter, taking its Jacobians from `jacobians` from now on.
+    pub fn with_jacobians(mut self, jacobians: Jacobians) -> Self {
+        self.jacobians = jacobians;
+        self
+    }
+
+    /// Where the filter's Jacobians come from.
+    pub fn jacobians(&self) -> Jacobians {
+        self.jacobians
+    }
+
+    /// Computes f(X, u), J = df/dX and Ju = df/du at the current estimate, from the source
+    /// [`jacobians`](Self::jacobians) names.
     pub fn process_jacobians(&self, u: &<F::Model as Model<NX, NU, NP>>::Input, dt: f64) -> ProcessJacobians<N, NU> {
         self.process_jacobians_vec(&u.to_vector(), dt, true)
     }
 
     fn process_jacobians_vec(&self, u: &SVector<f64, NU>, dt: f64, with_input: bool) -> ProcessJacobians<N, NU> {
+        if self.jacobians == Jacobians::DualNumbers {
+            return self.process_jacobians_dual(u, dt, with_input);
+        }
+        // The model's blocks placed in the augmented matrices: estimated parameters stay, so
+        // their rows are the identity's.
+        let (xs, p) = self.split(&self.x);
+        let l = <F::Model as Model<NX, NU, NP>>::linearise_process(&xs, u, &p, dt, with_input, &Self::ESTIMATED_MASK);
+        let mut mean = self.x;
+        mean.fixed_rows_mut::<NX>(0).copy_from(&l.value);
+        let mut state = SMatrix::<f64, N, N>::identity();
+        state.fixed_view_mut::<NX, NX>(0, 0).copy_from(&l.state);
+        for (j, &k) in F::ESTIMATED.iter().enumerate() {
+            state.fixed_view_mut::<NX, 1>(0, NX + j).copy_from(&l.params.column(k));
+        }
+        let mut input = SMatrix::<f64, N, NU>::zeros();
+        input.fixed_rows_mut::<NX>(0).copy_from(&l.input);
+        ProcessJacobians { mean, state, input }
+    }
+
+    fn process_jacobians_dual(&self, u: &SVector<f64, NU>, dt: f64, with_input: bool) -> ProcessJacobians<N, NU> {
         let u_const = u.map(DualVec::from_re);
         let (mean, state) = jacobian(|x: SVector<DualSVec64<N>, N>| self.augmented_process(&x, &u_const, dt), &self.x);
         let input = if with_input {
@@ -298,7 +369,8 @@ where
         ProcessJacobians { mean, state, input }
     }
 
-    /// Computes h(X) and H = dh/dX for observation `O` at the current estimate, by forward-mode autodiff.
+    /// Computes h(X) and H = dh/dX for observation `O` at the current estimate, from the source
+    /// [`jacobians`](Self::jacobians) names.
     pub fn observation_jacobian<O, const NZ: usize, const ND: usize>(
         &self,
         data: &O::Data,
@@ -307,6 +379,16 @@ where
         O: Observation<NX, NP, NZ, ND>,
     {
         let d = data.to_vector();
+        if self.jacobians == Jacobians::Generated {
+            let (xs, p) = self.split(&self.x);
+            let l = O::linearise(&xs, &p, &d, &Self::ESTIMATED_MASK);
+            let mut h = SMatrix::<f64, NZ, N>::zeros();
+            h.fixed_columns_mut::<NX>(0).copy_from(&l.state);
+            for (j, &k) in F::ESTIMATED.iter().enumerate() {
+                h.set_column(NX + j, &l.params.column(k));
+            }
+            return (l.value, h);
+        }
         jacobian(|x: SVector<DualSVec64<N>, N>| self.augmented_observation::<O, _, NZ, ND>(&x, &d), &self.x)
     }
 
@@ -357,42 +439,30 @@ where
         check_finite(&u, &<<F::Model as Model<NX, NU, NP>>::Input as NamedVector<NU>>::NAMES, |name, value| {
             EstimatorError::NonFiniteInput { name, value }
         })?;
-        let input_factor = self.input_scaling.input_factor(dt).filter(|_| self.input_cov.iter().any(|&q| q != 0.0));
+        let input_factor = self.input_scaling.input_factor(dt).filter(|_| self.input_var.iter().any(|&q| q != 0.0));
         let jac = self.process_jacobians_vec(&u, dt, input_factor.is_some());
-        let mut p = jac.state * self.p * jac.state.transpose();
+        let mut p = covariance::propagate(&self.p, &jac.state, &Self::MOVING);
         if let Some(factor) = input_factor {
-            p += jac.input * (self.input_cov * factor) * jac.input.transpose();
+            covariance::add_input_noise(&mut p, &jac.input, &(self.input_var * factor), &Self::MOVING);
         }
-        p += self.walk_covariance(&jac.state, dt);
+        self.add_walk(&mut p, &jac.state, dt);
         let mut x = jac.mean;
         wrap_angles(&mut x, &<F::Augmented as NamedVector<N>>::ANGLES);
-        self.commit("predict", x, symmetrise(&p))
+        self.commit("predict", x, p)
     }
 
-    /// The covariance the random walk adds over one step. Per step: diag((rate dt)^2). As a
+    /// Adds the covariance of the random walk over one step. Per step: diag((rate dt)^2). As a
     /// density Qc = diag(sigma^2): the integral of Phi(s) Qc Phi(s)' over the step, to third order
     /// in dt with M = J - I, dt [Qc + (M Qc + Qc M') / 2 + M Qc M' / 3]. It is sigma^2 dt for a
     /// parameter that nothing moves, and exact for a random walk that feeds an integrator (a
     /// bias into a heading, a rate into an angle), so slicing a step finer leaves P where it was.
-    fn walk_covariance(&self, j: &SMatrix<f64, N, N>, dt: f64) -> SMatrix<f64, N, N> {
-        match self.walk_scaling {
-            Scaling::PerStep => SMatrix::from_diagonal(&self.walk.map(|s| (s * dt) * (s * dt))),
-            Scaling::Density => {
-                // One rank-one term per component that walks (usually a parameter or two): with
-                // m the column k of J - I, dt qc_k [m m' / 3 + (m e_k' + e_k m') / 2 + e_k e_k'].
-                let mut q = SMatrix::<f64, N, N>::zeros();
-                for k in (0..N).filter(|&k| self.walk[k] != 0.0) {
-                    let qk = self.walk[k] * self.walk[k] * dt;
-                    let mut m = j.column(k).into_owned();
-                    m[k] -= 1.0;
-                    q += m * m.transpose() * (qk / 3.0);
-                    for i in 0..N {
-                        q[(i, k)] += m[i] * (qk / 2.0);
-                        q[(k, i)] += m[i] * (qk / 2.0);
-                    }
-                    q[(k, k)] += qk;
-                }
-                q
+    fn add_walk(&self, p: &mut SMatrix<f64, N, N>, j: &SMatrix<f64, N, N>, dt: f64) {
+        for k in (0..N).filter(|&k| self.walk[k] != 0.0) {
+            let s = self.walk[k];
+            match self.walk_scaling {
+                Scaling::PerStep => p[(k, k)] += (s * dt) * (s * dt),
+                // One rank-one term per component that walks (usually a parameter or two).
+                Scaling::Density => covariance::add_walk(p, j, k, s * s * dt, &Self::MOVING),
             }
         }
     }
@@ -431,6 +501,25 @@ where
     /// when a direction gets no process noise and its variance shrinks towards zero) is repaired by
     /// raising its eigenvalues to a small floor, so P stays positive definite and NEES defined.
     fn commit(&mut self, step: &'static str, x: SVector<f64, N>, p: SMatrix<f64, N, N>) -> Result<(), EstimatorError> {
+        // The ordinary step: one elimination, which fails on any NaN or infinity in P too (P is
+        // exactly symmetric here, and every entry below the diagonal reaches a pivot).
+        if x.iter().all(|a| a.is_finite()) && covariance::is_positive_definite(&p) {
+            self.x = x;
+            self.p = p;
+            return Ok(());
+        }
+        self.commit_repaired(step, x, p)
+    }
+
+    /// The rare rest of [`commit`](Self::commit): name what is not finite, or repair P.
+    #[cold]
+    #[inline(never)]
+    fn commit_repaired(
+        &mut self,
+        step: &'static str,
+        x: SVector<f64, N>,
+        p: SMatrix<f64, N, N>,
+    ) -> Result<(), EstimatorError> {
         let names = <F::Augmented as NamedVector<N>>::NAMES;
         if let Some(i) = x.iter().position(|a| !a.is_finite()) {
             return Err(EstimatorError::NonFiniteResult { step, name: names[i] });
@@ -438,13 +527,9 @@ where
         if let Some(k) = p.iter().position(|a| !a.is_finite()) {
             return Err(EstimatorError::NonFiniteResult { step, name: names[k % N] });
         }
-        let (p, repaired) = match p.cholesky() {
-            Some(_) => (p, false),
-            None => (positive_definite(&p), true),
-        };
         self.x = x;
-        self.p = p;
-        self.repairs += u64::from(repaired);
+        self.p = positive_definite(&p);
+        self.repairs += 1;
         Ok(())
     }
 
@@ -474,7 +559,7 @@ where
         let observation = O::NAME;
         let std = std.to_vector();
         check_std(&std, &O::NAMES, |name, reason| EstimatorError::InvalidNoise { observation, name, reason })?;
-        let r = diagonal_covariance(&std);
+        let r = std.component_mul(&std);
         let z = z.to_vector();
         check_finite(&z, &O::NAMES, |name, value| EstimatorError::NonFiniteMeasurement { observation, name, value })?;
         if let Some(i) = (0..NZ).find(|&i| O::ANGLES[i] && z[i].abs() > 1e6) {
@@ -492,8 +577,7 @@ where
         }
         let mut residual = z - h_value;
         wrap_angles(&mut residual, &O::ANGLES);
-        let pht = self.p * h.transpose();
-        let s = symmetrise(&(h * pht + r));
+        let covariance::Gain { pht, s } = covariance::innovation_covariance(&self.p, &h, &r);
         if s.iter().any(|a| !a.is_finite()) {
             return Err(EstimatorError::SingularInnovation { observation });
         }
@@ -509,8 +593,7 @@ where
         let mut x = self.x + k * l.innovation.residual;
         wrap_angles(&mut x, &<F::Augmented as NamedVector<N>>::ANGLES);
         // Joseph form: stays symmetric positive semi-definite even when K is not the optimal gain.
-        let ikh = SMatrix::<f64, N, N>::identity() - k * l.h;
-        (x, symmetrise(&(ikh * self.p * ikh.transpose() + k * l.r * k.transpose())))
+        (x, covariance::joseph(&self.p, &l.h, &l.r, &k, &l.pht))
     }
 
     /// Corrects the estimate with a measurement `z` of observation `O`, using the noise given at

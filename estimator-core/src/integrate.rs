@@ -1,8 +1,8 @@
 //! Discretisation of continuous-time models, dx/dt = g(x, u, p). The integrators are generic over the
 //! scalar, so the Jacobian of the discrete map comes out of autodiff through the integrator itself.
 
-use crate::model::ModelScalar;
-use nalgebra::SVector;
+use crate::model::{ModelScalar, ProcessLinearisation};
+use nalgebra::{SMatrix, SVector};
 
 /// One explicit Euler step: x + dt * g(x).
 pub fn euler<D: ModelScalar, const NX: usize>(
@@ -34,4 +34,55 @@ pub fn rk4<D: ModelScalar, const NX: usize>(
     let k3 = g(&(x + k2 * half));
     let k4 = g(&(x + k3 * h));
     x + (k1 + (k2 + k3) * D::from(2.0) + k4) * (h * D::from(1.0 / 6.0))
+}
+
+/// One Euler step and its Jacobians, from the derivative g and its Jacobians at x:
+/// x + dt g, with J = I + dt G_x, Ju = dt G_u, Jp = dt G_p.
+pub fn euler_linearised<const NX: usize, const NU: usize, const NP: usize>(
+    x: &SVector<f64, NX>,
+    dt: f64,
+    g: impl Fn(&SVector<f64, NX>) -> ProcessLinearisation<NX, NU, NP>,
+) -> ProcessLinearisation<NX, NU, NP> {
+    let l = g(x);
+    ProcessLinearisation {
+        value: x + l.value * dt,
+        state: SMatrix::identity() + l.state * dt,
+        input: l.input * dt,
+        params: l.params * dt,
+    }
+}
+
+/// One RK4 step and its Jacobians: the stages' Jacobians G (from `g`, symbolic) composed by the
+/// chain rule, dk_s/dw = G_x(z_s) dz_s/dw + G_w(z_s) with z_s the stage's state. The value is
+/// computed in the same order as [`rk4`], so it equals the generic step's bit for bit.
+pub fn rk4_linearised<const NX: usize, const NU: usize, const NP: usize>(
+    x: &SVector<f64, NX>,
+    dt: f64,
+    g: impl Fn(&SVector<f64, NX>) -> ProcessLinearisation<NX, NU, NP>,
+) -> ProcessLinearisation<NX, NU, NP> {
+    let (h, half) = (dt, 0.5 * dt);
+    let eye = SMatrix::<f64, NX, NX>::identity();
+    // A stage from the previous one's slope k and its derivatives, stepped by `by`.
+    let stage = |prev: &ProcessLinearisation<NX, NU, NP>, by: f64| {
+        let z = x + prev.value * by;
+        let (zx, zu, zp) = (eye + prev.state * by, prev.input * by, prev.params * by);
+        let l = g(&z);
+        ProcessLinearisation {
+            value: l.value,
+            state: l.state * zx,
+            input: l.state * zu + l.input,
+            params: l.state * zp + l.params,
+        }
+    };
+    let k1 = g(x);
+    let k2 = stage(&k1, half);
+    let k3 = stage(&k2, half);
+    let k4 = stage(&k3, h);
+    let w = h * (1.0 / 6.0);
+    ProcessLinearisation {
+        value: x + (k1.value + (k2.value + k3.value) * 2.0 + k4.value) * w,
+        state: eye + (k1.state + (k2.state + k3.state) * 2.0 + k4.state) * w,
+        input: (k1.input + (k2.input + k3.input) * 2.0 + k4.input) * w,
+        params: (k1.params + (k2.params + k3.params) * 2.0 + k4.params) * w,
+    }
 }

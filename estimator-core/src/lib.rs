@@ -7,20 +7,23 @@
 #![deny(missing_docs)]
 
 pub mod angle;
+pub mod autodiff;
 pub mod consistency;
+mod covariance;
 pub mod ekf;
 pub mod error;
 pub mod integrate;
+pub mod math;
 pub mod model;
 pub mod montecarlo;
 pub mod noise;
 pub mod sim;
 
 pub use angle::{wrap_angle, wrap_angles};
-pub use ekf::{Ekf, Init, Innovation, ProcessJacobians};
+pub use ekf::{Ekf, Init, Innovation, Jacobians, ProcessJacobians};
 pub use error::EstimatorError;
 pub use estimator_macros::model;
-pub use model::{Filter, Model, ModelScalar, NamedVector, Observation};
+pub use model::{Filter, Model, ModelScalar, NamedVector, Observation, ObservationLinearisation, ProcessLinearisation};
 pub use nalgebra;
 pub use noise::{InputNoise, ProcessNoise};
 
@@ -28,8 +31,12 @@ pub use noise::{InputNoise, ProcessNoise};
 #[doc(hidden)]
 pub mod __private {
     pub use crate::EstimatorError;
-    pub use crate::integrate::{euler, rk4};
-    pub use crate::model::{Filter, Model, ModelScalar, NamedVector, Observation, atan2, check_observation_noise};
+    pub use crate::integrate::{euler, euler_linearised, rk4, rk4_linearised};
+    pub use crate::model::{
+        Filter, Model, ModelScalar, NamedVector, Observation, ObservationLinearisation, ProcessLinearisation, atan2,
+        check_observation_noise,
+    };
+    pub use crate::{autodiff, math};
     pub use nalgebra::SVector;
     pub use num_dual::DualNum;
     pub use num_traits::Signed;

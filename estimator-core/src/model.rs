@@ -1,7 +1,7 @@
 //! The contracts between the code that `model!` generates and the generic filter. The macro
 //! implements these traits with the user's equations; everything numeric lives in the runtime.
 
-use nalgebra::SVector;
+use nalgebra::{SMatrix, SVector};
 use num_dual::DualNum;
 
 /// A scalar the model equations are evaluated with: `f64` for values, dual numbers for Jacobians.
@@ -40,6 +40,23 @@ pub trait Model<const NX: usize, const NU: usize, const NP: usize> {
     /// is the chosen integrator (Euler or RK4) applied to the user's derivative.
     fn process<D: ModelScalar>(x: &SVector<D, NX>, u: &SVector<D, NU>, p: &SVector<D, NP>, dt: f64) -> SVector<D, NX>;
 
+    /// The states the process leaves exactly as they are (`l = l;`, or `dl/dt = 0`): their rows
+    /// of J are the identity's and of Ju zero, so the covariance algebra skips them.
+    const STILL: [bool; NX] = [false; NX];
+
+    /// The step f and its Jacobians by the states, by the inputs if `input`, and by the
+    /// parameters marked in `params` (the others' columns are left zero). `model!` generates it as
+    /// straight-line code differentiated at compile time, or, for a model declared with
+    /// `#[jacobians(autodiff)]`, with dual numbers ([`crate::autodiff::linearise_process`]).
+    fn linearise_process(
+        x: &SVector<f64, NX>,
+        u: &SVector<f64, NU>,
+        p: &SVector<f64, NP>,
+        dt: f64,
+        input: bool,
+        params: &[bool; NP],
+    ) -> ProcessLinearisation<NX, NU, NP>;
+
     /// Checks every observation's noise table entry (finite, not negative), so that a filter is
     /// rejected when it is built rather than at every update. `model!` generates it.
     fn validate_noise(_noise: &Self::Noise) -> Result<(), crate::EstimatorError> {
@@ -77,6 +94,53 @@ pub trait Observation<const NX: usize, const NP: usize, const NZ: usize, const N
 
     /// Predicts the measurement.
     fn observe<D: ModelScalar>(x: &SVector<D, NX>, p: &SVector<D, NP>, data: &SVector<f64, ND>) -> SVector<D, NZ>;
+
+    /// The predicted measurement h and its Jacobians by the states and by the parameters marked
+    /// in `params`, generated as [`Model::linearise_process`] is.
+    fn linearise(
+        x: &SVector<f64, NX>,
+        p: &SVector<f64, NP>,
+        data: &SVector<f64, ND>,
+        params: &[bool; NP],
+    ) -> ObservationLinearisation<NZ, NX, NP>;
+}
+
+/// One step of a process model and its Jacobians, in the model's own coordinates.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ProcessLinearisation<const NX: usize, const NU: usize, const NP: usize> {
+    /// f(x, u, p).
+    pub value: SVector<f64, NX>,
+    /// df/dx.
+    pub state: SMatrix<f64, NX, NX>,
+    /// df/du.
+    pub input: SMatrix<f64, NX, NU>,
+    /// df/dp; a linearisation computes only the columns it is asked for.
+    pub params: SMatrix<f64, NX, NP>,
+}
+
+impl<const NX: usize, const NU: usize, const NP: usize> ProcessLinearisation<NX, NU, NP> {
+    /// All zeros; generated code fills in the entries that are not structurally zero.
+    pub fn zeros() -> Self {
+        Self { value: SVector::zeros(), state: SMatrix::zeros(), input: SMatrix::zeros(), params: SMatrix::zeros() }
+    }
+}
+
+/// A predicted measurement and its Jacobians, in the model's own coordinates.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ObservationLinearisation<const NZ: usize, const NX: usize, const NP: usize> {
+    /// h(x, p; data).
+    pub value: SVector<f64, NZ>,
+    /// dh/dx.
+    pub state: SMatrix<f64, NZ, NX>,
+    /// dh/dp.
+    pub params: SMatrix<f64, NZ, NP>,
+}
+
+impl<const NZ: usize, const NX: usize, const NP: usize> ObservationLinearisation<NZ, NX, NP> {
+    /// All zeros; generated code fills in the entries that are not structurally zero.
+    pub fn zeros() -> Self {
+        Self { value: SVector::zeros(), state: SMatrix::zeros(), params: SMatrix::zeros() }
+    }
 }
 
 /// One filter generated from a model: which parameters it appends to the state.

@@ -8,12 +8,25 @@ pub struct ModelDecl {
     pub docs: Vec<Attribute>,
     pub vis: Visibility,
     pub name: Ident,
+    /// `#[jacobians(...)]`: how the generated code takes its Jacobians.
+    pub jacobians: Jacobians,
     pub states: Vec<Var>,
     pub inputs: Vec<Var>,
     pub params: Vec<Param>,
     pub process: Option<Process>,
     pub observations: Vec<ObservationDecl>,
     pub filters: Vec<FilterDecl>,
+}
+
+/// How the generated linearisations take their derivatives.
+#[derive(Clone, Copy, PartialEq)]
+pub enum Jacobians {
+    /// Symbolic, at compile time; a continuous model's stages composed numerically (the default).
+    Symbolic,
+    /// Symbolic, with a continuous model's integrator step unrolled into one expression.
+    Unrolled,
+    /// Dual numbers at run time.
+    Autodiff,
 }
 
 /// A declared state, input, parameter or output name with its attributes.

@@ -2,10 +2,12 @@
 //! process and observation model holding the user's equations, and per filter a spec type and
 //! aliases of the runtime's `Ekf`. It never reports user errors; `check` has run.
 
-use crate::ast::{Discretisation, Var};
+use crate::ast::{Discretisation, Jacobians, Var};
 use crate::ir::*;
+use crate::symbolic::{Graph, Id, node_name};
 use proc_macro2::{Literal, TokenStream};
 use quote::{ToTokens, format_ident, quote, quote_spanned};
+use std::collections::HashMap;
 use syn::spanned::Spanned;
 use syn::{Attribute, Ident};
 
@@ -48,6 +50,7 @@ pub fn expand(model: &Model) -> TokenStream {
     );
 
     let process = expand_process(model);
+    let linearise_process = expand_process_linearisation(model);
     let observations = model.observations.iter().zip(&decl.observations).map(|(o, d)| expand_observation(model, o, d));
     let noise_fields: Vec<Ident> =
         decl.observations.iter().map(|o| format_ident!("{}", snake_case(&o.name.to_string()))).collect();
@@ -79,6 +82,7 @@ pub fn expand(model: &Model) -> TokenStream {
             type Params = #params_ty;
             type Noise = #noise_ty;
             #process
+            #linearise_process
             fn validate_noise(noise: &#noise_ty) -> ::core::result::Result<(), #rt::EstimatorError> {
                 #( #rt::check_observation_noise(&noise.#noise_fields)?; )*
                 Ok(())
@@ -430,6 +434,7 @@ fn expand_observation(model: &Model, ir: &ObservationIr, obs: &crate::ast::Obser
     );
     let name_str = name.to_string();
     let docs = &obs.docs;
+    let linearise = expand_observation_linearisation(model, ir, obs);
     quote! {
         #(#docs)*
         #meas_struct
@@ -455,6 +460,7 @@ fn expand_observation(model: &Model, ir: &ObservationIr, obs: &crate::ast::Obser
                 #(#body)*
                 <#rt::SVector<__D, #nz>>::from([#(#outs),*])
             }
+            #linearise
         }
     }
 }
@@ -530,4 +536,340 @@ pub fn snake_case(name: &str) -> String {
         }
     }
     out
+}
+
+/// The process model's graph: `f` per state, over slots x (0..NX), u (NX..NX+NU), p (then NP).
+/// A continuous model is integrated inside the graph, so the Jacobian of the whole step is
+/// symbolic, the stages' shared subexpressions (what reads only u and p) computed once.
+fn process_graph(model: &Model) -> (Graph, Vec<Id>) {
+    let decl = &model.decl;
+    let process = decl.process.as_ref().expect("checked");
+    let (nx, nu) = (decl.states.len(), decl.inputs.len());
+    let mut g = Graph::new();
+    let mut env: HashMap<String, Id> = HashMap::new();
+    for (i, s) in decl.inputs.iter().enumerate() {
+        env.insert(s.name.to_string(), g.var(nx + i));
+    }
+    for (i, p) in decl.params.iter().enumerate() {
+        env.insert(p.var.name.to_string(), g.var(nx + nu + i));
+    }
+    let dt = g.leaf(quote!(__dt));
+    let x: Vec<Id> = (0..nx).map(|i| g.var(i)).collect();
+    // The body at the states `at`: lets in order, then one expression per state.
+    let body = |g: &mut Graph, at: &[Id]| -> Vec<Id> {
+        let mut env = env.clone();
+        for (s, &id) in decl.states.iter().zip(at) {
+            env.insert(s.name.to_string(), id);
+        }
+        if let Discretisation::Discrete { dt: name } = &process.kind {
+            env.insert(name.to_string(), dt);
+        }
+        for (name, ex) in &model.process.lets {
+            let id = g.lower(ex, &env);
+            env.insert(name.to_string(), id);
+        }
+        model.process.equations.iter().map(|ex| g.lower(ex, &env)).collect()
+    };
+    // x + k * h, per component.
+    let step = |g: &mut Graph, x: &[Id], k: &[Id], h: Id| -> Vec<Id> {
+        x.iter()
+            .zip(k)
+            .map(|(&x, &k)| {
+                let kh = g.mul(k, h);
+                g.add(x, kh)
+            })
+            .collect()
+    };
+    let f = match process.kind {
+        Discretisation::Discrete { .. } => body(&mut g, &x),
+        Discretisation::Euler => {
+            let k = body(&mut g, &x);
+            step(&mut g, &x, &k, dt)
+        }
+        // The same operations, in the same order, as `integrate::rk4`, so values agree bit for bit.
+        Discretisation::Rk4 => {
+            let half = {
+                let c = g.num(0.5);
+                g.mul(c, dt)
+            };
+            let k1 = body(&mut g, &x);
+            let z2 = step(&mut g, &x, &k1, half);
+            let k2 = body(&mut g, &z2);
+            let z3 = step(&mut g, &x, &k2, half);
+            let k3 = body(&mut g, &z3);
+            let z4 = step(&mut g, &x, &k3, dt);
+            let k4 = body(&mut g, &z4);
+            let (two, sixth) = (g.num(2.0), g.num(1.0 / 6.0));
+            let weight = g.mul(dt, sixth);
+            (0..nx)
+                .map(|i| {
+                    let mid = g.add(k2[i], k3[i]);
+                    let mid = g.mul(mid, two);
+                    let sum = g.add(k1[i], mid);
+                    let sum = g.add(sum, k4[i]);
+                    let inc = g.mul(sum, weight);
+                    g.add(x[i], inc)
+                })
+                .collect()
+        }
+    };
+    (g, f)
+}
+
+/// When a Jacobian block of a linearisation is computed.
+enum When {
+    Always,
+    /// All its columns if the flag is true (the inputs' block, when there is input noise).
+    Flag(TokenStream),
+    /// Column j if `flags[j]` (the parameters' block: only the parameters a filter estimates).
+    Flags(TokenStream),
+}
+
+/// One Jacobian block: the field it fills, its first slot and its width.
+struct Block {
+    field: &'static str,
+    first: usize,
+    width: usize,
+    when: When,
+}
+
+/// The body of a linearisation: the value and the always-wanted blocks first, then the others
+/// inside `if`, so a filter that estimates one of ten parameters computes one column, and what
+/// they share with the value is computed once. Structural zeros stay at the zeros `out` starts
+/// from.
+fn emit_linearisation(
+    g: &mut Graph,
+    outputs: &[Id],
+    blocks: &[Block],
+    out: &Ident,
+    var: &dyn Fn(usize) -> TokenStream,
+) -> TokenStream {
+    let rt = rt();
+    // The assignments of some columns of a block, and the nodes they read.
+    let assign = |g: &mut Graph, block: &Block, columns: std::ops::Range<usize>| -> (TokenStream, Vec<Id>) {
+        let field = format_ident!("{}", block.field);
+        let (mut code, mut needed) = (TokenStream::new(), Vec::new());
+        for j in columns {
+            for (i, &f) in outputs.iter().enumerate() {
+                let Some(d) = g.derivative(f, block.first + j).filter(|&d| !g.is_zero(d)) else { continue };
+                needed.push(d);
+                let (n, i, j) = (node_name(d), lit(i), lit(j));
+                code.extend(quote!(#out.#field[(#i, #j)] = #n;));
+            }
+        }
+        (code, needed)
+    };
+    let mut needed: Vec<Id> = outputs.to_vec();
+    let mut assignments = TokenStream::new();
+    for (i, &f) in outputs.iter().enumerate() {
+        let (n, i) = (node_name(f), lit(i));
+        assignments.extend(quote!(#out.value[#i] = #n;));
+    }
+    for block in blocks.iter().filter(|b| matches!(b.when, When::Always)) {
+        let (code, reads) = assign(g, block, 0..block.width);
+        assignments.extend(code);
+        needed.extend(reads);
+    }
+    let (mut code, available) = g.emit(&needed, &[], &rt, var);
+    code.extend(assignments);
+    for block in blocks {
+        let groups: Vec<(TokenStream, std::ops::Range<usize>)> = match &block.when {
+            When::Always => continue,
+            When::Flag(flag) => vec![(flag.clone(), 0..block.width)],
+            When::Flags(flags) => (0..block.width)
+                .map(|j| {
+                    let jl = lit(j);
+                    (quote!(#flags[#jl]), j..j + 1)
+                })
+                .collect(),
+        };
+        for (flag, columns) in groups {
+            let (assignments, reads) = assign(g, block, columns);
+            if reads.is_empty() {
+                continue;
+            }
+            let (lets, _) = g.emit(&reads, &available, &rt, var);
+            code.extend(quote!(if #flag { #lets #assignments }));
+        }
+    }
+    code
+}
+
+/// `linearise_process` (f, J, Ju, Jp as straight-line code) and `STILL`.
+fn expand_process_linearisation(model: &Model) -> TokenStream {
+    let decl = &model.decl;
+    let rt = rt();
+    let (nx, nu, np) = (decl.states.len(), decl.inputs.len(), decl.params.len());
+    let (nxl, nul, npl) = (lit(nx), lit(nu), lit(np));
+    let sig = quote! {
+        fn linearise_process(
+            __x: &#rt::SVector<f64, #nxl>,
+            __u: &#rt::SVector<f64, #nul>,
+            __p: &#rt::SVector<f64, #npl>,
+            __dt: f64,
+            __input: bool,
+            __params: &[bool; #npl],
+        ) -> #rt::ProcessLinearisation<#nxl, #nul, #npl>
+    };
+    if decl.jacobians == Jacobians::Autodiff {
+        return quote! {
+            #sig { #rt::autodiff::linearise_process::<Self, #nxl, #nul, #npl>(__x, __u, __p, __dt) }
+        };
+    }
+    let per_stage = !matches!(decl.process.as_ref().expect("checked").kind, Discretisation::Discrete { .. })
+        && decl.jacobians == Jacobians::Symbolic;
+    if per_stage {
+        return expand_stage_linearisation(model, sig);
+    }
+    let (mut g, f) = process_graph(model);
+    let still: Vec<bool> = (0..nx).map(|i| g.is_var(f[i], i)).collect();
+    let out = format_ident!("__out");
+    let var = |slot: usize| -> TokenStream {
+        let (v, i) = match slot {
+            s if s < nx => (quote!(__x), s),
+            s if s < nx + nu => (quote!(__u), s - nx),
+            s => (quote!(__p), s - nx - nu),
+        };
+        let i = lit(i);
+        quote!(#v[#i])
+    };
+    let blocks = [
+        Block { field: "state", first: 0, width: nx, when: When::Always },
+        Block { field: "input", first: nx, width: nu, when: When::Flag(quote!(__input)) },
+        Block { field: "params", first: nx + nu, width: np, when: When::Flags(quote!(__params)) },
+    ];
+    let code = emit_linearisation(&mut g, &f, &blocks, &out, &var);
+    quote! {
+        const STILL: [bool; #nxl] = [#(#still),*];
+        #[allow(unused_variables, unused_mut, clippy::all)]
+        #sig {
+            let mut #out = #rt::ProcessLinearisation::<#nxl, #nul, #npl>::zeros();
+            #code
+            #out
+        }
+    }
+}
+
+/// A continuous model's `linearise_process`: the derivative g and its Jacobians as straight-line
+/// code, composed over the integrator's stages numerically (`integrate::rk4_linearised`).
+fn expand_stage_linearisation(model: &Model, sig: TokenStream) -> TokenStream {
+    let decl = &model.decl;
+    let rt = rt();
+    let (nx, nu, np) = (decl.states.len(), decl.inputs.len(), decl.params.len());
+    let (nxl, nul, npl) = (lit(nx), lit(nu), lit(np));
+    let mut g = Graph::new();
+    let mut env: HashMap<String, Id> = HashMap::new();
+    for (i, s) in decl.states.iter().enumerate() {
+        env.insert(s.name.to_string(), g.var(i));
+    }
+    for (i, s) in decl.inputs.iter().enumerate() {
+        env.insert(s.name.to_string(), g.var(nx + i));
+    }
+    for (i, p) in decl.params.iter().enumerate() {
+        env.insert(p.var.name.to_string(), g.var(nx + nu + i));
+    }
+    for (name, ex) in &model.process.lets {
+        let id = g.lower(ex, &env);
+        env.insert(name.to_string(), id);
+    }
+    let derivative: Vec<Id> = model.process.equations.iter().map(|ex| g.lower(ex, &env)).collect();
+    let still: Vec<bool> = derivative.iter().map(|&d| g.is_zero(d)).collect();
+    let out = format_ident!("__out");
+    let var = |slot: usize| -> TokenStream {
+        let (v, i) = match slot {
+            s if s < nx => (quote!(__z), s),
+            s if s < nx + nu => (quote!(__u), s - nx),
+            s => (quote!(__p), s - nx - nu),
+        };
+        let i = lit(i);
+        quote!(#v[#i])
+    };
+    let blocks = [
+        Block { field: "state", first: 0, width: nx, when: When::Always },
+        Block { field: "input", first: nx, width: nu, when: When::Flag(quote!(__input)) },
+        Block { field: "params", first: nx + nu, width: np, when: When::Flags(quote!(__params)) },
+    ];
+    let code = emit_linearisation(&mut g, &derivative, &blocks, &out, &var);
+    let integrator = match decl.process.as_ref().expect("checked").kind {
+        Discretisation::Euler => format_ident!("euler_linearised"),
+        _ => format_ident!("rk4_linearised"),
+    };
+    quote! {
+        const STILL: [bool; #nxl] = [#(#still),*];
+        #[allow(unused_variables, unused_mut, clippy::all)]
+        #sig {
+            #rt::#integrator(__x, __dt, |__z: &#rt::SVector<f64, #nxl>| {
+                let mut #out = #rt::ProcessLinearisation::<#nxl, #nul, #npl>::zeros();
+                #code
+                #out
+            })
+        }
+    }
+}
+
+/// An observation's `linearise` (h, H over the states, H over the parameters).
+fn expand_observation_linearisation(
+    model: &Model,
+    ir: &ObservationIr,
+    obs: &crate::ast::ObservationDecl,
+) -> TokenStream {
+    let decl = &model.decl;
+    let rt = rt();
+    let (nx, np) = (decl.states.len(), decl.params.len());
+    let (nxl, npl, nzl, ndl) = (lit(nx), lit(np), lit(ir.outputs.len()), lit(obs.data.len()));
+    let sig = quote! {
+        fn linearise(
+            __x: &#rt::SVector<f64, #nxl>,
+            __p: &#rt::SVector<f64, #npl>,
+            __data: &#rt::SVector<f64, #ndl>,
+            __params: &[bool; #npl],
+        ) -> #rt::ObservationLinearisation<#nzl, #nxl, #npl>
+    };
+    if decl.jacobians == Jacobians::Autodiff {
+        return quote! {
+            #sig { #rt::autodiff::linearise_observation::<Self, #nxl, #npl, #nzl, #ndl>(__x, __p, __data) }
+        };
+    }
+    let mut g = Graph::new();
+    let mut env: HashMap<String, Id> = HashMap::new();
+    for (i, s) in decl.states.iter().enumerate() {
+        env.insert(s.name.to_string(), g.var(i));
+    }
+    for (i, p) in decl.params.iter().enumerate() {
+        env.insert(p.var.name.to_string(), g.var(nx + i));
+    }
+    for (i, d) in obs.data.iter().enumerate() {
+        let i = lit(i);
+        env.insert(d.to_string(), g.leaf(quote!(__data[#i])));
+    }
+    let mut outputs = vec![0; ir.outputs.len()];
+    for s in &ir.order {
+        match s {
+            StmtIr::Let(i) => {
+                let (name, ex) = &ir.lets[*i];
+                let id = g.lower(ex, &env);
+                env.insert(name.to_string(), id);
+            }
+            StmtIr::Assign(i) => outputs[*i] = g.lower(&ir.outputs[*i].1, &env),
+        }
+    }
+    let out = format_ident!("__out");
+    let var = |slot: usize| -> TokenStream {
+        let (v, i) = if slot < nx { (quote!(__x), slot) } else { (quote!(__p), slot - nx) };
+        let i = lit(i);
+        quote!(#v[#i])
+    };
+    let blocks = [
+        Block { field: "state", first: 0, width: nx, when: When::Always },
+        Block { field: "params", first: nx, width: np, when: When::Flags(quote!(__params)) },
+    ];
+    let code = emit_linearisation(&mut g, &outputs, &blocks, &out, &var);
+    quote! {
+        #[allow(unused_variables, unused_mut, clippy::all)]
+        #sig {
+            let mut #out = #rt::ObservationLinearisation::<#nzl, #nxl, #npl>::zeros();
+            #code
+            #out
+        }
+    }
 }

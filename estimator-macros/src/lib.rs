@@ -8,6 +8,7 @@ mod check;
 mod expand;
 mod ir;
 mod parse;
+mod symbolic;
 
 use proc_macro::TokenStream;
 

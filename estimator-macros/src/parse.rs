@@ -10,7 +10,8 @@ const SECTIONS: &str = "`states`, `inputs`, `params`, `process`, `dynamics`, `ob
 
 impl Parse for ModelDecl {
     fn parse(input: ParseStream) -> syn::Result<Self> {
-        let attrs = input.call(Attribute::parse_outer)?;
+        let mut attrs = input.call(Attribute::parse_outer)?;
+        let jacobians = jacobians_attr(&mut attrs)?;
         let docs = docs_only(attrs)?;
         let vis: Visibility = input.parse()?;
         let kw: Ident = input.parse()?;
@@ -24,6 +25,7 @@ impl Parse for ModelDecl {
             docs,
             vis,
             name,
+            jacobians,
             states: Vec::new(),
             inputs: Vec::new(),
             params: Vec::new(),
@@ -130,6 +132,39 @@ impl Parse for ModelDecl {
         }
         Ok(model)
     }
+}
+
+/// `#[jacobians(symbolic)]` (the default: derivatives taken at compile time),
+/// `#[jacobians(unrolled)]` (symbolic, a continuous model's RK4 step as one expression) or
+/// `#[jacobians(autodiff)]` (dual numbers at run time), taken out of the model's attributes.
+fn jacobians_attr(attrs: &mut Vec<Attribute>) -> syn::Result<Jacobians> {
+    let mut jacobians = Jacobians::Symbolic;
+    let mut found = false;
+    for attr in attrs.extract_if(.., |a| a.path().is_ident("jacobians")) {
+        if std::mem::replace(&mut found, true) {
+            return Err(syn::Error::new_spanned(attr, "`#[jacobians(...)]` is given twice"));
+        }
+        let how: Ident = attr.parse_args().map_err(|e| {
+            syn::Error::new(
+                e.span(),
+                "expected `#[jacobians(symbolic)]`, `#[jacobians(unrolled)]` or `#[jacobians(autodiff)]`",
+            )
+        })?;
+        jacobians = match how.to_string().as_str() {
+            "symbolic" => Jacobians::Symbolic,
+            "unrolled" => Jacobians::Unrolled,
+            "autodiff" => Jacobians::Autodiff,
+            other => {
+                return Err(syn::Error::new(
+                    how.span(),
+                    format!(
+                        "unknown Jacobians `{other}`; expected `symbolic` (compile time), `unrolled` (compile time, one expression per step) or `autodiff` (dual numbers)"
+                    ),
+                ));
+            }
+        };
+    }
+    Ok(jacobians)
 }
 
 /// Splits attributes into docs and `#[angle]`; anything else is an error at the attribute.

@@ -3,7 +3,7 @@
 
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use estimator_core::nalgebra::{Matrix2, Matrix3, Matrix4, Vector3, Vector4};
-use estimator_core::{InputNoise, ProcessNoise};
+use estimator_core::{InputNoise, Jacobians, ProcessNoise};
 use models::pendulum::*;
 use models::reference::{HandBiasEkf, HandPendulumEkf};
 use models::unicycle::*;
@@ -61,14 +61,17 @@ fn bias_step(c: &mut Criterion) {
     let (generated, hand) = bias_filters();
     let z = RangeBearing { range: 11.0, bearing: 0.35 };
     let mut group = c.benchmark_group("bias filter: predict + range-bearing update");
-    group.bench_function("generated", |b| {
-        b.iter(|| {
-            let mut e = generated.clone();
-            e.predict(black_box(&U), black_box(DT)).expect("finite");
-            black_box(e.update(black_box(&z), black_box(&LANDMARK)).expect("finite"));
-            e
-        })
-    });
+    let dual = generated.clone().with_jacobians(Jacobians::DualNumbers);
+    for (name, filter) in [("generated", &generated), ("dual numbers", &dual)] {
+        group.bench_function(name, |b| {
+            b.iter(|| {
+                let mut e = filter.clone();
+                e.predict(black_box(&U), black_box(DT)).expect("finite");
+                black_box(e.update(black_box(&z), black_box(&LANDMARK)).expect("finite"));
+                e
+            })
+        });
+    }
     group.bench_function("hand-written", |b| {
         b.iter(|| {
             let mut e = hand;
@@ -89,14 +92,17 @@ fn bias_step(c: &mut Criterion) {
 fn pendulum_step(c: &mut Criterion) {
     let (generated, hand) = pendulum_filters();
     let mut group = c.benchmark_group("pendulum filter (RK4): predict + encoder update");
-    group.bench_function("generated", |b| {
-        b.iter(|| {
-            let mut e = generated.clone();
-            e.predict(&PendulumInput {}, black_box(0.001)).expect("finite");
-            black_box(e.update(&Encoder { angle: black_box(2.5001) }, &EncoderData {}).expect("finite"));
-            e
-        })
-    });
+    let dual = generated.clone().with_jacobians(Jacobians::DualNumbers);
+    for (name, filter) in [("generated", &generated), ("dual numbers", &dual)] {
+        group.bench_function(name, |b| {
+            b.iter(|| {
+                let mut e = filter.clone();
+                e.predict(&PendulumInput {}, black_box(0.001)).expect("finite");
+                black_box(e.update(&Encoder { angle: black_box(2.5001) }, &EncoderData {}).expect("finite"));
+                e
+            })
+        });
+    }
     group.bench_function("hand-written", |b| {
         b.iter(|| {
             let mut e = hand;

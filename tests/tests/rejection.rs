@@ -311,7 +311,7 @@ fn an_overflowing_innovation_covariance_is_singular_not_a_poisoned_state() {
     let p = SMatrix::<f64, 4, 4>::from_diagonal(&estimator_core::nalgebra::Vector4::new(1e307, 1e307, 1.0, 1.0));
     e.set_covariance(p).expect("finite and definite");
     let before = bits(&e);
-    let std = RangeBearing { range: 1.3e154, bearing: 0.1 }; // its square, 1.69e308, is still finite
+    let std = RangeBearing { range: 1.34e154, bearing: 0.1 }; // its square, 1.7956e308, is still finite
     let err = e.update_with_noise(&RangeBearing { range: 5.0, bearing: 0.0 }, &LANDMARK, &std).unwrap_err();
     assert!(matches!(err, EstimatorError::SingularInnovation { observation: "RangeBearing" }), "{err:?}");
     assert_eq!(bits(&e), before);

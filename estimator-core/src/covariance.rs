@@ -1,0 +1,318 @@
+//! The covariance algebra of one step, written for the structure an augmented filter has:
+//!
+//! - J is the identity's on every row the process leaves still (every estimated parameter, and
+//!   states such as a landmark's position), so J P J' changes only the moving rows and columns;
+//! - H is zero in every column h does not read (and, at run time, in every column that happens to
+//!   be zero, such as the landmarks a one-hot observation does not see);
+//! - P is symmetric: each result is computed on and below the diagonal and mirrored, so it is
+//!   exactly symmetric.
+//!
+//! The products are the dense formulas' (J P J' + Ju Qu Ju' + Q; the Joseph form
+//! (I - K H) P (I - K H)' + K R K'), with the zero terms left out. The tests compare them with
+//! the dense formulas.
+
+use nalgebra::{SMatrix, SVector};
+
+/// The columns `j` where `a[(.., j)]` has a nonzero entry, as a list and a count.
+fn nonzero_columns<const R: usize, const C: usize>(a: &SMatrix<f64, R, C>) -> ([usize; C], usize) {
+    let mut cols = [0; C];
+    let mut n = 0;
+    for j in 0..C {
+        if a.column(j).iter().any(|&v| v != 0.0) {
+            cols[n] = j;
+            n += 1;
+        }
+    }
+    (cols, n)
+}
+
+/// J P J' where the rows of J not marked `moving` are the identity's.
+pub(crate) fn propagate<const N: usize>(
+    p: &SMatrix<f64, N, N>,
+    j: &SMatrix<f64, N, N>,
+    moving: &[bool; N],
+) -> SMatrix<f64, N, N> {
+    // T = P J' on the moving columns: T[:, i] = sum_k J[i, k] P[:, k].
+    let mut t = SMatrix::<f64, N, N>::zeros();
+    for i in (0..N).filter(|&i| moving[i]) {
+        for k in 0..N {
+            let jik = j[(i, k)];
+            if jik != 0.0 {
+                t.column_mut(i).axpy(jik, &p.column(k), 1.0);
+            }
+        }
+    }
+    // (J P J')[a, i] = J[a, :] T[:, i]: T[a, i] itself on a still row a.
+    let mut out = *p;
+    for i in (0..N).filter(|&i| moving[i]) {
+        for a in 0..N {
+            if moving[a] && a > i {
+                continue;
+            }
+            let v = if moving[a] { j.row(a).transpose().dot(&t.column(i)) } else { t[(a, i)] };
+            out[(a, i)] = v;
+            out[(i, a)] = v;
+        }
+    }
+    out
+}
+
+/// Adds B diag(q) B' where B is zero outside the `moving` rows (Ju Qu Ju').
+pub(crate) fn add_input_noise<const N: usize, const NU: usize>(
+    p: &mut SMatrix<f64, N, N>,
+    b: &SMatrix<f64, N, NU>,
+    q: &SVector<f64, NU>,
+    moving: &[bool; N],
+) {
+    for i in (0..N).filter(|&i| moving[i]) {
+        for a in (0..=i).filter(|&a| moving[a]) {
+            let v: f64 = (0..NU).map(|u| b[(a, u)] * q[u] * b[(i, u)]).sum();
+            p[(a, i)] += v;
+            if a != i {
+                p[(i, a)] += v;
+            }
+        }
+    }
+}
+
+/// Adds the density walk of component k over a step, integrated with what it feeds:
+/// qk [m m' / 3 + (m e_k' + e_k m') / 2 + e_k e_k'] with m the column k of J - I, which is zero
+/// outside the moving rows.
+pub(crate) fn add_walk<const N: usize>(
+    p: &mut SMatrix<f64, N, N>,
+    j: &SMatrix<f64, N, N>,
+    k: usize,
+    qk: f64,
+    moving: &[bool; N],
+) {
+    let m = |i: usize| j[(i, k)] - if i == k { 1.0 } else { 0.0 };
+    for i in (0..N).filter(|&i| moving[i]) {
+        for a in (0..=i).filter(|&a| moving[a]) {
+            let v = m(a) * m(i) * (qk / 3.0);
+            p[(a, i)] += v;
+            if a != i {
+                p[(i, a)] += v;
+            }
+        }
+        p[(i, k)] += m(i) * (qk / 2.0);
+        p[(k, i)] += m(i) * (qk / 2.0);
+    }
+    p[(k, k)] += qk;
+}
+
+/// The parts of an update that come before the decision to correct.
+pub(crate) struct Gain<const N: usize, const NZ: usize> {
+    /// U = P H'.
+    pub pht: SMatrix<f64, N, NZ>,
+    /// S = H P H' + R, exactly symmetric.
+    pub s: SMatrix<f64, NZ, NZ>,
+}
+
+/// U = P H' and S = H U + diag(r), over the columns of H that are not zero.
+pub(crate) fn innovation_covariance<const N: usize, const NZ: usize>(
+    p: &SMatrix<f64, N, N>,
+    h: &SMatrix<f64, NZ, N>,
+    r: &SVector<f64, NZ>,
+) -> Gain<N, NZ> {
+    let (cols, nc) = nonzero_columns(h);
+    let mut pht = SMatrix::<f64, N, NZ>::zeros();
+    for z in 0..NZ {
+        for &c in &cols[..nc] {
+            pht.column_mut(z).axpy(h[(z, c)], &p.column(c), 1.0);
+        }
+    }
+    let mut s = SMatrix::<f64, NZ, NZ>::zeros();
+    for w in 0..NZ {
+        for z in 0..=w {
+            let v: f64 = cols[..nc].iter().map(|&c| h[(z, c)] * pht[(c, w)]).sum();
+            s[(z, w)] = v;
+            s[(w, z)] = v;
+        }
+        s[(w, w)] += r[w];
+    }
+    Gain { pht, s }
+}
+
+/// The Joseph form (I - K H) P (I - K H)' + K diag(r) K', as A - W K' with A = (I - K H) P =
+/// P - K U' and W = A H' - K diag(r), A H' over the nonzero columns of H only.
+pub(crate) fn joseph<const N: usize, const NZ: usize>(
+    p: &SMatrix<f64, N, N>,
+    h: &SMatrix<f64, NZ, N>,
+    r: &SVector<f64, NZ>,
+    k: &SMatrix<f64, N, NZ>,
+    pht: &SMatrix<f64, N, NZ>,
+) -> SMatrix<f64, N, N> {
+    let (cols, nc) = nonzero_columns(h);
+    let mut a = *p;
+    for z in 0..NZ {
+        for c in 0..N {
+            a.column_mut(c).axpy(-pht[(c, z)], &k.column(z), 1.0);
+        }
+    }
+    let mut w = SMatrix::<f64, N, NZ>::zeros();
+    for z in 0..NZ {
+        for &c in &cols[..nc] {
+            w.column_mut(z).axpy(h[(z, c)], &a.column(c), 1.0);
+        }
+        w.column_mut(z).axpy(-r[z], &k.column(z), 1.0);
+    }
+    let mut out = SMatrix::<f64, N, N>::zeros();
+    for col in 0..N {
+        for row in 0..=col {
+            let v = a[(row, col)] - (0..NZ).map(|z| w[(row, z)] * k[(col, z)]).sum::<f64>();
+            out[(row, col)] = v;
+            out[(col, row)] = v;
+        }
+    }
+    out
+}
+
+/// Whether a symmetric matrix is positive definite, by symmetric Gaussian elimination: every
+/// pivot must be positive. The trailing block is replaced by a positive multiple of its Schur
+/// complement, s (a11 A22 - a21 a21'), with s a power of two near 1 / a11, which keeps the
+/// magnitudes bounded and costs no division: the check runs after every step, and a division's
+/// latency on each pivot is most of a small Cholesky's cost. Reads the lower triangle; NaN fails.
+pub(crate) fn is_positive_definite<const N: usize>(p: &SMatrix<f64, N, N>) -> bool {
+    let mut a = *p;
+    for k in 0..N {
+        let pivot = a[(k, k)];
+        if !(pivot > 0.0 && pivot.is_finite()) {
+            return false;
+        }
+        let s = reciprocal_power_of_two(pivot);
+        let ps = pivot * s;
+        for j in k + 1..N {
+            let ajk = a[(j, k)] * s;
+            for i in j..N {
+                a[(i, j)] = ps * a[(i, j)] - a[(i, k)] * ajk;
+            }
+        }
+    }
+    true
+}
+
+/// 2^-e for a positive finite x = m 2^e (1 <= m < 2), clamped to the normal range: exact, so
+/// multiplying by it rounds nothing.
+fn reciprocal_power_of_two(x: f64) -> f64 {
+    let biased = ((x.to_bits() >> 52) & 0x7ff) as i64;
+    f64::from_bits(((2046 - biased).clamp(1, 2046) as u64) << 52)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{Matrix4, Matrix4x2, Vector2};
+
+    fn spd() -> Matrix4<f64> {
+        let a = Matrix4::new(1.0, 0.2, -0.3, 0.1, 0.0, 2.0, 0.5, -0.2, 0.4, 0.0, 1.5, 0.3, 0.1, -0.6, 0.2, 0.9);
+        a * a.transpose() + Matrix4::identity() * 0.1
+    }
+
+    #[test]
+    fn propagation_equals_the_dense_product() {
+        let p = spd();
+        // Rows 0..3 move (a unicycle-like J), row 3 is still.
+        let j = Matrix4::new(1.0, 0.0, -0.3, 0.0, 0.0, 1.0, 0.7, 0.0, 0.0, 0.0, 1.0, -0.01, 0.0, 0.0, 0.0, 1.0);
+        let moving = [true, true, true, false];
+        let dense = j * p * j.transpose();
+        let out = propagate(&p, &j, &moving);
+        assert!((out - dense).abs().max() < 1e-15, "{out} vs {dense}");
+        assert_eq!(out, out.transpose());
+        // Only row 1 moves: the rest of P is untouched.
+        let j1 = Matrix4::new(1.0, 0.0, 0.0, 0.0, 0.2, 1.0, 0.3, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0);
+        let out = propagate(&p, &j1, &[false, true, false, false]);
+        assert!((out - j1 * p * j1.transpose()).abs().max() < 1e-15);
+    }
+
+    #[test]
+    fn input_noise_and_walk_equal_the_dense_terms() {
+        let j = Matrix4::new(1.0, 0.0, -0.3, 0.0, 0.0, 1.0, 0.7, 0.0, 0.0, 0.0, 1.0, -0.01, 0.0, 0.0, 0.0, 1.0);
+        let moving = [true, true, true, false];
+        let b = Matrix4x2::new(0.1, 0.0, 0.05, 0.0, 0.0, 0.01, 0.0, 0.0);
+        let q = Vector2::new(2.0, 3.0);
+        let mut p = spd();
+        add_input_noise(&mut p, &b, &q, &moving);
+        let dense = spd() + b * Matrix2::from_diagonal(&q) * b.transpose();
+        assert!((p - dense).abs().max() < 1e-15);
+        // The walk of the still component 3 and of the moving component 2.
+        for k in [3, 2] {
+            let mut p = spd();
+            add_walk(&mut p, &j, k, 0.5, &moving);
+            let mut m = j.column(k).into_owned();
+            m[k] -= 1.0;
+            let e = Matrix4::identity().column(k).into_owned();
+            let dense = spd()
+                + (m * m.transpose() / 3.0 + (m * e.transpose() + e * m.transpose()) / 2.0 + e * e.transpose()) * 0.5;
+            assert!((p - dense).abs().max() < 1e-15, "k = {k}");
+        }
+    }
+
+    use nalgebra::Matrix2;
+
+    #[test]
+    fn the_update_equals_the_dense_joseph_form() {
+        let p = spd();
+        // h reads columns 0 and 2 only.
+        let h = nalgebra::Matrix2x4::new(0.6, 0.0, -0.8, 0.0, 0.1, 0.0, 0.3, 0.0);
+        let r = Vector2::new(0.04, 0.01);
+        let g = innovation_covariance(&p, &h, &r);
+        let s_dense = h * p * h.transpose() + Matrix2::from_diagonal(&r);
+        assert!((g.pht - p * h.transpose()).abs().max() < 1e-15);
+        assert!((g.s - s_dense).abs().max() < 1e-15);
+        let k = g.pht * s_dense.try_inverse().expect("invertible");
+        let ikh = Matrix4::identity() - k * h;
+        let dense = ikh * p * ikh.transpose() + k * Matrix2::from_diagonal(&r) * k.transpose();
+        let out = joseph(&p, &h, &r, &k, &g.pht);
+        assert!((out - dense).abs().max() < 1e-14, "{out} vs {dense}");
+        assert_eq!(out, out.transpose());
+    }
+
+    #[test]
+    fn positive_definiteness_agrees_with_cholesky() {
+        assert!(is_positive_definite(&spd()));
+        let mut indefinite = spd();
+        indefinite[(3, 3)] = -1e-3;
+        assert!(!is_positive_definite(&indefinite));
+        // A rank-deficient P and a tiny negative eigenvalue: both rejected, as Cholesky does.
+        let v = nalgebra::Vector4::new(1.0, 2.0, -1.0, 0.5);
+        let rank_one = v * v.transpose();
+        assert!(!is_positive_definite(&rank_one));
+        assert_eq!(is_positive_definite(&rank_one), rank_one.cholesky().is_some());
+        let mut nan = spd();
+        nan[(1, 1)] = f64::NAN;
+        assert!(!is_positive_definite(&nan));
+        // Off the diagonal, correlations of 0.999999 are still fine.
+        let near = Matrix2::new(1.0, 0.999999, 0.999999, 1.0);
+        assert!(is_positive_definite(&near));
+        assert!(!is_positive_definite(&Matrix2::new(1.0, 1.000001, 1.000001, 1.0)));
+        // Scale does not matter: the same matrices at 1e-300 and 1e300, and an infinite variance.
+        for scale in [1e-300, 1e300] {
+            assert!(is_positive_definite(&(spd() * scale)));
+            assert!(!is_positive_definite(&(indefinite * scale)));
+        }
+        assert!(!is_positive_definite(&(Matrix2::identity() * f64::INFINITY)));
+        // Random matrices of every kind agree with Cholesky.
+        let mut seed = 7_u64;
+        let mut next = || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        for _ in 0..2000 {
+            let a = Matrix4::from_fn(|_, _| next());
+            let shift = next() * 0.2;
+            let m = a * a.transpose() * 0.5 + Matrix4::identity() * shift;
+            assert_eq!(is_positive_definite(&m), m.cholesky().is_some(), "{m}");
+        }
+    }
+
+    #[test]
+    fn the_power_of_two_is_near_the_reciprocal() {
+        for x in [1.0, 1.5, 3.0, 1e-300, 4.9e-324, 1e300, f64::MAX] {
+            let s = reciprocal_power_of_two(x);
+            assert!(s > 0.0 && s.is_finite() && (s.log2().fract() == 0.0), "{x}: {s}");
+            if x.is_normal() && x < 1e308 {
+                assert!((1.0..2.0).contains(&(x * s)), "{x}: {}", x * s);
+            }
+        }
+    }
+}

@@ -1,0 +1,131 @@
+//! The `f64` functions of the model language, for the straight-line code `model!` generates.
+//! Each computes exactly what the generic equations compute at `f64` (num-dual's `DualNum` for
+//! `f64` is the standard library's function), so the symbolic filter's mean is the model's own.
+//! Without `std` they come from `libm`.
+
+#![allow(missing_docs)]
+
+macro_rules! unary {
+    ($($name:ident => $libm:ident),* $(,)?) => {$(
+        #[inline(always)]
+        pub fn $name(x: f64) -> f64 {
+            #[cfg(feature = "std")]
+            { f64::$name(x) }
+            #[cfg(not(feature = "std"))]
+            { libm::$libm(x) }
+        }
+    )*};
+}
+
+unary!(
+    sin => sin, cos => cos, tan => tan, asin => asin, acos => acos, atan => atan,
+    sinh => sinh, cosh => cosh, tanh => tanh, asinh => asinh, acosh => acosh, atanh => atanh,
+    sqrt => sqrt, cbrt => cbrt, exp => exp, exp2 => exp2, exp_m1 => expm1, ln => log,
+    log2 => log2, log10 => log10, ln_1p => log1p,
+);
+
+#[inline(always)]
+pub fn sin_cos(x: f64) -> (f64, f64) {
+    #[cfg(feature = "std")]
+    {
+        f64::sin_cos(x)
+    }
+    #[cfg(not(feature = "std"))]
+    {
+        libm::sincos(x)
+    }
+}
+
+#[inline(always)]
+pub fn recip(x: f64) -> f64 {
+    1.0 / x
+}
+
+/// `num_traits::Signed::abs`, as the generic equations use.
+#[inline(always)]
+pub fn abs(x: f64) -> f64 {
+    num_traits::Signed::abs(&x)
+}
+
+/// `num_traits::Signed::signum`: 0 at 0, unlike `f64::signum`.
+#[inline(always)]
+pub fn signum(x: f64) -> f64 {
+    num_traits::Signed::signum(&x)
+}
+
+#[inline(always)]
+pub fn atan2(y: f64, x: f64) -> f64 {
+    #[cfg(feature = "std")]
+    {
+        f64::atan2(y, x)
+    }
+    #[cfg(not(feature = "std"))]
+    {
+        libm::atan2(y, x)
+    }
+}
+
+#[inline(always)]
+pub fn powf(x: f64, n: f64) -> f64 {
+    #[cfg(feature = "std")]
+    {
+        f64::powf(x, n)
+    }
+    #[cfg(not(feature = "std"))]
+    {
+        libm::pow(x, n)
+    }
+}
+
+/// x^n for a variable n: `powf`, as num-dual computes it for `f64`.
+#[inline(always)]
+pub fn powd(x: f64, n: f64) -> f64 {
+    powf(x, n)
+}
+
+#[inline(always)]
+pub fn log(x: f64, base: f64) -> f64 {
+    #[cfg(feature = "std")]
+    {
+        f64::log(x, base)
+    }
+    #[cfg(not(feature = "std"))]
+    {
+        ln(x) / ln(base)
+    }
+}
+
+#[inline(always)]
+pub fn mul_add(x: f64, a: f64, b: f64) -> f64 {
+    #[cfg(feature = "std")]
+    {
+        f64::mul_add(x, a, b)
+    }
+    #[cfg(not(feature = "std"))]
+    {
+        libm::fma(x, a, b)
+    }
+}
+
+#[inline(always)]
+pub fn powi(x: f64, n: i32) -> f64 {
+    #[cfg(feature = "std")]
+    {
+        f64::powi(x, n)
+    }
+    #[cfg(not(feature = "std"))]
+    {
+        // Repeated squaring, as the standard library's intrinsic does.
+        let mut base = if n < 0 { 1.0 / x } else { x };
+        let mut k = n.unsigned_abs();
+        let mut acc = 1.0;
+        while k > 0 {
+            if k & 1 == 1 {
+                acc *= base;
+            }
+            base *= base;
+            k >>= 1;
+        }
+        acc
+    }
+}

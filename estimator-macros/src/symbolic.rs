@@ -1,0 +1,537 @@
+//! Symbolic differentiation at compile time. A body is lowered to an expression graph in which
+//! equal subexpressions are one node (hash-consing), differentiated forward by the chain rule with
+//! structural zeros kept out of the graph, and emitted as straight-line `f64` code: the value and
+//! every nonzero Jacobian entry, each subexpression computed once.
+//!
+//! Dual numbers (the runtime's fallback, and the tests' independent check) compute the same
+//! derivatives by propagating a derivative vector through every operation at run time; here the
+//! zeros are known before the code exists, so they cost nothing.
+
+use crate::ir::{Ex, MethodKind};
+use proc_macro2::{Literal, TokenStream};
+use quote::{format_ident, quote, quote_spanned};
+use std::collections::HashMap;
+use syn::{BinOp, Ident};
+
+/// A node of the graph, by index; children always have smaller indices than their parents.
+pub type Id = usize;
+
+#[derive(Clone, PartialEq, Eq, Hash)]
+enum Op {
+    /// A variable the outputs are differentiated by (a state, input or parameter), by slot.
+    Var(usize),
+    /// A value with no derivative (data, the sample time, a named constant), by index into `leaves`.
+    Leaf(usize),
+    /// A literal, by its bits.
+    Num(u64),
+    Neg(Id),
+    Add(Id, Id),
+    Sub(Id, Id),
+    Mul(Id, Id),
+    Div(Id, Id),
+    /// A function of the model language; constant arguments (of `powf`, `log`) are leaf nodes.
+    Call(&'static str, Vec<Id>),
+    Powi(Id, i32),
+}
+
+/// An expression graph with common subexpressions shared.
+pub struct Graph {
+    nodes: Vec<Op>,
+    index: HashMap<Op, Id>,
+    leaves: Vec<TokenStream>,
+    leaf_index: HashMap<String, Id>,
+    /// Memoised derivatives: (node, slot) -> derivative node, `None` for a structural zero.
+    derivatives: HashMap<(Id, usize), Option<Id>>,
+}
+
+impl Graph {
+    pub fn new() -> Self {
+        Graph {
+            nodes: Vec::new(),
+            index: HashMap::new(),
+            leaves: Vec::new(),
+            leaf_index: HashMap::new(),
+            derivatives: HashMap::new(),
+        }
+    }
+
+    fn intern(&mut self, op: Op) -> Id {
+        if let Some(&id) = self.index.get(&op) {
+            return id;
+        }
+        self.nodes.push(op.clone());
+        self.index.insert(op, self.nodes.len() - 1);
+        self.nodes.len() - 1
+    }
+
+    pub fn var(&mut self, slot: usize) -> Id {
+        self.intern(Op::Var(slot))
+    }
+
+    /// A value without derivative, emitted as `tokens` (equal tokens are one leaf).
+    pub fn leaf(&mut self, tokens: TokenStream) -> Id {
+        let key = tokens.to_string();
+        if let Some(&id) = self.leaf_index.get(&key) {
+            return id;
+        }
+        self.leaves.push(tokens);
+        let id = self.intern(Op::Leaf(self.leaves.len() - 1));
+        self.leaf_index.insert(key, id);
+        id
+    }
+
+    pub fn num(&mut self, v: f64) -> Id {
+        self.intern(Op::Num(v.to_bits()))
+    }
+
+    fn value(&self, id: Id) -> Option<f64> {
+        match self.nodes[id] {
+            Op::Num(bits) => Some(f64::from_bits(bits)),
+            _ => None,
+        }
+    }
+
+    fn is(&self, id: Id, v: f64) -> bool {
+        self.value(id) == Some(v)
+    }
+
+    // The constructors fold literals (IEEE arithmetic is the same at compile time as at run time)
+    // and drop additions of zero and multiplications by one. They also drop multiplications by
+    // zero, which differs from run time only where the other factor is infinite or NaN, and the
+    // filter rejects such a step anyway.
+
+    pub fn neg(&mut self, a: Id) -> Id {
+        match &self.nodes[a] {
+            Op::Num(bits) => self.num(-f64::from_bits(*bits)),
+            Op::Neg(inner) => *inner,
+            _ => self.intern(Op::Neg(a)),
+        }
+    }
+
+    pub fn add(&mut self, a: Id, b: Id) -> Id {
+        match (self.value(a), self.value(b)) {
+            (Some(x), Some(y)) => self.num(x + y),
+            (Some(0.0), _) => b,
+            (_, Some(0.0)) => a,
+            _ => self.intern(Op::Add(a, b)),
+        }
+    }
+
+    pub fn sub(&mut self, a: Id, b: Id) -> Id {
+        match (self.value(a), self.value(b)) {
+            (Some(x), Some(y)) => self.num(x - y),
+            (Some(0.0), _) => self.neg(b),
+            (_, Some(0.0)) => a,
+            _ => self.intern(Op::Sub(a, b)),
+        }
+    }
+
+    pub fn mul(&mut self, a: Id, b: Id) -> Id {
+        match (self.value(a), self.value(b)) {
+            (Some(x), Some(y)) => self.num(x * y),
+            (Some(0.0), _) | (_, Some(0.0)) => self.num(0.0),
+            (Some(1.0), _) => b,
+            (_, Some(1.0)) => a,
+            (Some(-1.0), _) => self.neg(b),
+            (_, Some(-1.0)) => self.neg(a),
+            _ => self.intern(Op::Mul(a, b)),
+        }
+    }
+
+    pub fn div(&mut self, a: Id, b: Id) -> Id {
+        match (self.value(a), self.value(b)) {
+            (Some(x), Some(y)) => self.num(x / y),
+            (Some(0.0), _) => self.num(0.0),
+            (_, Some(1.0)) => a,
+            _ => self.intern(Op::Div(a, b)),
+        }
+    }
+
+    pub fn call(&mut self, f: &'static str, args: Vec<Id>) -> Id {
+        self.intern(Op::Call(f, args))
+    }
+
+    pub fn powi(&mut self, a: Id, n: i32) -> Id {
+        match n {
+            1 => a,
+            _ => self.intern(Op::Powi(a, n)),
+        }
+    }
+
+    /// Lowers a body expression; `env` gives the node of every name in scope.
+    pub fn lower(&mut self, ex: &Ex, env: &HashMap<String, Id>) -> Id {
+        match ex {
+            Ex::Var(v) => env[&v.to_string()],
+            Ex::Const(p) => {
+                let span = syn::spanned::Spanned::span(p);
+                self.leaf(quote_spanned!(span=> { let __c: f64 = #p; __c }))
+            }
+            Ex::Float(f) => self.num(f.base10_parse::<f64>().expect("a float literal")),
+            Ex::Int(i) => self.num(i.base10_parse::<f64>().expect("an integer literal")),
+            Ex::Neg(e) => {
+                let e = self.lower(e, env);
+                self.neg(e)
+            }
+            Ex::Paren(e) => self.lower(e, env),
+            Ex::Binary(l, op, r) => {
+                let (l, r) = (self.lower(l, env), self.lower(r, env));
+                match op {
+                    BinOp::Add(_) => self.add(l, r),
+                    BinOp::Sub(_) => self.sub(l, r),
+                    BinOp::Mul(_) => self.mul(l, r),
+                    _ => self.div(l, r),
+                }
+            }
+            Ex::Method { receiver, method, kind, args } => {
+                let a = self.lower(receiver, env);
+                match kind {
+                    MethodKind::Int => {
+                        let Ex::Int(n) = &args[0] else { unreachable!("checked: an integer literal") };
+                        self.powi(a, n.base10_parse::<i32>().expect("checked: fits i32"))
+                    }
+                    _ => {
+                        let mut all = vec![a];
+                        all.extend(args.iter().map(|e| self.lower(e, env)));
+                        self.call(function(&method.to_string()), all)
+                    }
+                }
+            }
+        }
+    }
+
+    /// d node / d slot, `None` where it is structurally zero.
+    pub fn derivative(&mut self, id: Id, slot: usize) -> Option<Id> {
+        if let Some(&d) = self.derivatives.get(&(id, slot)) {
+            return d;
+        }
+        let d = self.derive(id, slot);
+        self.derivatives.insert((id, slot), d);
+        d
+    }
+
+    fn derive(&mut self, id: Id, slot: usize) -> Option<Id> {
+        let op = self.nodes[id].clone();
+        match op {
+            Op::Var(s) => (s == slot).then(|| self.num(1.0)),
+            Op::Leaf(_) | Op::Num(_) => None,
+            Op::Neg(a) => {
+                let da = self.derivative(a, slot)?;
+                Some(self.neg(da))
+            }
+            Op::Add(a, b) | Op::Sub(a, b) => {
+                let (da, db) = (self.derivative(a, slot), self.derivative(b, slot));
+                let minus = matches!(op, Op::Sub(..));
+                match (da, db) {
+                    (None, None) => None,
+                    (Some(da), None) => Some(da),
+                    (None, Some(db)) => Some(if minus { self.neg(db) } else { db }),
+                    (Some(da), Some(db)) => Some(if minus { self.sub(da, db) } else { self.add(da, db) }),
+                }
+            }
+            Op::Mul(a, b) => {
+                let da = self.derivative(a, slot).map(|da| self.mul(da, b));
+                let db = self.derivative(b, slot).map(|db| self.mul(a, db));
+                self.sum(da, db)
+            }
+            Op::Div(a, b) => {
+                // (a / b)' = (a' - (a / b) b') / b
+                let da = self.derivative(a, slot);
+                let db = self.derivative(b, slot).map(|db| self.mul(id, db));
+                let top = match (da, db) {
+                    (None, None) => return None,
+                    (Some(da), None) => da,
+                    (None, Some(db)) => self.neg(db),
+                    (Some(da), Some(db)) => self.sub(da, db),
+                };
+                Some(self.div(top, b))
+            }
+            Op::Powi(a, n) => {
+                let da = self.derivative(a, slot)?;
+                if n == 0 {
+                    return None;
+                }
+                let lower = if n == 1 { self.num(1.0) } else { self.powi(a, n - 1) };
+                let n = self.num(f64::from(n));
+                let scale = self.mul(n, lower);
+                Some(self.mul(scale, da))
+            }
+            Op::Call(f, args) => self.derive_call(id, f, &args, slot),
+        }
+    }
+
+    fn sum(&mut self, a: Option<Id>, b: Option<Id>) -> Option<Id> {
+        match (a, b) {
+            (Some(a), Some(b)) => Some(self.add(a, b)),
+            (a, b) => a.or(b),
+        }
+    }
+
+    /// The chain rule for one function of the model language; `id` is the call itself.
+    fn derive_call(&mut self, id: Id, f: &'static str, args: &[Id], slot: usize) -> Option<Id> {
+        let a = args[0];
+        if f == "atan2" {
+            // atan2(y, x)' = (x y' - y x') / (x^2 + y^2), defined wherever (x, y) != (0, 0).
+            let (y, x) = (a, args[1]);
+            let dy = self.derivative(y, slot).map(|dy| self.mul(x, dy));
+            let dx = self.derivative(x, slot).map(|dx| self.mul(y, dx));
+            let top = match (dy, dx) {
+                (None, None) => return None,
+                (Some(dy), None) => dy,
+                (None, Some(dx)) => self.neg(dx),
+                (Some(dy), Some(dx)) => self.sub(dy, dx),
+            };
+            let (xx, yy) = (self.mul(x, x), self.mul(y, y));
+            let r2 = self.add(xx, yy);
+            return Some(self.div(top, r2));
+        }
+        if f == "powd" {
+            // (a^b)' = a^b (b' ln a + b a' / a)
+            let b = args[1];
+            let db = self.derivative(b, slot).map(|db| {
+                let ln = self.call("ln", vec![a]);
+                self.mul(db, ln)
+            });
+            let da = self.derivative(a, slot).map(|da| {
+                let ba = self.div(b, a);
+                self.mul(ba, da)
+            });
+            let inner = self.sum(db, da)?;
+            return Some(self.mul(id, inner));
+        }
+        if f == "mul_add" {
+            // (a b + c)' = a' b + a b' + c'
+            let (b, c) = (args[1], args[2]);
+            let da = self.derivative(a, slot).map(|da| self.mul(da, b));
+            let db = self.derivative(b, slot).map(|db| self.mul(a, db));
+            let dc = self.derivative(c, slot);
+            let ab = self.sum(da, db);
+            return self.sum(ab, dc);
+        }
+        let da = self.derivative(a, slot)?;
+        let one = self.num(1.0);
+        // The derivative of f at a, as a node: f'(a), multiplied by a' below.
+        let scale = match f {
+            "sin" => self.call("cos", vec![a]),
+            "cos" => {
+                let s = self.call("sin", vec![a]);
+                self.neg(s)
+            }
+            "tan" => {
+                let t2 = self.mul(id, id);
+                self.add(one, t2)
+            }
+            "asin" | "acos" => {
+                let a2 = self.mul(a, a);
+                let rest = self.sub(one, a2);
+                let root = self.call("sqrt", vec![rest]);
+                let inv = self.div(one, root);
+                if f == "asin" { inv } else { self.neg(inv) }
+            }
+            "atan" => {
+                let a2 = self.mul(a, a);
+                let den = self.add(one, a2);
+                self.div(one, den)
+            }
+            "sinh" => self.call("cosh", vec![a]),
+            "cosh" => self.call("sinh", vec![a]),
+            "tanh" => {
+                let t2 = self.mul(id, id);
+                self.sub(one, t2)
+            }
+            "asinh" | "acosh" => {
+                let a2 = self.mul(a, a);
+                let rest = if f == "asinh" { self.add(a2, one) } else { self.sub(a2, one) };
+                let root = self.call("sqrt", vec![rest]);
+                self.div(one, root)
+            }
+            "atanh" => {
+                let a2 = self.mul(a, a);
+                let den = self.sub(one, a2);
+                self.div(one, den)
+            }
+            "sqrt" => {
+                let half = self.num(0.5);
+                self.div(half, id)
+            }
+            "cbrt" => {
+                let c2 = self.mul(id, id);
+                let three = self.num(3.0);
+                let den = self.mul(three, c2);
+                self.div(one, den)
+            }
+            "exp" => id,
+            "exp2" => {
+                let ln2 = self.num(std::f64::consts::LN_2);
+                self.mul(id, ln2)
+            }
+            "exp_m1" => self.add(id, one),
+            "ln" => self.div(one, a),
+            "log2" | "log10" => {
+                let ln_base = self.num(if f == "log2" { std::f64::consts::LN_2 } else { std::f64::consts::LN_10 });
+                let den = self.mul(a, ln_base);
+                self.div(one, den)
+            }
+            "log" => {
+                let ln_base = self.call("ln", vec![args[1]]);
+                let den = self.mul(a, ln_base);
+                self.div(one, den)
+            }
+            "ln_1p" => {
+                let den = self.add(one, a);
+                self.div(one, den)
+            }
+            "recip" => {
+                let r2 = self.mul(id, id);
+                self.neg(r2)
+            }
+            "abs" => self.call("signum", vec![a]),
+            "signum" => return None,
+            "powf" => {
+                let c = args[1];
+                let c1 = self.sub(c, one);
+                let lower = self.call("powf", vec![a, c1]);
+                self.mul(c, lower)
+            }
+            other => unreachable!("no derivative rule for `{other}`"),
+        };
+        Some(self.mul(scale, da))
+    }
+
+    /// Straight-line code for the nodes `outputs` need that are not `available` already, in
+    /// dependency order: `let __sN: f64 = ...;` (see [`node_name`]), variables bound by
+    /// `var(slot)`. A `sin` and a `cos` of one argument are computed together. Returns the code and
+    /// what is available after it.
+    pub fn emit(
+        &self,
+        outputs: &[Id],
+        available: &[bool],
+        rt: &TokenStream,
+        var: &dyn Fn(usize) -> TokenStream,
+    ) -> (TokenStream, Vec<bool>) {
+        let mut available = available.to_vec();
+        available.resize(self.nodes.len(), false);
+        let mut needed = vec![false; self.nodes.len()];
+        let mut stack: Vec<Id> = outputs.to_vec();
+        while let Some(id) = stack.pop() {
+            if available[id] || std::mem::replace(&mut needed[id], true) {
+                continue;
+            }
+            stack.extend(self.children(id));
+        }
+        // sin and cos of one argument, both needed: computed by one sin_cos.
+        let mut pairs: HashMap<Id, (Option<Id>, Option<Id>)> = HashMap::new();
+        for (id, op) in self.nodes.iter().enumerate() {
+            if let (true, Op::Call(f @ ("sin" | "cos"), args)) = (needed[id], op) {
+                let entry = pairs.entry(args[0]).or_default();
+                if *f == "sin" { entry.0 = Some(id) } else { entry.1 = Some(id) }
+            }
+        }
+        let mut code = TokenStream::new();
+        for (id, op) in self.nodes.iter().enumerate().filter(|(id, _)| needed[*id]) {
+            let name = node_name(id);
+            let n = node_name;
+            let line = match op {
+                Op::Var(slot) => {
+                    let e = var(*slot);
+                    quote!(let #name: f64 = #e;)
+                }
+                Op::Leaf(_) | Op::Num(_) => {
+                    let e = self.atom(id);
+                    quote!(let #name: f64 = #e;)
+                }
+                Op::Neg(a) => {
+                    let a = n(*a);
+                    quote!(let #name: f64 = -#a;)
+                }
+                Op::Add(a, b) | Op::Sub(a, b) | Op::Mul(a, b) | Op::Div(a, b) => {
+                    let (a, b) = (n(*a), n(*b));
+                    let op = match op {
+                        Op::Add(..) => quote!(+),
+                        Op::Sub(..) => quote!(-),
+                        Op::Mul(..) => quote!(*),
+                        _ => quote!(/),
+                    };
+                    quote!(let #name: f64 = #a #op #b;)
+                }
+                Op::Powi(a, k) => {
+                    let a = n(*a);
+                    quote!(let #name: f64 = #rt::math::powi(#a, #k);)
+                }
+                Op::Call(f @ ("sin" | "cos"), args) if matches!(pairs[&args[0]], (Some(_), Some(_))) => {
+                    // Emitted once, at the first of the pair.
+                    let (Some(s), Some(c)) = pairs[&args[0]] else { unreachable!("matched") };
+                    if id != s.min(c) {
+                        continue;
+                    }
+                    let _ = f;
+                    let (s, c, a) = (n(s), n(c), n(args[0]));
+                    quote!(let (#s, #c): (f64, f64) = #rt::math::sin_cos(#a);)
+                }
+                Op::Call(f, args) => {
+                    let f = format_ident!("{}", f);
+                    let args = args.iter().map(|&a| n(a));
+                    quote!(let #name: f64 = #rt::math::#f(#(#args),*);)
+                }
+            };
+            code.extend(line);
+        }
+        for (a, n) in available.iter_mut().zip(needed) {
+            *a |= n;
+        }
+        (code, available)
+    }
+
+    fn atom(&self, id: Id) -> TokenStream {
+        match &self.nodes[id] {
+            Op::Var(_) => unreachable!("bound by `emit`'s caller"),
+            Op::Leaf(k) => self.leaves[*k].clone(),
+            Op::Num(bits) => {
+                let v = f64::from_bits(*bits);
+                if v.is_finite() {
+                    let lit = Literal::f64_unsuffixed(v);
+                    quote!(#lit)
+                } else if v.is_nan() {
+                    quote!(f64::NAN)
+                } else if v > 0.0 {
+                    quote!(f64::INFINITY)
+                } else {
+                    quote!(f64::NEG_INFINITY)
+                }
+            }
+            _ => unreachable!("not an atom"),
+        }
+    }
+
+    fn children(&self, id: Id) -> Vec<Id> {
+        match &self.nodes[id] {
+            Op::Var(_) | Op::Leaf(_) | Op::Num(_) => vec![],
+            Op::Neg(a) | Op::Powi(a, _) => vec![*a],
+            Op::Add(a, b) | Op::Sub(a, b) | Op::Mul(a, b) | Op::Div(a, b) => vec![*a, *b],
+            Op::Call(_, args) => args.clone(),
+        }
+    }
+
+    /// Whether `id` is the variable of `slot` itself (a state the process leaves unchanged).
+    pub fn is_var(&self, id: Id, slot: usize) -> bool {
+        self.nodes[id] == Op::Var(slot)
+    }
+
+    /// Whether `id` is the literal zero.
+    pub fn is_zero(&self, id: Id) -> bool {
+        self.is(id, 0.0)
+    }
+}
+
+pub fn node_name(id: Id) -> Ident {
+    format_ident!("__s{}", id)
+}
+
+/// The model language's method names as static strings, for the graph's calls.
+fn function(name: &str) -> &'static str {
+    const NAMES: [&str; 30] = [
+        "sin", "cos", "tan", "asin", "acos", "atan", "sinh", "cosh", "tanh", "asinh", "acosh", "atanh", "sqrt", "cbrt",
+        "exp", "exp2", "exp_m1", "ln", "log2", "log10", "ln_1p", "recip", "abs", "signum", "atan2", "powd", "mul_add",
+        "powf", "log", "powi",
+    ];
+    NAMES.iter().find(|n| **n == name).copied().unwrap_or_else(|| unreachable!("checked method `{name}`"))
+}
