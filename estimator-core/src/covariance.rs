@@ -167,37 +167,6 @@ pub(crate) fn joseph<const N: usize, const NZ: usize>(
     out
 }
 
-/// Whether a symmetric matrix is positive definite, by symmetric Gaussian elimination: every
-/// pivot must be positive. The trailing block is replaced by a positive multiple of its Schur
-/// complement, s (a11 A22 - a21 a21'), with s a power of two near 1 / a11, which keeps the
-/// magnitudes bounded and costs no division: the check runs after every step, and a division's
-/// latency on each pivot is most of a small Cholesky's cost. Reads the lower triangle; NaN fails.
-pub(crate) fn is_positive_definite<const N: usize>(p: &SMatrix<f64, N, N>) -> bool {
-    let mut a = *p;
-    for k in 0..N {
-        let pivot = a[(k, k)];
-        if !(pivot > 0.0 && pivot.is_finite()) {
-            return false;
-        }
-        let s = reciprocal_power_of_two(pivot);
-        let ps = pivot * s;
-        for j in k + 1..N {
-            let ajk = a[(j, k)] * s;
-            for i in j..N {
-                a[(i, j)] = ps * a[(i, j)] - a[(i, k)] * ajk;
-            }
-        }
-    }
-    true
-}
-
-/// 2^-e for a positive finite x = m 2^e (1 <= m < 2), clamped to the normal range: exact, so
-/// multiplying by it rounds nothing.
-fn reciprocal_power_of_two(x: f64) -> f64 {
-    let biased = ((x.to_bits() >> 52) & 0x7ff) as i64;
-    f64::from_bits(((2046 - biased).clamp(1, 2046) as u64) << 52)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -265,54 +234,5 @@ mod tests {
         let out = joseph(&p, &h, &r, &k, &g.pht);
         assert!((out - dense).abs().max() < 1e-14, "{out} vs {dense}");
         assert_eq!(out, out.transpose());
-    }
-
-    #[test]
-    fn positive_definiteness_agrees_with_cholesky() {
-        assert!(is_positive_definite(&spd()));
-        let mut indefinite = spd();
-        indefinite[(3, 3)] = -1e-3;
-        assert!(!is_positive_definite(&indefinite));
-        // A rank-deficient P and a tiny negative eigenvalue: both rejected, as Cholesky does.
-        let v = nalgebra::Vector4::new(1.0, 2.0, -1.0, 0.5);
-        let rank_one = v * v.transpose();
-        assert!(!is_positive_definite(&rank_one));
-        assert_eq!(is_positive_definite(&rank_one), rank_one.cholesky().is_some());
-        let mut nan = spd();
-        nan[(1, 1)] = f64::NAN;
-        assert!(!is_positive_definite(&nan));
-        // Off the diagonal, correlations of 0.999999 are still fine.
-        let near = Matrix2::new(1.0, 0.999999, 0.999999, 1.0);
-        assert!(is_positive_definite(&near));
-        assert!(!is_positive_definite(&Matrix2::new(1.0, 1.000001, 1.000001, 1.0)));
-        // Scale does not matter: the same matrices at 1e-300 and 1e300, and an infinite variance.
-        for scale in [1e-300, 1e300] {
-            assert!(is_positive_definite(&(spd() * scale)));
-            assert!(!is_positive_definite(&(indefinite * scale)));
-        }
-        assert!(!is_positive_definite(&(Matrix2::identity() * f64::INFINITY)));
-        // Random matrices of every kind agree with Cholesky.
-        let mut seed = 7_u64;
-        let mut next = || {
-            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-            (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
-        };
-        for _ in 0..2000 {
-            let a = Matrix4::from_fn(|_, _| next());
-            let shift = next() * 0.2;
-            let m = a * a.transpose() * 0.5 + Matrix4::identity() * shift;
-            assert_eq!(is_positive_definite(&m), m.cholesky().is_some(), "{m}");
-        }
-    }
-
-    #[test]
-    fn the_power_of_two_is_near_the_reciprocal() {
-        for x in [1.0, 1.5, 3.0, 1e-300, 4.9e-324, 1e300, f64::MAX] {
-            let s = reciprocal_power_of_two(x);
-            assert!(s > 0.0 && s.is_finite() && (s.log2().fract() == 0.0), "{x}: {s}");
-            if x.is_normal() && x < 1e308 {
-                assert!((1.0..2.0).contains(&(x * s)), "{x}: {}", x * s);
-            }
-        }
     }
 }

@@ -501,9 +501,8 @@ where
     /// when a direction gets no process noise and its variance shrinks towards zero) is repaired by
     /// raising its eigenvalues to a small floor, so P stays positive definite and NEES defined.
     fn commit(&mut self, step: &'static str, x: SVector<f64, N>, p: SMatrix<f64, N, N>) -> Result<(), EstimatorError> {
-        // The ordinary step: one elimination, which fails on any NaN or infinity in P too (P is
-        // exactly symmetric here, and every entry below the diagonal reaches a pivot).
-        if x.iter().all(|a| a.is_finite()) && covariance::is_positive_definite(&p) {
+        // The ordinary step: finite, and a Cholesky factor exists (the test `nees` relies on).
+        if x.iter().chain(p.iter()).all(|a| a.is_finite()) && p.cholesky().is_some() {
             self.x = x;
             self.p = p;
             return Ok(());
