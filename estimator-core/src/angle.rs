@@ -1,7 +1,7 @@
 //! Angle wrapping. States and outputs marked `#[angle]` live on the circle; the filter keeps them in
 //! the half-open interval (-pi, pi] so that innovations and errors are the short way round.
 
-use std::f64::consts::{PI, TAU};
+use core::f64::consts::{PI, TAU};
 
 /// Wraps an angle to (-pi, pi].
 ///
@@ -17,7 +17,7 @@ pub fn wrap_angle(a: f64) -> f64 {
         return a;
     }
     // pi - [0, 2pi) is (-pi, pi]; rem_euclid can round up to exactly TAU, hence the second guard.
-    let w = PI - (PI - a).rem_euclid(TAU);
+    let w = PI - rem_euclid(PI - a, TAU);
     if w <= -PI { w + TAU } else { w }
 }
 
@@ -27,6 +27,19 @@ pub fn wrap_angles<const K: usize>(v: &mut nalgebra::SVector<f64, K>, angles: &[
         if is_angle {
             *a = wrap_angle(*a);
         }
+    }
+}
+
+/// `f64::rem_euclid`, which needs `std`; without it, from libm's `fmod`.
+fn rem_euclid(a: f64, b: f64) -> f64 {
+    #[cfg(feature = "std")]
+    {
+        a.rem_euclid(b)
+    }
+    #[cfg(not(feature = "std"))]
+    {
+        let r = libm::fmod(a, b);
+        if r < 0.0 { r + b } else { r }
     }
 }
 

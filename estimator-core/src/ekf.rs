@@ -8,9 +8,10 @@ use crate::covariance;
 use crate::error::EstimatorError;
 use crate::model::{Filter, Model, ModelScalar, NamedVector, Observation};
 use crate::noise::{InputNoise, ProcessNoise, Scaling};
+use core::marker::PhantomData;
 use nalgebra::{SMatrix, SVector};
+#[cfg(feature = "std")]
 use num_dual::{DualSVec64, DualVec, jacobian};
-use std::marker::PhantomData;
 
 /// How a filter starts: every field is named after the model's own states and parameters.
 ///
@@ -65,6 +66,7 @@ pub enum Jacobians {
     Generated,
     /// Dual numbers through the augmented model at run time, whatever the model declares: the
     /// independent check of the generated Jacobians.
+    #[cfg(feature = "std")]
     DualNumbers,
 }
 
@@ -107,11 +109,11 @@ where
     }
 }
 
-impl<F, const NX: usize, const NU: usize, const NP: usize, const N: usize> std::fmt::Debug for Ekf<F, NX, NU, NP, N>
+impl<F, const NX: usize, const NU: usize, const NP: usize, const N: usize> core::fmt::Debug for Ekf<F, NX, NU, NP, N>
 where
     F: Filter<NX, NU, NP, N>,
 {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         f.debug_struct(F::NAME).field("x", &self.x).field("P", &self.p).finish_non_exhaustive()
     }
 }
@@ -174,10 +176,54 @@ fn symmetrise<const K: usize>(p: &SMatrix<f64, K, K>) -> SMatrix<f64, K, K> {
     (p + p.transpose()) * 0.5
 }
 
-/// The eigen-decomposition of a symmetric matrix (dynamically sized: nalgebra's is not generic over
-/// a const dimension). Only the rare repair and `set_covariance` need it, never an ordinary step.
-fn symmetric_eigen<const K: usize>(p: &SMatrix<f64, K, K>) -> nalgebra::SymmetricEigen<f64, nalgebra::Dyn> {
-    nalgebra::DMatrix::from_column_slice(K, K, symmetrise(p).as_slice()).symmetric_eigen()
+/// The eigenvalues and eigenvectors (columns) of a symmetric matrix, by cyclic Jacobi rotations
+/// on the stack: nalgebra's decomposition is not generic over a const dimension, and a
+/// dynamically sized one would need an allocator, which an embedded build has not. Only the rare
+/// repair and `set_covariance` need it, never an ordinary step.
+fn symmetric_eigen<const K: usize>(p: &SMatrix<f64, K, K>) -> (SVector<f64, K>, SMatrix<f64, K, K>) {
+    let mut a = symmetrise(p);
+    let mut v = SMatrix::<f64, K, K>::identity();
+    let scale = a.iter().map(|x| x * x).sum::<f64>();
+    for _sweep in 0..64 {
+        let off: f64 = (0..K).flat_map(|j| (0..j).map(move |i| (i, j))).map(|(i, j)| a[(i, j)] * a[(i, j)]).sum();
+        if off <= 1e-34 * scale || off == 0.0 {
+            break;
+        }
+        for q in 1..K {
+            for p in 0..q {
+                let apq = a[(p, q)];
+                if apq == 0.0 {
+                    continue;
+                }
+                // The rotation that zeroes a[p][q]: t = tan(angle), the smaller root.
+                let theta = (a[(q, q)] - a[(p, p)]) / (2.0 * apq);
+                let t = if theta.abs() > 1e150 {
+                    0.5 / theta
+                } else {
+                    let t = 1.0 / (theta.abs() + crate::math::sqrt(theta * theta + 1.0));
+                    if theta < 0.0 { -t } else { t }
+                };
+                let c = 1.0 / crate::math::sqrt(t * t + 1.0);
+                let s = t * c;
+                for k in 0..K {
+                    let (akp, akq) = (a[(k, p)], a[(k, q)]);
+                    a[(k, p)] = c * akp - s * akq;
+                    a[(k, q)] = s * akp + c * akq;
+                }
+                for k in 0..K {
+                    let (apk, aqk) = (a[(p, k)], a[(q, k)]);
+                    a[(p, k)] = c * apk - s * aqk;
+                    a[(q, k)] = s * apk + c * aqk;
+                }
+                for k in 0..K {
+                    let (vkp, vkq) = (v[(k, p)], v[(k, q)]);
+                    v[(k, p)] = c * vkp - s * vkq;
+                    v[(k, q)] = s * vkp + c * vkq;
+                }
+            }
+        }
+    }
+    (a.diagonal(), v)
 }
 
 /// The nearest symmetric matrix whose eigenvalues are at least a floor of 1e-14 of the largest
@@ -186,11 +232,10 @@ fn symmetric_eigen<const K: usize>(p: &SMatrix<f64, K, K>) -> nalgebra::Symmetri
 #[cold]
 #[inline(never)]
 fn positive_definite<const K: usize>(p: &SMatrix<f64, K, K>) -> SMatrix<f64, K, K> {
-    let eig = symmetric_eigen(p);
-    let floor = (1e-14 * eig.eigenvalues.max()).max(1e-300);
-    let l = eig.eigenvalues.map(|v| v.max(floor));
-    let repaired = &eig.eigenvectors * nalgebra::DMatrix::from_diagonal(&l) * eig.eigenvectors.transpose();
-    symmetrise(&SMatrix::<f64, K, K>::from_column_slice(repaired.as_slice()))
+    let (l, v) = symmetric_eigen(p);
+    let floor = (1e-14 * l.max()).max(1e-300);
+    let l = l.map(|x| x.max(floor));
+    symmetrise(&(v * SMatrix::<f64, K, K>::from_diagonal(&l) * v.transpose()))
 }
 
 fn diagonal_covariance<const K: usize>(std: &SVector<f64, K>) -> SMatrix<f64, K, K> {
@@ -338,6 +383,7 @@ where
     }
 
     fn process_jacobians_vec(&self, u: &SVector<f64, NU>, dt: f64, with_input: bool) -> ProcessJacobians<N, NU> {
+        #[cfg(feature = "std")]
         if self.jacobians == Jacobians::DualNumbers {
             return self.process_jacobians_dual(u, dt, with_input);
         }
@@ -357,6 +403,7 @@ where
         ProcessJacobians { mean, state, input }
     }
 
+    #[cfg(feature = "std")]
     fn process_jacobians_dual(&self, u: &SVector<f64, NU>, dt: f64, with_input: bool) -> ProcessJacobians<N, NU> {
         let u_const = u.map(DualVec::from_re);
         let (mean, state) = jacobian(|x: SVector<DualSVec64<N>, N>| self.augmented_process(&x, &u_const, dt), &self.x);
@@ -379,17 +426,21 @@ where
         O: Observation<NX, NP, NZ, ND>,
     {
         let d = data.to_vector();
-        if self.jacobians == Jacobians::Generated {
-            let (xs, p) = self.split(&self.x);
-            let l = O::linearise(&xs, &p, &d, &Self::ESTIMATED_MASK);
-            let mut h = SMatrix::<f64, NZ, N>::zeros();
-            h.fixed_columns_mut::<NX>(0).copy_from(&l.state);
-            for (j, &k) in F::ESTIMATED.iter().enumerate() {
-                h.set_column(NX + j, &l.params.column(k));
-            }
-            return (l.value, h);
+        #[cfg(feature = "std")]
+        if self.jacobians == Jacobians::DualNumbers {
+            return jacobian(
+                |x: SVector<DualSVec64<N>, N>| self.augmented_observation::<O, _, NZ, ND>(&x, &d),
+                &self.x,
+            );
         }
-        jacobian(|x: SVector<DualSVec64<N>, N>| self.augmented_observation::<O, _, NZ, ND>(&x, &d), &self.x)
+        let (xs, p) = self.split(&self.x);
+        let l = O::linearise(&xs, &p, &d, &Self::ESTIMATED_MASK);
+        let mut h = SMatrix::<f64, NZ, N>::zeros();
+        h.fixed_columns_mut::<NX>(0).copy_from(&l.state);
+        for (j, &k) in F::ESTIMATED.iter().enumerate() {
+            h.set_column(NX + j, &l.params.column(k));
+        }
+        (l.value, h)
     }
 
     /// Computes f(X, u), J and Ju by central finite differences with step `h`, independently of
@@ -486,7 +537,7 @@ where
             name,
             reason,
         })?;
-        let d = f.map(f64::sqrt);
+        let d = f.map(crate::math::sqrt);
         let p = SMatrix::<f64, N, N>::from_fn(|i, j| d[i] * self.p[(i, j)] * d[j]);
         self.commit("inflate_covariance", self.x, symmetrise(&p))
     }
@@ -652,7 +703,10 @@ where
         let innovation = linearised.innovation;
         // A NaN NIS compares as neither, so it fails the gate too.
         let within = |threshold: f64| {
-            matches!(innovation.nis.partial_cmp(&threshold), Some(std::cmp::Ordering::Less | std::cmp::Ordering::Equal))
+            matches!(
+                innovation.nis.partial_cmp(&threshold),
+                Some(core::cmp::Ordering::Less | core::cmp::Ordering::Equal)
+            )
         };
         if let Some(threshold) = gate
             && !within(threshold)
@@ -689,7 +743,7 @@ where
         if let Some(i) = p.diagonal().iter().position(|&v| v < 0.0) {
             return Err(invalid(names[i], "a variance must not be negative"));
         }
-        let eigenvalues = symmetric_eigen(&p).eigenvalues;
+        let eigenvalues = symmetric_eigen(&p).0;
         if eigenvalues.min() < -1e-12 * eigenvalues.max().max(0.0) {
             return Err(invalid(F::NAME, "not positive semi-definite"));
         }
@@ -717,7 +771,7 @@ where
 
     /// The standard deviation of every state and estimated parameter, the square roots of diag(P).
     pub fn std(&self) -> F::Augmented {
-        F::Augmented::from_vector(&self.p.diagonal().map(f64::sqrt))
+        F::Augmented::from_vector(&self.p.diagonal().map(crate::math::sqrt))
     }
 
     /// The estimated model state.
@@ -792,6 +846,36 @@ mod tests {
     use super::*;
     use nalgebra::{Matrix3, Vector3};
 
+    /// The Jacobi decomposition against nalgebra's (dynamically sized) one, on random symmetric
+    /// matrices: the same eigenvalues, and V L V' gives the matrix back.
+    #[test]
+    fn jacobi_eigen_agrees_with_nalgebra() {
+        let mut seed = 3_u64;
+        let mut next = || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        for _ in 0..200 {
+            let a = SMatrix::<f64, 5, 5>::from_fn(|_, _| next());
+            let m = a + a.transpose();
+            let (l, v) = symmetric_eigen(&m);
+            assert!((v * SMatrix::<f64, 5, 5>::from_diagonal(&l) * v.transpose() - m).abs().max() < 1e-13);
+            assert!((v.transpose() * v - SMatrix::<f64, 5, 5>::identity()).abs().max() < 1e-13);
+            let mut ours: Vec<f64> = l.iter().copied().collect();
+            let mut theirs: Vec<f64> = nalgebra::DMatrix::from_column_slice(5, 5, m.as_slice())
+                .symmetric_eigen()
+                .eigenvalues
+                .iter()
+                .copied()
+                .collect();
+            ours.sort_by(f64::total_cmp);
+            theirs.sort_by(f64::total_cmp);
+            for (a, b) in ours.iter().zip(&theirs) {
+                assert!((a - b).abs() < 1e-13, "{ours:?} vs {theirs:?}");
+            }
+        }
+    }
+
     /// The repair raises only the eigenvalues below the floor, and moves P by no more than that.
     #[test]
     fn positive_definite_lifts_only_what_is_below_the_floor() {
@@ -801,7 +885,7 @@ mod tests {
         let r = positive_definite(&p);
         assert!(r.cholesky().is_some());
         assert!((r - p).abs().max() < 1e-13, "moved by {}", (r - p).abs().max());
-        let eig = symmetric_eigen(&r).eigenvalues;
+        let eig = symmetric_eigen(&r).0;
         assert!((eig.min() - 2e-14).abs() < 1e-15, "smallest eigenvalue {}", eig.min());
         // An already positive definite P comes back as it was, to rounding.
         let spd = Matrix3::new(2.0, 0.5, 0.0, 0.5, 1.0, 0.1, 0.0, 0.1, 0.5);

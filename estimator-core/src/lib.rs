@@ -5,9 +5,12 @@
 //! X = [states; estimated parameters]. Jacobians come from forward-mode dual numbers.
 //! See the README for the model language and a worked example.
 #![deny(missing_docs)]
+#![cfg_attr(not(feature = "std"), no_std)]
 
 pub mod angle;
+#[cfg(feature = "std")]
 pub mod autodiff;
+#[cfg(feature = "std")]
 pub mod consistency;
 mod covariance;
 pub mod ekf;
@@ -15,8 +18,10 @@ pub mod error;
 pub mod integrate;
 pub mod math;
 pub mod model;
+#[cfg(feature = "std")]
 pub mod montecarlo;
 pub mod noise;
+#[cfg(feature = "std")]
 pub mod sim;
 
 pub use angle::{wrap_angle, wrap_angles};
@@ -31,13 +36,18 @@ pub use noise::{InputNoise, ProcessNoise};
 #[doc(hidden)]
 pub mod __private {
     pub use crate::EstimatorError;
+    #[cfg(feature = "std")]
+    pub use crate::autodiff;
     pub use crate::integrate::{euler, euler_linearised, rk4, rk4_linearised};
+    pub use crate::math;
+    #[cfg(not(feature = "std"))]
+    pub use crate::math::Scalar as DualNum;
     pub use crate::model::{
         Filter, Model, ModelScalar, NamedVector, Observation, ObservationLinearisation, ProcessLinearisation, atan2,
         check_observation_noise,
     };
-    pub use crate::{autodiff, math};
     pub use nalgebra::SVector;
+    #[cfg(feature = "std")]
     pub use num_dual::DualNum;
     pub use num_traits::Signed;
 }

@@ -129,3 +129,72 @@ pub fn powi(x: f64, n: i32) -> f64 {
         acc
     }
 }
+
+/// The methods of the model language on a scalar, as num-dual's `DualNum` names them: without
+/// `std` (and dual numbers) the generated generic equations call these, at `f64`.
+#[cfg(not(feature = "std"))]
+pub trait Scalar: Sized {
+    fn re(&self) -> f64;
+    fn sin(&self) -> Self;
+    fn cos(&self) -> Self;
+    fn sin_cos(&self) -> (Self, Self);
+    fn tan(&self) -> Self;
+    fn asin(&self) -> Self;
+    fn acos(&self) -> Self;
+    fn atan(&self) -> Self;
+    fn sinh(&self) -> Self;
+    fn cosh(&self) -> Self;
+    fn tanh(&self) -> Self;
+    fn asinh(&self) -> Self;
+    fn acosh(&self) -> Self;
+    fn atanh(&self) -> Self;
+    fn sqrt(&self) -> Self;
+    fn cbrt(&self) -> Self;
+    fn exp(&self) -> Self;
+    fn exp2(&self) -> Self;
+    fn exp_m1(&self) -> Self;
+    fn ln(&self) -> Self;
+    fn log2(&self) -> Self;
+    fn log10(&self) -> Self;
+    fn ln_1p(&self) -> Self;
+    fn recip(&self) -> Self;
+    fn powi(&self, n: i32) -> Self;
+    fn powf(&self, n: f64) -> Self;
+    fn powd(&self, n: Self) -> Self;
+    fn log(&self, base: f64) -> Self;
+    fn mul_add(&self, a: Self, b: Self) -> Self;
+}
+
+#[cfg(not(feature = "std"))]
+macro_rules! scalar_unary {
+    ($($name:ident),*) => {$( fn $name(&self) -> f64 { $name(*self) } )*};
+}
+
+#[cfg(not(feature = "std"))]
+impl Scalar for f64 {
+    fn re(&self) -> f64 {
+        *self
+    }
+    scalar_unary!(
+        sin, cos, tan, asin, acos, atan, sinh, cosh, tanh, asinh, acosh, atanh, sqrt, cbrt, exp, exp2, exp_m1, ln,
+        log2, log10, ln_1p, recip
+    );
+    fn sin_cos(&self) -> (f64, f64) {
+        sin_cos(*self)
+    }
+    fn powi(&self, n: i32) -> f64 {
+        powi(*self, n)
+    }
+    fn powf(&self, n: f64) -> f64 {
+        powf(*self, n)
+    }
+    fn powd(&self, n: f64) -> f64 {
+        powd(*self, n)
+    }
+    fn log(&self, base: f64) -> f64 {
+        log(*self, base)
+    }
+    fn mul_add(&self, a: f64, b: f64) -> f64 {
+        mul_add(*self, a, b)
+    }
+}

@@ -2,11 +2,19 @@
 //! implements these traits with the user's equations; everything numeric lives in the runtime.
 
 use nalgebra::{SMatrix, SVector};
-use num_dual::DualNum;
 
 /// A scalar the model equations are evaluated with: `f64` for values, dual numbers for Jacobians.
-pub trait ModelScalar: DualNum<Primitive = f64> + Copy {}
-impl<D: DualNum<Primitive = f64> + Copy> ModelScalar for D {}
+#[cfg(feature = "std")]
+pub trait ModelScalar: num_dual::DualNum<Primitive = f64> + Copy {}
+#[cfg(feature = "std")]
+impl<D: num_dual::DualNum<Primitive = f64> + Copy> ModelScalar for D {}
+
+/// A scalar the model equations are evaluated with: without `std` there are no dual numbers, and
+/// the generic equations run at `f64` only (the filter uses the symbolic Jacobians).
+#[cfg(not(feature = "std"))]
+pub trait ModelScalar: crate::math::Scalar + nalgebra::RealField + From<f64> + Copy {}
+#[cfg(not(feature = "std"))]
+impl ModelScalar for f64 {}
 
 /// A struct of `K` named `f64` fields that maps to and from a static vector, in declaration order.
 ///
@@ -162,8 +170,8 @@ pub trait Filter<const NX: usize, const NU: usize, const NP: usize, const N: usi
 /// ahead along y); here the derivative goes through whichever of y / x and x / y is bounded,
 /// and the value is `f64::atan2`'s exactly.
 pub fn atan2<D: ModelScalar>(y: D, x: D) -> D {
-    let value = y.re().atan2(x.re());
-    let smooth = if x.re().abs() >= y.re().abs() { (y / x).atan() } else { -(x / y).atan() };
+    let value = crate::math::atan2(y.re(), x.re());
+    let smooth = if crate::math::abs(x.re()) >= crate::math::abs(y.re()) { (y / x).atan() } else { -(x / y).atan() };
     // Shift the value, keep the derivatives: smooth - re(smooth) has a zero real part.
     smooth - D::from(smooth.re()) + D::from(value)
 }

@@ -53,13 +53,13 @@ impl<U: Default> Default for InputNoise<U> {
 /// The density of a noise whose per-sample standard deviation is `sample_std` at sample period
 /// `period` [s]: sample_std * sqrt(period).
 pub fn density_from_sample_std(sample_std: f64, period: f64) -> f64 {
-    sample_std * period.sqrt()
+    sample_std * crate::math::sqrt(period)
 }
 
 /// The density that adds, on a step of `period` [s], the same variance as the lecture's
 /// q = (rate * period)^2: rate * sqrt(period).
 pub fn density_from_per_step_rate(rate: f64, period: f64) -> f64 {
-    rate * period.sqrt()
+    rate * crate::math::sqrt(period)
 }
 
 /// How the filter turns its stored standard deviations into one step's covariance.
