@@ -30,7 +30,7 @@ pub fn wrap_angles<const K: usize>(v: &mut nalgebra::SVector<f64, K>, angles: &[
     }
 }
 
-/// `f64::rem_euclid`, which needs `std`; without it, from libm's `fmod`.
+/// `f64::rem_euclid`, which needs `std`; without it, [`rem_euclid_fmod`].
 fn rem_euclid(a: f64, b: f64) -> f64 {
     #[cfg(feature = "std")]
     {
@@ -38,9 +38,15 @@ fn rem_euclid(a: f64, b: f64) -> f64 {
     }
     #[cfg(not(feature = "std"))]
     {
-        let r = libm::fmod(a, b);
-        if r < 0.0 { r + b } else { r }
+        rem_euclid_fmod(a, b)
     }
+}
+
+/// `f64::rem_euclid` from libm's `fmod`, as the standard library computes it (for b > 0).
+#[cfg_attr(feature = "std", allow(dead_code))]
+fn rem_euclid_fmod(a: f64, b: f64) -> f64 {
+    let r = libm::fmod(a, b);
+    if r < 0.0 { r + b } else { r }
 }
 
 #[cfg(test)]
@@ -55,6 +61,14 @@ mod tests {
             assert!(w > -PI && w <= PI, "{a} -> {w}");
             let turns = (a - w) / TAU;
             assert!((turns - turns.round()).abs() < 1e-9, "{a} -> {w} is not a whole number of turns away");
+        }
+    }
+
+    /// The `no_std` remainder equals the standard library's on both sides of every wrap.
+    #[test]
+    fn rem_euclid_from_fmod_is_the_standard_one() {
+        for a in [-1e6, -7.0, -TAU, -PI, -1e-300, -0.0, 0.0, 1e-300, 3.0, TAU, 1e6, 12345.678] {
+            assert_eq!(rem_euclid_fmod(a, TAU).to_bits(), a.rem_euclid(TAU).to_bits(), "{a}");
         }
     }
 }

@@ -13,17 +13,25 @@
 
 use nalgebra::{SMatrix, SVector};
 
-/// The columns `j` where `a[(.., j)]` has a nonzero entry, as a list and a count.
-fn nonzero_columns<const R: usize, const C: usize>(a: &SMatrix<f64, R, C>) -> ([usize; C], usize) {
-    let mut cols = [0; C];
-    let mut n = 0;
-    for j in 0..C {
-        if a.column(j).iter().any(|&v| v != 0.0) {
-            cols[n] = j;
-            n += 1;
+/// The columns of a matrix that have a nonzero entry.
+pub(crate) struct NonzeroColumns<const C: usize> {
+    list: [usize; C],
+    len: usize,
+}
+
+impl<const C: usize> NonzeroColumns<C> {
+    fn of<const R: usize>(a: &SMatrix<f64, R, C>) -> Self {
+        let mut cols = Self { list: [0; C], len: 0 };
+        for j in (0..C).filter(|&j| a.column(j).iter().any(|&v| v != 0.0)) {
+            cols.list[cols.len] = j;
+            cols.len += 1;
         }
+        cols
     }
-    (cols, n)
+
+    fn iter(&self) -> impl Iterator<Item = usize> + '_ {
+        self.list[..self.len].iter().copied()
+    }
 }
 
 /// J P J' where the rows of J not marked `moving` are the identity's.
@@ -106,6 +114,8 @@ pub(crate) struct Gain<const N: usize, const NZ: usize> {
     pub pht: SMatrix<f64, N, NZ>,
     /// S = H P H' + R, exactly symmetric.
     pub s: SMatrix<f64, NZ, NZ>,
+    /// The columns H reads, for the correction too.
+    cols: NonzeroColumns<N>,
 }
 
 /// U = P H' and S = H U + diag(r), over the columns of H that are not zero.
@@ -114,23 +124,23 @@ pub(crate) fn innovation_covariance<const N: usize, const NZ: usize>(
     h: &SMatrix<f64, NZ, N>,
     r: &SVector<f64, NZ>,
 ) -> Gain<N, NZ> {
-    let (cols, nc) = nonzero_columns(h);
+    let cols = NonzeroColumns::of(h);
     let mut pht = SMatrix::<f64, N, NZ>::zeros();
     for z in 0..NZ {
-        for &c in &cols[..nc] {
+        for c in cols.iter() {
             pht.column_mut(z).axpy(h[(z, c)], &p.column(c), 1.0);
         }
     }
     let mut s = SMatrix::<f64, NZ, NZ>::zeros();
     for w in 0..NZ {
         for z in 0..=w {
-            let v: f64 = cols[..nc].iter().map(|&c| h[(z, c)] * pht[(c, w)]).sum();
+            let v: f64 = cols.iter().map(|c| h[(z, c)] * pht[(c, w)]).sum();
             s[(z, w)] = v;
             s[(w, z)] = v;
         }
         s[(w, w)] += r[w];
     }
-    Gain { pht, s }
+    Gain { pht, s, cols }
 }
 
 /// The Joseph form (I - K H) P (I - K H)' + K diag(r) K', as A - W K' with A = (I - K H) P =
@@ -140,9 +150,9 @@ pub(crate) fn joseph<const N: usize, const NZ: usize>(
     h: &SMatrix<f64, NZ, N>,
     r: &SVector<f64, NZ>,
     k: &SMatrix<f64, N, NZ>,
-    pht: &SMatrix<f64, N, NZ>,
+    gain: &Gain<N, NZ>,
 ) -> SMatrix<f64, N, N> {
-    let (cols, nc) = nonzero_columns(h);
+    let pht = &gain.pht;
     let mut a = *p;
     for z in 0..NZ {
         for c in 0..N {
@@ -151,7 +161,7 @@ pub(crate) fn joseph<const N: usize, const NZ: usize>(
     }
     let mut w = SMatrix::<f64, N, NZ>::zeros();
     for z in 0..NZ {
-        for &c in &cols[..nc] {
+        for c in gain.cols.iter() {
             w.column_mut(z).axpy(h[(z, c)], &a.column(c), 1.0);
         }
         w.column_mut(z).axpy(-r[z], &k.column(z), 1.0);
@@ -231,7 +241,7 @@ mod tests {
         let k = g.pht * s_dense.try_inverse().expect("invertible");
         let ikh = Matrix4::identity() - k * h;
         let dense = ikh * p * ikh.transpose() + k * Matrix2::from_diagonal(&r) * k.transpose();
-        let out = joseph(&p, &h, &r, &k, &g.pht);
+        let out = joseph(&p, &h, &r, &k, &g);
         assert!((out - dense).abs().max() < 1e-14, "{out} vs {dense}");
         assert_eq!(out, out.transpose());
     }

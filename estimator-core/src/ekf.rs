@@ -6,7 +6,7 @@
 use crate::angle::wrap_angles;
 use crate::covariance;
 use crate::error::EstimatorError;
-use crate::model::{Filter, Model, ModelScalar, NamedVector, Observation};
+use crate::model::{Filter, Model, ModelScalar, NamedVector, Observation, check_observation_noise};
 use crate::noise::{InputNoise, ProcessNoise, Scaling};
 use core::marker::PhantomData;
 use nalgebra::{SMatrix, SVector};
@@ -74,7 +74,8 @@ pub enum Jacobians {
 struct Linearised<const N: usize, const NZ: usize> {
     innovation: Innovation<NZ>,
     h: SMatrix<f64, NZ, N>,
-    pht: SMatrix<f64, N, NZ>,
+    /// P H', S and the columns H reads.
+    gain: covariance::Gain<N, NZ>,
     /// The measurement variances, diag(R).
     r: SVector<f64, NZ>,
     chol: nalgebra::Cholesky<f64, nalgebra::Const<NZ>>,
@@ -595,8 +596,9 @@ where
         self.linearise(z, data, &O::noise_std(&self.noise)).map(|l| l.innovation)
     }
 
-    /// Validates a measurement and its noise and linearises h at the estimate: everything an
-    /// update needs before it decides to correct. Changes nothing.
+    /// Validates a measurement and linearises h at the estimate: everything an update needs
+    /// before it decides to correct. Changes nothing. `std` is valid: the filter's own noise was
+    /// checked by `new`, a caller's by `update_with_noise`.
     fn linearise<O, const NZ: usize, const ND: usize>(
         &self,
         z: &O,
@@ -608,7 +610,6 @@ where
     {
         let observation = O::NAME;
         let std = std.to_vector();
-        check_std(&std, &O::NAMES, |name, reason| EstimatorError::InvalidNoise { observation, name, reason })?;
         let r = std.component_mul(&std);
         let z = z.to_vector();
         check_finite(&z, &O::NAMES, |name, value| EstimatorError::NonFiniteMeasurement { observation, name, value })?;
@@ -627,23 +628,24 @@ where
         }
         let mut residual = z - h_value;
         wrap_angles(&mut residual, &O::ANGLES);
-        let covariance::Gain { pht, s } = covariance::innovation_covariance(&self.p, &h, &r);
+        let gain = covariance::innovation_covariance(&self.p, &h, &r);
+        let s = gain.s;
         if s.iter().any(|a| !a.is_finite()) {
             return Err(EstimatorError::SingularInnovation { observation });
         }
         let chol = s.cholesky().ok_or(EstimatorError::SingularInnovation { observation })?;
         let nis = residual.dot(&chol.solve(&residual));
-        Ok(Linearised { innovation: Innovation { residual, covariance: s, nis }, h, pht, r, chol })
+        Ok(Linearised { innovation: Innovation { residual, covariance: s, nis }, h, gain, r, chol })
     }
 
     /// The corrected mean and covariance from a linearised measurement.
     fn correct<const NZ: usize>(&self, l: &Linearised<N, NZ>) -> (SVector<f64, N>, SMatrix<f64, N, N>) {
         // K = P H' S^-1, computed as the solution of S K' = H P (S and P are symmetric).
-        let k = l.chol.solve(&l.pht.transpose()).transpose();
+        let k = l.chol.solve(&l.gain.pht.transpose()).transpose();
         let mut x = self.x + k * l.innovation.residual;
         wrap_angles(&mut x, &<F::Augmented as NamedVector<N>>::ANGLES);
         // Joseph form: stays symmetric positive semi-definite even when K is not the optimal gain.
-        (x, covariance::joseph(&self.p, &l.h, &l.r, &k, &l.pht))
+        (x, covariance::joseph(&self.p, &l.h, &l.r, &k, &l.gain))
     }
 
     /// Corrects the estimate with a measurement `z` of observation `O`, using the noise given at
@@ -686,6 +688,7 @@ where
     where
         O: Observation<NX, NP, NZ, ND>,
     {
+        check_observation_noise(std)?;
         self.update_inner(z, data, std, None)
     }
 

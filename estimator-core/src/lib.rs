@@ -2,7 +2,8 @@
 //!
 //! Declare a model once with [`model!`]; it generates typed structs for the states, inputs,
 //! parameters and measurements, and one [`Ekf`] per `filter` over the augmented state
-//! X = [states; estimated parameters]. Jacobians come from forward-mode dual numbers.
+//! X = [states; estimated parameters]. Jacobians are differentiated symbolically by the macro, with
+//! forward-mode dual numbers as the check and fallback (feature `std`).
 //! See the README for the model language and a worked example.
 #![deny(missing_docs)]
 #![cfg_attr(not(feature = "std"), no_std)]

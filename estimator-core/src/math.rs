@@ -24,6 +24,21 @@ unary!(
     log2 => log2, log10 => log10, ln_1p => log1p,
 );
 
+/// Functions of two arguments, the same way.
+macro_rules! binary {
+    ($($name:ident => $libm:ident),* $(,)?) => {$(
+        #[inline(always)]
+        pub fn $name(x: f64, y: f64) -> f64 {
+            #[cfg(feature = "std")]
+            { f64::$name(x, y) }
+            #[cfg(not(feature = "std"))]
+            { libm::$libm(x, y) }
+        }
+    )*};
+}
+
+binary!(atan2 => atan2, powf => pow);
+
 #[inline(always)]
 pub fn sin_cos(x: f64) -> (f64, f64) {
     #[cfg(feature = "std")]
@@ -51,30 +66,6 @@ pub fn abs(x: f64) -> f64 {
 #[inline(always)]
 pub fn signum(x: f64) -> f64 {
     num_traits::Signed::signum(&x)
-}
-
-#[inline(always)]
-pub fn atan2(y: f64, x: f64) -> f64 {
-    #[cfg(feature = "std")]
-    {
-        f64::atan2(y, x)
-    }
-    #[cfg(not(feature = "std"))]
-    {
-        libm::atan2(y, x)
-    }
-}
-
-#[inline(always)]
-pub fn powf(x: f64, n: f64) -> f64 {
-    #[cfg(feature = "std")]
-    {
-        f64::powf(x, n)
-    }
-    #[cfg(not(feature = "std"))]
-    {
-        libm::pow(x, n)
-    }
 }
 
 /// x^n for a variable n: `powf`, as num-dual computes it for `f64`.
@@ -115,19 +106,23 @@ pub fn powi(x: f64, n: i32) -> f64 {
     }
     #[cfg(not(feature = "std"))]
     {
-        // Repeated squaring, as the standard library's intrinsic does.
-        let mut base = if n < 0 { 1.0 / x } else { x };
-        let mut k = n.unsigned_abs();
-        let mut acc = 1.0;
-        while k > 0 {
-            if k & 1 == 1 {
-                acc *= base;
-            }
-            base *= base;
-            k >>= 1;
-        }
-        acc
+        powi_by_squaring(x, n)
     }
+}
+
+/// Repeated squaring, then one reciprocal for a negative n, as compiler-rt's __powidf2 (behind
+/// the standard library's powi) does: the `no_std` powi, tested against `f64::powi`.
+#[cfg_attr(feature = "std", allow(dead_code))]
+fn powi_by_squaring(x: f64, n: i32) -> f64 {
+    let (mut base, mut k, mut acc) = (x, n.unsigned_abs(), 1.0);
+    while k > 0 {
+        if k & 1 == 1 {
+            acc *= base;
+        }
+        base *= base;
+        k >>= 1;
+    }
+    if n < 0 { 1.0 / acc } else { acc }
 }
 
 /// The methods of the model language on a scalar, as num-dual's `DualNum` names them: without
@@ -196,5 +191,19 @@ impl Scalar for f64 {
     }
     fn mul_add(&self, a: f64, b: f64) -> f64 {
         mul_add(*self, a, b)
+    }
+}
+
+#[cfg(all(test, feature = "std"))]
+mod tests {
+    /// The `no_std` powi gives the standard library's result bit for bit.
+    #[test]
+    fn powi_by_squaring_is_the_standard_powi() {
+        for x in [0.0, -0.0, 1.0, -1.5, 0.3, 7.25, 1e-3, 1e10, f64::INFINITY, -2.0] {
+            for n in -12..=12 {
+                let (ours, std) = (super::powi_by_squaring(x, n), f64::powi(x, n));
+                assert!(ours == std || (ours.is_nan() && std.is_nan()), "{x}^{n}: {ours} vs {std}");
+            }
+        }
     }
 }

@@ -538,10 +538,11 @@ pub fn snake_case(name: &str) -> String {
     out
 }
 
-/// The process model's graph: `f` per state, over slots x (0..NX), u (NX..NX+NU), p (then NP).
-/// A continuous model is integrated inside the graph, so the Jacobian of the whole step is
-/// symbolic, the stages' shared subexpressions (what reads only u and p) computed once.
-fn process_graph(model: &Model) -> (Graph, Vec<Id>) {
+/// The process model's graph, one node per state, over slots x (0..NX), u (NX..NX+NU), p (then
+/// NP): a discrete model's f; a continuous model's derivative g, or, if `integrate`, its whole
+/// integrator step, so that the step's Jacobian is symbolic and the stages' shared
+/// subexpressions (what reads only u and p) are computed once.
+fn process_graph(model: &Model, integrate: bool) -> (Graph, Vec<Id>) {
     let decl = &model.decl;
     let process = decl.process.as_ref().expect("checked");
     let (nx, nu) = (decl.states.len(), decl.inputs.len());
@@ -582,6 +583,7 @@ fn process_graph(model: &Model) -> (Graph, Vec<Id>) {
     };
     let f = match process.kind {
         Discretisation::Discrete { .. } => body(&mut g, &x),
+        _ if !integrate => body(&mut g, &x),
         Discretisation::Euler => {
             let k = body(&mut g, &x);
             step(&mut g, &x, &k, dt)
@@ -716,94 +718,52 @@ fn expand_process_linearisation(model: &Model) -> TokenStream {
             #sig { #rt::autodiff::linearise_process::<Self, #nxl, #nul, #npl>(__x, __u, __p, __dt) }
         };
     }
-    let per_stage = !matches!(decl.process.as_ref().expect("checked").kind, Discretisation::Discrete { .. })
-        && decl.jacobians == Jacobians::Symbolic;
-    if per_stage {
-        return expand_stage_linearisation(model, sig);
-    }
-    let (mut g, f) = process_graph(model);
-    let still: Vec<bool> = (0..nx).map(|i| g.is_var(f[i], i)).collect();
+    // A continuous model's stages are composed numerically unless the model asks for the step
+    // unrolled: measured faster (see the README's performance section).
+    let kind = &decl.process.as_ref().expect("checked").kind;
+    let stages = !matches!(kind, Discretisation::Discrete { .. }) && decl.jacobians == Jacobians::Symbolic;
+    let (mut g, f) = process_graph(model, !stages);
+    // Still: the step is x_i itself, or the derivative is zero.
+    let still: Vec<bool> = (0..nx).map(|i| if stages { g.is_zero(f[i]) } else { g.is_var(f[i], i) }).collect();
     let out = format_ident!("__out");
-    let var = |slot: usize| -> TokenStream {
-        let (v, i) = match slot {
-            s if s < nx => (quote!(__x), s),
-            s if s < nx + nu => (quote!(__u), s - nx),
-            s => (quote!(__p), s - nx - nu),
-        };
-        let i = lit(i);
-        quote!(#v[#i])
-    };
+    let x = if stages { quote!(__z) } else { quote!(__x) };
+    let var = slots(vec![(x.clone(), nx), (quote!(__u), nu), (quote!(__p), np)]);
     let blocks = [
         Block { field: "state", first: 0, width: nx, when: When::Always },
         Block { field: "input", first: nx, width: nu, when: When::Flag(quote!(__input)) },
         Block { field: "params", first: nx + nu, width: np, when: When::Flags(quote!(__params)) },
     ];
     let code = emit_linearisation(&mut g, &f, &blocks, &out, &var);
+    let mut body = quote! {
+        let mut #out = #rt::ProcessLinearisation::<#nxl, #nul, #npl>::zeros();
+        #code
+        #out
+    };
+    if stages {
+        let integrator =
+            if matches!(kind, Discretisation::Euler) { quote!(euler_linearised) } else { quote!(rk4_linearised) };
+        body = quote!(#rt::#integrator(__x, __dt, |#x: &#rt::SVector<f64, #nxl>| { #body }));
+    }
     quote! {
         const STILL: [bool; #nxl] = [#(#still),*];
         #[allow(unused_variables, unused_mut, clippy::all)]
-        #sig {
-            let mut #out = #rt::ProcessLinearisation::<#nxl, #nul, #npl>::zeros();
-            #code
-            #out
-        }
+        #sig { #body }
     }
 }
 
-/// A continuous model's `linearise_process`: the derivative g and its Jacobians as straight-line
-/// code, composed over the integrator's stages numerically (`integrate::rk4_linearised`).
-fn expand_stage_linearisation(model: &Model, sig: TokenStream) -> TokenStream {
-    let decl = &model.decl;
-    let rt = rt();
-    let (nx, nu, np) = (decl.states.len(), decl.inputs.len(), decl.params.len());
-    let (nxl, nul, npl) = (lit(nx), lit(nu), lit(np));
-    let mut g = Graph::new();
-    let mut env: HashMap<String, Id> = HashMap::new();
-    for (i, s) in decl.states.iter().enumerate() {
-        env.insert(s.name.to_string(), g.var(i));
-    }
-    for (i, s) in decl.inputs.iter().enumerate() {
-        env.insert(s.name.to_string(), g.var(nx + i));
-    }
-    for (i, p) in decl.params.iter().enumerate() {
-        env.insert(p.var.name.to_string(), g.var(nx + nu + i));
-    }
-    for (name, ex) in &model.process.lets {
-        let id = g.lower(ex, &env);
-        env.insert(name.to_string(), id);
-    }
-    let derivative: Vec<Id> = model.process.equations.iter().map(|ex| g.lower(ex, &env)).collect();
-    let still: Vec<bool> = derivative.iter().map(|&d| g.is_zero(d)).collect();
-    let out = format_ident!("__out");
-    let var = |slot: usize| -> TokenStream {
-        let (v, i) = match slot {
-            s if s < nx => (quote!(__z), s),
-            s if s < nx + nu => (quote!(__u), s - nx),
-            s => (quote!(__p), s - nx - nu),
-        };
-        let i = lit(i);
-        quote!(#v[#i])
-    };
-    let blocks = [
-        Block { field: "state", first: 0, width: nx, when: When::Always },
-        Block { field: "input", first: nx, width: nu, when: When::Flag(quote!(__input)) },
-        Block { field: "params", first: nx + nu, width: np, when: When::Flags(quote!(__params)) },
-    ];
-    let code = emit_linearisation(&mut g, &derivative, &blocks, &out, &var);
-    let integrator = match decl.process.as_ref().expect("checked").kind {
-        Discretisation::Euler => format_ident!("euler_linearised"),
-        _ => format_ident!("rk4_linearised"),
-    };
-    quote! {
-        const STILL: [bool; #nxl] = [#(#still),*];
-        #[allow(unused_variables, unused_mut, clippy::all)]
-        #sig {
-            #rt::#integrator(__x, __dt, |__z: &#rt::SVector<f64, #nxl>| {
-                let mut #out = #rt::ProcessLinearisation::<#nxl, #nul, #npl>::zeros();
-                #code
-                #out
-            })
+/// The code that reads each variable slot: `groups` are (vector, length) in slot order, so slot
+/// `k` of the second group is `vector[k - first length]`.
+fn slots(groups: Vec<(TokenStream, usize)>) -> impl Fn(usize) -> TokenStream {
+    move |slot| {
+        let mut i = slot;
+        for (v, len) in &groups {
+            if i < *len {
+                let i = lit(i);
+                return quote!(#v[#i]);
+            }
+            i -= len;
         }
+        unreachable!("slot {slot} beyond the variables")
     }
 }
 
@@ -854,11 +814,7 @@ fn expand_observation_linearisation(
         }
     }
     let out = format_ident!("__out");
-    let var = |slot: usize| -> TokenStream {
-        let (v, i) = if slot < nx { (quote!(__x), slot) } else { (quote!(__p), slot - nx) };
-        let i = lit(i);
-        quote!(#v[#i])
-    };
+    let var = slots(vec![(quote!(__x), nx), (quote!(__p), np)]);
     let blocks = [
         Block { field: "state", first: 0, width: nx, when: When::Always },
         Block { field: "params", first: nx, width: np, when: When::Flags(quote!(__params)) },

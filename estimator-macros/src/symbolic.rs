@@ -30,7 +30,7 @@ enum Op {
     Mul(Id, Id),
     Div(Id, Id),
     /// A function of the model language; constant arguments (of `powf`, `log`) are leaf nodes.
-    Call(&'static str, Vec<Id>),
+    Call(String, Vec<Id>),
     Powi(Id, i32),
 }
 
@@ -91,10 +91,6 @@ impl Graph {
         }
     }
 
-    fn is(&self, id: Id, v: f64) -> bool {
-        self.value(id) == Some(v)
-    }
-
     // The constructors fold literals (IEEE arithmetic is the same at compile time as at run time)
     // and drop additions of zero and multiplications by one. They also drop multiplications by
     // zero, which differs from run time only where the other factor is infinite or NaN, and the
@@ -147,8 +143,8 @@ impl Graph {
         }
     }
 
-    pub fn call(&mut self, f: &'static str, args: Vec<Id>) -> Id {
-        self.intern(Op::Call(f, args))
+    pub fn call(&mut self, f: &str, args: Vec<Id>) -> Id {
+        self.intern(Op::Call(f.to_string(), args))
     }
 
     pub fn powi(&mut self, a: Id, n: i32) -> Id {
@@ -167,7 +163,7 @@ impl Graph {
                 self.leaf(quote_spanned!(span=> { let __c: f64 = #p; __c }))
             }
             Ex::Float(f) => self.num(f.base10_parse::<f64>().expect("a float literal")),
-            Ex::Int(i) => self.num(i.base10_parse::<f64>().expect("an integer literal")),
+            Ex::Int(_) => unreachable!("checked: an integer is only `powi`'s exponent"),
             Ex::Neg(e) => {
                 let e = self.lower(e, env);
                 self.neg(e)
@@ -192,7 +188,7 @@ impl Graph {
                     _ => {
                         let mut all = vec![a];
                         all.extend(args.iter().map(|e| self.lower(e, env)));
-                        self.call(function(&method.to_string()), all)
+                        self.call(&method.to_string(), all)
                     }
                 }
             }
@@ -218,15 +214,13 @@ impl Graph {
                 let da = self.derivative(a, slot)?;
                 Some(self.neg(da))
             }
-            Op::Add(a, b) | Op::Sub(a, b) => {
+            Op::Add(a, b) => {
                 let (da, db) = (self.derivative(a, slot), self.derivative(b, slot));
-                let minus = matches!(op, Op::Sub(..));
-                match (da, db) {
-                    (None, None) => None,
-                    (Some(da), None) => Some(da),
-                    (None, Some(db)) => Some(if minus { self.neg(db) } else { db }),
-                    (Some(da), Some(db)) => Some(if minus { self.sub(da, db) } else { self.add(da, db) }),
-                }
+                self.sum(da, db)
+            }
+            Op::Sub(a, b) => {
+                let (da, db) = (self.derivative(a, slot), self.derivative(b, slot));
+                self.difference(da, db)
             }
             Op::Mul(a, b) => {
                 let da = self.derivative(a, slot).map(|da| self.mul(da, b));
@@ -237,12 +231,7 @@ impl Graph {
                 // (a / b)' = (a' - (a / b) b') / b
                 let da = self.derivative(a, slot);
                 let db = self.derivative(b, slot).map(|db| self.mul(id, db));
-                let top = match (da, db) {
-                    (None, None) => return None,
-                    (Some(da), None) => da,
-                    (None, Some(db)) => self.neg(db),
-                    (Some(da), Some(db)) => self.sub(da, db),
-                };
+                let top = self.difference(da, db)?;
                 Some(self.div(top, b))
             }
             Op::Powi(a, n) => {
@@ -255,10 +244,11 @@ impl Graph {
                 let scale = self.mul(n, lower);
                 Some(self.mul(scale, da))
             }
-            Op::Call(f, args) => self.derive_call(id, f, &args, slot),
+            Op::Call(f, args) => self.derive_call(id, &f, &args, slot),
         }
     }
 
+    /// a + b of two derivatives, `None` standing for a structural zero.
     fn sum(&mut self, a: Option<Id>, b: Option<Id>) -> Option<Id> {
         match (a, b) {
             (Some(a), Some(b)) => Some(self.add(a, b)),
@@ -266,20 +256,24 @@ impl Graph {
         }
     }
 
+    /// a - b of two derivatives, `None` standing for a structural zero.
+    fn difference(&mut self, a: Option<Id>, b: Option<Id>) -> Option<Id> {
+        match (a, b) {
+            (a, None) => a,
+            (None, Some(b)) => Some(self.neg(b)),
+            (Some(a), Some(b)) => Some(self.sub(a, b)),
+        }
+    }
+
     /// The chain rule for one function of the model language; `id` is the call itself.
-    fn derive_call(&mut self, id: Id, f: &'static str, args: &[Id], slot: usize) -> Option<Id> {
+    fn derive_call(&mut self, id: Id, f: &str, args: &[Id], slot: usize) -> Option<Id> {
         let a = args[0];
         if f == "atan2" {
             // atan2(y, x)' = (x y' - y x') / (x^2 + y^2), defined wherever (x, y) != (0, 0).
             let (y, x) = (a, args[1]);
             let dy = self.derivative(y, slot).map(|dy| self.mul(x, dy));
             let dx = self.derivative(x, slot).map(|dx| self.mul(y, dx));
-            let top = match (dy, dx) {
-                (None, None) => return None,
-                (Some(dy), None) => dy,
-                (None, Some(dx)) => self.neg(dx),
-                (Some(dy), Some(dx)) => self.sub(dy, dx),
-            };
+            let top = self.difference(dy, dx)?;
             let (xx, yy) = (self.mul(x, x), self.mul(y, y));
             let r2 = self.add(xx, yy);
             return Some(self.div(top, r2));
@@ -421,9 +415,11 @@ impl Graph {
         // sin and cos of one argument, both needed: computed by one sin_cos.
         let mut pairs: HashMap<Id, (Option<Id>, Option<Id>)> = HashMap::new();
         for (id, op) in self.nodes.iter().enumerate() {
-            if let (true, Op::Call(f @ ("sin" | "cos"), args)) = (needed[id], op) {
+            if let (true, Op::Call(f, args)) = (needed[id], op)
+                && (f == "sin" || f == "cos")
+            {
                 let entry = pairs.entry(args[0]).or_default();
-                if *f == "sin" { entry.0 = Some(id) } else { entry.1 = Some(id) }
+                if f == "sin" { entry.0 = Some(id) } else { entry.1 = Some(id) }
             }
         }
         let mut code = TokenStream::new();
@@ -457,13 +453,12 @@ impl Graph {
                     let a = n(*a);
                     quote!(let #name: f64 = #rt::math::powi(#a, #k);)
                 }
-                Op::Call(f @ ("sin" | "cos"), args) if matches!(pairs[&args[0]], (Some(_), Some(_))) => {
+                Op::Call(f, args) if (f == "sin" || f == "cos") && matches!(pairs[&args[0]], (Some(_), Some(_))) => {
                     // Emitted once, at the first of the pair.
                     let (Some(s), Some(c)) = pairs[&args[0]] else { unreachable!("matched") };
                     if id != s.min(c) {
                         continue;
                     }
-                    let _ = f;
                     let (s, c, a) = (n(s), n(c), n(args[0]));
                     quote!(let (#s, #c): (f64, f64) = #rt::math::sin_cos(#a);)
                 }
@@ -518,20 +513,10 @@ impl Graph {
 
     /// Whether `id` is the literal zero.
     pub fn is_zero(&self, id: Id) -> bool {
-        self.is(id, 0.0)
+        self.value(id) == Some(0.0)
     }
 }
 
 pub fn node_name(id: Id) -> Ident {
     format_ident!("__s{}", id)
-}
-
-/// The model language's method names as static strings, for the graph's calls.
-fn function(name: &str) -> &'static str {
-    const NAMES: [&str; 30] = [
-        "sin", "cos", "tan", "asin", "acos", "atan", "sinh", "cosh", "tanh", "asinh", "acosh", "atanh", "sqrt", "cbrt",
-        "exp", "exp2", "exp_m1", "ln", "log2", "log10", "ln_1p", "recip", "abs", "signum", "atan2", "powd", "mul_add",
-        "powf", "log", "powi",
-    ];
-    NAMES.iter().find(|n| **n == name).copied().unwrap_or_else(|| unreachable!("checked method `{name}`"))
 }
