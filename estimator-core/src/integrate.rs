@@ -37,10 +37,14 @@ pub fn rk4<D: ModelScalar, const NX: usize>(
 }
 
 /// One Euler step and its Jacobians, from the derivative g and its Jacobians at x:
-/// x + dt g, with J = I + dt G_x, Ju = dt G_u, Jp = dt G_p.
+/// x + dt g, with J = I + dt G_x, Ju = dt G_u, Jp = dt G_p. `input` and `params` say which
+/// blocks `g` filled, as for [`rk4_linearised`]; scaling the others' zeros costs as little as
+/// skipping them.
 pub fn euler_linearised<const NX: usize, const NU: usize, const NP: usize>(
     x: &SVector<f64, NX>,
     dt: f64,
+    _input: bool,
+    _params: &[bool; NP],
     g: impl Fn(&SVector<f64, NX>) -> ProcessLinearisation<NX, NU, NP>,
 ) -> ProcessLinearisation<NX, NU, NP> {
     let l = g(x);
@@ -53,36 +57,52 @@ pub fn euler_linearised<const NX: usize, const NU: usize, const NP: usize>(
 }
 
 /// One RK4 step and its Jacobians: the stages' Jacobians G (from `g`, symbolic) composed by the
-/// chain rule, dk_s/dw = G_x(z_s) dz_s/dw + G_w(z_s) with z_s the stage's state. The value is
-/// computed in the same order as [`rk4`], so it equals the generic step's bit for bit.
+/// chain rule, dk_s/dw = G_x(z_s) dz_s/dw + G_w(z_s) with z_s the stage's state. Only the
+/// blocks asked for are composed: Ju if `input`, and the columns of Jp marked in `params` (the
+/// parameters the filter estimates); the others stay zero. The value is computed in the same
+/// order as [`rk4`], so it equals the generic step's bit for bit.
 pub fn rk4_linearised<const NX: usize, const NU: usize, const NP: usize>(
     x: &SVector<f64, NX>,
     dt: f64,
+    input: bool,
+    params: &[bool; NP],
     g: impl Fn(&SVector<f64, NX>) -> ProcessLinearisation<NX, NU, NP>,
 ) -> ProcessLinearisation<NX, NU, NP> {
     let (h, half) = (dt, 0.5 * dt);
     let eye = SMatrix::<f64, NX, NX>::identity();
+    let wanted = || (0..NP).filter(|&j| params[j]);
     // A stage from the previous one's slope k and its derivatives, stepped by `by`.
     let stage = |prev: &ProcessLinearisation<NX, NU, NP>, by: f64| {
-        let z = x + prev.value * by;
-        let (zx, zu, zp) = (eye + prev.state * by, prev.input * by, prev.params * by);
-        let l = g(&z);
-        ProcessLinearisation {
-            value: l.value,
-            state: l.state * zx,
-            input: l.state * zu + l.input,
-            params: l.state * zp + l.params,
+        let mut l = g(&(x + prev.value * by));
+        let gx = l.state;
+        l.state = gx * (eye + prev.state * by);
+        if input {
+            l.input += gx * (prev.input * by);
         }
+        for j in wanted() {
+            let column = gx * (prev.params.column(j) * by) + l.params.column(j);
+            l.params.set_column(j, &column);
+        }
+        l
     };
     let k1 = g(x);
     let k2 = stage(&k1, half);
     let k3 = stage(&k2, half);
     let k4 = stage(&k3, h);
     let w = h * (1.0 / 6.0);
-    ProcessLinearisation {
+    let mut out = ProcessLinearisation {
         value: x + (k1.value + (k2.value + k3.value) * 2.0 + k4.value) * w,
         state: eye + (k1.state + (k2.state + k3.state) * 2.0 + k4.state) * w,
-        input: (k1.input + (k2.input + k3.input) * 2.0 + k4.input) * w,
-        params: (k1.params + (k2.params + k3.params) * 2.0 + k4.params) * w,
+        input: SMatrix::zeros(),
+        params: SMatrix::zeros(),
+    };
+    if input {
+        out.input = (k1.input + (k2.input + k3.input) * 2.0 + k4.input) * w;
     }
+    for j in wanted() {
+        let column =
+            (k1.params.column(j) + (k2.params.column(j) + k3.params.column(j)) * 2.0 + k4.params.column(j)) * w;
+        out.params.set_column(j, &column);
+    }
+    out
 }

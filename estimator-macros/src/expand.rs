@@ -742,7 +742,7 @@ fn expand_process_linearisation(model: &Model) -> TokenStream {
     if stages {
         let integrator =
             if matches!(kind, Discretisation::Euler) { quote!(euler_linearised) } else { quote!(rk4_linearised) };
-        body = quote!(#rt::#integrator(__x, __dt, |#x: &#rt::SVector<f64, #nxl>| { #body }));
+        body = quote!(#rt::#integrator(__x, __dt, __input, __params, |#x: &#rt::SVector<f64, #nxl>| { #body }));
     }
     quote! {
         const STILL: [bool; #nxl] = [#(#still),*];
