@@ -103,6 +103,29 @@ fn pendulum_step(c: &mut Criterion) {
             })
         });
     }
+    // The same filter with the RK4 step differentiated as one expression.
+    let unrolled = {
+        use models::pendulum::unrolled as u;
+        let m = generated.mean();
+        u::FrictionEkf::new(u::FrictionEkfInit {
+            mean: u::FrictionEkfAugmented { theta: m[0], omega: m[1], k1: m[2] },
+            std: u::FrictionEkfAugmented { theta: 0.01, omega: 0.1, k1: 1e-4 },
+            process_noise: ProcessNoise::Density(u::FrictionEkfAugmented { k1: 1e-5, ..Default::default() }),
+            input_noise: InputNoise::Density(u::PendulumInput {}),
+            params: u::PendulumParams::default(),
+            noise: u::PendulumNoise { encoder: u::Encoder { angle: 1e-3 } },
+        })
+        .expect("valid")
+    };
+    group.bench_function("generated, unrolled", |b| {
+        use models::pendulum::unrolled as u;
+        b.iter(|| {
+            let mut e = unrolled.clone();
+            e.predict(&u::PendulumInput {}, black_box(0.001)).expect("finite");
+            black_box(e.update(&u::Encoder { angle: black_box(2.5001) }, &u::EncoderData {}).expect("finite"));
+            e
+        })
+    });
     group.bench_function("hand-written", |b| {
         b.iter(|| {
             let mut e = hand;

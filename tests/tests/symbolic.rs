@@ -202,14 +202,29 @@ fn symbolic_filters_equal_dual_number_filters_over_3000_steps() {
     };
     let mut symbolic = FrictionEkf::new(init).expect("valid");
     let mut dual = FrictionEkf::new(init).expect("valid").with_jacobians(Jacobians::DualNumbers);
+    // The same model with its RK4 step unrolled into one expression.
+    use models::pendulum::unrolled as u;
+    let mut unrolled = u::FrictionEkf::new(u::FrictionEkfInit {
+        mean: u::FrictionEkfAugmented { theta: 2.5, omega: 0.0, k1: 1e-4 },
+        std: u::FrictionEkfAugmented { theta: 0.01, omega: 0.1, k1: 1e-4 },
+        process_noise: ProcessNoise::Density(u::FrictionEkfAugmented { k1: 1e-5, ..Default::default() }),
+        input_noise: InputNoise::Density(u::PendulumInput {}),
+        params: u::PendulumParams::default(),
+        noise: u::PendulumNoise { encoder: u::Encoder { angle: 1e-3 } },
+    })
+    .expect("valid");
     for k in 0..3000 {
         symbolic.predict(&PendulumInput {}, 0.002).expect("finite");
         dual.predict(&PendulumInput {}, 0.002).expect("finite");
-        let z = Encoder { angle: 2.5 * (k as f64 * 0.01).cos() };
-        symbolic.update(&z, &EncoderData {}).expect("finite");
-        dual.update(&z, &EncoderData {}).expect("finite");
+        unrolled.predict(&u::PendulumInput {}, 0.002).expect("finite");
+        let angle = 2.5 * (k as f64 * 0.01).cos();
+        symbolic.update(&Encoder { angle }, &EncoderData {}).expect("finite");
+        dual.update(&Encoder { angle }, &EncoderData {}).expect("finite");
+        unrolled.update(&u::Encoder { angle }, &u::EncoderData {}).expect("finite");
         let scale = symbolic.covariance().abs().max();
-        assert!((symbolic.mean() - dual.mean()).abs().max() < 1e-12 * symbolic.mean().abs().max().max(1.0), "step {k}");
-        assert!((symbolic.covariance() - dual.covariance()).abs().max() < 1e-12 * scale, "step {k}");
+        for (mean, covariance) in [(dual.mean(), dual.covariance()), (unrolled.mean(), unrolled.covariance())] {
+            assert!((symbolic.mean() - mean).abs().max() < 1e-12 * symbolic.mean().abs().max().max(1.0), "step {k}");
+            assert!((symbolic.covariance() - covariance).abs().max() < 1e-12 * scale, "step {k}");
+        }
     }
 }
