@@ -63,25 +63,28 @@ fn pendulum_p(densities: bool, steps: usize) -> SMatrix<f64, 3, 3> {
     *ekf.covariance()
 }
 
+/// With densities, P after one second does not depend on how the second is sliced; with the
+/// lecture's per-step forms, 1 step adds 100 times the variance of 100 steps.
+fn only_per_step_forms_depend_on_the_slicing<const N: usize>(
+    model: &str,
+    p: impl Fn(bool, usize) -> SMatrix<f64, N, N>,
+) {
+    let d = spread(|n| p(true, n));
+    eprintln!("{model}, 1/2/10/100 steps: densities {d:?}");
+    assert!(d.iter().all(|&e| e < 0.01), "{model}, density forms: relative differences {d:?}");
+    let lecture = spread(|n| p(false, n));
+    eprintln!("{model}, 1/2/10/100 steps: per step {lecture:?}");
+    assert!(lecture[0] > 0.5, "{model}: per-step forms should depend on the slicing: {lecture:?}");
+}
+
 #[test]
 fn unicycle_covariance_does_not_depend_on_how_the_second_is_sliced() {
-    let d = spread(|n| unicycle_p(true, n));
-    eprintln!("unicycle, 1/2/10/100 steps: densities {d:?}");
-    assert!(d.iter().all(|&e| e < 0.01), "density forms: relative differences {d:?}");
-    // The lecture's per-step forms: 1 step adds 100 times the variance of 100 steps.
-    let lecture = spread(|n| unicycle_p(false, n));
-    eprintln!("unicycle, 1/2/10/100 steps: per step {lecture:?}");
-    assert!(lecture[0] > 0.5, "per-step forms should depend on the slicing: {lecture:?}");
+    only_per_step_forms_depend_on_the_slicing("unicycle", unicycle_p);
 }
 
 #[test]
 fn rk4_pendulum_covariance_does_not_depend_on_how_the_second_is_sliced() {
-    let d = spread(|n| pendulum_p(true, n));
-    eprintln!("pendulum, 1/2/10/100 steps: densities {d:?}");
-    assert!(d.iter().all(|&e| e < 0.01), "density forms: relative differences {d:?}");
-    let lecture = spread(|n| pendulum_p(false, n));
-    eprintln!("pendulum, 1/2/10/100 steps: per step {lecture:?}");
-    assert!(lecture[0] > 0.5, "per-step forms should depend on the slicing: {lecture:?}");
+    only_per_step_forms_depend_on_the_slicing("pendulum", pendulum_p);
 }
 
 #[test]
