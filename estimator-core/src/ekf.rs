@@ -8,10 +8,9 @@ use crate::covariance;
 use crate::error::EstimatorError;
 use crate::model::{Filter, Model, ModelScalar, NamedVector, Observation, check_observation_noise};
 use crate::noise::{InputNoise, ProcessNoise, Scaling};
+use core::convert::identity;
 use core::marker::PhantomData;
 use nalgebra::{SMatrix, SVector};
-#[cfg(feature = "std")]
-use num_dual::{DualSVec64, DualVec, jacobian};
 
 /// How a filter starts: every field is named after the model's own states and parameters.
 ///
@@ -330,9 +329,10 @@ where
         })
     }
 
-    /// The full parameter vector, with the estimated parameters taken from the augmented state.
-    fn full_params<D: ModelScalar>(&self, x: &SVector<D, N>) -> SVector<D, NP> {
-        let mut p = self.params.map(D::from);
+    /// The full parameter vector, with the estimated parameters taken from the augmented state
+    /// and the others made scalars by `constant`.
+    fn full_params<D: ModelScalar>(&self, x: &SVector<D, N>, constant: fn(f64) -> D) -> SVector<D, NP> {
+        let mut p = self.params.map(constant);
         for (j, &k) in F::ESTIMATED.iter().enumerate() {
             p[k] = x[NX + j];
         }
@@ -340,13 +340,19 @@ where
     }
 
     /// Splits an augmented vector into the model's states and its full parameter vector.
-    fn split<D: ModelScalar>(&self, x: &SVector<D, N>) -> (SVector<D, NX>, SVector<D, NP>) {
-        (x.fixed_rows::<NX>(0).into_owned(), self.full_params(x))
+    fn split<D: ModelScalar>(&self, x: &SVector<D, N>, constant: fn(f64) -> D) -> (SVector<D, NX>, SVector<D, NP>) {
+        (x.fixed_rows::<NX>(0).into_owned(), self.full_params(x, constant))
     }
 
     /// The augmented process model: the states move by f, the estimated parameters stay (random walk).
-    fn augmented_process<D: ModelScalar>(&self, x: &SVector<D, N>, u: &SVector<D, NU>, dt: f64) -> SVector<D, N> {
-        let (xs, p) = self.split(x);
+    fn augmented_process<D: ModelScalar>(
+        &self,
+        x: &SVector<D, N>,
+        u: &SVector<D, NU>,
+        dt: f64,
+        constant: fn(f64) -> D,
+    ) -> SVector<D, N> {
+        let (xs, p) = self.split(x, constant);
         let next = <F::Model as Model<NX, NU, NP>>::process(&xs, u, &p, dt);
         let mut out = *x;
         out.fixed_rows_mut::<NX>(0).copy_from(&next);
@@ -357,12 +363,13 @@ where
         &self,
         x: &SVector<D, N>,
         data: &SVector<f64, ND>,
+        constant: fn(f64) -> D,
     ) -> SVector<D, NZ>
     where
         O: Observation<NX, NP, NZ, ND>,
         D: ModelScalar,
     {
-        let (xs, p) = self.split(x);
+        let (xs, p) = self.split(x, constant);
         O::observe(&xs, &p, data)
     }
 
@@ -390,7 +397,7 @@ where
         }
         // The model's blocks placed in the augmented matrices: estimated parameters stay, so
         // their rows are the identity's.
-        let (xs, p) = self.split(&self.x);
+        let (xs, p) = self.split(&self.x, identity);
         let l = <F::Model as Model<NX, NU, NP>>::linearise_process(&xs, u, &p, dt, with_input, &Self::ESTIMATED_MASK);
         let mut mean = self.x;
         mean.fixed_rows_mut::<NX>(0).copy_from(&l.value);
@@ -404,13 +411,22 @@ where
         ProcessJacobians { mean, state, input }
     }
 
+    /// The augmented process differentiated whole, independently of the block placement above:
+    /// one pass of dual numbers over the augmented state, one over the inputs.
     #[cfg(feature = "std")]
     fn process_jacobians_dual(&self, u: &SVector<f64, NU>, dt: f64, with_input: bool) -> ProcessJacobians<N, NU> {
-        let u_const = u.map(DualVec::from_re);
-        let (mean, state) = jacobian(|x: SVector<DualSVec64<N>, N>| self.augmented_process(&x, &u_const, dt), &self.x);
+        use crate::autodiff::constant;
+        use num_dual::{DualSVec64, jacobian};
+        let (mean, state) = jacobian(
+            |x: SVector<DualSVec64<N>, N>| self.augmented_process(&x, &u.map(constant), dt, constant),
+            &self.x,
+        );
         let input = if with_input {
-            let x_const = self.x.map(DualVec::from_re);
-            jacobian(|u: SVector<DualSVec64<NU>, NU>| self.augmented_process(&x_const, &u, dt), u).1
+            jacobian(
+                |u: SVector<DualSVec64<NU>, NU>| self.augmented_process(&self.x.map(constant), &u, dt, constant),
+                u,
+            )
+            .1
         } else {
             SMatrix::zeros()
         };
@@ -429,12 +445,14 @@ where
         let d = data.to_vector();
         #[cfg(feature = "std")]
         if self.jacobians == Jacobians::DualNumbers {
+            use crate::autodiff::constant;
+            use num_dual::{DualSVec64, jacobian};
             return jacobian(
-                |x: SVector<DualSVec64<N>, N>| self.augmented_observation::<O, _, NZ, ND>(&x, &d),
+                |x: SVector<DualSVec64<N>, N>| self.augmented_observation::<O, _, NZ, ND>(&x, &d, constant),
                 &self.x,
             );
         }
-        let (xs, p) = self.split(&self.x);
+        let (xs, p) = self.split(&self.x, identity);
         let l = O::linearise(&xs, &p, &d, &Self::ESTIMATED_MASK);
         let mut h = SMatrix::<f64, NZ, N>::zeros();
         h.fixed_columns_mut::<NX>(0).copy_from(&l.state);
@@ -454,7 +472,7 @@ where
     ) -> ProcessJacobians<N, NU> {
         let u = u.to_vector();
         let angles = <F::Augmented as NamedVector<N>>::ANGLES;
-        let f = |x: &SVector<f64, N>, u: &SVector<f64, NU>| self.augmented_process(x, u, dt);
+        let f = |x: &SVector<f64, N>, u: &SVector<f64, NU>| self.augmented_process(x, u, dt, identity);
         let mean = f(&self.x, &u);
         let state = central_difference(&self.x, h, &angles, |x| f(x, &u));
         let input = central_difference(&u, h, &angles, |u| f(&self.x, u));
@@ -471,7 +489,7 @@ where
         O: Observation<NX, NP, NZ, ND>,
     {
         let d = data.to_vector();
-        let g = |x: &SVector<f64, N>| self.augmented_observation::<O, f64, NZ, ND>(x, &d);
+        let g = |x: &SVector<f64, N>| self.augmented_observation::<O, f64, NZ, ND>(x, &d, identity);
         (g(&self.x), central_difference(&self.x, h, &O::ANGLES, g))
     }
 
@@ -784,7 +802,7 @@ where
 
     /// Every parameter: the current estimate of those the filter estimates, the known value of the others.
     pub fn param(&self) -> <F::Model as Model<NX, NU, NP>>::Params {
-        NamedVector::from_vector(&self.full_params(&self.x))
+        NamedVector::from_vector(&self.full_params(&self.x, identity))
     }
 
     /// Sets the values of the parameters the filter does not estimate; estimated ones are ignored.

@@ -715,7 +715,7 @@ fn expand_process_linearisation(model: &Model) -> TokenStream {
     };
     if decl.jacobians == Jacobians::Autodiff {
         return quote! {
-            #sig { #rt::autodiff::linearise_process::<Self, #nxl, #nul, #npl>(__x, __u, __p, __dt) }
+            #sig { #rt::autodiff::linearise_process::<Self, #nxl, #nul, #npl>(__x, __u, __p, __dt, __input, __params) }
         };
     }
     // A continuous model's stages are composed numerically unless the model asks for the step
@@ -787,7 +787,7 @@ fn expand_observation_linearisation(
     };
     if decl.jacobians == Jacobians::Autodiff {
         return quote! {
-            #sig { #rt::autodiff::linearise_observation::<Self, #nxl, #npl, #nzl, #ndl>(__x, __p, __data) }
+            #sig { #rt::autodiff::linearise_observation::<Self, #nxl, #npl, #nzl, #ndl>(__x, __p, __data, __params) }
         };
     }
     let mut g = Graph::new();

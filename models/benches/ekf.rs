@@ -4,6 +4,7 @@
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use estimator_core::nalgebra::{Matrix2, Matrix3, Matrix4, Vector3, Vector4};
 use estimator_core::{InputNoise, Jacobians, ProcessNoise};
+use models::motor::*;
 use models::pendulum::*;
 use models::reference::{HandBiasEkf, HandPendulumEkf};
 use models::unicycle::*;
@@ -137,6 +138,55 @@ fn pendulum_step(c: &mut Criterion) {
     group.finish();
 }
 
+/// The stiff motor at rest, estimating nothing or its torque constant, with either Jacobians.
+/// The dual-number filter estimating nothing once ran 1.3x slower than the one estimating kt: its
+/// input pass (one direction, every other operand constant) multiplied subnormal leftovers (see
+/// `estimator_core::autodiff`). Compare with a baseline saved on a commit before the fix.
+fn motor_step(c: &mut Criterion) {
+    let mut group = c.benchmark_group("stiff DC motor at rest (RK4): predict + tachometer update");
+    let speed = SpeedEkf::new(SpeedEkfInit {
+        mean: SpeedEkfAugmented { w: 0.0, i: 0.0 },
+        std: SpeedEkfAugmented { w: 0.1, i: 0.1 },
+        process_noise: ProcessNoise::Density(SpeedEkfAugmented::default()),
+        input_noise: InputNoise::Density(DcMotorInput { v: 0.01 }),
+        params: DcMotorParams::default(),
+        noise: DcMotorNoise { tachometer: Tachometer { speed: 0.01 } },
+    })
+    .expect("valid");
+    let kt = TorqueConstantEkf::new(TorqueConstantEkfInit {
+        mean: TorqueConstantEkfAugmented { w: 0.0, i: 0.0, kt: 0.05 },
+        std: TorqueConstantEkfAugmented { w: 0.1, i: 0.1, kt: 0.01 },
+        process_noise: ProcessNoise::Density(TorqueConstantEkfAugmented::default()),
+        input_noise: InputNoise::Density(DcMotorInput { v: 0.01 }),
+        params: DcMotorParams::default(),
+        noise: DcMotorNoise { tachometer: Tachometer { speed: 0.01 } },
+    })
+    .expect("valid");
+    let at_rest = DcMotorInput { v: 0.0 };
+    for jacobians in [Jacobians::Generated, Jacobians::DualNumbers] {
+        let name = if jacobians == Jacobians::Generated { "generated" } else { "dual numbers" };
+        let filter = speed.clone().with_jacobians(jacobians);
+        group.bench_function(format!("{name}, estimating nothing"), |b| {
+            b.iter(|| {
+                let mut e = filter.clone();
+                e.predict(black_box(&at_rest), black_box(0.001)).expect("finite");
+                black_box(e.update(&Tachometer { speed: black_box(0.0) }, &TachometerData {}).expect("finite"));
+                e
+            })
+        });
+        let filter = kt.clone().with_jacobians(jacobians);
+        group.bench_function(format!("{name}, estimating kt"), |b| {
+            b.iter(|| {
+                let mut e = filter.clone();
+                e.predict(black_box(&at_rest), black_box(0.001)).expect("finite");
+                black_box(e.update(&Tachometer { speed: black_box(0.0) }, &TachometerData {}).expect("finite"));
+                e
+            })
+        });
+    }
+    group.finish();
+}
+
 macro_rules! scaling_case {
     ($group:expr, $module:ident, $n:expr) => {{
         use scaling_models::$module::*;
@@ -182,5 +232,5 @@ fn scaling(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, bias_step, pendulum_step, scaling);
+criterion_group!(benches, bias_step, pendulum_step, motor_step, scaling);
 criterion_main!(benches);

@@ -1,6 +1,7 @@
 //! The lecture's models, declared with `model!`, with their hand-derived Jacobians checked in tests.
 
 pub mod commanded;
+pub mod motor;
 pub mod pendulum;
 pub mod reference;
 pub mod unicycle;

@@ -115,6 +115,13 @@ fn symbolic_jacobians_equal_dual_numbers_on_every_model() {
     check_model::<models::unicycle::Unicycle, models::unicycle::RangeBearing, 3, 2, 2, 2, 2>(5, (-5.0, 5.0));
     check_model::<models::commanded::CommandedUnicycle, models::commanded::RangeBearing, 3, 2, 2, 2, 2>(6, (-5.0, 5.0));
     check_model::<models::pendulum::Pendulum, models::pendulum::Encoder, 2, 0, 5, 1, 0>(7, (-3.0, 3.0));
+    check_model::<models::motor::DcMotor, models::motor::Tachometer, 2, 1, 5, 1, 0>(9, (0.01, 2.0));
+    // The models declared outside the models crate, as users would: the examples' and a user crate's.
+    use examples::cases::{lidar_misalignment as lidar, pendulum_friction as friction, unknown_speed as speed};
+    check_model::<lidar::MisalignedLidar, lidar::RangeBearing, 3, 2, 2, 2, 2>(10, (-5.0, 5.0));
+    check_model::<friction::Pendulum, friction::Encoder, 2, 0, 2, 1, 0>(11, (-3.0, 3.0));
+    check_model::<speed::NoSpeedSensor, speed::RangeBearing, 3, 1, 1, 2, 2>(12, (-5.0, 5.0));
+    check_model::<pendulum_user::Pendulum, pendulum_user::Encoder, 2, 0, 3, 1, 0>(13, (-3.0, 3.0));
 }
 
 /// The oscillator's three declarations are one model: the same step and Jacobians, whether the
@@ -150,6 +157,15 @@ fn per_stage_unrolled_and_dual_rk4_agree() {
         assert!(some.params.column(1).iter().chain(some.params.column(2).iter()).all(|&v| v == 0.0));
         assert!(some.input.iter().all(|&v| v == 0.0));
         assert!(stages.params.column(1).iter().any(|&v| v != 0.0), "g matters");
+        // The dual-number fallback skips the same blocks.
+        let dual =
+            <rk4_dual::Oscillator as Model<3, 1, 3>>::linearise_process(&x, &u, &p, dt, false, &[true, false, false]);
+        assert!((dual.params.column(0) - stages.params.column(0)).abs().max() < 1e-13);
+        assert!(dual.params.column(1).iter().chain(dual.params.column(2).iter()).all(|&v| v == 0.0));
+        assert!(dual.input.iter().all(|&v| v == 0.0));
+        let none = <rk4_dual::Oscillator as Model<3, 1, 3>>::linearise_process(&x, &u, &p, dt, true, &[false; 3]);
+        assert!(none.params.iter().all(|&v| v == 0.0));
+        assert!((none.input - stages.input).abs().max() < 1e-13 && (none.state - stages.state).abs().max() < 1e-13);
     }
     // `still` has dstill/dt = 0: a still state, like an estimated parameter.
     assert_eq!(<rk4_stages::Oscillator as Model<3, 1, 3>>::STILL, [false, false, true]);
@@ -226,5 +242,32 @@ fn symbolic_filters_equal_dual_number_filters_over_3000_steps() {
             assert!((symbolic.mean() - mean).abs().max() < 1e-12 * symbolic.mean().abs().max().max(1.0), "step {k}");
             assert!((symbolic.covariance() - covariance).abs().max() < 1e-12 * scale, "step {k}");
         }
+    }
+
+    // The stiff motor, driven by a square-wave voltage, estimating its torque constant with
+    // input noise: every block of the per-stage RK4.
+    use models::motor::*;
+    let init = TorqueConstantEkfInit {
+        mean: TorqueConstantEkfAugmented { w: 0.0, i: 0.0, kt: 0.04 },
+        std: TorqueConstantEkfAugmented { w: 0.1, i: 0.1, kt: 0.01 },
+        process_noise: ProcessNoise::Density(TorqueConstantEkfAugmented { kt: 1e-4, ..Default::default() }),
+        input_noise: InputNoise::Density(DcMotorInput { v: 0.01 }),
+        params: DcMotorParams::default(),
+        noise: DcMotorNoise { tachometer: Tachometer { speed: 0.5 } },
+    };
+    let mut symbolic = TorqueConstantEkf::new(init).expect("valid");
+    let mut dual = TorqueConstantEkf::new(init).expect("valid").with_jacobians(Jacobians::DualNumbers);
+    for k in 0..3000 {
+        let u = DcMotorInput { v: if k / 500 % 2 == 0 { 6.0 } else { -3.0 } };
+        symbolic.predict(&u, 0.001).expect("finite");
+        dual.predict(&u, 0.001).expect("finite");
+        if k % 4 == 0 {
+            let z = Tachometer { speed: symbolic.mean()[0] + rng.random_range(-0.5..0.5) };
+            symbolic.update(&z, &TachometerData {}).expect("finite");
+            dual.update(&z, &TachometerData {}).expect("finite");
+        }
+        let scale = symbolic.covariance().abs().max();
+        assert!((symbolic.mean() - dual.mean()).abs().max() < 1e-12 * symbolic.mean().abs().max().max(1.0), "step {k}");
+        assert!((symbolic.covariance() - dual.covariance()).abs().max() < 1e-12 * scale, "step {k}");
     }
 }
