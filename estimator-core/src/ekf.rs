@@ -180,7 +180,7 @@ fn symmetrise<const K: usize>(p: &SMatrix<f64, K, K>) -> SMatrix<f64, K, K> {
 /// on the stack: nalgebra's decomposition is not generic over a const dimension, and a
 /// dynamically sized one would need an allocator, which an embedded build has not. Only the rare
 /// repair and `set_covariance` need it, never an ordinary step.
-fn symmetric_eigen<const K: usize>(p: &SMatrix<f64, K, K>) -> (SVector<f64, K>, SMatrix<f64, K, K>) {
+pub(crate) fn symmetric_eigen<const K: usize>(p: &SMatrix<f64, K, K>) -> (SVector<f64, K>, SMatrix<f64, K, K>) {
     let mut a = symmetrise(p);
     let mut v = SMatrix::<f64, K, K>::identity();
     let scale = a.iter().map(|x| x * x).sum::<f64>();
@@ -747,6 +747,11 @@ where
     /// The covariance P of the augmented state.
     pub fn covariance(&self) -> &SMatrix<f64, N, N> {
         &self.p
+    }
+
+    /// The measurement noise table the filter was built with.
+    pub fn noise(&self) -> &<F::Model as Model<NX, NU, NP>>::Noise {
+        &self.noise
     }
 
     /// Replaces the covariance. Returns [`EstimatorError::InvalidInit`], and changes nothing, if it is

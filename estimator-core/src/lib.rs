@@ -23,6 +23,8 @@ pub mod model;
 pub mod montecarlo;
 pub mod noise;
 #[cfg(feature = "std")]
+pub mod offline;
+#[cfg(feature = "std")]
 pub mod sim;
 
 pub use angle::{wrap_angle, wrap_angles};

@@ -3,6 +3,7 @@
 //! calibration (average the gyro while stationary, subtract, run the simple EKF).
 
 use estimator_core::consistency::{chi2_quantile, is_observable};
+use estimator_core::offline::record::{Recorder, Recording};
 use estimator_core::sim::{self, Measurement, Sensor, Simulation};
 use estimator_core::{Ekf, EstimatorError, Filter, Innovation, NamedVector, wrap_angle};
 use estimator_core::{InputNoise, ProcessNoise};
@@ -423,41 +424,67 @@ pub fn run_case(case: Case, data: &Data, tuning: &Tuning) -> Result<Run, Estimat
             })?;
             run_filter(case, ekf, data, tuning)
         }
-        Case::Bias => {
-            let ekf = BiasEkf::new(BiasEkfInit {
-                mean: BiasEkfAugmented { x: x0.x, y: x0.y, phi: x0.phi, b: tuning.bias_mean },
-                std: BiasEkfAugmented { x: sx, y: sy, phi: sphi, b: tuning.bias_std },
-                process_noise: ProcessNoise::PerStepRate(BiasEkfAugmented {
-                    b: tuning.bias_drift,
-                    ..Default::default()
-                }),
-                input_noise: InputNoise::PerSample(s.input_std),
-                params: known_offset,
-                noise: noise(data),
-            })?;
-            run_filter(case, ekf, data, tuning)
+        Case::Bias => run_filter(case, bias_filter(data, tuning)?, data, tuning),
+        Case::BiasOffset => run_filter(case, bias_offset_filter(data, tuning)?, data, tuning),
+    }
+}
+
+/// Case 2's filter, estimating b, started at the truth's first pose.
+pub fn bias_filter(data: &Data, tuning: &Tuning) -> Result<BiasEkf, EstimatorError> {
+    let (s, x0) = (&data.scenario, data.sim.truth[0]);
+    let (sx, sy, sphi) = tuning.pose_std;
+    BiasEkf::new(BiasEkfInit {
+        mean: BiasEkfAugmented { x: x0.x, y: x0.y, phi: x0.phi, b: tuning.bias_mean },
+        std: BiasEkfAugmented { x: sx, y: sy, phi: sphi, b: tuning.bias_std },
+        process_noise: ProcessNoise::PerStepRate(BiasEkfAugmented { b: tuning.bias_drift, ..Default::default() }),
+        input_noise: InputNoise::PerSample(s.input_std),
+        params: UnicycleParams { b: 0.0, d: s.lidar_offset },
+        noise: noise(data),
+    })
+}
+
+/// Case 3's filter, estimating b and Lx, started at the truth's first pose.
+pub fn bias_offset_filter(data: &Data, tuning: &Tuning) -> Result<BiasOffsetEkf, EstimatorError> {
+    let (s, x0) = (&data.scenario, data.sim.truth[0]);
+    let (sx, sy, sphi) = tuning.pose_std;
+    BiasOffsetEkf::new(BiasOffsetEkfInit {
+        mean: BiasOffsetEkfAugmented { x: x0.x, y: x0.y, phi: x0.phi, b: tuning.bias_mean, d: tuning.offset_mean },
+        std: BiasOffsetEkfAugmented { x: sx, y: sy, phi: sphi, b: tuning.bias_std, d: tuning.offset_std },
+        process_noise: ProcessNoise::PerStepRate(BiasOffsetEkfAugmented { b: tuning.bias_drift, ..Default::default() }),
+        input_noise: InputNoise::PerSample(s.input_std),
+        params: UnicycleParams::default(),
+        noise: noise(data),
+    })
+}
+
+/// Runs `ekf` over the data as [`run_filter`] does (updates at a step before its predict, the
+/// tuning's gate) and keeps the recording, for the smoother and the observability analysis.
+pub fn record<F, const N: usize>(
+    ekf: Ekf<F, 3, 2, 2, N>,
+    data: &Data,
+    tuning: &Tuning,
+) -> Result<Recording<N>, EstimatorError>
+where
+    F: Filter<3, 2, 2, N, Model = Unicycle>,
+{
+    let sim = &data.sim;
+    let gate = chi2_quantile(2.0, tuning.gate);
+    let mut recorder = Recorder::new(ekf);
+    let mut next = 0;
+    for k in 0..=sim.steps() {
+        while next < data.measurements.len() && data.measurements[next].step == k {
+            let m = &data.measurements[next];
+            match recorder.update_gated(&m.z, &m.data, gate) {
+                Ok(_) | Err(EstimatorError::Gated { .. }) => {}
+                Err(e) => return Err(e),
+            }
+            next += 1;
         }
-        Case::BiasOffset => {
-            let ekf = BiasOffsetEkf::new(BiasOffsetEkfInit {
-                mean: BiasOffsetEkfAugmented {
-                    x: x0.x,
-                    y: x0.y,
-                    phi: x0.phi,
-                    b: tuning.bias_mean,
-                    d: tuning.offset_mean,
-                },
-                std: BiasOffsetEkfAugmented { x: sx, y: sy, phi: sphi, b: tuning.bias_std, d: tuning.offset_std },
-                process_noise: ProcessNoise::PerStepRate(BiasOffsetEkfAugmented {
-                    b: tuning.bias_drift,
-                    ..Default::default()
-                }),
-                input_noise: InputNoise::PerSample(s.input_std),
-                params: UnicycleParams::default(),
-                noise: noise(data),
-            })?;
-            run_filter(case, ekf, data, tuning)
+        if k < sim.steps() {
+            recorder.predict(&sim.inputs[k], sim.dt)?;
         }
     }
+    Ok(recorder.finish().1)
 }
 
 /// The four-case table, as printed by the main job.

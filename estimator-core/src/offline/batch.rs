@@ -1,0 +1,1 @@
+//! Maximum-likelihood estimation over a whole log (placeholder while it is written).

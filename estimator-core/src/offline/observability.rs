@@ -1,0 +1,235 @@
+//! Observability along a trajectory, from the Jacobians the filter used: the observability
+//! Gramian of the augmented state over a time window,
+//!
+//! W = sum_k Phi_k' H_k' R_k^-1 H_k Phi_k, Phi_k = J_k-1 ... J_k0,
+//!
+//! the information the window's measurements carry about the state at the window's start. It is
+//! scaled by the filter's standard deviations there, W~ = D W D with D = diag(sigma), so that an
+//! eigenvalue of 1 means "as much information along this direction as the prior had": the
+//! verdicts do not depend on the units. Process noise is left out, as in the classical Gramian:
+//! it tells what the data can pin down, not how fast the filter forgets.
+
+use super::OfflineError;
+use super::record::Recording;
+use nalgebra::{SMatrix, SVector};
+
+/// What a window's data alone say about one component.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Verdict {
+    /// The data alone would pin it to less than half its sigma at the window's start.
+    Observable,
+    /// The data pin it down, but only to between half and twice its sigma at the start.
+    Weak,
+    /// The data alone leave it at more than twice its sigma at the start (less than a quarter of
+    /// the prior's information), or it moves along a direction they do not see at all.
+    NotObservable,
+    /// Its variance at the window's start is zero: nothing is left to learn.
+    Known,
+}
+
+/// The observability of the augmented state over one time window.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Observability<const N: usize> {
+    /// The augmented components' names.
+    pub names: [&'static str; N],
+    /// The window's first and last recorded times [s].
+    pub from: f64,
+    /// See `from`.
+    pub to: f64,
+    /// Measurements fused in the window.
+    pub updates: usize,
+    /// The scaled Gramian W~.
+    pub gramian: SMatrix<f64, N, N>,
+    /// W~'s eigenvalues, smallest first.
+    pub eigenvalues: SVector<f64, N>,
+    /// The matching unit eigenvectors, as columns: directions in the scaled state.
+    pub directions: SMatrix<f64, N, N>,
+    /// The filter's sigmas at the window's start, the scale D.
+    pub scale: SVector<f64, N>,
+    /// sqrt([(I + W~)^-1]_ii): the fraction of each component's sigma that would remain after the
+    /// window's measurements, from a prior of the filter's sigmas at the start and no process noise
+    /// (the runtime rule "sigma shrinks", predicted).
+    pub sigma_ratio: SVector<f64, N>,
+    /// sqrt([W~^+]_ii): the Cramer-Rao sigma from the window's data alone, in units of the sigma
+    /// at the start; infinite for a component on a direction the data do not see.
+    pub data_ratio: SVector<f64, N>,
+    /// Which components had zero variance at the start.
+    pub known: [bool; N],
+}
+
+impl<const N: usize> Observability<N> {
+    /// The numerical rank of W~: eigenvalues above 1e-9 of the largest.
+    pub fn rank(&self) -> usize {
+        let largest = self.eigenvalues[N - 1];
+        if largest <= 0.0 {
+            return 0;
+        }
+        self.eigenvalues.iter().filter(|&&l| l > 1e-9 * largest).count()
+    }
+
+    /// The condition number of W~ (infinite when it is singular).
+    pub fn condition(&self) -> f64 {
+        let (smallest, largest) = (self.eigenvalues[0], self.eigenvalues[N - 1]);
+        if smallest <= 0.0 || self.rank() < N { f64::INFINITY } else { largest / smallest }
+    }
+
+    /// The smallest singular value of the scaled observability matrix, sqrt(smallest eigenvalue of W~).
+    pub fn smallest_singular_value(&self) -> f64 {
+        self.eigenvalues[0].max(0.0).sqrt()
+    }
+
+    /// Each component's verdict, in state order.
+    pub fn verdicts(&self) -> [Verdict; N] {
+        core::array::from_fn(|i| match self.data_ratio[i] {
+            _ if self.known[i] => Verdict::Known,
+            r if r < 0.5 => Verdict::Observable,
+            r if r <= 2.0 => Verdict::Weak,
+            _ => Verdict::NotObservable,
+        })
+    }
+
+    /// The `k`-th least observable direction (0: the least) in the model's own units (D v,
+    /// normalised), as a combination of the components' names with weights above 0.1, largest
+    /// first: for example "0.71 x - 0.71 d", the position and the lidar offset traded one for one.
+    pub fn direction(&self, k: usize) -> String {
+        let v = self.directions.column(k.min(N - 1)).component_mul(&self.scale);
+        let v = if v.norm() > 0.0 { v.normalize() } else { v };
+        let mut terms: Vec<(f64, &str)> =
+            v.iter().zip(self.names).filter(|(w, _)| w.abs() > 0.1).map(|(w, n)| (*w, n)).collect();
+        terms.sort_by(|a, b| b.0.abs().total_cmp(&a.0.abs()));
+        // Sign so that the largest weight reads positive.
+        let sign = if terms.first().is_some_and(|t| t.0 < 0.0) { -1.0 } else { 1.0 };
+        let mut out = String::new();
+        for (i, (w, name)) in terms.iter().enumerate() {
+            let w = sign * w;
+            match (i, w < 0.0) {
+                (0, _) => out.push_str(&format!("{w:.2} {name}")),
+                (_, true) => out.push_str(&format!(" - {:.2} {name}", -w)),
+                (_, false) => out.push_str(&format!(" + {w:.2} {name}")),
+            }
+        }
+        out
+    }
+
+    /// A report in the model's own names: one line per component, then the least observable
+    /// direction when it is weakly pinned down.
+    pub fn report(&self) -> String {
+        let mut out = format!(
+            "over {:.1} s to {:.1} s ({} updates): rank {} of {N}, condition {:.2e}, smallest singular value {:.3}\n",
+            self.from,
+            self.to,
+            self.updates,
+            self.rank(),
+            self.condition(),
+            self.smallest_singular_value()
+        );
+        let why = if self.updates == 0 { " (no measurement in the window)" } else { "" };
+        for (i, verdict) in self.verdicts().iter().enumerate() {
+            let (name, r, d) = (self.names[i], self.sigma_ratio[i], self.data_ratio[i]);
+            let line = match verdict {
+                Verdict::Known => format!("  {name}: known exactly (zero variance at the start)\n"),
+                Verdict::Observable => {
+                    format!("  {name}: observable (data alone: {d:.3} of its sigma at the start; with it: {r:.3})\n")
+                }
+                Verdict::Weak => {
+                    format!("  {name}: weakly observable (data alone: {d:.3} of its sigma at the start; with it: {r:.3})\n")
+                }
+                Verdict::NotObservable if r < 0.95 => format!(
+                    "  {name}: not observable from the data in {:.1}-{:.1} s (data alone: {d:.3} of its sigma at \
+                     the start); its sigma shrinks to {r:.3} only through the others' priors\n",
+                    self.from, self.to
+                ),
+                Verdict::NotObservable => format!(
+                    "  {name}: not observable in {:.1}-{:.1} s{why} (sigma stays at {r:.3} of its start)\n",
+                    self.from, self.to
+                ),
+            };
+            out.push_str(&line);
+        }
+        if self.eigenvalues[0] < 1.0 {
+            out.push_str(&format!(
+                "  least observable direction: {} (information {:.2e} of the prior's)\n",
+                self.direction(0),
+                self.eigenvalues[0]
+            ));
+        }
+        out
+    }
+}
+
+/// The observability over the recorded points with `from <= time <= to`.
+pub fn gramian<const N: usize>(recording: &Recording<N>, from: f64, to: f64) -> Result<Observability<N>, OfflineError> {
+    let points = &recording.points;
+    let first = points.iter().position(|p| p.time >= from).filter(|&i| points[i].time <= to);
+    let Some(first) = first else {
+        return Err(OfflineError::EmptyWindow { from, to });
+    };
+    let mut last = first;
+    let mut phi = SMatrix::<f64, N, N>::identity();
+    let mut w = SMatrix::<f64, N, N>::zeros();
+    let mut updates = 0;
+    for k in first..points.len() {
+        if points[k].time > to {
+            break;
+        }
+        if k > first {
+            phi = recording.transitions[k - 1].jacobian * phi;
+        }
+        if points[k].updates > 0 {
+            w += phi.transpose() * points[k].information * phi;
+            updates += points[k].updates;
+        }
+        last = k;
+    }
+    let start = points[first].covariance.diagonal();
+    let known: [bool; N] = core::array::from_fn(|i| start[i] <= 0.0);
+    let d = SVector::<f64, N>::from_fn(|i, _| if known[i] { 0.0 } else { start[i].sqrt() });
+    let scaled = SMatrix::<f64, N, N>::from_fn(|i, j| d[i] * w[(i, j)] * d[j]);
+    let scaled = (scaled + scaled.transpose()) * 0.5;
+    let (values, vectors) = crate::ekf::symmetric_eigen(&scaled);
+    let mut order: [usize; N] = core::array::from_fn(|i| i);
+    order.sort_by(|&a, &b| values[a].total_cmp(&values[b]));
+    let eigenvalues = SVector::<f64, N>::from_fn(|i, _| values[order[i]]);
+    let directions = SMatrix::<f64, N, N>::from_fn(|i, j| vectors[(i, order[j])]);
+    // (I + W~)^-1 from the eigen-decomposition: V diag(1 / (1 + lambda)) V'.
+    let sigma_ratio = SVector::<f64, N>::from_fn(|i, _| {
+        (0..N).map(|j| directions[(i, j)].powi(2) / (1.0 + eigenvalues[j].max(0.0))).sum::<f64>().sqrt()
+    });
+    // W~^+ over the directions the data see; a component with weight on the others is not seen.
+    let tol = 1e-9 * eigenvalues[N - 1].max(0.0);
+    let data_ratio = SVector::<f64, N>::from_fn(|i, _| {
+        let unseen: f64 = (0..N).filter(|&j| eigenvalues[j] <= tol).map(|j| directions[(i, j)].powi(2)).sum();
+        if unseen > 1e-6 || eigenvalues[N - 1] <= 0.0 {
+            return f64::INFINITY;
+        }
+        (0..N).filter(|&j| eigenvalues[j] > tol).map(|j| directions[(i, j)].powi(2) / eigenvalues[j]).sum::<f64>().sqrt()
+    });
+    Ok(Observability {
+        names: recording.names,
+        from: points[first].time,
+        to: points[last].time,
+        updates,
+        gramian: scaled,
+        eigenvalues,
+        directions,
+        scale: d,
+        sigma_ratio,
+        data_ratio,
+        known,
+    })
+}
+
+/// The observability over sliding windows of `window` seconds, one ending every `every` seconds
+/// from `window` on: the smallest singular value over time is the picture to look at.
+pub fn over_time<const N: usize>(recording: &Recording<N>, window: f64, every: f64) -> Vec<Observability<N>> {
+    let end = recording.points.last().map_or(0.0, |p| p.time);
+    let mut out = Vec::new();
+    let mut t = window.min(end);
+    while t <= end + 1e-9 && every > 0.0 {
+        if let Ok(o) = gramian(recording, t - window, t) {
+            out.push(o);
+        }
+        t += every;
+    }
+    out
+}

@@ -1,0 +1,216 @@
+//! A filter run kept step by step, for the smoother, the observability Gramian and the
+//! innovation diagnostics. Recording never changes the filter: the recorder takes the same
+//! Jacobians the filter takes, from the same estimate, before each step.
+
+use crate::ekf::{Ekf, Innovation};
+use crate::error::EstimatorError;
+use crate::model::{Filter, Model, NamedVector, Observation};
+use nalgebra::{SMatrix, SVector};
+
+/// The filter's moments at one time, after the updates at that time.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Point<const N: usize> {
+    /// Time since the recording started [s].
+    pub time: f64,
+    /// The filtered mean.
+    pub mean: SVector<f64, N>,
+    /// The filtered covariance.
+    pub covariance: SMatrix<f64, N, N>,
+    /// The information the updates at this time brought, the sum of H' R^-1 H, each H taken at
+    /// the estimate the update started from.
+    pub information: SMatrix<f64, N, N>,
+    /// How many measurements were fused at this time.
+    pub updates: usize,
+}
+
+/// One predict from a point to the next.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Transition<const N: usize> {
+    /// J = df/dX at the filtered mean the step started from.
+    pub jacobian: SMatrix<f64, N, N>,
+    /// The predicted mean.
+    pub mean: SVector<f64, N>,
+    /// The predicted covariance.
+    pub covariance: SMatrix<f64, N, N>,
+}
+
+/// One measurement's innovation, whitened: e = L^-1 (z - h(x)) with S = L L', so that a
+/// consistent filter gives independent standard normal components.
+#[derive(Debug, Clone, PartialEq)]
+pub struct InnovationRecord {
+    /// Time of the measurement [s].
+    pub time: f64,
+    /// The observation's name.
+    pub observation: &'static str,
+    /// The whitened innovation, one entry per output.
+    pub normalised: Vec<f64>,
+    /// e' e, the NIS.
+    pub nis: f64,
+    /// Whether the measurement was fused (false: rejected by the gate).
+    pub fused: bool,
+}
+
+/// A recorded run: `points[k]` and `points[k + 1]` are joined by `transitions[k]`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Recording<const N: usize> {
+    /// The augmented components' names.
+    pub names: [&'static str; N],
+    /// Which components are angles.
+    pub angles: [bool; N],
+    /// The filtered moments, one per time.
+    pub points: Vec<Point<N>>,
+    /// The predicts between them.
+    pub transitions: Vec<Transition<N>>,
+    /// Every measurement's whitened innovation, fused or gated out.
+    pub innovations: Vec<InnovationRecord>,
+}
+
+/// Runs a filter and records it. Use it as the filter itself: `predict`, `update`,
+/// `update_gated`, then [`finish`](Self::finish).
+#[derive(Debug, Clone)]
+pub struct Recorder<F, const NX: usize, const NU: usize, const NP: usize, const N: usize>
+where
+    F: Filter<NX, NU, NP, N>,
+{
+    ekf: Ekf<F, NX, NU, NP, N>,
+    recording: Recording<N>,
+}
+
+impl<F, const NX: usize, const NU: usize, const NP: usize, const N: usize> Recorder<F, NX, NU, NP, N>
+where
+    F: Filter<NX, NU, NP, N>,
+{
+    /// Starts recording at time 0, from the filter as it is.
+    pub fn new(ekf: Ekf<F, NX, NU, NP, N>) -> Self {
+        let first = Point {
+            time: 0.0,
+            mean: *ekf.mean(),
+            covariance: *ekf.covariance(),
+            information: SMatrix::zeros(),
+            updates: 0,
+        };
+        let recording = Recording {
+            names: <F::Augmented as NamedVector<N>>::NAMES,
+            angles: <F::Augmented as NamedVector<N>>::ANGLES,
+            points: vec![first],
+            transitions: Vec::new(),
+            innovations: Vec::new(),
+        };
+        Self { ekf, recording }
+    }
+
+    /// The filter being recorded.
+    pub fn filter(&self) -> &Ekf<F, NX, NU, NP, N> {
+        &self.ekf
+    }
+
+    /// The recording so far.
+    pub fn recording(&self) -> &Recording<N> {
+        &self.recording
+    }
+
+    /// The time of the latest point [s].
+    pub fn time(&self) -> f64 {
+        self.last().time
+    }
+
+    fn last(&self) -> &Point<N> {
+        // `new` pushes the first point and nothing removes one.
+        &self.recording.points[self.recording.points.len() - 1]
+    }
+
+    /// [`Ekf::predict`], recorded as a new point. On an error nothing is recorded and the filter
+    /// is unchanged.
+    pub fn predict(&mut self, u: &<F::Model as Model<NX, NU, NP>>::Input, dt: f64) -> Result<(), EstimatorError> {
+        let jacobian = self.ekf.process_jacobians(u, dt).state;
+        self.ekf.predict(u, dt)?;
+        let time = self.time() + dt;
+        self.recording.transitions.push(Transition {
+            jacobian,
+            mean: *self.ekf.mean(),
+            covariance: *self.ekf.covariance(),
+        });
+        self.recording.points.push(Point {
+            time,
+            mean: *self.ekf.mean(),
+            covariance: *self.ekf.covariance(),
+            information: SMatrix::zeros(),
+            updates: 0,
+        });
+        Ok(())
+    }
+
+    /// [`Ekf::update`], recorded at the latest point.
+    pub fn update<O, const NZ: usize, const ND: usize>(
+        &mut self,
+        z: &O,
+        data: &O::Data,
+    ) -> Result<Innovation<NZ>, EstimatorError>
+    where
+        O: Observation<NX, NP, NZ, ND, Noise = <F::Model as Model<NX, NU, NP>>::Noise>,
+    {
+        self.update_inner(z, data, None)
+    }
+
+    /// [`Ekf::update_gated`], recorded at the latest point; a gated-out measurement's innovation
+    /// is recorded too, marked not fused.
+    pub fn update_gated<O, const NZ: usize, const ND: usize>(
+        &mut self,
+        z: &O,
+        data: &O::Data,
+        threshold: f64,
+    ) -> Result<Innovation<NZ>, EstimatorError>
+    where
+        O: Observation<NX, NP, NZ, ND, Noise = <F::Model as Model<NX, NU, NP>>::Noise>,
+    {
+        self.update_inner(z, data, Some(threshold))
+    }
+
+    fn update_inner<O, const NZ: usize, const ND: usize>(
+        &mut self,
+        z: &O,
+        data: &O::Data,
+        gate: Option<f64>,
+    ) -> Result<Innovation<NZ>, EstimatorError>
+    where
+        O: Observation<NX, NP, NZ, ND, Noise = <F::Model as Model<NX, NU, NP>>::Noise>,
+    {
+        let (_, h) = self.ekf.observation_jacobian::<O, NZ, ND>(data);
+        let std = O::noise_std(self.ekf.noise()).to_vector();
+        let outcome = match gate {
+            Some(threshold) => self.ekf.update_gated(z, data, threshold),
+            None => self.ekf.update(z, data),
+        };
+        let time = self.time();
+        let (innovation, fused) = match &outcome {
+            Ok(innovation) => (*innovation, true),
+            Err(EstimatorError::Gated { .. }) => (self.ekf.innovation(z, data)?, false),
+            Err(_) => return outcome,
+        };
+        if let Some(chol) = innovation.covariance.cholesky() {
+            let e = chol.l().solve_lower_triangular(&innovation.residual).unwrap_or(innovation.residual);
+            self.recording.innovations.push(InnovationRecord {
+                time,
+                observation: O::NAME,
+                normalised: e.iter().copied().collect(),
+                nis: innovation.nis,
+                fused,
+            });
+        }
+        if fused {
+            let r_inv = SMatrix::<f64, NZ, NZ>::from_diagonal(&std.map(|s| 1.0 / (s * s)));
+            let last = self.recording.points.len() - 1;
+            let point = &mut self.recording.points[last];
+            point.information += h.transpose() * r_inv * h;
+            point.updates += 1;
+            point.mean = *self.ekf.mean();
+            point.covariance = *self.ekf.covariance();
+        }
+        outcome
+    }
+
+    /// The filter and its recording.
+    pub fn finish(self) -> (Ekf<F, NX, NU, NP, N>, Recording<N>) {
+        (self.ekf, self.recording)
+    }
+}

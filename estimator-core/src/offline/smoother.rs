@@ -1,0 +1,59 @@
+//! The fixed-interval Rauch-Tung-Striebel smoother: every point of a recorded run estimated from
+//! the whole run, past and future. It reuses the filter's own predictions and Jacobians:
+//!
+//! C_k = P_k|k J_k' P_k+1|k^-1,
+//! x_k|n = x_k|k + C_k (x_k+1|n - x_k+1|k),
+//! P_k|n = P_k|k + C_k (P_k+1|n - P_k+1|k) C_k',
+//!
+//! with angle differences wrapped. For a linear model it is the exact smoother; for a nonlinear
+//! one, the extended RTS smoother, linearised where the filter linearised.
+
+use super::OfflineError;
+use super::record::Recording;
+use crate::angle::wrap_angles;
+use nalgebra::{SMatrix, SVector};
+
+/// One smoothed point.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Smoothed<const N: usize> {
+    /// Time [s].
+    pub time: f64,
+    /// The smoothed mean.
+    pub mean: SVector<f64, N>,
+    /// The smoothed covariance.
+    pub covariance: SMatrix<f64, N, N>,
+}
+
+impl<const N: usize> Smoothed<N> {
+    /// The standard deviations, the square roots of the covariance's diagonal.
+    pub fn std(&self) -> SVector<f64, N> {
+        self.covariance.diagonal().map(f64::sqrt)
+    }
+}
+
+/// Smooths a recording: one [`Smoothed`] per recorded point. Fails with
+/// [`OfflineError::SingularCovariance`] at the first predicted covariance that has no
+/// Cholesky factor (a predict that lost definiteness), naming the step's time.
+pub fn smooth<const N: usize>(recording: &Recording<N>) -> Result<Vec<Smoothed<N>>, OfflineError> {
+    let points = &recording.points;
+    let Some(last) = points.last() else {
+        return Ok(Vec::new());
+    };
+    let mut out = vec![Smoothed { time: last.time, mean: last.mean, covariance: last.covariance }];
+    for (k, t) in recording.transitions.iter().enumerate().rev() {
+        let filtered = &points[k];
+        let next = &out[out.len() - 1];
+        let chol = t.covariance.cholesky().ok_or(OfflineError::SingularCovariance { time: points[k + 1].time })?;
+        // C' = P_k+1|k^-1 J P_k|k, solved rather than inverted.
+        let c = chol.solve(&(t.jacobian * filtered.covariance)).transpose();
+        let mut step = next.mean - t.mean;
+        wrap_angles(&mut step, &recording.angles);
+        let mut mean = filtered.mean + c * step;
+        wrap_angles(&mut mean, &recording.angles);
+        let p = filtered.covariance + c * (next.covariance - t.covariance) * c.transpose();
+        let covariance = (p + p.transpose()) * 0.5;
+        out.push(Smoothed { time: filtered.time, mean, covariance });
+    }
+    out.reverse();
+    Ok(out)
+}

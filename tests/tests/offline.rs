@@ -1,0 +1,220 @@
+//! The offline tools against independent derivations: the RTS smoother against a dense
+//! closed-form Kalman smoother on a linear model, the observability verdicts against the lecture's
+//! known answers, and the innovation diagnostics on a right and a wrong friction model.
+
+use estimator_core::nalgebra::{Matrix3, RowVector3, Vector3};
+use estimator_core::offline::diagnostics::{whiteness, windowed_nis};
+use estimator_core::offline::observability::{Verdict, gramian};
+use estimator_core::offline::record::Recorder;
+use estimator_core::offline::smoother::smooth;
+use estimator_core::{InputNoise, ProcessNoise};
+use rand::rngs::StdRng;
+use rand::{Rng, SeedableRng};
+use rand_distr::{Distribution, StandardNormal};
+
+estimator_core::model! {
+    /// A cart at constant velocity; its position sensor reads p + b.
+    pub model Cart {
+        states { p, v }
+        params { b = 0.0 }
+        process(dt) {
+            p = p + dt * v;
+            v = v;
+        }
+        observation Position() { reading = p + b; }
+        filter CartEkf estimates { b }
+    }
+}
+
+/// The dense Kalman filter and RTS smoother of the same linear system, written from the
+/// textbook: F, Q of white acceleration noise, explicit inverses.
+fn closed_form(
+    dts: &[f64],
+    measured: &[Option<f64>],
+    (sv, sb, sz): (f64, f64, f64),
+    x0: Vector3<f64>,
+    p0: Matrix3<f64>,
+) -> Vec<(Vector3<f64>, Matrix3<f64>)> {
+    let h = RowVector3::new(1.0, 0.0, 1.0);
+    let (mut x, mut p) = (x0, p0);
+    let update = |x: &mut Vector3<f64>, p: &mut Matrix3<f64>, z: f64| {
+        let s = (h * *p * h.transpose())[0] + sz * sz;
+        let k = *p * h.transpose() / s;
+        *x += k * (z - (h * *x)[0]);
+        let ikh = Matrix3::identity() - k * h;
+        *p = ikh * *p * ikh.transpose() + k * k.transpose() * sz * sz;
+    };
+    if let Some(z) = measured[0] {
+        update(&mut x, &mut p, z);
+    }
+    let mut filtered = vec![(x, p)];
+    let mut predicted = Vec::new();
+    let mut transitions = Vec::new();
+    for (k, &dt) in dts.iter().enumerate() {
+        let f = Matrix3::new(1.0, dt, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0);
+        let q = Matrix3::new(dt.powi(3) / 3.0, dt * dt / 2.0, 0.0, dt * dt / 2.0, dt, 0.0, 0.0, 0.0, 0.0) * sv * sv
+            + Matrix3::new(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, sb * sb * dt);
+        x = f * x;
+        p = f * p * f.transpose() + q;
+        predicted.push((x, p));
+        transitions.push(f);
+        if let Some(z) = measured[k + 1] {
+            update(&mut x, &mut p, z);
+        }
+        filtered.push((x, p));
+    }
+    let mut smoothed = vec![filtered[filtered.len() - 1]];
+    for k in (0..dts.len()).rev() {
+        let (xf, pf) = filtered[k];
+        let (xp, pp) = predicted[k];
+        let (xs, ps) = smoothed[smoothed.len() - 1];
+        let c = pf * transitions[k].transpose() * pp.try_inverse().expect("invertible");
+        smoothed.push((xf + c * (xs - xp), pf + c * (ps - pp) * c.transpose()));
+    }
+    smoothed.reverse();
+    smoothed
+}
+
+#[test]
+fn the_smoother_equals_the_closed_form_rts_smoother_on_a_linear_model() {
+    let mut rng = StdRng::seed_from_u64(21);
+    let (sv, sb, sz) = (0.3, 0.01, 0.2);
+    let steps = 400;
+    let dts: Vec<f64> = (0..steps).map(|_| rng.random_range(0.01..0.1)).collect();
+    let measured: Vec<Option<f64>> = (0..=steps)
+        .map(|k| (k % 3 != 1).then(|| (k as f64 * 0.05).sin() * 3.0 + 0.5 + rng.random_range(-0.3..0.3)))
+        .collect();
+    let init = CartEkfInit {
+        mean: CartEkfAugmented { p: 0.0, v: 1.0, b: 0.0 },
+        std: CartEkfAugmented { p: 1.0, v: 0.5, b: 1.0 },
+        process_noise: ProcessNoise::Density(CartEkfAugmented { v: sv, b: sb, ..Default::default() }),
+        input_noise: InputNoise::Density(CartInput {}),
+        params: CartParams::default(),
+        noise: CartNoise { position: Position { reading: sz } },
+    };
+    let mut recorder = Recorder::new(CartEkf::new(init).expect("valid"));
+    for k in 0..=steps {
+        if let Some(z) = measured[k] {
+            recorder.update(&Position { reading: z }, &PositionData {}).expect("finite");
+        }
+        if k < steps {
+            recorder.predict(&CartInput {}, dts[k]).expect("finite");
+        }
+    }
+    let (_, recording) = recorder.finish();
+    let smoothed = smooth(&recording).expect("definite");
+    let reference = closed_form(
+        &dts,
+        &measured,
+        (sv, sb, sz),
+        Vector3::new(0.0, 1.0, 0.0),
+        Matrix3::from_diagonal(&Vector3::new(1.0, 0.25, 1.0)),
+    );
+    assert_eq!(smoothed.len(), reference.len());
+    for (k, (s, (x, p))) in smoothed.iter().zip(&reference).enumerate() {
+        assert!((s.mean - x).abs().max() < 1e-9 * x.abs().max().max(1.0), "mean at {k}: {} vs {x}", s.mean);
+        assert!((s.covariance - p).abs().max() < 1e-9 * p.abs().max(), "P at {k}: {} vs {p}", s.covariance);
+    }
+    // Smoothing uses the future: the first point's sigmas shrink from the prior's (only p + b is
+    // measured, so b alone keeps much of its prior).
+    let first = smoothed[0].std();
+    assert!(first[0] < 0.8 && first[1] < 0.4 && first[2] < 0.8, "sigmas at the start {first}");
+    // The last point is the filter's own.
+    assert_eq!(smoothed[steps].mean, recording.points[steps].mean);
+}
+
+/// The lecture's answers: while stationary the bias is seen (the bearings drift as the heading
+/// does) but the lidar offset is not (it trades against the position along the heading); while
+/// turning both are; with no landmark in view, nothing is.
+#[test]
+fn observability_verdicts_match_the_lecture() {
+    use examples::lecture::{Scenario, Tuning, bias_offset_filter, record};
+    let tuning = Tuning::lecture();
+    let data = Scenario::lecture(3).simulate();
+    let recording = record(bias_offset_filter(&data, &tuning).expect("valid"), &data, &tuning).expect("runs");
+    let names = recording.names;
+    let (b, d) = (names.iter().position(|n| *n == "b").unwrap(), names.iter().position(|n| *n == "d").unwrap());
+
+    let stationary = gramian(&recording, 0.0, 19.0).expect("points");
+    assert!(stationary.updates > 50);
+    let v = stationary.verdicts();
+    assert_eq!(v[b], Verdict::Observable, "{}", stationary.report());
+    assert_eq!(v[d], Verdict::NotObservable, "{}", stationary.report());
+    // Nearly confounded, not exactly: the estimated heading wavers, and with it the trade.
+    assert!(stationary.condition() > 1e6, "{}", stationary.report());
+    let least = stationary.direction(0);
+    assert!(least.contains(" d") && least.contains(" x"), "{least}");
+
+    let turning = gramian(&recording, 30.0, 60.0).expect("points");
+    let v = turning.verdicts();
+    assert_eq!((v[b], v[d]), (Verdict::Observable, Verdict::Observable), "{}", turning.report());
+    assert_eq!(turning.rank(), 5);
+    assert!(turning.smallest_singular_value() > stationary.smallest_singular_value());
+
+    let blind = Scenario::unobservable(3).simulate();
+    let recording = record(bias_offset_filter(&blind, &tuning).expect("valid"), &blind, &tuning).expect("runs");
+    let all = gramian(&recording, 0.0, 140.0).expect("points");
+    assert_eq!(all.updates, 0);
+    assert_eq!(all.rank(), 0);
+    assert!(all.verdicts().iter().all(|v| *v == Verdict::NotObservable));
+    assert!(all.report().contains("b: not observable in 0.0-140.0 s (no measurement in the window)"), "{}", all.report());
+    // With no information, sigma keeps its start (the runtime rule sees the same).
+    assert!(all.sigma_ratio.iter().all(|&r| r == 1.0));
+}
+
+estimator_core::model! {
+    /// A pendulum whose friction may be viscous (k) and Coulomb (c, smoothed at 0.02 rad/s).
+    pub model Swing {
+        states { #[angle] theta, omega }
+        params { k = 0.1, c = 0.0 }
+        dynamics(rk4) {
+            theta = omega;
+            omega = -9.81 * theta.sin() - k * omega - c * (omega / 0.02).tanh();
+        }
+        observation Encoder() { #[angle] angle = theta; }
+        filter Viscous estimates { k }
+    }
+}
+
+/// A swing with Coulomb friction, filtered by a viscous-only model: its innovations are not
+/// white, where the right model's are.
+#[test]
+fn diagnostics_flag_the_wrong_friction_model() {
+    use estimator_core::Model;
+    use estimator_core::nalgebra::{SVector, Vector2};
+    let run = |coulomb: f64, seed: u64| {
+        let mut rng = StdRng::seed_from_u64(seed);
+        let p = SVector::<f64, 2>::new(0.1, coulomb);
+        let mut x = Vector2::new(1.0, 0.0);
+        let ekf = Viscous::new(ViscousInit {
+            mean: ViscousAugmented { theta: 1.0, omega: 0.0, k: 0.05 },
+            std: ViscousAugmented { theta: 0.01, omega: 0.01, k: 0.1 },
+            process_noise: ProcessNoise::Density(ViscousAugmented { omega: 1e-3, ..Default::default() }),
+            input_noise: InputNoise::Density(SwingInput {}),
+            params: SwingParams::default(),
+            noise: SwingNoise { encoder: Encoder { angle: 2e-3 } },
+        })
+        .expect("valid");
+        let mut recorder = Recorder::new(ekf);
+        for k in 0..3000 {
+            x = <Swing as Model<2, 0, 2>>::process(&x, &SVector::zeros(), &p, 0.01);
+            recorder.predict(&SwingInput {}, 0.01).expect("finite");
+            if k % 2 == 0 {
+                let noise: f64 = StandardNormal.sample(&mut rng);
+                recorder.update(&Encoder { angle: x[0] + 2e-3 * noise }, &EncoderData {}).expect("finite");
+            }
+        }
+        recorder.finish().1
+    };
+    for seed in 1..4 {
+        let right = run(0.0, seed);
+        let white = whiteness(&right.innovations, "Encoder", 20).expect("enough");
+        assert!(white.white(), "seed {seed}: p = {}", white.p_value);
+        let nis = windowed_nis(&right.innovations, "Encoder", 100);
+        assert!(nis.outside() < 0.2, "seed {seed}: {} of windows outside", nis.outside());
+
+        let wrong = run(0.05, seed);
+        let white = whiteness(&wrong.innovations, "Encoder", 20).expect("enough");
+        assert!(!white.white() && white.outside() > 0.3, "seed {seed}: p = {}, {}", white.p_value, white.outside());
+    }
+}
