@@ -39,7 +39,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "{:<34} {:<12} {:>16} {:>16} {:>22}",
         "scenario (case 3: b and Lx)", "window [s]", "Gramian b", "Gramian Lx", "runtime rule b, Lx"
     );
-    for (name, scenario) in [("lecture", Scenario::lecture(args.seed)), ("no landmark in view", Scenario::unobservable(args.seed))] {
+    for (name, scenario) in
+        [("lecture", Scenario::lecture(args.seed)), ("no landmark in view", Scenario::unobservable(args.seed))]
+    {
         let data = scenario.simulate();
         let recording = record(bias_offset_filter(&data, &tuning)?, &data, &tuning)?;
         // The runtime rule on the whole run: did sigma halve?

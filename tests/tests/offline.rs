@@ -157,7 +157,11 @@ fn observability_verdicts_match_the_lecture() {
     assert_eq!(all.updates, 0);
     assert_eq!(all.rank(), 0);
     assert!(all.verdicts().iter().all(|v| *v == Verdict::NotObservable));
-    assert!(all.report().contains("b: not observable in 0.0-140.0 s (no measurement in the window)"), "{}", all.report());
+    assert!(
+        all.report().contains("b: not observable in 0.0-140.0 s (no measurement in the window)"),
+        "{}",
+        all.report()
+    );
     // With no information, sigma keeps its start (the runtime rule sees the same).
     assert!(all.sigma_ratio.iter().all(|&r| r == 1.0));
 }
@@ -217,4 +221,121 @@ fn diagnostics_flag_the_wrong_friction_model() {
         let white = whiteness(&wrong.innovations, "Encoder", 20).expect("enough");
         assert!(!white.white() && white.outside() > 0.3, "seed {seed}: p = {}, {}", white.p_value, white.outside());
     }
+}
+
+/// A simulated swing (viscous friction k, no Coulomb), its encoder read every other 10 ms step
+/// with noise `sz`: the log a batch estimates from, and the truth's path.
+fn swing_log(k: f64, sz: f64, steps: usize, seed: u64) -> Vec<Event<SwingInput, Encoder, EncoderData>> {
+    use estimator_core::Model;
+    use estimator_core::nalgebra::{SVector, Vector2};
+    let mut rng = StdRng::seed_from_u64(seed);
+    let p = SVector::<f64, 2>::new(k, 0.0);
+    let mut x = Vector2::new(1.0, 0.0);
+    let mut log = Vec::new();
+    for step in 0..steps {
+        x = <Swing as Model<2, 0, 2>>::process(&x, &SVector::zeros(), &p, 0.01);
+        log.push(Event::Predict { input: SwingInput {}, dt: 0.01 });
+        if step % 2 == 0 {
+            let noise: f64 = StandardNormal.sample(&mut rng);
+            log.push(Event::Update { z: Encoder { angle: x[0] + sz * noise }, data: EncoderData {} });
+        }
+    }
+    log
+}
+
+fn swing_batch<'a>(
+    log: &'a [Event<SwingInput, Encoder, EncoderData>],
+    estimate: &'a [&'static str],
+    tune: Tune,
+) -> Batch<'a, Swing, Encoder, 2, 0, 2, 1, 0> {
+    Batch {
+        log,
+        mean: SwingState { theta: 1.0, omega: 0.0 },
+        std: SwingState { theta: 0.01, omega: 0.01 },
+        params: SwingParams { k: 0.05, c: 0.0 },
+        estimate,
+        process_noise: SwingState { theta: 0.0, omega: 1e-3 },
+        input_noise: SwingInput {},
+        measurement_noise: Encoder { angle: 5e-3 },
+        tune,
+        gate: None,
+    }
+}
+
+use estimator_core::offline::batch::{Batch, Event, Tune};
+
+/// The batch's filter is the production filter: at the same theta, its -ln L equals the one
+/// summed from the Ekf's own innovations, to 1e-9.
+#[test]
+fn the_batch_likelihood_is_the_filters() {
+    let log = swing_log(0.1, 2e-3, 1000, 5);
+    let batch = swing_batch(&log, &["k"], Tune { measurement: true, process: true, input: false });
+    let theta = vec![0.07, (4e-3f64).ln(), (2e-3f64).ln()];
+    let (nll, fused) = batch.negative_log_likelihood(&theta).expect("runs");
+    let mut ekf = Viscous::new(ViscousInit {
+        mean: ViscousAugmented { theta: 1.0, omega: 0.0, k: 0.07 },
+        std: ViscousAugmented { theta: 0.01, omega: 0.01, k: 0.0 },
+        process_noise: ProcessNoise::Density(ViscousAugmented { omega: 2e-3, ..Default::default() }),
+        input_noise: InputNoise::Density(SwingInput {}),
+        params: SwingParams { k: 0.07, c: 0.0 },
+        noise: SwingNoise { encoder: Encoder { angle: 4e-3 } },
+    })
+    .expect("valid");
+    // k is estimated by this filter but held still: zero prior variance, no walk.
+    let mut expected = 0.0;
+    for event in &log {
+        match event {
+            Event::Predict { input, dt } => ekf.predict(input, *dt).expect("finite"),
+            Event::Update { z, data } => {
+                let i = ekf.update(z, data).expect("finite");
+                let s = i.covariance[(0, 0)];
+                expected += 0.5 * (s.ln() + i.nis + (2.0 * std::f64::consts::PI).ln());
+            }
+        }
+    }
+    assert_eq!(fused, 500);
+    assert!((nll - expected).abs() < 1e-9 * expected.abs(), "{nll} vs {expected}");
+}
+
+#[test]
+fn the_likelihood_gradient_matches_finite_differences() {
+    let log = swing_log(0.1, 2e-3, 800, 6);
+    let batch = swing_batch(&log, &["k"], Tune { measurement: true, process: true, input: false });
+    let theta = vec![0.08, (3e-3f64).ln(), (1.5e-3f64).ln()];
+    let (value, gradient) = batch.value_and_gradient(&theta).expect("runs");
+    assert!((value - batch.negative_log_likelihood(&theta).expect("runs").0).abs() < 1e-9 * value.abs());
+    for i in 0..theta.len() {
+        let h = 1e-6 * theta[i].abs().max(1e-2);
+        let (mut up, mut down) = (theta.clone(), theta.clone());
+        up[i] += h;
+        down[i] -= h;
+        let fd = (batch.negative_log_likelihood(&up).unwrap().0 - batch.negative_log_likelihood(&down).unwrap().0)
+            / (2.0 * h);
+        assert!((gradient[i] - fd).abs() < 1e-5 * fd.abs().max(1.0), "entry {i}: {} vs {fd}", gradient[i]);
+    }
+}
+
+/// Over 50 seeds the batch's k lies within 2 sigma of the truth in at least 42 runs: for a
+/// correct sigma the count is binomial(50, 0.954), mean 47.7 and sd 1.5, so 42 is 3.9 sd below.
+/// The noise is estimated beside it.
+#[test]
+fn batch_estimates_cover_the_truth() {
+    let mut inside = 0;
+    let mut sigma_z = Vec::new();
+    for seed in 0..50 {
+        let log = swing_log(0.1, 2e-3, 1500, 100 + seed);
+        let batch = swing_batch(&log, &["k"], Tune { measurement: true, process: false, input: false });
+        let solution = batch.solve(100).expect("converges");
+        let k = &solution.estimates[0];
+        assert_eq!(k.name, "k");
+        assert!(k.sigma.is_finite() && k.sigma > 0.0, "seed {seed}: {k:?}");
+        if (k.value - 0.1).abs() <= 2.0 * k.sigma {
+            inside += 1;
+        }
+        sigma_z.push(solution.estimates[1].value);
+    }
+    eprintln!("{inside} of 50 inside 2 sigma");
+    assert!(inside >= 42, "{inside} of 50 inside 2 sigma");
+    let mean_z = sigma_z.iter().sum::<f64>() / 50.0;
+    assert!((mean_z - 2e-3).abs() < 1e-4, "measurement sigma {mean_z}");
 }

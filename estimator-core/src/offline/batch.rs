@@ -1,1 +1,598 @@
-//! Maximum-likelihood estimation over a whole log (placeholder while it is written).
+//! Maximum-likelihood (prediction-error) estimation over a whole log: the constant parameters,
+//! and optionally the noise densities, that make the filter's innovations most likely,
+//!
+//! -ln L(theta) = 1/2 sum_k [ln det S_k + nu_k' S_k^-1 nu_k + nz ln 2 pi],
+//!
+//! with nu_k and S_k the innovations and their covariances of an EKF on the model's states run at
+//! theta. The gradient is exact: the whole filter runs in dual numbers of theta (num-dual), its
+//! Jacobians in dual numbers nested inside those. The solver is argmin's L-BFGS with a More-Thuente
+//! line search; the uncertainty is the inverse of the Hessian, by central differences of the exact
+//! gradient (the observed Fisher information).
+//!
+//! Noise densities are estimated as their logarithms, so they stay positive; their sigmas are
+//! reported through the transform (the delta method).
+
+use super::OfflineError;
+use crate::angle::wrap_angle;
+use crate::model::{Model, ModelScalar, NamedVector, Observation};
+use argmin::core::{CostFunction, Executor, Gradient, State};
+use argmin::solver::linesearch::MoreThuenteLineSearch;
+use argmin::solver::quasinewton::LBFGS;
+use core::cell::Cell;
+use nalgebra::{RealField, SMatrix, SVector};
+use num_dual::{DualSVec64, DualVec, jacobian};
+
+/// One event of a log, in time order.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Event<U, Z, D> {
+    /// Advance by `dt` seconds under `input`.
+    Predict {
+        /// The input over the step.
+        input: U,
+        /// The step [s].
+        dt: f64,
+    },
+    /// A measurement at the current time.
+    Update {
+        /// The measurement.
+        z: Z,
+        /// Its per-measurement data.
+        data: D,
+    },
+}
+
+/// Which noise densities to estimate beside the parameters. Only the components given a nonzero
+/// starting value are estimated.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Tune {
+    /// The measurement noise standard deviations.
+    pub measurement: bool,
+    /// The process noise densities of the states.
+    pub process: bool,
+    /// The input noise densities.
+    pub input: bool,
+}
+
+/// A batch problem: a log, a model, what is known and what is to be estimated.
+pub struct Batch<'a, M, O, const NX: usize, const NU: usize, const NP: usize, const NZ: usize, const ND: usize>
+where
+    M: Model<NX, NU, NP>,
+    O: Observation<NX, NP, NZ, ND>,
+{
+    /// The log.
+    pub log: &'a [Event<M::Input, O, O::Data>],
+    /// The initial state's mean and standard deviations.
+    pub mean: M::State,
+    /// See `mean`.
+    pub std: M::State,
+    /// The parameters: the estimated ones' starting values, the others' known values.
+    pub params: M::Params,
+    /// The names of the parameters to estimate.
+    pub estimate: &'a [&'static str],
+    /// Process noise density of each state (unit per sqrt(s)), as [`crate::ProcessNoise::Density`].
+    pub process_noise: M::State,
+    /// Input noise density of each input, as [`crate::InputNoise::Density`].
+    pub input_noise: M::Input,
+    /// The measurement noise standard deviations.
+    pub measurement_noise: O,
+    /// Which noises to estimate (from the values above).
+    pub tune: Tune,
+    /// Skip measurements whose NIS exceeds this at the current theta (outliers), if given.
+    pub gate: Option<f64>,
+}
+
+/// One estimated quantity.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Estimate {
+    /// "k1", "sigma angle", "q omega", ...
+    pub name: String,
+    /// The maximum-likelihood value.
+    pub value: f64,
+    /// Its standard deviation from the inverse Hessian (NaN if the Hessian is not definite).
+    pub sigma: f64,
+}
+
+/// The result of [`Batch::solve`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct Solution {
+    /// Parameters, then the tuned noises, in the order of [`Batch::names`].
+    pub estimates: Vec<Estimate>,
+    /// -ln L at the optimum.
+    pub negative_log_likelihood: f64,
+    /// Measurements fused at the optimum.
+    pub measurements: usize,
+    /// L-BFGS iterations.
+    pub iterations: u64,
+    /// Cost and gradient evaluations.
+    pub evaluations: u64,
+    /// theta at the optimum (the noises as logarithms).
+    pub theta: Vec<f64>,
+    /// The covariance of theta, the inverse Hessian.
+    pub covariance: Vec<Vec<f64>>,
+}
+
+impl Solution {
+    /// Akaike's information criterion, 2 k + 2 (-ln L): lower is better, for comparing models
+    /// fitted to the same log.
+    pub fn aic(&self) -> f64 {
+        2.0 * self.theta.len() as f64 + 2.0 * self.negative_log_likelihood
+    }
+
+    /// The Bayesian information criterion, k ln n + 2 (-ln L), with n the measurements.
+    pub fn bic(&self) -> f64 {
+        self.theta.len() as f64 * (self.measurements.max(1) as f64).ln() + 2.0 * self.negative_log_likelihood
+    }
+}
+
+/// What theta holds, slot by slot.
+#[derive(Debug, Clone, Copy)]
+enum Slot {
+    Param(usize),
+    MeasurementStd(usize),
+    ProcessDensity(usize),
+    InputDensity(usize),
+}
+
+/// The most unknowns one batch estimates: one dual-number width per count is compiled.
+pub const MAX_UNKNOWNS: usize = 8;
+
+impl<'a, M, O, const NX: usize, const NU: usize, const NP: usize, const NZ: usize, const ND: usize>
+    Batch<'a, M, O, NX, NU, NP, NZ, ND>
+where
+    M: Model<NX, NU, NP>,
+    O: Observation<NX, NP, NZ, ND>,
+{
+    fn slots(&self) -> Result<Vec<Slot>, OfflineError> {
+        let names = <M::Params as NamedVector<NP>>::NAMES;
+        let mut slots = Vec::new();
+        for name in self.estimate {
+            let k = names.iter().position(|n| n == name);
+            slots.push(Slot::Param(k.ok_or(OfflineError::UnknownParameter { model: M::NAME, name })?));
+        }
+        let (z, q, u) =
+            (self.measurement_noise.to_vector(), self.process_noise.to_vector(), self.input_noise.to_vector());
+        if self.tune.measurement {
+            slots.extend((0..NZ).filter(|&i| z[i] > 0.0).map(Slot::MeasurementStd));
+        }
+        if self.tune.process {
+            slots.extend((0..NX).filter(|&i| q[i] > 0.0).map(Slot::ProcessDensity));
+        }
+        if self.tune.input {
+            slots.extend((0..NU).filter(|&i| u[i] > 0.0).map(Slot::InputDensity));
+        }
+        if slots.is_empty() || slots.len() > MAX_UNKNOWNS {
+            return Err(OfflineError::Solver(format!(
+                "{} unknowns: a batch estimates 1 to {MAX_UNKNOWNS}",
+                slots.len()
+            )));
+        }
+        Ok(slots)
+    }
+
+    /// The names of theta's entries.
+    pub fn names(&self) -> Result<Vec<String>, OfflineError> {
+        let (p, z) = (<M::Params as NamedVector<NP>>::NAMES, O::NAMES);
+        let (x, u) = (<M::State as NamedVector<NX>>::NAMES, <M::Input as NamedVector<NU>>::NAMES);
+        Ok(self
+            .slots()?
+            .iter()
+            .map(|s| match *s {
+                Slot::Param(k) => p[k].to_string(),
+                Slot::MeasurementStd(i) => format!("sigma {}", z[i]),
+                Slot::ProcessDensity(i) => format!("q {}", x[i]),
+                Slot::InputDensity(i) => format!("q {}", u[i]),
+            })
+            .collect())
+    }
+
+    /// theta at the problem's starting values (noises as logarithms).
+    pub fn start(&self) -> Result<Vec<f64>, OfflineError> {
+        let (p, z) = (self.params.to_vector(), self.measurement_noise.to_vector());
+        let (q, u) = (self.process_noise.to_vector(), self.input_noise.to_vector());
+        Ok(self
+            .slots()?
+            .iter()
+            .map(|s| match *s {
+                Slot::Param(k) => p[k],
+                Slot::MeasurementStd(i) => z[i].ln(),
+                Slot::ProcessDensity(i) => q[i].ln(),
+                Slot::InputDensity(i) => u[i].ln(),
+            })
+            .collect())
+    }
+
+    /// -ln L at theta, and the measurements fused.
+    pub fn negative_log_likelihood(&self, theta: &[f64]) -> Result<(f64, usize), OfflineError> {
+        let slots = self.slots()?;
+        self.run::<f64>(&slots, theta)
+    }
+
+    /// -ln L and its exact gradient at theta.
+    pub fn value_and_gradient(&self, theta: &[f64]) -> Result<(f64, Vec<f64>), OfflineError> {
+        let slots = self.slots()?;
+        macro_rules! width {
+            ($($k:literal)*) => {
+                match theta.len() {
+                    $($k => self.gradient_of::<$k>(&slots, theta),)*
+                    n => Err(OfflineError::Solver(format!("theta has {n} entries, the problem {}", slots.len()))),
+                }
+            };
+        }
+        width!(1 2 3 4 5 6 7 8)
+    }
+
+    fn gradient_of<const K: usize>(&self, slots: &[Slot], theta: &[f64]) -> Result<(f64, Vec<f64>), OfflineError> {
+        if theta.len() != slots.len() {
+            return Err(OfflineError::Solver(format!(
+                "theta has {} entries, the problem {}",
+                theta.len(),
+                slots.len()
+            )));
+        }
+        let t: Vec<DualSVec64<K>> = (0..K)
+            .map(|i| {
+                let mut e = SVector::<f64, K>::zeros();
+                e[i] = 1.0;
+                DualVec::new(theta[i], num_dual::Derivative::some(e))
+            })
+            .collect();
+        let (value, _) = self.run::<DualSVec64<K>>(slots, &t)?;
+        let gradient = value.eps.unwrap_generic(nalgebra::Const::<K>, nalgebra::Const::<1>);
+        Ok((value.re, gradient.iter().copied().collect()))
+    }
+
+    /// The EKF over the log at theta, in scalar T (f64, or dual numbers of theta).
+    fn run<T>(&self, slots: &[Slot], theta: &[T]) -> Result<(T, usize), OfflineError>
+    where
+        T: ModelScalar + RealField,
+    {
+        let c = |v: f64| T::from(v);
+        let mut p = self.params.to_vector().map(c);
+        let mut z_std = self.measurement_noise.to_vector().map(c);
+        let mut q = self.process_noise.to_vector().map(c);
+        let mut qu = self.input_noise.to_vector().map(c);
+        for (slot, &t) in slots.iter().zip(theta) {
+            match *slot {
+                Slot::Param(k) => p[k] = t,
+                Slot::MeasurementStd(i) => z_std[i] = t.exp(),
+                Slot::ProcessDensity(i) => q[i] = t.exp(),
+                Slot::InputDensity(i) => qu[i] = t.exp(),
+            }
+        }
+        let r = SMatrix::<T, NZ, NZ>::from_diagonal(&z_std.component_mul(&z_std));
+        let state_angles = <M::State as NamedVector<NX>>::ANGLES;
+        let mut x = self.mean.to_vector().map(c);
+        let s0 = self.std.to_vector();
+        let mut cov = SMatrix::<T, NX, NX>::from_diagonal(&s0.component_mul(&s0).map(c));
+        let mut nll = T::zero();
+        let mut fused = 0;
+        let half_ln_2pi = 0.5 * (2.0 * core::f64::consts::PI).ln();
+        let failed = |event| OfflineError::Solver(format!("the filter diverged at event {event} of the log"));
+        for (event, e) in self.log.iter().enumerate() {
+            match e {
+                Event::Predict { input, dt } => {
+                    let dt = *dt;
+                    let u = input.to_vector();
+                    let (fx, j) = jacobian(
+                        |xd: SVector<DualVec<T, nalgebra::Const<NX>>, NX>| {
+                            M::process(&xd, &u.map(|v| DualVec::from_re(c(v))), &p.map(DualVec::from_re), dt)
+                        },
+                        &x,
+                    );
+                    let mut next = j * cov * j.transpose();
+                    if dt > 0.0 && qu.iter().any(|v| v.re() > 0.0) {
+                        let (_, ju) = jacobian(
+                            |ud: SVector<DualVec<T, nalgebra::Const<NU>>, NU>| {
+                                M::process(&x.map(DualVec::from_re), &ud, &p.map(DualVec::from_re), dt)
+                            },
+                            &u.map(c),
+                        );
+                        let s = SMatrix::<T, NU, NU>::from_diagonal(&qu.component_mul(&qu).map(|v| v / c(dt)));
+                        next += ju * s * ju.transpose();
+                    }
+                    // The random walk of each state over the step, as the filter integrates it:
+                    // dt [Qc + (M Qc + Qc M') / 2 + M Qc M' / 3], M = J - I.
+                    let m = j - SMatrix::<T, NX, NX>::identity();
+                    for k in (0..NX).filter(|&k| q[k].re() > 0.0) {
+                        let w = q[k] * q[k] * c(dt);
+                        let mk = m.column(k).into_owned();
+                        for a in 0..NX {
+                            for b in 0..NX {
+                                let ea = if a == k { T::one() } else { T::zero() };
+                                let eb = if b == k { T::one() } else { T::zero() };
+                                let term = ea * eb + (mk[a] * eb + ea * mk[b]) * c(0.5) + mk[a] * mk[b] * c(1.0 / 3.0);
+                                next[(a, b)] += w * term;
+                            }
+                        }
+                    }
+                    x = fx;
+                    wrap(&mut x, &state_angles);
+                    cov = (next + next.transpose()) * c(0.5);
+                }
+                Event::Update { z, data } => {
+                    let d = data.to_vector();
+                    let (hx, h) = jacobian(
+                        |xd: SVector<DualVec<T, nalgebra::Const<NX>>, NX>| {
+                            O::observe(&xd, &p.map(DualVec::from_re), &d)
+                        },
+                        &x,
+                    );
+                    let mut nu = z.to_vector().map(c) - hx;
+                    wrap(&mut nu, &O::ANGLES);
+                    let pht = cov * h.transpose();
+                    let s = h * pht + r;
+                    let s = (s + s.transpose()) * c(0.5);
+                    let chol = s.cholesky().ok_or_else(|| failed(event))?;
+                    let white = chol.l().solve_lower_triangular(&nu).ok_or_else(|| failed(event))?;
+                    let nis = white.dot(&white);
+                    if self.gate.is_some_and(|g| nis.re().partial_cmp(&g) != Some(core::cmp::Ordering::Less)) {
+                        continue;
+                    }
+                    let ln_det = (0..NZ).fold(T::zero(), |acc, i| acc + chol.l()[(i, i)].ln());
+                    nll += ln_det + nis * c(0.5) + c(half_ln_2pi * NZ as f64);
+                    let k = chol.solve(&pht.transpose()).transpose();
+                    x += k * nu;
+                    wrap(&mut x, &state_angles);
+                    let ikh = SMatrix::<T, NX, NX>::identity() - k * h;
+                    let next = ikh * cov * ikh.transpose() + k * r * k.transpose();
+                    cov = (next + next.transpose()) * c(0.5);
+                    fused += 1;
+                }
+            }
+            if !nll.re().is_finite() || !x.iter().all(|v| v.re().is_finite()) {
+                return Err(failed(event));
+            }
+        }
+        Ok((nll, fused))
+    }
+
+    /// The maximum-likelihood estimate from the problem's starting values: L-BFGS until the
+    /// gradient's norm is below 1e-6 or the cost changes by less than 1e-12, at most `max_iters`.
+    /// The solver works in theta scaled by the Hessian's diagonal at the start (a Newton step's
+    /// size), so that a friction of 1e-4 and a log-noise of -6 are steps of one.
+    pub fn solve(&self, max_iters: u64) -> Result<Solution, OfflineError> {
+        let start = self.start()?;
+        let scale = self.scale(&start)?;
+        let at_start = self.negative_log_likelihood(&start)?.0;
+        let diverged = at_start + 1e3 * at_start.abs().max(1.0);
+        let problem =
+            Problem { batch: self, start: start.clone(), scale: scale.clone(), evaluations: Cell::new(0), diverged };
+        let solver = LBFGS::new(MoreThuenteLineSearch::new(), 7)
+            .with_tolerance_grad(1e-6)
+            .and_then(|s| s.with_tolerance_cost(1e-12))
+            .map_err(|e| OfflineError::Solver(e.to_string()))?;
+        let result = Executor::new(problem, solver)
+            .configure(|state| state.param(vec![0.0; start.len()]).max_iters(max_iters))
+            .run()
+            .map_err(|e| OfflineError::Solver(e.to_string()))?;
+        let state = result.state();
+        let best = state.get_best_param().cloned().ok_or_else(|| OfflineError::Solver("no estimate".into()))?;
+        let theta: Vec<f64> = best.iter().zip(&start).zip(&scale).map(|((u, t), s)| t + u * s).collect();
+        let evaluations = result.problem.problem.as_ref().map_or(0, |p| p.evaluations.get());
+        self.summarise(theta, state.get_iter(), evaluations)
+    }
+
+    /// 1 / sqrt of the Hessian's diagonal at theta (central differences of the exact gradient),
+    /// or, where the curvature is not positive, a tenth of a parameter's size or of an e-fold of
+    /// a noise.
+    fn scale(&self, theta: &[f64]) -> Result<Vec<f64>, OfflineError> {
+        let slots = self.slots()?;
+        let mut out = Vec::with_capacity(theta.len());
+        for i in 0..theta.len() {
+            let fallback = match slots[i] {
+                Slot::Param(_) => 0.1 * theta[i].abs().max(1e-3),
+                _ => 0.1,
+            };
+            let h = 1e-5 * theta[i].abs().max(1e-3);
+            let (mut up, mut down) = (theta.to_vec(), theta.to_vec());
+            up[i] += h;
+            down[i] -= h;
+            let curvature = (self.value_and_gradient(&up)?.1[i] - self.value_and_gradient(&down)?.1[i]) / (2.0 * h);
+            out.push(if curvature > 0.0 { 1.0 / curvature.sqrt() } else { fallback });
+        }
+        Ok(out)
+    }
+
+    /// The estimates, sigmas and criteria at theta.
+    pub fn summarise(&self, theta: Vec<f64>, iterations: u64, evaluations: u64) -> Result<Solution, OfflineError> {
+        let (nll, measurements) = self.negative_log_likelihood(&theta)?;
+        let covariance = self.inverse_hessian(&theta)?;
+        let names = self.names()?;
+        let slots = self.slots()?;
+        let estimates = slots
+            .iter()
+            .enumerate()
+            .map(|(i, slot)| {
+                let sd = covariance.as_ref().map_or(f64::NAN, |c| c[i][i].sqrt());
+                let (value, sigma) = match slot {
+                    Slot::Param(_) => (theta[i], sd),
+                    // The delta method through sigma = exp(theta).
+                    _ => (theta[i].exp(), theta[i].exp() * sd),
+                };
+                Estimate { name: names[i].clone(), value, sigma }
+            })
+            .collect();
+        let n = theta.len();
+        Ok(Solution {
+            estimates,
+            negative_log_likelihood: nll,
+            measurements,
+            iterations,
+            evaluations,
+            covariance: covariance.unwrap_or_else(|| vec![vec![f64::NAN; n]; n]),
+            theta,
+        })
+    }
+
+    /// The inverse of the Hessian of -ln L at theta, by central differences of the exact
+    /// gradient; `None` if it is not positive definite.
+    pub fn inverse_hessian(&self, theta: &[f64]) -> Result<Option<Vec<Vec<f64>>>, OfflineError> {
+        let n = theta.len();
+        let mut hessian = nalgebra::DMatrix::<f64>::zeros(n, n);
+        for i in 0..n {
+            let h = 1e-5 * theta[i].abs().max(1e-3);
+            let (mut up, mut down) = (theta.to_vec(), theta.to_vec());
+            up[i] += h;
+            down[i] -= h;
+            let (gu, gd) = (self.value_and_gradient(&up)?.1, self.value_and_gradient(&down)?.1);
+            for j in 0..n {
+                hessian[(i, j)] = (gu[j] - gd[j]) / (2.0 * h);
+            }
+        }
+        let hessian = (&hessian + hessian.transpose()) * 0.5;
+        Ok(hessian.cholesky().map(|c| {
+            let inv = c.inverse();
+            (0..n).map(|i| (0..n).map(|j| inv[(i, j)]).collect()).collect()
+        }))
+    }
+
+    /// The profile likelihood of theta's entry `index`: at each value, -ln L minimised over the
+    /// other entries (from `theta`, the optimum), or -ln L itself when it is the only one.
+    pub fn profile(&self, theta: &[f64], index: usize, values: &[f64]) -> Result<Vec<(f64, f64)>, OfflineError> {
+        let mut out = Vec::with_capacity(values.len());
+        for &v in values {
+            let mut t = theta.to_vec();
+            if index < t.len() {
+                t[index] = v;
+            }
+            let nll = if t.len() == 1 {
+                self.negative_log_likelihood(&t)?.0
+            } else {
+                let fixed = Fixed { batch: self, index, value: v, theta: t.clone() };
+                let free: Vec<f64> = t.iter().enumerate().filter(|(i, _)| *i != index).map(|(_, x)| *x).collect();
+                let solver = LBFGS::new(MoreThuenteLineSearch::new(), 7)
+                    .with_tolerance_grad(1e-6)
+                    .map_err(|e| OfflineError::Solver(e.to_string()))?;
+                let result = Executor::new(fixed, solver)
+                    .configure(|state| state.param(free).max_iters(50))
+                    .run()
+                    .map_err(|e| OfflineError::Solver(e.to_string()))?;
+                result.state().get_best_cost()
+            };
+            out.push((v, nll));
+        }
+        Ok(out)
+    }
+}
+
+fn wrap<T: ModelScalar, const K: usize>(v: &mut SVector<T, K>, angles: &[bool; K]) {
+    for i in (0..K).filter(|&i| angles[i]) {
+        let re = v[i].re();
+        let shift = wrap_angle(re) - re;
+        if shift != 0.0 {
+            v[i] += T::from(shift);
+        }
+    }
+}
+
+/// The batch as argmin's problem, in scaled coordinates u: theta = start + scale * u.
+struct Problem<'b, 'a, M, O, const NX: usize, const NU: usize, const NP: usize, const NZ: usize, const ND: usize>
+where
+    M: Model<NX, NU, NP>,
+    O: Observation<NX, NP, NZ, ND>,
+{
+    batch: &'b Batch<'a, M, O, NX, NU, NP, NZ, ND>,
+    start: Vec<f64>,
+    scale: Vec<f64>,
+    evaluations: Cell<u64>,
+    /// The cost returned where the filter diverges or u leaves the box |u| <= 1000: above
+    /// anything near the start, and finite, so that the line search backs off.
+    diverged: f64,
+}
+
+impl<M, O, const NX: usize, const NU: usize, const NP: usize, const NZ: usize, const ND: usize>
+    Problem<'_, '_, M, O, NX, NU, NP, NZ, ND>
+where
+    M: Model<NX, NU, NP>,
+    O: Observation<NX, NP, NZ, ND>,
+{
+    fn theta(&self, u: &[f64]) -> Vec<f64> {
+        self.evaluations.set(self.evaluations.get() + 1);
+        u.iter().zip(&self.start).zip(&self.scale).map(|((u, t), s)| t + u * s).collect()
+    }
+}
+
+impl<M, O, const NX: usize, const NU: usize, const NP: usize, const NZ: usize, const ND: usize> CostFunction
+    for Problem<'_, '_, M, O, NX, NU, NP, NZ, ND>
+where
+    M: Model<NX, NU, NP>,
+    O: Observation<NX, NP, NZ, ND>,
+{
+    type Param = Vec<f64>;
+    type Output = f64;
+    fn cost(&self, u: &Vec<f64>) -> Result<f64, argmin::core::Error> {
+        if u.iter().any(|v| v.abs().partial_cmp(&1e3) != Some(core::cmp::Ordering::Less)) {
+            return Ok(self.diverged);
+        }
+        Ok(self.batch.negative_log_likelihood(&self.theta(u)).map_or(self.diverged, |v| v.0))
+    }
+}
+
+impl<M, O, const NX: usize, const NU: usize, const NP: usize, const NZ: usize, const ND: usize> Gradient
+    for Problem<'_, '_, M, O, NX, NU, NP, NZ, ND>
+where
+    M: Model<NX, NU, NP>,
+    O: Observation<NX, NP, NZ, ND>,
+{
+    type Param = Vec<f64>;
+    type Gradient = Vec<f64>;
+    fn gradient(&self, u: &Vec<f64>) -> Result<Vec<f64>, argmin::core::Error> {
+        let g = self.batch.value_and_gradient(&self.theta(u)).map_or_else(|_| vec![0.0; u.len()], |v| v.1);
+        Ok(g.iter().zip(&self.scale).map(|(g, s)| g * s).collect())
+    }
+}
+
+/// The batch with entry `index` held at `value`: the profile likelihood's inner problem.
+struct Fixed<'b, 'a, M, O, const NX: usize, const NU: usize, const NP: usize, const NZ: usize, const ND: usize>
+where
+    M: Model<NX, NU, NP>,
+    O: Observation<NX, NP, NZ, ND>,
+{
+    batch: &'b Batch<'a, M, O, NX, NU, NP, NZ, ND>,
+    index: usize,
+    value: f64,
+    theta: Vec<f64>,
+}
+
+impl<M, O, const NX: usize, const NU: usize, const NP: usize, const NZ: usize, const ND: usize>
+    Fixed<'_, '_, M, O, NX, NU, NP, NZ, ND>
+where
+    M: Model<NX, NU, NP>,
+    O: Observation<NX, NP, NZ, ND>,
+{
+    fn full(&self, free: &[f64]) -> Vec<f64> {
+        let mut t = self.theta.clone();
+        let mut it = free.iter();
+        for (i, slot) in t.iter_mut().enumerate() {
+            *slot = if i == self.index { self.value } else { *it.next().unwrap_or(slot) };
+        }
+        t
+    }
+}
+
+impl<M, O, const NX: usize, const NU: usize, const NP: usize, const NZ: usize, const ND: usize> CostFunction
+    for Fixed<'_, '_, M, O, NX, NU, NP, NZ, ND>
+where
+    M: Model<NX, NU, NP>,
+    O: Observation<NX, NP, NZ, ND>,
+{
+    type Param = Vec<f64>;
+    type Output = f64;
+    fn cost(&self, free: &Vec<f64>) -> Result<f64, argmin::core::Error> {
+        Ok(self.batch.negative_log_likelihood(&self.full(free)).map_or(f64::MAX / 4.0, |v| v.0))
+    }
+}
+
+impl<M, O, const NX: usize, const NU: usize, const NP: usize, const NZ: usize, const ND: usize> Gradient
+    for Fixed<'_, '_, M, O, NX, NU, NP, NZ, ND>
+where
+    M: Model<NX, NU, NP>,
+    O: Observation<NX, NP, NZ, ND>,
+{
+    type Param = Vec<f64>;
+    type Gradient = Vec<f64>;
+    fn gradient(&self, free: &Vec<f64>) -> Result<Vec<f64>, argmin::core::Error> {
+        let g = self.batch.value_and_gradient(&self.full(free))?.1;
+        Ok(g.into_iter().enumerate().filter(|(i, _)| *i != self.index).map(|(_, v)| v).collect())
+    }
+}

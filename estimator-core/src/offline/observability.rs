@@ -132,7 +132,9 @@ impl<const N: usize> Observability<N> {
                     format!("  {name}: observable (data alone: {d:.3} of its sigma at the start; with it: {r:.3})\n")
                 }
                 Verdict::Weak => {
-                    format!("  {name}: weakly observable (data alone: {d:.3} of its sigma at the start; with it: {r:.3})\n")
+                    format!(
+                        "  {name}: weakly observable (data alone: {d:.3} of its sigma at the start; with it: {r:.3})\n"
+                    )
                 }
                 Verdict::NotObservable if r < 0.95 => format!(
                     "  {name}: not observable from the data in {:.1}-{:.1} s (data alone: {d:.3} of its sigma at \
@@ -168,16 +170,16 @@ pub fn gramian<const N: usize>(recording: &Recording<N>, from: f64, to: f64) -> 
     let mut phi = SMatrix::<f64, N, N>::identity();
     let mut w = SMatrix::<f64, N, N>::zeros();
     let mut updates = 0;
-    for k in first..points.len() {
-        if points[k].time > to {
+    for (k, point) in points.iter().enumerate().skip(first) {
+        if point.time > to {
             break;
         }
         if k > first {
             phi = recording.transitions[k - 1].jacobian * phi;
         }
-        if points[k].updates > 0 {
-            w += phi.transpose() * points[k].information * phi;
-            updates += points[k].updates;
+        if point.updates > 0 {
+            w += phi.transpose() * point.information * phi;
+            updates += point.updates;
         }
         last = k;
     }
@@ -202,7 +204,11 @@ pub fn gramian<const N: usize>(recording: &Recording<N>, from: f64, to: f64) -> 
         if unseen > 1e-6 || eigenvalues[N - 1] <= 0.0 {
             return f64::INFINITY;
         }
-        (0..N).filter(|&j| eigenvalues[j] > tol).map(|j| directions[(i, j)].powi(2) / eigenvalues[j]).sum::<f64>().sqrt()
+        (0..N)
+            .filter(|&j| eigenvalues[j] > tol)
+            .map(|j| directions[(i, j)].powi(2) / eigenvalues[j])
+            .sum::<f64>()
+            .sqrt()
     });
     Ok(Observability {
         names: recording.names,
