@@ -47,7 +47,7 @@ pub mod __private {
     pub use crate::math::Scalar as DualNum;
     pub use crate::model::{
         Filter, Model, ModelScalar, NamedVector, Observation, ObservationLinearisation, ProcessLinearisation, atan2,
-        check_observation_noise,
+        check_observation_noise, tanh,
     };
     pub use nalgebra::SVector;
     #[cfg(feature = "std")]

@@ -175,3 +175,36 @@ pub fn atan2<D: ModelScalar>(y: D, x: D) -> D {
     // Shift the value, keep the derivatives: smooth - re(smooth) has a zero real part.
     smooth - D::from(smooth.re()) + D::from(value)
 }
+
+/// tanh(x) with its derivative right for every finite x. num-dual's is sinh(x) / cosh(x), NaN
+/// beyond |x| = 710 where both overflow (a smoothed Coulomb friction tanh(omega / 0.01) at 7 rad/s);
+/// here it is sign(x) (1 - e) / (1 + e) with e = exp(-2 |x|) <= 1, and the value is `f64::tanh`'s
+/// exactly.
+pub fn tanh<D: ModelScalar>(x: D) -> D {
+    let value = crate::math::tanh(x.re());
+    let sign = if x.re() < 0.0 { -1.0 } else { 1.0 };
+    let e = (x * D::from(-2.0 * sign)).exp();
+    let smooth = (D::from(1.0) - e) / (D::from(1.0) + e) * D::from(sign);
+    smooth - D::from(smooth.re()) + D::from(value)
+}
+
+#[cfg(all(test, feature = "std"))]
+mod tests {
+    use super::*;
+    use num_dual::Dual64;
+
+    /// tanh and its derivative 1 - tanh^2 wherever f64 has them, far beyond num-dual's 710.
+    #[test]
+    fn tanh_is_right_for_every_finite_argument() {
+        for x in [-1e6, -800.0, -20.0, -0.7, -1e-9, 0.0, 1e-9, 0.3, 5.0, 711.0, 1e300] {
+            let t = tanh(Dual64::from_re(x).derivative());
+            assert_eq!(t.re, x.tanh(), "value at {x}");
+            // 1 - tanh^2 = 4 e / (1 + e)^2 with e = exp(-2 |x|), free of the cancellation.
+            let e = (-2.0 * x.abs()).exp();
+            let expected = 4.0 * e / ((1.0 + e) * (1.0 + e));
+            assert!((t.eps - expected).abs() <= 1e-15 * expected.max(1e-300) + 1e-300, "slope at {x}: {}", t.eps);
+        }
+        // num-dual's own is NaN out there: the reason for this one.
+        assert!(num_dual::DualNum::tanh(&Dual64::from_re(800.0).derivative()).re.is_nan());
+    }
+}

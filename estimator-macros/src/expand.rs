@@ -297,6 +297,8 @@ fn emit(ex: &Ex, hoisted: &[Ident]) -> TokenStream {
                 }
                 // num-dual differentiates atan2 through atan(y / x), NaN wherever x = 0.
                 _ if method == "atan2" => quote_spanned!(method.span()=> #rt::atan2(#receiver #(, #args)*)),
+                // num-dual's tanh is sinh / cosh, NaN beyond |x| = 710.
+                _ if method == "tanh" => quote_spanned!(method.span()=> #rt::tanh(#receiver)),
                 _ => quote_spanned!(method.span()=> #rt::DualNum::#method(&#receiver #(, #args)*)),
             }
         }

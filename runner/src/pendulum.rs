@@ -145,6 +145,18 @@ fn first_samples(path: &Path) -> Result<(f64, f64, f64), ReplayError> {
     Ok((t0, theta0, if omega0.is_finite() { omega0 } else { 0.0 }))
 }
 
+/// Every `(time, angle)` sample of the recording, in file order.
+pub fn encoder_samples(path: &Path) -> Result<Vec<(f64, f64)>, ReplayError> {
+    let mut table = encoder_table(path, Arc::new(AtomicU64::new(0)))?;
+    let cols = table.resolve(&["time", "angle"], &[])?;
+    let (tc, ac) = (cols[0].unwrap_or_default(), cols[1].unwrap_or_default());
+    let mut samples = Vec::new();
+    while table.advance()? {
+        samples.push((table.number(tc)?, table.number(ac)?));
+    }
+    Ok(samples)
+}
+
 /// Runs the friction filter over the recording; with `outputs`, stages `estimates.csv` and
 /// `parameters.svg` there.
 pub fn run(
