@@ -7,7 +7,7 @@ use clap::Parser;
 use estimator_core::offline::observability::{Verdict, gramian, over_time};
 use estimator_core::offline::smoother::smooth;
 use estimator_plots::{BandSeries, Panel, bands};
-use examples::lecture::{Case, Scenario, Tuning, bias_offset_filter, record, run_case};
+use examples::lecture::{Case, Scenario, Tuning, bias_filter, bias_offset_filter, record, run_case};
 use std::path::PathBuf;
 
 #[derive(Parser)]
@@ -56,6 +56,22 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             })
             .collect();
         let end = scenario.stationary + scenario.driving;
+        // Case 2 (b only) over the whole run, beside case 3's windows.
+        let case2 = record(bias_filter(&data, &tuning)?, &data, &tuning)?;
+        let run2 = run_case(Case::Bias, &data, &tuning)?;
+        let v2 = gramian(&case2, 0.0, end)?.verdicts();
+        println!(
+            "{:<34} {:<12} {:>16} {:>16} {:>22}",
+            format!("{name} (case 2: b only)"),
+            format!("0-{end:.0}"),
+            label(v2[3]),
+            "-",
+            match run2.params[0].observable() {
+                Some(true) => "halved",
+                Some(false) => "did not halve",
+                None => "-",
+            }
+        );
         for (from, to) in [(0.0, scenario.stationary - 1.0), (scenario.stationary, end), (0.0, end)] {
             let o = gramian(&recording, from, to)?;
             let v = o.verdicts();

@@ -1,0 +1,115 @@
+//! The lecture's case 3 offline: the gyro bias b and the lidar offset Lx by batch maximum
+//! likelihood over each whole simulated run, against the EKF's final estimate and the truth, and
+//! the coverage of the batch sigmas over many seeds (the share of runs whose truth lies within
+//! +-2 sigma; 95.4 % if the sigmas are right).
+//!
+//! `cargo run --release -p examples --example batch_lecture [-- --runs 50]`
+
+use clap::Parser;
+use estimator_core::montecarlo::monte_carlo;
+use estimator_core::noise::density_from_sample_std;
+use estimator_core::offline::batch::{Batch, Event, Tune};
+use examples::lecture::{Case, Scenario, Tuning, run_case};
+use models::unicycle::*;
+
+#[derive(Parser)]
+struct Args {
+    /// Number of simulated runs.
+    #[arg(long, default_value_t = 50)]
+    runs: usize,
+    /// Seed of the first run.
+    #[arg(long, default_value_t = 1000)]
+    seed: u64,
+}
+
+struct Outcome {
+    batch: [(f64, f64); 2],
+    ekf: [(f64, f64); 2],
+    truth: [f64; 2],
+    iterations: u64,
+    seconds: f64,
+}
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let args = Args::parse();
+    let tuning = Tuning::lecture();
+    let started = std::time::Instant::now();
+    let outcomes = monte_carlo(args.runs, args.seed, "batch b, Lx", true, |seed| {
+        let data = Scenario::lecture(seed).simulate();
+        let s = &data.scenario;
+        let mut log = Vec::with_capacity(data.sim.steps() + data.measurements.len());
+        let mut next = 0;
+        for k in 0..=data.sim.steps() {
+            while next < data.measurements.len() && data.measurements[next].step == k {
+                let m = &data.measurements[next];
+                log.push(Event::Update { z: m.z, data: m.data });
+                next += 1;
+            }
+            if k < data.sim.steps() {
+                log.push(Event::Predict { input: data.sim.inputs[k], dt: data.sim.dt });
+            }
+        }
+        let (x0, (sx, sy, sphi)) = (data.sim.truth[0], tuning.pose_std);
+        let batch = Batch::<Unicycle, RangeBearing, 3, 2, 2, 2, 2> {
+            log: &log,
+            mean: x0,
+            std: UnicycleState { x: sx, y: sy, phi: sphi },
+            params: UnicycleParams { b: 0.0, d: 0.0 },
+            estimate: &["b", "d"],
+            process_noise: UnicycleState::default(),
+            input_noise: UnicycleInput {
+                v: density_from_sample_std(s.input_std.v, s.dt),
+                omega: density_from_sample_std(s.input_std.omega, s.dt),
+            },
+            measurement_noise: s.lidar_std,
+            tune: Tune::default(),
+            gate: Some(estimator_core::consistency::chi2_quantile(2.0, tuning.gate)),
+        };
+        let t = std::time::Instant::now();
+        let fit = batch.solve(100).map_err(|e| format!("seed {seed}: {e}"))?;
+        let seconds = t.elapsed().as_secs_f64();
+        let run = run_case(Case::BiasOffset, &data, &tuning).map_err(|e| format!("seed {seed}: {e}"))?;
+        let ekf = [(run.params[0].estimate, run.params[0].sigma), (run.params[1].estimate, run.params[1].sigma)];
+        let truth = data.sim.params[data.sim.steps()];
+        Ok(Outcome {
+            batch: [(fit.estimates[0].value, fit.estimates[0].sigma), (fit.estimates[1].value, fit.estimates[1].sigma)],
+            ekf,
+            truth: [truth.b, truth.d],
+            iterations: fit.iterations,
+            seconds,
+        })
+    })
+    .into_iter()
+    .collect::<Result<Vec<Outcome>, String>>()?;
+    let n = outcomes.len() as f64;
+    println!("\n{} runs of the lecture scenario (case 3), batch over each whole run (28 000 steps):", outcomes.len());
+    println!(
+        "{:<8} {:>26} {:>26} {:>16} {:>16}",
+        "", "batch mean |error| / sigma", "EKF mean |error| / sigma", "batch coverage", "EKF coverage"
+    );
+    for (i, (name, scale, unit)) in [("b", 1f64.to_degrees(), "deg/s"), ("Lx", 1.0, "m")].into_iter().enumerate() {
+        let stats = |pick: &dyn Fn(&Outcome) -> (f64, f64)| {
+            let err: f64 = outcomes.iter().map(|o| (pick(o).0 - o.truth[i]).abs()).sum::<f64>() / n;
+            let sigma: f64 = outcomes.iter().map(|o| pick(o).1).sum::<f64>() / n;
+            let inside = outcomes.iter().filter(|o| (pick(o).0 - o.truth[i]).abs() <= 2.0 * pick(o).1).count();
+            (err * scale, sigma * scale, inside)
+        };
+        let (be, bs, bi) = stats(&|o| o.batch[i]);
+        let (ee, es, ei) = stats(&|o| o.ekf[i]);
+        println!(
+            "{:<8} {:>26} {:>26} {:>16} {:>16}",
+            format!("{name} [{unit}]"),
+            format!("{be:.4} / {bs:.4}"),
+            format!("{ee:.4} / {es:.4}"),
+            format!("{bi} of {}", outcomes.len()),
+            format!("{ei} of {}", outcomes.len())
+        );
+    }
+    let iterations = outcomes.iter().map(|o| o.iterations).sum::<u64>() as f64 / n;
+    let seconds = outcomes.iter().map(|o| o.seconds).sum::<f64>() / n;
+    println!(
+        "batch: {iterations:.1} L-BFGS iterations and {seconds:.2} s per run on average; {:.1} s in all on 2 threads",
+        started.elapsed().as_secs_f64()
+    );
+    Ok(())
+}
