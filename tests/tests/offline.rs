@@ -339,3 +339,18 @@ fn batch_estimates_cover_the_truth() {
     let mean_z = sigma_z.iter().sum::<f64>() / 50.0;
     assert!((mean_z - 2e-3).abs() < 1e-4, "measurement sigma {mean_z}");
 }
+
+/// Near the optimum -ln L is quadratic, so the profile likelihood 2 sigma away (the other
+/// entries re-optimised) rises by 2, and at the optimum by 0.
+#[test]
+fn the_profile_likelihood_agrees_with_the_hessian_sigma() {
+    let log = swing_log(0.1, 2e-3, 1500, 7);
+    let batch = swing_batch(&log, &["k"], Tune { measurement: true, process: false, input: false });
+    let fit = batch.solve(100).expect("converges");
+    let (k, sigma) = (fit.estimates[0].value, fit.estimates[0].sigma);
+    let profile = batch.profile(&fit.theta, 0, &[k - 2.0 * sigma, k, k + 2.0 * sigma]).expect("runs");
+    let rise: Vec<f64> = profile.iter().map(|p| p.1 - fit.negative_log_likelihood).collect();
+    assert!(rise[1].abs() < 1e-6, "{rise:?}");
+    assert!((rise[0] - 2.0).abs() < 0.3 && (rise[2] - 2.0).abs() < 0.3, "{rise:?}");
+    assert!(batch.profile(&fit.theta, 5, &[k]).is_err());
+}

@@ -352,24 +352,49 @@ where
     /// size), so that a friction of 1e-4 and a log-noise of -6 are steps of one.
     pub fn solve(&self, max_iters: u64) -> Result<Solution, OfflineError> {
         let start = self.start()?;
+        let (theta, _, iterations, evaluations) = self.minimise(&start, None, max_iters)?;
+        self.summarise(theta, iterations, evaluations)
+    }
+
+    /// L-BFGS from `start` in Hessian-scaled coordinates, with entry `held.0` held at `held.1`
+    /// if given: theta at the minimum, -ln L there, iterations, evaluations.
+    fn minimise(
+        &self,
+        start: &[f64],
+        held: Option<(usize, f64)>,
+        max_iters: u64,
+    ) -> Result<(Vec<f64>, f64, u64, u64), OfflineError> {
+        let mut start = start.to_vec();
+        if let Some((i, v)) = held {
+            start[i] = v;
+        }
         let scale = self.scale(&start)?;
         let at_start = self.negative_log_likelihood(&start)?.0;
-        let diverged = at_start + 1e3 * at_start.abs().max(1.0);
-        let problem =
-            Problem { batch: self, start: start.clone(), scale: scale.clone(), evaluations: Cell::new(0), diverged };
+        let free = start.len() - usize::from(held.is_some());
+        let problem = Problem {
+            batch: self,
+            start: start.clone(),
+            scale,
+            held: held.map(|h| h.0),
+            evaluations: Cell::new(0),
+            diverged: at_start + 1e3 * at_start.abs().max(1.0),
+        };
+        if free == 0 {
+            return Ok((start, at_start, 0, 1));
+        }
         let solver = LBFGS::new(MoreThuenteLineSearch::new(), 7)
             .with_tolerance_grad(1e-6)
             .and_then(|s| s.with_tolerance_cost(1e-12))
             .map_err(|e| OfflineError::Solver(e.to_string()))?;
         let result = Executor::new(problem, solver)
-            .configure(|state| state.param(vec![0.0; start.len()]).max_iters(max_iters))
+            .configure(|state| state.param(vec![0.0; free]).max_iters(max_iters))
             .run()
             .map_err(|e| OfflineError::Solver(e.to_string()))?;
         let state = result.state();
         let best = state.get_best_param().cloned().ok_or_else(|| OfflineError::Solver("no estimate".into()))?;
-        let theta: Vec<f64> = best.iter().zip(&start).zip(&scale).map(|((u, t), s)| t + u * s).collect();
-        let evaluations = result.problem.problem.as_ref().map_or(0, |p| p.evaluations.get());
-        self.summarise(theta, state.get_iter(), evaluations)
+        let problem = result.problem.problem.as_ref().ok_or_else(|| OfflineError::Solver("no problem".into()))?;
+        let theta = problem.theta(&best);
+        Ok((theta, state.get_best_cost(), state.get_iter(), problem.evaluations.get()))
     }
 
     /// 1 / sqrt of the Hessian's diagonal at theta (central differences of the exact gradient),
@@ -449,29 +474,10 @@ where
     /// The profile likelihood of theta's entry `index`: at each value, -ln L minimised over the
     /// other entries (from `theta`, the optimum), or -ln L itself when it is the only one.
     pub fn profile(&self, theta: &[f64], index: usize, values: &[f64]) -> Result<Vec<(f64, f64)>, OfflineError> {
-        let mut out = Vec::with_capacity(values.len());
-        for &v in values {
-            let mut t = theta.to_vec();
-            if index < t.len() {
-                t[index] = v;
-            }
-            let nll = if t.len() == 1 {
-                self.negative_log_likelihood(&t)?.0
-            } else {
-                let fixed = Fixed { batch: self, index, value: v, theta: t.clone() };
-                let free: Vec<f64> = t.iter().enumerate().filter(|(i, _)| *i != index).map(|(_, x)| *x).collect();
-                let solver = LBFGS::new(MoreThuenteLineSearch::new(), 7)
-                    .with_tolerance_grad(1e-6)
-                    .map_err(|e| OfflineError::Solver(e.to_string()))?;
-                let result = Executor::new(fixed, solver)
-                    .configure(|state| state.param(free).max_iters(50))
-                    .run()
-                    .map_err(|e| OfflineError::Solver(e.to_string()))?;
-                result.state().get_best_cost()
-            };
-            out.push((v, nll));
+        if index >= theta.len() {
+            return Err(OfflineError::Solver(format!("theta has no entry {index}")));
         }
-        Ok(out)
+        values.iter().map(|&v| Ok((v, self.minimise(theta, Some((index, v)), 50)?.1))).collect()
     }
 }
 
@@ -485,7 +491,8 @@ fn wrap<T: ModelScalar, const K: usize>(v: &mut SVector<T, K>, angles: &[bool; K
     }
 }
 
-/// The batch as argmin's problem, in scaled coordinates u: theta = start + scale * u.
+/// The batch as argmin's problem, in scaled coordinates u over the entries not held:
+/// theta_i = start_i + scale_i u_j.
 struct Problem<'b, 'a, M, O, const NX: usize, const NU: usize, const NP: usize, const NZ: usize, const ND: usize>
 where
     M: Model<NX, NU, NP>,
@@ -494,8 +501,10 @@ where
     batch: &'b Batch<'a, M, O, NX, NU, NP, NZ, ND>,
     start: Vec<f64>,
     scale: Vec<f64>,
+    /// The entry held at its start (a profile likelihood's), if any.
+    held: Option<usize>,
     evaluations: Cell<u64>,
-    /// The cost returned where the filter diverges or u leaves the box |u| <= 1000: above
+    /// The cost returned where the filter diverges or u leaves the box |u| < 1000: above
     /// anything near the start, and finite, so that the line search backs off.
     diverged: f64,
 }
@@ -506,9 +515,16 @@ where
     M: Model<NX, NU, NP>,
     O: Observation<NX, NP, NZ, ND>,
 {
+    fn free(&self) -> impl Iterator<Item = usize> + '_ {
+        (0..self.start.len()).filter(|&i| Some(i) != self.held)
+    }
+
     fn theta(&self, u: &[f64]) -> Vec<f64> {
-        self.evaluations.set(self.evaluations.get() + 1);
-        u.iter().zip(&self.start).zip(&self.scale).map(|((u, t), s)| t + u * s).collect()
+        let mut theta = self.start.clone();
+        for (j, i) in self.free().enumerate() {
+            theta[i] += self.scale[i] * u[j];
+        }
+        theta
     }
 }
 
@@ -521,6 +537,7 @@ where
     type Param = Vec<f64>;
     type Output = f64;
     fn cost(&self, u: &Vec<f64>) -> Result<f64, argmin::core::Error> {
+        self.evaluations.set(self.evaluations.get() + 1);
         if u.iter().any(|v| v.abs().partial_cmp(&1e3) != Some(core::cmp::Ordering::Less)) {
             return Ok(self.diverged);
         }
@@ -537,62 +554,8 @@ where
     type Param = Vec<f64>;
     type Gradient = Vec<f64>;
     fn gradient(&self, u: &Vec<f64>) -> Result<Vec<f64>, argmin::core::Error> {
-        let g = self.batch.value_and_gradient(&self.theta(u)).map_or_else(|_| vec![0.0; u.len()], |v| v.1);
-        Ok(g.iter().zip(&self.scale).map(|(g, s)| g * s).collect())
-    }
-}
-
-/// The batch with entry `index` held at `value`: the profile likelihood's inner problem.
-struct Fixed<'b, 'a, M, O, const NX: usize, const NU: usize, const NP: usize, const NZ: usize, const ND: usize>
-where
-    M: Model<NX, NU, NP>,
-    O: Observation<NX, NP, NZ, ND>,
-{
-    batch: &'b Batch<'a, M, O, NX, NU, NP, NZ, ND>,
-    index: usize,
-    value: f64,
-    theta: Vec<f64>,
-}
-
-impl<M, O, const NX: usize, const NU: usize, const NP: usize, const NZ: usize, const ND: usize>
-    Fixed<'_, '_, M, O, NX, NU, NP, NZ, ND>
-where
-    M: Model<NX, NU, NP>,
-    O: Observation<NX, NP, NZ, ND>,
-{
-    fn full(&self, free: &[f64]) -> Vec<f64> {
-        let mut t = self.theta.clone();
-        let mut it = free.iter();
-        for (i, slot) in t.iter_mut().enumerate() {
-            *slot = if i == self.index { self.value } else { *it.next().unwrap_or(slot) };
-        }
-        t
-    }
-}
-
-impl<M, O, const NX: usize, const NU: usize, const NP: usize, const NZ: usize, const ND: usize> CostFunction
-    for Fixed<'_, '_, M, O, NX, NU, NP, NZ, ND>
-where
-    M: Model<NX, NU, NP>,
-    O: Observation<NX, NP, NZ, ND>,
-{
-    type Param = Vec<f64>;
-    type Output = f64;
-    fn cost(&self, free: &Vec<f64>) -> Result<f64, argmin::core::Error> {
-        Ok(self.batch.negative_log_likelihood(&self.full(free)).map_or(f64::MAX / 4.0, |v| v.0))
-    }
-}
-
-impl<M, O, const NX: usize, const NU: usize, const NP: usize, const NZ: usize, const ND: usize> Gradient
-    for Fixed<'_, '_, M, O, NX, NU, NP, NZ, ND>
-where
-    M: Model<NX, NU, NP>,
-    O: Observation<NX, NP, NZ, ND>,
-{
-    type Param = Vec<f64>;
-    type Gradient = Vec<f64>;
-    fn gradient(&self, free: &Vec<f64>) -> Result<Vec<f64>, argmin::core::Error> {
-        let g = self.batch.value_and_gradient(&self.full(free))?.1;
-        Ok(g.into_iter().enumerate().filter(|(i, _)| *i != self.index).map(|(_, v)| v).collect())
+        self.evaluations.set(self.evaluations.get() + 1);
+        let g = self.batch.value_and_gradient(&self.theta(u)).map_or_else(|_| vec![0.0; self.start.len()], |v| v.1);
+        Ok(self.free().map(|i| g[i] * self.scale[i]).collect())
     }
 }
