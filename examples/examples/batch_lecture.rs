@@ -63,8 +63,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             },
             measurement_noise: s.lidar_std,
             tune: Tune::default(),
-            gate: Some(estimator_core::consistency::chi2_quantile(2.0, tuning.gate)),
+            skip: None,
         };
+        // The sightings the filter at the start gates out stay out of the fit.
+        let gate = estimator_core::consistency::chi2_quantile(2.0, tuning.gate);
+        let outliers = batch.outliers(gate).map_err(|e| format!("seed {seed}: {e}"))?;
+        let batch = Batch { skip: Some(&outliers), ..batch };
         let t = std::time::Instant::now();
         let fit = batch.solve(100).map_err(|e| format!("seed {seed}: {e}"))?;
         let seconds = t.elapsed().as_secs_f64();

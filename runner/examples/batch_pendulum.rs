@@ -94,7 +94,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         input_noise: viscous::PendulumInput {},
         measurement_noise: viscous::Encoder { angle: c.encoder_std },
         tune: Tune { measurement: true, process: true, input: false },
-        gate: None,
+        skip: None,
     };
     let started = Instant::now();
     let one = batch.value_and_gradient(&batch.start()?)?;
@@ -134,7 +134,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         input_noise: coulomb::CoulombPendulumInput {},
         measurement_noise: coulomb::Encoder { angle: c.encoder_std },
         tune: Tune { measurement: true, process: true, input: false },
-        gate: None,
+        skip: None,
     };
     let started = Instant::now();
     let fit_coulomb = batch_c.solve(200)?;

@@ -169,7 +169,7 @@ impl Layout {
 }
 
 /// Where the filter starts: the time and the pose.
-fn start(layout: &Layout, config: &RunConfig) -> Result<(Option<f64>, CommandedUnicycleState), ReplayError> {
+pub fn start(layout: &Layout, config: &RunConfig) -> Result<(Option<f64>, CommandedUnicycleState), ReplayError> {
     let counter = Arc::new(AtomicU64::new(0));
     let first_input = {
         let mut t = layout.inputs(&counter)?;

@@ -258,7 +258,7 @@ fn swing_batch<'a>(
         input_noise: SwingInput {},
         measurement_noise: Encoder { angle: 5e-3 },
         tune,
-        gate: None,
+        skip: None,
     }
 }
 
@@ -353,4 +353,84 @@ fn the_profile_likelihood_agrees_with_the_hessian_sigma() {
     assert!(rise[1].abs() < 1e-6, "{rise:?}");
     assert!((rise[0] - 2.0).abs() < 0.3 && (rise[2] - 2.0).abs() < 0.3, "{rise:?}");
     assert!(batch.profile(&fit.theta, 5, &[k]).is_err());
+}
+
+/// A wild encoder reading is found by the gate at the start and left out of the fit, which then
+/// equals the fit of the clean log.
+#[test]
+fn outliers_found_at_the_start_are_left_out_of_the_fit() {
+    let clean = swing_log(0.1, 2e-3, 1000, 8);
+    let mut wild = clean.clone();
+    let updates: Vec<usize> = (0..wild.len()).filter(|&i| matches!(wild[i], Event::Update { .. })).collect();
+    if let Event::Update { z, .. } = &mut wild[updates[200]] {
+        z.angle += 0.5;
+    }
+    let tune = Tune { measurement: true, process: false, input: false };
+    // Started near the answer, as a batch usually is (from the online filter's estimate).
+    let near = SwingParams { k: 0.1, c: 0.0 };
+    let batch = Batch { params: near, ..swing_batch(&wild, &["k"], tune) };
+    let outliers = batch.outliers(estimator_core::consistency::chi2_quantile(1.0, 0.999_999)).expect("runs");
+    assert_eq!(outliers.len(), updates.len());
+    assert_eq!(outliers.iter().filter(|&&o| o).count(), 1);
+    assert!(outliers[200]);
+    let skipped = Batch { skip: Some(&outliers), params: near, ..swing_batch(&wild, &["k"], tune) };
+    let clean = Batch { params: near, ..swing_batch(&clean, &["k"], tune) };
+    let (a, b) = (skipped.solve(100).expect("converges"), clean.solve(100).expect("converges"));
+    // Leaving the reading out differs from the clean log only by that one update.
+    assert_eq!(a.measurements + 1, b.measurements);
+    assert!((a.estimates[0].value - b.estimates[0].value).abs() < 0.2 * b.estimates[0].sigma, "{a:?} {b:?}");
+}
+
+/// The same with inputs and their noise (the lecture's unicycle, its speed and gyro noisy): the
+/// batch's -ln L equals the one summed from the pose filter's innovations.
+#[test]
+fn the_batch_likelihood_with_input_noise_is_the_filters() {
+    use models::unicycle::*;
+    let data = examples::lecture::Scenario::lecture(4).simulate();
+    let mut log = Vec::new();
+    let mut next = 0;
+    for k in 0..=4000 {
+        while next < data.measurements.len() && data.measurements[next].step == k {
+            log.push(Event::Update { z: data.measurements[next].z, data: data.measurements[next].data });
+            next += 1;
+        }
+        log.push(Event::Predict { input: data.sim.inputs[k], dt: data.sim.dt });
+    }
+    let x0 = data.sim.truth[0];
+    let (qv, qw) = (0.02, 0.01);
+    let noise = UnicycleNoise { range_bearing: RangeBearing { range: 0.1, bearing: 0.02 } };
+    let batch = Batch::<Unicycle, RangeBearing, 3, 2, 2, 2, 2> {
+        log: &log,
+        mean: x0,
+        std: UnicycleState { x: 0.05, y: 0.05, phi: 0.02 },
+        params: UnicycleParams { b: 0.006, d: 0.4 },
+        estimate: &["b"],
+        process_noise: UnicycleState::default(),
+        input_noise: UnicycleInput { v: qv, omega: qw },
+        measurement_noise: noise.range_bearing,
+        tune: Tune { measurement: false, process: false, input: true },
+        skip: None,
+    };
+    let (nll, fused) = batch.negative_log_likelihood(&[0.006, qv.ln(), qw.ln()]).expect("runs");
+    let mut ekf = PoseEkf::new(PoseEkfInit {
+        mean: PoseEkfAugmented { x: x0.x, y: x0.y, phi: x0.phi },
+        std: PoseEkfAugmented { x: 0.05, y: 0.05, phi: 0.02 },
+        process_noise: ProcessNoise::default(),
+        input_noise: InputNoise::Density(UnicycleInput { v: qv, omega: qw }),
+        params: UnicycleParams { b: 0.006, d: 0.4 },
+        noise,
+    })
+    .expect("valid");
+    let mut expected = 0.0;
+    for event in &log {
+        match event {
+            Event::Predict { input, dt } => ekf.predict(input, *dt).expect("finite"),
+            Event::Update { z, data } => {
+                let i = ekf.update(z, data).expect("finite");
+                expected += 0.5 * (i.covariance.determinant().ln() + i.nis + 2.0 * (2.0 * std::f64::consts::PI).ln());
+            }
+        }
+    }
+    assert!(fused > 50);
+    assert!((nll - expected).abs() < 1e-9 * expected.abs(), "{nll} vs {expected}");
 }

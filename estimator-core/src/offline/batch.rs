@@ -77,8 +77,11 @@ where
     pub measurement_noise: O,
     /// Which noises to estimate (from the values above).
     pub tune: Tune,
-    /// Skip measurements whose NIS exceeds this at the current theta (outliers), if given.
-    pub gate: Option<f64>,
+    /// Updates left out of every evaluation, one flag per `Update` event in log order (true:
+    /// left out); [`Batch::outliers`] finds the ones a chi-square gate rejects at the start. The
+    /// set is fixed: gating at each theta would let the fit shrink a noise and gate away whatever
+    /// then fails to fit.
+    pub skip: Option<&'a [bool]>,
 }
 
 /// One estimated quantity.
@@ -204,7 +207,14 @@ where
     /// -ln L at theta, and the measurements fused.
     pub fn negative_log_likelihood(&self, theta: &[f64]) -> Result<(f64, usize), OfflineError> {
         let slots = self.slots()?;
-        self.run::<f64>(&slots, theta)
+        self.run::<f64>(&slots, theta, None).map(|(v, n, _)| (v, n))
+    }
+
+    /// The updates a chi-square gate at `threshold` rejects when the filter runs at the starting
+    /// values, as the online filter would: a flag per `Update` event, for [`Batch::skip`].
+    pub fn outliers(&self, threshold: f64) -> Result<Vec<bool>, OfflineError> {
+        let slots = self.slots()?;
+        Ok(self.run::<f64>(&slots, &self.start()?, Some(threshold))?.2)
     }
 
     /// -ln L and its exact gradient at theta.
@@ -236,13 +246,14 @@ where
                 DualVec::new(theta[i], num_dual::Derivative::some(e))
             })
             .collect();
-        let (value, _) = self.run::<DualSVec64<K>>(slots, &t)?;
+        let (value, _, _) = self.run::<DualSVec64<K>>(slots, &t, None)?;
         let gradient = value.eps.unwrap_generic(nalgebra::Const::<K>, nalgebra::Const::<1>);
         Ok((value.re, gradient.iter().copied().collect()))
     }
 
-    /// The EKF over the log at theta, in scalar T (f64, or dual numbers of theta).
-    fn run<T>(&self, slots: &[Slot], theta: &[T]) -> Result<(T, usize), OfflineError>
+    /// The EKF over the log at theta, in scalar T (f64, or dual numbers of theta): -ln L, the
+    /// updates fused, and, with a `gate`, which updates it rejected.
+    fn run<T>(&self, slots: &[Slot], theta: &[T], gate: Option<f64>) -> Result<(T, usize, Vec<bool>), OfflineError>
     where
         T: ModelScalar + RealField,
     {
@@ -266,6 +277,8 @@ where
         let mut cov = SMatrix::<T, NX, NX>::from_diagonal(&s0.component_mul(&s0).map(c));
         let mut nll = T::zero();
         let mut fused = 0;
+        let mut rejected = Vec::new();
+        let mut update = 0;
         let half_ln_2pi = 0.5 * (2.0 * core::f64::consts::PI).ln();
         let failed = |event| OfflineError::Solver(format!("the filter diverged at event {event} of the log"));
         for (event, e) in self.log.iter().enumerate() {
@@ -310,6 +323,13 @@ where
                     cov = (next + next.transpose()) * c(0.5);
                 }
                 Event::Update { z, data } => {
+                    update += 1;
+                    if self.skip.is_some_and(|s| s.get(update - 1) == Some(&true)) {
+                        if gate.is_some() {
+                            rejected.push(true);
+                        }
+                        continue;
+                    }
                     let d = data.to_vector();
                     let (hx, h) = jacobian(
                         |xd: SVector<DualVec<T, nalgebra::Const<NX>>, NX>| {
@@ -325,8 +345,12 @@ where
                     let chol = s.cholesky().ok_or_else(|| failed(event))?;
                     let white = chol.l().solve_lower_triangular(&nu).ok_or_else(|| failed(event))?;
                     let nis = white.dot(&white);
-                    if self.gate.is_some_and(|g| nis.re().partial_cmp(&g) != Some(core::cmp::Ordering::Less)) {
-                        continue;
+                    if let Some(g) = gate {
+                        let out = nis.re().partial_cmp(&g) != Some(core::cmp::Ordering::Less);
+                        rejected.push(out);
+                        if out {
+                            continue;
+                        }
                     }
                     let ln_det = (0..NZ).fold(T::zero(), |acc, i| acc + chol.l()[(i, i)].ln());
                     nll += ln_det + nis * c(0.5) + c(half_ln_2pi * NZ as f64);
@@ -343,7 +367,7 @@ where
                 return Err(failed(event));
             }
         }
-        Ok((nll, fused))
+        Ok((nll, fused, rejected))
     }
 
     /// The maximum-likelihood estimate from the problem's starting values: L-BFGS until the
