@@ -49,12 +49,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 log.push(Event::Predict { input: data.sim.inputs[k], dt: data.sim.dt });
             }
         }
+        // The online filter first; the batch starts from its estimate, as one would.
+        let run = run_case(Case::BiasOffset, &data, &tuning).map_err(|e| format!("seed {seed}: {e}"))?;
         let (x0, (sx, sy, sphi)) = (data.sim.truth[0], tuning.pose_std);
         let batch = Batch::<Unicycle, RangeBearing, 3, 2, 2, 2, 2> {
             log: &log,
             mean: x0,
             std: UnicycleState { x: sx, y: sy, phi: sphi },
-            params: UnicycleParams { b: 0.0, d: 0.0 },
+            params: UnicycleParams { b: run.params[0].estimate, d: run.params[1].estimate },
             estimate: &["b", "d"],
             process_noise: UnicycleState::default(),
             input_noise: UnicycleInput {
@@ -65,14 +67,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             tune: Tune::default(),
             skip: None,
         };
-        // The sightings the filter at the start gates out stay out of the fit.
+        // The sightings the batch's filter gates out at that start stay out of the fit.
         let gate = estimator_core::consistency::chi2_quantile(2.0, tuning.gate);
         let outliers = batch.outliers(gate).map_err(|e| format!("seed {seed}: {e}"))?;
         let batch = Batch { skip: Some(&outliers), ..batch };
         let t = std::time::Instant::now();
         let fit = batch.solve(100).map_err(|e| format!("seed {seed}: {e}"))?;
         let seconds = t.elapsed().as_secs_f64();
-        let run = run_case(Case::BiasOffset, &data, &tuning).map_err(|e| format!("seed {seed}: {e}"))?;
         let ekf = [(run.params[0].estimate, run.params[0].sigma), (run.params[1].estimate, run.params[1].sigma)];
         let truth = data.sim.params[data.sim.steps()];
         Ok(Outcome {

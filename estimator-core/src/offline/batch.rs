@@ -21,6 +21,7 @@ use argmin::solver::quasinewton::LBFGS;
 use core::cell::Cell;
 use nalgebra::{RealField, SMatrix, SVector};
 use num_dual::{DualSVec64, DualVec, jacobian};
+use std::rc::Rc;
 
 /// One event of a log, in time order.
 #[derive(Debug, Clone, PartialEq)]
@@ -395,14 +396,16 @@ where
         let scale = self.scale(&start)?;
         let at_start = self.negative_log_likelihood(&start)?.0;
         let free = start.len() - usize::from(held.is_some());
+        let evaluations = Rc::new(Cell::new(0));
         let problem = Problem {
             batch: self,
             start: start.clone(),
             scale,
             held: held.map(|h| h.0),
-            evaluations: Cell::new(0),
+            evaluations: evaluations.clone(),
             diverged: at_start + 1e3 * at_start.abs().max(1.0),
         };
+        let to_theta = problem.mapping();
         if free == 0 {
             return Ok((start, at_start, 0, 1));
         }
@@ -416,9 +419,7 @@ where
             .map_err(|e| OfflineError::Solver(e.to_string()))?;
         let state = result.state();
         let best = state.get_best_param().cloned().ok_or_else(|| OfflineError::Solver("no estimate".into()))?;
-        let problem = result.problem.problem.as_ref().ok_or_else(|| OfflineError::Solver("no problem".into()))?;
-        let theta = problem.theta(&best);
-        Ok((theta, state.get_best_cost(), state.get_iter(), problem.evaluations.get()))
+        Ok((to_theta(&best), state.get_best_cost(), state.get_iter(), evaluations.get()))
     }
 
     /// 1 / sqrt of the Hessian's diagonal at theta (central differences of the exact gradient),
@@ -527,7 +528,7 @@ where
     scale: Vec<f64>,
     /// The entry held at its start (a profile likelihood's), if any.
     held: Option<usize>,
-    evaluations: Cell<u64>,
+    evaluations: Rc<Cell<u64>>,
     /// The cost returned where the filter diverges or u leaves the box |u| < 1000: above
     /// anything near the start, and finite, so that the line search backs off.
     diverged: f64,
@@ -544,11 +545,20 @@ where
     }
 
     fn theta(&self, u: &[f64]) -> Vec<f64> {
-        let mut theta = self.start.clone();
-        for (j, i) in self.free().enumerate() {
-            theta[i] += self.scale[i] * u[j];
+        self.mapping()(u)
+    }
+
+    /// u to theta, apart from the problem (argmin keeps the problem).
+    fn mapping(&self) -> impl Fn(&[f64]) -> Vec<f64> + use<M, O, NX, NU, NP, NZ, ND> {
+        let (start, scale, free): (Vec<f64>, Vec<f64>, Vec<usize>) =
+            (self.start.clone(), self.scale.clone(), self.free().collect());
+        move |u| {
+            let mut theta = start.clone();
+            for (j, &i) in free.iter().enumerate() {
+                theta[i] += scale[i] * u[j];
+            }
+            theta
         }
-        theta
     }
 }
 
