@@ -44,6 +44,8 @@ enum Kind {
     Data,
     SampleTime,
     Local,
+    /// An observation's output, in that observation's scope after it is assigned.
+    Output,
 }
 
 impl Kind {
@@ -55,6 +57,7 @@ impl Kind {
             Kind::Data => "a per-measurement datum",
             Kind::SampleTime => "the sample time",
             Kind::Local => "a `let` binding",
+            Kind::Output => "an output of this observation",
         }
     }
 }
@@ -79,6 +82,8 @@ pub fn check(model: ModelDecl) -> syn::Result<Model> {
     declare_unique(&mut cx, &mut globals, model.params.iter().map(|p| &p.var.name), Kind::Param);
     check_angle_attrs(&mut cx, &model);
     check_type_names(&mut cx, &model);
+    check_snake_case(&mut cx, &model);
+    check_nominal_values(&mut cx, &model);
 
     let process = match &model.process {
         Some(process) => Some(lower_process(&mut cx, &model, &globals, process)),
@@ -139,10 +144,91 @@ fn check_angle_attrs(cx: &mut Ctxt, model: &ModelDecl) {
     }
 }
 
-/// `observation Unicycle(..)`: generated type names must not collide.
+/// `params { Kt = 1.0 }`: a body names its values in lower case; an upper-case name there is
+/// read by Rust as a constant of the user's crate (a pattern, not a binding), which fails far
+/// from the declaration when such a constant exists.
+fn check_snake_case(cx: &mut Ctxt, model: &ModelDecl) {
+    let lets = |body: &[Stmt]| -> Vec<Ident> {
+        body.iter().filter_map(|s| if let Stmt::Let { name, .. } = s { Some(name.clone()) } else { None }).collect()
+    };
+    let mut names: Vec<(Ident, &'static str)> = Vec::new();
+    names.extend(model.states.iter().map(|v| (v.name.clone(), "state")));
+    names.extend(model.inputs.iter().map(|v| (v.name.clone(), "input")));
+    names.extend(model.params.iter().map(|p| (p.var.name.clone(), "parameter")));
+    if let Some(process) = &model.process {
+        names.extend(lets(&process.body).into_iter().map(|n| (n, "`let` binding")));
+    }
+    for obs in &model.observations {
+        names.extend(obs.data.iter().map(|d| (d.clone(), "observation datum")));
+        names.extend(lets(&obs.body).into_iter().map(|n| (n, "`let` binding")));
+        for stmt in &obs.body {
+            if let Stmt::Assign { target, .. } = stmt {
+                names.push((target.name.clone(), "output"));
+            }
+        }
+    }
+    for (name, what) in names {
+        let text = name.to_string();
+        if text.chars().next().is_some_and(|c| c.is_uppercase()) {
+            cx.error(
+                name.span(),
+                format!(
+                    "{what} `{text}` must be lower case, as in `{}`: in a body an upper-case name is read as a \
+                     constant of your crate",
+                    crate::expand::snake_case(&text)
+                ),
+            );
+        }
+    }
+}
+
+/// `params { b = 0 }`, `k = 1.0f32`: a nominal value is an `f64`.
+fn check_nominal_values(cx: &mut Ctxt, model: &ModelDecl) {
+    for p in &model.params {
+        let mut e = &p.nominal;
+        if let Expr::Unary(syn::ExprUnary { op: UnOp::Neg(_), expr, .. }) = e {
+            e = expr;
+        }
+        match e {
+            Expr::Lit(syn::ExprLit { lit: Lit::Int(i), .. }) => cx.error(
+                i.span(),
+                format!("the nominal value of `{}` is an integer; write `{}.0`", p.var.name, i.base10_digits()),
+            ),
+            Expr::Lit(syn::ExprLit { lit: Lit::Float(f), .. }) if !f.suffix().is_empty() && f.suffix() != "f64" => cx
+                .error(
+                    f.span(),
+                    format!(
+                        "the nominal value of `{}` is an `{}`; parameters are `f64`: write `{}`",
+                        p.var.name,
+                        f.suffix(),
+                        f.base10_digits()
+                    ),
+                ),
+            _ => {}
+        }
+    }
+}
+
+/// `observation Unicycle(..)`, `observation MState(..)`: generated type names must not collide,
+/// with each other or with the structs the model generates.
 fn check_type_names(cx: &mut Ctxt, model: &ModelDecl) {
     let mut seen: HashMap<String, &'static str> = HashMap::new();
     seen.insert(model.name.to_string(), "the model");
+    for (suffix, what) in [
+        ("State", "the model's states struct"),
+        ("Input", "the model's inputs struct"),
+        ("Params", "the model's parameters struct"),
+        ("Noise", "the model's noise table"),
+    ] {
+        seen.insert(format!("{}{suffix}", model.name), what);
+    }
+    for o in &model.observations {
+        seen.entry(format!("{}Data", o.name)).or_insert("an observation's data struct");
+    }
+    for f in &model.filters {
+        seen.entry(format!("{}Augmented", f.name)).or_insert("a filter's augmented struct");
+        seen.entry(format!("{}Init", f.name)).or_insert("a filter's initial-values struct");
+    }
     for (name, what) in model
         .observations
         .iter()
@@ -278,6 +364,7 @@ fn lower_observation(cx: &mut Ctxt, globals: &HashMap<String, Kind>, obs: &Obser
                     Var { docs: target.docs.clone(), name: target.name.clone(), angle: target.angle.clone() },
                     ex,
                 ));
+                scope.entry(target.name.to_string()).or_insert(Kind::Output);
                 order.push(StmtIr::Assign(outputs.len() - 1));
             }
         }
@@ -356,6 +443,11 @@ fn lower_expr(cx: &mut Ctxt, scope: &HashMap<String, Kind>, expr: &Expr, block: 
         Expr::Paren(p) => Ex::Paren(Box::new(lower(cx, &p.expr))),
         Expr::Group(g) => Ex::Paren(Box::new(lower(cx, &g.expr))),
         Expr::Lit(l) => match &l.lit {
+            Lit::Float(f) if !f.suffix().is_empty() => {
+                let msg = format!("`{f}`: a body computes in `f64`; write `{}` without the suffix", f.base10_digits());
+                cx.error(f.span(), msg);
+                Ex::Float(syn::parse_quote!(0.0))
+            }
             Lit::Float(f) => Ex::Float(f.clone()),
             Lit::Int(i) => {
                 let msg = format!("integer literal `{i}` in arithmetic; write `{}.0`", i.base10_digits());
@@ -377,12 +469,38 @@ fn lower_expr(cx: &mut Ctxt, scope: &HashMap<String, Kind>, expr: &Expr, block: 
                         );
                         return Ex::Var(ident.clone());
                     }
-                    Some(_) => return Ex::Var(ident.clone()),
-                    None if !is_constant(&p.path) => {
+                    Some(Kind::Output) => {
                         cx.error(
                             ident.span(),
                             format!(
-                                "unknown name `{ident}` in {}; it is not a state, input, parameter or `let` binding{}",
+                                "output `{ident}` cannot be read in {block}: outputs are what it computes; compute the \
+                                 shared part once with `let` and use that in both"
+                            ),
+                        );
+                        return Ex::Var(ident.clone());
+                    }
+                    Some(_) => return Ex::Var(ident.clone()),
+                    None if ident == "t" || ident == "time" => {
+                        cx.error(
+                            ident.span(),
+                            format!(
+                                "the time `{ident}` is not available in {}: the model is time-invariant; give a \
+                                 time-varying signal as an input",
+                                block_name(block)
+                            ),
+                        );
+                        return Ex::Var(ident.clone());
+                    }
+                    None if !is_constant(&p.path) => {
+                        let known = if observation {
+                            "a state, parameter, observation datum or `let` binding"
+                        } else {
+                            "a state, input, parameter or `let` binding"
+                        };
+                        cx.error(
+                            ident.span(),
+                            format!(
+                                "unknown name `{ident}` in {}; it is not {known}{}",
                                 block_name(block),
                                 suggest(ident, scope)
                             ),
@@ -401,6 +519,22 @@ fn lower_expr(cx: &mut Ctxt, scope: &HashMap<String, Kind>, expr: &Expr, block: 
         Expr::Binary(b) => {
             let op = match b.op {
                 BinOp::Add(_) | BinOp::Sub(_) | BinOp::Mul(_) | BinOp::Div(_) => b.op,
+                BinOp::BitXor(op) => {
+                    cx.error(
+                        op.span,
+                        "`^` is not a power (in Rust it is exclusive or); write `x.powi(2)` for an integer exponent, \
+                         `x.powf(2.5)` for a constant one",
+                    );
+                    return Ex::Float(syn::parse_quote!(0.0));
+                }
+                BinOp::Rem(op) => {
+                    cx.error(
+                        op.span,
+                        "`%` is not supported in a model body: the remainder is not smooth; declare an angle \
+                         `#[angle]` to have it wrapped",
+                    );
+                    return Ex::Float(syn::parse_quote!(0.0));
+                }
                 op => {
                     cx.error_spanned(
                         &op,
@@ -449,6 +583,16 @@ fn lower_expr(cx: &mut Ctxt, scope: &HashMap<String, Kind>, expr: &Expr, block: 
                 .map(|a| match kind {
                     MethodKind::Int => match a {
                         Expr::Lit(syn::ExprLit { lit: Lit::Int(i), .. }) => Ex::Int(i.clone()),
+                        Expr::Unary(syn::ExprUnary { op: UnOp::Neg(_), expr, .. })
+                            if matches!(expr.as_ref(), Expr::Lit(syn::ExprLit { lit: Lit::Int(_), .. })) =>
+                        {
+                            let n = quote::quote!(#expr).to_string();
+                            let x = &m.receiver;
+                            let x = quote::quote!(#x).to_string();
+                            let fix = if n == "1" { format!("{x}.recip()") } else { format!("{x}.powi({n}).recip()") };
+                            cx.error(a.span(), format!("`powi` takes no negative exponent; write `{fix}`"));
+                            Ex::Float(syn::parse_quote!(0.0))
+                        }
                         _ => {
                             cx.error(a.span(), "the exponent of `powi` must be an integer literal, as in `x.powi(2)`");
                             Ex::Float(syn::parse_quote!(0.0))
@@ -488,16 +632,27 @@ fn lower_expr(cx: &mut Ctxt, scope: &HashMap<String, Kind>, expr: &Expr, block: 
             "`match` is not supported in a model body: the equations must be smooth for the Jacobians",
         ),
         Expr::Closure(c) => unsupported_at(cx, c.or1_token.span, "closures are not supported in a model body"),
-        Expr::Field(f) => unsupported(
+        Expr::Field(f) => {
+            let member = &f.member;
+            let member = quote::quote!(#member).to_string();
+            let msg = if method_kind(&member).is_some() {
+                let base = &f.base;
+                format!("`{member}` is a method: call it with parentheses, `{}.{member}()`", quote::quote!(#base))
+            } else {
+                format!(
+                    "field access is not supported in a model body; declare `{member}` as a state, input, parameter or observation data"
+                )
+            };
+            unsupported(cx, expr, &msg)
+        }
+        Expr::Cast(c) => {
+            unsupported_at(cx, c.as_token.span, "no cast is needed: every number in a body is already an `f64`")
+        }
+        Expr::Tuple(_) | Expr::Array(_) | Expr::Index(_) => unsupported(
             cx,
             expr,
-            &format!(
-                "field access is not supported in a model body; declare `{}` as a state, input, parameter or observation data",
-                {
-                    let member = &f.member;
-                    quote::quote!(#member).to_string()
-                }
-            ),
+            "tuples and arrays are not supported in a model body: declare one named state, input, parameter or \
+             output per component",
         ),
         Expr::Macro(m) => unsupported(cx, &m.mac.path, "macros are not supported in a model body"),
         Expr::Assign(a) => {

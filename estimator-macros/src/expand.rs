@@ -137,12 +137,16 @@ fn named_struct(
             },
         ),
     };
-    quote! {
+    // Spanned at the declared name, so that a clash with another item points at it.
+    let definition = quote_spanned! {ty.span()=>
         #[doc = #doc]
         #[derive(Debug, Clone, Copy, PartialEq, #derive_default)]
         #vis struct #ty {
             #( #(#docs)* pub #names: f64, )*
         }
+    };
+    quote! {
+        #definition
 
         impl #ty {
             #( #[doc = #const_docs] pub const #consts: usize = #idx; )*
@@ -399,7 +403,7 @@ fn expand_observation(model: &Model, ir: &ObservationIr, obs: &crate::ast::Obser
     let rt = rt();
     let vis = &decl.vis;
     let name = &obs.name;
-    let data_ty = format_ident!("{}Data", name);
+    let data_ty = format_ident!("{}Data", name, span = name.span());
     let noise_ty = format_ident!("{}Noise", decl.name);
     let noise_field = format_ident!("{}", snake_case(&name.to_string()));
     let (nx, np) = (lit(decl.states.len()), lit(decl.params.len()));
@@ -828,6 +832,28 @@ fn expand_observation_linearisation(
             let mut #out = #rt::ObservationLinearisation::<#nzl, #nxl, #npl>::zeros();
             #code
             #out
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::snake_case;
+
+    /// The noise table's field of an observation, and the hint for an upper-case name.
+    #[test]
+    fn snake_case_splits_words_acronyms_and_digits() {
+        for (name, snake) in [
+            ("RangeBearing", "range_bearing"),
+            ("Gps", "gps"),
+            ("GPSFix", "gps_fix"),
+            ("Gps2Fix", "gps2_fix"),
+            ("Kt", "kt"),
+            ("V", "v"),
+            ("already_snake", "already_snake"),
+            ("IMU", "imu"),
+        ] {
+            assert_eq!(snake_case(name), snake, "{name}");
         }
     }
 }

@@ -67,7 +67,13 @@ impl Parse for ModelDecl {
                 "process" => {
                     no_attrs(&attrs, &kw)?;
                     let args;
-                    parenthesized!(args in content);
+                    let parens = parenthesized!(args in content);
+                    if args.is_empty() {
+                        return Err(syn::Error::new(
+                            parens.span.join(),
+                            "`process` needs the name of its sample time: `process(dt)`",
+                        ));
+                    }
                     let dt: Ident = args.parse()?;
                     if !args.is_empty() {
                         return Err(args.error("`process` takes one name, the sample time: `process(dt)`"));
@@ -243,19 +249,55 @@ fn parse_body(input: ParseStream) -> syn::Result<Vec<Stmt>> {
         let attrs = content.call(Attribute::parse_outer)?;
         if content.peek(Token![let]) {
             content.parse::<Token![let]>()?;
+            if let Some(m) = content.parse::<Option<Token![mut]>>()? {
+                return Err(syn::Error::new(
+                    m.span,
+                    "`let mut` is not needed: a `let` binding is computed once, as `let w = ...;`",
+                ));
+            }
             let name: Ident = content.parse()?;
             content.parse::<Token![=]>()?;
             let expr: Expr = content.parse()?;
-            content.parse::<Token![;]>()?;
+            end_of_statement(&content, &expr)?;
             stmts.push(Stmt::Let { attrs, name, expr: Box::new(expr) });
         } else {
             let (docs, angle) = split_attrs(attrs)?;
             let name: Ident = content.parse()?;
+            compound_assignment(&content, &name)?;
             content.parse::<Token![=]>()?;
             let expr: Expr = content.parse()?;
-            content.parse::<Token![;]>()?;
+            end_of_statement(&content, &expr)?;
             stmts.push(Stmt::Assign { target: Var { docs, name, angle }, expr: Box::new(expr) });
         }
     }
     Ok(stmts)
+}
+
+/// `x = a + b` with no `;`: reported at the end of the expression, not at the next statement.
+fn end_of_statement(input: ParseStream, expr: &Expr) -> syn::Result<()> {
+    if input.peek(Token![;]) {
+        input.parse::<Token![;]>()?;
+        return Ok(());
+    }
+    let last = quote::ToTokens::into_token_stream(expr).into_iter().last();
+    let span = last.map_or_else(|| input.span(), |t| t.span());
+    Err(syn::Error::new(span, "expected `;` after this equation"))
+}
+
+/// `x += 1.0`: the language has equations, not updates.
+fn compound_assignment(input: ParseStream, name: &Ident) -> syn::Result<()> {
+    let op = if input.peek(Token![+=]) {
+        "+"
+    } else if input.peek(Token![-=]) {
+        "-"
+    } else if input.peek(Token![*=]) {
+        "*"
+    } else if input.peek(Token![/=]) {
+        "/"
+    } else {
+        return Ok(());
+    };
+    Err(input.error(format!(
+        "`{op}=` is not an equation: write `{name} = {name} {op} ...;`, each state's next value (or derivative) in full"
+    )))
 }

@@ -1,0 +1,9 @@
+estimator_core::model! {
+    model M {
+        states { }
+        inputs { v }
+        process(dt) { }
+    }
+}
+
+fn main() {}
