@@ -46,6 +46,8 @@ enum Kind {
     Local,
     /// An observation's output, in that observation's scope after it is assigned.
     Output,
+    /// A `let` name of the body, before its `let`.
+    LaterLet,
 }
 
 impl Kind {
@@ -58,6 +60,7 @@ impl Kind {
             Kind::SampleTime => "the sample time",
             Kind::Local => "a `let` binding",
             Kind::Output => "an output of this observation",
+            Kind::LaterLet => "a `let` binding further down",
         }
     }
 }
@@ -125,6 +128,9 @@ fn declare_unique<'a>(
 ) {
     for name in names {
         match scope.get(&name.to_string()) {
+            Some(Kind::LaterLet) => {
+                scope.insert(name.to_string(), kind);
+            }
             Some(prev) => {
                 cx.error(name.span(), format!("duplicate name `{name}`: already declared as {}", prev.describe()))
             }
@@ -178,6 +184,15 @@ fn check_snake_case(cx: &mut Ctxt, model: &ModelDecl) {
                     crate::expand::snake_case(&text)
                 ),
             );
+        }
+    }
+}
+
+/// The body's `let` names, known before their `let` only to say that they come too late.
+fn announce_lets(scope: &mut HashMap<String, Kind>, body: &[Stmt]) {
+    for stmt in body {
+        if let Stmt::Let { name, .. } = stmt {
+            scope.entry(name.to_string()).or_insert(Kind::LaterLet);
         }
     }
 }
@@ -253,6 +268,7 @@ fn lower_process(cx: &mut Ctxt, model: &ModelDecl, globals: &HashMap<String, Kin
     let mut assigned: Vec<Option<Ex>> = model.states.iter().map(|_| None).collect();
     let mut lets = Vec::new();
     let mut order = Vec::new();
+    announce_lets(&mut scope, &process.body);
     for stmt in &process.body {
         match stmt {
             Stmt::Let { attrs, name, expr } => {
@@ -347,6 +363,7 @@ fn lower_observation(cx: &mut Ctxt, globals: &HashMap<String, Kind>, obs: &Obser
     let mut lets = Vec::new();
     let mut outputs: Vec<(Var, Ex)> = Vec::new();
     let mut order = Vec::new();
+    announce_lets(&mut scope, &obs.body);
     for stmt in &obs.body {
         match stmt {
             Stmt::Let { attrs, name, expr } => {
@@ -466,6 +483,15 @@ fn lower_expr(cx: &mut Ctxt, scope: &HashMap<String, Kind>, expr: &Expr, block: 
                         cx.error(
                             ident.span(),
                             format!("input `{ident}` cannot be used in {block}: observations depend on states, parameters and data"),
+                        );
+                        return Ex::Var(ident.clone());
+                    }
+                    Some(Kind::LaterLet) => {
+                        cx.error(
+                            ident.span(),
+                            format!(
+                                "`{ident}` is used before its `let`; move `let {ident} = ...;` above its first use"
+                            ),
                         );
                         return Ex::Var(ident.clone());
                     }
