@@ -14,6 +14,8 @@ pub mod autodiff;
 #[cfg(feature = "std")]
 pub mod consistency;
 mod covariance;
+#[cfg(feature = "std")]
+pub mod delayed;
 pub mod ekf;
 pub mod error;
 pub mod integrate;

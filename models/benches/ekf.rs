@@ -1,7 +1,7 @@
 //! Generated filters against hand-written nalgebra EKFs on the same data, and the growth of the cost
 //! with the state dimension. Run with `cargo bench -p models --bench ekf`.
 
-use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
+use criterion::{BatchSize, BenchmarkId, Criterion, criterion_group, criterion_main};
 use estimator_core::nalgebra::{Matrix2, Matrix3, Matrix4, Vector3, Vector4};
 use estimator_core::{InputNoise, Jacobians, ProcessNoise};
 use models::motor::*;
@@ -187,6 +187,35 @@ fn motor_step(c: &mut Criterion) {
     group.finish();
 }
 
+/// A measurement that arrives k steps late: rewind, split the step, fuse, replay k steps.
+fn delayed_rewind(c: &mut Criterion) {
+    let (generated, _) = bias_filters();
+    let mut delayed = estimator_core::delayed::Delayed::new(generated, 10.0, 1000);
+    for _ in 0..500 {
+        delayed.predict(&U, DT).expect("finite");
+    }
+    let z = RangeBearing { range: 11.0, bearing: 0.35 };
+    let mut group = c.benchmark_group("delayed measurement: rewind and replay k steps");
+    group.bench_function("in time (k = 0)", |b| {
+        b.iter_batched(
+            || delayed.clone(),
+            |mut d| black_box(d.update(&z, &LANDMARK, d.time()).expect("fused")),
+            BatchSize::SmallInput,
+        )
+    });
+    for k in [1usize, 10, 100] {
+        let at = delayed.time() - (k as f64 - 0.5) * DT;
+        group.bench_with_input(BenchmarkId::from_parameter(k), &at, |b, &at| {
+            b.iter_batched(
+                || delayed.clone(),
+                |mut d| black_box(d.update(&z, &LANDMARK, at).expect("fused")),
+                BatchSize::SmallInput,
+            )
+        });
+    }
+    group.finish();
+}
+
 macro_rules! scaling_case {
     ($group:expr, $module:ident, $n:expr) => {{
         use scaling_models::$module::*;
@@ -232,5 +261,5 @@ fn scaling(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, bias_step, pendulum_step, motor_step, scaling);
+criterion_group!(benches, bias_step, pendulum_step, motor_step, delayed_rewind, scaling);
 criterion_main!(benches);

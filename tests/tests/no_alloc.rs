@@ -100,3 +100,31 @@ fn pendulum_rk4_steps_do_not_allocate() {
     });
     assert_eq!(n, 0, "{n} heap allocations in 1000 predict/update steps");
 }
+
+/// The delayed-measurement history is a ring allocated once: stepping, fusing in time, and
+/// rewinding for a late measurement allocate nothing, even with the ring full.
+#[test]
+fn delayed_measurements_do_not_allocate() {
+    let ekf = BiasEkf::new(BiasEkfInit {
+        mean: BiasEkfAugmented::default(),
+        std: BiasEkfAugmented { x: 0.1, y: 0.1, phi: 0.05, b: 0.02 },
+        process_noise: ProcessNoise::Density(BiasEkfAugmented { b: 1e-4, ..Default::default() }),
+        input_noise: InputNoise::Density(UnicycleInput { v: 0.05, omega: 0.02 }),
+        params: UnicycleParams::default(),
+        noise: UnicycleNoise { range_bearing: RangeBearing { range: 0.1, bearing: 0.01 } },
+    })
+    .expect("valid");
+    let mut delayed = estimator_core::delayed::Delayed::new(ekf, 1.0, 100);
+    let landmark = RangeBearingData { xa: 10.0, ya: 5.0 };
+    let u = UnicycleInput { v: 1.0, omega: 0.1 };
+    let n = allocations_in(|| {
+        for k in 0..1000 {
+            delayed.predict(&u, 0.005).expect("finite");
+            if k % 10 == 5 {
+                let z = RangeBearing { range: 11.0 - 0.005 * k as f64, bearing: 0.45 };
+                delayed.update(&z, &landmark, delayed.time() - 0.0123).expect("fused late");
+            }
+        }
+    });
+    assert_eq!(n, 0, "{n} heap allocations in 1000 steps with 100 late measurements");
+}

@@ -1,0 +1,252 @@
+//! Out-of-sequence (delayed) measurements: a filter with a bounded history of its steps, so that
+//! a measurement that arrives after the filter has moved past its time is fused at that time.
+//! It rewinds to the step that holds the measurement's time, splits that step there, fuses, and
+//! replays the stored steps forward: exactly what the filter would have done with the measurement
+//! in time order. A measurement older than the window is rejected and the filter left as it was.
+//!
+//! The history is a ring of fixed capacity, allocated once: stepping allocates nothing. When it is
+//! full, the oldest step is forgotten, so the window that can be rewound is the shorter of
+//! `window` seconds and `capacity` steps.
+
+use crate::ekf::{Ekf, Innovation};
+use crate::error::EstimatorError;
+use crate::model::{Filter, Model, Observation};
+use std::collections::VecDeque;
+
+/// Why a delayed filter refused a call.
+#[allow(missing_docs)]
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum DelayedError {
+    /// The measurement is older than what the history can rewind.
+    #[error(
+        "measurement at t = {time} s is {age} s old, beyond the rewind window ({window} s, back to t = {oldest} s)"
+    )]
+    TooOld { time: f64, age: f64, window: f64, oldest: f64 },
+    /// The measurement is later than the filter's time: predict to it first.
+    #[error("measurement at t = {time} s is ahead of the filter's time {now} s: predict to it first")]
+    Ahead { time: f64, now: f64 },
+    /// The measurement's time is not finite.
+    #[error("measurement time {time} is not finite")]
+    NonFiniteTime { time: f64 },
+    /// The filter rejected a step (the new measurement, or a stored one replayed after it).
+    #[error(transparent)]
+    Filter(#[from] EstimatorError),
+}
+
+#[derive(Clone)]
+enum Step<U, Z, D> {
+    /// A predict ending at `end` (kept, not recomputed, so that splitting a step cannot move the
+    /// times after it by a rounding).
+    Predict {
+        input: U,
+        dt: f64,
+        end: f64,
+    },
+    Update {
+        z: Z,
+        data: D,
+    },
+}
+
+#[derive(Clone)]
+struct Entry<E, U, Z, D> {
+    /// The filter before the step, and the time the step starts at.
+    before: E,
+    start: f64,
+    step: Step<U, Z, D>,
+}
+
+type Input<F, const NX: usize, const NU: usize, const NP: usize, const N: usize> =
+    <<F as Filter<NX, NU, NP, N>>::Model as Model<NX, NU, NP>>::Input;
+
+/// A filter that fuses measurements of observation `O` at their own time, within a window.
+#[derive(Clone)]
+pub struct Delayed<
+    F,
+    O,
+    const NX: usize,
+    const NU: usize,
+    const NP: usize,
+    const N: usize,
+    const NZ: usize,
+    const ND: usize,
+> where
+    F: Filter<NX, NU, NP, N>,
+    O: Observation<NX, NP, NZ, ND>,
+{
+    ekf: Ekf<F, NX, NU, NP, N>,
+    time: f64,
+    window: f64,
+    capacity: usize,
+    history: VecDeque<Entry<Ekf<F, NX, NU, NP, N>, Input<F, NX, NU, NP, N>, O, O::Data>>,
+    /// The steps after a rewind point, set aside while the new measurement is fused.
+    later: VecDeque<Entry<Ekf<F, NX, NU, NP, N>, Input<F, NX, NU, NP, N>, O, O::Data>>,
+    /// While rewinding the ring may hold up to two steps more than its capacity (the split and
+    /// the new update), so that an error can restore it exactly.
+    rewinding: bool,
+}
+
+impl<F, O, const NX: usize, const NU: usize, const NP: usize, const N: usize, const NZ: usize, const ND: usize>
+    Delayed<F, O, NX, NU, NP, N, NZ, ND>
+where
+    F: Filter<NX, NU, NP, N>,
+    O: Observation<NX, NP, NZ, ND, Noise = <F::Model as Model<NX, NU, NP>>::Noise>,
+    O::Data: Copy,
+    Input<F, NX, NU, NP, N>: Copy,
+{
+    /// Wraps `ekf`, at time 0, keeping up to `capacity` steps and `window` seconds of history.
+    pub fn new(ekf: Ekf<F, NX, NU, NP, N>, window: f64, capacity: usize) -> Self {
+        Self {
+            ekf,
+            time: 0.0,
+            window,
+            capacity: capacity.max(1),
+            history: VecDeque::with_capacity(capacity.max(1) + 3),
+            later: VecDeque::with_capacity(capacity.max(1) + 3),
+            rewinding: false,
+        }
+    }
+
+    /// The filter at the latest time.
+    pub fn filter(&self) -> &Ekf<F, NX, NU, NP, N> {
+        &self.ekf
+    }
+
+    /// The latest time [s].
+    pub fn time(&self) -> f64 {
+        self.time
+    }
+
+    /// The oldest time a measurement can still be fused at.
+    pub fn oldest(&self) -> f64 {
+        let stored = self.history.front().map_or(self.time, |e| e.start);
+        stored.max(self.time - self.window)
+    }
+
+    fn push(&mut self, entry: Entry<Ekf<F, NX, NU, NP, N>, Input<F, NX, NU, NP, N>, O, O::Data>) {
+        if !self.rewinding && self.history.len() >= self.capacity {
+            self.history.pop_front();
+        }
+        self.history.push_back(entry);
+    }
+
+    fn forget_old(&mut self) {
+        while self.history.front().is_some_and(|e| e.start < self.time - self.window) && self.history.len() > 1 {
+            self.history.pop_front();
+        }
+    }
+
+    /// Predicts by `dt` under `u`, and remembers the step.
+    pub fn predict(&mut self, u: &Input<F, NX, NU, NP, N>, dt: f64) -> Result<(), EstimatorError> {
+        let end = self.time + dt;
+        self.step_predict(*u, dt, end)?;
+        self.forget_old();
+        Ok(())
+    }
+
+    fn step_predict(&mut self, input: Input<F, NX, NU, NP, N>, dt: f64, end: f64) -> Result<(), EstimatorError> {
+        let before = self.ekf.clone();
+        self.ekf.predict(&input, dt)?;
+        self.push(Entry { before, start: self.time, step: Step::Predict { input, dt, end } });
+        self.time = end;
+        Ok(())
+    }
+
+    fn step_update(&mut self, z: O, data: O::Data) -> Result<Innovation<NZ>, EstimatorError> {
+        let before = self.ekf.clone();
+        let innovation = self.ekf.update(&z, &data)?;
+        self.push(Entry { before, start: self.time, step: Step::Update { z, data } });
+        Ok(innovation)
+    }
+
+    /// Fuses `z`, measured at time `at`. At the latest time it is an ordinary update; earlier, the
+    /// filter rewinds to `at`, fuses and replays what came after. On any error the filter, its
+    /// time and its history are exactly as they were.
+    pub fn update(&mut self, z: &O, data: &O::Data, at: f64) -> Result<Innovation<NZ>, DelayedError> {
+        if !at.is_finite() {
+            return Err(DelayedError::NonFiniteTime { time: at });
+        }
+        if at > self.time {
+            return Err(DelayedError::Ahead { time: at, now: self.time });
+        }
+        if at == self.time {
+            return Ok(self.step_update(*z, *data)?);
+        }
+        let oldest = self.oldest();
+        if at < oldest {
+            return Err(DelayedError::TooOld { time: at, age: self.time - at, window: self.window, oldest });
+        }
+        // The first step that starts after `at`; the one before it may contain `at`.
+        let k = self.history.iter().position(|e| e.start > at).unwrap_or(self.history.len());
+        let split = match k.checked_sub(1).map(|i| &self.history[i]) {
+            Some(Entry { step: Step::Predict { input, end, .. }, start, .. }) if *end > at && *start < at => {
+                Some((*input, *end))
+            }
+            _ => None,
+        };
+        let from = if split.is_some() { k - 1 } else { k };
+        let (saved_ekf, saved_time) = (self.ekf.clone(), self.time);
+        self.later.clear();
+        self.later.extend(self.history.drain(from..));
+        if let Some(first) = self.later.front() {
+            self.ekf = first.before.clone();
+            self.time = first.start;
+        }
+        self.rewinding = true;
+        let outcome = self.fuse_and_replay(z, data, at, split);
+        self.rewinding = false;
+        if outcome.is_ok() {
+            while self.history.len() > self.capacity {
+                self.history.pop_front();
+            }
+        } else {
+            // Undo: drop what the replay recorded, put the set-aside steps back.
+            let replayed = self.history.len() - from.min(self.history.len());
+            for _ in 0..replayed {
+                self.history.pop_back();
+            }
+            self.history.extend(self.later.drain(..));
+            self.ekf = saved_ekf;
+            self.time = saved_time;
+        }
+        self.later.clear();
+        outcome
+    }
+
+    fn fuse_and_replay(
+        &mut self,
+        z: &O,
+        data: &O::Data,
+        at: f64,
+        split: Option<(Input<F, NX, NU, NP, N>, f64)>,
+    ) -> Result<Innovation<NZ>, DelayedError> {
+        let Some((input, end)) = split else {
+            let innovation = self.step_update(*z, *data)?;
+            self.replay(0)?;
+            return Ok(innovation);
+        };
+        // The step that holds `at`, cut in two around the measurement.
+        self.step_predict(input, at - self.time, at)?;
+        let innovation = self.step_update(*z, *data)?;
+        self.step_predict(input, end - at, end)?;
+        self.replay(1)?;
+        Ok(innovation)
+    }
+
+    /// Re-applies the set-aside steps from index `skip` on.
+    fn replay(&mut self, skip: usize) -> Result<(), DelayedError> {
+        for i in skip..self.later.len() {
+            match &self.later[i].step {
+                Step::Predict { input, dt, end } => {
+                    let (input, dt, end) = (*input, *dt, *end);
+                    self.step_predict(input, dt, end)?;
+                }
+                Step::Update { z, data } => {
+                    let (z, data) = (*z, *data);
+                    self.step_update(z, data)?;
+                }
+            }
+        }
+        Ok(())
+    }
+}

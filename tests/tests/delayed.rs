@@ -1,0 +1,146 @@
+//! Out-of-sequence measurements: delaying every measurement's arrival by a random amount within
+//! the window gives the estimates of the time-ordered log; a measurement past the window is
+//! refused and the filter is left bit for bit as it was.
+
+use estimator_core::delayed::{Delayed, DelayedError};
+use estimator_core::{InputNoise, Model, NamedVector, ProcessNoise};
+use models::unicycle::*;
+use rand::rngs::StdRng;
+use rand::{Rng, SeedableRng};
+
+const DT: f64 = 0.01;
+const STEPS: usize = 3000;
+
+fn filter() -> BiasEkf {
+    BiasEkf::new(BiasEkfInit {
+        mean: BiasEkfAugmented { x: 0.0, y: 0.0, phi: 0.1, b: 0.0 },
+        std: BiasEkfAugmented { x: 0.1, y: 0.1, phi: 0.05, b: 0.02 },
+        process_noise: ProcessNoise::Density(BiasEkfAugmented { b: 1e-3, ..Default::default() }),
+        input_noise: InputNoise::Density(UnicycleInput { v: 0.05, omega: 0.02 }),
+        params: UnicycleParams { b: 0.0, d: 0.3 },
+        noise: UnicycleNoise { range_bearing: RangeBearing { range: 0.1, bearing: 0.02 } },
+    })
+    .expect("valid")
+}
+
+fn input(k: usize) -> UnicycleInput {
+    UnicycleInput { v: 1.0 + 0.3 * (k as f64 * 0.01).sin(), omega: 0.2 * (k as f64 * 0.003).cos() }
+}
+
+/// Sightings at random times (off the input grid), from a truth driven by the same inputs.
+fn sightings(rng: &mut StdRng) -> Vec<(f64, RangeBearing, RangeBearingData)> {
+    let landmarks = [(5.0, 5.0), (-4.0, 6.0), (0.0, -7.0), (9.0, -2.0)];
+    let params = UnicycleParams { b: 0.01, d: 0.3 }.to_vector();
+    let mut truth = vec![UnicycleState { x: 0.0, y: 0.0, phi: 0.1 }.to_vector()];
+    for k in 0..STEPS {
+        let x = *truth.last().unwrap();
+        truth.push(<Unicycle as Model<3, 2, 2>>::process(&x, &input(k).to_vector(), &params, DT));
+    }
+    let mut out: Vec<(f64, RangeBearing, RangeBearingData)> = (0..400)
+        .map(|i| {
+            let at = rng.random_range(0.001..(STEPS as f64 * DT - 0.001));
+            let x = truth[(at / DT) as usize];
+            let (xa, ya) = landmarks[i % landmarks.len()];
+            let (xs, ys) = (x[0] + 0.3 * x[2].cos(), x[1] + 0.3 * x[2].sin());
+            let z = RangeBearing {
+                range: ((xa - xs).powi(2) + (ya - ys).powi(2)).sqrt() + rng.random_range(-0.1..0.1),
+                bearing: (ya - ys).atan2(xa - xs) - x[2] + rng.random_range(-0.02..0.02),
+            };
+            (at, z, RangeBearingData { xa, ya })
+        })
+        .collect();
+    out.sort_by(|a, b| a.0.total_cmp(&b.0));
+    out
+}
+
+/// The same log in time order: each step cut at the measurements inside it.
+fn time_ordered(measurements: &[(f64, RangeBearing, RangeBearingData)]) -> BiasEkf {
+    let mut ekf = filter();
+    let (mut t, mut next) = (0.0_f64, 0);
+    for k in 0..STEPS {
+        let end = t + DT;
+        let mut cur = t;
+        while next < measurements.len() && measurements[next].0 < end {
+            let (at, z, data) = measurements[next];
+            if at > cur {
+                ekf.predict(&input(k), at - cur).expect("finite");
+                cur = at;
+            }
+            ekf.update(&z, &data).expect("finite");
+            next += 1;
+        }
+        ekf.predict(&input(k), end - cur).expect("finite");
+        t = end;
+    }
+    ekf
+}
+
+#[test]
+fn delayed_arrivals_give_the_time_ordered_estimates() {
+    for seed in 0..3 {
+        let mut rng = StdRng::seed_from_u64(seed);
+        let measurements = sightings(&mut rng);
+        let reference = time_ordered(&measurements);
+        // Each arrives up to 0.5 s late, in arrival order; the window is 1 s.
+        let mut arrivals: Vec<(f64, usize)> =
+            measurements.iter().enumerate().map(|(i, m)| (m.0 + rng.random_range(0.0..0.5), i)).collect();
+        arrivals.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let mut delayed = Delayed::new(filter(), 1.0, 200);
+        let mut next = 0;
+        let mut rewound = 0;
+        for k in 0..STEPS {
+            delayed.predict(&input(k), DT).expect("finite");
+            while next < arrivals.len() && (arrivals[next].0 <= delayed.time() || k == STEPS - 1) {
+                let (at, z, data) = measurements[arrivals[next].1];
+                if at < delayed.time() {
+                    rewound += 1;
+                }
+                delayed.update(&z, &data, at).expect("within the window");
+                next += 1;
+            }
+        }
+        assert_eq!(next, arrivals.len());
+        assert!(rewound > 350, "{rewound} of 400 arrived late");
+        let (a, b) = (delayed.filter(), &reference);
+        let scale = b.covariance().abs().max();
+        assert!(
+            (a.mean() - b.mean()).abs().max() < 1e-12 * b.mean().abs().max(),
+            "seed {seed}: {} vs {}",
+            a.mean(),
+            b.mean()
+        );
+        assert!((a.covariance() - b.covariance()).abs().max() < 1e-12 * scale, "seed {seed}");
+    }
+}
+
+#[test]
+fn a_measurement_past_the_window_is_refused_and_changes_nothing() {
+    let mut delayed = Delayed::new(filter(), 1.0, 500);
+    for k in 0..300 {
+        delayed.predict(&input(k), DT).expect("finite");
+    }
+    let z = RangeBearing { range: 7.0, bearing: 0.3 };
+    let data = RangeBearingData { xa: 5.0, ya: 5.0 };
+    delayed.update(&z, &data, 2.5).expect("0.5 s late is inside the window");
+    let bits = |d: &Delayed<BiasEkfSpec, RangeBearing, 3, 2, 2, 4, 2, 2>| {
+        let f = d.filter();
+        (f.mean().map(f64::to_bits), f.covariance().map(f64::to_bits), d.time().to_bits(), d.oldest().to_bits())
+    };
+    let before = bits(&delayed);
+    let err = delayed.update(&z, &data, 1.5).unwrap_err();
+    assert!(matches!(err, DelayedError::TooOld { .. }), "{err}");
+    assert!(err.to_string().contains("1.5") && err.to_string().contains("window (1 s"), "{err}");
+    assert_eq!(bits(&delayed), before);
+    // Ahead of the filter, and not finite: refused too.
+    assert!(matches!(delayed.update(&z, &data, 3.5), Err(DelayedError::Ahead { .. })));
+    assert!(matches!(delayed.update(&z, &data, f64::NAN), Err(DelayedError::NonFiniteTime { .. })));
+    // A late measurement the filter cannot fuse (a landmark at the sensor) leaves all as it was.
+    let x = delayed.filter().mean();
+    let at_sensor = RangeBearingData { xa: x[0] + 0.3 * x[2].cos(), ya: x[1] + 0.3 * x[2].sin() };
+    let _ = delayed.update(&z, &at_sensor, 2.9);
+    let before = bits(&delayed);
+    let err = delayed.update(&RangeBearing { range: f64::NAN, bearing: 0.0 }, &data, 2.8).unwrap_err();
+    assert!(matches!(err, DelayedError::Filter(_)), "{err}");
+    assert_eq!(bits(&delayed), before);
+    assert!(delayed.update(&z, &data, 2.8).is_ok(), "and the history is intact: the same time fuses after");
+}
