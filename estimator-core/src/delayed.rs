@@ -59,6 +59,10 @@ struct Entry<E, U, Z, D> {
 type Input<F, const NX: usize, const NU: usize, const NP: usize, const N: usize> =
     <<F as Filter<NX, NU, NP, N>>::Model as Model<NX, NU, NP>>::Input;
 
+/// The history's ring: each step with the filter as it was before it.
+type Ring<F, O, const NX: usize, const NU: usize, const NP: usize, const N: usize, const NZ: usize, const ND: usize> =
+    VecDeque<Entry<Ekf<F, NX, NU, NP, N>, Input<F, NX, NU, NP, N>, O, <O as Observation<NX, NP, NZ, ND>>::Data>>;
+
 /// A filter that fuses measurements of observation `O` at their own time, within a window.
 #[derive(Clone)]
 pub struct Delayed<
@@ -78,9 +82,9 @@ pub struct Delayed<
     time: f64,
     window: f64,
     capacity: usize,
-    history: VecDeque<Entry<Ekf<F, NX, NU, NP, N>, Input<F, NX, NU, NP, N>, O, O::Data>>,
+    history: Ring<F, O, NX, NU, NP, N, NZ, ND>,
     /// The steps after a rewind point, set aside while the new measurement is fused.
-    later: VecDeque<Entry<Ekf<F, NX, NU, NP, N>, Input<F, NX, NU, NP, N>, O, O::Data>>,
+    later: Ring<F, O, NX, NU, NP, N, NZ, ND>,
     /// While rewinding the ring may hold up to two steps more than its capacity (the split and
     /// the new update), so that an error can restore it exactly.
     rewinding: bool,
