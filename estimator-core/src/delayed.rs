@@ -64,7 +64,6 @@ type Ring<F, O, const NX: usize, const NU: usize, const NP: usize, const N: usiz
     VecDeque<Entry<Ekf<F, NX, NU, NP, N>, Input<F, NX, NU, NP, N>, O, <O as Observation<NX, NP, NZ, ND>>::Data>>;
 
 /// A filter that fuses measurements of observation `O` at their own time, within a window.
-#[derive(Clone)]
 pub struct Delayed<
     F,
     O,
@@ -88,6 +87,31 @@ pub struct Delayed<
     /// While rewinding the ring may hold up to two steps more than its capacity (the split and
     /// the new update), so that an error can restore it exactly.
     rewinding: bool,
+}
+
+/// A clone keeps the ring's full capacity (a derived one would fit it to the length, and the
+/// next step would allocate).
+impl<F, O, const NX: usize, const NU: usize, const NP: usize, const N: usize, const NZ: usize, const ND: usize> Clone
+    for Delayed<F, O, NX, NU, NP, N, NZ, ND>
+where
+    F: Filter<NX, NU, NP, N>,
+    O: Observation<NX, NP, NZ, ND> + Clone,
+    O::Data: Clone,
+    Input<F, NX, NU, NP, N>: Clone,
+{
+    fn clone(&self) -> Self {
+        let mut history = VecDeque::with_capacity(self.history.capacity());
+        history.extend(self.history.iter().cloned());
+        Self {
+            ekf: self.ekf.clone(),
+            time: self.time,
+            window: self.window,
+            capacity: self.capacity,
+            history,
+            later: VecDeque::with_capacity(self.later.capacity()),
+            rewinding: self.rewinding,
+        }
+    }
 }
 
 impl<F, O, const NX: usize, const NU: usize, const NP: usize, const N: usize, const NZ: usize, const ND: usize>

@@ -190,8 +190,8 @@ fn motor_step(c: &mut Criterion) {
 /// A measurement that arrives k steps late: rewind, split the step, fuse, replay k steps.
 fn delayed_rewind(c: &mut Criterion) {
     let (generated, _) = bias_filters();
-    let mut delayed = estimator_core::delayed::Delayed::new(generated, 10.0, 1000);
-    for _ in 0..500 {
+    let mut delayed = estimator_core::delayed::Delayed::new(generated, 10.0, 200);
+    for _ in 0..150 {
         delayed.predict(&U, DT).expect("finite");
     }
     let z = RangeBearing { range: 11.0, bearing: 0.35 };
@@ -199,7 +199,10 @@ fn delayed_rewind(c: &mut Criterion) {
     group.bench_function("in time (k = 0)", |b| {
         b.iter_batched(
             || delayed.clone(),
-            |mut d| black_box(d.update(&z, &LANDMARK, d.time()).expect("fused")),
+            |mut d| {
+                black_box(d.update(&z, &LANDMARK, d.time()).expect("fused"));
+                d // dropped outside the timing
+            },
             BatchSize::SmallInput,
         )
     });
@@ -208,7 +211,10 @@ fn delayed_rewind(c: &mut Criterion) {
         group.bench_with_input(BenchmarkId::from_parameter(k), &at, |b, &at| {
             b.iter_batched(
                 || delayed.clone(),
-                |mut d| black_box(d.update(&z, &LANDMARK, at).expect("fused")),
+                |mut d| {
+                    black_box(d.update(&z, &LANDMARK, at).expect("fused"));
+                    d
+                },
                 BatchSize::SmallInput,
             )
         });

@@ -127,4 +127,12 @@ fn delayed_measurements_do_not_allocate() {
         }
     });
     assert_eq!(n, 0, "{n} heap allocations in 1000 steps with 100 late measurements");
+    // A clone keeps the ring's capacity, so it does not allocate on its next steps either.
+    let mut copy = delayed.clone();
+    let z = RangeBearing { range: 6.0, bearing: 0.45 };
+    let n = allocations_in(|| {
+        copy.predict(&u, 0.005).expect("finite");
+        copy.update(&z, &landmark, copy.time() - 0.0123).expect("fused late");
+    });
+    assert_eq!(n, 0, "{n} heap allocations after a clone");
 }
