@@ -6,7 +6,7 @@
 use crate::angle::wrap_angles;
 use crate::covariance;
 use crate::error::EstimatorError;
-use crate::model::{Filter, Model, ModelScalar, NamedVector, Observation, check_observation_noise};
+use crate::model::{Filter, Model, ModelScalar, NamedVector, Observation, Transform, check_observation_noise};
 use crate::noise::{InputNoise, ProcessNoise, Scaling};
 use core::convert::identity;
 use core::marker::PhantomData;
@@ -312,6 +312,16 @@ where
         })?;
         // Every observation's noise now, not at its first update.
         <F::Model as Model<NX, NU, NP>>::validate_noise(&init.noise)?;
+        // A transformed parameter starts at theta(k0), with theta's sigma by the delta method.
+        let (mut mean, mut std) = (mean, std);
+        for i in 0..N {
+            let t = Self::transform(i);
+            if let Some(reason) = t.outside(mean[i]) {
+                return Err(EstimatorError::InvalidInit { field: "mean", name: names[i], reason });
+            }
+            std[i] = t.std_to_internal(mean[i], std[i]);
+            mean[i] = t.to_internal(mean[i]);
+        }
         let mut x = mean;
         wrap_angles(&mut x, &<F::Augmented as NamedVector<N>>::ANGLES);
         Ok(Self {
@@ -329,14 +339,24 @@ where
         })
     }
 
+    /// How augmented component `i` is held (`#[positive]`, `#[bounded]`, or as it is).
+    fn transform(i: usize) -> Transform {
+        F::TRANSFORMS.get(i).copied().unwrap_or(Transform::Identity)
+    }
+
     /// The full parameter vector, with the estimated parameters taken from the augmented state
-    /// and the others made scalars by `constant`.
+    /// (mapped back to their own units) and the others made scalars by `constant`.
     fn full_params<D: ModelScalar>(&self, x: &SVector<D, N>, constant: fn(f64) -> D) -> SVector<D, NP> {
         let mut p = self.params.map(constant);
         for (j, &k) in F::ESTIMATED.iter().enumerate() {
-            p[k] = x[NX + j];
+            p[k] = Self::transform(NX + j).to_external(x[NX + j]);
         }
         p
+    }
+
+    /// The augmented vector in the parameters' own units.
+    fn external(&self, x: &SVector<f64, N>) -> SVector<f64, N> {
+        SVector::from_fn(|i, _| Self::transform(i).to_external(x[i]))
     }
 
     /// Splits an augmented vector into the model's states and its full parameter vector.
@@ -403,8 +423,10 @@ where
         mean.fixed_rows_mut::<NX>(0).copy_from(&l.value);
         let mut state = SMatrix::<f64, N, N>::identity();
         state.fixed_view_mut::<NX, NX>(0, 0).copy_from(&l.state);
+        // By the chain rule, a transformed parameter's column is df/dk dk/dtheta.
         for (j, &k) in F::ESTIMATED.iter().enumerate() {
-            state.fixed_view_mut::<NX, 1>(0, NX + j).copy_from(&l.params.column(k));
+            let slope = Self::transform(NX + j).slope(self.x[NX + j]);
+            state.fixed_view_mut::<NX, 1>(0, NX + j).copy_from(&(l.params.column(k) * slope));
         }
         let mut input = SMatrix::<f64, N, NU>::zeros();
         input.fixed_rows_mut::<NX>(0).copy_from(&l.input);
@@ -457,7 +479,8 @@ where
         let mut h = SMatrix::<f64, NZ, N>::zeros();
         h.fixed_columns_mut::<NX>(0).copy_from(&l.state);
         for (j, &k) in F::ESTIMATED.iter().enumerate() {
-            h.set_column(NX + j, &l.params.column(k));
+            let slope = Self::transform(NX + j).slope(self.x[NX + j]);
+            h.set_column(NX + j, &(l.params.column(k) * slope));
         }
         (l.value, h)
     }
@@ -739,7 +762,8 @@ where
         Ok(innovation)
     }
 
-    /// The augmented mean X, in the order of [`Filter::Augmented`].
+    /// The augmented mean X, in the order of [`Filter::Augmented`], in the filter's own coordinates
+    /// (theta for a `#[positive]` or `#[bounded]` parameter; [`estimate`](Self::estimate) gives k).
     pub fn mean(&self) -> &SVector<f64, N> {
         &self.x
     }
@@ -777,9 +801,9 @@ where
         Ok(())
     }
 
-    /// The estimate of every state and estimated parameter, by name.
+    /// The estimate of every state and estimated parameter, by name, in their own units.
     pub fn estimate(&self) -> F::Augmented {
-        F::Augmented::from_vector(&self.x)
+        F::Augmented::from_vector(&self.external(&self.x))
     }
 
     /// Replaces the augmented mean, angles wrapped. Returns [`EstimatorError::InvalidInit`] if it is not finite.
@@ -791,13 +815,27 @@ where
             reason: "not finite",
         })?;
         wrap_angles(&mut x, &<F::Augmented as NamedVector<N>>::ANGLES);
+        for i in 0..N {
+            let t = Self::transform(i);
+            if let Some(reason) = t.outside(x[i]) {
+                return Err(EstimatorError::InvalidInit {
+                    field: "mean",
+                    name: <F::Augmented as NamedVector<N>>::NAMES[i],
+                    reason,
+                });
+            }
+            x[i] = t.to_internal(x[i]);
+        }
         self.x = x;
         Ok(())
     }
 
-    /// The standard deviation of every state and estimated parameter, the square roots of diag(P).
+    /// The standard deviation of every state and estimated parameter, the square roots of diag(P);
+    /// for a transformed parameter, in its own units ([`Transform::std_to_external`]: the
+    /// lognormal's for `#[positive]`, the delta method for `#[bounded]`).
     pub fn std(&self) -> F::Augmented {
-        F::Augmented::from_vector(&self.p.diagonal().map(crate::math::sqrt))
+        let sd = self.p.diagonal().map(crate::math::sqrt);
+        F::Augmented::from_vector(&SVector::from_fn(|i, _| Self::transform(i).std_to_external(self.x[i], sd[i])))
     }
 
     /// The estimated model state.
@@ -847,7 +885,9 @@ where
     pub fn nees_of(&self, truth: &F::Augmented, which: &[bool; N]) -> Option<f64> {
         // Decouple the unmarked components with a unit variance and a zero error: e' P^-1 e is
         // then that of the marked sub-block.
-        let mut e = self.x - truth.to_vector();
+        // In the filter's own coordinates: a transformed parameter's truth goes through its map.
+        let t = truth.to_vector();
+        let mut e = self.x - SVector::<f64, N>::from_fn(|i, _| Self::transform(i).to_internal(t[i]));
         let mut p = SMatrix::<f64, N, N>::identity();
         for i in 0..N {
             if !which[i] {

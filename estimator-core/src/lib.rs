@@ -33,7 +33,9 @@ pub use angle::{wrap_angle, wrap_angles};
 pub use ekf::{Ekf, Init, Innovation, Jacobians, ProcessJacobians};
 pub use error::EstimatorError;
 pub use estimator_macros::model;
-pub use model::{Filter, Model, ModelScalar, NamedVector, Observation, ObservationLinearisation, ProcessLinearisation};
+pub use model::{
+    Filter, Model, ModelScalar, NamedVector, Observation, ObservationLinearisation, ProcessLinearisation, Transform,
+};
 pub use nalgebra;
 pub use noise::{InputNoise, ProcessNoise};
 
@@ -48,8 +50,8 @@ pub mod __private {
     #[cfg(not(feature = "std"))]
     pub use crate::math::Scalar as DualNum;
     pub use crate::model::{
-        Filter, Model, ModelScalar, NamedVector, Observation, ObservationLinearisation, ProcessLinearisation, atan2,
-        check_observation_noise, tanh,
+        Filter, Model, ModelScalar, NamedVector, Observation, ObservationLinearisation, ProcessLinearisation,
+        Transform, atan2, check_observation_noise, tanh,
     };
     pub use nalgebra::SVector;
     #[cfg(feature = "std")]

@@ -163,6 +163,93 @@ pub trait Filter<const NX: usize, const NU: usize, const NP: usize, const N: usi
     type Augmented: NamedVector<N> + Default;
     /// Indices, into the parameter vector, of the parameters appended to the state (in order).
     const ESTIMATED: &'static [usize];
+    /// How each augmented component is held internally, in augmented order (`#[positive]` and
+    /// `#[bounded(lo, hi)]` parameters); components beyond the slice are held as they are.
+    const TRANSFORMS: &'static [Transform] = &[];
+}
+
+/// How the filter holds an estimated parameter: as it is, or through a map that keeps it inside
+/// its domain whatever the update does. The mean and sigma a user gives and reads are in the
+/// parameter's own units; the filter's mean and P (`Ekf::mean`, `Ekf::covariance`) are internal.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Transform {
+    /// k itself.
+    Identity,
+    /// theta = ln k, for k > 0 (`#[positive]`).
+    Log,
+    /// theta = ln((k - lo) / (hi - k)), for lo < k < hi (`#[bounded(lo, hi)]`).
+    Logit {
+        /// The lower bound.
+        lo: f64,
+        /// The upper bound.
+        hi: f64,
+    },
+}
+
+impl Transform {
+    /// theta from k; NaN outside the domain.
+    pub fn to_internal(self, k: f64) -> f64 {
+        match self {
+            Transform::Identity => k,
+            Transform::Log if k > 0.0 => crate::math::ln(k),
+            Transform::Logit { lo, hi } if lo < k && k < hi => crate::math::ln((k - lo) / (hi - k)),
+            _ => f64::NAN,
+        }
+    }
+
+    /// k from theta, in any scalar (dual numbers carry the derivative through).
+    pub fn to_external<D: ModelScalar>(self, theta: D) -> D {
+        match self {
+            Transform::Identity => theta,
+            Transform::Log => theta.exp(),
+            Transform::Logit { lo, hi } => D::from(lo) + D::from(hi - lo) / (D::from(1.0) + (-theta).exp()),
+        }
+    }
+
+    /// dk / dtheta at theta: what turns a derivative by k into one by theta, and theta's sigma
+    /// into k's (the delta method).
+    pub fn slope(self, theta: f64) -> f64 {
+        match self {
+            Transform::Identity => 1.0,
+            Transform::Log => crate::math::exp(theta),
+            Transform::Logit { lo, hi } => {
+                let k = self.to_external(theta);
+                (k - lo) * (hi - k) / (hi - lo)
+            }
+        }
+    }
+
+    /// theta's standard deviation for k's: for a log, the lognormal whose median is k and whose
+    /// spread matches, sigma_theta^2 = ln(1 + (sigma_k / k)^2) (the delta method sigma_k / k when
+    /// that is small); otherwise the delta method.
+    pub fn std_to_internal(self, k: f64, sigma_k: f64) -> f64 {
+        match self {
+            Transform::Log => crate::math::sqrt(crate::math::ln_1p((sigma_k / k) * (sigma_k / k))),
+            _ => sigma_k / self.slope(self.to_internal(k)),
+        }
+    }
+
+    /// k's standard deviation for theta's: the inverse of [`std_to_internal`](Self::std_to_internal).
+    pub fn std_to_external(self, theta: f64, sigma_theta: f64) -> f64 {
+        match self {
+            Transform::Log => {
+                crate::math::exp(theta) * crate::math::sqrt(crate::math::exp_m1(sigma_theta * sigma_theta))
+            }
+            _ => self.slope(theta) * sigma_theta,
+        }
+    }
+
+    /// Why `k` is outside the domain, if it is.
+    pub fn outside(self, k: f64) -> Option<&'static str> {
+        match self {
+            // NaN is outside every domain.
+            Transform::Log if k.is_nan() || k <= 0.0 => Some("a #[positive] parameter must be positive"),
+            Transform::Logit { lo, hi } if k.is_nan() || k <= lo || k >= hi => {
+                Some("a #[bounded(lo, hi)] parameter must lie strictly inside its bounds")
+            }
+            _ => None,
+        }
+    }
 }
 
 /// atan2(y, x) with its derivative (x dy - y dx) / (x^2 + y^2) right wherever (x, y) != (0, 0).

@@ -41,6 +41,17 @@ pub struct Var {
 pub struct Param {
     pub var: Var,
     pub nominal: Expr,
+    /// `#[positive]` or `#[bounded(lo, hi)]`: how a filter that estimates it holds it.
+    pub domain: Option<Domain>,
+}
+
+/// The domain of a parameter, which the filter keeps its estimate inside.
+#[derive(Clone, Copy)]
+pub enum Domain {
+    /// `#[positive]`: estimated as ln k.
+    Positive,
+    /// `#[bounded(lo, hi)]`: estimated as ln((k - lo) / (hi - k)).
+    Bounded(f64, f64),
 }
 
 /// How the process model is given.

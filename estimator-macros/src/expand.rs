@@ -485,6 +485,17 @@ fn expand_filter(model: &Model, ir: &FilterIr, filter: &crate::ast::FilterDecl) 
     let mut fields: Vec<Field> = decl.states.iter().map(Field::of).collect();
     fields.extend(ir.estimated.iter().map(|&i| Field::of(&decl.params[i].var)));
     let estimated = ir.estimated.iter().map(|&i| lit(i));
+    let transforms =
+        decl.states.iter().map(|_| quote!(#rt::Transform::Identity)).chain(ir.estimated.iter().map(|&i| {
+            match decl.params[i].domain {
+                None => quote!(#rt::Transform::Identity),
+                Some(crate::ast::Domain::Positive) => quote!(#rt::Transform::Log),
+                Some(crate::ast::Domain::Bounded(lo, hi)) => {
+                    let (lo, hi) = (Literal::f64_suffixed(lo), Literal::f64_suffixed(hi));
+                    quote!(#rt::Transform::Logit { lo: #lo, hi: #hi })
+                }
+            }
+        }));
     let aug_doc = format!(
         "The augmented state of filter [`{name}`]: the states of [`{model_name}`], then the parameters it estimates."
     );
@@ -514,6 +525,7 @@ fn expand_filter(model: &Model, ir: &FilterIr, filter: &crate::ast::FilterDecl) 
             type Model = #model_name;
             type Augmented = #augmented;
             const ESTIMATED: &'static [usize] = &[#(#estimated),*];
+            const TRANSFORMS: &'static [#rt::Transform] = &[#(#transforms),*];
         }
 
         #(#docs)*

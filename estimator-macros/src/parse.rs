@@ -183,11 +183,17 @@ fn split_attrs(attrs: Vec<Attribute>) -> syn::Result<(Vec<Attribute>, Option<Att
         } else if attr.path().is_ident("angle") {
             attr.meta.require_path_only()?;
             angle = Some(attr);
+        } else if attr.path().is_ident("positive") || attr.path().is_ident("bounded") {
+            return Err(syn::Error::new_spanned(
+                attr.path(),
+                "`#[positive]` and `#[bounded(lo, hi)]` apply to parameters only: a filter keeps an estimated \
+                 parameter inside its domain",
+            ));
         } else {
             return Err(syn::Error::new_spanned(
                 attr.path(),
                 format!(
-                    "unknown attribute `#[{}]`; the model language knows `#[angle]` and doc comments",
+                    "unknown attribute `#[{}]`; the model language knows `#[angle]`, `#[positive]` and `#[bounded(lo, hi)]` (on parameters) and doc comments",
                     quote::ToTokens::to_token_stream(attr.path()).to_string().replace(' ', "")
                 ),
             ));
@@ -227,7 +233,9 @@ fn parse_params(input: ParseStream) -> syn::Result<Vec<Param>> {
     let content;
     braced!(content in input);
     let parse_param = |input: ParseStream| -> syn::Result<Param> {
-        let var = parse_var(input)?;
+        let (domain, attrs) = parse_domain(input.call(Attribute::parse_outer)?)?;
+        let (docs, angle) = split_attrs(attrs)?;
+        let var = Var { docs, name: input.parse()?, angle };
         if !input.peek(Token![=]) {
             return Err(syn::Error::new(
                 var.name.span(),
@@ -236,7 +244,7 @@ fn parse_params(input: ParseStream) -> syn::Result<Vec<Param>> {
         }
         input.parse::<Token![=]>()?;
         let nominal: Expr = input.parse()?;
-        Ok(Param { var, nominal })
+        Ok(Param { var, nominal, domain })
     };
     Ok(Punctuated::<Param, Token![,]>::parse_terminated_with(&content, parse_param)?.into_iter().collect())
 }
@@ -300,4 +308,67 @@ fn compound_assignment(input: ParseStream, name: &Ident) -> syn::Result<()> {
     Err(input.error(format!(
         "`{op}=` is not an equation: write `{name} = {name} {op} ...;`, each state's next value (or derivative) in full"
     )))
+}
+
+/// `#[positive]` or `#[bounded(lo, hi)]` on a parameter, split from its other attributes.
+fn parse_domain(attrs: Vec<Attribute>) -> syn::Result<(Option<crate::ast::Domain>, Vec<Attribute>)> {
+    use crate::ast::Domain;
+    let mut domain: Option<(Domain, Attribute)> = None;
+    let mut rest = Vec::new();
+    for attr in attrs {
+        let this = if attr.path().is_ident("positive") {
+            attr.meta.require_path_only()?;
+            Domain::Positive
+        } else if attr.path().is_ident("bounded") {
+            let bounds = attr.parse_args_with(Punctuated::<Expr, Token![,]>::parse_terminated)?;
+            let number = |e: &Expr| -> Option<f64> {
+                let (negative, e) = match e {
+                    Expr::Unary(syn::ExprUnary { op: syn::UnOp::Neg(_), expr, .. }) => (true, expr.as_ref()),
+                    e => (false, e),
+                };
+                match e {
+                    Expr::Lit(syn::ExprLit { lit: syn::Lit::Float(f), .. }) => f.base10_parse::<f64>().ok(),
+                    _ => None,
+                }
+                .map(|v| if negative { -v } else { v })
+            };
+            let values: Vec<Option<f64>> = bounds.iter().map(number).collect();
+            if values.len() != 2 {
+                return Err(syn::Error::new_spanned(
+                    &attr.meta,
+                    "`#[bounded]` takes two bounds: `#[bounded(0.0, 1.0)]`",
+                ));
+            }
+            for (e, v) in bounds.iter().zip(&values) {
+                if v.is_none() {
+                    return Err(syn::Error::new_spanned(
+                        e,
+                        "a bound of `#[bounded]` must be a number literal, as in `#[bounded(0.0, 1.0)]`",
+                    ));
+                }
+            }
+            let (lo, hi) = (values[0].unwrap_or_default(), values[1].unwrap_or_default());
+            if lo >= hi || lo.is_nan() || hi.is_nan() {
+                return Err(syn::Error::new_spanned(
+                    &attr.meta,
+                    format!("the lower bound {lo} of `#[bounded]` must be below the upper bound {hi}"),
+                ));
+            }
+            Domain::Bounded(lo, hi)
+        } else {
+            rest.push(attr);
+            continue;
+        };
+        if let Some((_, first)) = &domain {
+            return Err(syn::Error::new_spanned(
+                attr.path(),
+                format!(
+                    "a parameter has one domain; `#[{}]` is already given",
+                    quote::ToTokens::to_token_stream(first.path())
+                ),
+            ));
+        }
+        domain = Some((this, attr));
+    }
+    Ok((domain.map(|d| d.0), rest))
 }

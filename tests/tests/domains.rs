@@ -1,0 +1,144 @@
+//! `#[positive]` and `#[bounded(lo, hi)]` parameters: the filter estimates ln k (or a logit) and
+//! reports k in its own units, so the estimate never leaves its domain.
+
+use estimator_core::nalgebra::{SVector, Vector2};
+use estimator_core::{EstimatorError, InputNoise, Jacobians, Model, NamedVector, ProcessNoise, Transform};
+use rand::SeedableRng;
+use rand::rngs::StdRng;
+use rand_distr::{Distribution, StandardNormal};
+
+estimator_core::model! {
+    /// A pendulum with viscous friction k, kept positive, and a gain g kept inside (5, 15).
+    pub model Swing {
+        states { #[angle] theta, omega }
+        params { #[positive] k = 0.3, #[bounded(5.0, 15.0)] g = 9.81 }
+        dynamics(rk4) {
+            theta = omega;
+            omega = -g * theta.sin() - k * omega;
+        }
+        observation Encoder() { #[angle] angle = theta; }
+        filter Friction estimates { k }
+        filter Both estimates { k, g }
+    }
+}
+
+fn swing(k: f64, seconds: f64, seed: u64) -> Vec<f64> {
+    let mut rng = StdRng::seed_from_u64(seed);
+    let p = SVector::<f64, 2>::new(k, 9.81);
+    let mut x = Vector2::new(1.0, 0.0);
+    (0..(seconds / 0.01) as usize)
+        .map(|_| {
+            x = <Swing as Model<2, 0, 2>>::process(&x, &SVector::zeros(), &p, 0.01);
+            let n: f64 = StandardNormal.sample(&mut rng);
+            x[0] + 1e-3 * n
+        })
+        .collect()
+}
+
+fn friction(k0: f64, sk: f64) -> Result<Friction, EstimatorError> {
+    friction_walking(k0, sk, 0.0)
+}
+
+/// With a random walk of ln k of density `walk` (relative: per sqrt(s)).
+fn friction_walking(k0: f64, sk: f64, walk: f64) -> Result<Friction, EstimatorError> {
+    Friction::new(FrictionInit {
+        mean: FrictionAugmented { theta: 1.0, omega: 0.0, k: k0 },
+        std: FrictionAugmented { theta: 0.01, omega: 0.05, k: sk },
+        process_noise: ProcessNoise::Density(FrictionAugmented { omega: 1e-3, k: walk, ..Default::default() }),
+        input_noise: InputNoise::Density(SwingInput {}),
+        params: SwingParams::default(),
+        noise: SwingNoise { encoder: Encoder { angle: 1e-3 } },
+    })
+}
+
+/// From k0 = 0.01 (true 0.3, thirty times smaller) the estimate climbs and never leaves k > 0;
+/// reported in k's own units. From 1e-6 the log-space EKF overshoots in its first seconds and
+/// settles confidently on a wrong value: a limit of a single linearisation per update.
+#[test]
+fn a_small_prior_converges_without_going_negative() {
+    let readings = swing(0.3, 30.0, 1);
+    let mut ekf = friction(0.01, 0.1).expect("valid");
+    assert!((ekf.mean()[2] - 0.01f64.ln()).abs() < 1e-12, "held as ln k");
+    assert!((ekf.std().k - 0.1).abs() < 1e-12, "sigma given in k's units comes back in them");
+    let mut lowest = f64::INFINITY;
+    for z in readings {
+        ekf.predict(&SwingInput {}, 0.01).expect("finite");
+        ekf.update(&Encoder { angle: z }, &EncoderData {}).expect("finite");
+        lowest = lowest.min(ekf.estimate().k);
+    }
+    let k = ekf.estimate().k;
+    assert!(lowest > 0.0, "k went to {lowest}");
+    assert!((k - 0.3).abs() < 0.03, "k = {k}");
+    assert_eq!(ekf.param().k, k, "the model runs with k itself");
+}
+
+/// Over 50 seeds the truth lies inside the reported +-2 sigma (delta method) in at least 42: for
+/// right sigmas that count is binomial(50, 0.954), mean 47.7, sd 1.5.
+#[test]
+fn the_reported_sigma_covers_the_truth() {
+    let mut inside = 0;
+    for seed in 0..50 {
+        let mut ekf = friction(0.2, 0.1).expect("valid");
+        for z in swing(0.3, 10.0, 100 + seed) {
+            ekf.predict(&SwingInput {}, 0.01).expect("finite");
+            ekf.update(&Encoder { angle: z }, &EncoderData {}).expect("finite");
+        }
+        if (ekf.estimate().k - 0.3).abs() <= 2.0 * ekf.std().k {
+            inside += 1;
+        }
+    }
+    assert!(inside >= 42, "{inside} of 50");
+}
+
+/// The chain rule through the map: the generated Jacobians equal the dual numbers' (which
+/// differentiate through exp and the logistic) and central differences.
+#[test]
+fn jacobians_through_the_map_are_right() {
+    let ekf = Both::new(BothInit {
+        mean: BothAugmented { theta: 0.7, omega: -0.4, k: 0.25, g: 11.0 },
+        std: BothAugmented { theta: 0.01, omega: 0.05, k: 0.1, g: 1.0 },
+        process_noise: ProcessNoise::Density(BothAugmented::default()),
+        input_noise: InputNoise::Density(SwingInput {}),
+        params: SwingParams::default(),
+        noise: SwingNoise { encoder: Encoder { angle: 1e-3 } },
+    })
+    .expect("valid");
+    let generated = ekf.process_jacobians(&SwingInput {}, 0.01);
+    let dual = ekf.clone().with_jacobians(Jacobians::DualNumbers).process_jacobians(&SwingInput {}, 0.01);
+    let fd = ekf.process_jacobians_fd(&SwingInput {}, 0.01, 1e-6);
+    assert!((generated.state - dual.state).abs().max() < 1e-13, "{} vs {}", generated.state, dual.state);
+    assert!((generated.state - fd.state).abs().max() < 1e-7);
+    assert!(generated.state[(1, 2)] != 0.0 && generated.state[(1, 3)] != 0.0);
+    // g is held as a logit of (5, 15): the estimate reads back 11.
+    assert!((ekf.estimate().g - 11.0).abs() < 1e-12);
+    assert_eq!(<BothSpec as estimator_core::Filter<2, 0, 2, 4>>::TRANSFORMS[3], Transform::Logit { lo: 5.0, hi: 15.0 });
+}
+
+#[test]
+fn starts_and_estimates_outside_the_domain_are_refused() {
+    for k0 in [0.0, -0.1] {
+        let err = friction(k0, 0.1).unwrap_err().to_string();
+        assert!(err.contains("`k`") && err.contains("must be positive"), "{err}");
+    }
+    let bad = Both::new(BothInit {
+        mean: BothAugmented { theta: 0.0, omega: 0.0, k: 0.1, g: 15.0 },
+        std: BothAugmented { theta: 0.01, omega: 0.05, k: 0.1, g: 1.0 },
+        process_noise: ProcessNoise::Density(BothAugmented::default()),
+        input_noise: InputNoise::Density(SwingInput {}),
+        params: SwingParams::default(),
+        noise: SwingNoise { encoder: Encoder { angle: 1e-3 } },
+    });
+    assert!(bad.unwrap_err().to_string().contains("strictly inside its bounds"));
+    let mut ekf = friction(0.2, 0.1).expect("valid");
+    let before = ekf.mean().map(f64::to_bits);
+    assert!(ekf.set_estimate(&FrictionAugmented { theta: 0.0, omega: 0.0, k: -1.0 }).is_err());
+    assert_eq!(ekf.mean().map(f64::to_bits), before);
+    ekf.set_estimate(&FrictionAugmented { theta: 0.1, omega: 0.0, k: 0.5 }).expect("inside");
+    assert!((ekf.estimate().k - 0.5).abs() < 1e-15 && (ekf.mean()[2] - 0.5f64.ln()).abs() < 1e-15);
+    // NEES compares in the filter's coordinates: the truth's k goes through ln too, so a truth
+    // e^0.5 times the estimate is an error of 0.5 in ln k.
+    let truth = FrictionAugmented { theta: 0.1, omega: 0.0, k: 0.5 * 0.5f64.exp() };
+    let nees = ekf.nees(&truth).expect("defined");
+    assert!((nees - 0.25 / ekf.covariance()[(2, 2)]).abs() < 1e-9 * nees, "{nees}");
+    let _ = <FrictionAugmented as NamedVector<3>>::NAMES;
+}

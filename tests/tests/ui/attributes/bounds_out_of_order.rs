@@ -1,0 +1,11 @@
+estimator_core::model! {
+    model M {
+        states { x }
+        params { #[bounded(2.0, 1.0)] k = 1.5 }
+        process(dt) { x = x + dt * k; }
+        observation Pos() { p = x; }
+        filter F estimates { k }
+    }
+}
+
+fn main() {}
