@@ -8,11 +8,14 @@
 //!   rank and conditioning, and which named components the data did not pin down.
 //! - [`diagnostics`]: model-mismatch tests on the innovations (whiteness, NIS over a sliding
 //!   window).
+//! - [`identifiability`]: the structural (local) identifiability of a declared filter, at random
+//!   points, with the unseen combinations named.
 //! - [`batch`]: maximum-likelihood (prediction-error) estimation of constant parameters and noise
 //!   densities over a whole log, with exact gradients.
 
 pub mod batch;
 pub mod diagnostics;
+pub mod identifiability;
 pub mod observability;
 pub mod record;
 pub mod smoother;

@@ -1,0 +1,180 @@
+//! Structural (local) identifiability of a declared filter, from the model itself: can the
+//! outputs ever tell the augmented components apart? The test stacks the Jacobians of the
+//! outputs along the discrete map's iterates, O = [H_0; H_1 J_0; H_2 J_1 J_0; ...], with the
+//! parameters' zero dynamics, at random points and random inputs and data, and takes its rank.
+//! A generic point has the generic rank, so a deficient rank at every one of several points says
+//! the deficiency is structural (the probability argument of STRIKE-GOLDD's random-point test):
+//! the null direction names the components that trade against each other.
+//!
+//! It differs from [`super::observability`]: that one asks whether this run's data did pin the
+//! components down; this one whether any data could.
+
+use crate::ekf::Ekf;
+use crate::model::{Filter, Model, NamedVector, Observation};
+use nalgebra::{DMatrix, SVector};
+use rand::rngs::StdRng;
+use rand_distr::{Distribution, StandardNormal};
+
+/// The verdict of [`identifiability`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct Identifiability<const N: usize> {
+    /// The augmented components' names.
+    pub names: [&'static str; N],
+    /// The largest rank found over the points (the generic rank).
+    pub rank: usize,
+    /// The random points tried.
+    pub points: usize,
+    /// Relative tolerance on the singular values (of the largest).
+    pub tolerance: f64,
+    /// Unit directions, in the components' own units, that the outputs never see: one per
+    /// missing rank, from the point of generic rank (`steps + 1` outputs must give at least N
+    /// rows, or fewer directions are listed).
+    pub unseen: Vec<SVector<f64, N>>,
+}
+
+impl<const N: usize> Identifiability<N> {
+    /// Whether every component can be told apart.
+    pub fn identifiable(&self) -> bool {
+        self.rank == N
+    }
+
+    /// The verdict in the model's names: "identifiable", or each unseen direction, as a single
+    /// component ("d: not identifiable from these outputs") or a combination ("b and d trade
+    /// against each other: 0.71 b + 0.71 d").
+    pub fn verdict(&self) -> String {
+        if self.identifiable() {
+            return format!(
+                "identifiable (rank {N} of {N} at {} random points, tolerance {:.0e})",
+                self.points, self.tolerance
+            );
+        }
+        let mut lines = Vec::new();
+        for v in &self.unseen {
+            let mut terms: Vec<(f64, &str)> =
+                v.iter().zip(self.names).filter(|(w, _)| w.abs() > 0.1).map(|(w, n)| (*w, n)).collect();
+            terms.sort_by(|a, b| b.0.abs().total_cmp(&a.0.abs()));
+            let sign = if terms.first().is_some_and(|t| t.0 < 0.0) { -1.0 } else { 1.0 };
+            if terms.len() == 1 {
+                lines.push(format!("{}: not identifiable from these outputs", terms[0].1));
+                continue;
+            }
+            let names: Vec<&str> = terms.iter().map(|t| t.1).collect();
+            let combination: Vec<String> = terms
+                .iter()
+                .enumerate()
+                .map(|(i, (w, n))| {
+                    let w = sign * w;
+                    if i == 0 {
+                        format!("{w:.2} {n}")
+                    } else if w < 0.0 {
+                        format!("- {:.2} {n}", -w)
+                    } else {
+                        format!("+ {w:.2} {n}")
+                    }
+                })
+                .collect();
+            lines.push(format!(
+                "{} trade against each other: {} is never seen",
+                names.join(" and "),
+                combination.join(" ")
+            ));
+        }
+        format!("not identifiable (rank {} of {N}): {}", self.rank, lines.join("; "))
+    }
+}
+
+/// Tests the filter's augmented system with observation `O`: `points` random points around the
+/// filter's estimate (each component perturbed by `spread` times its sigma, or its size where
+/// the sigma is zero), each followed for `steps` steps of `dt` under random inputs and data from
+/// `input` and `data`. The columns are scaled by the filter's sigmas, as in the Gramian.
+#[allow(clippy::too_many_arguments)]
+pub fn identifiability<
+    F,
+    O,
+    const NX: usize,
+    const NU: usize,
+    const NP: usize,
+    const N: usize,
+    const NZ: usize,
+    const ND: usize,
+>(
+    ekf: &Ekf<F, NX, NU, NP, N>,
+    mut input: impl FnMut(&mut StdRng) -> <F::Model as Model<NX, NU, NP>>::Input,
+    mut data: impl FnMut(&mut StdRng) -> O::Data,
+    steps: usize,
+    dt: f64,
+    points: usize,
+    spread: f64,
+    rng: &mut StdRng,
+) -> Identifiability<N>
+where
+    F: Filter<NX, NU, NP, N>,
+    O: Observation<NX, NP, NZ, ND>,
+{
+    let names = <F::Augmented as NamedVector<N>>::NAMES;
+    let tolerance = 1e-9;
+    let centre = ekf.estimate().to_vector();
+    let sigma = ekf.std().to_vector();
+    let scale = SVector::<f64, N>::from_fn(|i, _| if sigma[i] > 0.0 { sigma[i] } else { centre[i].abs().max(1.0) });
+    let mut best: Option<(usize, DMatrix<f64>)> = None;
+    for _ in 0..points.max(1) {
+        let mut at = ekf.clone();
+        let start = SVector::<f64, N>::from_fn(|i, _| {
+            let n: f64 = StandardNormal.sample(rng);
+            centre[i] + spread * scale[i] * n
+        });
+        if at.set_estimate(&F::Augmented::from_vector(&start)).is_err() {
+            continue;
+        }
+        let mut rows: Vec<f64> = Vec::new();
+        let mut phi = nalgebra::SMatrix::<f64, N, N>::identity();
+        let mut count = 0;
+        for _ in 0..=steps {
+            let d = data(rng);
+            let (_, h) = at.observation_jacobian::<O, NZ, ND>(&d);
+            let o = h * phi * nalgebra::SMatrix::<f64, N, N>::from_diagonal(&scale);
+            if o.iter().all(|v| v.is_finite()) {
+                for r in 0..NZ {
+                    rows.extend(o.row(r).iter());
+                    count += 1;
+                }
+            }
+            let u = input(rng);
+            let j = at.process_jacobians(&u, dt);
+            phi = j.state * phi;
+            // The predicted states; the parameters stay (their zero dynamics), in their own units.
+            let now = at.estimate().to_vector();
+            let next = SVector::<f64, N>::from_fn(|i, _| if i < NX { j.mean[i] } else { now[i] });
+            if at.set_estimate(&F::Augmented::from_vector(&next)).is_err() {
+                break;
+            }
+        }
+        let o = DMatrix::from_row_slice(count, N, &rows);
+        let svd = o.clone().svd(false, true);
+        let largest = svd.singular_values.iter().copied().fold(0.0, f64::max);
+        let rank = svd.singular_values.iter().filter(|&&s| s > tolerance * largest).count();
+        if best.as_ref().is_none_or(|(r, _)| rank > *r) {
+            best = Some((rank, o));
+        }
+    }
+    let Some((rank, o)) = best else {
+        return Identifiability { names, rank: 0, points, tolerance, unseen: Vec::new() };
+    };
+    // The right singular vectors of the smallest singular values span what is never seen.
+    let svd = o.svd(false, true);
+    let mut order: Vec<usize> = (0..svd.singular_values.len()).collect();
+    order.sort_by(|&a, &b| svd.singular_values[a].total_cmp(&svd.singular_values[b]));
+    // In the model's own units (D v, normalised), as the Gramian reports its directions.
+    let unseen = match &svd.v_t {
+        Some(vt) => order
+            .iter()
+            .take(N - rank)
+            .map(|&i| {
+                let v = SVector::<f64, N>::from_fn(|c, _| vt[(i, c)] * scale[c]);
+                if v.norm() > 0.0 { v.normalize() } else { v }
+            })
+            .collect(),
+        None => Vec::new(),
+    };
+    Identifiability { names, rank, points, tolerance, unseen }
+}

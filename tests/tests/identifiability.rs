@@ -1,0 +1,189 @@
+//! The structural identifiability check on the repository's filters (all identifiable) and on
+//! two deliberately broken models, flagged with the right names.
+
+use estimator_core::offline::identifiability::identifiability;
+use estimator_core::{InputNoise, ProcessNoise};
+use rand::rngs::StdRng;
+use rand::{Rng, SeedableRng};
+
+fn landmark(rng: &mut StdRng) -> (f64, f64) {
+    (rng.random_range(-10.0..10.0), rng.random_range(-10.0..10.0))
+}
+
+#[test]
+fn the_lecture_filters_are_identifiable() {
+    use models::unicycle::*;
+    let mut rng = StdRng::seed_from_u64(1);
+    let noise = UnicycleNoise { range_bearing: RangeBearing { range: 0.1, bearing: 0.01 } };
+    let ekf = BiasOffsetEkf::new(BiasOffsetEkfInit {
+        mean: BiasOffsetEkfAugmented { x: 0.0, y: 0.0, phi: 0.3, b: 0.01, d: 0.4 },
+        std: BiasOffsetEkfAugmented { x: 0.5, y: 0.5, phi: 0.1, b: 0.02, d: 0.2 },
+        process_noise: ProcessNoise::default(),
+        input_noise: InputNoise::default(),
+        params: UnicycleParams::default(),
+        noise,
+    })
+    .expect("valid");
+    let input = |r: &mut StdRng| UnicycleInput { v: r.random_range(0.5..1.5), omega: r.random_range(-0.5..0.5) };
+    let data = |r: &mut StdRng| {
+        let (xa, ya) = landmark(r);
+        RangeBearingData { xa, ya }
+    };
+    let v = identifiability::<_, RangeBearing, 3, 2, 2, 5, 2, 2>(&ekf, input, data, 10, 0.1, 5, 1.0, &mut rng);
+    assert!(v.identifiable(), "{}", v.verdict());
+    assert!(v.verdict().starts_with("identifiable (rank 5 of 5 at 5 random points"), "{}", v.verdict());
+
+    use models::pendulum::*;
+    let ekf = FrictionEkf::new(FrictionEkfInit {
+        mean: FrictionEkfAugmented { theta: 2.5, omega: 0.0, k1: 2e-4 },
+        std: FrictionEkfAugmented { theta: 0.1, omega: 0.5, k1: 1e-4 },
+        process_noise: ProcessNoise::default(),
+        input_noise: InputNoise::default(),
+        params: PendulumParams::default(),
+        noise: PendulumNoise { encoder: Encoder { angle: 1e-3 } },
+    })
+    .expect("valid");
+    let v = identifiability::<_, Encoder, 2, 0, 5, 3, 1, 0>(
+        &ekf,
+        |_| PendulumInput {},
+        |_| EncoderData {},
+        20,
+        0.01,
+        5,
+        1.0,
+        &mut rng,
+    );
+    assert!(v.identifiable(), "{}", v.verdict());
+
+    use models::commanded::{self as c};
+    let ekf = c::BiasScaleEkf::new(c::BiasScaleEkfInit {
+        mean: c::BiasScaleEkfAugmented { x: 0.0, y: 0.0, phi: 0.3, b: 0.01, s: 1.0 },
+        std: c::BiasScaleEkfAugmented { x: 0.5, y: 0.5, phi: 0.1, b: 0.02, s: 0.1 },
+        process_noise: ProcessNoise::default(),
+        input_noise: InputNoise::default(),
+        params: c::CommandedUnicycleParams::default(),
+        noise: c::CommandedUnicycleNoise { range_bearing: c::RangeBearing { range: 0.1, bearing: 0.01 } },
+    })
+    .expect("valid");
+    let v = identifiability::<_, c::RangeBearing, 3, 2, 2, 5, 2, 2>(
+        &ekf,
+        |r| c::CommandedUnicycleInput { v: r.random_range(0.5..1.5), omega: r.random_range(-0.5..0.5) },
+        |r| {
+            let (xa, ya) = landmark(r);
+            c::RangeBearingData { xa, ya }
+        },
+        10,
+        0.1,
+        5,
+        1.0,
+        &mut rng,
+    );
+    assert!(v.identifiable(), "{}", v.verdict());
+
+    use models::motor::*;
+    let ekf = TorqueConstantEkf::new(TorqueConstantEkfInit {
+        mean: TorqueConstantEkfAugmented { w: 10.0, i: 1.0, kt: 0.05 },
+        std: TorqueConstantEkfAugmented { w: 1.0, i: 0.5, kt: 0.01 },
+        process_noise: ProcessNoise::default(),
+        input_noise: InputNoise::default(),
+        params: DcMotorParams::default(),
+        noise: DcMotorNoise { tachometer: Tachometer { speed: 0.1 } },
+    })
+    .expect("valid");
+    let v = identifiability::<_, Tachometer, 2, 1, 5, 3, 1, 0>(
+        &ekf,
+        |r| DcMotorInput { v: r.random_range(-6.0..6.0) },
+        |_| TachometerData {},
+        20,
+        0.001,
+        5,
+        1.0,
+        &mut rng,
+    );
+    assert!(v.identifiable(), "{}", v.verdict());
+}
+
+estimator_core::model! {
+    /// Two gains that enter only as their product.
+    pub model Product {
+        states { x }
+        inputs { u }
+        params { a = 2.0, b = 0.5 }
+        process(dt) { x = x + dt * a * b * u; }
+        observation Position() { p = x; }
+        filter Gains estimates { a, b }
+    }
+}
+
+estimator_core::model! {
+    /// A lidar offset d ahead of the axle, but a bearing-only sensor at the vehicle's centre.
+    pub model Centred {
+        states { x, y, #[angle] phi }
+        inputs { v, omega }
+        params { d = 0.3 }
+        process(dt) {
+            x = x + dt * v * phi.cos();
+            y = y + dt * v * phi.sin();
+            phi = phi + dt * omega;
+        }
+        observation Bearing(xa, ya) { #[angle] bearing = (ya - y).atan2(xa - x) - phi; }
+        filter Offset estimates { d }
+    }
+}
+
+#[test]
+fn broken_models_are_flagged_with_the_right_names() {
+    let mut rng = StdRng::seed_from_u64(2);
+    let ekf = Gains::new(GainsInit {
+        mean: GainsAugmented { x: 0.0, a: 2.0, b: 0.5 },
+        std: GainsAugmented { x: 0.1, a: 0.5, b: 0.5 },
+        process_noise: ProcessNoise::default(),
+        input_noise: InputNoise::default(),
+        params: ProductParams::default(),
+        noise: ProductNoise { position: Position { p: 0.1 } },
+    })
+    .expect("valid");
+    let v = identifiability::<_, Position, 1, 1, 2, 3, 1, 0>(
+        &ekf,
+        |r| ProductInput { u: r.random_range(-1.0..1.0) },
+        |_| PositionData {},
+        10,
+        0.1,
+        5,
+        0.5,
+        &mut rng,
+    );
+    eprintln!("{}", v.verdict());
+    assert_eq!(v.rank, 2, "{}", v.verdict());
+    assert!(
+        v.verdict().contains("a and b trade against each other") || v.verdict().contains("b and a trade"),
+        "{}",
+        v.verdict()
+    );
+
+    let ekf = Offset::new(OffsetInit {
+        mean: OffsetAugmented { x: 0.0, y: 0.0, phi: 0.2, d: 0.3 },
+        std: OffsetAugmented { x: 0.5, y: 0.5, phi: 0.1, d: 0.2 },
+        process_noise: ProcessNoise::default(),
+        input_noise: InputNoise::default(),
+        params: CentredParams::default(),
+        noise: CentredNoise { bearing: Bearing { bearing: 0.01 } },
+    })
+    .expect("valid");
+    let v = identifiability::<_, Bearing, 3, 2, 1, 4, 1, 2>(
+        &ekf,
+        |r| CentredInput { v: r.random_range(0.5..1.5), omega: r.random_range(-0.5..0.5) },
+        |r| {
+            let (xa, ya) = landmark(r);
+            BearingData { xa, ya }
+        },
+        10,
+        0.1,
+        5,
+        1.0,
+        &mut rng,
+    );
+    eprintln!("{}", v.verdict());
+    assert!(!v.identifiable());
+    assert!(v.verdict().contains("d: not identifiable from these outputs"), "{}", v.verdict());
+}
