@@ -101,6 +101,57 @@ fn the_lecture_filters_are_identifiable() {
         &mut rng,
     );
     assert!(v.identifiable(), "{}", v.verdict());
+
+    // The examples' models, declared as a user would.
+    use examples::cases::lidar_misalignment as lidar;
+    let ekf = lidar::BiasAlignmentEkf::new(lidar::BiasAlignmentEkfInit {
+        mean: lidar::BiasAlignmentEkfAugmented { x: 0.0, y: 0.0, phi: 0.3, b: 0.01, alpha: 0.05 },
+        std: lidar::BiasAlignmentEkfAugmented { x: 0.5, y: 0.5, phi: 0.1, b: 0.02, alpha: 0.05 },
+        process_noise: ProcessNoise::default(),
+        input_noise: InputNoise::default(),
+        params: lidar::MisalignedLidarParams::default(),
+        noise: lidar::MisalignedLidarNoise { range_bearing: lidar::RangeBearing { range: 0.1, bearing: 0.01 } },
+    })
+    .expect("valid");
+    let v = identifiability::<_, lidar::RangeBearing, 3, 2, 2, 5, 2, 2>(
+        &ekf,
+        |r| lidar::MisalignedLidarInput { v: r.random_range(0.5..1.5), omega: r.random_range(-0.5..0.5) },
+        |r| {
+            let (xa, ya) = landmark(r);
+            lidar::RangeBearingData { xa, ya }
+        },
+        10,
+        0.1,
+        5,
+        1.0,
+        &mut rng,
+    );
+    assert!(v.identifiable(), "lidar misalignment: {}", v.verdict());
+
+    use examples::cases::unknown_speed as speed;
+    let ekf = speed::SpeedEkf::new(speed::SpeedEkfInit {
+        mean: speed::SpeedEkfAugmented { x: 0.0, y: 0.0, phi: 0.3, v: 1.0 },
+        std: speed::SpeedEkfAugmented { x: 0.5, y: 0.5, phi: 0.1, v: 0.5 },
+        process_noise: ProcessNoise::default(),
+        input_noise: InputNoise::default(),
+        params: speed::NoSpeedSensorParams::default(),
+        noise: speed::NoSpeedSensorNoise { range_bearing: speed::RangeBearing { range: 0.1, bearing: 0.01 } },
+    })
+    .expect("valid");
+    let v = identifiability::<_, speed::RangeBearing, 3, 1, 1, 4, 2, 2>(
+        &ekf,
+        |r| speed::NoSpeedSensorInput { omega: r.random_range(-0.5..0.5) },
+        |r| {
+            let (xa, ya) = landmark(r);
+            speed::RangeBearingData { xa, ya }
+        },
+        10,
+        0.1,
+        5,
+        1.0,
+        &mut rng,
+    );
+    assert!(v.identifiable(), "unknown speed: {}", v.verdict());
 }
 
 estimator_core::model! {
