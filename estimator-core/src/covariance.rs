@@ -85,25 +85,28 @@ pub(crate) fn add_input_noise<const N: usize, const NU: usize>(
 
 /// Adds the density walk of component k over a step, integrated with what it feeds:
 /// qk [m m' / 3 + (m e_k' + e_k m') / 2 + e_k e_k'] with m the column k of J - I, which is zero
-/// outside the moving rows.
-pub(crate) fn add_walk<const N: usize>(
-    p: &mut SMatrix<f64, N, N>,
-    j: &SMatrix<f64, N, N>,
+/// outside the moving rows. Generic over the scalar, so that the batch likelihood (in dual
+/// numbers of its unknowns) integrates the walk as the filter does.
+pub(crate) fn add_walk<T: nalgebra::RealField + Copy, const N: usize>(
+    p: &mut SMatrix<T, N, N>,
+    j: &SMatrix<T, N, N>,
     k: usize,
-    qk: f64,
+    qk: T,
     moving: &[bool; N],
 ) {
-    let m = |i: usize| j[(i, k)] - if i == k { 1.0 } else { 0.0 };
+    let two = T::one() + T::one();
+    let (third, half) = (qk / (two + T::one()), qk / two);
+    let m = |i: usize| if i == k { j[(i, k)] - T::one() } else { j[(i, k)] };
     for i in (0..N).filter(|&i| moving[i]) {
         for a in (0..=i).filter(|&a| moving[a]) {
-            let v = m(a) * m(i) * (qk / 3.0);
+            let v = m(a) * m(i) * third;
             p[(a, i)] += v;
             if a != i {
                 p[(i, a)] += v;
             }
         }
-        p[(i, k)] += m(i) * (qk / 2.0);
-        p[(k, i)] += m(i) * (qk / 2.0);
+        p[(i, k)] += m(i) * half;
+        p[(k, i)] += m(i) * half;
     }
     p[(k, k)] += qk;
 }

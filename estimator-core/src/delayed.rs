@@ -84,9 +84,6 @@ pub struct Delayed<
     history: Ring<F, O, NX, NU, NP, N, NZ, ND>,
     /// The steps after a rewind point, set aside while the new measurement is fused.
     later: Ring<F, O, NX, NU, NP, N, NZ, ND>,
-    /// While rewinding the ring may hold up to two steps more than its capacity (the split and
-    /// the new update), so that an error can restore it exactly.
-    rewinding: bool,
 }
 
 /// A clone keeps the ring's full capacity (a derived one would fit it to the length, and the
@@ -109,7 +106,6 @@ where
             capacity: self.capacity,
             history,
             later: VecDeque::with_capacity(self.later.capacity()),
-            rewinding: self.rewinding,
         }
     }
 }
@@ -131,7 +127,6 @@ where
             capacity: capacity.max(1),
             history: VecDeque::with_capacity(capacity.max(1) + 3),
             later: VecDeque::with_capacity(capacity.max(1) + 3),
-            rewinding: false,
         }
     }
 
@@ -151,14 +146,14 @@ where
         stored.max(self.time - self.window)
     }
 
-    fn push(&mut self, entry: Entry<Ekf<F, NX, NU, NP, N>, Input<F, NX, NU, NP, N>, O, O::Data>) {
-        if !self.rewinding && self.history.len() >= self.capacity {
+    /// Forgets the steps beyond the capacity and the window. Called after a call's steps are all
+    /// recorded, never during a rewind, so that an error can restore the ring exactly; between
+    /// trims it holds at most three steps more than its capacity (a split step and the new
+    /// update), within the room allocated at `new`.
+    fn trim(&mut self) {
+        while self.history.len() > self.capacity {
             self.history.pop_front();
         }
-        self.history.push_back(entry);
-    }
-
-    fn forget_old(&mut self) {
         while self.history.front().is_some_and(|e| e.start < self.time - self.window) && self.history.len() > 1 {
             self.history.pop_front();
         }
@@ -168,14 +163,14 @@ where
     pub fn predict(&mut self, u: &Input<F, NX, NU, NP, N>, dt: f64) -> Result<(), EstimatorError> {
         let end = self.time + dt;
         self.step_predict(*u, dt, end)?;
-        self.forget_old();
+        self.trim();
         Ok(())
     }
 
     fn step_predict(&mut self, input: Input<F, NX, NU, NP, N>, dt: f64, end: f64) -> Result<(), EstimatorError> {
         let before = self.ekf.clone();
         self.ekf.predict(&input, dt)?;
-        self.push(Entry { before, start: self.time, step: Step::Predict { input, dt, end } });
+        self.history.push_back(Entry { before, start: self.time, step: Step::Predict { input, dt, end } });
         self.time = end;
         Ok(())
     }
@@ -183,7 +178,7 @@ where
     fn step_update(&mut self, z: O, data: O::Data) -> Result<Innovation<NZ>, EstimatorError> {
         let before = self.ekf.clone();
         let innovation = self.ekf.update(&z, &data)?;
-        self.push(Entry { before, start: self.time, step: Step::Update { z, data } });
+        self.history.push_back(Entry { before, start: self.time, step: Step::Update { z, data } });
         Ok(innovation)
     }
 
@@ -198,7 +193,9 @@ where
             return Err(DelayedError::Ahead { time: at, now: self.time });
         }
         if at == self.time {
-            return Ok(self.step_update(*z, *data)?);
+            let innovation = self.step_update(*z, *data)?;
+            self.trim();
+            return Ok(innovation);
         }
         let oldest = self.oldest();
         if at < oldest {
@@ -220,13 +217,9 @@ where
             self.ekf = first.before.clone();
             self.time = first.start;
         }
-        self.rewinding = true;
         let outcome = self.fuse_and_replay(z, data, at, split);
-        self.rewinding = false;
         if outcome.is_ok() {
-            while self.history.len() > self.capacity {
-                self.history.pop_front();
-            }
+            self.trim();
         } else {
             // Undo: drop what the replay recorded, put the set-aside steps back.
             let replayed = self.history.len() - from.min(self.history.len());

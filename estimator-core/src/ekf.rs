@@ -312,7 +312,8 @@ where
         })?;
         // Every observation's noise now, not at its first update.
         <F::Model as Model<NX, NU, NP>>::validate_noise(&init.noise)?;
-        // A transformed parameter starts at theta(k0), with theta's sigma by the delta method.
+        // A transformed parameter starts at theta(k0), with theta's sigma from k's
+        // (`Transform::std_to_internal`: lognormal for a log, the delta method otherwise).
         let (mut mean, mut std) = (mean, std);
         for i in 0..N {
             let t = Self::transform(i);

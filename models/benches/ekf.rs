@@ -2,40 +2,16 @@
 //! with the state dimension. Run with `cargo bench -p models --bench ekf`.
 
 use criterion::{BatchSize, BenchmarkId, Criterion, criterion_group, criterion_main};
-use estimator_core::nalgebra::{Matrix2, Matrix3, Matrix4, Vector3, Vector4};
+use estimator_core::nalgebra::{Matrix3, Vector3};
 use estimator_core::{InputNoise, Jacobians, ProcessNoise};
 use models::motor::*;
 use models::pendulum::*;
-use models::reference::{HandBiasEkf, HandPendulumEkf};
-use models::unicycle::*;
+use models::reference::HandPendulumEkf;
+// Shared with `examples/bias_step.rs`, which FilterPy's comparison checks against.
+use models::reference::bias_step::{DT, LANDMARK, U, Z, filters as bias_filters};
 use std::hint::black_box;
 
 mod scaling_models;
-
-const DT: f64 = 0.005;
-const U: UnicycleInput = UnicycleInput { v: 1.0, omega: 0.1 };
-const LANDMARK: RangeBearingData = RangeBearingData { xa: 10.0, ya: 5.0 };
-
-fn bias_filters() -> (BiasEkf, HandBiasEkf) {
-    let generated = BiasEkf::new(BiasEkfInit {
-        mean: BiasEkfAugmented { x: 0.0, y: 0.0, phi: 0.1, b: 0.0 },
-        std: BiasEkfAugmented { x: 0.1, y: 0.1, phi: 0.05, b: 0.02 },
-        process_noise: ProcessNoise::Density(BiasEkfAugmented { b: 1e-4, ..Default::default() }),
-        input_noise: InputNoise::Density(UnicycleInput { v: 0.05, omega: 0.02 }),
-        params: UnicycleParams { b: 0.0, d: 0.4 },
-        noise: UnicycleNoise { range_bearing: RangeBearing { range: 0.1, bearing: 0.01 } },
-    })
-    .expect("valid");
-    let hand = HandBiasEkf {
-        x: Vector4::new(0.0, 0.0, 0.1, 0.0),
-        p: Matrix4::from_diagonal(&Vector4::new(0.01, 0.01, 0.0025, 0.0004)),
-        qu: Matrix2::new(0.0025, 0.0, 0.0, 0.0004),
-        drift: 1e-4,
-        r: Matrix2::new(0.01, 0.0, 0.0, 0.0001),
-        d: 0.4,
-    };
-    (generated, hand)
-}
 
 fn pendulum_filters() -> (FrictionEkf, HandPendulumEkf) {
     let generated = FrictionEkf::new(FrictionEkfInit {
@@ -60,7 +36,7 @@ fn pendulum_filters() -> (FrictionEkf, HandPendulumEkf) {
 /// Predict plus one range-bearing update, from the same state every iteration.
 fn bias_step(c: &mut Criterion) {
     let (generated, hand) = bias_filters();
-    let z = RangeBearing { range: 11.0, bearing: 0.35 };
+    let z = Z;
     let mut group = c.benchmark_group("bias filter: predict + range-bearing update");
     let dual = generated.clone().with_jacobians(Jacobians::DualNumbers);
     for (name, filter) in [("generated", &generated), ("dual numbers", &dual)] {
@@ -194,7 +170,7 @@ fn delayed_rewind(c: &mut Criterion) {
     for _ in 0..150 {
         delayed.predict(&U, DT).expect("finite");
     }
-    let z = RangeBearing { range: 11.0, bearing: 0.35 };
+    let z = Z;
     let mut group = c.benchmark_group("delayed measurement: rewind and replay k steps");
     group.bench_function("in time (k = 0)", |b| {
         b.iter_batched(

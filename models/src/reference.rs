@@ -183,3 +183,44 @@ impl HandPendulumEkf {
         Some(y * y / s)
     }
 }
+
+/// The bias filter's benchmark step: the generated filter beside the hand-written one, its
+/// input, step and sighting. `benches/ekf.rs` times it and `examples/bias_step.rs` prints its
+/// result for FilterPy's comparison (`benches/filterpy/compare.sh`), so both use the same step.
+pub mod bias_step {
+    use super::HandBiasEkf;
+    use crate::unicycle::*;
+    use estimator_core::nalgebra::{Matrix2, Matrix4, Vector4};
+    use estimator_core::{InputNoise, ProcessNoise};
+
+    /// The step [s].
+    pub const DT: f64 = 0.005;
+    /// The speed and turn rate.
+    pub const U: UnicycleInput = UnicycleInput { v: 1.0, omega: 0.1 };
+    /// The landmark sighted.
+    pub const LANDMARK: RangeBearingData = RangeBearingData { xa: 10.0, ya: 5.0 };
+    /// The sighting.
+    pub const Z: RangeBearing = RangeBearing { range: 11.0, bearing: 0.35 };
+
+    /// The generated and the hand-written filter, at the same start.
+    pub fn filters() -> (BiasEkf, HandBiasEkf) {
+        let generated = BiasEkf::new(BiasEkfInit {
+            mean: BiasEkfAugmented { x: 0.0, y: 0.0, phi: 0.1, b: 0.0 },
+            std: BiasEkfAugmented { x: 0.1, y: 0.1, phi: 0.05, b: 0.02 },
+            process_noise: ProcessNoise::Density(BiasEkfAugmented { b: 1e-4, ..Default::default() }),
+            input_noise: InputNoise::Density(UnicycleInput { v: 0.05, omega: 0.02 }),
+            params: UnicycleParams { b: 0.0, d: 0.4 },
+            noise: UnicycleNoise { range_bearing: RangeBearing { range: 0.1, bearing: 0.01 } },
+        })
+        .expect("valid constants");
+        let hand = HandBiasEkf {
+            x: Vector4::new(0.0, 0.0, 0.1, 0.0),
+            p: Matrix4::from_diagonal(&Vector4::new(0.01, 0.01, 0.0025, 0.0004)),
+            qu: Matrix2::new(0.0025, 0.0, 0.0, 0.0004),
+            drift: 1e-4,
+            r: Matrix2::new(0.01, 0.0, 0.0, 0.0001),
+            d: 0.4,
+        };
+        (generated, hand)
+    }
+}

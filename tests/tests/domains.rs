@@ -2,7 +2,7 @@
 //! reports k in its own units, so the estimate never leaves its domain.
 
 use estimator_core::nalgebra::{SVector, Vector2};
-use estimator_core::{EstimatorError, InputNoise, Jacobians, Model, NamedVector, ProcessNoise, Transform};
+use estimator_core::{EstimatorError, InputNoise, Jacobians, Model, ProcessNoise, Transform};
 use rand::SeedableRng;
 use rand::rngs::StdRng;
 use rand_distr::{Distribution, StandardNormal};
@@ -140,5 +140,4 @@ fn starts_and_estimates_outside_the_domain_are_refused() {
     let truth = FrictionAugmented { theta: 0.1, omega: 0.0, k: 0.5 * 0.5f64.exp() };
     let nees = ekf.nees(&truth).expect("defined");
     assert!((nees - 0.25 / ekf.covariance()[(2, 2)]).abs() < 1e-9 * nees, "{nees}");
-    let _ = <FrictionAugmented as NamedVector<3>>::NAMES;
 }

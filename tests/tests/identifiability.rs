@@ -204,7 +204,6 @@ fn broken_models_are_flagged_with_the_right_names() {
         0.5,
         &mut rng,
     );
-    eprintln!("{}", v.verdict());
     assert_eq!(v.rank, 2, "{}", v.verdict());
     assert!(
         v.verdict().contains("a and b trade against each other") || v.verdict().contains("b and a trade"),
@@ -234,7 +233,6 @@ fn broken_models_are_flagged_with_the_right_names() {
         1.0,
         &mut rng,
     );
-    eprintln!("{}", v.verdict());
     assert!(!v.identifiable());
     assert!(v.verdict().contains("d: not identifiable from these outputs"), "{}", v.verdict());
 }

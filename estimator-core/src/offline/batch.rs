@@ -304,20 +304,9 @@ where
                         let s = SMatrix::<T, NU, NU>::from_diagonal(&qu.component_mul(&qu).map(|v| v / c(dt)));
                         next += ju * s * ju.transpose();
                     }
-                    // The random walk of each state over the step, as the filter integrates it:
-                    // dt [Qc + (M Qc + Qc M') / 2 + M Qc M' / 3], M = J - I.
-                    let m = j - SMatrix::<T, NX, NX>::identity();
+                    // The random walk of each state over the step, integrated as the filter does.
                     for k in (0..NX).filter(|&k| q[k].re() > 0.0) {
-                        let w = q[k] * q[k] * c(dt);
-                        let mk = m.column(k).into_owned();
-                        for a in 0..NX {
-                            for b in 0..NX {
-                                let ea = if a == k { T::one() } else { T::zero() };
-                                let eb = if b == k { T::one() } else { T::zero() };
-                                let term = ea * eb + (mk[a] * eb + ea * mk[b]) * c(0.5) + mk[a] * mk[b] * c(1.0 / 3.0);
-                                next[(a, b)] += w * term;
-                            }
-                        }
+                        crate::covariance::add_walk(&mut next, &j, k, q[k] * q[k] * c(dt), &[true; NX]);
                     }
                     x = fx;
                     wrap(&mut x, &state_angles);

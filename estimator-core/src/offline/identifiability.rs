@@ -50,34 +50,18 @@ impl<const N: usize> Identifiability<N> {
         }
         let mut lines = Vec::new();
         for v in &self.unseen {
-            let mut terms: Vec<(f64, &str)> =
-                v.iter().zip(self.names).filter(|(w, _)| w.abs() > 0.1).map(|(w, n)| (*w, n)).collect();
-            terms.sort_by(|a, b| b.0.abs().total_cmp(&a.0.abs()));
-            let sign = if terms.first().is_some_and(|t| t.0 < 0.0) { -1.0 } else { 1.0 };
-            if terms.len() == 1 {
-                lines.push(format!("{}: not identifiable from these outputs", terms[0].1));
-                continue;
+            let terms = super::terms(v, &self.names);
+            match terms.as_slice() {
+                [(_, name)] => lines.push(format!("{name}: not identifiable from these outputs")),
+                _ => {
+                    let names: Vec<&str> = terms.iter().map(|t| t.1).collect();
+                    lines.push(format!(
+                        "{} trade against each other: {} is never seen",
+                        names.join(" and "),
+                        super::combination(&terms)
+                    ));
+                }
             }
-            let names: Vec<&str> = terms.iter().map(|t| t.1).collect();
-            let combination: Vec<String> = terms
-                .iter()
-                .enumerate()
-                .map(|(i, (w, n))| {
-                    let w = sign * w;
-                    if i == 0 {
-                        format!("{w:.2} {n}")
-                    } else if w < 0.0 {
-                        format!("- {:.2} {n}", -w)
-                    } else {
-                        format!("+ {w:.2} {n}")
-                    }
-                })
-                .collect();
-            lines.push(format!(
-                "{} trade against each other: {} is never seen",
-                names.join(" and "),
-                combination.join(" ")
-            ));
         }
         format!("not identifiable (rank {} of {N}): {}", self.rank, lines.join("; "))
     }
@@ -116,7 +100,7 @@ where
     let centre = ekf.estimate().to_vector();
     let sigma = ekf.std().to_vector();
     let scale = SVector::<f64, N>::from_fn(|i, _| if sigma[i] > 0.0 { sigma[i] } else { centre[i].abs().max(1.0) });
-    let mut best: Option<(usize, DMatrix<f64>)> = None;
+    let mut best: Option<(usize, nalgebra::SVD<f64, nalgebra::Dyn, nalgebra::Dyn>)> = None;
     for _ in 0..points.max(1) {
         let mut at = ekf.clone();
         let start = SVector::<f64, N>::from_fn(|i, _| {
@@ -149,19 +133,17 @@ where
                 break;
             }
         }
-        let o = DMatrix::from_row_slice(count, N, &rows);
-        let svd = o.clone().svd(false, true);
+        let svd = DMatrix::from_row_slice(count, N, &rows).svd(false, true);
         let largest = svd.singular_values.iter().copied().fold(0.0, f64::max);
         let rank = svd.singular_values.iter().filter(|&&s| s > tolerance * largest).count();
         if best.as_ref().is_none_or(|(r, _)| rank > *r) {
-            best = Some((rank, o));
+            best = Some((rank, svd));
         }
     }
-    let Some((rank, o)) = best else {
+    let Some((rank, svd)) = best else {
         return Identifiability { names, rank: 0, points, tolerance, unseen: Vec::new() };
     };
     // The right singular vectors of the smallest singular values span what is never seen.
-    let svd = o.svd(false, true);
     let mut order: Vec<usize> = (0..svd.singular_values.len()).collect();
     order.sort_by(|&a, &b| svd.singular_values[a].total_cmp(&svd.singular_values[b]));
     // In the model's own units (D v, normalised), as the Gramian reports its directions.

@@ -42,3 +42,31 @@ pub enum OfflineError {
     #[error("the optimiser failed: {0}")]
     Solver(String),
 }
+
+/// The components of a direction `v` with weight above 0.1, largest first, signed so that the
+/// largest reads positive: the words of the observability and identifiability reports.
+pub(crate) fn terms<const N: usize>(
+    v: &nalgebra::SVector<f64, N>,
+    names: &[&'static str; N],
+) -> Vec<(f64, &'static str)> {
+    let mut terms: Vec<(f64, &'static str)> =
+        v.iter().zip(names).filter(|(w, _)| w.abs() > 0.1).map(|(w, n)| (*w, *n)).collect();
+    terms.sort_by(|a, b| b.0.abs().total_cmp(&a.0.abs()));
+    if terms.first().is_some_and(|t| t.0 < 0.0) {
+        terms.iter_mut().for_each(|t| t.0 = -t.0);
+    }
+    terms
+}
+
+/// `terms` written out: "0.71 x - 0.71 d".
+pub(crate) fn combination(terms: &[(f64, &str)]) -> String {
+    let mut out = String::new();
+    for (i, (w, name)) in terms.iter().enumerate() {
+        match (i, *w < 0.0) {
+            (0, _) => out.push_str(&format!("{w:.2} {name}")),
+            (_, true) => out.push_str(&format!(" - {:.2} {name}", -w)),
+            (_, false) => out.push_str(&format!(" + {w:.2} {name}")),
+        }
+    }
+    out
+}

@@ -94,21 +94,7 @@ impl<const N: usize> Observability<N> {
     pub fn direction(&self, k: usize) -> String {
         let v = self.directions.column(k.min(N - 1)).component_mul(&self.scale);
         let v = if v.norm() > 0.0 { v.normalize() } else { v };
-        let mut terms: Vec<(f64, &str)> =
-            v.iter().zip(self.names).filter(|(w, _)| w.abs() > 0.1).map(|(w, n)| (*w, n)).collect();
-        terms.sort_by(|a, b| b.0.abs().total_cmp(&a.0.abs()));
-        // Sign so that the largest weight reads positive.
-        let sign = if terms.first().is_some_and(|t| t.0 < 0.0) { -1.0 } else { 1.0 };
-        let mut out = String::new();
-        for (i, (w, name)) in terms.iter().enumerate() {
-            let w = sign * w;
-            match (i, w < 0.0) {
-                (0, _) => out.push_str(&format!("{w:.2} {name}")),
-                (_, true) => out.push_str(&format!(" - {:.2} {name}", -w)),
-                (_, false) => out.push_str(&format!(" + {w:.2} {name}")),
-            }
-        }
-        out
+        super::combination(&super::terms(&v, &self.names))
     }
 
     /// A report in the model's own names: one line per component, then the least observable
