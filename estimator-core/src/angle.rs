@@ -64,6 +64,15 @@ mod tests {
         }
     }
 
+    /// An angle already in (-pi, pi] comes back bit for bit: the remainder would round a tiny
+    /// angle to zero and move others by an ulp.
+    #[test]
+    fn an_angle_in_range_is_returned_as_it_is() {
+        for a in [1e-20, -1e-20, 0.1, -3.0, 3.1, PI, f64::from_bits((-PI).to_bits() - 1)] {
+            assert_eq!(wrap_angle(a).to_bits(), a.to_bits(), "{a}");
+        }
+    }
+
     /// The `no_std` remainder equals the standard library's on both sides of every wrap.
     #[test]
     fn rem_euclid_from_fmod_is_the_standard_one() {

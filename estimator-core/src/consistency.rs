@@ -84,6 +84,31 @@ mod tests {
         assert!((chi2_quantile(2.0, 0.95) + 2.0 * (0.05f64).ln()).abs() < 1e-9);
     }
 
+    /// One run of dimension 2 (95 % interval 0.0506 to 7.38): two of four times inside, a NaN
+    /// time skipped, and the mean over the finite times.
+    #[test]
+    fn report_counts_the_times_inside() {
+        let series = vec![vec![1.0, 100.0, f64::NAN, 7.0, 0.01]];
+        let report = ConsistencyReport::from_runs(&series, 2);
+        assert_eq!(report.inside, 0.5);
+        assert!((report.mean - 108.01 / 4.0).abs() < 1e-12, "{}", report.mean);
+        assert_eq!(report.interval, chi2_interval(2.0, 1.0, 0.95));
+        assert!(!report.is_consistent());
+        // Averaged over two runs, the interval is that of a chi-square with 4 dof, halved.
+        let two = ConsistencyReport::from_runs(&[vec![2.0, 2.0], vec![1.0, 3.0]], 2);
+        assert_eq!((two.mean, two.inside), (2.0, 1.0));
+        assert_eq!(two.interval, chi2_interval(4.0, 2.0, 0.95));
+        assert!(two.is_consistent());
+    }
+
+    /// The run-time rule: a sigma at most `ratio` of its prior, inclusive.
+    #[test]
+    fn observable_when_the_sigma_shrank_enough() {
+        assert!(is_observable(1.0, 0.5, 0.5));
+        assert!(!is_observable(1.0, 0.51, 0.5));
+        assert!(is_observable(2.0, 0.2, 0.1));
+    }
+
     #[test]
     fn report_flags_an_overconfident_ensemble() {
         let good: Vec<Vec<f64>> =

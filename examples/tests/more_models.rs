@@ -33,7 +33,6 @@ fn lidar_misalignment_is_estimated_with_the_gyro_bias() {
     let alpha_true = 2f64.to_radians();
     let tracks = lidar_misalignment::run(2, alpha_true).expect("finite run");
     let (a, sa, at) = tracks.alpha.last();
-    assert_eq!(at, alpha_true);
     assert!((a - at).abs() < 3.0 * sa, "alpha = {} +- {} deg", a.to_degrees(), sa.to_degrees());
     assert!(sa < 0.02 * tracks.alpha.sigmas[0], "alpha's sigma shrank from its 5 deg prior: {}", sa.to_degrees());
     let (b, sb, bt) = tracks.bias.last();

@@ -112,3 +112,38 @@ fn closed_form(convention: Convention) {
         assert!((ekf.covariance() - p).abs().max() < 1e-9, "step {k}: P");
     }
 }
+
+/// A very precise measurement on a large P: the variance of what it measures, p + c, must drop to
+/// the closed form s0 R / (s0 + R). The Joseph form keeps it (to 1 %) and P definite; the simple
+/// form (I - K H) P, computed here beside it, loses it to the rounding of the large entries and
+/// here makes P indefinite.
+#[test]
+fn a_precise_measurement_on_a_large_covariance_keeps_its_variance() {
+    use estimator_core::nalgebra::SMatrix;
+    for (scale, sigma, var_c) in [(1e6, 1e-8, 1e-4), (1e12, 1e-6, 1e-6), (1e8, 1e-8, 1e-2)] {
+        let mut ekf = OffsetKf::new(OffsetKfInit {
+            mean: OffsetKfAugmented { p: 0.0, v: 0.0, c: 0.0 },
+            std: OffsetKfAugmented { p: 1.0, v: 1.0, c: 1.0 },
+            process_noise: ProcessNoise::Density(OffsetKfAugmented::default()),
+            input_noise: InputNoise::Density(CartInput { a: 0.0 }),
+            params: CartParams::default(),
+            noise: CartNoise { position: Position { pos: sigma } },
+        })
+        .expect("valid");
+        let p0 = Matrix3::from_diagonal(&Vector3::new(scale, 1.0, var_c));
+        ekf.set_covariance(p0).expect("diagonal");
+        ekf.update(&Position { pos: 1.0 }, &PositionData {}).expect("finite");
+        let h = RowVector3::new(1.0, 0.0, 1.0);
+        let s0 = scale + var_c;
+        let closed_form = s0 * sigma * sigma / (s0 + sigma * sigma);
+        let measured = (h * ekf.covariance() * h.transpose())[0];
+        assert!((measured / closed_form - 1.0).abs() < 0.01, "{measured:e} vs {closed_form:e}");
+        assert_eq!(ekf.covariance_repairs(), 0);
+        assert!(ekf.covariance().cholesky().is_some());
+        // The simple form from the same gain.
+        let u = p0 * h.transpose();
+        let a: SMatrix<f64, 3, 3> = p0 - u / (s0 + sigma * sigma) * u.transpose();
+        let simple = (h * (a + a.transpose()) * 0.5 * h.transpose())[0];
+        assert!((simple / closed_form - 1.0).abs() > 100.0, "the simple form {simple:e} vs {closed_form:e}");
+    }
+}

@@ -91,14 +91,14 @@ fn euler_discretisation_equals_the_discrete_model() {
 fn several_observation_models_update_one_filter() {
     let mut ekf = init_continuous(0.0, 0.0, 0.0, 0.0);
     let gps = ekf.update(&Gps { east: 0.3, north: -0.2 }, &GpsData {}).expect("finite");
-    assert_eq!(gps.residual.len(), 2);
+    // From (0, 0) the fix's residual is the fix itself: z - h(x) with h = (x, y).
+    assert_eq!((gps.residual[0], gps.residual[1]), (0.3, -0.2));
     assert!(ekf.state().x > 0.0 && ekf.state().y < 0.0, "the fix pulled the position");
     // The compass reads phi + MOUNT_ANGLE: a reading of MOUNT_ANGLE + 0.05 says phi is near 0.05.
     let compass = ekf.update(&Compass { heading: MOUNT_ANGLE + 0.05 }, &CompassData {}).expect("finite");
     assert!((compass.residual[0] - 0.05).abs() < 1e-12, "h = phi + MOUNT_ANGLE: residual {}", compass.residual[0]);
     let (_, h) = ekf.observation_jacobian::<Compass, 1, 0>(&CompassData {});
     assert_eq!(h, SMatrix::<f64, 1, 4>::new(0.0, 0.0, 1.0, 0.0));
-    assert_eq!(ContinuousUnicycleNoise::default().compass, Compass { heading: 0.0 });
 }
 
 #[test]

@@ -89,7 +89,61 @@ fn accepted_update_returns_the_innovation_and_wraps_angles() {
     let innovation = e.update(&z, &LANDMARK).expect("valid");
     assert!(innovation.residual.abs().max() < 1e-9, "{}", innovation.residual);
     assert!(innovation.nis < 1e-12);
-    assert!(e.state().phi > -std::f64::consts::PI && e.state().phi <= std::f64::consts::PI);
+}
+
+/// An update that carries the heading across pi comes back wrapped. The same scene turned by a
+/// quarter turn needs no wrapping: the two updates must agree once turned back.
+#[test]
+fn an_update_across_pi_wraps_the_heading() {
+    use std::f64::consts::{FRAC_PI_2, PI};
+    let at = |phi: f64, landmark: RangeBearingData| {
+        let mut i = init();
+        i.mean.phi = phi;
+        i.std = BiasEkfAugmented { x: 0.1, y: 0.1, phi: 0.3, b: 0.01 };
+        let mut e = BiasEkf::new(i).expect("valid");
+        // The landmark reads 0.2 rad further right than predicted: the heading turns left.
+        let predicted = e.innovation(&RangeBearing { range: 0.0, bearing: 0.0 }, &landmark).expect("valid");
+        let z = RangeBearing { range: -predicted.residual[0], bearing: -predicted.residual[1] - 0.2 };
+        e.update(&z, &landmark).expect("valid");
+        e.state().phi
+    };
+    let phi0 = PI - 0.05;
+    let ahead = (5.0 * (phi0 - 0.3).cos(), 5.0 * (phi0 - 0.3).sin());
+    let crossed = at(phi0, RangeBearingData { xa: ahead.0, ya: ahead.1 });
+    // Turned by -pi/2 about the origin: (x, y) -> (y, -x).
+    let turned = at(phi0 - FRAC_PI_2, RangeBearingData { xa: ahead.1, ya: -ahead.0 });
+    assert!(turned + FRAC_PI_2 > PI, "the update carries the heading past pi: {}", turned + FRAC_PI_2);
+    assert!(crossed > -PI && crossed < 0.0, "wrapped to the negative side: {crossed}");
+    assert!((crossed - (turned + FRAC_PI_2 - 2.0 * PI)).abs() < 1e-12, "{crossed} vs {turned}");
+}
+
+/// A predict whose covariance overflows while its mean stays finite names the state whose
+/// variance overflowed, and changes nothing.
+#[test]
+fn an_overflowing_covariance_is_named_by_its_state() {
+    let mut i = init();
+    i.mean.phi = 0.0;
+    i.std.phi = 1e150; // a variance of 1e300, finite
+    let mut e = BiasEkf::new(i).expect("valid");
+    let before = bits(&e);
+    // dy/dphi = v cos(phi) dt = 1e10: P_yy = 1e320 overflows; dx/dphi = -v sin(0) dt = 0.
+    let err = e.predict(&UnicycleInput { v: 1e10, omega: 0.0 }, 1.0).unwrap_err();
+    assert_eq!(err, EstimatorError::NonFiniteResult { step: "predict", name: "y" });
+    assert_eq!(bits(&e), before);
+}
+
+/// `new` refuses a non-finite mean by name, and starts an angle given outside (-pi, pi] at its
+/// wrapped value.
+#[test]
+fn new_checks_the_mean_and_wraps_its_angles() {
+    let mut i = init();
+    i.mean.y = f64::NAN;
+    assert_eq!(BiasEkf::new(i).unwrap_err().to_string(), "initial `mean` of `y` is invalid: not finite");
+    let mut i = init();
+    i.mean.phi = 1.5 * std::f64::consts::PI;
+    let e = BiasEkf::new(i).expect("valid");
+    assert!((e.mean()[2] + 0.5 * std::f64::consts::PI).abs() < 1e-15, "{}", e.mean()[2]);
+    assert_eq!(e.estimate().phi, e.mean()[2]);
 }
 
 #[test]

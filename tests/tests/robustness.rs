@@ -27,7 +27,7 @@ fn bits(e: &BiasOffsetEkf) -> Vec<u64> {
 }
 
 fn symmetric_positive_definite<const N: usize>(p: &SMatrix<f64, N, N>) -> bool {
-    (p - p.transpose()).abs().max() <= 1e-12 * p.abs().max() && p.cholesky().is_some()
+    *p == p.transpose() && p.cholesky().is_some()
 }
 
 /// 10 million predict/update steps on a loop among four landmarks: P stays symmetric positive
@@ -92,26 +92,20 @@ fn degenerate_geometry_gives_typed_errors() {
     // dt = 0 is a valid no-op: simultaneous events in a merged log.
     e.predict(&UnicycleInput { v: 1.0, omega: 1.0 }, 0.0).expect("dt = 0 is valid");
     assert_eq!(bits(&e), before);
-    // A near-singular S (P and R tiny) either updates finitely or is reported singular.
+    // A tiny but definite S (P = 1e-300 I, R subnormal) is an ordinary update: the measurement,
+    // far surer than the estimate, moves it onto itself, and P stays finite and definite.
     let mut tiny = ekf_at(1.0, 2.0, 0.3, 0.0, 0.0);
     tiny.set_covariance(SMatrix::identity() * 1e-300).expect("valid");
-    let frozen = bits(&tiny);
     let z = RangeBearing { range: 5.0, bearing: 0.5 };
-    match tiny.update_with_noise(
-        &z,
-        &RangeBearingData { xa: 5.0, ya: 5.0 },
-        &RangeBearing { range: 1e-160, bearing: 1e-160 },
-    ) {
-        Ok(i) => assert!(!i.nis.is_nan(), "an accepted update has a NIS"),
-        Err(err) => {
-            assert!(
-                matches!(err, EstimatorError::SingularInnovation { .. } | EstimatorError::NonFiniteResult { .. }),
-                "{err}"
-            );
-            assert_eq!(bits(&tiny), frozen);
-        }
-    }
+    let landmark = RangeBearingData { xa: 5.0, ya: 5.0 };
+    let sure = RangeBearing { range: 1e-160, bearing: 1e-160 };
+    let before = tiny.innovation(&z, &landmark).expect("valid").residual;
+    let innovation = tiny.update_with_noise(&z, &landmark, &sure).expect("S is tiny but definite");
+    assert!(innovation.nis > 1e250, "a residual of {before} against a sigma of 1e-150: NIS {}", innovation.nis);
+    let after = tiny.innovation(&z, &landmark).expect("valid").residual;
+    assert!(after.abs().max() < 0.1 * before.abs().max(), "{before} -> {after}");
     assert!(tiny.mean().iter().chain(tiny.covariance().iter()).all(|v| v.is_finite()));
+    assert!(tiny.covariance().cholesky().is_some());
 }
 
 /// A call that may be valid or not, as the property tests draw them.
