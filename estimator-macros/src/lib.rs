@@ -9,6 +9,8 @@ mod expand;
 mod ir;
 mod parse;
 mod symbolic;
+#[cfg(test)]
+mod ui_cases;
 
 use proc_macro::TokenStream;
 

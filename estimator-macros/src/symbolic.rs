@@ -520,3 +520,264 @@ impl Graph {
 pub fn node_name(id: Id) -> Ident {
     format_ident!("__s{}", id)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use quote::ToTokens;
+
+    /// A test expression, evaluated directly in f64: the independent side of the checks.
+    #[derive(Clone, Debug)]
+    enum T {
+        Var(usize),
+        Num(f64),
+        Neg(Box<T>),
+        Bin(char, Box<T>, Box<T>),
+        Powi(Box<T>, i32),
+        /// A function; for `powf` and `log` the second argument is a constant, as `lower` makes it.
+        Call(&'static str, Vec<T>),
+    }
+
+    const UNARY: [&str; 22] = [
+        "sin", "cos", "tan", "asin", "acos", "atan", "sinh", "cosh", "tanh", "asinh", "acosh", "atanh", "sqrt", "cbrt",
+        "exp", "exp2", "exp_m1", "ln", "log2", "log10", "ln_1p", "recip",
+    ];
+
+    fn apply(f: &str, a: &[f64]) -> f64 {
+        let x = a[0];
+        match f {
+            "sin" => x.sin(),
+            "cos" => x.cos(),
+            "tan" => x.tan(),
+            "asin" => x.asin(),
+            "acos" => x.acos(),
+            "atan" => x.atan(),
+            "sinh" => x.sinh(),
+            "cosh" => x.cosh(),
+            "tanh" => x.tanh(),
+            "asinh" => x.asinh(),
+            "acosh" => x.acosh(),
+            "atanh" => x.atanh(),
+            "sqrt" => x.sqrt(),
+            "cbrt" => x.cbrt(),
+            "exp" => x.exp(),
+            "exp2" => x.exp2(),
+            "exp_m1" => x.exp_m1(),
+            "ln" => x.ln(),
+            "log2" => x.log2(),
+            "log10" => x.log10(),
+            "ln_1p" => x.ln_1p(),
+            "recip" => x.recip(),
+            "abs" => x.abs(),
+            "signum" => x.signum(),
+            "log" => x.log(a[1]),
+            "powf" | "powd" => x.powf(a[1]),
+            "atan2" => x.atan2(a[1]),
+            "mul_add" => x.mul_add(a[1], a[2]),
+            other => panic!("no rule for {other}"),
+        }
+    }
+
+    fn direct(t: &T, x: &[f64]) -> f64 {
+        match t {
+            T::Var(s) => x[*s],
+            T::Num(v) => *v,
+            T::Neg(a) => -direct(a, x),
+            T::Bin(op, a, b) => {
+                let (a, b) = (direct(a, x), direct(b, x));
+                match op {
+                    '+' => a + b,
+                    '-' => a - b,
+                    '*' => a * b,
+                    _ => a / b,
+                }
+            }
+            T::Powi(a, n) => direct(a, x).powi(*n),
+            T::Call(f, args) => apply(f, &args.iter().map(|a| direct(a, x)).collect::<Vec<_>>()),
+        }
+    }
+
+    fn build(g: &mut Graph, t: &T) -> Id {
+        match t {
+            T::Var(s) => g.var(*s),
+            T::Num(v) => g.num(*v),
+            T::Neg(a) => {
+                let a = build(g, a);
+                g.neg(a)
+            }
+            T::Bin(op, a, b) => {
+                let (a, b) = (build(g, a), build(g, b));
+                match op {
+                    '+' => g.add(a, b),
+                    '-' => g.sub(a, b),
+                    '*' => g.mul(a, b),
+                    _ => g.div(a, b),
+                }
+            }
+            T::Powi(a, n) => {
+                let a = build(g, a);
+                g.powi(a, *n)
+            }
+            T::Call(f, args) if *f == "powf" || *f == "log" => {
+                let a = build(g, &args[0]);
+                let T::Num(c) = args[1] else { panic!("a constant") };
+                let c = g.leaf(Literal::f64_unsuffixed(c).into_token_stream());
+                g.call(f, vec![a, c])
+            }
+            T::Call(f, args) => {
+                let ids = args.iter().map(|a| build(g, a)).collect();
+                g.call(f, ids)
+            }
+        }
+    }
+
+    /// The graph's own value of a node: what the emitted code computes.
+    fn eval(g: &Graph, id: Id, x: &[f64]) -> f64 {
+        let e = |id: &Id| eval(g, *id, x);
+        match &g.nodes[id] {
+            Op::Var(s) => x[*s],
+            Op::Leaf(k) => g.leaves[*k].to_string().parse().expect("a literal leaf"),
+            Op::Num(bits) => f64::from_bits(*bits),
+            Op::Neg(a) => -e(a),
+            Op::Add(a, b) => e(a) + e(b),
+            Op::Sub(a, b) => e(a) - e(b),
+            Op::Mul(a, b) => e(a) * e(b),
+            Op::Div(a, b) => e(a) / e(b),
+            Op::Powi(a, n) => e(a).powi(*n),
+            Op::Call(f, args) => apply(f, &args.iter().map(e).collect::<Vec<_>>()),
+        }
+    }
+
+    struct Lcg(u64);
+
+    impl Lcg {
+        fn next(&mut self) -> f64 {
+            self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (self.0 >> 11) as f64 / (1u64 << 53) as f64
+        }
+        fn below(&mut self, n: usize) -> usize {
+            (self.next() * n as f64) as usize % n
+        }
+    }
+
+    /// A random expression over three variables, its functions' arguments kept inside their
+    /// domains (1.5 + t^2 where a function needs a positive argument, 0.9 sin t for asin).
+    fn random(rng: &mut Lcg, depth: usize) -> T {
+        let b = |t: T| Box::new(t);
+        let positive = |t: T| T::Bin('+', b(T::Num(1.5)), b(T::Bin('*', b(t.clone()), b(t))));
+        if depth == 0 || rng.next() < 0.2 {
+            return match rng.below(6) {
+                0 => T::Num([0.0, 1.0, 2.5, -0.5][rng.below(4)]),
+                _ => T::Var(rng.below(3)),
+            };
+        }
+        match rng.below(10) {
+            0 => T::Neg(b(random(rng, depth - 1))),
+            1..=3 => {
+                let op = ['+', '-', '*', '/'][rng.below(4)];
+                let (l, r) = (random(rng, depth - 1), random(rng, depth - 1));
+                if op == '/' { T::Bin(op, b(l), b(positive(r))) } else { T::Bin(op, b(l), b(r)) }
+            }
+            4 => T::Powi(b(random(rng, depth - 1)), [0, 1, 2, 3, -1][rng.below(5)]),
+            5 => T::Call("atan2", vec![random(rng, depth - 1), positive(random(rng, depth - 1))]),
+            6 => T::Call("mul_add", vec![random(rng, depth - 1), random(rng, depth - 1), random(rng, depth - 1)]),
+            7 => {
+                let (l, r) = (random(rng, depth - 1), random(rng, depth - 1));
+                match rng.below(4) {
+                    0 => T::Call("powd", vec![positive(l), T::Call("sin", vec![r])]),
+                    1 => T::Call("powf", vec![positive(l), T::Num(1.7)]),
+                    2 => T::Call("log", vec![positive(l), T::Num(3.0)]),
+                    _ => T::Call(["abs", "signum"][rng.below(2)], vec![T::Bin('+', b(T::Num(0.3)), b(l))]),
+                }
+            }
+            _ => {
+                let f = UNARY[rng.below(UNARY.len())];
+                let a = random(rng, depth - 1);
+                let a = match f {
+                    "asin" | "acos" | "atanh" => T::Bin('*', b(T::Num(0.9)), b(T::Call("sin", vec![a]))),
+                    "sqrt" | "ln" | "log2" | "log10" | "ln_1p" | "recip" | "cbrt" => positive(a),
+                    "acosh" => T::Bin('+', b(T::Num(1.0)), b(positive(a))),
+                    "exp" | "exp2" | "exp_m1" | "sinh" | "cosh" | "tan" => T::Call("sin", vec![a]),
+                    _ => a,
+                };
+                T::Call(f, vec![a])
+            }
+        }
+    }
+
+    /// The graph's values equal the direct evaluation (the constructors' folding keeps the
+    /// value), and every derivative equals central differences of the direct evaluation, with
+    /// structural zeros only where the derivative is zero.
+    #[test]
+    fn derivatives_equal_central_differences_on_random_expressions() {
+        let mut rng = Lcg(17);
+        let mut checked = 0;
+        for _ in 0..3000 {
+            let t = random(&mut rng, 4);
+            let mut g = Graph::new();
+            let id = build(&mut g, &t);
+            let x: Vec<f64> = (0..3).map(|_| rng.next() * 2.0 - 1.0).collect();
+            let v = direct(&t, &x);
+            // Skip points where any subexpression is not finite (a 1 / 0 that atan2 hides).
+            if !v.is_finite() || v.abs() > 1e6 || (0..g.nodes.len()).any(|n| !eval(&g, n, &x).is_finite()) {
+                continue;
+            }
+            let got = eval(&g, id, &x);
+            assert!((got - v).abs() <= 1e-12 * (1.0 + v.abs()), "{t:?}: {got} vs {v}");
+            for slot in 0..3 {
+                let at = |h: f64| {
+                    let mut y = x.clone();
+                    y[slot] += h;
+                    direct(&t, &y)
+                };
+                let fd = |h: f64| (at(h) - at(-h)) / (2.0 * h);
+                let (coarse, fine) = (fd(1e-4), fd(1e-5));
+                // Skip where the difference quotient itself is unsettled (a kink of abs or
+                // signum nearby, or a steep function).
+                if !fine.is_finite() || (coarse - fine).abs() > 1e-6 * (1.0 + fine.abs()) {
+                    continue;
+                }
+                let d = g.derivative(id, slot).map_or(0.0, |d| eval(&g, d, &x));
+                assert!((d - fine).abs() <= 1e-5 * (1.0 + fine.abs()), "{t:?} d/dx{slot}: {d} vs {fine}");
+                checked += 1;
+            }
+        }
+        assert!(checked > 5000, "only {checked} derivatives checked");
+    }
+
+    /// Literals fold and the neutral elements drop out, so a derivative with no dependence is a
+    /// structural zero, not a node.
+    #[test]
+    fn constructors_fold_literals_and_drop_neutral_elements() {
+        let mut g = Graph::new();
+        let (x, two, three, zero, one) = (g.var(0), g.num(2.0), g.num(3.0), g.num(0.0), g.num(1.0));
+        let five = g.add(two, three);
+        assert_eq!(g.value(five), Some(5.0));
+        let m = g.sub(two, three);
+        assert_eq!(g.value(m), Some(-1.0));
+        let six = g.mul(two, three);
+        assert_eq!(g.value(six), Some(6.0));
+        let q = g.div(three, two);
+        assert_eq!(g.value(q), Some(1.5));
+        let kept = [g.add(zero, x), g.add(x, zero), g.sub(x, zero), g.mul(one, x), g.mul(x, one), g.div(x, one)];
+        assert_eq!(kept, [x; 6]);
+        assert_eq!(g.powi(x, 1), x);
+        let (zx, xz) = (g.mul(zero, x), g.mul(x, zero));
+        assert!(g.is_zero(zx) && g.is_zero(xz));
+        let nx = g.neg(x);
+        assert_eq!(g.neg(nx), x);
+        assert_eq!(g.sub(zero, x), nx);
+        let minus_two = g.neg(two);
+        assert_eq!(g.value(minus_two), Some(-2.0));
+        // Equal subexpressions are one node.
+        let s1 = g.call("sin", vec![x]);
+        assert_eq!(g.call("sin", vec![x]), s1);
+        let y = g.var(1);
+        assert!(g.derivative(s1, 1).is_none() && g.derivative(y, 0).is_none());
+        assert!(g.is_var(x, 0) && !g.is_var(x, 1) && !g.is_var(s1, 0));
+        let p0 = g.powi(x, 0);
+        assert!(g.derivative(p0, 0).is_none());
+        let sign = g.call("signum", vec![x]);
+        assert!(g.derivative(sign, 0).is_none());
+    }
+}
