@@ -7,8 +7,12 @@ mod ast;
 mod check;
 mod expand;
 mod ir;
+#[cfg(test)]
+mod lowering_tests;
 mod parse;
 mod symbolic;
+#[cfg(test)]
+mod test_support;
 #[cfg(test)]
 mod ui_cases;
 

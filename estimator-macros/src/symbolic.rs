@@ -524,6 +524,7 @@ pub fn node_name(id: Id) -> Ident {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::test_support::apply;
     use quote::ToTokens;
 
     /// A test expression, evaluated directly in f64: the independent side of the checks.
@@ -542,41 +543,6 @@ mod tests {
         "sin", "cos", "tan", "asin", "acos", "atan", "sinh", "cosh", "tanh", "asinh", "acosh", "atanh", "sqrt", "cbrt",
         "exp", "exp2", "exp_m1", "ln", "log2", "log10", "ln_1p", "recip",
     ];
-
-    fn apply(f: &str, a: &[f64]) -> f64 {
-        let x = a[0];
-        match f {
-            "sin" => x.sin(),
-            "cos" => x.cos(),
-            "tan" => x.tan(),
-            "asin" => x.asin(),
-            "acos" => x.acos(),
-            "atan" => x.atan(),
-            "sinh" => x.sinh(),
-            "cosh" => x.cosh(),
-            "tanh" => x.tanh(),
-            "asinh" => x.asinh(),
-            "acosh" => x.acosh(),
-            "atanh" => x.atanh(),
-            "sqrt" => x.sqrt(),
-            "cbrt" => x.cbrt(),
-            "exp" => x.exp(),
-            "exp2" => x.exp2(),
-            "exp_m1" => x.exp_m1(),
-            "ln" => x.ln(),
-            "log2" => x.log2(),
-            "log10" => x.log10(),
-            "ln_1p" => x.ln_1p(),
-            "recip" => x.recip(),
-            "abs" => x.abs(),
-            "signum" => x.signum(),
-            "log" => x.log(a[1]),
-            "powf" | "powd" => x.powf(a[1]),
-            "atan2" => x.atan2(a[1]),
-            "mul_add" => x.mul_add(a[1], a[2]),
-            other => panic!("no rule for {other}"),
-        }
-    }
 
     fn direct(t: &T, x: &[f64]) -> f64 {
         match t {

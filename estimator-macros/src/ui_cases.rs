@@ -3,28 +3,9 @@
 //! `.stderr`. The trybuild suite checks the same through rustc; this runs in milliseconds, so that
 //! the macro's own tests see every mistake a user can make (and mutation testing can use them).
 
-use proc_macro2::{TokenStream, TokenTree};
+use crate::test_support::model_bodies;
+use proc_macro2::TokenStream;
 use std::path::Path;
-
-/// The body of the first `model! { ... }` in a token stream, searched through nested groups.
-fn model_body(tokens: TokenStream) -> Option<TokenStream> {
-    let tokens: Vec<TokenTree> = tokens.into_iter().collect();
-    for (i, t) in tokens.iter().enumerate() {
-        if let (TokenTree::Ident(id), Some(TokenTree::Punct(bang)), Some(TokenTree::Group(g))) =
-            (t, tokens.get(i + 1), tokens.get(i + 2))
-            && id == "model"
-            && bang.as_char() == '!'
-        {
-            return Some(g.stream());
-        }
-        if let TokenTree::Group(g) = t
-            && let Some(body) = model_body(g.stream())
-        {
-            return Some(body);
-        }
-    }
-    None
-}
 
 /// The first error of the macro on `body`, as (message, line, 1-based column).
 fn first_error(body: TokenStream) -> Option<(String, usize, usize)> {
@@ -57,7 +38,9 @@ fn every_trybuild_case_fails_in_check_with_its_message_at_its_token() {
             let column: usize = parts.next().and_then(|c| c.parse().ok()).expect("a column");
             let line: usize = parts.next().and_then(|l| l.parse().ok()).expect("a line");
             let tokens: TokenStream = source.parse().expect("the case tokenizes");
-            let body = model_body(tokens).expect("a model! invocation");
+            let mut bodies = Vec::new();
+            model_bodies(tokens, &mut bodies);
+            let body = bodies.into_iter().next().expect("a model! invocation");
             let name = path.display();
             let (got, got_line, got_column) = first_error(body).unwrap_or_else(|| panic!("{name}: accepted"));
             assert_eq!(got, message, "{name}");
