@@ -734,3 +734,24 @@ fn edit_distance(a: &str, b: &str) -> usize {
     }
     row[b.len()]
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Levenshtein distances by hand: substitutions, insertions and deletions at either end.
+    #[test]
+    fn edit_distance_counts_single_character_edits() {
+        for (a, b, d) in [
+            ("kitten", "sitting", 3),
+            ("", "abc", 3),
+            ("abc", "", 3),
+            ("ab", "ba", 2),
+            ("phi", "phi", 0),
+            ("omega", "omgea", 2),
+            ("x", "xa", 1),
+        ] {
+            assert_eq!(edit_distance(a, b), d, "{a} -> {b}");
+        }
+    }
+}

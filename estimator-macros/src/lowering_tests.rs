@@ -120,6 +120,38 @@ fn run_lowered(
     out
 }
 
+/// The same through the symbolic graph: every name a variable slot, every let a node, each
+/// expression lowered by `Graph::lower` and evaluated as the emitted code would compute it.
+fn run_graph(lets: &[(syn::Ident, Ex)], assigns: &[(String, &Ex)], order: &[StmtIr], env: &Env, consts: &Env) -> Env {
+    let mut g = crate::symbolic::Graph::new();
+    let names: Vec<&String> = env.keys().collect();
+    let values: Vec<f64> = names.iter().map(|n| env[*n]).collect();
+    let mut ids: HashMap<String, usize> = names.iter().enumerate().map(|(i, n)| ((*n).clone(), g.var(i))).collect();
+    // A constant's leaf is its path in a block; the test knows its value by the path's tokens.
+    let leaves: HashMap<String, f64> = consts
+        .iter()
+        .map(|(path, v)| {
+            let path: syn::Path = syn::parse_str(path).expect("a path");
+            (quote::quote!({ let __c: f64 = #path; __c }).to_string(), *v)
+        })
+        .collect();
+    let leaf = |t: &proc_macro2::TokenStream| leaves[&t.to_string()];
+    let mut out = Env::new();
+    for stmt in order {
+        match stmt {
+            StmtIr::Let(i) => {
+                let id = g.lower(&lets[*i].1, &ids);
+                ids.insert(lets[*i].0.to_string(), id);
+            }
+            StmtIr::Assign(i) => {
+                let id = g.lower(assigns[*i].1, &ids);
+                out.insert(assigns[*i].0.clone(), g.evaluate(id, &values, &leaf));
+            }
+        }
+    }
+    out
+}
+
 fn agree(what: &str, a: &Env, b: &Env) -> bool {
     assert_eq!(a.len(), b.len(), "{what}: the same statements");
     let mut finite = true;
@@ -174,6 +206,8 @@ fn the_workspace_models_are_accepted_and_lowered_faithfully() {
                     &mut consts,
                     &mut next,
                 );
+                let c = run_graph(&model.process.lets, &assigns, &model.process.order, &env, &consts);
+                agree(&format!("{file} process, graph"), &a, &c);
                 compared += usize::from(agree(&format!("{file} process"), &a, &b));
                 for (obs, ir) in decl.observations.iter().zip(&model.observations) {
                     let mut env = env.clone();
@@ -182,7 +216,9 @@ fn the_workspace_models_are_accepted_and_lowered_faithfully() {
                     }
                     let assigns: Vec<(String, &Ex)> = ir.outputs.iter().map(|(v, e)| (v.name.to_string(), e)).collect();
                     let a = run_source(&obs.body, env.clone(), &mut consts, &mut next);
-                    let b = run_lowered(&ir.lets, &assigns, &ir.order, env, &mut consts, &mut next);
+                    let b = run_lowered(&ir.lets, &assigns, &ir.order, env.clone(), &mut consts, &mut next);
+                    let c = run_graph(&ir.lets, &assigns, &ir.order, &env, &consts);
+                    agree(&format!("{file} {}, graph", obs.name), &a, &c);
                     compared += usize::from(agree(&format!("{file} {}", obs.name), &a, &b));
                 }
             }
@@ -190,4 +226,25 @@ fn the_workspace_models_are_accepted_and_lowered_faithfully() {
     }
     assert!(models >= 15, "only {models} models found");
     assert!(compared >= 400, "only {compared} finite comparisons");
+}
+
+/// An expression that a `macro_rules!` substitutes arrives in an invisible group; it is lowered
+/// as if parenthesised.
+#[test]
+fn an_invisible_group_is_lowered_as_parentheses() {
+    use proc_macro2::{Delimiter, Group};
+    let group = Group::new(Delimiter::None, quote::quote!(v + 1.0));
+    let body = quote::quote! {
+        model M {
+            states { x }
+            inputs { v }
+            process(dt) { x = x * #group; }
+        }
+    };
+    let decl = syn::parse2::<crate::ast::ModelDecl>(body).expect("parses");
+    let model = crate::check::check(decl).unwrap_or_else(|e| panic!("{e}"));
+    let env: Env = [("x", 2.0), ("v", 3.0), ("dt", 0.1)].map(|(k, v)| (k.to_string(), v)).into();
+    let mut consts = Env::new();
+    let value = lowered(&model.process.equations[0], &env, &mut consts, &mut || 0.0);
+    assert_eq!(value, 2.0 * (3.0 + 1.0), "x * (v + 1), not x * v + 1");
 }

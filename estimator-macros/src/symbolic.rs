@@ -517,6 +517,32 @@ impl Graph {
     }
 }
 
+#[cfg(test)]
+impl Graph {
+    /// The value of a node in `f64`, variables by slot and leaves by `leaf`: what the emitted code
+    /// computes, for the tests.
+    pub fn evaluate(&self, id: Id, x: &[f64], leaf: &dyn Fn(&TokenStream) -> f64) -> f64 {
+        let e = |id: &Id| self.evaluate(*id, x, leaf);
+        match &self.nodes[id] {
+            Op::Var(s) => x[*s],
+            Op::Leaf(k) => leaf(&self.leaves[*k]),
+            Op::Num(bits) => f64::from_bits(*bits),
+            Op::Neg(a) => -e(a),
+            Op::Add(a, b) => e(a) + e(b),
+            Op::Sub(a, b) => e(a) - e(b),
+            Op::Mul(a, b) => e(a) * e(b),
+            Op::Div(a, b) => e(a) / e(b),
+            Op::Powi(a, n) => e(a).powi(*n),
+            Op::Call(f, args) => crate::test_support::apply(f, &args.iter().map(e).collect::<Vec<_>>()),
+        }
+    }
+
+    /// The number of nodes.
+    pub fn len(&self) -> usize {
+        self.nodes.len()
+    }
+}
+
 pub fn node_name(id: Id) -> Ident {
     format_ident!("__s{}", id)
 }
@@ -597,21 +623,8 @@ mod tests {
         }
     }
 
-    /// The graph's own value of a node: what the emitted code computes.
     fn eval(g: &Graph, id: Id, x: &[f64]) -> f64 {
-        let e = |id: &Id| eval(g, *id, x);
-        match &g.nodes[id] {
-            Op::Var(s) => x[*s],
-            Op::Leaf(k) => g.leaves[*k].to_string().parse().expect("a literal leaf"),
-            Op::Num(bits) => f64::from_bits(*bits),
-            Op::Neg(a) => -e(a),
-            Op::Add(a, b) => e(a) + e(b),
-            Op::Sub(a, b) => e(a) - e(b),
-            Op::Mul(a, b) => e(a) * e(b),
-            Op::Div(a, b) => e(a) / e(b),
-            Op::Powi(a, n) => e(a).powi(*n),
-            Op::Call(f, args) => apply(f, &args.iter().map(e).collect::<Vec<_>>()),
-        }
+        g.evaluate(id, x, &|leaf| leaf.to_string().parse().expect("a literal leaf"))
     }
 
     struct Lcg(u64);
@@ -745,5 +758,10 @@ mod tests {
         assert!(g.derivative(p0, 0).is_none());
         let sign = g.call("signum", vec![x]);
         assert!(g.derivative(sign, 0).is_none());
+        // A factor of -1 is a negation, and zero divided is zero.
+        let minus_one = g.num(-1.0);
+        assert_eq!((g.mul(minus_one, x), g.mul(x, minus_one)), (nx, nx));
+        let zero_over = g.div(zero, x);
+        assert!(g.is_zero(zero_over) && !g.is_zero(x) && !g.is_zero(one));
     }
 }
