@@ -536,11 +536,6 @@ impl Graph {
             Op::Call(f, args) => crate::test_support::apply(f, &args.iter().map(e).collect::<Vec<_>>()),
         }
     }
-
-    /// The number of nodes.
-    pub fn len(&self) -> usize {
-        self.nodes.len()
-    }
 }
 
 pub fn node_name(id: Id) -> Ident {
