@@ -943,6 +943,24 @@ mod tests {
         }
     }
 
+    /// Equal diagonal entries (theta = 0, the 45 degree rotation), as a sigma^2 I prior with a
+    /// correlation has: eigenvalues 1 -+ c in closed form.
+    #[test]
+    fn jacobi_eigen_handles_equal_diagonal_entries() {
+        for c in [1e-3, 0.5, -0.9] {
+            let m = Matrix3::new(1.0, c, 0.0, c, 1.0, 0.0, 0.0, 0.0, 2.0);
+            let (l, v) = symmetric_eigen(&m);
+            let mut l: Vec<f64> = l.iter().copied().collect();
+            l.sort_by(f64::total_cmp);
+            let mut expected = [1.0 - c.abs(), 1.0 + c.abs(), 2.0];
+            expected.sort_by(f64::total_cmp);
+            for (a, b) in l.iter().zip(expected) {
+                assert!((a - b).abs() < 1e-15, "{l:?} vs {expected:?}");
+            }
+            assert!((v.transpose() * v - Matrix3::identity()).abs().max() < 1e-15);
+        }
+    }
+
     /// The repair raises only the eigenvalues below the floor, and moves P by no more than that.
     #[test]
     fn positive_definite_lifts_only_what_is_below_the_floor() {

@@ -386,3 +386,12 @@ fn marginal_nees_is_that_of_the_sub_block() {
     assert!((nees - by_hand).abs() < 1e-9 * by_hand, "{nees} vs {by_hand}");
     assert_eq!(e.nees(&truth), None, "the full NEES needs every component");
 }
+
+/// The debug view names the filter and shows its mean and covariance.
+#[test]
+fn debug_shows_the_filter_by_name_with_its_mean_and_covariance() {
+    let e = ekf();
+    let shown = format!("{e:?}");
+    assert!(shown.starts_with("BiasEkf { x: ") && shown.contains(", P: ") && shown.ends_with(", .. }"), "{shown}");
+    assert!(shown.contains("0.5"), "the heading 0.5 is in the mean: {shown}");
+}
