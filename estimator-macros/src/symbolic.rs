@@ -679,6 +679,108 @@ mod tests {
         }
     }
 
+    /// Runs the straight-line code `emit` produced: `let` statements of f64 arithmetic, calls of
+    /// `rt::math::f(..)`, the `sin_cos` pair, and the variables bound as `x0`, `x1`, ...
+    fn run_emitted(code: TokenStream, x: &[f64]) -> HashMap<String, f64> {
+        fn value(e: &syn::Expr, locals: &HashMap<String, f64>, x: &[f64]) -> f64 {
+            match e {
+                syn::Expr::Lit(l) => match &l.lit {
+                    syn::Lit::Float(f) => f.base10_parse().expect("a float"),
+                    syn::Lit::Int(i) => i.base10_parse().expect("an integer"),
+                    _ => panic!("a number"),
+                },
+                syn::Expr::Path(p) => {
+                    let name = p.path.segments.last().expect("a name").ident.to_string();
+                    match name.strip_prefix('x') {
+                        Some(slot) if p.path.segments.len() == 1 => x[slot.parse::<usize>().expect("a slot")],
+                        _ => match name.as_str() {
+                            "NAN" => f64::NAN,
+                            "INFINITY" => f64::INFINITY,
+                            "NEG_INFINITY" => f64::NEG_INFINITY,
+                            _ => locals[&name],
+                        },
+                    }
+                }
+                syn::Expr::Unary(u) => -value(&u.expr, locals, x),
+                syn::Expr::Paren(p) => value(&p.expr, locals, x),
+                syn::Expr::Binary(b) => {
+                    let (l, r) = (value(&b.left, locals, x), value(&b.right, locals, x));
+                    match b.op {
+                        syn::BinOp::Add(_) => l + r,
+                        syn::BinOp::Sub(_) => l - r,
+                        syn::BinOp::Mul(_) => l * r,
+                        _ => l / r,
+                    }
+                }
+                syn::Expr::Call(c) => {
+                    let syn::Expr::Path(f) = c.func.as_ref() else { panic!("a function") };
+                    let f = f.path.segments.last().expect("a name").ident.to_string();
+                    let args: Vec<f64> = c.args.iter().map(|a| value(a, locals, x)).collect();
+                    apply(&f, &args)
+                }
+                other => panic!("not straight-line code: {}", other.to_token_stream()),
+            }
+        }
+        let block: syn::Block = syn::parse2(quote!({ #code })).expect("statements");
+        let mut locals = HashMap::new();
+        for stmt in block.stmts {
+            let syn::Stmt::Local(local) = stmt else { panic!("only lets") };
+            let init = &local.init.expect("initialised").expr;
+            let syn::Pat::Type(typed) = &local.pat else { panic!("typed") };
+            match typed.pat.as_ref() {
+                syn::Pat::Ident(name) => {
+                    let v = value(init, &locals, x);
+                    locals.insert(name.ident.to_string(), v);
+                }
+                syn::Pat::Tuple(pair) => {
+                    let syn::Expr::Call(c) = init.as_ref() else { panic!("sin_cos") };
+                    let a = value(&c.args[0], &locals, x);
+                    for (p, v) in pair.elems.iter().zip([a.sin(), a.cos()]) {
+                        let syn::Pat::Ident(name) = p else { panic!("a name") };
+                        locals.insert(name.ident.to_string(), v);
+                    }
+                }
+                _ => panic!("a let of a name or a pair"),
+            }
+        }
+        locals
+    }
+
+    /// The emitted code computes every requested node as the graph does, in two passes that share
+    /// what the first made available (as the generated Jacobian code does after the values).
+    #[test]
+    fn emitted_code_computes_the_graph() {
+        let mut rng = Lcg(29);
+        let rt = quote!(rt);
+        let var = |slot: usize| {
+            let x = format_ident!("x{}", slot);
+            quote!(#x)
+        };
+        let mut checked = 0;
+        for _ in 0..1500 {
+            let (t, u) = (random(&mut rng, 4), random(&mut rng, 3));
+            let mut g = Graph::new();
+            let (a, b) = (build(&mut g, &t), build(&mut g, &u));
+            let da: Vec<Id> = (0..3).filter_map(|s| g.derivative(a, s)).collect();
+            let x: Vec<f64> = (0..3).map(|_| rng.next() * 2.0 - 1.0).collect();
+            let leaf = |l: &TokenStream| l.to_string().parse::<f64>().expect("a literal");
+            let (first, available) = g.emit(&[a], &[], &rt, &var);
+            let (second, _) = g.emit(&[b].iter().chain(&da).copied().collect::<Vec<_>>(), &available, &rt, &var);
+            let locals = run_emitted(quote!(#first #second), &x);
+            for id in [a, b].into_iter().chain(da) {
+                let (want, got) = (g.evaluate(id, &x, &leaf), locals[&node_name(id).to_string()]);
+                if want.is_finite() {
+                    assert!(want == got || (want - got).abs() <= 1e-15 * want.abs(), "{t:?}: {got} vs {want}");
+                    checked += 1;
+                }
+            }
+            // The second pass recomputes nothing the first made available.
+            let text = second.to_string();
+            assert!(!text.contains(&format!("let {} ", node_name(a))), "{t:?}: the first output recomputed");
+        }
+        assert!(checked > 3000, "only {checked} nodes checked");
+    }
+
     /// The graph's values equal the direct evaluation (the constructors' folding keeps the
     /// value), and every derivative equals central differences of the direct evaluation, with
     /// structural zeros only where the derivative is zero.
