@@ -781,6 +781,18 @@ mod tests {
         assert!(checked > 3000, "only {checked} nodes checked");
     }
 
+    /// Non-finite literals (a folded 1 / 0) are emitted as the constants they are.
+    #[test]
+    fn non_finite_literals_are_emitted_as_themselves() {
+        let mut g = Graph::new();
+        let ids = [g.num(f64::INFINITY), g.num(f64::NEG_INFINITY), g.num(f64::NAN), g.num(-0.25)];
+        let (code, _) = g.emit(&ids, &[], &quote!(rt), &|_| unreachable!("no variables"));
+        let locals = run_emitted(code, &[]);
+        let got: Vec<f64> = ids.iter().map(|id| locals[&node_name(*id).to_string()]).collect();
+        assert_eq!((got[0], got[1], got[3]), (f64::INFINITY, f64::NEG_INFINITY, -0.25));
+        assert!(got[2].is_nan());
+    }
+
     /// The graph's values equal the direct evaluation (the constructors' folding keeps the
     /// value), and every derivative equals central differences of the direct evaluation, with
     /// structural zeros only where the derivative is zero.

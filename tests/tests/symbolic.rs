@@ -26,7 +26,7 @@ mod forms {
                 let r = (a * a + b * b + 1.0).sqrt();
                 a = a + dt * (u * a.cos() - p * b.sin() + c.tan() * 0.1);
                 b = b + dt * (r.ln() + q.exp() * b.abs() + c.powf(2.5) + a.mul_add(q, p) + K * u);
-                c = c + dt * (a.atan2(b + 3.0) + r.powd(p) - r.log(10.0) + r.powf(E) * r.log(BASE) + (-a).sin().powi(3) + b.cosh().recip());
+                c = c + dt * (a.atan2(b + 3.0) + r.powd(p) - r.log(10.0) + r.powf(E) * r.log(BASE) + r.log(std::f64::consts::E) + (-a).sin().powi(3) + b.cosh().recip());
             }
             observation Everything(w) {
                 let t = a.tanh() + b.sinh() + (0.3 * c).asin() + (0.2 * b).acos() + a.atan();
