@@ -864,6 +864,8 @@ mod tests {
             ("V", "v"),
             ("already_snake", "already_snake"),
             ("IMU", "imu"),
+            ("Gps_Fix", "gps_fix"),
+            ("X_Y", "x_y"),
         ] {
             assert_eq!(snake_case(name), snake, "{name}");
         }

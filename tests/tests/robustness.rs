@@ -3,7 +3,7 @@
 
 use estimator_core::EstimatorError;
 use estimator_core::nalgebra::SMatrix;
-use estimator_core::{InputNoise, ProcessNoise};
+use estimator_core::{InputNoise, Jacobians, ProcessNoise};
 use models::unicycle::*;
 use proptest::prelude::*;
 use std::f64::consts::PI;
@@ -220,6 +220,13 @@ fn atan2_jacobian_is_right_dead_ahead_along_each_axis() {
             assert!(jac.iter().all(|v| v.is_finite()), "({xa}, {ya}), phi {phi}: H = {jac}");
             assert!((h - h_fd).abs().max() < 1e-12, "({xa}, {ya}): value {h} vs {h_fd}");
             assert!((jac - jac_fd).abs().max() < 1e-6, "({xa}, {ya}), phi {phi}: H {jac} vs {jac_fd}");
+            // The dual numbers too: num-dual's own atan2 goes through atan(y / x), NaN at x = 0.
+            let dual = ekf.clone().with_jacobians(Jacobians::DualNumbers);
+            let (_, jac_dual) = dual.observation_jacobian::<RangeBearing, 2, 2>(&data);
+            assert!(
+                jac_dual.iter().all(|v| v.is_finite()) && (jac - jac_dual).abs().max() < 1e-12,
+                "({xa}, {ya}), phi {phi}: {jac} vs {jac_dual}"
+            );
             let z = RangeBearing { range: h[0], bearing: h[1] };
             ekf.update(&z, &data).expect("an exact sighting dead ahead is accepted");
         }
@@ -294,4 +301,39 @@ fn covariance_stays_positive_definite_without_any_process_noise() {
     }
     assert!((ekf.param().mu - 1.5).abs() < 0.01, "mu = {}", ekf.param().mu);
     assert!(ekf.covariance_repairs() > 0, "the repairs are counted");
+}
+
+estimator_core::model! {
+    /// A saturating sensor: its reading is tanh of a gain times the state.
+    model Saturating {
+        states { x }
+        inputs { v }
+        params { k = 1.0 }
+        process(dt) { x = x + dt * v; }
+        observation Reading() { r = (k * x).tanh(); }
+        filter Gain estimates { k }
+    }
+}
+
+/// Far into saturation (k x = 800, where num-dual's tanh, sinh / cosh, is NaN) both Jacobian
+/// paths give the derivative of tanh there: zero, not NaN.
+#[test]
+fn tanh_is_differentiable_far_into_saturation() {
+    for x in [800.0, -800.0, 0.3] {
+        let ekf = Gain::new(GainInit {
+            mean: GainAugmented { x, k: 1.0 },
+            std: GainAugmented { x: 1.0, k: 0.1 },
+            process_noise: ProcessNoise::Density(GainAugmented::default()),
+            input_noise: InputNoise::Density(SaturatingInput::default()),
+            params: SaturatingParams::default(),
+            noise: SaturatingNoise { reading: Reading { r: 0.01 } },
+        })
+        .expect("valid");
+        let (_, h) = ekf.observation_jacobian::<Reading, 1, 0>(&ReadingData {});
+        let (_, h_dual) =
+            ekf.clone().with_jacobians(Jacobians::DualNumbers).observation_jacobian::<Reading, 1, 0>(&ReadingData {});
+        let slope = 1.0 - x.tanh().powi(2);
+        assert!(h_dual.iter().all(|v| v.is_finite()) && (h - h_dual).abs().max() < 1e-15, "x = {x}: {h} vs {h_dual}");
+        assert!((h[(0, 0)] - slope).abs() < 1e-15 && (h[(0, 1)] - x * slope).abs() < 1e-14, "x = {x}: {h}");
+    }
 }
