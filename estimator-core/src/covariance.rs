@@ -198,12 +198,12 @@ mod tests {
         let moving = [true, true, true, false];
         let dense = j * p * j.transpose();
         let out = propagate(&p, &j, &moving);
-        assert!((out - dense).abs().max() < 1e-15, "{out} vs {dense}");
+        assert!((out - dense).norm() < 1e-15, "{out} vs {dense}");
         assert_eq!(out, out.transpose());
         // Only row 1 moves: the rest of P is untouched.
         let j1 = Matrix4::new(1.0, 0.0, 0.0, 0.0, 0.2, 1.0, 0.3, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0);
         let out = propagate(&p, &j1, &[false, true, false, false]);
-        assert!((out - j1 * p * j1.transpose()).abs().max() < 1e-15);
+        assert!((out - j1 * p * j1.transpose()).norm() < 1e-15);
     }
 
     #[test]
@@ -215,7 +215,7 @@ mod tests {
         let mut p = spd();
         add_input_noise(&mut p, &b, &q, &moving);
         let dense = spd() + b * Matrix2::from_diagonal(&q) * b.transpose();
-        assert!((p - dense).abs().max() < 1e-15);
+        assert!((p - dense).norm() < 1e-15);
         // The walk of the still component 3 and of the moving component 2.
         for k in [3, 2] {
             let mut p = spd();
@@ -225,7 +225,7 @@ mod tests {
             let e = Matrix4::identity().column(k).into_owned();
             let dense = spd()
                 + (m * m.transpose() / 3.0 + (m * e.transpose() + e * m.transpose()) / 2.0 + e * e.transpose()) * 0.5;
-            assert!((p - dense).abs().max() < 1e-15, "k = {k}");
+            assert!((p - dense).norm() < 1e-15, "k = {k}");
         }
     }
 
@@ -239,13 +239,13 @@ mod tests {
         let r = Vector2::new(0.04, 0.01);
         let g = innovation_covariance(&p, &h, &r);
         let s_dense = h * p * h.transpose() + Matrix2::from_diagonal(&r);
-        assert!((g.pht - p * h.transpose()).abs().max() < 1e-15);
-        assert!((g.s - s_dense).abs().max() < 1e-15);
+        assert!((g.pht - p * h.transpose()).norm() < 1e-15);
+        assert!((g.s - s_dense).norm() < 1e-15);
         let k = g.pht * s_dense.try_inverse().expect("invertible");
         let ikh = Matrix4::identity() - k * h;
         let dense = ikh * p * ikh.transpose() + k * Matrix2::from_diagonal(&r) * k.transpose();
         let out = joseph(&p, &h, &r, &k, &g);
-        assert!((out - dense).abs().max() < 1e-14, "{out} vs {dense}");
+        assert!((out - dense).norm() < 1e-14, "{out} vs {dense}");
         assert_eq!(out, out.transpose());
     }
 }

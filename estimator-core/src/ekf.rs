@@ -926,8 +926,8 @@ mod tests {
             let a = SMatrix::<f64, 5, 5>::from_fn(|_, _| next());
             let m = a + a.transpose();
             let (l, v) = symmetric_eigen(&m);
-            assert!((v * SMatrix::<f64, 5, 5>::from_diagonal(&l) * v.transpose() - m).abs().max() < 1e-13);
-            assert!((v.transpose() * v - SMatrix::<f64, 5, 5>::identity()).abs().max() < 1e-13);
+            assert!((v * SMatrix::<f64, 5, 5>::from_diagonal(&l) * v.transpose() - m).norm() < 1e-13);
+            assert!((v.transpose() * v - SMatrix::<f64, 5, 5>::identity()).norm() < 1e-13);
             let mut ours: Vec<f64> = l.iter().copied().collect();
             let mut theirs: Vec<f64> = nalgebra::DMatrix::from_column_slice(5, 5, m.as_slice())
                 .symmetric_eigen()
@@ -957,7 +957,7 @@ mod tests {
             for (a, b) in l.iter().zip(expected) {
                 assert!((a - b).abs() < 1e-15, "{l:?} vs {expected:?}");
             }
-            assert!((v.transpose() * v - Matrix3::identity()).abs().max() < 1e-15);
+            assert!((v.transpose() * v - Matrix3::identity()).norm() < 1e-15);
         }
     }
 
@@ -969,11 +969,11 @@ mod tests {
         assert!(p.cholesky().is_none());
         let r = positive_definite(&p);
         assert!(r.cholesky().is_some());
-        assert!((r - p).abs().max() < 1e-13, "moved by {}", (r - p).abs().max());
+        assert!((r - p).norm() < 1e-13, "moved by {}", (r - p).abs().max());
         let eig = symmetric_eigen(&r).0;
         assert!((eig.min() - 2e-14).abs() < 1e-15, "smallest eigenvalue {}", eig.min());
         // An already positive definite P comes back as it was, to rounding.
         let spd = Matrix3::new(2.0, 0.5, 0.0, 0.5, 1.0, 0.1, 0.0, 0.1, 0.5);
-        assert!((positive_definite(&spd) - spd).abs().max() < 1e-14);
+        assert!((positive_definite(&spd) - spd).norm() < 1e-14);
     }
 }

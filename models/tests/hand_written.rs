@@ -42,8 +42,8 @@ fn generated_bias_filter_equals_the_hand_written_one() {
             let nis = hand.update(range, bearing, xa, ya).expect("positive definite S");
             assert!((i.nis - nis).abs() < 1e-8 * nis.max(1.0), "step {k}: NIS {} vs {nis}", i.nis);
         }
-        assert!((generated.mean() - hand.x).abs().max() < 1e-8, "step {k}: {} vs {}", generated.mean(), hand.x);
-        assert!((generated.covariance() - hand.p).abs().max() < 1e-10, "step {k}: P");
+        assert!((generated.mean() - hand.x).norm() < 1e-8, "step {k}: {} vs {}", generated.mean(), hand.x);
+        assert!((generated.covariance() - hand.p).norm() < 1e-10, "step {k}: P");
     }
 }
 
@@ -76,11 +76,11 @@ fn generated_pendulum_filter_equals_the_hand_written_one() {
         assert!((i.nis - nis).abs() < 1e-8 * nis.max(1.0), "step {k}: NIS");
         let scale = Vector3::new(1.0, 1.0, 1e-4);
         assert!(
-            (generated.mean() - hand.x).component_div(&scale).abs().max() < 1e-8,
+            (generated.mean() - hand.x).component_div(&scale).norm() < 1e-8,
             "step {k}: {} vs {}",
             generated.mean(),
             hand.x
         );
-        assert!((generated.covariance() - hand.p).abs().max() < 1e-10, "step {k}: P");
+        assert!((generated.covariance() - hand.p).norm() < 1e-10, "step {k}: P");
     }
 }

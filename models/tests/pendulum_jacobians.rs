@@ -60,7 +60,7 @@ fn pendulum_jacobians_match_finite_differences() {
         for c in 0..3 {
             let scale = ad.state.column(c).abs().max().max(1.0);
             assert!(
-                (ad.state.column(c) - fd.state.column(c)).abs().max() < 1e-6 * scale,
+                (ad.state.column(c) - fd.state.column(c)).norm() < 1e-6 * scale,
                 "J col {c}: {} vs {}",
                 ad.state,
                 fd.state
@@ -68,7 +68,7 @@ fn pendulum_jacobians_match_finite_differences() {
         }
         let (_, h_ad) = e.observation_jacobian::<Encoder, 1, 0>(&EncoderData {});
         let (_, h_fd) = e.observation_jacobian_fd::<Encoder, 1, 0>(&EncoderData {}, 1e-6);
-        assert!((h_ad - h_fd).abs().max() < 1e-8);
+        assert!((h_ad - h_fd).norm() < 1e-8);
         assert_eq!((h_ad[0], h_ad[1], h_ad[2]), (1.0, 0.0, 0.0));
     }
 }

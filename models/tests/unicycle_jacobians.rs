@@ -14,8 +14,9 @@ fn noise() -> UnicycleNoise {
     UnicycleNoise { range_bearing: RangeBearing { range: 0.1, bearing: 0.01 } }
 }
 
+/// The largest absolute entry, NaN if any entry is (nalgebra's `max` skips a NaN).
 fn max_abs<const R: usize, const C: usize>(m: &SMatrix<f64, R, C>) -> f64 {
-    m.abs().max()
+    m.iter().fold(0.0, |acc: f64, v| if v.is_nan() || acc.is_nan() { f64::NAN } else { acc.max(v.abs()) })
 }
 
 struct Point {

@@ -104,12 +104,12 @@ fn delayed_arrivals_give_the_time_ordered_estimates() {
         let (a, b) = (delayed.filter(), &reference);
         let scale = b.covariance().abs().max();
         assert!(
-            (a.mean() - b.mean()).abs().max() < 1e-12 * b.mean().abs().max(),
+            (a.mean() - b.mean()).norm() < 1e-12 * b.mean().abs().max(),
             "seed {seed}: {} vs {}",
             a.mean(),
             b.mean()
         );
-        assert!((a.covariance() - b.covariance()).abs().max() < 1e-12 * scale, "seed {seed}");
+        assert!((a.covariance() - b.covariance()).norm() < 1e-12 * scale, "seed {seed}");
     }
 }
 

@@ -107,8 +107,8 @@ fn jacobians_through_the_map_are_right() {
     let generated = ekf.process_jacobians(&SwingInput {}, 0.01);
     let dual = ekf.clone().with_jacobians(Jacobians::DualNumbers).process_jacobians(&SwingInput {}, 0.01);
     let fd = ekf.process_jacobians_fd(&SwingInput {}, 0.01, 1e-6);
-    assert!((generated.state - dual.state).abs().max() < 1e-13, "{} vs {}", generated.state, dual.state);
-    assert!((generated.state - fd.state).abs().max() < 1e-7);
+    assert!((generated.state - dual.state).norm() < 1e-13, "{} vs {}", generated.state, dual.state);
+    assert!((generated.state - fd.state).norm() < 1e-7);
     assert!(generated.state[(1, 2)] != 0.0 && generated.state[(1, 3)] != 0.0);
     // g is held as a logit of (5, 15): the estimate reads back 11.
     assert!((ekf.estimate().g - 11.0).abs() < 1e-12);

@@ -108,8 +108,8 @@ fn closed_form(convention: Convention) {
         assert!((innovation.residual[0] - y).abs() < 1e-9, "step {k}: residual");
         assert!((innovation.covariance[(0, 0)] - s).abs() < 1e-9 * s, "step {k}: S");
         assert!((innovation.nis - y * y / s).abs() < 1e-9 * (1.0 + y * y / s), "step {k}: NIS");
-        assert!((ekf.mean() - x).abs().max() < 1e-9, "step {k}: x {} vs {x}", ekf.mean());
-        assert!((ekf.covariance() - p).abs().max() < 1e-9, "step {k}: P");
+        assert!((ekf.mean() - x).norm() < 1e-9, "step {k}: x {} vs {x}", ekf.mean());
+        assert!((ekf.covariance() - p).norm() < 1e-9, "step {k}: P");
     }
 }
 

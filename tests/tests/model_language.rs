@@ -81,9 +81,9 @@ fn euler_discretisation_equals_the_discrete_model() {
         })
         .expect("valid")
         .process_jacobians(&discrete::UnicycleInput { v, omega }, dt);
-        assert!((continuous.mean - lecture.mean).abs().max() < 1e-14);
-        assert!((continuous.state - lecture.state).abs().max() < 1e-14);
-        assert!((continuous.input - lecture.input).abs().max() < 1e-14);
+        assert!((continuous.mean - lecture.mean).norm() < 1e-14);
+        assert!((continuous.state - lecture.state).norm() < 1e-14);
+        assert!((continuous.input - lecture.input).norm() < 1e-14);
     }
 }
 
@@ -117,11 +117,11 @@ fn less_common_methods_differentiate_correctly() {
         .expect("valid");
         let (ad, fd) =
             (ekf.process_jacobians(&MethodsInput {}, 0.1), ekf.process_jacobians_fd(&MethodsInput {}, 0.1, 1e-6));
-        assert!((ad.mean - fd.mean).abs().max() < 1e-12, "the f64 and dual evaluations agree");
-        assert!((ad.state - fd.state).abs().max() < 1e-7, "{} vs {}", ad.state, fd.state);
+        assert!((ad.mean - fd.mean).norm() < 1e-12, "the f64 and dual evaluations agree");
+        assert!((ad.state - fd.state).norm() < 1e-7, "{} vs {}", ad.state, fd.state);
         let (h, h_ad) = ekf.observation_jacobian::<Both, 1, 0>(&BothData {});
         let (_, h_fd) = ekf.observation_jacobian_fd::<Both, 1, 0>(&BothData {}, 1e-6);
-        assert!((h_ad - h_fd).abs().max() < 1e-7, "{h_ad} vs {h_fd}");
+        assert!((h_ad - h_fd).norm() < 1e-7, "{h_ad} vs {h_fd}");
         let expected = p.cbrt() * q.exp2() + (p - q).asinh() + (0.1 * p).atanh();
         assert!((h[0] - expected).abs() < 1e-14);
     }

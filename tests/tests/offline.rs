@@ -112,8 +112,8 @@ fn the_smoother_equals_the_closed_form_rts_smoother_on_a_linear_model() {
     );
     assert_eq!(smoothed.len(), reference.len());
     for (k, (s, (x, p))) in smoothed.iter().zip(&reference).enumerate() {
-        assert!((s.mean - x).abs().max() < 1e-9 * x.abs().max().max(1.0), "mean at {k}: {} vs {x}", s.mean);
-        assert!((s.covariance - p).abs().max() < 1e-9 * p.abs().max(), "P at {k}: {} vs {p}", s.covariance);
+        assert!((s.mean - x).norm() < 1e-9 * x.abs().max().max(1.0), "mean at {k}: {} vs {x}", s.mean);
+        assert!((s.covariance - p).norm() < 1e-9 * p.abs().max(), "P at {k}: {} vs {p}", s.covariance);
     }
     // Smoothing uses the future: the first point's sigmas shrink from the prior's (only p + b is
     // measured, so b alone keeps much of its prior).

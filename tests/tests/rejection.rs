@@ -87,7 +87,7 @@ fn accepted_update_returns_the_innovation_and_wraps_angles() {
     // A measured bearing a full turn away from the prediction is the same bearing: residual ~ 0.
     let z = RangeBearing { range: -predicted.residual[0], bearing: h_bearing + 2.0 * std::f64::consts::PI };
     let innovation = e.update(&z, &LANDMARK).expect("valid");
-    assert!(innovation.residual.abs().max() < 1e-9, "{}", innovation.residual);
+    assert!(innovation.residual.norm() < 1e-9, "{}", innovation.residual);
     assert!(innovation.nis < 1e-12);
 }
 

@@ -103,7 +103,7 @@ fn degenerate_geometry_gives_typed_errors() {
     let innovation = tiny.update_with_noise(&z, &landmark, &sure).expect("S is tiny but definite");
     assert!(innovation.nis > 1e250, "a residual of {before} against a sigma of 1e-150: NIS {}", innovation.nis);
     let after = tiny.innovation(&z, &landmark).expect("valid").residual;
-    assert!(after.abs().max() < 0.1 * before.abs().max(), "{before} -> {after}");
+    assert!(after.norm() < 0.1 * before.abs().max(), "{before} -> {after}");
     assert!(tiny.mean().iter().chain(tiny.covariance().iter()).all(|v| v.is_finite()));
     assert!(tiny.covariance().cholesky().is_some());
 }
@@ -218,13 +218,13 @@ fn atan2_jacobian_is_right_dead_ahead_along_each_axis() {
             let (h, jac) = ekf.observation_jacobian::<RangeBearing, 2, 2>(&data);
             let (h_fd, jac_fd) = ekf.observation_jacobian_fd::<RangeBearing, 2, 2>(&data, 1e-6);
             assert!(jac.iter().all(|v| v.is_finite()), "({xa}, {ya}), phi {phi}: H = {jac}");
-            assert!((h - h_fd).abs().max() < 1e-12, "({xa}, {ya}): value {h} vs {h_fd}");
-            assert!((jac - jac_fd).abs().max() < 1e-6, "({xa}, {ya}), phi {phi}: H {jac} vs {jac_fd}");
+            assert!((h - h_fd).norm() < 1e-12, "({xa}, {ya}): value {h} vs {h_fd}");
+            assert!((jac - jac_fd).norm() < 1e-6, "({xa}, {ya}), phi {phi}: H {jac} vs {jac_fd}");
             // The dual numbers too: num-dual's own atan2 goes through atan(y / x), NaN at x = 0.
             let dual = ekf.clone().with_jacobians(Jacobians::DualNumbers);
             let (_, jac_dual) = dual.observation_jacobian::<RangeBearing, 2, 2>(&data);
             assert!(
-                jac_dual.iter().all(|v| v.is_finite()) && (jac - jac_dual).abs().max() < 1e-12,
+                jac_dual.iter().all(|v| v.is_finite()) && (jac - jac_dual).norm() < 1e-12,
                 "({xa}, {ya}), phi {phi}: {jac} vs {jac_dual}"
             );
             let z = RangeBearing { range: h[0], bearing: h[1] };
@@ -333,7 +333,7 @@ fn tanh_is_differentiable_far_into_saturation() {
         let (_, h_dual) =
             ekf.clone().with_jacobians(Jacobians::DualNumbers).observation_jacobian::<Reading, 1, 0>(&ReadingData {});
         let slope = 1.0 - x.tanh().powi(2);
-        assert!(h_dual.iter().all(|v| v.is_finite()) && (h - h_dual).abs().max() < 1e-15, "x = {x}: {h} vs {h_dual}");
+        assert!(h_dual.iter().all(|v| v.is_finite()) && (h - h_dual).norm() < 1e-15, "x = {x}: {h} vs {h_dual}");
         assert!((h[(0, 0)] - slope).abs() < 1e-15 && (h[(0, 1)] - x * slope).abs() < 1e-14, "x = {x}: {h}");
     }
 }

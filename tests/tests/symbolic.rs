@@ -146,11 +146,11 @@ fn per_stage_unrolled_and_dual_rk4_agree() {
         let generic = <rk4_stages::Oscillator as Model<3, 1, 3>>::process(&x, &u, &p, dt);
         assert_eq!(stages.value, generic);
         assert_eq!(unrolled.value, generic);
-        assert!((dual.value - generic).abs().max() < 1e-15 * generic.abs().max().max(1.0));
+        assert!((dual.value - generic).norm() < 1e-15 * generic.abs().max().max(1.0));
         for other in [&unrolled, &dual] {
-            assert!((stages.state - other.state).abs().max() < 1e-13);
-            assert!((stages.input - other.input).abs().max() < 1e-13);
-            assert!((stages.params - other.params).abs().max() < 1e-13);
+            assert!((stages.state - other.state).norm() < 1e-13);
+            assert!((stages.input - other.input).norm() < 1e-13);
+            assert!((stages.params - other.params).norm() < 1e-13);
         }
         // Only the marked parameters' columns are computed.
         let some =
@@ -162,12 +162,12 @@ fn per_stage_unrolled_and_dual_rk4_agree() {
         // The dual-number fallback skips the same blocks.
         let dual =
             <rk4_dual::Oscillator as Model<3, 1, 3>>::linearise_process(&x, &u, &p, dt, false, &[true, false, false]);
-        assert!((dual.params.column(0) - stages.params.column(0)).abs().max() < 1e-13);
+        assert!((dual.params.column(0) - stages.params.column(0)).norm() < 1e-13);
         assert!(dual.params.column(1).iter().chain(dual.params.column(2).iter()).all(|&v| v == 0.0));
         assert!(dual.input.iter().all(|&v| v == 0.0));
         let none = <rk4_dual::Oscillator as Model<3, 1, 3>>::linearise_process(&x, &u, &p, dt, true, &[false; 3]);
         assert!(none.params.iter().all(|&v| v == 0.0));
-        assert!((none.input - stages.input).abs().max() < 1e-13 && (none.state - stages.state).abs().max() < 1e-13);
+        assert!((none.input - stages.input).norm() < 1e-13 && (none.state - stages.state).norm() < 1e-13);
     }
     // `still` has dstill/dt = 0: a still state, like an estimated parameter.
     assert_eq!(<rk4_stages::Oscillator as Model<3, 1, 3>>::STILL, [false, false, true]);
@@ -205,8 +205,8 @@ fn symbolic_filters_equal_dual_number_filters_over_3000_steps() {
             assert_eq!(a.is_ok(), b.is_ok());
         }
         let scale = symbolic.covariance().abs().max();
-        assert!((symbolic.mean() - dual.mean()).abs().max() < 1e-12 * symbolic.mean().abs().max().max(1.0), "step {k}");
-        assert!((symbolic.covariance() - dual.covariance()).abs().max() < 1e-12 * scale, "step {k}");
+        assert!((symbolic.mean() - dual.mean()).norm() < 1e-12 * symbolic.mean().abs().max().max(1.0), "step {k}");
+        assert!((symbolic.covariance() - dual.covariance()).norm() < 1e-12 * scale, "step {k}");
     }
 
     use models::pendulum::*;
@@ -241,8 +241,8 @@ fn symbolic_filters_equal_dual_number_filters_over_3000_steps() {
         unrolled.update(&u::Encoder { angle }, &u::EncoderData {}).expect("finite");
         let scale = symbolic.covariance().abs().max();
         for (mean, covariance) in [(dual.mean(), dual.covariance()), (unrolled.mean(), unrolled.covariance())] {
-            assert!((symbolic.mean() - mean).abs().max() < 1e-12 * symbolic.mean().abs().max().max(1.0), "step {k}");
-            assert!((symbolic.covariance() - covariance).abs().max() < 1e-12 * scale, "step {k}");
+            assert!((symbolic.mean() - mean).norm() < 1e-12 * symbolic.mean().abs().max().max(1.0), "step {k}");
+            assert!((symbolic.covariance() - covariance).norm() < 1e-12 * scale, "step {k}");
         }
     }
 
@@ -269,7 +269,7 @@ fn symbolic_filters_equal_dual_number_filters_over_3000_steps() {
             dual.update(&z, &TachometerData {}).expect("finite");
         }
         let scale = symbolic.covariance().abs().max();
-        assert!((symbolic.mean() - dual.mean()).abs().max() < 1e-12 * symbolic.mean().abs().max().max(1.0), "step {k}");
-        assert!((symbolic.covariance() - dual.covariance()).abs().max() < 1e-12 * scale, "step {k}");
+        assert!((symbolic.mean() - dual.mean()).norm() < 1e-12 * symbolic.mean().abs().max().max(1.0), "step {k}");
+        assert!((symbolic.covariance() - dual.covariance()).norm() < 1e-12 * scale, "step {k}");
     }
 }
