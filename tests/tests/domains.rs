@@ -17,6 +17,8 @@ estimator_core::model! {
             omega = -g * theta.sin() - k * omega;
         }
         observation Encoder() { #[angle] angle = theta; }
+        /// A drag sensor that reads both parameters: H has columns through both maps.
+        observation Drag() { drag = k * omega + 0.1 * g; }
         filter Friction estimates { k }
         filter Both estimates { k, g }
     }
@@ -47,7 +49,7 @@ fn friction_walking(k0: f64, sk: f64, walk: f64) -> Result<Friction, EstimatorEr
         process_noise: ProcessNoise::Density(FrictionAugmented { omega: 1e-3, k: walk, ..Default::default() }),
         input_noise: InputNoise::Density(SwingInput {}),
         params: SwingParams::default(),
-        noise: SwingNoise { encoder: Encoder { angle: 1e-3 } },
+        noise: SwingNoise { encoder: Encoder { angle: 1e-3 }, drag: Drag { drag: 0.1 } },
     })
 }
 
@@ -101,7 +103,7 @@ fn jacobians_through_the_map_are_right() {
         process_noise: ProcessNoise::Density(BothAugmented::default()),
         input_noise: InputNoise::Density(SwingInput {}),
         params: SwingParams::default(),
-        noise: SwingNoise { encoder: Encoder { angle: 1e-3 } },
+        noise: SwingNoise { encoder: Encoder { angle: 1e-3 }, drag: Drag { drag: 0.1 } },
     })
     .expect("valid");
     let generated = ekf.process_jacobians(&SwingInput {}, 0.01);
@@ -110,6 +112,16 @@ fn jacobians_through_the_map_are_right() {
     assert!((generated.state - dual.state).norm() < 1e-13, "{} vs {}", generated.state, dual.state);
     assert!((generated.state - fd.state).norm() < 1e-7);
     assert!(generated.state[(1, 2)] != 0.0 && generated.state[(1, 3)] != 0.0);
+    // H through the maps: dk/dtheta = k for the log, (k - lo)(hi - k)/(hi - lo) for the logit.
+    let (_, h) = ekf.observation_jacobian::<Drag, 1, 0>(&DragData {});
+    let (_, h_dual) =
+        ekf.clone().with_jacobians(Jacobians::DualNumbers).observation_jacobian::<Drag, 1, 0>(&DragData {});
+    let (_, h_fd) = ekf.observation_jacobian_fd::<Drag, 1, 0>(&DragData {}, 1e-6);
+    let by_hand = [0.0, 0.25, -0.4 * 0.25, 0.1 * (11.0 - 5.0) * (15.0 - 11.0) / 10.0];
+    for (c, want) in by_hand.iter().enumerate() {
+        assert!((h[(0, c)] - want).abs() < 1e-12, "column {c}: {h} vs {by_hand:?}");
+    }
+    assert!((h - h_dual).norm() < 1e-13 && (h - h_fd).norm() < 1e-7, "{h} vs {h_dual} vs {h_fd}");
     // g is held as a logit of (5, 15): the estimate reads back 11.
     assert!((ekf.estimate().g - 11.0).abs() < 1e-12);
     assert_eq!(<BothSpec as estimator_core::Filter<2, 0, 2, 4>>::TRANSFORMS[3], Transform::Logit { lo: 5.0, hi: 15.0 });
@@ -127,7 +139,7 @@ fn starts_and_estimates_outside_the_domain_are_refused() {
         process_noise: ProcessNoise::Density(BothAugmented::default()),
         input_noise: InputNoise::Density(SwingInput {}),
         params: SwingParams::default(),
-        noise: SwingNoise { encoder: Encoder { angle: 1e-3 } },
+        noise: SwingNoise { encoder: Encoder { angle: 1e-3 }, drag: Drag { drag: 0.1 } },
     });
     assert!(bad.unwrap_err().to_string().contains("strictly inside its bounds"));
     let mut ekf = friction(0.2, 0.1).expect("valid");

@@ -130,6 +130,38 @@ fn an_overflowing_covariance_is_named_by_its_state() {
     let err = e.predict(&UnicycleInput { v: 1e10, omega: 0.0 }, 1.0).unwrap_err();
     assert_eq!(err, EstimatorError::NonFiniteResult { step: "predict", name: "y" });
     assert_eq!(bits(&e), before);
+    // With x correlated to phi, the first entry to overflow is P_yx, below the diagonal: its row,
+    // y, is named, not its column.
+    let mut p = SMatrix::<f64, 4, 4>::from_diagonal(&estimator_core::nalgebra::Vector4::new(1e8, 0.01, 1e300, 1e-6));
+    p[(0, 2)] = 5e153;
+    p[(2, 0)] = 5e153;
+    e.set_covariance(p).expect("positive definite: 2.5e307 < 1e8 * 1e300");
+    let before = bits(&e);
+    let err = e.predict(&UnicycleInput { v: 1e155, omega: 0.0 }, 1.0).unwrap_err();
+    assert_eq!(err, EstimatorError::NonFiniteResult { step: "predict", name: "y" });
+    assert_eq!(bits(&e), before);
+}
+
+/// `augment` places a model state and the estimated parameters in the filter's order.
+#[test]
+fn augment_builds_the_truth_in_the_filters_order() {
+    let state = UnicycleState { x: 1.0, y: -2.0, phi: 0.3 };
+    let params = UnicycleParams { b: 0.01, d: 0.4 };
+    assert_eq!(BiasEkf::augment(&state, &params), BiasEkfAugmented { x: 1.0, y: -2.0, phi: 0.3, b: 0.01 });
+    assert_eq!(
+        BiasOffsetEkf::augment(&state, &params),
+        BiasOffsetEkfAugmented { x: 1.0, y: -2.0, phi: 0.3, b: 0.01, d: 0.4 }
+    );
+}
+
+/// An angle of exactly 1e6 rad is still taken as one; only beyond it is a row refused.
+#[test]
+fn an_angle_at_the_plausibility_limit_is_accepted() {
+    let mut e = ekf();
+    let z = RangeBearing { range: 5.0, bearing: 1e6 };
+    e.innovation(&z, &LANDMARK).expect("1e6 rad is the limit, not beyond it");
+    let beyond = RangeBearing { range: 5.0, bearing: f64::from_bits(1e6f64.to_bits() + 1) };
+    assert!(matches!(e.innovation(&beyond, &LANDMARK), Err(EstimatorError::ImplausibleAngle { .. })));
 }
 
 /// `new` refuses a non-finite mean by name, and starts an angle given outside (-pi, pi] at its
@@ -330,6 +362,12 @@ fn set_covariance_names_rows_and_accepts_rounding() {
     let d = SMatrix::<f64, 4, 4>::from_diagonal(&estimator_core::nalgebra::Vector4::new(1e6, -1e-8, 1.0, 1.0));
     let rounded = r * d * r.transpose();
     e.set_covariance((rounded + rounded.transpose()) * 0.5).expect("indefinite only by rounding");
+    // An asymmetry of exactly the tolerance, 1e-12 of max(|P|, 1), is accepted; twice it is not.
+    let mut edge = SMatrix::<f64, 4, 4>::identity();
+    edge[(0, 1)] = 1e-12;
+    e.set_covariance(edge).expect("at the tolerance");
+    edge[(0, 1)] = 2e-12;
+    assert!(e.set_covariance(edge).unwrap_err().to_string().contains("not symmetric"));
 }
 
 /// The float just above pi wraps to pi exactly (rem_euclid rounds up to 2 pi there; the guard
