@@ -105,7 +105,7 @@ where
     F: Filter<NX, NU, NP, N>,
 {
     fn clone(&self) -> Self {
-        Self { _filter: PhantomData, ..*self }
+        Self { ..*self }
     }
 }
 
