@@ -157,7 +157,7 @@ fn augment_builds_the_truth_in_the_filters_order() {
 /// An angle of exactly 1e6 rad is still taken as one; only beyond it is a row refused.
 #[test]
 fn an_angle_at_the_plausibility_limit_is_accepted() {
-    let mut e = ekf();
+    let e = ekf();
     let z = RangeBearing { range: 5.0, bearing: 1e6 };
     e.innovation(&z, &LANDMARK).expect("1e6 rad is the limit, not beyond it");
     let beyond = RangeBearing { range: 5.0, bearing: f64::from_bits(1e6f64.to_bits() + 1) };
