@@ -201,8 +201,10 @@ where
         if at < oldest {
             return Err(DelayedError::TooOld { time: at, age: self.time - at, window: self.window, oldest });
         }
-        // The first step that starts after `at`; the one before it may contain `at`.
-        let k = self.history.iter().position(|e| e.start > at).unwrap_or(self.history.len());
+        // The first step after `at`: one that starts later, or a predict that starts at `at` (an
+        // update already fused at `at` stays before the new one); the step before may contain `at`.
+        let after = |e: &Entry<_, _, _, _>| e.start > at || (e.start == at && matches!(e.step, Step::Predict { .. }));
+        let k = self.history.iter().position(after).unwrap_or(self.history.len());
         let split = match k.checked_sub(1).map(|i| &self.history[i]) {
             Some(Entry { step: Step::Predict { input, end, .. }, start, .. }) if *end > at && *start < at => {
                 Some((*input, *end))

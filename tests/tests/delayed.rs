@@ -144,3 +144,66 @@ fn a_measurement_past_the_window_is_refused_and_changes_nothing() {
     assert_eq!(bits(&delayed), before);
     assert!(delayed.update(&z, &data, 2.8).is_ok(), "and the history is intact: the same time fuses after");
 }
+
+/// A measurement stamped exactly at a step boundary is fused at that time, as in time order.
+#[test]
+fn a_measurement_on_a_step_boundary_is_fused_at_its_time() {
+    let z = RangeBearing { range: 7.0, bearing: 0.6 };
+    let data = RangeBearingData { xa: 5.0, ya: 5.0 };
+    let mut ordered = filter();
+    ordered.predict(&input(0), 1.0).expect("valid");
+    ordered.update(&z, &data).expect("valid");
+    ordered.predict(&input(1), 1.0).expect("valid");
+    let mut delayed = Delayed::new(filter(), 5.0, 10);
+    delayed.predict(&input(0), 1.0).expect("valid");
+    delayed.predict(&input(1), 1.0).expect("valid");
+    delayed.update(&z, &data, 1.0).expect("inside the window");
+    let got = delayed.filter().mean();
+    assert!((got - ordered.mean()).norm() < 1e-12, "{got} vs {}", ordered.mean());
+}
+
+/// The ring keeps `capacity` steps, and a measurement older than the oldest is refused with its
+/// age; one exactly at the oldest step's start is fused.
+#[test]
+fn the_capacity_and_the_window_bound_the_rewind_exactly() {
+    let z = RangeBearing { range: 7.0, bearing: 0.6 };
+    let data = RangeBearingData { xa: 5.0, ya: 5.0 };
+    // Capacity 3, a long window: steps of 1 s to t = 10 keep the steps from 7, 8 and 9.
+    let mut by_count = Delayed::new(filter(), 100.0, 3);
+    // Window 2 s, a large capacity: steps of 0.5 s to t = 10 keep those from 8 on.
+    let mut by_age = Delayed::new(filter(), 2.0, 100);
+    for k in 0..20 {
+        if k < 10 {
+            by_count.predict(&input(k), 1.0).expect("valid");
+        }
+        by_age.predict(&input(k), 0.5).expect("valid");
+    }
+    for (delayed, oldest, window) in [(&mut by_count, 7.0, 100.0), (&mut by_age, 8.0, 2.0)] {
+        assert_eq!(delayed.oldest(), oldest);
+        let err = delayed.update(&z, &data, oldest - 0.5).unwrap_err();
+        assert_eq!(err, DelayedError::TooOld { time: oldest - 0.5, age: 10.5 - oldest, window, oldest });
+        delayed.update(&z, &data, oldest).expect("at the oldest time");
+    }
+}
+
+/// A window shorter than one step still rewinds inside the last step; a measurement at the
+/// current time is an ordinary update.
+#[test]
+fn a_window_shorter_than_a_step_and_a_measurement_now() {
+    let z = RangeBearing { range: 7.0, bearing: 0.6 };
+    let data = RangeBearingData { xa: 5.0, ya: 5.0 };
+    let mut delayed = Delayed::new(filter(), 0.1, 10);
+    let mut ordered = filter();
+    for k in 0..3 {
+        delayed.predict(&input(k), 1.0).expect("valid");
+        ordered.predict(&input(k), if k < 2 { 1.0 } else { 0.95 }).expect("valid");
+    }
+    assert!((delayed.oldest() - 2.9).abs() < 1e-15, "{}", delayed.oldest());
+    delayed.update(&z, &data, 2.95).expect("inside the window, inside the last step");
+    ordered.update(&z, &data).expect("valid");
+    ordered.predict(&input(2), 0.05).expect("valid");
+    assert!((delayed.filter().mean() - ordered.mean()).norm() < 1e-12);
+    delayed.update(&z, &data, 3.0).expect("now");
+    ordered.update(&z, &data).expect("valid");
+    assert!((delayed.filter().mean() - ordered.mean()).norm() < 1e-12);
+}
