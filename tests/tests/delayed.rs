@@ -207,3 +207,52 @@ fn a_window_shorter_than_a_step_and_a_measurement_now() {
     ordered.update(&z, &data).expect("valid");
     assert!((delayed.filter().mean() - ordered.mean()).norm() < 1e-12);
 }
+
+/// Two measurements at one time are fused in arrival order, as in time order, whether the
+/// second arrives before or after the next step.
+#[test]
+fn measurements_at_one_time_are_fused_in_arrival_order() {
+    let (z1, z2) = (RangeBearing { range: 7.0, bearing: 0.6 }, RangeBearing { range: 6.0, bearing: 0.9 });
+    let (d1, d2) = (RangeBearingData { xa: 5.0, ya: 5.0 }, RangeBearingData { xa: 2.0, ya: 6.0 });
+    let mut ordered = filter();
+    ordered.predict(&input(0), 1.0).expect("valid");
+    ordered.update(&z1, &d1).expect("valid");
+    ordered.update(&z2, &d2).expect("valid");
+    ordered.predict(&input(1), 1.0).expect("valid");
+    let mut delayed = Delayed::new(filter(), 5.0, 10);
+    delayed.predict(&input(0), 1.0).expect("valid");
+    delayed.update(&z1, &d1, 1.0).expect("now");
+    delayed.predict(&input(1), 1.0).expect("valid");
+    delayed.update(&z2, &d2, 1.0).expect("inside the window");
+    assert!(
+        (delayed.filter().mean() - ordered.mean()).norm() < 1e-12,
+        "{} vs {}",
+        delayed.filter().mean(),
+        ordered.mean()
+    );
+}
+
+/// A delayed measurement that the filter rejects after the rewind leaves the ring as it was:
+/// the next delayed measurement gives what it gives on a copy that never saw the rejected one.
+#[test]
+fn a_rejected_rewind_restores_the_ring() {
+    let z = RangeBearing { range: 7.0, bearing: 0.6 };
+    let data = RangeBearingData { xa: 5.0, ya: 5.0 };
+    let mut delayed = Delayed::new(filter(), 5.0, 20);
+    for k in 0..6 {
+        delayed.predict(&input(k), 0.5).expect("valid");
+    }
+    let untouched = delayed.clone();
+    let bad = RangeBearingData { xa: f64::NAN, ya: 5.0 };
+    for at in [1.25, 1.5] {
+        assert!(matches!(delayed.update(&z, &bad, at), Err(DelayedError::Filter(_))), "at {at}");
+    }
+    let mut copy = untouched;
+    for d in [&mut delayed, &mut copy] {
+        d.update(&z, &data, 1.75).expect("valid");
+        d.predict(&input(6), 0.5).expect("valid");
+    }
+    assert_eq!(delayed.filter().mean(), copy.filter().mean());
+    assert_eq!(delayed.filter().covariance(), copy.filter().covariance());
+    assert_eq!((delayed.time(), delayed.oldest()), (copy.time(), copy.oldest()));
+}
