@@ -249,7 +249,8 @@ fn a_rejected_rewind_restores_the_ring() {
     }
     let mut copy = untouched;
     for d in [&mut delayed, &mut copy] {
-        d.update(&z, &data, 1.75).expect("valid");
+        // Inside the step from 1.0 to 1.5, which the rejected update at 1.5 had set aside.
+        d.update(&z, &data, 1.25).expect("valid");
         d.predict(&input(6), 0.5).expect("valid");
     }
     assert_eq!(delayed.filter().mean(), copy.filter().mean());
