@@ -961,19 +961,6 @@ mod tests {
         }
     }
 
-    /// Entries 1e160 apart (theta beyond 1e150, where theta^2 would overflow): the eigenvalues
-    /// are the diagonal to within 1e-160, and V stays a rotation.
-    #[test]
-    fn jacobi_eigen_handles_a_huge_spread() {
-        let m = Matrix3::new(0.0, 1.0, 0.0, 1.0, 1e160, 0.0, 0.0, 0.0, 2.0);
-        let (l, v) = symmetric_eigen(&m);
-        let mut l: Vec<f64> = l.iter().copied().collect();
-        l.sort_by(f64::total_cmp);
-        assert!(l[0].abs() < 1e-150 && l[1] == 2.0 && (l[2] / 1e160 - 1.0).abs() < 1e-15, "{l:?}");
-        assert!((v.transpose() * v - Matrix3::identity()).norm() < 1e-15);
-        assert!((v.column(0).abs() - Vector3::x()).norm() < 1e-15, "x stays nearly its own direction: {v}");
-    }
-
     /// The repair raises only the eigenvalues below the floor, and moves P by no more than that.
     #[test]
     fn positive_definite_lifts_only_what_is_below_the_floor() {

@@ -127,12 +127,12 @@ fn run_graph(lets: &[(syn::Ident, Ex)], assigns: &[(String, &Ex)], order: &[Stmt
     let names: Vec<&String> = env.keys().collect();
     let values: Vec<f64> = names.iter().map(|n| env[*n]).collect();
     let mut ids: HashMap<String, usize> = names.iter().enumerate().map(|(i, n)| ((*n).clone(), g.var(i))).collect();
-    // A constant's leaf is its path in a block; the test knows its value by the path's tokens.
+    // The test knows a constant's value by its leaf's tokens.
     let leaves: HashMap<String, f64> = consts
         .iter()
         .map(|(path, v)| {
             let path: syn::Path = syn::parse_str(path).expect("a path");
-            (quote::quote!({ let __c: f64 = #path; __c }).to_string(), *v)
+            (crate::symbolic::const_leaf(&path).to_string(), *v)
         })
         .collect();
     let leaf = |t: &proc_macro2::TokenStream| leaves[&t.to_string()];

@@ -158,10 +158,7 @@ impl Graph {
     pub fn lower(&mut self, ex: &Ex, env: &HashMap<String, Id>) -> Id {
         match ex {
             Ex::Var(v) => env[&v.to_string()],
-            Ex::Const(p) => {
-                let span = syn::spanned::Spanned::span(p);
-                self.leaf(quote_spanned!(span=> { let __c: f64 = #p; __c }))
-            }
+            Ex::Const(p) => self.leaf(const_leaf(p)),
             Ex::Float(f) => self.num(f.base10_parse::<f64>().expect("a float literal")),
             Ex::Int(_) => unreachable!("checked: an integer is only `powi`'s exponent"),
             Ex::Neg(e) => {
@@ -536,6 +533,12 @@ impl Graph {
             Op::Call(f, args) => crate::test_support::apply(f, &args.iter().map(e).collect::<Vec<_>>()),
         }
     }
+}
+
+/// A named constant as a leaf: a block that reads it as an `f64`, spanned at the path.
+pub fn const_leaf(p: &syn::Path) -> TokenStream {
+    let span = syn::spanned::Spanned::span(p);
+    quote_spanned!(span=> { let __c: f64 = #p; __c })
 }
 
 pub fn node_name(id: Id) -> Ident {

@@ -58,11 +58,7 @@ fn tuned_filters_are_inside_their_nees_and_nis_bounds() {
     for case in [Case::Bias, Case::BiasOffset, Case::Calibrated] {
         let s = summary(Scenario::lecture, &tuning, case);
         assert!(s.nees.is_consistent(), "{case:?}: ANEES {} outside {:?}", s.nees.mean, s.nees.interval);
-        assert!(
-            s.nees.inside > 0.6 && s.nees.inside <= 1.0,
-            "{case:?}: ANEES inside its bounds {} of the time",
-            s.nees.inside
-        );
+        assert!(s.nees.inside > 0.6, "{case:?}: ANEES inside its bounds only {} of the time", s.nees.inside);
         let (lo, hi) = s.nis_interval;
         assert!(s.nis_mean >= lo && s.nis_mean <= hi, "{case:?}: ANIS {} outside {:?}", s.nis_mean, s.nis_interval);
         for p in &s.params {
