@@ -15,15 +15,18 @@ use nalgebra::{SMatrix, SVector};
 /// How a filter starts: every field is named after the model's own states and parameters.
 ///
 /// `model!` generates an alias per filter (`BiasEkfInit`) with the type parameters filled in.
+///
+/// For an [`ErrorStateEkf`](crate::ErrorStateEkf) the standard deviations and the random walk are
+/// given per degree of freedom, `T` (a rotation's three axes), the mean per component, `A`.
 #[derive(Debug, Clone, Copy)]
-pub struct Init<A, U, P, R> {
+pub struct Init<A, U, P, R, T = A> {
     /// Expected value of every state and estimated parameter, X(0|0).
     pub mean: A,
     /// Standard deviation of every state and estimated parameter; P(0|0) is diagonal with these squared.
-    pub std: A,
+    pub std: T,
     /// The random walk of every component: a density, sigma per sqrt(s), with q = sigma^2 dt
     /// ([`ProcessNoise::Density`]), or the lecture's per-step rate ([`ProcessNoise::PerStepRate`]).
-    pub process_noise: ProcessNoise<A>,
+    pub process_noise: ProcessNoise<T>,
     /// The noise on the inputs, propagated through Ju: a density ([`InputNoise::Density`]) or a
     /// per-sample standard deviation ([`InputNoise::PerSample`]).
     pub input_noise: InputNoise<U>,
@@ -70,8 +73,8 @@ pub enum Jacobians {
 }
 
 /// A validated measurement, linearised at the current estimate.
-struct Linearised<const N: usize, const NZ: usize> {
-    innovation: Innovation<NZ>,
+pub(crate) struct Linearised<const N: usize, const NZ: usize> {
+    pub(crate) innovation: Innovation<NZ>,
     h: SMatrix<f64, NZ, N>,
     /// P H', S and the columns H reads.
     gain: covariance::Gain<N, NZ>,
@@ -118,7 +121,7 @@ where
     }
 }
 
-fn check_finite<const K: usize>(
+pub(crate) fn check_finite<const K: usize>(
     v: &SVector<f64, K>,
     names: &[&'static str; K],
     err: impl Fn(&'static str, f64) -> EstimatorError,
@@ -172,7 +175,7 @@ fn central_difference<const K: usize, const M: usize>(
     jac
 }
 
-fn symmetrise<const K: usize>(p: &SMatrix<f64, K, K>) -> SMatrix<f64, K, K> {
+pub(crate) fn symmetrise<const K: usize>(p: &SMatrix<f64, K, K>) -> SMatrix<f64, K, K> {
     (p + p.transpose()) * 0.5
 }
 
@@ -231,15 +234,92 @@ pub(crate) fn symmetric_eigen<const K: usize>(p: &SMatrix<f64, K, K>) -> (SVecto
 /// stays small enough to inline.
 #[cold]
 #[inline(never)]
-fn positive_definite<const K: usize>(p: &SMatrix<f64, K, K>) -> SMatrix<f64, K, K> {
+pub(crate) fn positive_definite<const K: usize>(p: &SMatrix<f64, K, K>) -> SMatrix<f64, K, K> {
     let (l, v) = symmetric_eigen(p);
     let floor = (1e-14 * l.max()).max(1e-300);
     let l = l.map(|x| x.max(floor));
     symmetrise(&(v * SMatrix::<f64, K, K>::from_diagonal(&l) * v.transpose()))
 }
 
-fn diagonal_covariance<const K: usize>(std: &SVector<f64, K>) -> SMatrix<f64, K, K> {
+pub(crate) fn diagonal_covariance<const K: usize>(std: &SVector<f64, K>) -> SMatrix<f64, K, K> {
     SMatrix::from_diagonal(&std.component_mul(std))
+}
+
+/// Validates a measurement of `O` and linearises it through `jacobian` (h and H at the estimate,
+/// in the covariance's coordinates): the residual, S, its factor and the NIS. Changes nothing.
+pub(crate) fn linearise_measurement<
+    O,
+    const NX: usize,
+    const NP: usize,
+    const N: usize,
+    const NZ: usize,
+    const ND: usize,
+>(
+    p: &SMatrix<f64, N, N>,
+    z: &O,
+    data: &O::Data,
+    std: &O,
+    jacobian: impl FnOnce() -> (SVector<f64, NZ>, SMatrix<f64, NZ, N>),
+) -> Result<Linearised<N, NZ>, EstimatorError>
+where
+    O: Observation<NX, NP, NZ, ND>,
+{
+    let observation = O::NAME;
+    let std = std.to_vector();
+    let r = std.component_mul(&std);
+    let z = z.to_vector();
+    check_finite(&z, &O::NAMES, |name, value| EstimatorError::NonFiniteMeasurement { observation, name, value })?;
+    if let Some(i) = (0..NZ).find(|&i| O::ANGLES[i] && z[i].abs() > 1e6) {
+        return Err(EstimatorError::ImplausibleAngle { observation, name: O::NAMES[i], value: z[i] });
+    }
+    let d = data.to_vector();
+    check_finite(&d, &<O::Data as NamedVector<ND>>::NAMES, |name, value| EstimatorError::NonFiniteData {
+        observation,
+        name,
+        value,
+    })?;
+    let (h_value, h) = jacobian();
+    if h_value.iter().chain(h.iter()).any(|a| !a.is_finite()) {
+        return Err(EstimatorError::NonFiniteResult { step: "update", name: observation });
+    }
+    let mut residual = z - h_value;
+    wrap_angles(&mut residual, &O::ANGLES);
+    let gain = covariance::innovation_covariance(p, &h, &r);
+    let s = gain.s;
+    if s.iter().any(|a| !a.is_finite()) {
+        return Err(EstimatorError::SingularInnovation { observation });
+    }
+    let chol = s.cholesky().ok_or(EstimatorError::SingularInnovation { observation })?;
+    let nis = residual.dot(&chol.solve(&residual));
+    Ok(Linearised { innovation: Innovation { residual, covariance: s, nis }, h, gain, r, chol })
+}
+
+/// Rejects an innovation whose NIS exceeds the gate's threshold; a NaN NIS fails it too.
+pub(crate) fn check_gate<const NZ: usize>(
+    observation: &'static str,
+    innovation: &Innovation<NZ>,
+    gate: Option<f64>,
+) -> Result<(), EstimatorError> {
+    // A NaN NIS compares as neither.
+    let within = |threshold: f64| {
+        matches!(innovation.nis.partial_cmp(&threshold), Some(core::cmp::Ordering::Less | core::cmp::Ordering::Equal))
+    };
+    match gate {
+        Some(threshold) if !within(threshold) => {
+            Err(EstimatorError::Gated { observation, nis: innovation.nis, threshold })
+        }
+        _ => Ok(()),
+    }
+}
+
+impl<const N: usize, const NZ: usize> Linearised<N, NZ> {
+    /// The correction K r of the mean and the Joseph-form covariance, with K = P H' S^-1.
+    pub(crate) fn correction(&self, p: &SMatrix<f64, N, N>) -> (SVector<f64, N>, SMatrix<f64, N, N>) {
+        // K as the solution of S K' = H P (S and P are symmetric).
+        let k = self.chol.solve(&self.gain.pht.transpose()).transpose();
+        // Joseph form: stays symmetric positive semi-definite even when K is not the optimal gain.
+        (k * self.innovation.residual, covariance::joseph(p, &self.h, &self.r, &k, &self.gain))
+    }
 }
 
 impl<F, const NX: usize, const NU: usize, const NP: usize, const N: usize> Ekf<F, NX, NU, NP, N>
@@ -650,44 +730,15 @@ where
     where
         O: Observation<NX, NP, NZ, ND>,
     {
-        let observation = O::NAME;
-        let std = std.to_vector();
-        let r = std.component_mul(&std);
-        let z = z.to_vector();
-        check_finite(&z, &O::NAMES, |name, value| EstimatorError::NonFiniteMeasurement { observation, name, value })?;
-        if let Some(i) = (0..NZ).find(|&i| O::ANGLES[i] && z[i].abs() > 1e6) {
-            return Err(EstimatorError::ImplausibleAngle { observation, name: O::NAMES[i], value: z[i] });
-        }
-        let d = data.to_vector();
-        check_finite(&d, &<O::Data as NamedVector<ND>>::NAMES, |name, value| EstimatorError::NonFiniteData {
-            observation,
-            name,
-            value,
-        })?;
-        let (h_value, h) = self.observation_jacobian::<O, NZ, ND>(data);
-        if h_value.iter().chain(h.iter()).any(|a| !a.is_finite()) {
-            return Err(EstimatorError::NonFiniteResult { step: "update", name: observation });
-        }
-        let mut residual = z - h_value;
-        wrap_angles(&mut residual, &O::ANGLES);
-        let gain = covariance::innovation_covariance(&self.p, &h, &r);
-        let s = gain.s;
-        if s.iter().any(|a| !a.is_finite()) {
-            return Err(EstimatorError::SingularInnovation { observation });
-        }
-        let chol = s.cholesky().ok_or(EstimatorError::SingularInnovation { observation })?;
-        let nis = residual.dot(&chol.solve(&residual));
-        Ok(Linearised { innovation: Innovation { residual, covariance: s, nis }, h, gain, r, chol })
+        linearise_measurement(&self.p, z, data, std, || self.observation_jacobian::<O, NZ, ND>(data))
     }
 
     /// The corrected mean and covariance from a linearised measurement.
     fn correct<const NZ: usize>(&self, l: &Linearised<N, NZ>) -> (SVector<f64, N>, SMatrix<f64, N, N>) {
-        // K = P H' S^-1, computed as the solution of S K' = H P (S and P are symmetric).
-        let k = l.chol.solve(&l.gain.pht.transpose()).transpose();
-        let mut x = self.x + k * l.innovation.residual;
+        let (dx, p) = l.correction(&self.p);
+        let mut x = self.x + dx;
         wrap_angles(&mut x, &<F::Augmented as NamedVector<N>>::ANGLES);
-        // Joseph form: stays symmetric positive semi-definite even when K is not the optimal gain.
-        (x, covariance::joseph(&self.p, &l.h, &l.r, &k, &l.gain))
+        (x, p)
     }
 
     /// Corrects the estimate with a measurement `z` of observation `O`, using the noise given at
@@ -746,18 +797,7 @@ where
     {
         let linearised = self.linearise(z, data, std)?;
         let innovation = linearised.innovation;
-        // A NaN NIS compares as neither, so it fails the gate too.
-        let within = |threshold: f64| {
-            matches!(
-                innovation.nis.partial_cmp(&threshold),
-                Some(core::cmp::Ordering::Less | core::cmp::Ordering::Equal)
-            )
-        };
-        if let Some(threshold) = gate
-            && !within(threshold)
-        {
-            return Err(EstimatorError::Gated { observation: O::NAME, nis: innovation.nis, threshold });
-        }
+        check_gate(O::NAME, &innovation, gate)?;
         let (x, p) = self.correct(&linearised);
         self.commit("update", x, p)?;
         Ok(innovation)

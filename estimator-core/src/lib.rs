@@ -18,6 +18,7 @@ mod covariance;
 pub mod delayed;
 pub mod ekf;
 pub mod error;
+pub mod error_state;
 pub mod integrate;
 pub mod math;
 pub mod model;
@@ -26,15 +27,18 @@ pub mod montecarlo;
 pub mod noise;
 #[cfg(feature = "std")]
 pub mod offline;
+pub mod rotation;
 #[cfg(feature = "std")]
 pub mod sim;
 
 pub use angle::{wrap_angle, wrap_angles};
 pub use ekf::{Ekf, Init, Innovation, Jacobians, ProcessJacobians};
 pub use error::EstimatorError;
+pub use error_state::{ErrorStateEkf, TangentJacobians};
 pub use estimator_macros::model;
 pub use model::{
-    Filter, Model, ModelScalar, NamedVector, Observation, ObservationLinearisation, ProcessLinearisation, Transform,
+    ErrorStateFilter, Filter, Model, ModelScalar, NamedVector, Observation, ObservationLinearisation,
+    ProcessLinearisation, Transform,
 };
 pub use nalgebra;
 pub use noise::{InputNoise, ProcessNoise};
@@ -50,8 +54,8 @@ pub mod __private {
     #[cfg(not(feature = "std"))]
     pub use crate::math::Scalar as DualNum;
     pub use crate::model::{
-        Filter, Model, ModelScalar, NamedVector, Observation, ObservationLinearisation, ProcessLinearisation,
-        Transform, atan2, check_observation_noise, tanh,
+        ErrorStateFilter, Filter, Model, ModelScalar, NamedVector, Observation, ObservationLinearisation,
+        ProcessLinearisation, Transform, atan2, check_observation_noise, tanh,
     };
     pub use nalgebra::SVector;
     #[cfg(feature = "std")]

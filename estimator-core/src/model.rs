@@ -52,6 +52,11 @@ pub trait Model<const NX: usize, const NU: usize, const NP: usize> {
     /// of J are the identity's and of Ju zero, so the covariance algebra skips them.
     const STILL: [bool; NX] = [false; NX];
 
+    /// The index of the w component of every unit-quaternion state (`#[rotation] q` declares
+    /// q_w, q_x, q_y, q_z): its filters hold it whole and keep its covariance on the 3-dof tangent
+    /// space ([`crate::ErrorStateEkf`]).
+    const ROTATIONS: &'static [usize] = &[];
+
     /// The step f and its Jacobians by the states, by the inputs if `input`, and by the
     /// parameters marked in `params` (the others' columns are left zero). `model!` generates it as
     /// straight-line code differentiated at compile time, or, for a model declared with
@@ -166,6 +171,22 @@ pub trait Filter<const NX: usize, const NU: usize, const NP: usize, const N: usi
     /// How each augmented component is held internally, in augmented order (`#[positive]` and
     /// `#[bounded(lo, hi)]` parameters); components beyond the slice are held as they are.
     const TRANSFORMS: &'static [Transform] = &[];
+}
+
+/// One filter generated from a model with rotation states: the mean X = [x; p_e] has `M`
+/// components (each quaternion four), the covariance `N` (each rotation three, about the body axes).
+pub trait ErrorStateFilter<const NX: usize, const NU: usize, const NP: usize, const M: usize, const N: usize> {
+    /// The filter's name, for messages.
+    const NAME: &'static str;
+    /// The model the filter runs.
+    type Model: Model<NX, NU, NP>;
+    /// The typed mean, with one field per state component and estimated parameter.
+    type Augmented: NamedVector<M> + Default;
+    /// The typed tangent vector: standard deviations, noise and errors, one field per degree of
+    /// freedom (a rotation `q` has `q_x, q_y, q_z`, in rad about the body axes).
+    type Tangent: NamedVector<N> + Default;
+    /// Indices, into the parameter vector, of the parameters appended to the state (in order).
+    const ESTIMATED: &'static [usize];
 }
 
 /// How the filter holds an estimated parameter: as it is, or through a map that keeps it inside

@@ -11,6 +11,9 @@ pub struct ModelDecl {
     /// `#[jacobians(...)]`: how the generated code takes its Jacobians.
     pub jacobians: Jacobians,
     pub states: Vec<Var>,
+    /// `#[rotation] q`: the unit quaternions among the states, each the index of its `q_w`
+    /// (`q_x`, `q_y`, `q_z` follow it).
+    pub rotations: Vec<Rotation>,
     pub inputs: Vec<Var>,
     pub params: Vec<Param>,
     pub process: Option<Process>,
@@ -27,6 +30,22 @@ pub enum Jacobians {
     Unrolled,
     /// Dual numbers at run time.
     Autodiff,
+}
+
+/// A unit-quaternion state, `#[rotation] q`, declared as the states q_w, q_x, q_y, q_z.
+pub struct Rotation {
+    /// The name as written, `q`.
+    pub name: Ident,
+    /// The index of q_w among the states.
+    pub start: usize,
+}
+
+/// A vector declaration `b[3]`: its name as written and the components it stands for, `b_x, b_y, b_z`.
+pub struct VectorGroup {
+    pub name: Ident,
+    pub components: Vec<Ident>,
+    /// Declared among the parameters (the only vectors a filter can estimate).
+    pub param: bool,
 }
 
 /// A declared state, input, parameter or output name with its attributes.

@@ -290,9 +290,11 @@ fn lower_process(cx: &mut Ctxt, model: &ModelDecl, globals: &HashMap<String, Kin
         }
     }
     let mut equations = Vec::new();
-    for (state, eq) in model.states.iter().zip(assigned) {
+    for (i, (state, eq)) in model.states.iter().zip(assigned).enumerate() {
         match eq {
             Some(eq) => equations.push(eq),
+            // A second declaration of a name is already an error; its equation went to the first.
+            None if model.states[..i].iter().any(|s| s.name == state.name) => {}
             None => {
                 cx.error(state.name.span(), format!("state `{}` has no equation in `{block}`", state.name));
                 equations.push(Ex::Float(syn::parse_quote!(0.0)));
@@ -404,6 +406,16 @@ fn lower_filter(cx: &mut Ctxt, model: &ModelDecl, globals: &HashMap<String, Kind
                 let idx = model.params.iter().position(|p| p.var.name == *name).expect("declared");
                 if estimated.contains(&idx) {
                     cx.error(name.span(), format!("filter `{}` lists `{name}` twice", filter.name));
+                } else if model.params[idx].domain.is_some() && !model.rotations.is_empty() {
+                    cx.error(
+                        name.span(),
+                        format!(
+                            "filter `{}` of a model with a `#[rotation]` state cannot estimate `{name}`, a \
+                             `#[positive]` or `#[bounded]` parameter: the error-state filter holds its parameters \
+                             as they are; drop the domain or estimate it in a model without rotations",
+                            filter.name
+                        ),
+                    );
                 } else {
                     estimated.push(idx);
                 }

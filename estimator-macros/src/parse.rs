@@ -27,6 +27,7 @@ impl Parse for ModelDecl {
             name,
             jacobians,
             states: Vec::new(),
+            rotations: Vec::new(),
             inputs: Vec::new(),
             params: Vec::new(),
             process: None,
@@ -34,6 +35,8 @@ impl Parse for ModelDecl {
             filters: Vec::new(),
         };
         let mut seen: Vec<String> = Vec::new();
+        // Vector declarations and rotations, so that `estimates { b }` can name b_x, b_y, b_z.
+        let mut groups: Vec<VectorGroup> = Vec::new();
         while !content.is_empty() {
             let attrs = content.call(Attribute::parse_outer)?;
             let kw: Ident = content.parse()?;
@@ -54,15 +57,17 @@ impl Parse for ModelDecl {
             match section.as_str() {
                 "states" => {
                     no_attrs(&attrs, &kw)?;
-                    model.states = parse_vars(&content)?;
+                    let (states, rotations) = parse_vars(&content, true, &mut groups)?;
+                    model.states = states;
+                    model.rotations = rotations;
                 }
                 "inputs" => {
                     no_attrs(&attrs, &kw)?;
-                    model.inputs = parse_vars(&content)?;
+                    model.inputs = parse_vars(&content, false, &mut groups)?.0;
                 }
                 "params" => {
                     no_attrs(&attrs, &kw)?;
-                    model.params = parse_params(&content)?;
+                    model.params = parse_params(&content, &mut groups)?;
                 }
                 "process" => {
                     no_attrs(&attrs, &kw)?;
@@ -136,6 +141,29 @@ impl Parse for ModelDecl {
                 }
             }
         }
+        // `estimates { b }` of a vector parameter b[3] estimates its three components.
+        for filter in &mut model.filters {
+            let mut estimates = Vec::new();
+            for e in std::mem::take(&mut filter.estimates) {
+                match groups.iter().find(|g| g.name == e) {
+                    Some(g) if g.param => {
+                        estimates.extend(g.components.iter().map(|c| Ident::new(&c.to_string(), e.span())))
+                    }
+                    Some(g) => {
+                        let components = g.components.iter().map(|c| c.to_string()).collect::<Vec<_>>().join(", ");
+                        return Err(syn::Error::new(
+                            e.span(),
+                            format!(
+                                "filter `{}` estimates `{e}`, a vector of states or inputs ({components}); filters estimate parameters",
+                                filter.name
+                            ),
+                        ));
+                    }
+                    None => estimates.push(e),
+                }
+            }
+            filter.estimates = estimates;
+        }
         Ok(model)
     }
 }
@@ -183,6 +211,12 @@ fn split_attrs(attrs: Vec<Attribute>) -> syn::Result<(Vec<Attribute>, Option<Att
         } else if attr.path().is_ident("angle") {
             attr.meta.require_path_only()?;
             angle = Some(attr);
+        } else if attr.path().is_ident("rotation") {
+            return Err(syn::Error::new_spanned(
+                attr.path(),
+                "`#[rotation]` applies to states only: `states { #[rotation] q }` declares the unit quaternion \
+                 q_w, q_x, q_y, q_z",
+            ));
         } else if attr.path().is_ident("positive") || attr.path().is_ident("bounded") {
             return Err(syn::Error::new_spanned(
                 attr.path(),
@@ -193,7 +227,7 @@ fn split_attrs(attrs: Vec<Attribute>) -> syn::Result<(Vec<Attribute>, Option<Att
             return Err(syn::Error::new_spanned(
                 attr.path(),
                 format!(
-                    "unknown attribute `#[{}]`; the model language knows `#[angle]`, `#[positive]` and `#[bounded(lo, hi)]` (on parameters) and doc comments",
+                    "unknown attribute `#[{}]`; the model language knows `#[angle]`, `#[rotation]` (on states), `#[positive]` and `#[bounded(lo, hi)]` (on parameters) and doc comments",
                     quote::ToTokens::to_token_stream(attr.path()).to_string().replace(' ', "")
                 ),
             ));
@@ -217,36 +251,145 @@ fn no_attrs(attrs: &[Attribute], kw: &Ident) -> syn::Result<()> {
     }
 }
 
-fn parse_var(input: ParseStream) -> syn::Result<Var> {
-    let (docs, angle) = split_attrs(input.call(Attribute::parse_outer)?)?;
+/// The components a vector declaration `b[3]` stands for.
+const AXES: [&str; 3] = ["x", "y", "z"];
+
+/// `name` or `name[3]` after a declaration's attributes: the names it declares, `b_x, b_y, b_z`
+/// for a vector (spanned at `b`, so that every mistake with a component points at the declaration).
+fn parse_declared_names(
+    input: ParseStream,
+    groups: &mut Vec<VectorGroup>,
+    param: bool,
+) -> syn::Result<(Ident, Option<Vec<Ident>>)> {
     let name: Ident = input.parse()?;
-    Ok(Var { docs, name, angle })
+    if !input.peek(syn::token::Bracket) {
+        return Ok((name, None));
+    }
+    let inner;
+    let brackets = syn::bracketed!(inner in input);
+    let wrong = || {
+        syn::Error::new(
+            brackets.span.join(),
+            format!("a vector declaration has three components: `{name}[3]` declares {name}_x, {name}_y, {name}_z"),
+        )
+    };
+    let len: syn::LitInt = inner.parse().map_err(|_| wrong())?;
+    if len.base10_parse::<usize>().ok() != Some(3) || !inner.is_empty() {
+        return Err(wrong());
+    }
+    let components: Vec<Ident> = AXES.iter().map(|a| Ident::new(&format!("{name}_{a}"), name.span())).collect();
+    groups.push(VectorGroup { name: name.clone(), components: components.clone(), param });
+    Ok((name, Some(components)))
 }
 
-fn parse_vars(input: ParseStream) -> syn::Result<Vec<Var>> {
-    let content;
-    braced!(content in input);
-    Ok(Punctuated::<Var, Token![,]>::parse_terminated_with(&content, parse_var)?.into_iter().collect())
-}
-
-fn parse_params(input: ParseStream) -> syn::Result<Vec<Param>> {
-    let content;
-    braced!(content in input);
-    let parse_param = |input: ParseStream| -> syn::Result<Param> {
-        let (domain, attrs) = parse_domain(input.call(Attribute::parse_outer)?)?;
-        let (docs, angle) = split_attrs(attrs)?;
-        let var = Var { docs, name: input.parse()?, angle };
-        if !input.peek(Token![=]) {
-            return Err(syn::Error::new(
-                var.name.span(),
-                format!("parameter `{}` needs a nominal value: `{} = 0.0`", var.name, var.name),
+/// One entry of a `states` or `inputs` list: a name, a vector `b[3]`, or (states only) a
+/// rotation `#[rotation] q`, which declares q_w, q_x, q_y, q_z.
+fn parse_var(
+    input: ParseStream,
+    allow_rotation: bool,
+    groups: &mut Vec<VectorGroup>,
+) -> syn::Result<(Vec<Var>, Option<Ident>)> {
+    let mut attrs = input.call(Attribute::parse_outer)?;
+    let rotation: Vec<Attribute> = attrs.extract_if(.., |a| allow_rotation && a.path().is_ident("rotation")).collect();
+    let (docs, angle) = split_attrs(attrs)?;
+    let (name, vector) = parse_declared_names(input, groups, false)?;
+    if let Some(attr) = rotation.first() {
+        if attr.meta.require_path_only().is_err() {
+            return Err(syn::Error::new_spanned(
+                &attr.meta,
+                "`#[rotation]` takes no arguments: it declares a Hamilton unit quaternion [w, x, y, z], body to world",
             ));
         }
-        input.parse::<Token![=]>()?;
-        let nominal: Expr = input.parse()?;
-        Ok(Param { var, nominal, domain })
-    };
-    Ok(Punctuated::<Param, Token![,]>::parse_terminated_with(&content, parse_param)?.into_iter().collect())
+        if let Some(angle) = &angle {
+            return Err(syn::Error::new_spanned(
+                angle,
+                "a `#[rotation]` is not an `#[angle]`: its error is kept as a rotation vector, never wrapped",
+            ));
+        }
+        if vector.is_some() {
+            return Err(syn::Error::new(
+                name.span(),
+                format!("a `#[rotation]` is a unit quaternion, not a vector: write `#[rotation] {name}`"),
+            ));
+        }
+        let components = ["w", "x", "y", "z"]
+            .iter()
+            .map(|a| Var { docs: docs.clone(), name: Ident::new(&format!("{name}_{a}"), name.span()), angle: None })
+            .collect();
+        return Ok((components, Some(name)));
+    }
+    let names = vector.unwrap_or_else(|| vec![name]);
+    Ok((names.into_iter().map(|name| Var { docs: docs.clone(), name, angle: angle.clone() }).collect(), None))
+}
+
+fn parse_vars(
+    input: ParseStream,
+    allow_rotation: bool,
+    groups: &mut Vec<VectorGroup>,
+) -> syn::Result<(Vec<Var>, Vec<Rotation>)> {
+    let content;
+    braced!(content in input);
+    let (mut vars, mut rotations) = (Vec::new(), Vec::new());
+    while !content.is_empty() {
+        let (declared, rotation) = parse_var(&content, allow_rotation, groups)?;
+        if let Some(name) = rotation {
+            rotations.push(Rotation { name, start: vars.len() });
+        }
+        vars.extend(declared);
+        if content.is_empty() {
+            break;
+        }
+        content.parse::<Token![,]>()?;
+    }
+    Ok((vars, rotations))
+}
+
+fn parse_params(input: ParseStream, groups: &mut Vec<VectorGroup>) -> syn::Result<Vec<Param>> {
+    let content;
+    braced!(content in input);
+    let mut params = Vec::new();
+    while !content.is_empty() {
+        let (domain, attrs) = parse_domain(content.call(Attribute::parse_outer)?)?;
+        let (docs, angle) = split_attrs(attrs)?;
+        let (name, vector) = parse_declared_names(&content, groups, true)?;
+        if !content.peek(Token![=]) {
+            let example = if vector.is_some() { "[0.0, 0.0, 0.0]" } else { "0.0" };
+            return Err(syn::Error::new(
+                name.span(),
+                format!("parameter `{name}` needs a nominal value: `{name} = {example}`"),
+            ));
+        }
+        content.parse::<Token![=]>()?;
+        let nominal: Expr = content.parse()?;
+        match vector {
+            None => params.push(Param { var: Var { docs, name, angle }, nominal, domain }),
+            Some(components) => {
+                // `g[3] = [0.0, 0.0, 9.81]`, or one value for all three.
+                let nominals: Vec<Expr> = match &nominal {
+                    Expr::Array(a) if a.elems.len() == 3 => a.elems.iter().cloned().collect(),
+                    Expr::Array(a) => {
+                        return Err(syn::Error::new_spanned(
+                            a,
+                            format!("`{name}[3]` needs three nominal values, `[x, y, z]`, or one for all three"),
+                        ));
+                    }
+                    e => vec![e.clone(); 3],
+                };
+                for (c, nominal) in components.into_iter().zip(nominals) {
+                    params.push(Param {
+                        var: Var { docs: docs.clone(), name: c, angle: angle.clone() },
+                        nominal,
+                        domain,
+                    });
+                }
+            }
+        }
+        if content.is_empty() {
+            break;
+        }
+        content.parse::<Token![,]>()?;
+    }
+    Ok(params)
 }
 
 fn parse_body(input: ParseStream) -> syn::Result<Vec<Stmt>> {

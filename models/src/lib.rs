@@ -1,5 +1,6 @@
 //! The lecture's models, declared with `model!`, with their hand-derived Jacobians checked in tests.
 
+pub mod attitude;
 pub mod commanded;
 pub mod motor;
 pub mod pendulum;

@@ -1,0 +1,539 @@
+//! The error-state (multiplicative) EKF, for models with unit-quaternion states.
+//!
+//! The mean holds every quaternion whole; the covariance lives on the tangent space, three
+//! components per rotation (the rotation vector of the error about the body axes, see
+//! [`crate::rotation`]). The model's generated Jacobians, taken in quaternion components, are
+//! composed with the chart's derivatives: J = D Jm E, Ju = D Jum, H = Hm E, with E the derivative
+//! of the retraction at the mean and D that of normalising and lifting the predicted mean. An update
+//! moves the mean through the exponential map and resets P with the right Jacobian of the
+//! correction. Everything else (validation, the Joseph form, the density noise, the repair of P,
+//! bit-for-bit rejection) is the [`Ekf`](crate::Ekf)'s own code.
+
+use crate::angle::wrap_angles;
+use crate::covariance;
+use crate::ekf::{check_finite, check_gate, check_std, diagonal_covariance, linearise_measurement, positive_definite};
+use crate::error::EstimatorError;
+use crate::model::{ErrorStateFilter, Model, NamedVector, Observation, check_observation_noise};
+use crate::noise::Scaling;
+use crate::rotation::{Chart, Slot};
+use crate::{Init, Innovation};
+use core::marker::PhantomData;
+use nalgebra::{SMatrix, SVector};
+
+/// An error-state EKF over the mean X = [x; p_e] (`M` components) with its covariance on the
+/// tangent space (`N` degrees of freedom) of filter `F`.
+///
+/// Users name it through the alias `model!` generates for a model with a `#[rotation]` state.
+pub struct ErrorStateEkf<F, const NX: usize, const NU: usize, const NP: usize, const M: usize, const N: usize>
+where
+    F: ErrorStateFilter<NX, NU, NP, M, N>,
+{
+    x: SVector<f64, M>,
+    p: SMatrix<f64, N, N>,
+    params: SVector<f64, NP>,
+    walk: SVector<f64, N>,
+    walk_scaling: Scaling,
+    input_var: SVector<f64, NU>,
+    input_scaling: Scaling,
+    repairs: u64,
+    noise: <F::Model as Model<NX, NU, NP>>::Noise,
+    _filter: PhantomData<F>,
+}
+
+impl<F, const NX: usize, const NU: usize, const NP: usize, const M: usize, const N: usize> Clone
+    for ErrorStateEkf<F, NX, NU, NP, M, N>
+where
+    F: ErrorStateFilter<NX, NU, NP, M, N>,
+{
+    fn clone(&self) -> Self {
+        Self { ..*self }
+    }
+}
+
+impl<F, const NX: usize, const NU: usize, const NP: usize, const M: usize, const N: usize> core::fmt::Debug
+    for ErrorStateEkf<F, NX, NU, NP, M, N>
+where
+    F: ErrorStateFilter<NX, NU, NP, M, N>,
+{
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct(F::NAME).field("x", &self.x).field("P", &self.p).finish_non_exhaustive()
+    }
+}
+
+/// The Jacobians of one prediction step on the tangent space, for inspection and tests.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TangentJacobians<const M: usize, const N: usize, const NU: usize> {
+    /// The predicted mean f(X, u), quaternions normalised.
+    pub mean: SVector<f64, M>,
+    /// J = d (f(X (+) d) (-) f(X)) / d d.
+    pub state: SMatrix<f64, N, N>,
+    /// Ju = d (f(X, u + w) (-) f(X, u)) / d w.
+    pub input: SMatrix<f64, N, NU>,
+}
+
+/// The init of an [`ErrorStateEkf`]: the mean per component, the rest per degree of freedom.
+type InitOf<F, const NX: usize, const NU: usize, const NP: usize, const M: usize, const N: usize> = Init<
+    <F as ErrorStateFilter<NX, NU, NP, M, N>>::Augmented,
+    <<F as ErrorStateFilter<NX, NU, NP, M, N>>::Model as Model<NX, NU, NP>>::Input,
+    <<F as ErrorStateFilter<NX, NU, NP, M, N>>::Model as Model<NX, NU, NP>>::Params,
+    <<F as ErrorStateFilter<NX, NU, NP, M, N>>::Model as Model<NX, NU, NP>>::Noise,
+    <F as ErrorStateFilter<NX, NU, NP, M, N>>::Tangent,
+>;
+
+impl<F, const NX: usize, const NU: usize, const NP: usize, const M: usize, const N: usize>
+    ErrorStateEkf<F, NX, NU, NP, M, N>
+where
+    F: ErrorStateFilter<NX, NU, NP, M, N>,
+{
+    const CONSISTENT: () = {
+        assert!(M == NX + F::ESTIMATED.len(), "mean dimension mismatch");
+        assert!(N + <F::Model as Model<NX, NU, NP>>::ROTATIONS.len() == M, "tangent dimension mismatch");
+    };
+
+    const CHART: Chart<M, N> = Chart::new(<F::Model as Model<NX, NU, NP>>::ROTATIONS);
+
+    /// The tangent components the step moves: the rotations, and the states the model does not
+    /// leave still. Estimated parameters stay, so their rows of J are the identity's.
+    const MOVING: [bool; N] = {
+        let still = <F::Model as Model<NX, NU, NP>>::STILL;
+        let slots = Self::CHART.slots();
+        let mut moving = [false; N];
+        let mut t = 0;
+        while t < N {
+            moving[t] = match slots[t] {
+                Slot::Rotation { .. } => true,
+                Slot::Plain { index } => index < NX && !still[index],
+            };
+            t += 1;
+        }
+        moving
+    };
+
+    /// Which parameters the filter estimates: the only columns of df/dp and dh/dp it needs.
+    const ESTIMATED_MASK: [bool; NP] = {
+        let mut mask = [false; NP];
+        let mut j = 0;
+        while j < F::ESTIMATED.len() {
+            mask[F::ESTIMATED[j]] = true;
+            j += 1;
+        }
+        mask
+    };
+
+    /// Creates a filter from named initial values: the mean per component (a quaternion of unit
+    /// norm, to 1e-6, normalised exactly here), the standard deviations and the random walk per
+    /// degree of freedom.
+    ///
+    /// Returns [`EstimatorError::InvalidInit`] or [`EstimatorError::InvalidNoise`] as
+    /// [`Ekf::new`](crate::Ekf::new) does, and for a quaternion that is not of unit norm.
+    pub fn new(init: InitOf<F, NX, NU, NP, M, N>) -> Result<Self, EstimatorError> {
+        let () = Self::CONSISTENT;
+        let names = <F::Augmented as NamedVector<M>>::NAMES;
+        let tangent = <F::Tangent as NamedVector<N>>::NAMES;
+        let mean = init.mean.to_vector();
+        let invalid = |field| move |name, reason| EstimatorError::InvalidInit { field, name, reason };
+        check_finite(&mean, &names, |name, _| invalid("mean")(name, "not finite"))?;
+        if let Some(&s) = <F::Model as Model<NX, NU, NP>>::ROTATIONS
+            .iter()
+            .find(|&&s| (mean.fixed_rows::<4>(s).norm() - 1.0).abs() > 1e-6)
+        {
+            return Err(invalid("mean")(names[s], "a rotation's quaternion must have unit norm (to 1e-6)"));
+        }
+        let std = init.std.to_vector();
+        check_std(&std, &tangent, invalid("std"))?;
+        let (walk, walk_scaling) = init.process_noise.split();
+        let walk = walk.to_vector();
+        check_std(&walk, &tangent, invalid("process_noise"))?;
+        let (input_std, input_scaling) = init.input_noise.split();
+        let input_std = input_std.to_vector();
+        check_std(
+            &input_std,
+            &<<F::Model as Model<NX, NU, NP>>::Input as NamedVector<NU>>::NAMES,
+            invalid("input_noise"),
+        )?;
+        let params = init.params.to_vector();
+        check_finite(&params, &<<F::Model as Model<NX, NU, NP>>::Params as NamedVector<NP>>::NAMES, |name, _| {
+            invalid("params")(name, "not finite")
+        })?;
+        <F::Model as Model<NX, NU, NP>>::validate_noise(&init.noise)?;
+        let mut x = Self::CHART.normalise(&mean);
+        wrap_angles(&mut x, &<F::Augmented as NamedVector<M>>::ANGLES);
+        Ok(Self {
+            x,
+            p: diagonal_covariance(&std),
+            params,
+            walk,
+            walk_scaling,
+            input_var: input_std.component_mul(&input_std),
+            input_scaling,
+            repairs: 0,
+            noise: init.noise,
+            _filter: PhantomData,
+        })
+    }
+
+    /// The model's states and its full parameter vector, the estimated ones from the mean.
+    fn split(&self, x: &SVector<f64, M>) -> (SVector<f64, NX>, SVector<f64, NP>) {
+        let mut p = self.params;
+        for (j, &k) in F::ESTIMATED.iter().enumerate() {
+            p[k] = x[NX + j];
+        }
+        (x.fixed_rows::<NX>(0).into_owned(), p)
+    }
+
+    /// The augmented step in the mean's components: the states move by f, the estimated
+    /// parameters stay. The quaternions are left as f gives them, not yet normalised.
+    fn step(&self, x: &SVector<f64, M>, u: &SVector<f64, NU>, dt: f64) -> SVector<f64, M> {
+        let (xs, p) = self.split(x);
+        let mut out = *x;
+        out.fixed_rows_mut::<NX>(0).copy_from(&<F::Model as Model<NX, NU, NP>>::process(&xs, u, &p, dt));
+        out
+    }
+
+    /// The augmented observation at a mean.
+    fn observe<O, const NZ: usize, const ND: usize>(
+        &self,
+        x: &SVector<f64, M>,
+        d: &SVector<f64, ND>,
+    ) -> SVector<f64, NZ>
+    where
+        O: Observation<NX, NP, NZ, ND>,
+    {
+        let (xs, p) = self.split(x);
+        O::observe(&xs, &p, d)
+    }
+
+    /// The predicted mean and J, Ju on the tangent space.
+    fn linearise_step(&self, u: &SVector<f64, NU>, dt: f64, with_input: bool) -> TangentJacobians<M, N, NU> {
+        let (xs, p) = self.split(&self.x);
+        let l = <F::Model as Model<NX, NU, NP>>::linearise_process(&xs, u, &p, dt, with_input, &Self::ESTIMATED_MASK);
+        let mut raw = self.x;
+        raw.fixed_rows_mut::<NX>(0).copy_from(&l.value);
+        // Jm in the mean's components: the model's blocks, the identity on the parameters' rows.
+        let mut jm = SMatrix::<f64, M, M>::identity();
+        jm.fixed_view_mut::<NX, NX>(0, 0).copy_from(&l.state);
+        for (j, &k) in F::ESTIMATED.iter().enumerate() {
+            jm.fixed_view_mut::<NX, 1>(0, NX + j).copy_from(&l.params.column(k));
+        }
+        let mut jum = SMatrix::<f64, M, NU>::zeros();
+        jum.fixed_rows_mut::<NX>(0).copy_from(&l.input);
+        // A quaternion the step sent to zero or beyond f64 has no direction to lift: its rows are
+        // NaN, and the predict refuses the step.
+        let lift = Self::CHART.lift(&raw);
+        let mean =
+            if Self::CHART.degenerate_rotation(&raw).is_some() { raw * f64::NAN } else { Self::CHART.normalise(&raw) };
+        TangentJacobians { mean, state: lift * jm * Self::CHART.retraction(&self.x), input: lift * jum }
+    }
+
+    /// f(X, u) and J, Ju on the tangent space at the current estimate: the model's generated
+    /// Jacobians composed with the chart's.
+    pub fn process_jacobians(&self, u: &<F::Model as Model<NX, NU, NP>>::Input, dt: f64) -> TangentJacobians<M, N, NU> {
+        self.linearise_step(&u.to_vector(), dt, true)
+    }
+
+    /// f(X, u), J and Ju by central differences on the manifold, with step `h`: the mean
+    /// perturbed through the exponential map, the result lifted by the logarithm. Independent of
+    /// the model's Jacobians and of the chart's derivatives: a check, not a way to run the filter.
+    pub fn process_jacobians_fd(
+        &self,
+        u: &<F::Model as Model<NX, NU, NP>>::Input,
+        dt: f64,
+        h: f64,
+    ) -> TangentJacobians<M, N, NU> {
+        let u = u.to_vector();
+        let centre = self.step(&self.x, &u, dt);
+        let angles = <F::Tangent as NamedVector<N>>::ANGLES;
+        let lifted = |y: SVector<f64, M>| {
+            let mut d = Self::CHART.boxminus(&y, &centre);
+            wrap_angles(&mut d, &angles);
+            d
+        };
+        let mut state = SMatrix::<f64, N, N>::zeros();
+        for j in 0..N {
+            let e = SVector::<f64, N>::from_fn(|i, _| if i == j { h } else { 0.0 });
+            let plus = lifted(self.step(&Self::CHART.boxplus(&self.x, &e), &u, dt));
+            let minus = lifted(self.step(&Self::CHART.boxplus(&self.x, &-e), &u, dt));
+            state.set_column(j, &((plus - minus) / (2.0 * h)));
+        }
+        let mut input = SMatrix::<f64, N, NU>::zeros();
+        for j in 0..NU {
+            let e = SVector::<f64, NU>::from_fn(|i, _| if i == j { h } else { 0.0 });
+            let plus = lifted(self.step(&self.x, &(u + e), dt));
+            let minus = lifted(self.step(&self.x, &(u - e), dt));
+            input.set_column(j, &((plus - minus) / (2.0 * h)));
+        }
+        TangentJacobians { mean: Self::CHART.normalise(&centre), state, input }
+    }
+
+    /// h(X) and H = d h(X (+) d) / d d for observation `O` at the current estimate.
+    pub fn observation_jacobian<O, const NZ: usize, const ND: usize>(
+        &self,
+        data: &O::Data,
+    ) -> (SVector<f64, NZ>, SMatrix<f64, NZ, N>)
+    where
+        O: Observation<NX, NP, NZ, ND>,
+    {
+        let (xs, p) = self.split(&self.x);
+        let l = O::linearise(&xs, &p, &data.to_vector(), &Self::ESTIMATED_MASK);
+        let mut hm = SMatrix::<f64, NZ, M>::zeros();
+        hm.fixed_columns_mut::<NX>(0).copy_from(&l.state);
+        for (j, &k) in F::ESTIMATED.iter().enumerate() {
+            hm.set_column(NX + j, &l.params.column(k));
+        }
+        (l.value, hm * Self::CHART.retraction(&self.x))
+    }
+
+    /// h(X) and H by central differences on the manifold, with step `h`.
+    pub fn observation_jacobian_fd<O, const NZ: usize, const ND: usize>(
+        &self,
+        data: &O::Data,
+        h: f64,
+    ) -> (SVector<f64, NZ>, SMatrix<f64, NZ, N>)
+    where
+        O: Observation<NX, NP, NZ, ND>,
+    {
+        let d = data.to_vector();
+        let mut jac = SMatrix::<f64, NZ, N>::zeros();
+        for j in 0..N {
+            let e = SVector::<f64, N>::from_fn(|i, _| if i == j { h } else { 0.0 });
+            let plus = self.observe::<O, NZ, ND>(&Self::CHART.boxplus(&self.x, &e), &d);
+            let minus = self.observe::<O, NZ, ND>(&Self::CHART.boxplus(&self.x, &-e), &d);
+            let mut diff = plus - minus;
+            wrap_angles(&mut diff, &O::ANGLES);
+            jac.set_column(j, &(diff / (2.0 * h)));
+        }
+        (self.observe::<O, NZ, ND>(&self.x, &d), jac)
+    }
+
+    /// Propagates the estimate over a time step `dt` with input `u`: X = f(X, u) with every
+    /// quaternion normalised, P = J P J' + Ju Qu Ju' + Q on the tangent space.
+    ///
+    /// Returns an error, and changes nothing, as [`Ekf::predict`](crate::Ekf::predict) does, and
+    /// when the step sends a quaternion to zero.
+    pub fn predict(&mut self, u: &<F::Model as Model<NX, NU, NP>>::Input, dt: f64) -> Result<(), EstimatorError> {
+        if !dt.is_finite() {
+            return Err(EstimatorError::NonFiniteTimeStep { dt });
+        }
+        if dt < 0.0 {
+            return Err(EstimatorError::NegativeTimeStep { dt });
+        }
+        let u = u.to_vector();
+        check_finite(&u, &<<F::Model as Model<NX, NU, NP>>::Input as NamedVector<NU>>::NAMES, |name, value| {
+            EstimatorError::NonFiniteInput { name, value }
+        })?;
+        let input_factor = self.input_scaling.input_factor(dt).filter(|_| self.input_var.iter().any(|&q| q != 0.0));
+        let jac = self.linearise_step(&u, dt, input_factor.is_some());
+        let mut p = covariance::propagate(&self.p, &jac.state, &Self::MOVING);
+        if let Some(factor) = input_factor {
+            covariance::add_input_noise(&mut p, &jac.input, &(self.input_var * factor), &Self::MOVING);
+        }
+        for k in (0..N).filter(|&k| self.walk[k] != 0.0) {
+            let s = self.walk[k];
+            match self.walk_scaling {
+                Scaling::PerStep => p[(k, k)] += (s * dt) * (s * dt),
+                Scaling::Density => covariance::add_walk(&mut p, &jac.state, k, s * s * dt, &Self::MOVING),
+            }
+        }
+        let mut x = jac.mean;
+        wrap_angles(&mut x, &<F::Augmented as NamedVector<M>>::ANGLES);
+        self.commit("predict", x, p)
+    }
+
+    /// The filter as it would be after [`predict`](Self::predict)`(u, dt)`, leaving this one untouched.
+    pub fn predicted(&self, u: &<F::Model as Model<NX, NU, NP>>::Input, dt: f64) -> Result<Self, EstimatorError> {
+        let mut ahead = self.clone();
+        ahead.predict(u, dt)?;
+        Ok(ahead)
+    }
+
+    /// Stores a step's result after checking it, repairing a P that rounding made indefinite.
+    fn commit(&mut self, step: &'static str, x: SVector<f64, M>, p: SMatrix<f64, N, N>) -> Result<(), EstimatorError> {
+        if let Some(i) = x.iter().position(|a| !a.is_finite()) {
+            return Err(EstimatorError::NonFiniteResult { step, name: <F::Augmented as NamedVector<M>>::NAMES[i] });
+        }
+        if let Some(k) = p.iter().position(|a| !a.is_finite()) {
+            return Err(EstimatorError::NonFiniteResult { step, name: <F::Tangent as NamedVector<N>>::NAMES[k % N] });
+        }
+        self.x = x;
+        if p.cholesky().is_some() {
+            self.p = p;
+        } else {
+            self.p = positive_definite(&p);
+            self.repairs += 1;
+        }
+        Ok(())
+    }
+
+    /// How many times rounding left P indefinite and the filter repaired it.
+    pub fn covariance_repairs(&self) -> u64 {
+        self.repairs
+    }
+
+    /// Computes the innovation of a measurement without changing the filter.
+    pub fn innovation<O, const NZ: usize, const ND: usize>(
+        &self,
+        z: &O,
+        data: &O::Data,
+    ) -> Result<Innovation<NZ>, EstimatorError>
+    where
+        O: Observation<NX, NP, NZ, ND, Noise = <F::Model as Model<NX, NU, NP>>::Noise>,
+    {
+        let std = O::noise_std(&self.noise);
+        linearise_measurement(&self.p, z, data, &std, || self.observation_jacobian::<O, NZ, ND>(data))
+            .map(|l| l.innovation)
+    }
+
+    /// Corrects the estimate with a measurement `z` of observation `O`: the correction K r moves
+    /// the mean through the exponential map, and P is reset to the error about the new mean.
+    ///
+    /// Returns an error, and changes nothing, as [`Ekf::update`](crate::Ekf::update) does.
+    pub fn update<O, const NZ: usize, const ND: usize>(
+        &mut self,
+        z: &O,
+        data: &O::Data,
+    ) -> Result<Innovation<NZ>, EstimatorError>
+    where
+        O: Observation<NX, NP, NZ, ND, Noise = <F::Model as Model<NX, NU, NP>>::Noise>,
+    {
+        self.update_inner(z, data, &O::noise_std(&self.noise), None)
+    }
+
+    /// Like [`update`](Self::update), but rejects the measurement, changing nothing, when its NIS
+    /// exceeds `threshold`.
+    pub fn update_gated<O, const NZ: usize, const ND: usize>(
+        &mut self,
+        z: &O,
+        data: &O::Data,
+        threshold: f64,
+    ) -> Result<Innovation<NZ>, EstimatorError>
+    where
+        O: Observation<NX, NP, NZ, ND, Noise = <F::Model as Model<NX, NU, NP>>::Noise>,
+    {
+        self.update_inner(z, data, &O::noise_std(&self.noise), Some(threshold))
+    }
+
+    /// Like [`update`](Self::update), with this measurement's own standard deviations `std`.
+    pub fn update_with_noise<O, const NZ: usize, const ND: usize>(
+        &mut self,
+        z: &O,
+        data: &O::Data,
+        std: &O,
+    ) -> Result<Innovation<NZ>, EstimatorError>
+    where
+        O: Observation<NX, NP, NZ, ND>,
+    {
+        check_observation_noise(std)?;
+        self.update_inner(z, data, std, None)
+    }
+
+    fn update_inner<O, const NZ: usize, const ND: usize>(
+        &mut self,
+        z: &O,
+        data: &O::Data,
+        std: &O,
+        gate: Option<f64>,
+    ) -> Result<Innovation<NZ>, EstimatorError>
+    where
+        O: Observation<NX, NP, NZ, ND>,
+    {
+        let l = linearise_measurement(&self.p, z, data, std, || self.observation_jacobian::<O, NZ, ND>(data))?;
+        check_gate(O::NAME, &l.innovation, gate)?;
+        let (dx, p) = l.correction(&self.p);
+        let mut x = Self::CHART.boxplus(&self.x, &dx);
+        wrap_angles(&mut x, &<F::Augmented as NamedVector<M>>::ANGLES);
+        let g = Self::CHART.reset(&dx);
+        let p = crate::ekf::symmetrise(&(g * p * g.transpose()));
+        self.commit("update", x, p)?;
+        Ok(l.innovation)
+    }
+
+    /// The mean X, in the order of [`ErrorStateFilter::Augmented`], quaternions whole.
+    pub fn mean(&self) -> &SVector<f64, M> {
+        &self.x
+    }
+
+    /// The covariance P on the tangent space, in the order of [`ErrorStateFilter::Tangent`].
+    pub fn covariance(&self) -> &SMatrix<f64, N, N> {
+        &self.p
+    }
+
+    /// The measurement noise table the filter was built with.
+    pub fn noise(&self) -> &<F::Model as Model<NX, NU, NP>>::Noise {
+        &self.noise
+    }
+
+    /// The estimate of every state component and estimated parameter, by name.
+    pub fn estimate(&self) -> F::Augmented {
+        F::Augmented::from_vector(&self.x)
+    }
+
+    /// The standard deviation of every degree of freedom, the square roots of diag(P); a
+    /// rotation's are in rad about the body axes.
+    pub fn std(&self) -> F::Tangent {
+        F::Tangent::from_vector(&self.p.diagonal().map(crate::math::sqrt))
+    }
+
+    /// The estimated model state.
+    pub fn state(&self) -> <F::Model as Model<NX, NU, NP>>::State {
+        NamedVector::from_vector(&self.x.fixed_rows::<NX>(0).into_owned())
+    }
+
+    /// Every parameter: the current estimate of those the filter estimates, the known value of the others.
+    pub fn param(&self) -> <F::Model as Model<NX, NU, NP>>::Params {
+        NamedVector::from_vector(&self.split(&self.x).1)
+    }
+
+    /// Builds the mean of this filter from a model state and parameters (a simulation's truth).
+    pub fn augment(
+        state: &<F::Model as Model<NX, NU, NP>>::State,
+        params: &<F::Model as Model<NX, NU, NP>>::Params,
+    ) -> F::Augmented {
+        let (x, p) = (state.to_vector(), params.to_vector());
+        let mut a = SVector::<f64, M>::zeros();
+        a.fixed_rows_mut::<NX>(0).copy_from(&x);
+        for (j, &k) in F::ESTIMATED.iter().enumerate() {
+            a[NX + j] = p[k];
+        }
+        F::Augmented::from_vector(&a)
+    }
+
+    /// The error of the estimate against a truth, truth (-) X, on the tangent space: a rotation's
+    /// is the rotation vector of X^-1 truth, in rad about the body axes. Angles wrapped.
+    pub fn error(&self, truth: &F::Augmented) -> F::Tangent {
+        F::Tangent::from_vector(&self.error_vector(&truth.to_vector()))
+    }
+
+    fn error_vector(&self, truth: &SVector<f64, M>) -> SVector<f64, N> {
+        let mut e = Self::CHART.boxminus(truth, &self.x);
+        wrap_angles(&mut e, &<F::Tangent as NamedVector<N>>::ANGLES);
+        e
+    }
+
+    /// The NEES e' P^-1 e of the error `e` = truth (-) X, chi-square with N degrees of freedom
+    /// when the filter is consistent. `None` if P is not positive definite or the truth is not
+    /// finite or has a zero quaternion.
+    pub fn nees(&self, truth: &F::Augmented) -> Option<f64> {
+        self.nees_of(truth, &[true; N])
+    }
+
+    /// The NEES of the marginal over the degrees of freedom marked in `which`.
+    pub fn nees_of(&self, truth: &F::Augmented, which: &[bool; N]) -> Option<f64> {
+        let t = truth.to_vector();
+        if t.iter().any(|v| !v.is_finite()) || Self::CHART.degenerate_rotation(&t).is_some() {
+            return None;
+        }
+        let mut e = self.error_vector(&t);
+        let mut p = SMatrix::<f64, N, N>::identity();
+        for i in 0..N {
+            if !which[i] {
+                e[i] = 0.0;
+                continue;
+            }
+            for j in (0..N).filter(|&j| which[j]) {
+                p[(i, j)] = self.p[(i, j)];
+            }
+        }
+        let chol = p.cholesky()?;
+        Some(e.dot(&chol.solve(&e)))
+    }
+}

@@ -1,0 +1,13 @@
+estimator_core::model! {
+    model M {
+        states { #[rotation] q, q_w }
+        process(dt) {
+            q_w = q_w;
+            q_x = q_x;
+            q_y = q_y;
+            q_z = q_z;
+        }
+    }
+}
+
+fn main() {}
