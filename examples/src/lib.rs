@@ -2,6 +2,7 @@
 //! generic simulator, the four-case comparison, Monte Carlo consistency checks and SVG plots.
 
 pub mod cases;
+pub mod euroc;
 pub mod lecture;
 pub mod montecarlo;
 pub mod plot;
