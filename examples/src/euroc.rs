@@ -1,5 +1,6 @@
 //! EuRoC MAV V1_02_medium (Burri et al., IJRR 2016): the IMU and the ground-truth attitude and gyro bias, loaded from
-//! the project's compressed copy in `data/euroc_v1_02_medium/`. It owns the quaternion convention used on this recording
+//! the project's compressed copy in `data/euroc_v1_02_medium/`, and the baselines that an attitude + gyro-bias filter
+//! must beat (`ahrs`'s Mahony and Madgwick filters). It owns the quaternion convention used on this recording
 //! ([w, x, y, z], body = IMU to world), reads nothing outside `data/` and prints nothing.
 
 use std::fs::File;
@@ -7,6 +8,7 @@ use std::io::BufReader;
 use std::path::{Path, PathBuf};
 use std::str::FromStr;
 
+use ahrs::{Ahrs, Madgwick, Mahony};
 use flate2::read::MultiGzDecoder;
 
 /// The IMU file: EuRoC's `mav0/imu0/data.csv`, gzip -9.
@@ -21,6 +23,10 @@ const MAX_QUATERNION_NORM_ERROR: f64 = 1e-3;
 /// `truth_at` interpolates only between ground-truth samples at most this far apart (the recording's are 5 ms apart,
 /// with no gaps); across a longer gap there is no truth.
 const MAX_TRUTH_GAP: f64 = 0.02;
+
+/// Two times closer than this are one sample time: much less than the 5 ms between samples, much more than the 256 ns
+/// to which the recording's timestamps are rounded (they passed through f64 before they reached us).
+const TIME_TOLERANCE: f64 = 1e-4;
 
 /// One IMU sample: body (IMU) frame, gyro in rad/s, accelerometer specific force in m/s^2 (at rest it reads +9.81 along
 /// the body axis that points up).
@@ -238,6 +244,122 @@ fn scale4(q: &[f64; 4], s: f64) -> [f64; 4] {
     q.map(|c| c * s)
 }
 
+/// An attitude estimate over the recording, one entry per IMU sample processed.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Baseline {
+    /// Seconds, the recording's origin.
+    pub t: Vec<f64>,
+    /// The estimated attitude [w, x, y, z], body to world.
+    pub q: Vec<[f64; 4]>,
+    /// The estimated gyro bias in the body frame, rad/s (NaN for a filter that has none).
+    pub bias: Vec<[f64; 3]>,
+}
+
+/// The horizontal world direction that the synthetic magnetometer of the heading reference points to.
+const HEADING_REFERENCE: [f64; 3] = [1.0, 0.0, 0.0];
+
+/// Runs `ahrs::Mahony` over the IMU, started at the ground-truth attitude at the first ground-truth time (earlier IMU
+/// samples are skipped), each step over the spacing to the previous sample (5 ms).
+///
+/// `kp` weighs the attitude error (rad/s per unit cross-product error), `ki` its integral. ahrs corrects the gyro by
+/// `+ kp e + ki e_int`, so that the gyro's bias is `-ki e_int` once the error settles: that is `Baseline::bias`.
+/// Gravity alone leaves yaw unobservable: with `heading = Some(rate_hz)` the filter is also given, at about that rate, a
+/// synthetic magnetometer, the world x axis in the body frame of the ground truth (`update`; `update_imu` between, and
+/// after the ground truth ends); a rate that is not positive and finite gives no reference.
+/// Returns an empty `Baseline` if the recording has no ground truth.
+pub fn mahony(rec: &Recording, kp: f64, ki: f64, heading: Option<f64>) -> Baseline {
+    let Some((start, [w, x, y, z])) = start(rec) else { return Baseline::default() };
+    let mut filter = Mahony::new(0.005, kp, ki);
+    // nalgebra 0.34's quaternion coordinates are [x, y, z, w].
+    *filter.quat.as_mut_unchecked() = [x, y, z, w].into();
+    run(
+        rec,
+        start,
+        [w, x, y, z],
+        heading,
+        &mut filter,
+        |f, dt| *f.sample_period_mut() = dt,
+        |f| (f.e_int() * -ki).into(),
+    )
+}
+
+/// Runs `ahrs::Madgwick` with gain `beta` (rad/s) over the IMU, started and stepped as `mahony`, with the same optional
+/// heading reference.
+///
+/// Madgwick's filter estimates no gyro bias (its gradient step only pulls the attitude toward the measured directions),
+/// so `Baseline::bias` is NaN throughout. Returns an empty `Baseline` if the recording has no ground truth.
+pub fn madgwick(rec: &Recording, beta: f64, heading: Option<f64>) -> Baseline {
+    let Some((start, [w, x, y, z])) = start(rec) else { return Baseline::default() };
+    let mut filter = Madgwick::new(0.005, beta);
+    *filter.quat.as_mut_unchecked() = [x, y, z, w].into();
+    run(rec, start, [w, x, y, z], heading, &mut filter, |f, dt| *f.sample_period_mut() = dt, |_| [f64::NAN; 3])
+}
+
+/// Returns the index of the first IMU sample at the first ground-truth time (to the timestamps' rounding) or after,
+/// and the ground-truth attitude there.
+fn start(rec: &Recording) -> Option<(usize, [f64; 4])> {
+    let first = rec.truth.first()?;
+    let start = rec.imu.partition_point(|s| s.t < first.t - TIME_TOLERANCE);
+    let q = truth_at(&rec.truth, rec.imu.get(start)?.t).map_or(first.q, |g| g.q);
+    Some((start, q))
+}
+
+/// The loop the baselines share. ahrs is built on nalgebra 0.34 and the workspace on 0.35: ahrs's vectors and
+/// quaternions are made from and read into plain arrays, their types never named.
+///
+/// ahrs's conventions match EuRoC's as they come, with no sign flips: its quaternion rotates body to world and moves by
+/// q' = q (0, w) / 2 with w the gyro's body rates; it compares the normalised accelerometer with the world up seen
+/// from the body (R^T e_z), so it wants the specific force, +g up at rest; it levels the magnetometer's world direction
+/// into the x-z plane, so a reading of R^T e_x holds the heading at world x.
+fn run<F: Ahrs<f64>>(
+    rec: &Recording,
+    start: usize,
+    q0: [f64; 4],
+    heading: Option<f64>,
+    filter: &mut F,
+    set_period: impl Fn(&mut F, f64),
+    bias: impl Fn(&F) -> [f64; 3],
+) -> Baseline {
+    let mut out = Baseline::default();
+    let Some(first) = rec.imu.get(start) else { return out };
+    let heading = heading.filter(|rate| *rate > 0.0 && rate.is_finite());
+    out.t.push(first.t);
+    out.q.push(q0);
+    out.bias.push(bias(filter));
+    let mut next_heading = first.t;
+    for pair in rec.imu[start..].windows(2) {
+        let (previous, sample) = (&pair[0], &pair[1]);
+        set_period(filter, sample.t - previous.t);
+        let mut magnetometer = None;
+        if let Some(rate) = heading
+            && sample.t + TIME_TOLERANCE >= next_heading
+        {
+            while next_heading <= sample.t + TIME_TOLERANCE {
+                next_heading += 1.0 / rate;
+            }
+            magnetometer = truth_at(&rec.truth, sample.t).map(|g| rotate(&quat_conj(&g.q), &HEADING_REFERENCE));
+        }
+        let gyro = sample.gyro.into();
+        let accel = sample.accel.into();
+        let updated = match magnetometer {
+            Some(m) => filter.update(&gyro, &accel, &m.into()),
+            None => filter.update_imu(&gyro, &accel),
+        };
+        // ahrs refuses a zero accelerometer or magnetometer reading without moving: integrate the gyro alone then.
+        let q = match updated {
+            Ok(q) => [q.w, q.i, q.j, q.k],
+            Err(_) => {
+                let q = filter.update_gyro(&gyro);
+                [q.w, q.i, q.j, q.k]
+            }
+        };
+        out.t.push(sample.t);
+        out.q.push(q);
+        out.bias.push(bias(filter));
+    }
+    out
+}
+
 /// Returns the root mean square, in rad, of the rotation angle between the estimate `q` at times `t` and the ground
 /// truth, over the estimates that fall in the ground truth's span.
 ///
@@ -400,7 +522,7 @@ mod tests {
         // within seconds.
         let mut q = rec.truth[0].q;
         let mut worst = 0.0_f64;
-        let start = rec.imu.partition_point(|s| s.t < rec.truth[0].t - 1e-4);
+        let start = rec.imu.partition_point(|s| s.t < rec.truth[0].t - TIME_TOLERANCE);
         for w in rec.imu[start..].windows(2) {
             let Some(truth) = truth_at(&rec.truth, w[1].t) else { break };
             let rate = [0, 1, 2].map(|k| 0.5 * (w[0].gyro[k] + w[1].gyro[k]) - truth.bias[k]);
@@ -410,6 +532,85 @@ mod tests {
             worst = worst.max(rotation_angle_between(&q, &truth.q));
         }
         assert!(worst < 1.5f64.to_radians(), "dead reckoning {} deg off", worst.to_degrees());
+    }
+
+    /// The RMS angle, over the flight, between the accelerometer's direction and the true up: the gravity reference
+    /// the baselines work from is this far off (the MAV's accelerations and rotor vibration).
+    fn accelerometer_tilt_rms(rec: &Recording) -> f64 {
+        let tilt: Vec<f64> = rec
+            .imu
+            .iter()
+            .filter_map(|s| {
+                truth_at(&rec.truth, s.t).map(|g| angle3(&s.accel, &rotate(&quat_conj(&g.q), &[0.0, 0.0, 1.0])))
+            })
+            .collect();
+        (tilt.iter().map(|a| a * a).sum::<f64>() / tilt.len() as f64).sqrt()
+    }
+
+    #[test]
+    fn mahony_bias_is_minus_ki_times_the_integral_on_a_synthetic_rest() {
+        // Level, at rest, a known bias, the heading reference every sample: every axis observable, so the PI loop
+        // (s^2 + kp s + ki = (s + 1)^2 with kp = 2, ki = 1) settles on exactly the bias within the 60 s.
+        let bias = [0.01, -0.02, 0.03];
+        let t: Vec<f64> = (0..12000).map(|k| k as f64 * 0.005).collect();
+        let rec = Recording {
+            imu: t.iter().map(|&t| ImuSample { t, gyro: bias, accel: [0.0, 0.0, 9.81] }).collect(),
+            truth: t.iter().map(|&t| TruthSample { t, q: [1.0, 0.0, 0.0, 0.0], bias }).collect(),
+            t0_ns: 0,
+        };
+        let run = mahony(&rec, 2.0, 1.0, Some(200.0));
+        assert_eq!((run.t.len(), run.q.len(), run.bias.len()), (12000, 12000, 12000));
+        assert_eq!(run.bias[0], [0.0; 3]);
+        let last = run.bias[11999];
+        assert!((0..3).all(|k| (last[k] - bias[k]).abs() < 1e-6), "{last:?}");
+        assert!(rotation_angle_between(&run.q[11999], &[1.0, 0.0, 0.0, 0.0]) < 1e-6);
+        // Without the heading reference the bias about the vertical (z here) is unobservable and stays at 0.
+        let last = mahony(&rec, 2.0, 1.0, None).bias[11999];
+        assert!((last[0] - bias[0]).abs() < 1e-6 && (last[1] - bias[1]).abs() < 1e-6 && last[2].abs() < 1e-12);
+    }
+
+    /// The mean of `values` over the last `window` seconds of the ground truth.
+    fn late_mean(rec: &Recording, t: &[f64], values: &[[f64; 3]], window: f64) -> [f64; 3] {
+        let end = rec.truth[rec.truth.len() - 1].t;
+        let late: Vec<&[f64; 3]> =
+            t.iter().zip(values).filter(|(t, _)| **t > end - window && **t <= end).map(|(_, v)| v).collect();
+        [0, 1, 2].map(|k| late.iter().map(|v| v[k]).sum::<f64>() / late.len() as f64)
+    }
+
+    #[test]
+    fn mahony_with_a_heading_reference_tracks_the_flight() {
+        let rec = recording();
+        // kp 0.5, ki 0.05: the lowest RMSE of the grid in `examples/euroc_baselines.rs` (kp 0.2..2, ki 0.01..0.1).
+        let run = mahony(rec, 0.5, 0.05, Some(200.0));
+        assert_eq!(run.t.len(), 17100 - 199);
+        let rmse = attitude_rmse(rec, &run.t, &run.q);
+        // Measured 3.37 deg (tilt 3.29, heading 0.72). The floor is the accelerometer, whose direction is 8.8 deg RMS
+        // off the true up over the flight: the filter must average that down to well under half, and 4 deg leaves
+        // 20 % over the measured figure for a change in ahrs's arithmetic, not for a change in the method.
+        let accelerometer = accelerometer_tilt_rms(rec);
+        assert!(rmse < 4f64.to_radians() && rmse < 0.5 * accelerometer, "RMSE {} deg", rmse.to_degrees());
+        // Without the reference the heading drifts with the bias about the vertical (0.026 rad/s here): 72.8 deg.
+        let free = mahony(rec, 0.5, 0.05, None);
+        assert!(attitude_rmse(rec, &free.t, &free.q) > 45f64.to_radians());
+        // The z bias over the last 10 s: 0.0672 against b_w 0.0758 rad/s. The accelerometer's non-gravity content
+        // biases the integral (x and y end 0.004 and 0.013 off); 0.012 is the measured 0.0086 plus 40 %, against
+        // 0.076 for an estimate that stayed at zero and 0.15 for one of the wrong sign.
+        let b_w = rec.truth[rec.truth.len() - 1].bias;
+        let late = late_mean(rec, &run.t, &run.bias, 10.0);
+        assert!((late[2] - b_w[2]).abs() < 0.012, "z bias {} against {}", late[2], b_w[2]);
+    }
+
+    #[test]
+    fn madgwick_with_a_heading_reference_tracks_the_flight_and_has_no_bias() {
+        let rec = recording();
+        // beta 0.1 rad/s: it must outrun the 0.079 rad/s gyro bias it cannot estimate (2 beta > |b_w|); measured 5.01
+        // deg. Without the reference it drifts as Mahony does.
+        let run = madgwick(rec, 0.1, Some(200.0));
+        let rmse = attitude_rmse(rec, &run.t, &run.q);
+        assert!(rmse < 6f64.to_radians(), "RMSE {} deg", rmse.to_degrees());
+        assert!(run.bias.iter().all(|b| b.iter().all(|c| c.is_nan())));
+        let free = madgwick(rec, 0.1, None);
+        assert!(attitude_rmse(rec, &free.t, &free.q) > 45f64.to_radians());
     }
 
     #[test]
