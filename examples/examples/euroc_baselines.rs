@@ -4,39 +4,7 @@
 //!
 //! `cargo run --release -p examples --example euroc_baselines`
 
-use examples::euroc::{self, Baseline, Recording};
-
-/// The tilt error (angle between the estimated and the true world vertical in the body frame) and the heading error
-/// (the twist about the world vertical of the world-frame error q_est q_true^-1), rad. The IMU's x axis points up, so
-/// body z-y-x Euler yaw sits near its pitch = 90 deg singularity here and measures heading badly.
-fn tilt_heading(truth: &[f64; 4], est: &[f64; 4]) -> (f64, f64) {
-    let up = [0.0, 0.0, 1.0];
-    let (a, b) = (euroc::rotate(&euroc::quat_conj(truth), &up), euroc::rotate(&euroc::quat_conj(est), &up));
-    let cos = (a[0] * b[0] + a[1] * b[1] + a[2] * b[2]).clamp(-1.0, 1.0);
-    let d = euroc::quat_mul(est, &euroc::quat_conj(truth));
-    let twist = 2.0 * d[3].atan2(d[0]);
-    (cos.acos(), estimator_core::wrap_angle(twist))
-}
-
-fn rms_tilt_heading_deg(rec: &Recording, b: &Baseline) -> (f64, f64) {
-    let (mut tilt, mut heading, mut n) = (0.0, 0.0, 0usize);
-    for (&t, q) in b.t.iter().zip(&b.q) {
-        if let Some(g) = euroc::truth_at(&rec.truth, t) {
-            let (e_tilt, e_heading) = tilt_heading(&g.q, q);
-            tilt += e_tilt * e_tilt;
-            heading += e_heading * e_heading;
-            n += 1;
-        }
-    }
-    ((tilt / n as f64).sqrt().to_degrees(), (heading / n as f64).sqrt().to_degrees())
-}
-
-/// The bias estimate averaged over the last `window` seconds of the ground truth's span, rad/s.
-fn late_bias(rec: &Recording, b: &Baseline, window: f64) -> [f64; 3] {
-    let end = rec.truth.last().map_or(0.0, |g| g.t);
-    let late: Vec<_> = b.t.iter().zip(&b.bias).filter(|(t, _)| **t > end - window && **t <= end).collect();
-    [0, 1, 2].map(|k| late.iter().map(|(_, b)| b[k]).sum::<f64>() / late.len() as f64)
-}
+use examples::euroc::{self, Baseline, late_bias, rms_tilt_heading_deg};
 
 fn main() -> Result<(), String> {
     let rec = euroc::load()?;

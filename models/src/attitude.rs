@@ -38,9 +38,16 @@ estimator_core::model! {
             f_y = g * 2.0 * (q_y * q_z + q_w * q_x);
             f_z = g * (1.0 - 2.0 * (q_x * q_x + q_y * q_y));
         }
-        /// A heading reference: the yaw of q (Z-Y-X Euler angles).
-        observation Heading() {
-            #[angle] yaw = (2.0 * (q_w * q_z + q_x * q_y)).atan2(1.0 - 2.0 * (q_y * q_y + q_z * q_z));
+        /// A heading reference (a magnetometer's, a vision system's): the azimuth in the world's
+        /// horizontal plane of the body axis c, atan2 of the y and x components of R(q) c. With c the
+        /// body x axis it is the yaw of the Z-Y-X Euler angles; choose a c that stays away from the
+        /// vertical (an IMU mounted x up, as EuRoC's, takes its y or z axis).
+        observation Heading(c_x, c_y, c_z) {
+            let east = 2.0 * (q_x * q_y + q_w * q_z) * c_x + (1.0 - 2.0 * (q_x * q_x + q_z * q_z)) * c_y
+                + 2.0 * (q_y * q_z - q_w * q_x) * c_z;
+            let north = (1.0 - 2.0 * (q_y * q_y + q_z * q_z)) * c_x + 2.0 * (q_x * q_y - q_w * q_z) * c_y
+                + 2.0 * (q_x * q_z + q_w * q_y) * c_z;
+            #[angle] azimuth = east.atan2(north);
         }
         /// The attitude with the biases known (zero unless set).
         filter AttitudeEkf estimates {}

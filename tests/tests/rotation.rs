@@ -16,6 +16,8 @@ use rand_distr::StandardNormal;
 const GYRO_DENSITY: f64 = 1.6968e-4;
 const BIAS_WALK: f64 = 1.9393e-5;
 const DT: f64 = 0.005;
+/// The heading of the body's x axis: the yaw of a level platform.
+const FORWARD: HeadingData = HeadingData { c_x: 1.0, c_y: 0.0, c_z: 0.0 };
 
 fn quaternion(q: Vector4<f64>) -> GyroBiasEkfAugmented {
     GyroBiasEkfAugmented { q_w: q[0], q_x: q[1], q_y: q[2], q_z: q[3], ..Default::default() }
@@ -33,7 +35,10 @@ fn filter(q: Vector4<f64>, b: Vector3<f64>, std: GyroBiasEkfTangent) -> GyroBias
         }),
         input_noise: InputNoise::Density(AttitudeInput { w_x: GYRO_DENSITY, w_y: GYRO_DENSITY, w_z: GYRO_DENSITY }),
         params: AttitudeParams::default(),
-        noise: AttitudeNoise { gravity: Gravity { f_x: 0.05, f_y: 0.05, f_z: 0.05 }, heading: Heading { yaw: 0.02 } },
+        noise: AttitudeNoise {
+            gravity: Gravity { f_x: 0.05, f_y: 0.05, f_z: 0.05 },
+            heading: Heading { azimuth: 0.02 },
+        },
     })
     .expect("valid init")
 }
@@ -78,9 +83,13 @@ fn tangent_jacobians_agree_with_differences_on_the_manifold() {
         let g_b = Vector3::new(h[0], h[1], h[2]);
         assert!((hj.fixed_view::<3, 3>(0, 0) - g_b.cross_matrix()).norm() < 1e-12);
         assert_eq!(hj.fixed_view::<3, 3>(0, 3).norm(), 0.0);
-        let (_, hy) = ekf.observation_jacobian::<Heading, 1, 0>(&HeadingData {});
-        let (_, hy_fd) = ekf.observation_jacobian_fd::<Heading, 1, 0>(&HeadingData {}, 1e-6);
-        assert!((hy - hy_fd).norm() < 1e-7, "H heading\n{hy}\n{hy_fd}");
+        // The heading of the body's x axis, and of a random one.
+        let c = Vector3::from_fn(|_, _| rng.random_range(-1.0..1.0));
+        for axis in [FORWARD, HeadingData { c_x: c[0], c_y: c[1], c_z: c[2] }] {
+            let (_, hy) = ekf.observation_jacobian::<Heading, 1, 3>(&axis);
+            let (_, hy_fd) = ekf.observation_jacobian_fd::<Heading, 1, 3>(&axis, 1e-6);
+            assert!((hy - hy_fd).norm() < 1e-7 * hy.norm().max(1.0), "H heading\n{hy}\n{hy_fd}");
+        }
     }
 }
 
@@ -159,7 +168,7 @@ fn simulate(seed: u64, heading: bool, seconds: f64, swing: f64) -> Run {
         }
         if heading && k % 200 == 199 {
             let yaw = (2.0 * (q[0] * q[3] + q[1] * q[2])).atan2(1.0 - 2.0 * (q[2] * q[2] + q[3] * q[3]));
-            ekf.update(&Heading { yaw: yaw + 0.02 * normal(&mut rng) }, &HeadingData {}).expect("heading update");
+            ekf.update(&Heading { azimuth: yaw + 0.02 * normal(&mut rng) }, &FORWARD).expect("heading update");
         }
         if k % 10 == 9 {
             let truth = GyroBiasEkfAugmented { b_x: b[0], b_y: b[1], b_z: b[2], ..quaternion(q) };
@@ -232,7 +241,10 @@ fn bad_input_is_refused_and_changes_nothing() {
             process_noise: ProcessNoise::default(),
             input_noise: InputNoise::default(),
             params: AttitudeParams::default(),
-            noise: AttitudeNoise { gravity: Gravity { f_x: 0.1, f_y: 0.1, f_z: 0.1 }, heading: Heading { yaw: 0.1 } },
+            noise: AttitudeNoise {
+                gravity: Gravity { f_x: 0.1, f_y: 0.1, f_z: 0.1 },
+                heading: Heading { azimuth: 0.1 },
+            },
         })
     };
     // A quaternion off the unit sphere is a mistake, not something to normalise silently.
@@ -252,8 +264,8 @@ fn bad_input_is_refused_and_changes_nothing() {
     assert!(matches!(err, EstimatorError::NonFiniteMeasurement { observation: "Gravity", name: "f_y", .. }));
     let err = ekf.update_gated(&Gravity { f_x: 9.81, f_y: 0.0, f_z: 0.0 }, &GravityData {}, 16.0).expect_err("gate");
     assert!(matches!(err, EstimatorError::Gated { observation: "Gravity", .. }));
-    let err = ekf.update(&Heading { yaw: 1e7 }, &HeadingData {}).expect_err("not an angle");
-    assert!(matches!(err, EstimatorError::ImplausibleAngle { name: "yaw", .. }));
+    let err = ekf.update(&Heading { azimuth: 1e7 }, &FORWARD).expect_err("not an angle");
+    assert!(matches!(err, EstimatorError::ImplausibleAngle { name: "azimuth", .. }));
     assert_eq!(before, (*ekf.mean(), *ekf.covariance()), "a rejected call changed the filter");
     // A step that sends the quaternion to infinity is refused too.
     let err = ekf.predict(&AttitudeInput { w_x: 1e300, w_y: 1e300, w_z: 0.0 }, 1.0).expect_err("overflow");
@@ -271,7 +283,7 @@ fn bad_input_is_refused_and_changes_nothing() {
 fn an_update_turns_the_quaternion_through_the_exponential_map() {
     let mut ekf = filter(Vector4::new(1.0, 0.0, 0.0, 0.0), Vector3::zeros(), tangent_std(0.1, 0.01));
     let r = 0.02;
-    let innovation = ekf.update(&Heading { yaw: 0.1 }, &HeadingData {}).expect("update");
+    let innovation = ekf.update(&Heading { azimuth: 0.1 }, &FORWARD).expect("update");
     assert!((innovation.residual[0] - 0.1).abs() < 1e-15);
     // Level, H = [0, 0, 1, 0, 0, 0]: the scalar Kalman gain on the yaw axis, s / (s + r^2).
     let gain = 0.01 / (0.01 + r * r);

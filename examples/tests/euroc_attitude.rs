@@ -1,0 +1,70 @@
+//! The attitude and gyro-bias EKF on the real EuRoC V1_02_medium flight, against the ground truth.
+//! The bounds come from the data: the ground truth's b_w is itself an estimate, and how far the
+//! gyro's own average over the second at rest before the flight lies from it is the measure of
+//! its uncertainty used here.
+
+use examples::attitude::{Settings, mean_finite, run_ekf, stationary_average};
+use examples::euroc::{self, late_bias};
+
+/// Per axis, the distance between the gyro averaged at rest and the ground truth's first b_w: how
+/// well the ground truth itself knows the bias (0.0005, 0.0005, 0.0020 rad/s).
+fn truth_uncertainty(rec: &euroc::Recording) -> [f64; 3] {
+    let rest = stationary_average(rec).bias[0];
+    let first = rec.truth[0].bias;
+    [0, 1, 2].map(|k| (rest[k] - first[k]).abs())
+}
+
+/// Each final bias (the mean over the last 10 s) lies within 2 sigma plus the ground truth's own
+/// uncertainty of b_w, and its sigma has shrunk from the 0.05 rad/s prior by more than 50 times.
+#[test]
+fn the_gyro_biases_converge_to_the_ground_truth() {
+    let rec = euroc::load().expect("the committed slice");
+    let run = run_ekf(&rec, &Settings::default()).expect("the run");
+    let u = truth_uncertainty(&rec);
+    let end = rec.truth.last().expect("truth").bias;
+    let bias = late_bias(&rec, &run.estimate, 10.0);
+    let sd = run.bias_std.last().copied().expect("a run");
+    for k in 0..3 {
+        let bound = 2.0 * sd[k] + u[k];
+        assert!((bias[k] - end[k]).abs() < bound, "axis {k}: {} vs b_w {} (bound {bound:e})", bias[k], end[k]);
+        assert!(sd[k] < 0.05 / 50.0, "axis {k}: sigma {}", sd[k]);
+    }
+}
+
+/// The attitude is better than what users of the field run on the same data (Mahony with a
+/// heading reference at every sample, 200 times the EKF's) and than the lecture's offline
+/// calibration (the gyro averaged at rest, then integrated); and the filter's sigma is believable:
+/// the attitude's and the biases' NEES, averaged over the flight, lie within a factor of three of
+/// their 3 degrees of freedom. (Not a chi-square test: successive samples of one flight are not
+/// independent.)
+#[test]
+fn the_attitude_beats_the_baselines_with_a_believable_sigma() {
+    let rec = euroc::load().expect("the committed slice");
+    let run = run_ekf(&rec, &Settings::default()).expect("the run");
+    let ekf = euroc::attitude_rmse(&rec, &run.estimate.t, &run.estimate.q);
+    let mahony = euroc::mahony(&rec, 0.5, 0.05, Some(200.0));
+    let mahony = euroc::attitude_rmse(&rec, &mahony.t, &mahony.q);
+    let rest = stationary_average(&rec);
+    let rest = euroc::attitude_rmse(&rec, &rest.t, &rest.q);
+    assert!(ekf < 0.5 * mahony, "EKF {:.2} deg against Mahony {:.2} deg", ekf.to_degrees(), mahony.to_degrees());
+    assert!(ekf < 0.75 * rest, "EKF {:.2} deg against the rest average {:.2} deg", ekf.to_degrees(), rest.to_degrees());
+    for (name, nees) in [("attitude", &run.nees_attitude), ("bias", &run.nees_bias)] {
+        let anees = mean_finite(nees);
+        assert!((1.0..9.0).contains(&anees), "{name} ANEES {anees}");
+    }
+    assert_eq!(run.heading_updates, 84);
+}
+
+/// The IMU is mounted x up, so its x axis is the one gravity cannot see a rotation about. Without
+/// the heading reference P says so: the x-bias sigma ends over 20 times what it is with it, while
+/// a horizontal axis (y) is seen by gravity either way.
+#[test]
+fn without_a_heading_reference_p_shows_the_vertical_bias_unobservable() {
+    let rec = euroc::load().expect("the committed slice");
+    let with = run_ekf(&rec, &Settings::default()).expect("the run");
+    let without = run_ekf(&rec, &Settings { heading_rate: None, ..Settings::default() }).expect("the run");
+    assert_eq!(without.heading_updates, 0);
+    let (a, b) = (with.bias_std.last().copied().expect("run"), without.bias_std.last().copied().expect("run"));
+    assert!(b[0] > 20.0 * a[0], "x-bias sigma {:e} without against {:e} with", b[0], a[0]);
+    assert!(b[1] < 2.0 * a[1], "y-bias sigma {:e} without against {:e} with", b[1], a[1]);
+}
