@@ -294,6 +294,41 @@ where
     Ok(Linearised { innovation: Innovation { residual, covariance: s, nis }, h, gain, r, chol })
 }
 
+/// P after `Ekf::set_covariance`'s checks: finite, symmetric, no negative variance, positive
+/// semi-definite (no eigenvalue below -1e-12 of the largest); symmetrised.
+pub(crate) fn checked_covariance<const N: usize>(
+    p: &SMatrix<f64, N, N>,
+    names: &[&'static str; N],
+    filter: &'static str,
+) -> Result<SMatrix<f64, N, N>, EstimatorError> {
+    let invalid = |name, reason| EstimatorError::InvalidInit { field: "covariance", name, reason };
+    if let Some(k) = p.iter().position(|a| !a.is_finite()) {
+        return Err(invalid(names[k % N], "not finite"));
+    }
+    if let Some(k) = (p - p.transpose()).iter().position(|d| d.abs() > 1e-12 * p.abs().max().max(1.0)) {
+        return Err(invalid(names[k % N], "not symmetric"));
+    }
+    if let Some(i) = p.diagonal().iter().position(|&v| v < 0.0) {
+        return Err(invalid(names[i], "a variance must not be negative"));
+    }
+    let eigenvalues = symmetric_eigen(p).0;
+    if eigenvalues.min() < -1e-12 * eigenvalues.max().max(0.0) {
+        return Err(invalid(filter, "not positive semi-definite"));
+    }
+    Ok(symmetrise(p))
+}
+
+/// D P D with D = diag(sqrt(factor)), after checking every factor as a standard deviation.
+pub(crate) fn inflated<const N: usize>(
+    p: &SMatrix<f64, N, N>,
+    factor: &SVector<f64, N>,
+    names: &[&'static str; N],
+) -> Result<SMatrix<f64, N, N>, EstimatorError> {
+    check_std(factor, names, |name, reason| EstimatorError::InvalidInit { field: "inflation factor", name, reason })?;
+    let d = factor.map(crate::math::sqrt);
+    Ok(symmetrise(&SMatrix::<f64, N, N>::from_fn(|i, j| d[i] * p[(i, j)] * d[j])))
+}
+
 /// Rejects an innovation whose NIS exceeds the gate's threshold; a NaN NIS fails it too.
 pub(crate) fn check_gate<const NZ: usize>(
     observation: &'static str,
@@ -654,15 +689,8 @@ where
     /// correlations: P = D P D with D = diag(sqrt(factor)). The way back from a lockout, where the
     /// filter is surer than it should be and the gate rejects every measurement.
     pub fn inflate_covariance(&mut self, factor: &F::Augmented) -> Result<(), EstimatorError> {
-        let f = factor.to_vector();
-        check_std(&f, &<F::Augmented as NamedVector<N>>::NAMES, |name, reason| EstimatorError::InvalidInit {
-            field: "inflation factor",
-            name,
-            reason,
-        })?;
-        let d = f.map(crate::math::sqrt);
-        let p = SMatrix::<f64, N, N>::from_fn(|i, j| d[i] * self.p[(i, j)] * d[j]);
-        self.commit("inflate_covariance", self.x, symmetrise(&p))
+        let p = inflated(&self.p, &factor.to_vector(), &<F::Augmented as NamedVector<N>>::NAMES)?;
+        self.commit("inflate_covariance", self.x, p)
     }
 
     /// How many times rounding left P indefinite after a step and the filter repaired it (see
@@ -823,22 +851,7 @@ where
     /// not finite, not symmetric, has a negative variance, or is not positive semi-definite (an
     /// eigenvalue below -1e-12 of the largest).
     pub fn set_covariance(&mut self, p: SMatrix<f64, N, N>) -> Result<(), EstimatorError> {
-        let names = <F::Augmented as NamedVector<N>>::NAMES;
-        let invalid = |name, reason| EstimatorError::InvalidInit { field: "covariance", name, reason };
-        if let Some(k) = p.iter().position(|a| !a.is_finite()) {
-            return Err(invalid(names[k % N], "not finite"));
-        }
-        if let Some(k) = (p - p.transpose()).iter().position(|d| d.abs() > 1e-12 * p.abs().max().max(1.0)) {
-            return Err(invalid(names[k % N], "not symmetric"));
-        }
-        if let Some(i) = p.diagonal().iter().position(|&v| v < 0.0) {
-            return Err(invalid(names[i], "a variance must not be negative"));
-        }
-        let eigenvalues = symmetric_eigen(&p).0;
-        if eigenvalues.min() < -1e-12 * eigenvalues.max().max(0.0) {
-            return Err(invalid(F::NAME, "not positive semi-definite"));
-        }
-        self.p = symmetrise(&p);
+        self.p = checked_covariance(&p, &<F::Augmented as NamedVector<N>>::NAMES, F::NAME)?;
         Ok(())
     }
 

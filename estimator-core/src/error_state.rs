@@ -11,7 +11,10 @@
 
 use crate::angle::wrap_angles;
 use crate::covariance;
-use crate::ekf::{check_finite, check_gate, check_std, diagonal_covariance, linearise_measurement, positive_definite};
+use crate::ekf::{
+    check_finite, check_gate, check_std, checked_covariance, diagonal_covariance, inflated, linearise_measurement,
+    positive_definite,
+};
 use crate::error::EstimatorError;
 use crate::model::{ErrorStateFilter, Model, NamedVector, Observation, check_observation_noise};
 use crate::noise::Scaling;
@@ -128,17 +131,9 @@ where
     /// [`Ekf::new`](crate::Ekf::new) does, and for a quaternion that is not of unit norm.
     pub fn new(init: InitOf<F, NX, NU, NP, M, N>) -> Result<Self, EstimatorError> {
         let () = Self::CONSISTENT;
-        let names = <F::Augmented as NamedVector<M>>::NAMES;
         let tangent = <F::Tangent as NamedVector<N>>::NAMES;
-        let mean = init.mean.to_vector();
+        let x = Self::checked_mean(&init.mean.to_vector())?;
         let invalid = |field| move |name, reason| EstimatorError::InvalidInit { field, name, reason };
-        check_finite(&mean, &names, |name, _| invalid("mean")(name, "not finite"))?;
-        if let Some(&s) = <F::Model as Model<NX, NU, NP>>::ROTATIONS
-            .iter()
-            .find(|&&s| (mean.fixed_rows::<4>(s).norm() - 1.0).abs() > 1e-6)
-        {
-            return Err(invalid("mean")(names[s], "a rotation's quaternion must have unit norm (to 1e-6)"));
-        }
         let std = init.std.to_vector();
         check_std(&std, &tangent, invalid("std"))?;
         let (walk, walk_scaling) = init.process_noise.split();
@@ -156,8 +151,6 @@ where
             invalid("params")(name, "not finite")
         })?;
         <F::Model as Model<NX, NU, NP>>::validate_noise(&init.noise)?;
-        let mut x = Self::CHART.normalise(&mean);
-        wrap_angles(&mut x, &<F::Augmented as NamedVector<M>>::ANGLES);
         Ok(Self {
             x,
             p: diagonal_covariance(&std),
@@ -362,6 +355,43 @@ where
             self.repairs += 1;
         }
         Ok(())
+    }
+
+    /// Scales the variance of every degree of freedom i by `factor_i` (>= 1 widens), keeping the
+    /// correlations: the way back from a lockout, as [`Ekf::inflate_covariance`](crate::Ekf::inflate_covariance).
+    pub fn inflate_covariance(&mut self, factor: &F::Tangent) -> Result<(), EstimatorError> {
+        let p = inflated(&self.p, &factor.to_vector(), &<F::Tangent as NamedVector<N>>::NAMES)?;
+        self.commit("inflate_covariance", self.x, p)
+    }
+
+    /// Replaces the covariance on the tangent space, with [`Ekf::set_covariance`](crate::Ekf::set_covariance)'s checks.
+    pub fn set_covariance(&mut self, p: SMatrix<f64, N, N>) -> Result<(), EstimatorError> {
+        self.p = checked_covariance(&p, &<F::Tangent as NamedVector<N>>::NAMES, F::NAME)?;
+        Ok(())
+    }
+
+    /// Replaces the mean. Returns [`EstimatorError::InvalidInit`], and changes nothing, if it is
+    /// not finite or a quaternion is not of unit norm (to 1e-6); angles are wrapped, quaternions
+    /// normalised exactly.
+    pub fn set_estimate(&mut self, estimate: &F::Augmented) -> Result<(), EstimatorError> {
+        self.x = Self::checked_mean(&estimate.to_vector())?;
+        Ok(())
+    }
+
+    /// A mean after `new`'s and `set_estimate`'s checks, quaternions normalised and angles wrapped.
+    fn checked_mean(mean: &SVector<f64, M>) -> Result<SVector<f64, M>, EstimatorError> {
+        let names = <F::Augmented as NamedVector<M>>::NAMES;
+        let invalid = |name, reason| EstimatorError::InvalidInit { field: "mean", name, reason };
+        check_finite(mean, &names, |name, _| invalid(name, "not finite"))?;
+        if let Some(&s) = <F::Model as Model<NX, NU, NP>>::ROTATIONS
+            .iter()
+            .find(|&&s| (mean.fixed_rows::<4>(s).norm() - 1.0).abs() > 1e-6)
+        {
+            return Err(invalid(names[s], "a rotation's quaternion must have unit norm (to 1e-6)"));
+        }
+        let mut x = Self::CHART.normalise(mean);
+        wrap_angles(&mut x, &<F::Augmented as NamedVector<M>>::ANGLES);
+        Ok(x)
     }
 
     /// How many times rounding left P indefinite and the filter repaired it.

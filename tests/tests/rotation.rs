@@ -4,7 +4,7 @@
 //! chi-square bounds, the z-bias observable only with a heading reference, and bad input.
 
 use estimator_core::consistency::{ConsistencyReport, chi2_interval};
-use estimator_core::nalgebra::{SVector, Vector3, Vector4};
+use estimator_core::nalgebra::{SMatrix, SVector, Vector3, Vector4};
 use estimator_core::rotation::{exp, multiply};
 use estimator_core::sim::rng;
 use estimator_core::{EstimatorError, InputNoise, ProcessNoise};
@@ -299,4 +299,41 @@ fn an_update_turns_the_quaternion_through_the_exponential_map() {
     assert!((sd.q_x - 0.1 * scale).abs() < 1e-15 && (sd.q_y - 0.1 * scale).abs() < 1e-15, "{sd:?}");
     assert!((scale - 1.0).abs() < 1e-3);
     let _: SVector<f64, 7> = *m;
+}
+
+/// Setting the mean or P, and inflating P, check what they are given as `new` does and leave the
+/// filter unchanged when they refuse it; inflation scales the variances and keeps the correlations.
+#[test]
+fn set_and_inflate_check_their_input_and_keep_the_correlations() {
+    let mut ekf = filter(Vector4::new(1.0, 0.0, 0.0, 0.0), Vector3::zeros(), tangent_std(0.1, 0.01));
+    // A correlation between yaw and the z-bias, as turning builds it.
+    for _ in 0..200 {
+        ekf.predict(&AttitudeInput { w_x: 0.0, w_y: 0.0, w_z: 0.5 }, DT).expect("predict");
+    }
+    let before = (*ekf.mean(), *ekf.covariance());
+    let p = before.1;
+    assert!(p[(2, 5)] < 0.0, "turning correlates yaw with the z-bias: {}", p[(2, 5)]);
+    let err = ekf.set_estimate(&quaternion(Vector4::new(0.9, 0.0, 0.0, 0.0))).expect_err("not unit");
+    assert!(matches!(err, EstimatorError::InvalidInit { field: "mean", name: "q_w", .. }));
+    let mut asymmetric = p;
+    asymmetric[(0, 4)] += 1e-3;
+    let err = ekf.set_covariance(asymmetric).expect_err("asymmetric");
+    assert!(matches!(err, EstimatorError::InvalidInit { field: "covariance", reason: "not symmetric", .. }));
+    let err = ekf.inflate_covariance(&GyroBiasEkfTangent { b_y: -1.0, ..tangent_std(1.0, 1.0) }).expect_err("negative");
+    assert!(matches!(err, EstimatorError::InvalidInit { field: "inflation factor", name: "b_y", .. }));
+    assert_eq!(before, (*ekf.mean(), *ekf.covariance()));
+    // Four times the yaw variance: its sigma doubles, its correlation with the z-bias stays.
+    ekf.inflate_covariance(&GyroBiasEkfTangent { q_z: 4.0, ..tangent_std(1.0, 1.0) }).expect("inflate");
+    let q = ekf.covariance();
+    assert!((q[(2, 2)] - 4.0 * p[(2, 2)]).abs() < 1e-15 * p[(2, 2)].max(1.0));
+    assert!((q[(2, 5)] - 2.0 * p[(2, 5)]).abs() < 1e-15);
+    assert_eq!(q[(0, 0)], p[(0, 0)]);
+    let correlation = |m: &SMatrix<f64, 6, 6>| m[(2, 5)] / (m[(2, 2)] * m[(5, 5)]).sqrt();
+    assert!((correlation(q) - correlation(&p)).abs() < 1e-12);
+    // A mean near unit norm is normalised exactly; a P that passes is stored symmetrised.
+    let half = 0.5_f64.sqrt();
+    ekf.set_estimate(&quaternion(Vector4::new(half * (1.0 + 1e-7), half, 0.0, 0.0))).expect("near unit");
+    assert!((ekf.mean().fixed_rows::<4>(0).norm() - 1.0).abs() < 1e-15);
+    ekf.set_covariance(p).expect("valid");
+    assert_eq!(ekf.covariance(), &p);
 }
