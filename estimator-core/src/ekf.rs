@@ -329,6 +329,58 @@ pub(crate) fn inflated<const N: usize>(
     Ok(symmetrise(&SMatrix::<f64, N, N>::from_fn(|i, j| d[i] * p[(i, j)] * d[j])))
 }
 
+/// Checks a step's dt (finite, not negative) and inputs (finite), naming what is wrong.
+pub(crate) fn check_step<const NU: usize>(
+    dt: f64,
+    u: &SVector<f64, NU>,
+    names: &[&'static str; NU],
+) -> Result<(), EstimatorError> {
+    if !dt.is_finite() {
+        return Err(EstimatorError::NonFiniteTimeStep { dt });
+    }
+    if dt < 0.0 {
+        return Err(EstimatorError::NegativeTimeStep { dt });
+    }
+    check_finite(u, names, |name, value| EstimatorError::NonFiniteInput { name, value })
+}
+
+/// Adds the random walk of every component over a step: per step diag((rate dt)^2), as a density
+/// integrated with what it feeds (see `Ekf::add_walk`).
+pub(crate) fn add_walk_noise<const N: usize>(
+    p: &mut SMatrix<f64, N, N>,
+    j: &SMatrix<f64, N, N>,
+    walk: &SVector<f64, N>,
+    scaling: Scaling,
+    dt: f64,
+    moving: &[bool; N],
+) {
+    for k in (0..N).filter(|&k| walk[k] != 0.0) {
+        let s = walk[k];
+        match scaling {
+            Scaling::PerStep => p[(k, k)] += (s * dt) * (s * dt),
+            // One rank-one term per component that walks (usually a parameter or two).
+            Scaling::Density => covariance::add_walk(p, j, k, s * s * dt, moving),
+        }
+    }
+}
+
+/// Names the first non-finite component of a step's mean, or of its P (by column).
+pub(crate) fn check_result<const M: usize, const N: usize>(
+    step: &'static str,
+    x: &SVector<f64, M>,
+    p: &SMatrix<f64, N, N>,
+    mean_names: &[&'static str; M],
+    covariance_names: &[&'static str; N],
+) -> Result<(), EstimatorError> {
+    if let Some(i) = x.iter().position(|a| !a.is_finite()) {
+        return Err(EstimatorError::NonFiniteResult { step, name: mean_names[i] });
+    }
+    if let Some(k) = p.iter().position(|a| !a.is_finite()) {
+        return Err(EstimatorError::NonFiniteResult { step, name: covariance_names[k % N] });
+    }
+    Ok(())
+}
+
 /// Rejects an innovation whose NIS exceeds the gate's threshold; a NaN NIS fails it too.
 pub(crate) fn check_gate<const NZ: usize>(
     observation: &'static str,
@@ -638,16 +690,8 @@ where
     /// Returns an error, and changes nothing, if `u` or `dt` is not finite, `dt` is negative, or the
     /// model produces a non-finite value.
     pub fn predict(&mut self, u: &<F::Model as Model<NX, NU, NP>>::Input, dt: f64) -> Result<(), EstimatorError> {
-        if !dt.is_finite() {
-            return Err(EstimatorError::NonFiniteTimeStep { dt });
-        }
-        if dt < 0.0 {
-            return Err(EstimatorError::NegativeTimeStep { dt });
-        }
         let u = u.to_vector();
-        check_finite(&u, &<<F::Model as Model<NX, NU, NP>>::Input as NamedVector<NU>>::NAMES, |name, value| {
-            EstimatorError::NonFiniteInput { name, value }
-        })?;
+        check_step(dt, &u, &<<F::Model as Model<NX, NU, NP>>::Input as NamedVector<NU>>::NAMES)?;
         let input_factor = self.input_scaling.input_factor(dt).filter(|_| self.input_var.iter().any(|&q| q != 0.0));
         let jac = self.process_jacobians_vec(&u, dt, input_factor.is_some());
         let mut p = covariance::propagate(&self.p, &jac.state, &Self::MOVING);
@@ -666,14 +710,7 @@ where
     /// parameter that nothing moves, and exact for a random walk that feeds an integrator (a
     /// bias into a heading, a rate into an angle), so slicing a step finer leaves P where it was.
     fn add_walk(&self, p: &mut SMatrix<f64, N, N>, j: &SMatrix<f64, N, N>, dt: f64) {
-        for k in (0..N).filter(|&k| self.walk[k] != 0.0) {
-            let s = self.walk[k];
-            match self.walk_scaling {
-                Scaling::PerStep => p[(k, k)] += (s * dt) * (s * dt),
-                // One rank-one term per component that walks (usually a parameter or two).
-                Scaling::Density => covariance::add_walk(p, j, k, s * s * dt, &Self::MOVING),
-            }
-        }
+        add_walk_noise(p, j, &self.walk, self.walk_scaling, dt, &Self::MOVING);
     }
 
     /// The filter as it would be after [`predict`](Self::predict)`(u, dt)`, leaving this one
@@ -722,12 +759,7 @@ where
         p: SMatrix<f64, N, N>,
     ) -> Result<(), EstimatorError> {
         let names = <F::Augmented as NamedVector<N>>::NAMES;
-        if let Some(i) = x.iter().position(|a| !a.is_finite()) {
-            return Err(EstimatorError::NonFiniteResult { step, name: names[i] });
-        }
-        if let Some(k) = p.iter().position(|a| !a.is_finite()) {
-            return Err(EstimatorError::NonFiniteResult { step, name: names[k % N] });
-        }
+        check_result(step, &x, &p, &names, &names)?;
         self.x = x;
         self.p = positive_definite(&p);
         self.repairs += 1;

@@ -12,8 +12,8 @@
 use crate::angle::wrap_angles;
 use crate::covariance;
 use crate::ekf::{
-    check_finite, check_gate, check_std, checked_covariance, diagonal_covariance, inflated, linearise_measurement,
-    positive_definite,
+    add_walk_noise, check_finite, check_gate, check_result, check_std, check_step, checked_covariance,
+    diagonal_covariance, inflated, linearise_measurement, positive_definite,
 };
 use crate::error::EstimatorError;
 use crate::model::{ErrorStateFilter, Model, NamedVector, Observation, check_observation_noise};
@@ -213,8 +213,10 @@ where
         // A quaternion the step sent to zero or beyond f64 has no direction to lift: its rows are
         // NaN, and the predict refuses the step.
         let lift = Self::CHART.lift(&raw);
-        let mean =
-            if Self::CHART.degenerate_rotation(&raw).is_some() { raw * f64::NAN } else { Self::CHART.normalise(&raw) };
+        let mean = match Self::CHART.degenerate_rotation(&raw) {
+            Some(_) => SVector::repeat(f64::NAN),
+            None => Self::CHART.normalise(&raw),
+        };
         TangentJacobians { mean, state: lift * jm * Self::CHART.retraction(&self.x), input: lift * jum }
     }
 
@@ -304,29 +306,15 @@ where
     /// Returns an error, and changes nothing, as [`Ekf::predict`](crate::Ekf::predict) does, and
     /// when the step sends a quaternion to zero.
     pub fn predict(&mut self, u: &<F::Model as Model<NX, NU, NP>>::Input, dt: f64) -> Result<(), EstimatorError> {
-        if !dt.is_finite() {
-            return Err(EstimatorError::NonFiniteTimeStep { dt });
-        }
-        if dt < 0.0 {
-            return Err(EstimatorError::NegativeTimeStep { dt });
-        }
         let u = u.to_vector();
-        check_finite(&u, &<<F::Model as Model<NX, NU, NP>>::Input as NamedVector<NU>>::NAMES, |name, value| {
-            EstimatorError::NonFiniteInput { name, value }
-        })?;
+        check_step(dt, &u, &<<F::Model as Model<NX, NU, NP>>::Input as NamedVector<NU>>::NAMES)?;
         let input_factor = self.input_scaling.input_factor(dt).filter(|_| self.input_var.iter().any(|&q| q != 0.0));
         let jac = self.linearise_step(&u, dt, input_factor.is_some());
         let mut p = covariance::propagate(&self.p, &jac.state, &Self::MOVING);
         if let Some(factor) = input_factor {
             covariance::add_input_noise(&mut p, &jac.input, &(self.input_var * factor), &Self::MOVING);
         }
-        for k in (0..N).filter(|&k| self.walk[k] != 0.0) {
-            let s = self.walk[k];
-            match self.walk_scaling {
-                Scaling::PerStep => p[(k, k)] += (s * dt) * (s * dt),
-                Scaling::Density => covariance::add_walk(&mut p, &jac.state, k, s * s * dt, &Self::MOVING),
-            }
-        }
+        add_walk_noise(&mut p, &jac.state, &self.walk, self.walk_scaling, dt, &Self::MOVING);
         let mut x = jac.mean;
         wrap_angles(&mut x, &<F::Augmented as NamedVector<M>>::ANGLES);
         self.commit("predict", x, p)
@@ -341,12 +329,7 @@ where
 
     /// Stores a step's result after checking it, repairing a P that rounding made indefinite.
     fn commit(&mut self, step: &'static str, x: SVector<f64, M>, p: SMatrix<f64, N, N>) -> Result<(), EstimatorError> {
-        if let Some(i) = x.iter().position(|a| !a.is_finite()) {
-            return Err(EstimatorError::NonFiniteResult { step, name: <F::Augmented as NamedVector<M>>::NAMES[i] });
-        }
-        if let Some(k) = p.iter().position(|a| !a.is_finite()) {
-            return Err(EstimatorError::NonFiniteResult { step, name: <F::Tangent as NamedVector<N>>::NAMES[k % N] });
-        }
+        check_result(step, &x, &p, &<F::Augmented as NamedVector<M>>::NAMES, &<F::Tangent as NamedVector<N>>::NAMES)?;
         self.x = x;
         if p.cholesky().is_some() {
             self.p = p;
@@ -511,6 +494,18 @@ where
     /// Every parameter: the current estimate of those the filter estimates, the known value of the others.
     pub fn param(&self) -> <F::Model as Model<NX, NU, NP>>::Params {
         NamedVector::from_vector(&self.split(&self.x).1)
+    }
+
+    /// Sets the values of the parameters the filter does not estimate (a local magnetic field, a
+    /// lever arm); estimated ones are ignored. Returns [`EstimatorError::InvalidInit`], and changes
+    /// nothing, if one is not finite.
+    pub fn set_known_params(&mut self, params: <F::Model as Model<NX, NU, NP>>::Params) -> Result<(), EstimatorError> {
+        let p = params.to_vector();
+        check_finite(&p, &<<F::Model as Model<NX, NU, NP>>::Params as NamedVector<NP>>::NAMES, |name, _| {
+            EstimatorError::InvalidInit { field: "params", name, reason: "not finite" }
+        })?;
+        self.params = p;
+        Ok(())
     }
 
     /// Builds the mean of this filter from a model state and parameters (a simulation's truth).

@@ -14,6 +14,8 @@ pub struct ModelDecl {
     /// `#[rotation] q`: the unit quaternions among the states, each the index of its `q_w`
     /// (`q_x`, `q_y`, `q_z` follow it).
     pub rotations: Vec<Rotation>,
+    /// Every vector `b[3]` and rotation `#[rotation] q` declared, for messages about their names.
+    pub vectors: Vec<VectorGroup>,
     pub inputs: Vec<Var>,
     pub params: Vec<Param>,
     pub process: Option<Process>,
@@ -46,6 +48,8 @@ pub struct VectorGroup {
     pub components: Vec<Ident>,
     /// Declared among the parameters (the only vectors a filter can estimate).
     pub param: bool,
+    /// A `#[rotation]`: its components are q_w, q_x, q_y, q_z.
+    pub rotation: bool,
 }
 
 /// A declared state, input, parameter or output name with its attributes.

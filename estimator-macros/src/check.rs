@@ -12,6 +12,9 @@ use syn::{BinOp, Expr, Ident, Lit, UnOp};
 #[derive(Default)]
 pub struct Ctxt {
     errors: Vec<syn::Error>,
+    /// The model's vectors and rotations, `(name, components)`, so that a body reading `w` or
+    /// `q.x` is told the component names it means.
+    vectors: Vec<(String, Vec<String>)>,
 }
 
 impl Ctxt {
@@ -21,6 +24,11 @@ impl Ctxt {
 
     pub fn error_spanned(&mut self, tokens: &dyn quote::ToTokens, msg: impl std::fmt::Display) {
         self.errors.push(syn::Error::new_spanned(tokens.to_token_stream(), msg));
+    }
+
+    /// The components of vector or rotation `name`, listed for a message.
+    fn components(&self, name: &str) -> Option<String> {
+        self.vectors.iter().find(|(n, _)| n == name).map(|(_, c)| c.join(", "))
     }
 
     pub fn finish(self) -> Result<(), syn::Error> {
@@ -79,6 +87,11 @@ pub fn check(model: ModelDecl) -> syn::Result<Model> {
         return Err(cx.finish().expect_err("one error"));
     }
     check_not_empty(&mut cx, &model);
+    cx.vectors = model
+        .vectors
+        .iter()
+        .map(|g| (g.name.to_string(), g.components.iter().map(|c| c.to_string()).collect()))
+        .collect();
     let mut globals = HashMap::new();
     declare_unique(&mut cx, &mut globals, model.states.iter().map(|v| &v.name), Kind::State);
     declare_unique(&mut cx, &mut globals, model.inputs.iter().map(|v| &v.name), Kind::Input);
@@ -365,16 +378,24 @@ fn lower_observation(cx: &mut Ctxt, globals: &HashMap<String, Kind>, obs: &Obser
     let mut lets = Vec::new();
     let mut outputs: Vec<(Var, Ex)> = Vec::new();
     let mut order = Vec::new();
+    // Outputs named like a state, parameter or datum (`x = x;` measures x): a later read of
+    // the name would read the declared value, not the output, so it is refused.
+    let mut shadowing: Vec<String> = Vec::new();
     announce_lets(&mut scope, &obs.body);
     for stmt in &obs.body {
         match stmt {
             Stmt::Let { attrs, name, expr } => {
                 let ex = lower_let(cx, &mut scope, attrs, name, expr, &block);
+                ambiguous_read(cx, &ex, &shadowing, &block);
                 lets.push((name.clone(), ex));
                 order.push(StmtIr::Let(lets.len() - 1));
             }
             Stmt::Assign { target, expr } => {
                 let ex = lower_expr(cx, &scope, expr, &block, true);
+                ambiguous_read(cx, &ex, &shadowing, &block);
+                if globals.contains_key(&target.name.to_string()) || obs.data.contains(&target.name) {
+                    shadowing.push(target.name.to_string());
+                }
                 if outputs.iter().any(|(v, _)| v.name == target.name) {
                     cx.error(target.name.span(), format!("output `{}` is assigned twice in {block}", target.name));
                     continue;
@@ -395,6 +416,36 @@ fn lower_observation(cx: &mut Ctxt, globals: &HashMap<String, Kind>, obs: &Obser
         );
     }
     ObservationIr { lets, outputs, order }
+}
+
+/// `m_x = ...; y = m_x;` where `m_x` is also a parameter: which one the read means is ambiguous.
+fn ambiguous_read(cx: &mut Ctxt, ex: &Ex, shadowing: &[String], block: &str) {
+    fn walk<'a>(ex: &'a Ex, names: &[String], found: &mut Option<&'a Ident>) {
+        match ex {
+            Ex::Var(v) if found.is_none() && names.iter().any(|n| v == n) => *found = Some(v),
+            Ex::Var(_) | Ex::Const(_) | Ex::Float(_) | Ex::Int(_) => {}
+            Ex::Neg(e) | Ex::Paren(e) => walk(e, names, found),
+            Ex::Binary(a, _, b) => {
+                walk(a, names, found);
+                walk(b, names, found);
+            }
+            Ex::Method { receiver, args, .. } => {
+                walk(receiver, names, found);
+                args.iter().for_each(|a| walk(a, names, found));
+            }
+        }
+    }
+    let mut found = None;
+    walk(ex, shadowing, &mut found);
+    if let Some(name) = found {
+        cx.error(
+            name.span(),
+            format!(
+                "`{name}` is both an output of {block} and a declared name; this reads the declared value, not \
+                 the output: give the output a name of its own"
+            ),
+        );
+    }
 }
 
 /// `filter F estimates { c }`: a filter estimates declared parameters, each once.
@@ -526,6 +577,14 @@ fn lower_expr(cx: &mut Ctxt, scope: &HashMap<String, Kind>, expr: &Expr, block: 
                                  time-varying signal as an input",
                                 block_name(block)
                             ),
+                        );
+                        return Ex::Var(ident.clone());
+                    }
+                    None if !is_constant(&p.path) && cx.components(&ident.to_string()).is_some() => {
+                        let components = cx.components(&ident.to_string()).unwrap_or_default();
+                        cx.error(
+                            ident.span(),
+                            format!("`{ident}` is a vector or a rotation: a body reads its components, {components}"),
                         );
                         return Ex::Var(ident.clone());
                     }
@@ -676,6 +735,11 @@ fn lower_expr(cx: &mut Ctxt, scope: &HashMap<String, Kind>, expr: &Expr, block: 
             let msg = if method_kind(&member).is_some() {
                 let base = &f.base;
                 format!("`{member}` is a method: call it with parentheses, `{}.{member}()`", quote::quote!(#base))
+            } else if let Some(components) = field_base(&f.base).and_then(|b| cx.components(&b).map(|c| (b, c))) {
+                let (base, components) = components;
+                format!(
+                    "a vector's or a rotation's components are names of their own: write `{base}_{member}` ({components})"
+                )
             } else {
                 format!(
                     "field access is not supported in a model body; declare `{member}` as a state, input, parameter or observation data"
@@ -719,6 +783,14 @@ fn unsupported_at(cx: &mut Ctxt, span: proc_macro2::Span, msg: &str) -> Ex {
 }
 
 /// "; did you mean `phi`?" for a name one or two edits away from a known one.
+/// The name a field access `q.x` starts from, if it is a plain name.
+fn field_base(base: &Expr) -> Option<String> {
+    match base {
+        Expr::Path(p) => p.path.get_ident().map(|i| i.to_string()),
+        _ => None,
+    }
+}
+
 fn suggest(name: &Ident, scope: &HashMap<String, Kind>) -> String {
     let name = name.to_string();
     let best = scope

@@ -28,6 +28,7 @@ impl Parse for ModelDecl {
             jacobians,
             states: Vec::new(),
             rotations: Vec::new(),
+            vectors: Vec::new(),
             inputs: Vec::new(),
             params: Vec::new(),
             process: None,
@@ -112,7 +113,16 @@ impl Parse for ModelDecl {
                     let name: Ident = content.parse()?;
                     let args;
                     parenthesized!(args in content);
-                    let data = Punctuated::<Ident, Token![,]>::parse_terminated(&args)?.into_iter().collect();
+                    let data = Punctuated::<Ident, Token![,]>::parse_terminated_with(&args, |input| {
+                        let name: Ident = input.parse()?;
+                        if input.peek(syn::token::Bracket) {
+                            return Err(input
+                                .error(format!("observation data are scalars: write `{name}_x, {name}_y, {name}_z`")));
+                        }
+                        Ok(name)
+                    })?
+                    .into_iter()
+                    .collect();
                     let body = parse_body(&content)?;
                     model.observations.push(ObservationDecl { docs, name, data, body });
                 }
@@ -151,10 +161,15 @@ impl Parse for ModelDecl {
                     }
                     Some(g) => {
                         let components = g.components.iter().map(|c| c.to_string()).collect::<Vec<_>>().join(", ");
+                        let what = if g.rotation {
+                            "a rotation state, which every filter estimates anyway"
+                        } else {
+                            "a vector of states or inputs"
+                        };
                         return Err(syn::Error::new(
                             e.span(),
                             format!(
-                                "filter `{}` estimates `{e}`, a vector of states or inputs ({components}); filters estimate parameters",
+                                "filter `{}` estimates `{e}`, {what} ({components}); filters estimate parameters",
                                 filter.name
                             ),
                         ));
@@ -164,6 +179,7 @@ impl Parse for ModelDecl {
             }
             filter.estimates = estimates;
         }
+        model.vectors = groups;
         Ok(model)
     }
 }
@@ -278,7 +294,7 @@ fn parse_declared_names(
         return Err(wrong());
     }
     let components: Vec<Ident> = AXES.iter().map(|a| Ident::new(&format!("{name}_{a}"), name.span())).collect();
-    groups.push(VectorGroup { name: name.clone(), components: components.clone(), param });
+    groups.push(VectorGroup { name: name.clone(), components: components.clone(), param, rotation: false });
     Ok((name, Some(components)))
 }
 
@@ -312,10 +328,16 @@ fn parse_var(
                 format!("a `#[rotation]` is a unit quaternion, not a vector: write `#[rotation] {name}`"),
             ));
         }
-        let components = ["w", "x", "y", "z"]
+        let components: Vec<Var> = ["w", "x", "y", "z"]
             .iter()
             .map(|a| Var { docs: docs.clone(), name: Ident::new(&format!("{name}_{a}"), name.span()), angle: None })
             .collect();
+        groups.push(VectorGroup {
+            name: name.clone(),
+            components: components.iter().map(|v| v.name.clone()).collect(),
+            param: false,
+            rotation: true,
+        });
         return Ok((components, Some(name)));
     }
     let names = vector.unwrap_or_else(|| vec![name]);
@@ -414,6 +436,7 @@ fn parse_body(input: ParseStream) -> syn::Result<Vec<Stmt>> {
         } else {
             let (docs, angle) = split_attrs(attrs)?;
             let name: Ident = content.parse()?;
+            component_target(&content, &name)?;
             compound_assignment(&content, &name)?;
             content.parse::<Token![=]>()?;
             let expr: Expr = content.parse()?;
@@ -433,6 +456,26 @@ fn end_of_statement(input: ParseStream, expr: &Expr) -> syn::Result<()> {
     let last = quote::ToTokens::into_token_stream(expr).into_iter().last();
     let span = last.map_or_else(|| input.span(), |t| t.span());
     Err(syn::Error::new(span, "expected `;` after this equation"))
+}
+
+/// `q.w = ...` or `f[0] = ...`: a component of a vector or a rotation is a name of its own, and
+/// an output is a scalar.
+fn component_target(input: ParseStream, name: &Ident) -> syn::Result<()> {
+    if input.peek(Token![.]) {
+        let fork = input.fork();
+        fork.parse::<Token![.]>()?;
+        let member = fork.parse::<Ident>().map(|m| m.to_string()).unwrap_or_else(|_| "x".into());
+        return Err(input.error(format!(
+            "a component of a vector or a rotation is a name of its own: write `{name}_{member} = ...;`"
+        )));
+    }
+    if input.peek(syn::token::Bracket) {
+        return Err(input.error(format!(
+            "an equation assigns one scalar: write each component's, `{name}_x = ...;`, and so on (outputs and \
+             observation data are scalars)"
+        )));
+    }
+    Ok(())
 }
 
 /// `x += 1.0`: the language has equations, not updates.

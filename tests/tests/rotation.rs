@@ -271,6 +271,9 @@ fn bad_input_is_refused_and_changes_nothing() {
     let err = ekf.predict(&AttitudeInput { w_x: 1e300, w_y: 1e300, w_z: 0.0 }, 1.0).expect_err("overflow");
     assert!(matches!(err, EstimatorError::NonFiniteResult { step: "predict", .. }), "{err:?}");
     assert_eq!(before, (*ekf.mean(), *ekf.covariance()));
+    // The Debug view names the filter and shows its mean and P.
+    let shown = format!("{ekf:?}");
+    assert!(shown.starts_with("GyroBiasEkf {") && shown.contains("x:") && shown.contains("P:"), "{shown}");
     // Looking ahead leaves the filter as it was.
     let ahead = ekf.predicted(&AttitudeInput { w_x: 0.3, w_y: 0.0, w_z: 0.0 }, 0.1).expect("predicted");
     assert_ne!(ahead.mean(), ekf.mean());
@@ -336,4 +339,76 @@ fn set_and_inflate_check_their_input_and_keep_the_correlations() {
     assert!((ekf.mean().fixed_rows::<4>(0).norm() - 1.0).abs() < 1e-15);
     ekf.set_covariance(p).expect("valid");
     assert_eq!(ekf.covariance(), &p);
+}
+
+/// The estimate, the parameters (estimated and known) and the repairs of P, read back; the
+/// per-step walk adds (rate dt)^2.
+#[test]
+fn estimates_parameters_walks_and_repairs_read_back() {
+    let q = exp(&Vector3::new(0.1, -0.2, 0.3));
+    let mut ekf = filter(q, Vector3::new(0.01, 0.02, 0.03), tangent_std(0.1, 0.01));
+    let e = ekf.estimate();
+    assert_eq!([e.q_w, e.q_x, e.q_y, e.q_z], [q[0], q[1], q[2], q[3]]);
+    assert_eq!((e.b_x, e.b_y, e.b_z), (0.01, 0.02, 0.03));
+    assert_eq!(ekf.state(), AttitudeState { q_w: q[0], q_x: q[1], q_y: q[2], q_z: q[3] });
+    // The estimated biases come from the mean, the known gravity from the table.
+    assert_eq!(ekf.param(), AttitudeParams { b_x: 0.01, b_y: 0.02, b_z: 0.03, g: 9.81 });
+    ekf.set_known_params(AttitudeParams { g: 9.80665, b_x: 5.0, ..AttitudeParams::default() }).expect("known");
+    assert_eq!(ekf.param(), AttitudeParams { b_x: 0.01, b_y: 0.02, b_z: 0.03, g: 9.80665 });
+    let (f, _) = ekf.observation_jacobian::<Gravity, 3, 0>(&GravityData {});
+    assert!((Vector3::new(f[0], f[1], f[2]).norm() - 9.80665).abs() < 1e-12, "gravity is the known one now");
+    let err = ekf.set_known_params(AttitudeParams { g: f64::NAN, ..AttitudeParams::default() }).expect_err("nan");
+    assert!(matches!(err, EstimatorError::InvalidInit { field: "params", name: "g", .. }));
+    // The augmented truth of a state and parameters.
+    let truth = GyroBiasEkf::augment(&ekf.state(), &ekf.param());
+    assert!(ekf.nees(&truth).is_some_and(|n| n < 1e-25));
+    // A walk per step: P_bb grows by (rate dt)^2, whatever else the step does.
+    let mut walking = GyroBiasEkf::new(GyroBiasEkfInit {
+        mean: quaternion(Vector4::new(1.0, 0.0, 0.0, 0.0)),
+        std: tangent_std(0.1, 0.01),
+        process_noise: ProcessNoise::PerStepRate(GyroBiasEkfTangent { b_y: 0.5, ..Default::default() }),
+        input_noise: InputNoise::default(),
+        params: AttitudeParams::default(),
+        noise: AttitudeNoise { gravity: Gravity { f_x: 0.1, f_y: 0.1, f_z: 0.1 }, heading: Heading { azimuth: 0.1 } },
+    })
+    .expect("valid");
+    let before = walking.covariance()[(4, 4)];
+    walking.predict(&AttitudeInput { w_x: 0.0, w_y: 0.0, w_z: 0.0 }, 0.01).expect("predict");
+    assert!((walking.covariance()[(4, 4)] - before - (0.5 * 0.01_f64).powi(2)).abs() < 1e-18);
+    assert_eq!(walking.covariance()[(3, 3)], before);
+    // A singular P (a rotation axis known exactly, nothing to feed it) is repaired, and counted.
+    assert_eq!(walking.covariance_repairs(), 0);
+    let mut singular = *walking.covariance();
+    for i in 0..6 {
+        singular[(i, 0)] = 0.0;
+        singular[(0, i)] = 0.0;
+    }
+    walking.set_covariance(singular).expect("positive semi-definite is accepted");
+    walking.predict(&AttitudeInput { w_x: 0.0, w_y: 0.0, w_z: 0.0 }, 0.01).expect("predict");
+    assert_eq!(walking.covariance_repairs(), 1);
+    assert!(walking.covariance().cholesky().is_some());
+    // x's error is fed by the x-bias alone, exactly: P_00 P_33 = P_03^2, and the floor lifts it.
+    let p = walking.covariance();
+    assert!((p[(0, 0)] - 1e-8).abs() < 1e-15 && (p[(0, 3)] + 1e-6).abs() < 1e-15, "{p}");
+    // A step of length zero is allowed and moves nothing; a negative one is refused.
+    let at = *walking.mean();
+    walking.predict(&AttitudeInput { w_x: 1.0, w_y: 0.0, w_z: 0.0 }, 0.0).expect("zero step");
+    assert_eq!(walking.mean(), &at);
+    let err = walking.predict(&AttitudeInput { w_x: 1.0, w_y: 0.0, w_z: 0.0 }, -1e-3).expect_err("negative");
+    assert_eq!(err, EstimatorError::NegativeTimeStep { dt: -1e-3 });
+}
+
+/// A step whose P overflows (an enormous z-bias variance fed into yaw over a long step) is refused
+/// with the tangent component named (the naming itself is `Ekf`'s, shared and tested there), and
+/// the filter stays as it was.
+#[test]
+fn a_non_finite_covariance_is_named_by_its_tangent_component() {
+    let mut ekf = filter(Vector4::new(1.0, 0.0, 0.0, 0.0), Vector3::zeros(), tangent_std(0.1, 0.01));
+    let mut p = *ekf.covariance();
+    p[(5, 5)] = 1e300;
+    ekf.set_covariance(p).expect("valid");
+    let before = (*ekf.mean(), *ekf.covariance());
+    let err = ekf.predict(&AttitudeInput { w_x: 0.0, w_y: 0.0, w_z: 0.0 }, 1e10).expect_err("overflow");
+    assert_eq!(err, EstimatorError::NonFiniteResult { step: "predict", name: "q_z" });
+    assert_eq!(before, (*ekf.mean(), *ekf.covariance()));
 }
