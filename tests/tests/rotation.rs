@@ -412,3 +412,37 @@ fn a_non_finite_covariance_is_named_by_its_tangent_component() {
     assert_eq!(err, EstimatorError::NonFiniteResult { step: "predict", name: "q_z" });
     assert_eq!(before, (*ekf.mean(), *ekf.covariance()));
 }
+
+/// The error against a truth is the rotation vector of estimate^-1 truth and the bias difference,
+/// and the NEES is its Mahalanobis norm; a truth that is not a rotation has no NEES.
+#[test]
+fn the_error_and_the_nees_against_a_truth() {
+    let q = exp(&Vector3::new(0.3, -0.1, 0.2));
+    let ekf = filter(q, Vector3::new(0.01, 0.0, -0.01), tangent_std(0.1, 0.01));
+    let turn = Vector3::new(0.02, -0.03, 0.01);
+    let truth_q = multiply(&q, &exp(&turn));
+    let truth = GyroBiasEkfAugmented { b_x: 0.015, b_y: 0.001, b_z: -0.02, ..quaternion(truth_q) };
+    let e = ekf.error(&truth);
+    let expected = [turn[0], turn[1], turn[2], 0.005, 0.001, -0.01];
+    let got = [e.q_x, e.q_y, e.q_z, e.b_x, e.b_y, e.b_z];
+    for (g, x) in got.iter().zip(expected) {
+        assert!((g - x).abs() < 1e-15, "{got:?} vs {expected:?}");
+    }
+    // P is diagonal here: the NEES is the sum of the squared errors over the variances.
+    let nees = ekf.nees(&truth).expect("a NEES");
+    let by_hand: f64 = expected.iter().zip([0.01, 0.01, 0.01, 1e-4, 1e-4, 1e-4]).map(|(e, v)| e * e / v).sum();
+    assert!((nees - by_hand).abs() < 1e-12 * by_hand, "{nees} vs {by_hand}");
+    // The same truth as -q is the same rotation.
+    let flipped = GyroBiasEkfAugmented { q_w: -truth.q_w, q_x: -truth.q_x, q_y: -truth.q_y, q_z: -truth.q_z, ..truth };
+    assert!((ekf.nees(&flipped).expect("a NEES") - nees).abs() < 1e-12 * nees);
+    // The marginal over the biases alone.
+    let biases = ekf.nees_of(&truth, &[false, false, false, true, true, true]).expect("a NEES");
+    assert!((biases - (0.005_f64.powi(2) + 0.001_f64.powi(2) + 0.01_f64.powi(2)) / 1e-4).abs() < 1e-12);
+    for bad in [
+        GyroBiasEkfAugmented { b_y: f64::NAN, ..truth },
+        GyroBiasEkfAugmented { q_w: 0.0, q_x: 0.0, q_y: 0.0, q_z: 0.0, ..truth },
+        GyroBiasEkfAugmented { q_x: f64::INFINITY, ..truth },
+    ] {
+        assert_eq!(ekf.nees(&bad), None, "{bad:?}");
+    }
+}
