@@ -210,13 +210,10 @@ where
         }
         let mut jum = SMatrix::<f64, M, NU>::zeros();
         jum.fixed_rows_mut::<NX>(0).copy_from(&l.input);
-        // A quaternion the step sent to zero or beyond f64 has no direction to lift: its rows are
-        // NaN, and the predict refuses the step.
+        // A quaternion the step sent to zero or beyond f64 has no direction: normalising and
+        // lifting it give NaN, and the predict refuses the step.
         let lift = Self::CHART.lift(&raw);
-        let mean = match Self::CHART.degenerate_rotation(&raw) {
-            Some(_) => SVector::repeat(f64::NAN),
-            None => Self::CHART.normalise(&raw),
-        };
+        let mean = Self::CHART.normalise(&raw);
         TangentJacobians { mean, state: lift * jm * Self::CHART.retraction(&self.x), input: lift * jum }
     }
 

@@ -123,7 +123,7 @@ impl<const M: usize, const N: usize> Chart<M, N> {
         })
     }
 
-    /// The norm of each quaternion of `x`, the first that is not finite or zero if any.
+    /// The first quaternion of `x` (by the index of its w) whose norm is zero or not finite.
     pub(crate) fn degenerate_rotation(&self, x: &SVector<f64, M>) -> Option<usize> {
         self.rotations.iter().copied().find(|&s| {
             let n = Self::quaternion(x, s).norm();
@@ -271,6 +271,17 @@ mod tests {
                 assert!((ours - Vector4::new(theirs.w, theirs.i, theirs.j, theirs.k)).norm() < 1e-15);
                 assert!((log(&ours) - theta).norm() < 1e-14 * theta.norm().max(1.0), "log(exp({theta}))");
             }
+            // Near the series' switch (1e-4 rad for Exp, a sine of 1e-8 for Log) and below it, to
+            // 1e-14 of the rotation itself.
+            for angle in [9.9e-5, 1.01e-4, 3e-5, 1.5e-8, 1e-9] {
+                let axis = Vector3::from_fn(|_, _| random(&mut seed)).normalize();
+                let theta = axis * angle;
+                let ours = exp(&theta);
+                let theirs = UnitQuaternion::from_scaled_axis(theta);
+                let v = Vector3::new(ours[1], ours[2], ours[3]);
+                assert!((v - theirs.imag()).norm() < 1e-14 * angle, "Exp at {angle}");
+                assert!((log(&ours) - theta).norm() < 1e-14 * angle, "Log at {angle}");
+            }
             // Log takes the shorter way: -q is the same rotation.
             assert!((log(&-q) - nalgebra_of(&q).scaled_axis()).norm() < 1e-13);
             // Xi(q) v is q (x) [0; v], and Xi is orthonormal with q in its left null space.
@@ -302,11 +313,45 @@ mod tests {
             let d = SVector::<f64, 5>::from_fn(|_, _| random(&mut seed) * 2.0);
             let y = CHART.boxplus(&x, &d);
             assert!((y.fixed_rows::<4>(1).norm() - 1.0).abs() < 1e-15);
+            // It renormalises: a quaternion that drifted off the sphere comes back to it.
+            let mut drifted = x;
+            drifted.fixed_rows_mut::<4>(1).scale_mut(1.0 + 1e-9);
+            assert!((CHART.boxplus(&drifted, &d).fixed_rows::<4>(1).norm() - 1.0).abs() < 1e-15);
             assert!((CHART.boxminus(&y, &x) - d).norm() < 1e-13);
+            // Both sides are normalised first: off the sphere, the same rotations.
+            let (mut y_off, mut x_off) = (y, x);
+            y_off.fixed_rows_mut::<4>(1).scale_mut(1.0 + 1e-6);
+            x_off.fixed_rows_mut::<4>(1).scale_mut(1.0 - 1e-6);
+            let rotation = |t: &SVector<f64, 5>| Vector3::new(t[1], t[2], t[3]);
+            assert!((rotation(&CHART.boxminus(&y_off, &x_off)) - rotation(&CHART.boxminus(&y, &x))).norm() < 1e-14);
             // The plain components move by d; the rotation turns on the right, in body axes.
             assert_eq!((y[0], y[5]), (x[0] + d[0], x[5] + d[4]));
             let turned = nalgebra_of(&q) * UnitQuaternion::from_scaled_axis(Vector3::new(d[1], d[2], d[3]));
             assert!((nalgebra_of(&y.fixed_rows::<4>(1).into_owned()).angle_to(&turned)) < 1e-14);
+        }
+    }
+
+    /// Jr against its coefficients computed without cancellation, 2 sin^2(a / 2) / a^2 and a series
+    /// of (a - sin a) / a^3, on both sides of the switch to the series at 1e-3 rad.
+    #[test]
+    fn the_right_jacobian_agrees_with_its_coefficients_on_both_sides_of_the_series() {
+        let mut seed = 21;
+        for angle in [0.0, 1e-9, 1e-6, 5e-4, 9.9e-4, 1.01e-3, 0.05, 1.0, 3.0] {
+            let axis = Vector3::from_fn(|_, _| random(&mut seed)).normalize();
+            let theta = axis * angle;
+            let c1 = if angle == 0.0 { 0.5 } else { 2.0 * (0.5 * angle as f64).sin().powi(2) / (angle * angle) };
+            let a2 = angle * angle;
+            // (a - sin a) / a^3 = 1/6 - a^2/120 + a^4/5040 - a^6/362880 + ...; in closed form from 0.05 on.
+            let c2 = if angle < 0.05 {
+                1.0 / 6.0 - a2 / 120.0 + a2 * a2 / 5040.0 - a2 * a2 * a2 / 362880.0
+            } else {
+                (angle - angle.sin()) / (a2 * angle)
+            };
+            let k = theta.cross_matrix();
+            let expected = nalgebra::Matrix3::identity() - k * c1 + k * k * c2;
+            // Above the switch the code's closed form loses 1e-16 / a^2 of c1 to cancellation.
+            let tolerance = if angle < 1e-3 { 1e-16 } else { 1e-16 / a2 * angle + 1e-15 };
+            assert!((right_jacobian(&theta) - expected).norm() < tolerance, "at {angle}");
         }
     }
 
