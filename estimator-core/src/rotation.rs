@@ -157,15 +157,17 @@ impl<const M: usize, const N: usize> Chart<M, N> {
     }
 
     /// y (-) x, the tangent vector d with x (+) d = y: plain differences, Log(x^-1 (x) y) for each
-    /// rotation (both normalised first).
+    /// rotation, for quaternions of any positive norm.
     pub(crate) fn boxminus(&self, y: &SVector<f64, M>, x: &SVector<f64, M>) -> SVector<f64, N> {
         let mut d = SVector::<f64, N>::zeros();
         for (t, slot) in self.slots.iter().enumerate() {
             match *slot {
                 Slot::Plain { index } => d[t] = y[index] - x[index],
                 Slot::Rotation { start, axis } => {
+                    // Log is invariant to a positive scale (atan2(s, w) and v / s are), so
+                    // quaternions off the unit sphere need no normalising here.
                     let (qy, qx) = (Self::quaternion(y, start), Self::quaternion(x, start));
-                    d[t] = log(&multiply(&conjugate(&(qx / qx.norm())), &(qy / qy.norm())))[axis];
+                    d[t] = log(&multiply(&conjugate(&qx), &qy))[axis];
                 }
             }
         }

@@ -243,5 +243,67 @@ fn scaling(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, bias_step, pendulum_step, motor_step, delayed_rewind, scaling);
+/// The 3-D attitude and three gyro biases (an error-state EKF, a mean of 7, P of 6): one IMU
+/// sample, a predict with the gyro and an update with the accelerometer, from the same state.
+fn attitude_step(c: &mut Criterion) {
+    use models::attitude::{self, autodiff};
+    let mut group = c.benchmark_group("attitude (error-state, 6 dof): predict + gravity update");
+    let q = [0.9, 0.1, -0.3, 0.2];
+    let n = (q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3] as f64).sqrt();
+    macro_rules! filter {
+        ($m:path) => {{
+            use $m as m;
+            m::GyroBiasEkf::new(m::GyroBiasEkfInit {
+                mean: m::GyroBiasEkfAugmented {
+                    q_w: q[0] / n,
+                    q_x: q[1] / n,
+                    q_y: q[2] / n,
+                    q_z: q[3] / n,
+                    b_x: 0.01,
+                    b_y: -0.02,
+                    b_z: 0.07,
+                },
+                std: m::GyroBiasEkfTangent { q_x: 0.01, q_y: 0.01, q_z: 0.01, b_x: 1e-3, b_y: 1e-3, b_z: 1e-3 },
+                process_noise: ProcessNoise::Density(m::GyroBiasEkfTangent {
+                    b_x: 1.9e-5,
+                    b_y: 1.9e-5,
+                    b_z: 1.9e-5,
+                    ..Default::default()
+                }),
+                input_noise: InputNoise::Density(m::AttitudeInput { w_x: 1.7e-4, w_y: 1.7e-4, w_z: 1.7e-4 }),
+                params: m::AttitudeParams::default(),
+                noise: m::AttitudeNoise {
+                    gravity: m::Gravity { f_x: 2.0, f_y: 2.0, f_z: 2.0 },
+                    heading: m::Heading { azimuth: 0.01 },
+                },
+            })
+            .expect("valid")
+        }};
+    }
+    let symbolic = filter!(attitude);
+    let dual = filter!(autodiff);
+    group.bench_function("generated", |b| {
+        b.iter(|| {
+            let mut e = symbolic.clone();
+            e.predict(black_box(&attitude::AttitudeInput { w_x: 0.3, w_y: -0.1, w_z: 0.5 }), black_box(0.005))
+                .expect("finite");
+            let z = attitude::Gravity { f_x: 1.0, f_y: 2.0, f_z: 9.5 };
+            black_box(e.update(black_box(&z), &attitude::GravityData {}).expect("finite"));
+            e
+        })
+    });
+    group.bench_function("dual numbers", |b| {
+        b.iter(|| {
+            let mut e = dual.clone();
+            e.predict(black_box(&autodiff::AttitudeInput { w_x: 0.3, w_y: -0.1, w_z: 0.5 }), black_box(0.005))
+                .expect("finite");
+            let z = autodiff::Gravity { f_x: 1.0, f_y: 2.0, f_z: 9.5 };
+            black_box(e.update(black_box(&z), &autodiff::GravityData {}).expect("finite"));
+            e
+        })
+    });
+    group.finish();
+}
+
+criterion_group!(benches, bias_step, pendulum_step, motor_step, delayed_rewind, scaling, attitude_step);
 criterion_main!(benches);

@@ -446,3 +446,49 @@ fn the_error_and_the_nees_against_a_truth() {
         assert_eq!(ekf.nees(&bad), None, "{bad:?}");
     }
 }
+
+/// The same model with `#[jacobians(autodiff)]`: dual numbers at run time, composed with the same
+/// chart, give the symbolic filter's J, Ju and H to rounding.
+#[test]
+fn dual_number_jacobians_agree_with_the_symbolic_ones() {
+    use models::attitude::autodiff as dual;
+    let mut rng = rng(4);
+    for _ in 0..20 {
+        let q = random_unit(&mut rng);
+        let b = Vector3::from_fn(|_, _| rng.random_range(-0.1..0.1));
+        let symbolic = filter(q, b, tangent_std(0.1, 0.01));
+        let autodiff = dual::GyroBiasEkf::new(dual::GyroBiasEkfInit {
+            mean: dual::GyroBiasEkfAugmented {
+                q_w: q[0],
+                q_x: q[1],
+                q_y: q[2],
+                q_z: q[3],
+                b_x: b[0],
+                b_y: b[1],
+                b_z: b[2],
+            },
+            std: dual::GyroBiasEkfTangent { q_x: 0.1, q_y: 0.1, q_z: 0.1, b_x: 0.01, b_y: 0.01, b_z: 0.01 },
+            process_noise: ProcessNoise::default(),
+            input_noise: InputNoise::default(),
+            params: dual::AttitudeParams::default(),
+            noise: dual::AttitudeNoise {
+                gravity: dual::Gravity { f_x: 0.05, f_y: 0.05, f_z: 0.05 },
+                heading: dual::Heading { azimuth: 0.02 },
+            },
+        })
+        .expect("valid");
+        let w = Vector3::from_fn(|_, _| rng.random_range(-3.0..3.0));
+        let a = symbolic.process_jacobians(&AttitudeInput { w_x: w[0], w_y: w[1], w_z: w[2] }, 0.05);
+        let d = autodiff.process_jacobians(&dual::AttitudeInput { w_x: w[0], w_y: w[1], w_z: w[2] }, 0.05);
+        assert!((a.mean - d.mean).norm() < 1e-15);
+        assert!((a.state - d.state).norm() < 1e-13 && (a.input - d.input).norm() < 1e-13, "{}\n{}", a.state, d.state);
+        let (_, ha) = symbolic.observation_jacobian::<Gravity, 3, 0>(&GravityData {});
+        let (_, hd) = autodiff.observation_jacobian::<dual::Gravity, 3, 0>(&dual::GravityData {});
+        assert!((ha - hd).norm() < 1e-13);
+        let c = HeadingData { c_x: 0.0, c_y: 1.0, c_z: 0.0 };
+        let (_, ha) = symbolic.observation_jacobian::<Heading, 1, 3>(&c);
+        let (_, hd) =
+            autodiff.observation_jacobian::<dual::Heading, 1, 3>(&dual::HeadingData { c_x: 0.0, c_y: 1.0, c_z: 0.0 });
+        assert!((ha - hd).norm() < 1e-12 * ha.norm().max(1.0));
+    }
+}
