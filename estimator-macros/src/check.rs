@@ -580,6 +580,17 @@ fn lower_expr(cx: &mut Ctxt, scope: &HashMap<String, Kind>, expr: &Expr, block: 
                         );
                         return Ex::Var(ident.clone());
                     }
+                    None if block == "dynamics" && ident == "dt" => {
+                        cx.error(
+                            ident.span(),
+                            format!(
+                                "there is no step `{ident}` in `dynamics`: its equations give dx/dt in continuous \
+                                 time, and the integrator takes the step; write `process({ident}) {{ ... }}` for a \
+                                 discrete-time model"
+                            ),
+                        );
+                        return Ex::Var(ident.clone());
+                    }
                     None if !is_constant(&p.path) && cx.components(&ident.to_string()).is_some() => {
                         let components = cx.components(&ident.to_string()).unwrap_or_default();
                         cx.error(
