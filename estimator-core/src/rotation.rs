@@ -341,7 +341,7 @@ mod tests {
         for angle in [0.0, 1e-9, 1e-6, 5e-4, 9.9e-4, 1.01e-3, 0.05, 1.0, 3.0] {
             let axis = Vector3::from_fn(|_, _| random(&mut seed)).normalize();
             let theta = axis * angle;
-            let c1 = if angle == 0.0 { 0.5 } else { 2.0 * (0.5 * angle as f64).sin().powi(2) / (angle * angle) };
+            let c1 = if angle == 0.0 { 0.5 } else { 2.0 * (0.5 * angle).sin().powi(2) / (angle * angle) };
             let a2 = angle * angle;
             // (a - sin a) / a^3 = 1/6 - a^2/120 + a^4/5040 - a^6/362880 + ...; in closed form from 0.05 on.
             let c2 = if angle < 0.05 {
