@@ -248,7 +248,7 @@ fn scaling(c: &mut Criterion) {
 fn attitude_step(c: &mut Criterion) {
     use models::attitude::{self, autodiff};
     let mut group = c.benchmark_group("attitude (error-state, 6 dof): predict + gravity update");
-    let q = [0.9, 0.1, -0.3, 0.2];
+    let q: [f64; 4] = [0.9, 0.1, -0.3, 0.2];
     let n = (q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]).sqrt();
     macro_rules! filter {
         ($m:path) => {{
