@@ -89,6 +89,15 @@ pub fn azimuth(q: &[f64; 4], c: &HeadingData) -> f64 {
 /// Runs the attitude and gyro-bias EKF over the recording from the first ground-truth time,
 /// started at the ground truth's attitude (as the baselines are) with zero biases.
 pub fn run_ekf(rec: &Recording, settings: &Settings) -> Result<EkfRun, EstimatorError> {
+    if let Some(rate) = settings.heading_rate
+        && !(rate.is_finite() && rate > 0.0)
+    {
+        return Err(EstimatorError::InvalidInit {
+            field: "heading_rate",
+            name: "Heading",
+            reason: "a reference's rate must be positive and finite",
+        });
+    }
     let first = rec.truth.first().ok_or(EstimatorError::InvalidInit {
         field: "mean",
         name: "q_w",

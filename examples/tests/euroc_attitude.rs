@@ -68,3 +68,13 @@ fn without_a_heading_reference_p_shows_the_vertical_bias_unobservable() {
     assert!(b[0] > 20.0 * a[0], "x-bias sigma {:e} without against {:e} with", b[0], a[0]);
     assert!(b[1] < 2.0 * a[1], "y-bias sigma {:e} without against {:e} with", b[1], a[1]);
 }
+
+/// A heading rate that is not a rate is refused before the run, not looped on.
+#[test]
+fn a_heading_rate_that_is_not_positive_is_refused() {
+    let rec = euroc::load().expect("the committed slice");
+    for rate in [0.0, -1.0, f64::NAN, f64::INFINITY] {
+        let err = run_ekf(&rec, &Settings { heading_rate: Some(rate), ..Settings::default() }).expect_err("refused");
+        assert!(matches!(err, estimator_core::EstimatorError::InvalidInit { field: "heading_rate", .. }), "{err:?}");
+    }
+}
