@@ -7,7 +7,7 @@ use crate::angle::wrap_angles;
 use crate::covariance;
 use crate::error::EstimatorError;
 use crate::model::{Filter, Model, ModelScalar, NamedVector, Observation, Transform, check_observation_noise};
-use crate::noise::{InputNoise, ProcessNoise, Scaling};
+use crate::noise::{InputNoise, ProcessNoise, StepNoise};
 use core::convert::identity;
 use core::marker::PhantomData;
 use nalgebra::{SMatrix, SVector};
@@ -93,10 +93,7 @@ where
     x: SVector<f64, N>,
     p: SMatrix<f64, N, N>,
     params: SVector<f64, NP>,
-    walk: SVector<f64, N>,
-    walk_scaling: Scaling,
-    input_var: SVector<f64, NU>,
-    input_scaling: Scaling,
+    step_noise: StepNoise<N, NU>,
     repairs: u64,
     jacobians: Jacobians,
     noise: <F::Model as Model<NX, NU, NP>>::Noise,
@@ -157,7 +154,7 @@ fn std_problem(s: f64) -> Option<&'static str> {
 }
 
 /// d g / d v by central differences; differences of angle outputs are wrapped.
-fn central_difference<const K: usize, const M: usize>(
+pub(crate) fn central_difference<const K: usize, const M: usize>(
     v: &SVector<f64, K>,
     h: f64,
     angles: &[bool; M],
@@ -344,41 +341,146 @@ pub(crate) fn check_step<const NU: usize>(
     check_finite(u, names, |name, value| EstimatorError::NonFiniteInput { name, value })
 }
 
-/// Adds the random walk of every component over a step: per step diag((rate dt)^2), as a density
-/// integrated with what it feeds (see `Ekf::add_walk`).
-pub(crate) fn add_walk_noise<const N: usize>(
-    p: &mut SMatrix<f64, N, N>,
-    j: &SMatrix<f64, N, N>,
-    walk: &SVector<f64, N>,
-    scaling: Scaling,
-    dt: f64,
-    moving: &[bool; N],
-) {
-    for k in (0..N).filter(|&k| walk[k] != 0.0) {
-        let s = walk[k];
-        match scaling {
-            Scaling::PerStep => p[(k, k)] += (s * dt) * (s * dt),
-            // One rank-one term per component that walks (usually a parameter or two).
-            Scaling::Density => covariance::add_walk(p, j, k, s * s * dt, moving),
-        }
+/// A step's result as a filter stores it: its P, and whether rounding had left P indefinite so
+/// that it was repaired (raised to an eigenvalue floor, see `positive_definite`). An error names
+/// the first non-finite component of the mean, or of P (by column).
+pub(crate) fn committed<const M: usize, const N: usize>(
+    step: &'static str,
+    x: &SVector<f64, M>,
+    p: SMatrix<f64, N, N>,
+    mean_names: &[&'static str; M],
+    covariance_names: &[&'static str; N],
+) -> Result<(SMatrix<f64, N, N>, bool), EstimatorError> {
+    // The ordinary step: finite, and a Cholesky factor exists (the test `nees` relies on).
+    if x.iter().chain(p.iter()).all(|a| a.is_finite()) && p.cholesky().is_some() {
+        return Ok((p, false));
     }
+    repaired(step, x, &p, mean_names, covariance_names)
 }
 
-/// Names the first non-finite component of a step's mean, or of its P (by column).
-pub(crate) fn check_result<const M: usize, const N: usize>(
+/// The rare rest of [`committed`]: name what is not finite, or repair P. Kept out of line so that
+/// the ordinary step stays small enough to inline.
+#[cold]
+#[inline(never)]
+fn repaired<const M: usize, const N: usize>(
     step: &'static str,
     x: &SVector<f64, M>,
     p: &SMatrix<f64, N, N>,
     mean_names: &[&'static str; M],
     covariance_names: &[&'static str; N],
-) -> Result<(), EstimatorError> {
+) -> Result<(SMatrix<f64, N, N>, bool), EstimatorError> {
     if let Some(i) = x.iter().position(|a| !a.is_finite()) {
         return Err(EstimatorError::NonFiniteResult { step, name: mean_names[i] });
     }
     if let Some(k) = p.iter().position(|a| !a.is_finite()) {
         return Err(EstimatorError::NonFiniteResult { step, name: covariance_names[k % N] });
     }
-    Ok(())
+    Ok((positive_definite(p), true))
+}
+
+/// Which parameters a filter estimates, as a mask over the parameter vector: the only columns of
+/// df/dp and dh/dp it needs.
+pub(crate) const fn estimated_mask<const NP: usize>(estimated: &[usize]) -> [bool; NP] {
+    let mut mask = [false; NP];
+    let mut j = 0;
+    while j < estimated.len() {
+        mask[estimated[j]] = true;
+        j += 1;
+    }
+    mask
+}
+
+/// The parts of an [`Init`] beside the mean, checked: the standard deviations, the step's noise
+/// and the known parameters.
+pub(crate) struct CheckedInit<const N: usize, const NU: usize, const NP: usize> {
+    pub(crate) std: SVector<f64, N>,
+    pub(crate) noise: StepNoise<N, NU>,
+    pub(crate) params: SVector<f64, NP>,
+}
+
+/// Checks an init's standard deviations, noise densities, parameters and measurement noise: each
+/// error names its field and component ([`EstimatorError::InvalidInit`], or
+/// [`EstimatorError::InvalidNoise`] for a measurement's).
+pub(crate) fn checked_init<Mo, T, const NX: usize, const NU: usize, const NP: usize, const N: usize>(
+    std: T,
+    process_noise: ProcessNoise<T>,
+    input_noise: InputNoise<Mo::Input>,
+    params: Mo::Params,
+    noise: &Mo::Noise,
+) -> Result<CheckedInit<N, NU, NP>, EstimatorError>
+where
+    Mo: Model<NX, NU, NP>,
+    T: NamedVector<N>,
+{
+    let invalid = |field| move |name, reason| EstimatorError::InvalidInit { field, name, reason };
+    let std = std.to_vector();
+    check_std(&std, &T::NAMES, invalid("std"))?;
+    let (walk, walk_scaling) = process_noise.split();
+    let walk = walk.to_vector();
+    check_std(&walk, &T::NAMES, invalid("process_noise"))?;
+    let (input_std, input_scaling) = input_noise.split();
+    let input_std = input_std.to_vector();
+    check_std(&input_std, &<Mo::Input as NamedVector<NU>>::NAMES, invalid("input_noise"))?;
+    let params = checked_params::<Mo, NX, NU, NP>(&params)?;
+    // Every observation's noise now, not at its first update.
+    Mo::validate_noise(noise)?;
+    Ok(CheckedInit { std, noise: StepNoise::new(walk, walk_scaling, input_std, input_scaling), params })
+}
+
+/// The known parameters as a vector, after checking that each is finite.
+pub(crate) fn checked_params<Mo, const NX: usize, const NU: usize, const NP: usize>(
+    params: &Mo::Params,
+) -> Result<SVector<f64, NP>, EstimatorError>
+where
+    Mo: Model<NX, NU, NP>,
+{
+    let p = params.to_vector();
+    check_finite(&p, &<Mo::Params as NamedVector<NP>>::NAMES, |name, _| EstimatorError::InvalidInit {
+        field: "params",
+        name,
+        reason: "not finite",
+    })?;
+    Ok(p)
+}
+
+/// The augmented vector [x; p_e] of a model state and its parameters: the states, then the
+/// estimated parameters in order.
+pub(crate) fn augmented_vector<const NX: usize, const NP: usize, const M: usize>(
+    x: &SVector<f64, NX>,
+    p: &SVector<f64, NP>,
+    estimated: &[usize],
+) -> SVector<f64, M> {
+    let mut a = SVector::<f64, M>::zeros();
+    a.fixed_rows_mut::<NX>(0).copy_from(x);
+    for (j, &k) in estimated.iter().enumerate() {
+        a[NX + j] = p[k];
+    }
+    a
+}
+
+/// The NEES e' P^-1 e of the marginal over the components marked in `which`: the unmarked ones
+/// are decoupled with a zero error and a unit variance, so their values never matter. `None` if a
+/// marked error is not finite or P's marked block is not positive definite.
+pub(crate) fn marginal_nees<const N: usize>(
+    mut e: SVector<f64, N>,
+    p: &SMatrix<f64, N, N>,
+    which: &[bool; N],
+) -> Option<f64> {
+    let mut marginal = SMatrix::<f64, N, N>::identity();
+    for i in 0..N {
+        if !which[i] {
+            e[i] = 0.0;
+            continue;
+        }
+        for j in (0..N).filter(|&j| which[j]) {
+            marginal[(i, j)] = p[(i, j)];
+        }
+    }
+    if e.iter().any(|v| !v.is_finite()) {
+        return None;
+    }
+    let chol = marginal.cholesky()?;
+    Some(e.dot(&chol.solve(&e)))
 }
 
 /// Rejects an innovation whose NIS exceeds the gate's threshold; a NaN NIS fails it too.
@@ -428,15 +530,7 @@ where
     };
 
     /// Which parameters the filter estimates: the only columns of df/dp and dh/dp it needs.
-    const ESTIMATED_MASK: [bool; NP] = {
-        let mut mask = [false; NP];
-        let mut j = 0;
-        while j < F::ESTIMATED.len() {
-            mask[F::ESTIMATED[j]] = true;
-            j += 1;
-        }
-        mask
-    };
+    const ESTIMATED_MASK: [bool; NP] = estimated_mask(F::ESTIMATED);
 
     /// Creates a filter from named initial values.
     ///
@@ -460,28 +554,16 @@ where
             name,
             reason: "not finite",
         })?;
-        let invalid = |field| move |name, reason| EstimatorError::InvalidInit { field, name, reason };
-        let std = init.std.to_vector();
-        check_std(&std, &names, invalid("std"))?;
-        let (walk, walk_scaling) = init.process_noise.split();
-        let walk = walk.to_vector();
-        check_std(&walk, &names, invalid("process_noise"))?;
-        let (input_std, input_scaling) = init.input_noise.split();
-        let input_std = input_std.to_vector();
-        check_std(
-            &input_std,
-            &<<F::Model as Model<NX, NU, NP>>::Input as NamedVector<NU>>::NAMES,
-            invalid("input_noise"),
+        let checked = checked_init::<F::Model, F::Augmented, NX, NU, NP, N>(
+            init.std,
+            init.process_noise,
+            init.input_noise,
+            init.params,
+            &init.noise,
         )?;
-        let params = init.params.to_vector();
-        check_finite(&params, &<<F::Model as Model<NX, NU, NP>>::Params as NamedVector<NP>>::NAMES, |name, _| {
-            EstimatorError::InvalidInit { field: "params", name, reason: "not finite" }
-        })?;
-        // Every observation's noise now, not at its first update.
-        <F::Model as Model<NX, NU, NP>>::validate_noise(&init.noise)?;
         // A transformed parameter starts at theta(k0), with theta's sigma from k's
         // (`Transform::std_to_internal`: lognormal for a log, the delta method otherwise).
-        let (mut mean, mut std) = (mean, std);
+        let (mut mean, mut std) = (mean, checked.std);
         for i in 0..N {
             let t = Self::transform(i);
             if let Some(reason) = t.outside(mean[i]) {
@@ -495,11 +577,8 @@ where
         Ok(Self {
             x,
             p: diagonal_covariance(&std),
-            params,
-            walk,
-            walk_scaling,
-            input_var: input_std.component_mul(&input_std),
-            input_scaling,
+            params: checked.params,
+            step_noise: checked.noise,
             repairs: 0,
             jacobians: Jacobians::Generated,
             noise: init.noise,
@@ -692,25 +771,13 @@ where
     pub fn predict(&mut self, u: &<F::Model as Model<NX, NU, NP>>::Input, dt: f64) -> Result<(), EstimatorError> {
         let u = u.to_vector();
         check_step(dt, &u, &<<F::Model as Model<NX, NU, NP>>::Input as NamedVector<NU>>::NAMES)?;
-        let input_factor = self.input_scaling.input_factor(dt).filter(|_| self.input_var.iter().any(|&q| q != 0.0));
+        let input_factor = self.step_noise.input_factor(dt);
         let jac = self.process_jacobians_vec(&u, dt, input_factor.is_some());
         let mut p = covariance::propagate(&self.p, &jac.state, &Self::MOVING);
-        if let Some(factor) = input_factor {
-            covariance::add_input_noise(&mut p, &jac.input, &(self.input_var * factor), &Self::MOVING);
-        }
-        self.add_walk(&mut p, &jac.state, dt);
+        self.step_noise.add_to(&mut p, &jac.state, &jac.input, input_factor, dt, &Self::MOVING);
         let mut x = jac.mean;
         wrap_angles(&mut x, &<F::Augmented as NamedVector<N>>::ANGLES);
         self.commit("predict", x, p)
-    }
-
-    /// Adds the covariance of the random walk over one step. Per step: diag((rate dt)^2). As a
-    /// density Qc = diag(sigma^2): the integral of Phi(s) Qc Phi(s)' over the step, to third order
-    /// in dt with M = J - I, dt [Qc + (M Qc + Qc M') / 2 + M Qc M' / 3]. It is sigma^2 dt for a
-    /// parameter that nothing moves, and exact for a random walk that feeds an integrator (a
-    /// bias into a heading, a rate into an angle), so slicing a step finer leaves P where it was.
-    fn add_walk(&self, p: &mut SMatrix<f64, N, N>, j: &SMatrix<f64, N, N>, dt: f64) {
-        add_walk_noise(p, j, &self.walk, self.walk_scaling, dt, &Self::MOVING);
     }
 
     /// The filter as it would be after [`predict`](Self::predict)`(u, dt)`, leaving this one
@@ -740,29 +807,11 @@ where
     /// when a direction gets no process noise and its variance shrinks towards zero) is repaired by
     /// raising its eigenvalues to a small floor, so P stays positive definite and NEES defined.
     fn commit(&mut self, step: &'static str, x: SVector<f64, N>, p: SMatrix<f64, N, N>) -> Result<(), EstimatorError> {
-        // The ordinary step: finite, and a Cholesky factor exists (the test `nees` relies on).
-        if x.iter().chain(p.iter()).all(|a| a.is_finite()) && p.cholesky().is_some() {
-            self.x = x;
-            self.p = p;
-            return Ok(());
-        }
-        self.commit_repaired(step, x, p)
-    }
-
-    /// The rare rest of [`commit`](Self::commit): name what is not finite, or repair P.
-    #[cold]
-    #[inline(never)]
-    fn commit_repaired(
-        &mut self,
-        step: &'static str,
-        x: SVector<f64, N>,
-        p: SMatrix<f64, N, N>,
-    ) -> Result<(), EstimatorError> {
         let names = <F::Augmented as NamedVector<N>>::NAMES;
-        check_result(step, &x, &p, &names, &names)?;
+        let (p, repaired) = committed(step, &x, p, &names, &names)?;
         self.x = x;
-        self.p = positive_definite(&p);
-        self.repairs += 1;
+        self.p = p;
+        self.repairs += u64::from(repaired);
         Ok(())
     }
 
@@ -936,11 +985,7 @@ where
 
     /// Sets the values of the parameters the filter does not estimate; estimated ones are ignored.
     pub fn set_known_params(&mut self, params: <F::Model as Model<NX, NU, NP>>::Params) -> Result<(), EstimatorError> {
-        let p = params.to_vector();
-        check_finite(&p, &<<F::Model as Model<NX, NU, NP>>::Params as NamedVector<NP>>::NAMES, |name, _| {
-            EstimatorError::InvalidInit { field: "params", name, reason: "not finite" }
-        })?;
-        self.params = p;
+        self.params = checked_params::<F::Model, NX, NU, NP>(&params)?;
         Ok(())
     }
 
@@ -950,13 +995,7 @@ where
         state: &<F::Model as Model<NX, NU, NP>>::State,
         params: &<F::Model as Model<NX, NU, NP>>::Params,
     ) -> F::Augmented {
-        let (x, p) = (state.to_vector(), params.to_vector());
-        let mut a = SVector::<f64, N>::zeros();
-        a.fixed_rows_mut::<NX>(0).copy_from(&x);
-        for (j, &k) in F::ESTIMATED.iter().enumerate() {
-            a[NX + j] = p[k];
-        }
-        F::Augmented::from_vector(&a)
+        F::Augmented::from_vector(&augmented_vector(&state.to_vector(), &params.to_vector(), F::ESTIMATED))
     }
 
     /// Normalised estimation error squared against a true augmented vector, (X - X_true)' P^-1 (X - X_true),
@@ -969,27 +1008,11 @@ where
     /// pose, not the parameters), chi-square with as many degrees of freedom as are marked. The
     /// others' values in `truth` are ignored. `None` as for [`nees`](Self::nees).
     pub fn nees_of(&self, truth: &F::Augmented, which: &[bool; N]) -> Option<f64> {
-        // Decouple the unmarked components with a unit variance and a zero error: e' P^-1 e is
-        // then that of the marked sub-block.
         // In the filter's own coordinates: a transformed parameter's truth goes through its map.
         let t = truth.to_vector();
         let mut e = self.x - SVector::<f64, N>::from_fn(|i, _| Self::transform(i).to_internal(t[i]));
-        let mut p = SMatrix::<f64, N, N>::identity();
-        for i in 0..N {
-            if !which[i] {
-                e[i] = 0.0;
-                continue;
-            }
-            for j in (0..N).filter(|&j| which[j]) {
-                p[(i, j)] = self.p[(i, j)];
-            }
-        }
-        if e.iter().any(|v| !v.is_finite()) {
-            return None;
-        }
         wrap_angles(&mut e, &<F::Augmented as NamedVector<N>>::ANGLES);
-        let chol = p.cholesky()?;
-        Some(e.dot(&chol.solve(&e)))
+        marginal_nees(e, &self.p, which)
     }
 }
 

@@ -12,12 +12,12 @@
 use crate::angle::wrap_angles;
 use crate::covariance;
 use crate::ekf::{
-    add_walk_noise, check_finite, check_gate, check_result, check_std, check_step, checked_covariance,
-    diagonal_covariance, inflated, linearise_measurement, positive_definite,
+    augmented_vector, central_difference, check_finite, check_gate, check_step, checked_covariance, checked_init,
+    checked_params, committed, diagonal_covariance, estimated_mask, inflated, linearise_measurement, marginal_nees,
 };
 use crate::error::EstimatorError;
 use crate::model::{ErrorStateFilter, Model, NamedVector, Observation, check_observation_noise};
-use crate::noise::Scaling;
+use crate::noise::StepNoise;
 use crate::rotation::{Chart, Slot};
 use crate::{Init, Innovation};
 use core::marker::PhantomData;
@@ -34,10 +34,7 @@ where
     x: SVector<f64, M>,
     p: SMatrix<f64, N, N>,
     params: SVector<f64, NP>,
-    walk: SVector<f64, N>,
-    walk_scaling: Scaling,
-    input_var: SVector<f64, NU>,
-    input_scaling: Scaling,
+    step_noise: StepNoise<N, NU>,
     repairs: u64,
     noise: <F::Model as Model<NX, NU, NP>>::Noise,
     _filter: PhantomData<F>,
@@ -113,15 +110,7 @@ where
     };
 
     /// Which parameters the filter estimates: the only columns of df/dp and dh/dp it needs.
-    const ESTIMATED_MASK: [bool; NP] = {
-        let mut mask = [false; NP];
-        let mut j = 0;
-        while j < F::ESTIMATED.len() {
-            mask[F::ESTIMATED[j]] = true;
-            j += 1;
-        }
-        mask
-    };
+    const ESTIMATED_MASK: [bool; NP] = estimated_mask(F::ESTIMATED);
 
     /// Creates a filter from named initial values: the mean per component (a quaternion of unit
     /// norm, to 1e-6, normalised exactly here), the standard deviations and the random walk per
@@ -131,34 +120,19 @@ where
     /// [`Ekf::new`](crate::Ekf::new) does, and for a quaternion that is not of unit norm.
     pub fn new(init: InitOf<F, NX, NU, NP, M, N>) -> Result<Self, EstimatorError> {
         let () = Self::CONSISTENT;
-        let tangent = <F::Tangent as NamedVector<N>>::NAMES;
         let x = Self::checked_mean(&init.mean.to_vector())?;
-        let invalid = |field| move |name, reason| EstimatorError::InvalidInit { field, name, reason };
-        let std = init.std.to_vector();
-        check_std(&std, &tangent, invalid("std"))?;
-        let (walk, walk_scaling) = init.process_noise.split();
-        let walk = walk.to_vector();
-        check_std(&walk, &tangent, invalid("process_noise"))?;
-        let (input_std, input_scaling) = init.input_noise.split();
-        let input_std = input_std.to_vector();
-        check_std(
-            &input_std,
-            &<<F::Model as Model<NX, NU, NP>>::Input as NamedVector<NU>>::NAMES,
-            invalid("input_noise"),
+        let checked = checked_init::<F::Model, F::Tangent, NX, NU, NP, N>(
+            init.std,
+            init.process_noise,
+            init.input_noise,
+            init.params,
+            &init.noise,
         )?;
-        let params = init.params.to_vector();
-        check_finite(&params, &<<F::Model as Model<NX, NU, NP>>::Params as NamedVector<NP>>::NAMES, |name, _| {
-            invalid("params")(name, "not finite")
-        })?;
-        <F::Model as Model<NX, NU, NP>>::validate_noise(&init.noise)?;
         Ok(Self {
             x,
-            p: diagonal_covariance(&std),
-            params,
-            walk,
-            walk_scaling,
-            input_var: input_std.component_mul(&input_std),
-            input_scaling,
+            p: diagonal_covariance(&checked.std),
+            params: checked.params,
+            step_noise: checked.noise,
             repairs: 0,
             noise: init.noise,
             _filter: PhantomData,
@@ -234,26 +208,14 @@ where
     ) -> TangentJacobians<M, N, NU> {
         let u = u.to_vector();
         let centre = self.step(&self.x, &u, dt);
+        // Differences of the step on the tangent space: the mean moved by Exp, the result lifted by
+        // Log about the centre (angle differences wrapped by `central_difference`).
         let angles = <F::Tangent as NamedVector<N>>::ANGLES;
-        let lifted = |y: SVector<f64, M>| {
-            let mut d = Self::CHART.boxminus(&y, &centre);
-            wrap_angles(&mut d, &angles);
-            d
-        };
-        let mut state = SMatrix::<f64, N, N>::zeros();
-        for j in 0..N {
-            let e = SVector::<f64, N>::from_fn(|i, _| if i == j { h } else { 0.0 });
-            let plus = lifted(self.step(&Self::CHART.boxplus(&self.x, &e), &u, dt));
-            let minus = lifted(self.step(&Self::CHART.boxplus(&self.x, &-e), &u, dt));
-            state.set_column(j, &((plus - minus) / (2.0 * h)));
-        }
-        let mut input = SMatrix::<f64, N, NU>::zeros();
-        for j in 0..NU {
-            let e = SVector::<f64, NU>::from_fn(|i, _| if i == j { h } else { 0.0 });
-            let plus = lifted(self.step(&self.x, &(u + e), dt));
-            let minus = lifted(self.step(&self.x, &(u - e), dt));
-            input.set_column(j, &((plus - minus) / (2.0 * h)));
-        }
+        let lifted = |y: SVector<f64, M>| Self::CHART.boxminus(&y, &centre);
+        let state = central_difference(&SVector::<f64, N>::zeros(), h, &angles, |d| {
+            lifted(self.step(&Self::CHART.boxplus(&self.x, d), &u, dt))
+        });
+        let input = central_difference(&u, h, &angles, |u| lifted(self.step(&self.x, u, dt)));
         TangentJacobians { mean: Self::CHART.normalise(&centre), state, input }
     }
 
@@ -285,15 +247,9 @@ where
         O: Observation<NX, NP, NZ, ND>,
     {
         let d = data.to_vector();
-        let mut jac = SMatrix::<f64, NZ, N>::zeros();
-        for j in 0..N {
-            let e = SVector::<f64, N>::from_fn(|i, _| if i == j { h } else { 0.0 });
-            let plus = self.observe::<O, NZ, ND>(&Self::CHART.boxplus(&self.x, &e), &d);
-            let minus = self.observe::<O, NZ, ND>(&Self::CHART.boxplus(&self.x, &-e), &d);
-            let mut diff = plus - minus;
-            wrap_angles(&mut diff, &O::ANGLES);
-            jac.set_column(j, &(diff / (2.0 * h)));
-        }
+        let jac = central_difference(&SVector::<f64, N>::zeros(), h, &O::ANGLES, |e| {
+            self.observe::<O, NZ, ND>(&Self::CHART.boxplus(&self.x, e), &d)
+        });
         (self.observe::<O, NZ, ND>(&self.x, &d), jac)
     }
 
@@ -305,13 +261,10 @@ where
     pub fn predict(&mut self, u: &<F::Model as Model<NX, NU, NP>>::Input, dt: f64) -> Result<(), EstimatorError> {
         let u = u.to_vector();
         check_step(dt, &u, &<<F::Model as Model<NX, NU, NP>>::Input as NamedVector<NU>>::NAMES)?;
-        let input_factor = self.input_scaling.input_factor(dt).filter(|_| self.input_var.iter().any(|&q| q != 0.0));
+        let input_factor = self.step_noise.input_factor(dt);
         let jac = self.linearise_step(&u, dt, input_factor.is_some());
         let mut p = covariance::propagate(&self.p, &jac.state, &Self::MOVING);
-        if let Some(factor) = input_factor {
-            covariance::add_input_noise(&mut p, &jac.input, &(self.input_var * factor), &Self::MOVING);
-        }
-        add_walk_noise(&mut p, &jac.state, &self.walk, self.walk_scaling, dt, &Self::MOVING);
+        self.step_noise.add_to(&mut p, &jac.state, &jac.input, input_factor, dt, &Self::MOVING);
         let mut x = jac.mean;
         wrap_angles(&mut x, &<F::Augmented as NamedVector<M>>::ANGLES);
         self.commit("predict", x, p)
@@ -326,14 +279,11 @@ where
 
     /// Stores a step's result after checking it, repairing a P that rounding made indefinite.
     fn commit(&mut self, step: &'static str, x: SVector<f64, M>, p: SMatrix<f64, N, N>) -> Result<(), EstimatorError> {
-        check_result(step, &x, &p, &<F::Augmented as NamedVector<M>>::NAMES, &<F::Tangent as NamedVector<N>>::NAMES)?;
+        let names = (<F::Augmented as NamedVector<M>>::NAMES, <F::Tangent as NamedVector<N>>::NAMES);
+        let (p, repaired) = committed(step, &x, p, &names.0, &names.1)?;
         self.x = x;
-        if p.cholesky().is_some() {
-            self.p = p;
-        } else {
-            self.p = positive_definite(&p);
-            self.repairs += 1;
-        }
+        self.p = p;
+        self.repairs += u64::from(repaired);
         Ok(())
     }
 
@@ -497,11 +447,7 @@ where
     /// lever arm); estimated ones are ignored. Returns [`EstimatorError::InvalidInit`], and changes
     /// nothing, if one is not finite.
     pub fn set_known_params(&mut self, params: <F::Model as Model<NX, NU, NP>>::Params) -> Result<(), EstimatorError> {
-        let p = params.to_vector();
-        check_finite(&p, &<<F::Model as Model<NX, NU, NP>>::Params as NamedVector<NP>>::NAMES, |name, _| {
-            EstimatorError::InvalidInit { field: "params", name, reason: "not finite" }
-        })?;
-        self.params = p;
+        self.params = checked_params::<F::Model, NX, NU, NP>(&params)?;
         Ok(())
     }
 
@@ -510,13 +456,7 @@ where
         state: &<F::Model as Model<NX, NU, NP>>::State,
         params: &<F::Model as Model<NX, NU, NP>>::Params,
     ) -> F::Augmented {
-        let (x, p) = (state.to_vector(), params.to_vector());
-        let mut a = SVector::<f64, M>::zeros();
-        a.fixed_rows_mut::<NX>(0).copy_from(&x);
-        for (j, &k) in F::ESTIMATED.iter().enumerate() {
-            a[NX + j] = p[k];
-        }
-        F::Augmented::from_vector(&a)
+        F::Augmented::from_vector(&augmented_vector(&state.to_vector(), &params.to_vector(), F::ESTIMATED))
     }
 
     /// The error of the estimate against a truth, truth (-) X, on the tangent space: a rotation's
@@ -533,29 +473,15 @@ where
 
     /// The NEES e' P^-1 e of the error `e` = truth (-) X, chi-square with N degrees of freedom
     /// when the filter is consistent. `None` if P is not positive definite or the truth is not
-    /// finite or has a zero quaternion.
+    /// finite or not a rotation (a zero quaternion).
     pub fn nees(&self, truth: &F::Augmented) -> Option<f64> {
         self.nees_of(truth, &[true; N])
     }
 
-    /// The NEES of the marginal over the degrees of freedom marked in `which`.
+    /// The NEES of the marginal over the degrees of freedom marked in `which`; the others' values
+    /// in `truth` are ignored, as [`Ekf::nees_of`](crate::Ekf::nees_of) ignores them.
     pub fn nees_of(&self, truth: &F::Augmented, which: &[bool; N]) -> Option<f64> {
-        let t = truth.to_vector();
-        if t.iter().any(|v| !v.is_finite()) || Self::CHART.degenerate_rotation(&t).is_some() {
-            return None;
-        }
-        let mut e = self.error_vector(&t);
-        let mut p = SMatrix::<f64, N, N>::identity();
-        for i in 0..N {
-            if !which[i] {
-                e[i] = 0.0;
-                continue;
-            }
-            for j in (0..N).filter(|&j| which[j]) {
-                p[(i, j)] = self.p[(i, j)];
-            }
-        }
-        let chol = p.cholesky()?;
-        Some(e.dot(&chol.solve(&e)))
+        // A non-finite or zero quaternion gives a NaN rotation error on its axes alone.
+        marginal_nees(self.error_vector(&truth.to_vector()), &self.p, which)
     }
 }

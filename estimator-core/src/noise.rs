@@ -15,6 +15,8 @@
 //! [`density_from_sample_std`]); the lecture's q44 = (T r)^2 on its fixed step T is the density
 //! r sqrt(T) (see [`density_from_per_step_rate`]).
 
+use nalgebra::{SMatrix, SVector};
+
 /// The random walk of every state and parameter of the augmented vector `A`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum ProcessNoise<A> {
@@ -77,6 +79,62 @@ impl Scaling {
             Scaling::Density if dt > 0.0 => Some(1.0 / dt),
             Scaling::Density => None,
             Scaling::PerStep => Some(1.0),
+        }
+    }
+}
+
+/// A filter's random walk and input noise, checked, as one step of length dt turns them into a
+/// covariance.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct StepNoise<const N: usize, const NU: usize> {
+    walk: SVector<f64, N>,
+    walk_scaling: Scaling,
+    input_var: SVector<f64, NU>,
+    input_scaling: Scaling,
+}
+
+impl<const N: usize, const NU: usize> StepNoise<N, NU> {
+    /// From the random walk's and the inputs' standard deviations (both already checked).
+    pub(crate) fn new(
+        walk: SVector<f64, N>,
+        walk_scaling: Scaling,
+        input_std: SVector<f64, NU>,
+        input_scaling: Scaling,
+    ) -> Self {
+        StepNoise { walk, walk_scaling, input_var: input_std.component_mul(&input_std), input_scaling }
+    }
+
+    /// The factor on Ju diag(input variances) Ju' for a step of `dt`; `None` when the step adds
+    /// no input noise, so that Ju need not be computed.
+    pub(crate) fn input_factor(&self, dt: f64) -> Option<f64> {
+        self.input_scaling.input_factor(dt).filter(|_| self.input_var.iter().any(|&q| q != 0.0))
+    }
+
+    /// Adds the step's noise to P = J P J': the input noise through Ju (with `input_factor`'s
+    /// factor), and the random walk. Per step the walk is diag((rate dt)^2). As a density
+    /// Qc = diag(sigma^2) it is the integral of Phi(s) Qc Phi(s)' over the step, to third order in
+    /// dt with M = J - I, dt [Qc + (M Qc + Qc M') / 2 + M Qc M' / 3]: sigma^2 dt for a parameter
+    /// that nothing moves, and exact for a random walk that feeds an integrator (a bias into a
+    /// heading, a rate into an angle), so slicing a step finer leaves P where it was.
+    pub(crate) fn add_to(
+        &self,
+        p: &mut SMatrix<f64, N, N>,
+        j: &SMatrix<f64, N, N>,
+        ju: &SMatrix<f64, N, NU>,
+        input_factor: Option<f64>,
+        dt: f64,
+        moving: &[bool; N],
+    ) {
+        if let Some(factor) = input_factor {
+            crate::covariance::add_input_noise(p, ju, &(self.input_var * factor), moving);
+        }
+        for k in (0..N).filter(|&k| self.walk[k] != 0.0) {
+            let s = self.walk[k];
+            match self.walk_scaling {
+                Scaling::PerStep => p[(k, k)] += (s * dt) * (s * dt),
+                // One rank-one term per component that walks (usually a parameter or two).
+                Scaling::Density => crate::covariance::add_walk(p, j, k, s * s * dt, moving),
+            }
         }
     }
 }

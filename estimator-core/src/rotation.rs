@@ -64,7 +64,6 @@ pub(crate) enum Slot {
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct Chart<const M: usize, const N: usize> {
     slots: [Slot; N],
-    rotations: &'static [usize],
 }
 
 impl<const M: usize, const N: usize> Chart<M, N> {
@@ -95,7 +94,7 @@ impl<const M: usize, const N: usize> Chart<M, N> {
             }
         }
         assert!(t == N, "the tangent dimension must be the mean's less one per rotation");
-        Self { slots, rotations }
+        Self { slots }
     }
 
     pub(crate) const fn slots(&self) -> &[Slot; N] {
@@ -123,20 +122,12 @@ impl<const M: usize, const N: usize> Chart<M, N> {
         })
     }
 
-    /// The first quaternion of `x` (by the index of its w) whose norm is zero or not finite.
-    pub(crate) fn degenerate_rotation(&self, x: &SVector<f64, M>) -> Option<usize> {
-        self.rotations.iter().copied().find(|&s| {
-            let n = Self::quaternion(x, s).norm();
-            !(n.is_finite() && n > 0.0)
-        })
-    }
-
     /// `x` with every quaternion scaled to unit norm.
     pub(crate) fn normalise(&self, x: &SVector<f64, M>) -> SVector<f64, M> {
         let mut out = *x;
-        for &s in self.rotations {
-            let q = Self::quaternion(x, s);
-            Self::set_quaternion(&mut out, s, &(q / q.norm()));
+        for (_, start) in self.rotation_slots() {
+            let q = Self::quaternion(x, start);
+            Self::set_quaternion(&mut out, start, &(q / q.norm()));
         }
         out
     }

@@ -11,16 +11,24 @@ pub struct ModelDecl {
     /// `#[jacobians(...)]`: how the generated code takes its Jacobians.
     pub jacobians: Jacobians,
     pub states: Vec<Var>,
-    /// `#[rotation] q`: the unit quaternions among the states, each the index of its `q_w`
-    /// (`q_x`, `q_y`, `q_z` follow it).
-    pub rotations: Vec<Rotation>,
-    /// Every vector `b[3]` and rotation `#[rotation] q` declared, for messages about their names.
+    /// Every vector `b[3]` and rotation `#[rotation] q` declared, with the names it stands for.
     pub vectors: Vec<VectorGroup>,
     pub inputs: Vec<Var>,
     pub params: Vec<Param>,
     pub process: Option<Process>,
     pub observations: Vec<ObservationDecl>,
     pub filters: Vec<FilterDecl>,
+}
+
+impl ModelDecl {
+    /// The unit-quaternion states, `#[rotation] q`: each name as written and the index of its q_w
+    /// among the states (q_x, q_y, q_z follow it).
+    pub fn rotations(&self) -> impl Iterator<Item = (&Ident, usize)> {
+        self.vectors.iter().filter(|g| g.rotation).filter_map(|g| {
+            let start = self.states.iter().position(|s| s.name == g.components[0])?;
+            Some((&g.name, start))
+        })
+    }
 }
 
 /// How the generated linearisations take their derivatives.
@@ -32,14 +40,6 @@ pub enum Jacobians {
     Unrolled,
     /// Dual numbers at run time.
     Autodiff,
-}
-
-/// A unit-quaternion state, `#[rotation] q`, declared as the states q_w, q_x, q_y, q_z.
-pub struct Rotation {
-    /// The name as written, `q`.
-    pub name: Ident,
-    /// The index of q_w among the states.
-    pub start: usize,
 }
 
 /// A vector declaration `b[3]`: its name as written and the components it stands for, `b_x, b_y, b_z`.

@@ -457,7 +457,7 @@ fn lower_filter(cx: &mut Ctxt, model: &ModelDecl, globals: &HashMap<String, Kind
                 let idx = model.params.iter().position(|p| p.var.name == *name).expect("declared");
                 if estimated.contains(&idx) {
                     cx.error(name.span(), format!("filter `{}` lists `{name}` twice", filter.name));
-                } else if model.params[idx].domain.is_some() && !model.rotations.is_empty() {
+                } else if model.params[idx].domain.is_some() && model.rotations().next().is_some() {
                     cx.error(
                         name.span(),
                         format!(
@@ -793,7 +793,6 @@ fn unsupported_at(cx: &mut Ctxt, span: proc_macro2::Span, msg: &str) -> Ex {
     Ex::Float(syn::parse_quote!(0.0))
 }
 
-/// "; did you mean `phi`?" for a name one or two edits away from a known one.
 /// The name a field access `q.x` starts from, if it is a plain name.
 fn field_base(base: &Expr) -> Option<String> {
     match base {
@@ -802,6 +801,7 @@ fn field_base(base: &Expr) -> Option<String> {
     }
 }
 
+/// "; did you mean `phi`?" for a name one or two edits away from a known one.
 fn suggest(name: &Ident, scope: &HashMap<String, Kind>) -> String {
     let name = name.to_string();
     let best = scope

@@ -59,7 +59,7 @@ pub fn expand(model: &Model) -> TokenStream {
         decl.observations.iter().map(|o| format!("Standard deviation of each output of [`{}`].", o.name)).collect();
     let filters = model.filters.iter().zip(&decl.filters).map(|(f, d)| expand_filter(model, f, d));
     let name_str = name.to_string();
-    let rotations = decl.rotations.iter().map(|r| lit(r.start));
+    let rotations = decl.rotations().map(|(_, start)| lit(start));
 
     quote! {
         #(#docs)*
@@ -483,25 +483,10 @@ fn expand_filter(model: &Model, ir: &FilterIr, filter: &crate::ast::FilterDecl) 
     let augmented = format_ident!("{}Augmented", name);
     let init = format_ident!("{}Init", name);
     let (nx, nu, np) = (lit(decl.states.len()), lit(decl.inputs.len()), lit(decl.params.len()));
-    let n = lit(decl.states.len() + ir.estimated.len());
     let mut fields: Vec<Field> = decl.states.iter().map(Field::of).collect();
     fields.extend(ir.estimated.iter().map(|&i| Field::of(&decl.params[i].var)));
+    let m = lit(fields.len());
     let estimated = ir.estimated.iter().map(|&i| lit(i));
-    let transforms =
-        decl.states.iter().map(|_| quote!(#rt::Transform::Identity)).chain(ir.estimated.iter().map(|&i| {
-            match decl.params[i].domain {
-                None => quote!(#rt::Transform::Identity),
-                Some(crate::ast::Domain::Positive) => quote!(#rt::Transform::Log),
-                Some(crate::ast::Domain::Bounded(lo, hi)) => {
-                    let (lo, hi) = (Literal::f64_suffixed(lo), Literal::f64_suffixed(hi));
-                    quote!(#rt::Transform::Logit { lo: #lo, hi: #hi })
-                }
-            }
-        }));
-    let aug_doc = format!(
-        "The augmented state of filter [`{name}`]: the states of [`{model_name}`], then the parameters it estimates."
-    );
-    let aug_struct = named_struct(vis, &augmented, &aug_doc, &fields, None);
     let docs = &filter.docs;
     let name_str = name.to_string();
     let estimated_list = if ir.estimated.is_empty() {
@@ -509,130 +494,110 @@ fn expand_filter(model: &Model, ir: &FilterIr, filter: &crate::ast::FilterDecl) 
     } else {
         ir.estimated.iter().map(|&i| format!("`{}`", decl.params[i].var.name)).collect::<Vec<_>>().join(", ")
     };
-    let alias_doc = format!("An EKF of [`{model_name}`] that estimates {estimated_list} beside the states.");
-    let init_doc = format!("How filter [`{name}`] starts.");
-    let spec_doc = format!("The filter specification behind [`{name}`].");
-    let state_ty = format_ident!("{}Input", model_name);
-    let params_ty = format_ident!("{}Params", model_name);
-    let noise_ty = format_ident!("{}Noise", model_name);
-    if !decl.rotations.is_empty() {
-        return expand_error_state_filter(model, ir, filter, fields);
-    }
-    quote! {
-        #aug_struct
-
-        #[doc = #spec_doc]
-        #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-        #vis struct #spec;
-
-        impl #rt::Filter<#nx, #nu, #np, #n> for #spec {
-            const NAME: &'static str = #name_str;
-            type Model = #model_name;
-            type Augmented = #augmented;
-            const ESTIMATED: &'static [usize] = &[#(#estimated),*];
-            const TRANSFORMS: &'static [#rt::Transform] = &[#(#transforms),*];
-        }
-
-        #(#docs)*
-        #[doc = #alias_doc]
-        #vis type #name = ::estimator_core::Ekf<#spec, #nx, #nu, #np, #n>;
-
-        #[doc = #init_doc]
-        #vis type #init = ::estimator_core::Init<#augmented, #state_ty, #params_ty, #noise_ty>;
-    }
-}
-
-/// A filter of a model with `#[rotation]` states: an `ErrorStateEkf` whose mean holds each
-/// quaternion whole (`fields`, M of them) and whose covariance, standard deviations and noise are
-/// per degree of freedom (the `...Tangent` struct: a rotation `q` is `q_x, q_y, q_z`, in rad).
-fn expand_error_state_filter(
-    model: &Model,
-    ir: &FilterIr,
-    filter: &crate::ast::FilterDecl,
-    fields: Vec<Field>,
-) -> TokenStream {
-    let decl = &model.decl;
-    let rt = rt();
-    let vis = &decl.vis;
-    let model_name = &decl.name;
-    let name = &filter.name;
-    let spec = format_ident!("{}Spec", name);
-    let augmented = format_ident!("{}Augmented", name);
-    let tangent = format_ident!("{}Tangent", name);
-    let init = format_ident!("{}Init", name);
-    let (nx, nu, np) = (lit(decl.states.len()), lit(decl.inputs.len()), lit(decl.params.len()));
-    let m = fields.len();
-    let n = lit(m - decl.rotations.len());
-    let mut tangent_fields = Vec::new();
-    let mut i = 0;
-    while i < m {
-        match decl.rotations.iter().find(|r| r.start == i) {
-            Some(r) => {
-                let doc: Attribute = syn::parse_quote!(#[doc = "Rotation about this body axis [rad]."]);
-                tangent_fields.extend(["x", "y", "z"].iter().map(|a| Field {
-                    name: Ident::new(&format!("{}_{a}", r.name), r.name.span()),
-                    docs: vec![doc.clone()],
-                    angle: false,
-                }));
-                i += 4;
-            }
-            None => {
-                tangent_fields.push(Field {
-                    name: fields[i].name.clone(),
-                    docs: fields[i].docs.clone(),
-                    angle: fields[i].angle,
-                });
-                i += 1;
-            }
-        }
-    }
-    let estimated = ir.estimated.iter().map(|&i| lit(i));
-    let aug_doc = format!(
-        "The mean of filter [`{name}`]: the states of [`{model_name}`] (each rotation's quaternion whole), then the parameters it estimates."
-    );
-    let tangent_doc = format!(
-        "A vector on the tangent space of filter [`{name}`]: its standard deviations, noise and errors, one field per degree of freedom (a rotation's three in rad about the body axes)."
-    );
-    let aug_struct = named_struct(vis, &augmented, &aug_doc, &fields, None);
-    let tangent_struct = named_struct(vis, &tangent, &tangent_doc, &tangent_fields, None);
-    let m = lit(m);
-    let docs = &filter.docs;
-    let name_str = name.to_string();
-    let estimated_list = if ir.estimated.is_empty() {
-        "no parameter".to_string()
-    } else {
-        ir.estimated.iter().map(|&i| format!("`{}`", decl.params[i].var.name)).collect::<Vec<_>>().join(", ")
-    };
-    let alias_doc = format!(
-        "An error-state EKF of [`{model_name}`] that estimates {estimated_list} beside the states; P is on the tangent space."
-    );
-    let init_doc = format!("How filter [`{name}`] starts: the mean per component, the rest per degree of freedom.");
     let spec_doc = format!("The filter specification behind [`{name}`].");
     let input_ty = format_ident!("{}Input", model_name);
     let params_ty = format_ident!("{}Params", model_name);
     let noise_ty = format_ident!("{}Noise", model_name);
+    let rotations: Vec<(&Ident, usize)> = decl.rotations().collect();
+    // A model with rotations: an `ErrorStateEkf` whose mean holds each quaternion whole and whose
+    // covariance, standard deviations and noise are per degree of freedom (`...Tangent`, where a
+    // rotation `q` is `q_x, q_y, q_z` in rad); otherwise an `Ekf` over one augmented vector.
+    let (filter_impl, alias_ty, alias_doc, init_doc, init_ty, structs) = if rotations.is_empty() {
+        let transforms =
+            decl.states.iter().map(|_| quote!(#rt::Transform::Identity)).chain(ir.estimated.iter().map(|&i| {
+                match decl.params[i].domain {
+                    None => quote!(#rt::Transform::Identity),
+                    Some(crate::ast::Domain::Positive) => quote!(#rt::Transform::Log),
+                    Some(crate::ast::Domain::Bounded(lo, hi)) => {
+                        let (lo, hi) = (Literal::f64_suffixed(lo), Literal::f64_suffixed(hi));
+                        quote!(#rt::Transform::Logit { lo: #lo, hi: #hi })
+                    }
+                }
+            }));
+        let aug_doc = format!(
+            "The augmented state of filter [`{name}`]: the states of [`{model_name}`], then the parameters it estimates."
+        );
+        (
+            quote! {
+                impl #rt::Filter<#nx, #nu, #np, #m> for #spec {
+                    const NAME: &'static str = #name_str;
+                    type Model = #model_name;
+                    type Augmented = #augmented;
+                    const ESTIMATED: &'static [usize] = &[#(#estimated),*];
+                    const TRANSFORMS: &'static [#rt::Transform] = &[#(#transforms),*];
+                }
+            },
+            quote!(::estimator_core::Ekf<#spec, #nx, #nu, #np, #m>),
+            format!("An EKF of [`{model_name}`] that estimates {estimated_list} beside the states."),
+            format!("How filter [`{name}`] starts."),
+            quote!(::estimator_core::Init<#augmented, #input_ty, #params_ty, #noise_ty>),
+            named_struct(vis, &augmented, &aug_doc, &fields, None),
+        )
+    } else {
+        let tangent = format_ident!("{}Tangent", name);
+        let n = lit(fields.len() - rotations.len());
+        let mut tangent_fields = Vec::new();
+        let mut i = 0;
+        while i < fields.len() {
+            match rotations.iter().find(|r| r.1 == i) {
+                Some((rotation, _)) => {
+                    let doc: Attribute = syn::parse_quote!(#[doc = "Rotation about this body axis [rad]."]);
+                    tangent_fields.extend(["x", "y", "z"].iter().map(|a| Field {
+                        name: Ident::new(&format!("{rotation}_{a}"), rotation.span()),
+                        docs: vec![doc.clone()],
+                        angle: false,
+                    }));
+                    i += 4;
+                }
+                None => {
+                    let f = &fields[i];
+                    tangent_fields.push(Field { name: f.name.clone(), docs: f.docs.clone(), angle: f.angle });
+                    i += 1;
+                }
+            }
+        }
+        let aug_doc = format!(
+            "The mean of filter [`{name}`]: the states of [`{model_name}`] (each rotation's quaternion whole), then the parameters it estimates."
+        );
+        let tangent_doc = format!(
+            "A vector on the tangent space of filter [`{name}`]: its standard deviations, noise and errors, one field per degree of freedom (a rotation's three in rad about the body axes)."
+        );
+        let aug_struct = named_struct(vis, &augmented, &aug_doc, &fields, None);
+        let tangent_struct = named_struct(vis, &tangent, &tangent_doc, &tangent_fields, None);
+        (
+            quote! {
+                impl #rt::ErrorStateFilter<#nx, #nu, #np, #m, #n> for #spec {
+                    const NAME: &'static str = #name_str;
+                    type Model = #model_name;
+                    type Augmented = #augmented;
+                    type Tangent = #tangent;
+                    const ESTIMATED: &'static [usize] = &[#(#estimated),*];
+                }
+            },
+            quote!(::estimator_core::ErrorStateEkf<#spec, #nx, #nu, #np, #m, #n>),
+            format!(
+                "An error-state EKF of [`{model_name}`] that estimates {estimated_list} beside the states; P is on the tangent space."
+            ),
+            format!("How filter [`{name}`] starts: the mean per component, the rest per degree of freedom."),
+            quote!(::estimator_core::Init<#augmented, #input_ty, #params_ty, #noise_ty, #tangent>),
+            quote!(#aug_struct #tangent_struct),
+        )
+    };
     quote! {
-        #aug_struct
-        #tangent_struct
+        #structs
 
         #[doc = #spec_doc]
         #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
         #vis struct #spec;
 
-        impl #rt::ErrorStateFilter<#nx, #nu, #np, #m, #n> for #spec {
-            const NAME: &'static str = #name_str;
-            type Model = #model_name;
-            type Augmented = #augmented;
-            type Tangent = #tangent;
-            const ESTIMATED: &'static [usize] = &[#(#estimated),*];
-        }
+        #filter_impl
 
         #(#docs)*
         #[doc = #alias_doc]
-        #vis type #name = ::estimator_core::ErrorStateEkf<#spec, #nx, #nu, #np, #m, #n>;
+        #vis type #name = #alias_ty;
 
         #[doc = #init_doc]
-        #vis type #init = ::estimator_core::Init<#augmented, #input_ty, #params_ty, #noise_ty, #tangent>;
+        #vis type #init = #init_ty;
     }
 }
 

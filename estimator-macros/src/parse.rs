@@ -27,7 +27,6 @@ impl Parse for ModelDecl {
             name,
             jacobians,
             states: Vec::new(),
-            rotations: Vec::new(),
             vectors: Vec::new(),
             inputs: Vec::new(),
             params: Vec::new(),
@@ -58,13 +57,11 @@ impl Parse for ModelDecl {
             match section.as_str() {
                 "states" => {
                     no_attrs(&attrs, &kw)?;
-                    let (states, rotations) = parse_vars(&content, true, &mut groups)?;
-                    model.states = states;
-                    model.rotations = rotations;
+                    model.states = parse_vars(&content, true, &mut groups)?;
                 }
                 "inputs" => {
                     no_attrs(&attrs, &kw)?;
-                    model.inputs = parse_vars(&content, false, &mut groups)?.0;
+                    model.inputs = parse_vars(&content, false, &mut groups)?;
                 }
                 "params" => {
                     no_attrs(&attrs, &kw)?;
@@ -300,11 +297,7 @@ fn parse_declared_names(
 
 /// One entry of a `states` or `inputs` list: a name, a vector `b[3]`, or (states only) a
 /// rotation `#[rotation] q`, which declares q_w, q_x, q_y, q_z.
-fn parse_var(
-    input: ParseStream,
-    allow_rotation: bool,
-    groups: &mut Vec<VectorGroup>,
-) -> syn::Result<(Vec<Var>, Option<Ident>)> {
+fn parse_var(input: ParseStream, allow_rotation: bool, groups: &mut Vec<VectorGroup>) -> syn::Result<Vec<Var>> {
     let mut attrs = input.call(Attribute::parse_outer)?;
     let rotation: Vec<Attribute> = attrs.extract_if(.., |a| allow_rotation && a.path().is_ident("rotation")).collect();
     let (docs, angle) = split_attrs(attrs)?;
@@ -338,32 +331,24 @@ fn parse_var(
             param: false,
             rotation: true,
         });
-        return Ok((components, Some(name)));
+        return Ok(components);
     }
     let names = vector.unwrap_or_else(|| vec![name]);
-    Ok((names.into_iter().map(|name| Var { docs: docs.clone(), name, angle: angle.clone() }).collect(), None))
+    Ok(names.into_iter().map(|name| Var { docs: docs.clone(), name, angle: angle.clone() }).collect())
 }
 
-fn parse_vars(
-    input: ParseStream,
-    allow_rotation: bool,
-    groups: &mut Vec<VectorGroup>,
-) -> syn::Result<(Vec<Var>, Vec<Rotation>)> {
+fn parse_vars(input: ParseStream, allow_rotation: bool, groups: &mut Vec<VectorGroup>) -> syn::Result<Vec<Var>> {
     let content;
     braced!(content in input);
-    let (mut vars, mut rotations) = (Vec::new(), Vec::new());
+    let mut vars = Vec::new();
     while !content.is_empty() {
-        let (declared, rotation) = parse_var(&content, allow_rotation, groups)?;
-        if let Some(name) = rotation {
-            rotations.push(Rotation { name, start: vars.len() });
-        }
-        vars.extend(declared);
+        vars.extend(parse_var(&content, allow_rotation, groups)?);
         if content.is_empty() {
             break;
         }
         content.parse::<Token![,]>()?;
     }
-    Ok((vars, rotations))
+    Ok(vars)
 }
 
 fn parse_params(input: ParseStream, groups: &mut Vec<VectorGroup>) -> syn::Result<Vec<Param>> {

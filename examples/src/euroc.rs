@@ -9,6 +9,8 @@ use std::path::{Path, PathBuf};
 use std::str::FromStr;
 
 use ahrs::{Ahrs, Madgwick, Mahony};
+use estimator_core::nalgebra::Vector4;
+use estimator_core::rotation;
 use flate2::read::MultiGzDecoder;
 
 /// The IMU file: EuRoC's `mav0/imu0/data.csv`, gzip -9.
@@ -176,21 +178,15 @@ pub fn truth_at(truth: &[TruthSample], t: f64) -> Option<TruthSample> {
     Some(TruthSample { t, q: slerp(&a.q, &b.q, s), bias })
 }
 
-/// Returns the Hamilton product a b of two quaternions [w, x, y, z]: the rotation b followed by a.
+/// Returns the Hamilton product a b of two quaternions [w, x, y, z]: the rotation b followed by a
+/// (`estimator_core::rotation::multiply` on arrays).
 pub fn quat_mul(a: &[f64; 4], b: &[f64; 4]) -> [f64; 4] {
-    let [aw, ax, ay, az] = *a;
-    let [bw, bx, by, bz] = *b;
-    [
-        aw * bw - ax * bx - ay * by - az * bz,
-        aw * bx + ax * bw + ay * bz - az * by,
-        aw * by - ax * bz + ay * bw + az * bx,
-        aw * bz + ax * by - ay * bx + az * bw,
-    ]
+    rotation::multiply(&Vector4::from(*a), &Vector4::from(*b)).into()
 }
 
 /// Returns the conjugate of q [w, x, y, z]: its inverse when q is a unit quaternion.
 pub fn quat_conj(q: &[f64; 4]) -> [f64; 4] {
-    [q[0], -q[1], -q[2], -q[3]]
+    rotation::conjugate(&Vector4::from(*q)).into()
 }
 
 /// Rotates v by the unit quaternion q: q v q^-1 (body to world when q is `TruthSample::q`).
@@ -199,21 +195,10 @@ pub fn rotate(q: &[f64; 4], v: &[f64; 3]) -> [f64; 3] {
     [r[1], r[2], r[3]]
 }
 
-/// Returns the angle in [0, pi] rad of the rotation a^-1 b between two unit quaternions; q and -q are the same rotation.
+/// Returns the angle in [0, pi] rad of the rotation a^-1 b between two unit quaternions; q and -q
+/// are the same rotation (the norm of `rotation::log`, which takes the shorter way).
 pub fn rotation_angle_between(a: &[f64; 4], b: &[f64; 4]) -> f64 {
-    let d = quat_mul(&quat_conj(a), b);
-    // atan2 keeps the precision at small angles that acos(|w|) loses.
-    2.0 * (d[1] * d[1] + d[2] * d[2] + d[3] * d[3]).sqrt().atan2(d[0].abs())
-}
-
-/// Returns the yaw (heading) in (-pi, pi] rad of the unit quaternion q, in the z-y-x (yaw, pitch, roll) convention:
-/// q = Rz(yaw) Ry(pitch) Rx(roll).
-///
-/// On this recording the IMU's x axis points up, so q_RS has a pitch near -70 deg, close to the z-y-x convention's
-/// singularity at -90 deg, where yaw and roll trade places: a yaw difference there overstates the heading error.
-pub fn yaw(q: &[f64; 4]) -> f64 {
-    let [w, x, y, z] = *q;
-    (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z))
+    rotation::log(&Vector4::from(quat_mul(&quat_conj(a), b))).norm()
 }
 
 /// Returns the spherical linear interpolation from a (s = 0) to b (s = 1) along the shorter arc.
@@ -387,6 +372,7 @@ pub fn tilt_heading(truth: &[f64; 4], est: &[f64; 4]) -> (f64, f64) {
     (cos.acos(), estimator_core::wrap_angle(twist))
 }
 
+/// The RMS tilt and heading errors (see [`tilt_heading`]) over the ground truth's span, in degrees.
 pub fn rms_tilt_heading_deg(rec: &Recording, b: &Baseline) -> (f64, f64) {
     let (mut tilt, mut heading, mut n) = (0.0, 0.0, 0usize);
     for (&t, q) in b.t.iter().zip(&b.q) {
@@ -659,7 +645,6 @@ mod tests {
             assert!((0..3).all(|k| (rotate(&a, &v)[k] - rotated[k]).abs() < 1e-13));
             assert!((rotation_angle_between(&a, &b) - na(&a).angle_to(&na(&b))).abs() < 1e-7);
             assert!((rotation_angle_between(&a, &scale4(&b, -1.0)) - rotation_angle_between(&a, &b)).abs() < 1e-15);
-            assert!((yaw(&a) - na(&a).euler_angles().2).abs() < 1e-9);
             let mid = slerp(&a, &b, s);
             assert!(rotation_angle_between(&mid, &from_na(&na(&a).slerp(&na(&b), s))) < 1e-7);
             assert!(rotation_angle_between(&slerp(&a, &scale4(&b, -1.0), s), &mid) < 1e-7);

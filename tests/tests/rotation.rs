@@ -4,7 +4,7 @@
 //! chi-square bounds, the z-bias observable only with a heading reference, and bad input.
 
 use estimator_core::consistency::{ConsistencyReport, chi2_interval};
-use estimator_core::nalgebra::{SMatrix, SVector, Vector3, Vector4};
+use estimator_core::nalgebra::{SMatrix, Vector3, Vector4};
 use estimator_core::rotation::{exp, multiply};
 use estimator_core::sim::rng;
 use estimator_core::{EstimatorError, InputNoise, ProcessNoise};
@@ -112,7 +112,8 @@ fn the_quaternion_stays_unit_over_a_million_steps() {
         worst = worst.max((m.fixed_rows::<4>(0).norm() - 1.0).abs());
     }
     assert!(worst <= 1e-12, "largest departure from unit norm {worst:e}");
-    assert!(ekf.covariance().cholesky().is_some());
+    // Nor did P need a repair: the gyro's noise reaches every axis.
+    assert_eq!(ekf.covariance_repairs(), 0);
 }
 
 /// One simulated run: the truth turns by the exact exponential of the true rate over each step,
@@ -217,7 +218,19 @@ fn the_z_bias_is_observable_only_with_a_heading_reference_when_level() {
     let level_with = simulate(7, true, 60.0, 0.0);
     let level_without = simulate(7, false, 60.0, 0.0);
     let swinging_without = simulate(7, false, 60.0, 1.0);
-    let show = |r: &Run| format!("b_z sigma {:.2e}, yaw sigma {:.2e}", r.final_std.b_z, r.final_std.q_z);
+    let show = |r: &Run| {
+        format!(
+            "b_z sigma {:.2e} ({:.1} % of the prior), yaw sigma {:.2e} rad",
+            r.final_std.b_z,
+            100.0 * r.final_std.b_z / prior,
+            r.final_std.q_z
+        )
+    };
+    for (name, r) in
+        [("level, heading", &level_with), ("level, none", &level_without), ("swinging, none", &swinging_without)]
+    {
+        eprintln!("{name}: {}", show(r));
+    }
     assert!(level_with.final_std.b_z < 0.05 * prior, "level with a heading reference: {}", show(&level_with));
     assert!(level_with.final_std.q_z < 0.01, "level with a heading reference: {}", show(&level_with));
     assert!(level_without.final_std.b_z > 0.25 * prior, "level without: {}", show(&level_without));
@@ -228,6 +241,15 @@ fn the_z_bias_is_observable_only_with_a_heading_reference_when_level() {
     for r in [&level_with, &level_without, &swinging_without] {
         assert!(r.final_std.b_x < 0.1 * prior && r.final_std.b_y < 0.1 * prior, "{:?}", r.final_std);
     }
+    // The sigma that shrank without a heading reference is not believable: over 20 level runs
+    // the z-bias errors are well beyond it (the README's figure, printed with --nocapture).
+    let z2: f64 = (0..20)
+        .map(|seed| simulate(seed, false, 60.0, 0.0))
+        .map(|r| (r.final_error.b_z / r.final_std.b_z).powi(2))
+        .sum::<f64>()
+        / 20.0;
+    eprintln!("level, no heading: z-bias errors {:.2} sigma RMS over 20 runs", z2.sqrt());
+    assert!(z2.sqrt() > 1.5, "z-bias errors {:.2} sigma RMS", z2.sqrt());
 }
 
 /// Bad input is refused with the field named, and the filter stays exactly as it was.
@@ -301,7 +323,6 @@ fn an_update_turns_the_quaternion_through_the_exponential_map() {
     let scale = ((1.0 - (a - a.sin()) / a).powi(2) + ((1.0 - a.cos()) / a).powi(2)).sqrt();
     assert!((sd.q_x - 0.1 * scale).abs() < 1e-15 && (sd.q_y - 0.1 * scale).abs() < 1e-15, "{sd:?}");
     assert!((scale - 1.0).abs() < 1e-3);
-    let _: SVector<f64, 7> = *m;
 }
 
 /// Setting the mean or P, and inflating P, check what they are given as `new` does and leave the
