@@ -344,6 +344,13 @@ pub(crate) fn check_step<const NU: usize>(
 /// A step's result as a filter stores it: its P, and whether rounding had left P indefinite so
 /// that it was repaired (raised to an eigenvalue floor, see `positive_definite`). An error names
 /// the first non-finite component of the mean, or of P (by column).
+/// Whether a step's result is the ordinary one: finite, and a Cholesky factor of P exists (the
+/// test `nees` relies on).
+#[inline]
+pub(crate) fn ordinary<const M: usize, const N: usize>(x: &SVector<f64, M>, p: &SMatrix<f64, N, N>) -> bool {
+    x.iter().chain(p.iter()).all(|a| a.is_finite()) && p.cholesky().is_some()
+}
+
 pub(crate) fn committed<const M: usize, const N: usize>(
     step: &'static str,
     x: &SVector<f64, M>,
@@ -351,8 +358,7 @@ pub(crate) fn committed<const M: usize, const N: usize>(
     mean_names: &[&'static str; M],
     covariance_names: &[&'static str; N],
 ) -> Result<(SMatrix<f64, N, N>, bool), EstimatorError> {
-    // The ordinary step: finite, and a Cholesky factor exists (the test `nees` relies on).
-    if x.iter().chain(p.iter()).all(|a| a.is_finite()) && p.cholesky().is_some() {
+    if ordinary(x, &p) {
         return Ok((p, false));
     }
     repaired(step, x, &p, mean_names, covariance_names)
@@ -807,6 +813,12 @@ where
     /// when a direction gets no process noise and its variance shrinks towards zero) is repaired by
     /// raising its eigenvalues to a small floor, so P stays positive definite and NEES defined.
     fn commit(&mut self, step: &'static str, x: SVector<f64, N>, p: SMatrix<f64, N, N>) -> Result<(), EstimatorError> {
+        // The ordinary step stores directly; the rare rest is `committed`'s.
+        if ordinary(&x, &p) {
+            self.x = x;
+            self.p = p;
+            return Ok(());
+        }
         let names = <F::Augmented as NamedVector<N>>::NAMES;
         let (p, repaired) = committed(step, &x, p, &names, &names)?;
         self.x = x;

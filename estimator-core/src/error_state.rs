@@ -14,6 +14,7 @@ use crate::covariance;
 use crate::ekf::{
     augmented_vector, central_difference, check_finite, check_gate, check_step, checked_covariance, checked_init,
     checked_params, committed, diagonal_covariance, estimated_mask, inflated, linearise_measurement, marginal_nees,
+    ordinary,
 };
 use crate::error::EstimatorError;
 use crate::model::{ErrorStateFilter, Model, NamedVector, Observation, check_observation_noise};
@@ -279,6 +280,11 @@ where
 
     /// Stores a step's result after checking it, repairing a P that rounding made indefinite.
     fn commit(&mut self, step: &'static str, x: SVector<f64, M>, p: SMatrix<f64, N, N>) -> Result<(), EstimatorError> {
+        if ordinary(&x, &p) {
+            self.x = x;
+            self.p = p;
+            return Ok(());
+        }
         let names = (<F::Augmented as NamedVector<M>>::NAMES, <F::Tangent as NamedVector<N>>::NAMES);
         let (p, repaired) = committed(step, &x, p, &names.0, &names.1)?;
         self.x = x;

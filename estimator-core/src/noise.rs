@@ -106,6 +106,7 @@ impl<const N: usize, const NU: usize> StepNoise<N, NU> {
 
     /// The factor on Ju diag(input variances) Ju' for a step of `dt`; `None` when the step adds
     /// no input noise, so that Ju need not be computed.
+    #[inline(always)]
     pub(crate) fn input_factor(&self, dt: f64) -> Option<f64> {
         self.input_scaling.input_factor(dt).filter(|_| self.input_var.iter().any(|&q| q != 0.0))
     }
@@ -116,6 +117,7 @@ impl<const N: usize, const NU: usize> StepNoise<N, NU> {
     /// dt with M = J - I, dt [Qc + (M Qc + Qc M') / 2 + M Qc M' / 3]: sigma^2 dt for a parameter
     /// that nothing moves, and exact for a random walk that feeds an integrator (a bias into a
     /// heading, a rate into an angle), so slicing a step finer leaves P where it was.
+    #[inline(always)]
     pub(crate) fn add_to(
         &self,
         p: &mut SMatrix<f64, N, N>,
