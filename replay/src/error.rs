@@ -7,16 +7,16 @@ use std::path::PathBuf;
 #[derive(Debug, thiserror::Error)]
 pub enum ReplayError {
     /// A file could not be opened, read or written.
-    #[error("{}: {action}: {source}", path.display())]
+    #[error("{}: {action}: {source}", shown(path))]
     Io { path: PathBuf, action: &'static str, source: std::io::Error },
     /// A row or header is malformed.
-    #[error("{}:{line}: {message}", path.display())]
+    #[error("{}:{line}: {message}", shown(path))]
     Parse { path: PathBuf, line: u64, message: String },
     /// The header of a file does not match what the model needs.
-    #[error("{}: {message}", path.display())]
+    #[error("{}: {message}", shown(path))]
     Columns { path: PathBuf, message: String },
     /// The log's times cannot drive a filter (a gap far too long, times too large to resolve).
-    #[error("{}:{line}: {message}", path.display())]
+    #[error("{}:{line}: {message}", shown(path))]
     Time { path: PathBuf, line: u64, message: String },
     /// A setting of the replay is invalid.
     #[error("invalid setting `{setting}`: {message}")]
@@ -25,8 +25,18 @@ pub enum ReplayError {
     #[error("{context}: {source}")]
     Filter { context: String, source: estimator_core::EstimatorError },
     /// Writing an output (a plot) failed.
-    #[error("{}: {message}", path.display())]
+    #[error("{}: {message}", shown(path))]
     Output { path: PathBuf, message: String },
+}
+
+/// A path as it may appear in a message: control characters escaped (a file name can hold an
+/// ANSI escape), never cut.
+pub fn shown(path: &std::path::Path) -> String {
+    path.display()
+        .to_string()
+        .chars()
+        .map(|c| if c.is_control() || c == '\u{feff}' { c.escape_unicode().to_string() } else { c.to_string() })
+        .collect()
 }
 
 /// A value as it may appear in a message: at most 40 characters, with the full length said.

@@ -5,8 +5,11 @@
 use crate::error::{ReplayError, shorten};
 use estimator_core::nalgebra::SVector;
 use flate2::read::MultiGzDecoder;
+use std::cell::RefCell;
+use std::collections::VecDeque;
 use std::io::{BufRead, BufReader, Read};
 use std::path::{Path, PathBuf};
+use std::rc::Rc;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 
@@ -31,10 +34,43 @@ impl<R: Read> Read for Counting<R> {
     }
 }
 
-/// Fails a read as soon as a line grows past [`MAX_LINE`].
+/// A row that cannot be read, by line: the reader's own error, carried through `std::io::Error`
+/// so that the CSV parser above it passes it on and the message still names the line.
+#[derive(Debug)]
+struct RowError {
+    line: u64,
+    message: String,
+}
+
+impl std::fmt::Display for RowError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.message)
+    }
+}
+
+impl std::error::Error for RowError {}
+
+fn row_error(line: u64, message: String) -> std::io::Error {
+    std::io::Error::new(std::io::ErrorKind::InvalidData, RowError { line, message })
+}
+
+/// The error of a read, with the line when the reader knows it.
+fn read_error(path: &Path, line: u64, source: std::io::Error) -> ReplayError {
+    if source.get_ref().is_some_and(|e| e.is::<RowError>()) {
+        let boxed = source.into_inner().and_then(|e| e.downcast::<RowError>().ok());
+        if let Some(row) = boxed {
+            return ReplayError::Parse { path: path.to_path_buf(), line: row.line, message: row.message };
+        }
+        return ReplayError::Parse { path: path.to_path_buf(), line, message: "unreadable row".into() };
+    }
+    ReplayError::Io { path: path.to_path_buf(), action: "cannot read", source }
+}
+
+/// Fails a read as soon as a line grows past [`MAX_LINE`], naming the line.
 struct LineLimit<R> {
     inner: R,
     current: u64,
+    line: u64,
 }
 
 impl<R: Read> Read for LineLimit<R> {
@@ -43,16 +79,131 @@ impl<R: Read> Read for LineLimit<R> {
         for &b in &buf[..n] {
             if b == b'\n' {
                 self.current = 0;
+                self.line += 1;
             } else {
                 self.current += 1;
                 if self.current > MAX_LINE {
-                    return Err(std::io::Error::new(
-                        std::io::ErrorKind::InvalidData,
-                        format!("a line longer than {} bytes", MAX_LINE),
-                    ));
+                    return Err(row_error(self.line + 1, format!("a line longer than {MAX_LINE} bytes")));
                 }
             }
         }
+        Ok(n)
+    }
+}
+
+/// Where the CSV grammar is between two bytes (as the `csv` crate reads it: a quote opens a
+/// quoted field only as a field's first byte, `""` inside one is a quote).
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Quoting {
+    FieldStart,
+    Unquoted,
+    Quoted,
+    /// A quote inside a quoted field: the field's end, or the first of `""`.
+    QuotedQuote,
+}
+
+/// The lines where the rows handed to the parser begin, in order: the parser's own line count
+/// skips blank lines, so the rows are numbered here.
+type RowStarts = Rc<RefCell<VecDeque<u64>>>;
+
+/// The CSV text between the file and the parser, a line at a time. A line that starts a row and
+/// whose first non-blank byte is `#` is a comment, whatever it holds (an unbalanced quote
+/// included): it is counted and never reaches the parser, so no quote in it can swallow the rows
+/// after it. Blank lines are dropped too. A row (its quoted line breaks included) longer than
+/// [`MAX_LINE`] is an error, so a quote left open cannot fill memory line by line.
+struct CsvLines<R> {
+    inner: BufReader<R>,
+    line: Vec<u8>,
+    pos: usize,
+    /// Physical lines read, and the line where the current row began.
+    number: u64,
+    row_start: u64,
+    row_bytes: u64,
+    state: Quoting,
+    comments: Arc<AtomicU64>,
+    starts: RowStarts,
+}
+
+impl<R: Read> CsvLines<R> {
+    fn new(inner: R, comments: Arc<AtomicU64>, starts: RowStarts) -> Self {
+        CsvLines {
+            inner: BufReader::new(inner),
+            line: Vec::new(),
+            pos: 0,
+            number: 0,
+            row_start: 1,
+            row_bytes: 0,
+            state: Quoting::FieldStart,
+            comments,
+            starts,
+        }
+    }
+
+    /// Reads up to the next line the parser must see into `self.line` (empty at the end).
+    fn next_line(&mut self) -> std::io::Result<()> {
+        self.pos = 0;
+        loop {
+            self.line.clear();
+            if self.inner.read_until(b'\n', &mut self.line)? == 0 {
+                return Ok(());
+            }
+            self.number += 1;
+            if self.number == 1 && self.line.starts_with(b"\xef\xbb\xbf") {
+                self.line.drain(..3);
+            }
+            let in_row = self.state == Quoting::Quoted;
+            if !in_row {
+                let first = self.line.iter().find(|b| !b.is_ascii_whitespace());
+                match first {
+                    None => continue,
+                    Some(b'#') => {
+                        self.comments.fetch_add(1, Ordering::Relaxed);
+                        continue;
+                    }
+                    Some(_) => {}
+                }
+                self.row_start = self.number;
+                self.row_bytes = 0;
+                self.starts.borrow_mut().push_back(self.number);
+            }
+            self.row_bytes += self.line.len() as u64;
+            // Most rows hold no quote: nothing to follow, and the row ends with the line.
+            if !in_row && !self.line.contains(&b'"') {
+                self.state = Quoting::FieldStart;
+                return Ok(());
+            }
+            for &b in &self.line {
+                self.state = match (self.state, b) {
+                    (Quoting::Quoted, b'"') => Quoting::QuotedQuote,
+                    (Quoting::Quoted, _) => Quoting::Quoted,
+                    (Quoting::FieldStart | Quoting::QuotedQuote, b'"') => Quoting::Quoted,
+                    (_, b',' | b'\n') => Quoting::FieldStart,
+                    _ => Quoting::Unquoted,
+                };
+            }
+            if self.state == Quoting::Quoted && self.row_bytes > MAX_LINE {
+                return Err(row_error(
+                    self.row_start,
+                    format!("a quoted field opened in this row is still open after {MAX_LINE} bytes (a missing `\"`?)"),
+                ));
+            }
+            // A file whose last line has no line break: the row ends there all the same.
+            if !self.line.ends_with(b"\n") && self.state != Quoting::Quoted {
+                self.state = Quoting::FieldStart;
+            }
+            return Ok(());
+        }
+    }
+}
+
+impl<R: Read> Read for CsvLines<R> {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        if self.pos == self.line.len() {
+            self.next_line()?;
+        }
+        let n = buf.len().min(self.line.len() - self.pos);
+        buf[..n].copy_from_slice(&self.line[self.pos..self.pos + n]);
+        self.pos += n;
         Ok(n)
     }
 }
@@ -66,11 +217,12 @@ pub fn open(path: &Path, read: Arc<AtomicU64>) -> Result<(Box<dyn Read>, u64), R
     let mut buffered = BufReader::new(Counting { inner: file, read });
     let gzip = buffered.fill_buf().map_err(|e| io("cannot read", e))?.starts_with(&[0x1f, 0x8b]);
     let inner: Box<dyn Read> = if gzip { Box::new(MultiGzDecoder::new(buffered)) } else { Box::new(buffered) };
-    Ok((Box::new(LineLimit { inner, current: 0 }), size))
+    Ok((Box::new(LineLimit { inner, current: 0, line: 0 }), size))
 }
 
 enum Inner {
-    Csv(Box<csv::Reader<Box<dyn Read>>>, csv::StringRecord),
+    /// The parser, its current record and where its rows begin.
+    Csv(Box<csv::Reader<Box<dyn Read>>>, csv::StringRecord, RowStarts),
     /// The line's bytes (valid UTF-8) and the byte ranges of its fields.
     Whitespace(BufReader<Box<dyn Read>>, Vec<u8>, Vec<(usize, usize)>),
 }
@@ -80,19 +232,31 @@ pub struct Table {
     path: PathBuf,
     columns: Vec<String>,
     ignored: Vec<String>,
-    comments: usize,
+    comments: Arc<AtomicU64>,
+    /// Data rows read so far.
+    rows: u64,
     inner: Inner,
     line: u64,
     size: u64,
 }
 
 impl Table {
-    /// A comma-separated file whose first line names the columns. Fields are trimmed; lines
-    /// starting with `#` are comments.
+    /// A comma-separated file whose first line (after comments and blank lines) names the
+    /// columns. Fields are trimmed; a line whose first non-blank character is `#` is a comment,
+    /// whatever follows (see [`CsvLines`]).
     pub fn csv(path: &Path, read: Arc<AtomicU64>) -> Result<Self, ReplayError> {
         let (reader, size) = open(path, read)?;
-        let mut csv = csv::ReaderBuilder::new().trim(csv::Trim::All).flexible(true).from_reader(reader);
-        let header = csv.headers().map_err(|e| csv_error(path, e))?.clone();
+        let comments = Arc::new(AtomicU64::new(0));
+        let starts = RowStarts::default();
+        let lines: Box<dyn Read> = Box::new(CsvLines::new(reader, comments.clone(), starts.clone()));
+        // Rows end at `\n` only (a `\r` before it is trimmed), as CsvLines reads them.
+        let mut csv = csv::ReaderBuilder::new()
+            .trim(csv::Trim::All)
+            .flexible(true)
+            .terminator(csv::Terminator::Any(b'\n'))
+            .from_reader(lines);
+        let header = csv.headers().map_err(|e| csv_error(path, e, &starts))?.clone();
+        let header_line = starts.borrow_mut().pop_front().unwrap_or(1);
         let columns: Vec<String> = header.iter().map(str::to_string).collect();
         if columns.iter().all(|c| c.is_empty()) {
             return Err(ReplayError::Columns {
@@ -113,9 +277,10 @@ impl Table {
             path: path.to_path_buf(),
             columns,
             ignored: Vec::new(),
-            comments: 0,
-            inner: Inner::Csv(Box::new(csv), csv::StringRecord::new()),
-            line: 1,
+            comments,
+            rows: 0,
+            inner: Inner::Csv(Box::new(csv), csv::StringRecord::new(), starts),
+            line: header_line,
             size,
         };
         table.check_unique()?;
@@ -130,7 +295,8 @@ impl Table {
             path: path.to_path_buf(),
             columns: columns.iter().map(|c| c.to_string()).collect(),
             ignored: Vec::new(),
-            comments: 0,
+            comments: Arc::new(AtomicU64::new(0)),
+            rows: 0,
             inner: Inner::Whitespace(BufReader::new(reader), Vec::new(), Vec::new()),
             line: 0,
             size,
@@ -191,7 +357,12 @@ impl Table {
 
     /// Comment lines (starting with `#`) skipped so far.
     pub fn comments(&self) -> usize {
-        self.comments
+        self.comments.load(Ordering::Relaxed) as usize
+    }
+
+    /// Data rows read so far (not the header, blank lines or comments).
+    pub fn rows(&self) -> u64 {
+        self.rows
     }
 
     /// The line number of the current row.
@@ -204,8 +375,9 @@ impl Table {
         if !self.next_row()? {
             return Ok(false);
         }
+        self.rows += 1;
         let found = match &self.inner {
-            Inner::Csv(_, record) => record.len(),
+            Inner::Csv(_, record, _) => record.len(),
             Inner::Whitespace(_, _, fields) => fields.len(),
         };
         if found != self.columns.len() {
@@ -223,24 +395,17 @@ impl Table {
     fn next_row(&mut self) -> Result<bool, ReplayError> {
         let path = &self.path;
         match &mut self.inner {
-            Inner::Csv(reader, record) => loop {
-                if !reader.read_record(record).map_err(|e| csv_error(path, e))? {
+            // Comments and blank lines never reach the parser (CsvLines).
+            Inner::Csv(reader, record, starts) => {
+                if !reader.read_record(record).map_err(|e| csv_error(path, e, starts))? {
                     return Ok(false);
                 }
-                self.line = record.position().map_or(self.line + 1, |p| p.line());
-                if record.get(0).is_some_and(|f| f.starts_with('#')) {
-                    self.comments += 1;
-                    continue;
-                }
-                return Ok(true);
-            },
+                self.line = starts.borrow_mut().pop_front().unwrap_or(self.line + 1);
+                Ok(true)
+            }
             Inner::Whitespace(reader, buf, fields) => loop {
                 buf.clear();
-                let n = reader.read_until(b'\n', buf).map_err(|e| ReplayError::Io {
-                    path: path.clone(),
-                    action: "cannot read",
-                    source: e,
-                })?;
+                let n = reader.read_until(b'\n', buf).map_err(|e| read_error(path, self.line + 1, e))?;
                 if n == 0 {
                     return Ok(false);
                 }
@@ -258,7 +423,7 @@ impl Table {
                     continue;
                 }
                 if body.starts_with('#') {
-                    self.comments += 1;
+                    self.comments.fetch_add(1, Ordering::Relaxed);
                     continue;
                 }
                 // Byte ranges into the line rather than a String per field.
@@ -276,7 +441,7 @@ impl Table {
     /// Field `i` of the current row, as text.
     pub fn field(&self, i: usize) -> &str {
         match &self.inner {
-            Inner::Csv(_, record) => record.get(i).unwrap_or(""),
+            Inner::Csv(_, record, _) => record.get(i).unwrap_or(""),
             Inner::Whitespace(_, buf, fields) => {
                 fields.get(i).and_then(|&(a, b)| std::str::from_utf8(&buf[a..b]).ok()).unwrap_or("")
             }
@@ -346,10 +511,11 @@ impl Table {
     }
 }
 
-fn csv_error(path: &Path, e: csv::Error) -> ReplayError {
-    let line = e.position().map_or(0, |p| p.line());
+/// A parser's error, at the row it was reading (the first not yet taken).
+fn csv_error(path: &Path, e: csv::Error, starts: &RowStarts) -> ReplayError {
+    let line = starts.borrow().front().copied().unwrap_or_else(|| e.position().map_or(0, |p| p.line()));
     match e.into_kind() {
-        csv::ErrorKind::Io(source) => ReplayError::Io { path: path.to_path_buf(), action: "cannot read", source },
+        csv::ErrorKind::Io(source) => read_error(path, line, source),
         csv::ErrorKind::Utf8 { .. } => {
             ReplayError::Parse { path: path.to_path_buf(), line, message: "the line is not valid UTF-8".into() }
         }

@@ -13,6 +13,64 @@ use std::path::Path;
 /// The longest key table a replay loads [rows]; a landmark map or a sensor table is far smaller.
 pub const MAX_KEYS: usize = 1_000_000;
 
+/// The most rows of one file that may be earlier than a row above them: they are skipped and
+/// reported (a row or two swapped by a logger). One more is an error naming the first: a file
+/// sorted by another column, or in reverse, would otherwise lose its rows without a word.
+pub const MAX_OUT_OF_ORDER: usize = 10;
+
+/// Checks that a file's rows come in time order.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct TimeOrder {
+    /// The latest time so far, and its line.
+    latest: Option<(f64, u64)>,
+    /// Rows earlier than `latest`, skipped, and the first of them: (line, time, latest, its line).
+    pub late: usize,
+    first: Option<(u64, f64, f64, u64)>,
+}
+
+impl TimeOrder {
+    /// `true` if the row at `t` on `line` is in order; `false` if it is to be skipped; an error
+    /// once more than [`MAX_OUT_OF_ORDER`] rows were out of order.
+    pub fn check(&mut self, table: &Table, t: f64) -> Result<bool, ReplayError> {
+        let line = table.line();
+        match self.latest {
+            Some((latest, at)) if t < latest => {
+                self.late += 1;
+                let (l, t, latest, at) = *self.first.get_or_insert((line, t, latest, at));
+                if self.late > MAX_OUT_OF_ORDER {
+                    return Err(ReplayError::Time {
+                        path: table.path().to_path_buf(),
+                        line: l,
+                        message: format!(
+                            "time {t} s is earlier than {latest} s on line {at}, and {} more rows after it are \
+                             out of order too: the rows must be in time order (sort the file by its time column)",
+                            self.late - 1
+                        ),
+                    });
+                }
+                Ok(false)
+            }
+            _ => {
+                self.latest = Some((t, line));
+                Ok(true)
+            }
+        }
+    }
+
+    /// The line of the first row out of order.
+    pub fn first_line(&self) -> Option<u64> {
+        self.first.map(|f| f.0)
+    }
+}
+
+/// The error of a file that names its columns and holds no row: a run on it would say nothing.
+pub(crate) fn no_rows(table: &Table, what: &str) -> ReplayError {
+    ReplayError::Columns {
+        path: table.path().to_path_buf(),
+        message: format!("the file has a header but no rows: {what} need at least one"),
+    }
+}
+
 /// A row read ahead: its time and line.
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct Ahead {
@@ -26,6 +84,7 @@ pub(crate) struct InputStream<const NU: usize> {
     time: usize,
     cols: [usize; NU],
     pub ahead: Option<(Ahead, SVector<f64, NU>)>,
+    pub order: TimeOrder,
 }
 
 impl<const NU: usize> InputStream<NU> {
@@ -34,15 +93,21 @@ impl<const NU: usize> InputStream<NU> {
         required.extend(names.iter());
         let found = table.resolve(&required, &[])?;
         let cols = std::array::from_fn(|i| found[i + 1].unwrap_or_default());
-        Ok(InputStream { time: found[0].unwrap_or_default(), cols, table, ahead: None })
+        Ok(InputStream { time: found[0].unwrap_or_default(), cols, table, ahead: None, order: TimeOrder::default() })
     }
 
     pub fn advance(&mut self) -> Result<(), ReplayError> {
         self.ahead = None;
-        if self.table.advance()? {
+        while self.table.advance()? {
             let t = self.table.number(self.time)?;
             let u = self.table.numbers(&self.cols)?;
-            self.ahead = Some((Ahead { t, line: self.table.line() }, u));
+            if self.order.check(&self.table, t)? {
+                self.ahead = Some((Ahead { t, line: self.table.line() }, u));
+                break;
+            }
+        }
+        if self.table.rows() == 0 {
+            return Err(no_rows(&self.table, "the inputs"));
         }
         Ok(())
     }
@@ -89,6 +154,9 @@ impl<const ND: usize> KeyTable<ND> {
                 });
             }
             out.rows.insert(key, d);
+        }
+        if out.rows.is_empty() {
+            return Err(no_rows(&table, "the measurements' data are looked up in it, so it"));
         }
         Ok(out)
     }
@@ -198,6 +266,7 @@ where
     data: DataSource<ND>,
     ahead: Option<Measurement<NZ, ND>>,
     threshold: Option<f64>,
+    order: TimeOrder,
     report: StreamReport,
     _observation: PhantomData<O>,
 }
@@ -226,10 +295,16 @@ where
         let col = |i: usize| found[i].unwrap_or_default();
         let outs = std::array::from_fn(|k| col(1 + k));
         let data = match keyed {
+            Some((key, keys)) if keys.is_empty() && keys.ignored.is_empty() => {
+                return Err(ReplayError::Columns {
+                    path: table.path().to_path_buf(),
+                    message: format!("the table its `{key}` column looks up is empty"),
+                });
+            }
             Some((_, keys)) => DataSource::Keyed { column: col(data_start), table: keys },
             None => DataSource::Columns(std::array::from_fn(|k| col(data_start + k))),
         };
-        let label = format!("{} ({})", O::NAME, table.path().display());
+        let label = format!("{} ({})", O::NAME, crate::error::shown(table.path()));
         Ok(ObservationStream {
             time: col(0),
             outs,
@@ -237,6 +312,7 @@ where
             table,
             ahead: None,
             threshold: None,
+            order: TimeOrder::default(),
             report: StreamReport { observation: O::NAME, label, ..Default::default() },
             _observation: PhantomData,
         })
@@ -267,34 +343,11 @@ where
 
     fn advance(&mut self) -> Result<(), ReplayError> {
         self.ahead = None;
-        while self.table.advance()? {
-            self.report.rows += 1;
-            let t = self.table.number(self.time)?;
-            let z = self.table.numbers(&self.outs)?;
-            let (d, key) = match &self.data {
-                DataSource::Columns(cols) => (self.table.numbers(cols)?, None),
-                DataSource::Keyed { column, table } => {
-                    let key = self.table.integer(*column)?;
-                    match table.get(key) {
-                        Some(d) => (*d, Some(key)),
-                        None if table.ignored.contains(&key) => {
-                            self.report.ignored_keys += 1;
-                            continue;
-                        }
-                        None => {
-                            self.report.unknown_keys += 1;
-                            if self.report.unknown_examples.len() < 5 && !self.report.unknown_examples.contains(&key) {
-                                self.report.unknown_examples.push(key);
-                            }
-                            continue;
-                        }
-                    }
-                }
-            };
-            self.ahead = Some((Ahead { t, line: self.table.line() }, z, d, key));
-            return Ok(());
-        }
-        Ok(())
+        let result = self.read_ahead();
+        self.report.late = self.order.late;
+        self.report.first_late_line = self.order.first_line();
+        // A measurement file without rows is allowed: a run of the process alone.
+        result
     }
 
     fn set_gate(&mut self, probability: Option<f64>) {
@@ -332,6 +385,46 @@ where
     }
 }
 
+impl<O, const NZ: usize, const ND: usize> ObservationStream<O, NZ, ND>
+where
+    O: NamedVector<NZ>,
+{
+    /// Reads up to the next row in time order whose key is known.
+    fn read_ahead(&mut self) -> Result<(), ReplayError> {
+        while self.table.advance()? {
+            self.report.rows += 1;
+            let t = self.table.number(self.time)?;
+            let z = self.table.numbers(&self.outs)?;
+            if !self.order.check(&self.table, t)? {
+                continue;
+            }
+            let (d, key) = match &self.data {
+                DataSource::Columns(cols) => (self.table.numbers(cols)?, None),
+                DataSource::Keyed { column, table } => {
+                    let key = self.table.integer(*column)?;
+                    match table.get(key) {
+                        Some(d) => (*d, Some(key)),
+                        None if table.ignored.contains(&key) => {
+                            self.report.ignored_keys += 1;
+                            continue;
+                        }
+                        None => {
+                            self.report.unknown_keys += 1;
+                            if self.report.unknown_examples.len() < 5 && !self.report.unknown_examples.contains(&key) {
+                                self.report.unknown_examples.push(key);
+                            }
+                            continue;
+                        }
+                    }
+                }
+            };
+            self.ahead = Some((Ahead { t, line: self.table.line() }, z, d, key));
+            return Ok(());
+        }
+        Ok(())
+    }
+}
+
 /// The truth `time,<names>`: any states and parameters of the model. Those the filter estimates
 /// are scored; the other parameters' columns are allowed and ignored.
 pub(crate) struct TruthStream {
@@ -340,6 +433,7 @@ pub(crate) struct TruthStream {
     /// (index into the augmented vector, column).
     pub cols: Vec<(usize, usize)>,
     pub ahead: Option<(Ahead, Vec<f64>)>,
+    pub order: TimeOrder,
 }
 
 impl TruthStream {
@@ -357,15 +451,21 @@ impl TruthStream {
                 ),
             });
         }
-        Ok(TruthStream { time: found[0].unwrap_or_default(), cols, table, ahead: None })
+        Ok(TruthStream { time: found[0].unwrap_or_default(), cols, table, ahead: None, order: TimeOrder::default() })
     }
 
     pub fn advance(&mut self) -> Result<(), ReplayError> {
         self.ahead = None;
-        if self.table.advance()? {
+        while self.table.advance()? {
             let t = self.table.number(self.time)?;
             let values = self.cols.iter().map(|&(_, c)| self.table.number(c)).collect::<Result<Vec<_>, _>>()?;
-            self.ahead = Some((Ahead { t, line: self.table.line() }, values));
+            if self.order.check(&self.table, t)? {
+                self.ahead = Some((Ahead { t, line: self.table.line() }, values));
+                break;
+            }
+        }
+        if self.table.rows() == 0 {
+            return Err(no_rows(&self.table, "the truth must name a time at least once, so it"));
         }
         Ok(())
     }

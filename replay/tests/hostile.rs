@@ -207,7 +207,8 @@ fn an_empty_log_or_one_that_ends_before_the_start_is_an_error() {
     let d = dir("empty");
     std::fs::write(d.join("inputs.csv"), "time,v,omega\n").expect("write");
     std::fs::write(d.join("obs.csv"), "time,range,bearing,xa,ya\n").expect("write");
-    assert!(err(&d, Settings::default()).contains("nothing to replay"));
+    let e = err(&d, Settings::default());
+    assert!(e.contains("inputs.csv: the file has a header but no rows"), "{e}");
     good_log(&d);
     assert!(err(&d, Settings { start: Some(100.0), ..Settings::default() }).contains("nothing to replay"));
 }
@@ -388,4 +389,248 @@ fn a_parameters_truth_is_drawn_beside_its_estimate() {
     };
     assert!(run("time,x,b\n0.0,0.0,0.0\n5.0,2.5,0.0\n").contains("truth"));
     assert!(!run("time,x\n0.0,0.0\n5.0,2.5\n").contains("truth"));
+}
+
+/// A comment is a line whose first non-blank character is `#`, whatever it holds: an unbalanced
+/// quote in one (`#exported by tool,"v2.1`) swallowed every row after it. Now every row is used,
+/// in the inputs, the measurements and the truth, and the comments are counted.
+#[test]
+fn a_comment_with_an_unbalanced_quote_swallows_no_row() {
+    let d = dir("quote-comment");
+    good_log(&d);
+    let quote = |text: String| -> String {
+        let mut lines: Vec<String> = text.lines().map(str::to_string).collect();
+        lines.insert(0, "#exported by tool,\"v2.1".into());
+        lines.insert(5, "  # calibrated \"on site".into());
+        lines.insert(9, "#,\"".into());
+        lines.join("\n") + "\n"
+    };
+    for f in ["inputs.csv", "obs.csv"] {
+        let text = std::fs::read_to_string(d.join(f)).expect("read");
+        std::fs::write(d.join(f), quote(text)).expect("write");
+    }
+    let truth: String = (0..20).map(|k| format!("{},{},0.0,0.0\n", k as f64 * 0.5, 0.25 * k as f64)).collect();
+    std::fs::write(d.join("truth.csv"), quote(format!("time,x,y,phi\n{truth}"))).expect("write");
+    let r = with_truth(&d).and_then(|r| r.run(None)).expect("runs");
+    assert_eq!((r.input_rows, r.input_comments, r.truth_comments), (40, 3, 3));
+    assert_eq!((r.streams[0].rows, r.streams[0].accepted, r.streams[0].comments), (20, 20, 3));
+    assert_eq!(r.score.as_ref().map(|s| s.count), Some(20));
+    // A quoted field holding a line break that starts with `#` is a field, not a comment.
+    std::fs::write(d.join("inputs.csv"), "time,v,omega\n0.0,\"0.5\n#x\",0.0\n").expect("write");
+    let e = err(&d, Settings::default());
+    assert!(e.contains("inputs.csv:2: column `v`"), "{e}");
+}
+
+/// A quote left open, followed by many short lines: the row is cut at the row limit (1 MiB) with
+/// an error naming the line it began on, instead of growing in memory (2 GB for a 2 MB gzip).
+#[test]
+fn a_quote_left_open_stops_at_the_row_limit() {
+    let d = dir("open-quote");
+    good_log(&d);
+    let mut gz = flate2::write::GzEncoder::new(
+        std::fs::File::create(d.join("inputs.csv")).expect("create"),
+        flate2::Compression::best(),
+    );
+    gz.write_all(b"time,v,omega\n0.0,0.5,0.0\n0.25,\"0.5\n").expect("write");
+    let chunk = b"1\n".repeat(1 << 16);
+    for _ in 0..64 {
+        gz.write_all(&chunk).expect("write");
+    }
+    gz.finish().expect("finish");
+    let e = err(&d, Settings::default());
+    assert!(e.contains("inputs.csv:3: a quoted field opened in this row is still open after 1048576 bytes"), "{e}");
+}
+
+/// A file whose rows are not in time order (reversed, or sorted by another column) is an error
+/// naming its first row out of order; a few swapped rows are skipped and reported.
+#[test]
+fn rows_out_of_time_order_are_an_error_beyond_a_few() {
+    let d = dir("order-all");
+    good_log(&d);
+    let text = std::fs::read_to_string(d.join("inputs.csv")).expect("read");
+    let mut lines: Vec<&str> = text.lines().collect();
+    lines[1..].reverse();
+    std::fs::write(d.join("inputs.csv"), lines.join("\n") + "\n").expect("write");
+    let e = err(&d, Settings::default());
+    assert!(
+        e.contains("inputs.csv:3: time 9.5 s is earlier than 9.75 s on line 2") && e.contains("must be in time order"),
+        "{e}"
+    );
+    // Sorted by range instead of time: the same error, in the measurements.
+    good_log(&d);
+    let text = std::fs::read_to_string(d.join("obs.csv")).expect("read");
+    let mut lines: Vec<&str> = text.lines().collect();
+    lines[1..].sort_by(|a, b| a.split(',').nth(1).cmp(&b.split(',').nth(1)));
+    std::fs::write(d.join("obs.csv"), lines.join("\n") + "\n").expect("write");
+    let e = err(&d, Settings::default());
+    assert!(e.contains("obs.csv:3:") && e.contains("must be in time order"), "{e}");
+    // Ten swapped pairs: skipped, counted and reported with the first line.
+    good_log(&d);
+    let text = std::fs::read_to_string(d.join("inputs.csv")).expect("read");
+    let mut lines: Vec<&str> = text.lines().collect();
+    for k in 0..10 {
+        lines.swap(2 + 3 * k, 3 + 3 * k);
+    }
+    std::fs::write(d.join("inputs.csv"), lines.join("\n") + "\n").expect("write");
+    let r = replay(&d, Settings::default()).expect("runs");
+    assert_eq!((r.input_rows, r.inputs_late, r.inputs_first_late), (30, 10, Some(4)));
+    assert!(r.to_string().contains("10 input rows went back in time and were skipped (the first on line 4)"));
+    // One more is an error.
+    lines.swap(35, 36);
+    std::fs::write(d.join("inputs.csv"), lines.join("\n") + "\n").expect("write");
+    let e = err(&d, Settings::default());
+    assert!(e.contains("inputs.csv:4:") && e.contains("10 more rows after it are out of order"), "{e}");
+}
+
+/// The start is the earliest row of every stream, whichever file holds it.
+#[test]
+fn the_start_is_the_earliest_row_of_any_stream() {
+    let d = dir("earliest");
+    good_log(&d);
+    let mut f = std::fs::OpenOptions::new().write(true).truncate(true).open(d.join("obs.csv")).expect("open");
+    writeln!(f, "time,range,bearing,xa,ya\n-3.0,5.0,0.0,5.0,0.0\n0.25,4.9,0.0,5.0,0.0").expect("write");
+    drop(f);
+    let r = replay(&d, Settings::default()).expect("runs");
+    assert_eq!(r.span.0, -3.0);
+    assert_eq!(r.streams[0].accepted, 2);
+}
+
+/// A file that names its columns and holds no row is an error naming it: the inputs, the truth
+/// and a key table.
+#[test]
+fn header_only_files_are_errors() {
+    let d = dir("header-only");
+    good_log(&d);
+    std::fs::write(d.join("truth.csv"), "time,x,y\n# nothing yet\n").expect("write");
+    let e = with_truth(&d).and_then(|r| r.run(None)).expect_err("no truth rows").to_string();
+    assert!(e.contains("truth.csv: the file has a header but no rows"), "{e}");
+    // A measurement file without rows is a run of the process alone, and says so.
+    std::fs::write(d.join("obs.csv"), "time,range,bearing,xa,ya\n\n").expect("write");
+    let r = replay(&d, Settings::default()).expect("runs");
+    assert_eq!((r.streams[0].rows, r.input_rows), (0, 40));
+    assert!(r.to_string().contains("0 rows, 0 accepted"));
+    good_log(&d);
+    let e = keyed(&d, "landmark,xa,ya\n").expect_err("no landmarks").to_string();
+    assert!(e.contains("landmarks.csv: the file has a header but no rows"), "{e}");
+}
+
+/// An input inside the output folder is refused before anything is written: the run would
+/// replace it.
+#[test]
+fn an_input_inside_the_output_folder_is_refused() {
+    let d = dir("input-in-out");
+    good_log(&d);
+    let before = std::fs::read(d.join("inputs.csv")).expect("read");
+    let e = Replay::new(ekf())
+        .inputs(d.join("inputs.csv"))
+        .and_then(|r| r.observation::<RangeBearing, _, _>(d.join("obs.csv")))
+        .and_then(|r| r.run_to(&d))
+        .expect_err("refused")
+        .to_string();
+    assert!(e.contains("cannot read an input inside the output folder"), "{e}");
+    assert_eq!(std::fs::read(d.join("inputs.csv")).expect("read"), before);
+    assert!(!d.join("estimates.csv").exists());
+}
+
+/// File names reach messages with their control characters escaped: an ANSI escape in a name
+/// cannot recolour or rewrite the terminal.
+#[test]
+fn control_characters_in_file_names_are_escaped_in_messages() {
+    let d = dir("ansi");
+    good_log(&d);
+    let name = d.join("in\u{1b}[2Jputs.csv");
+    std::fs::write(&name, "time,v\n0.0,1.0\n").expect("write");
+    let e = Replay::new(ekf()).inputs(&name).err().expect("a missing column").to_string();
+    assert!(!e.contains('\u{1b}') && e.contains("in\\u{1b}[2Jputs.csv"), "{e:?}");
+}
+
+/// A period or step that is fine by itself but short for max_gap blames max_gap.
+#[test]
+fn a_max_gap_too_long_for_the_period_is_blamed_on_max_gap() {
+    let d = dir("blame");
+    good_log(&d);
+    let e = err(&d, Settings { max_gap: 1e12, snapshot_period: Some(0.1), ..Settings::default() });
+    assert!(e.starts_with("invalid setting `max_gap`: 1e12 s is more than a million snapshot periods"), "{e}");
+    let e = err(&d, Settings { max_gap: 1e12, max_step: Some(0.01), ..Settings::default() });
+    assert!(e.starts_with("invalid setting `max_gap`: 1e12 s is more than 1e7 steps"), "{e}");
+    let e = err(&d, Settings { snapshot_period: Some(1e-9), ..Settings::default() });
+    assert!(e.starts_with("invalid setting `snapshot_period`"), "{e}");
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 120, ..ProptestConfig::default() })]
+
+    /// Generated logs of quoted and unquoted fields, comments holding quotes and commas, blank
+    /// lines, and rows swapped out of order: every row in order is used, every comment counted,
+    /// and rows out of order are skipped and reported up to the limit, then an error naming the
+    /// first of them.
+    #[test]
+    fn generated_quoting_comments_and_orders_are_read_exactly(
+        rows in proptest::collection::vec((any::<bool>(), any::<bool>()), 2..40),
+        comments in proptest::collection::vec((0usize..40, "[ ]{0,2}#[a-z,\" ]{0,12}"), 0..6),
+        blanks in proptest::collection::vec(0usize..40, 0..3),
+        swaps in proptest::collection::vec(1usize..40, 0..14),
+    ) {
+        let d = dir("prop-order");
+        good_log(&d);
+        let mut order: Vec<usize> = (0..rows.len()).collect();
+        for &s in &swaps {
+            let s = s % rows.len();
+            if s > 0 {
+                order.swap(s - 1, s);
+            }
+        }
+        // Expected: a row is late when it is earlier than the latest row before it.
+        let mut late = Vec::new();
+        let mut latest: Option<usize> = None;
+        for (pos, &k) in order.iter().enumerate() {
+            match latest {
+                Some(l) if k < l => late.push(pos),
+                _ => latest = Some(k),
+            }
+        }
+        let mut lines: Vec<String> = order
+            .iter()
+            .map(|&k| {
+                let (qt, qv) = rows[k];
+                let t = format!("{}", 0.25 * k as f64);
+                let field = |q: bool, v: &str| if q { format!("\"{v}\"") } else { v.to_string() };
+                format!("{},{},0.0", field(qt, &t), field(qv, "0.5"))
+            })
+            .collect();
+        // Comments and blank lines go in from the end, so earlier positions stay right.
+        let mut extra: Vec<(usize, String)> = comments.iter().map(|(p, c)| (*p, c.clone())).collect();
+        extra.extend(blanks.iter().map(|p| (*p, String::new())));
+        extra.sort_by_key(|e| std::cmp::Reverse(e.0));
+        for (p, c) in &extra {
+            lines.insert((*p).min(lines.len()), c.clone());
+        }
+        let text = format!("time,v,omega\n{}\n", lines.join("\n"));
+        std::fs::write(d.join("inputs.csv"), &text).expect("write");
+        let result = replay(&d, Settings::default());
+        let line_of = |pos: usize| -> u64 {
+            // The file line of the pos-th data row.
+            let mut seen = 0;
+            for (i, l) in text.lines().enumerate().skip(1) {
+                if !l.trim().is_empty() && !l.trim_start().starts_with('#') {
+                    if seen == pos {
+                        return i as u64 + 1;
+                    }
+                    seen += 1;
+                }
+            }
+            0
+        };
+        if late.len() <= 10 {
+            let r = result.map_err(|e| TestCaseError::fail(e.to_string()))?;
+            prop_assert_eq!(r.input_rows, rows.len() - late.len());
+            prop_assert_eq!(r.inputs_late, late.len());
+            prop_assert_eq!(r.input_comments, comments.len());
+            prop_assert_eq!(r.inputs_first_late, late.first().map(|&p| line_of(p)));
+        } else {
+            let e = result.expect_err("too many out of order").to_string();
+            let expected = format!("inputs.csv:{}:", line_of(late[0]));
+            prop_assert!(e.contains(&expected) && e.contains("must be in time order"), "{}", e);
+        }
+    }
 }
