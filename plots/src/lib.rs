@@ -54,29 +54,216 @@ pub struct PathSeries<'a> {
     pub color: Option<usize>,
 }
 
-/// Paths in the plane (the truth and each estimate) with the landmarks, axes in metres.
+/// A rectangle of the plane: `(x0, x1, y0, y1)`.
+type Area = (f64, f64, f64, f64);
+
+fn inside(a: Area, (x, y): (f64, f64)) -> bool {
+    a.0 <= x && x <= a.1 && a.2 <= y && y <= a.3
+}
+
+/// The part of the segment p-q inside `a` (Liang-Barsky), or `None`.
+fn clip_segment(a: Area, p: (f64, f64), q: (f64, f64)) -> Option<((f64, f64), (f64, f64))> {
+    if ![p.0, p.1, q.0, q.1].iter().all(|v| v.is_finite()) {
+        return None;
+    }
+    // Differences of huge values overflow: halve both ends into range first (the line is the same).
+    let (dx, dy) = (q.0 - p.0, q.1 - p.1);
+    if !(dx.is_finite() && dy.is_finite()) {
+        let mid = (p.0 / 2.0 + q.0 / 2.0, p.1 / 2.0 + q.1 / 2.0);
+        return match (clip_segment(a, p, mid), clip_segment(a, mid, q)) {
+            (Some((s, _)), Some((_, e))) => Some((s, e)),
+            (Some(s), None) | (None, Some(s)) => Some(s),
+            (None, None) => None,
+        };
+    }
+    let (mut t0, mut t1) = (0.0_f64, 1.0_f64);
+    for (den, num) in [(-dx, p.0 - a.0), (dx, a.1 - p.0), (-dy, p.1 - a.2), (dy, a.3 - p.1)] {
+        if den == 0.0 {
+            if num < 0.0 {
+                return None;
+            }
+        } else {
+            let t = num / den;
+            if den < 0.0 {
+                t0 = t0.max(t);
+            } else {
+                t1 = t1.min(t);
+            }
+        }
+    }
+    if t0 > t1 {
+        return None;
+    }
+    let at = |t: f64| {
+        if t == 0.0 {
+            p
+        } else if t == 1.0 {
+            q
+        } else {
+            (p.0 + t * dx, p.1 + t * dy)
+        }
+    };
+    Some((at(t0), at(t1)))
+}
+
+/// The pieces of a polyline inside `a`: the line is cut at the edge, never drawn to a point far
+/// outside (which the plotting library maps to pixels that overflow).
+fn clip_polyline(a: Area, points: &[(f64, f64)]) -> Vec<Vec<(f64, f64)>> {
+    let mut pieces: Vec<Vec<(f64, f64)>> = Vec::new();
+    let mut current: Vec<(f64, f64)> = Vec::new();
+    if let [only] = points
+        && inside(a, *only)
+    {
+        return vec![vec![*only]];
+    }
+    for w in points.windows(2) {
+        match clip_segment(a, w[0], w[1]) {
+            Some((s, e)) => {
+                if current.last() != Some(&s) {
+                    if current.len() > 1 {
+                        pieces.push(std::mem::take(&mut current));
+                    }
+                    current.clear();
+                    current.push(s);
+                }
+                current.push(e);
+            }
+            None => {
+                if current.len() > 1 {
+                    pieces.push(std::mem::take(&mut current));
+                }
+                current.clear();
+            }
+        }
+    }
+    if current.len() > 1 {
+        pieces.push(current);
+    }
+    pieces
+}
+
+/// The median of finite values (sorted in place).
+fn median(v: &mut [f64]) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+/// The range of the plausible values on one axis: within 100 times the 90th-percentile distance
+/// from the median (so a tenth of the values may be absurd), or `floor`, of the median.
+fn plausible_range(values: &[f64], floor: f64) -> Option<(f64, f64)> {
+    let mut v: Vec<f64> = values.iter().copied().filter(|v| v.is_finite()).collect();
+    if v.is_empty() {
+        return None;
+    }
+    let m = median(&mut v);
+    let mut d: Vec<f64> = v.iter().map(|x| (x - m).abs()).collect();
+    d.sort_by(f64::total_cmp);
+    let spread = d[(d.len() - 1) * 9 / 10];
+    let allow = (100.0 * spread).max(floor);
+    let kept = v.iter().filter(|x| (*x - m).abs() <= allow);
+    let (lo, hi) = kept.fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), &x| (l.min(x), h.max(x)));
+    Some((lo, hi))
+}
+
+/// What a trajectory figure shows: its area and what lies beyond it.
+struct TrajectoryArea {
+    area: Area,
+    landmarks_left_out: usize,
+    points_left_out: usize,
+}
+
+/// The area of a trajectory figure, from finite, plausible data: the truth's path (or, without a
+/// truth, the estimates' plausible points), grown to take the landmarks and estimates within five
+/// times its size (at least 10 m) of it. What lies beyond is left out and counted.
+fn trajectory_area(paths: &[PathSeries], landmarks: &[(f64, f64)]) -> TrajectoryArea {
+    const FLOOR: f64 = 10.0;
+    let truth: Vec<(f64, f64)> = paths.iter().filter(|p| p.color.is_none()).flat_map(|p| p.points.clone()).collect();
+    let all: Vec<(f64, f64)> = paths.iter().flat_map(|p| p.points.iter().copied()).collect();
+    let base = [&truth, &all, &landmarks.to_vec()].into_iter().find_map(|pts| {
+        let finite: Vec<(f64, f64)> = pts.iter().copied().filter(|p| p.0.is_finite() && p.1.is_finite()).collect();
+        let xs: Vec<f64> = finite.iter().map(|p| p.0).collect();
+        let ys: Vec<f64> = finite.iter().map(|p| p.1).collect();
+        Some((plausible_range(&xs, FLOOR)?, plausible_range(&ys, FLOOR)?))
+    });
+    let Some(((x0, x1), (y0, y1))) = base else {
+        return TrajectoryArea { area: (0.0, 1.0, 0.0, 1.0), landmarks_left_out: landmarks.len(), points_left_out: 0 };
+    };
+    let margin = (5.0 * (x1 - x0).max(y1 - y0)).max(FLOOR);
+    let grown = (x0 - margin, x1 + margin, y0 - margin, y1 + margin);
+    let mut area = (x0, x1, y0, y1);
+    let mut take = |p: &(f64, f64)| {
+        let ok = inside(grown, *p);
+        if ok {
+            area = (area.0.min(p.0), area.1.max(p.0), area.2.min(p.1), area.3.max(p.1));
+        }
+        ok
+    };
+    let landmarks_left_out = landmarks.iter().filter(|p| !take(p)).count();
+    let points_left_out = all.iter().filter(|p| !take(p)).count();
+    let (xa, xb) = padded_range([area.0, area.1].into_iter(), 0.05);
+    let (ya, yb) = padded_range([area.2, area.3].into_iter(), 0.05);
+    TrajectoryArea { area: (xa, xb, ya, yb), landmarks_left_out, points_left_out }
+}
+
+/// Paths in the plane (the truth and each estimate) with the landmarks, axes in metres, as SVG
+/// text. The area is chosen from plausible data; landmarks and path points far beyond it are left
+/// out (paths are cut at the edge), and the caption says how many.
+pub fn trajectory_svg(
+    title: &str,
+    paths: &[PathSeries],
+    landmarks: &[(f64, f64)],
+) -> Result<String, Box<dyn std::error::Error>> {
+    let mut text = String::new();
+    {
+        let root = SVGBackend::with_string(&mut text, (900, 800)).into_drawing_area();
+        draw_trajectory(&root, title, paths, landmarks)?;
+        root.present()?;
+    }
+    Ok(text)
+}
+
+/// [`trajectory_svg`] written to `path`.
 pub fn trajectory(path: &Path, title: &str, paths: &[PathSeries], landmarks: &[(f64, f64)]) -> PlotResult {
-    let root = SVGBackend::new(path, (900, 800)).into_drawing_area();
+    std::fs::write(path, trajectory_svg(title, paths, landmarks)?)?;
+    Ok(())
+}
+
+fn draw_trajectory(
+    root: &DrawingArea<SVGBackend, Shift>,
+    title: &str,
+    paths: &[PathSeries],
+    landmarks: &[(f64, f64)],
+) -> PlotResult {
     root.fill(&WHITE)?;
-    let all = || paths.iter().flat_map(|p| p.points.iter()).chain(landmarks.iter());
-    let (x0, x1) = padded_range(all().map(|p| p.0), 0.05);
-    let (y0, y1) = padded_range(all().map(|p| p.1), 0.05);
-    let mut chart = ChartBuilder::on(&root)
-        .caption(title, ("sans-serif", 22))
+    let TrajectoryArea { area, landmarks_left_out, points_left_out } = trajectory_area(paths, landmarks);
+    let mut left_out = Vec::new();
+    if landmarks_left_out > 0 {
+        left_out.push(format!("{landmarks_left_out} landmark(s)"));
+    }
+    if points_left_out > 0 {
+        left_out.push(format!("{points_left_out} path point(s)"));
+    }
+    let caption = if left_out.is_empty() {
+        title.to_string()
+    } else {
+        format!("{title} (left out, far beyond this area: {})", left_out.join(", "))
+    };
+    let mut chart = ChartBuilder::on(root)
+        .caption(caption, ("sans-serif", 22))
         .margin(15)
         .x_label_area_size(45)
         .y_label_area_size(60)
-        .build_cartesian_2d(x0..x1, y0..y1)?;
+        .build_cartesian_2d(area.0..area.1, area.2..area.3)?;
     chart.configure_mesh().x_desc("x [m]").y_desc("y [m]").draw()?;
     for p in paths {
         let (c, width) = p.color.map_or((BLACK, 2), |i| (color(i), 1));
-        chart
-            .draw_series(LineSeries::new(p.points.iter().copied(), c.stroke_width(width)))?
-            .label(p.label)
-            .legend(legend_line(c));
+        let pieces = clip_polyline(area, &p.points);
+        let series =
+            chart.draw_series(pieces.into_iter().map(|piece| PathElement::new(piece, c.stroke_width(width))))?;
+        series.label(p.label).legend(legend_line(c));
     }
     chart
-        .draw_series(landmarks.iter().map(|&p| TriangleMarker::new(p, 7, RED.filled())))?
+        .draw_series(landmarks.iter().filter(|p| inside(area, **p)).map(|&p| TriangleMarker::new(p, 7, RED.filled())))?
         .label("landmarks")
         .legend(|(x, y)| TriangleMarker::new((x + 10, y), 5, RED.filled()));
     chart
@@ -85,7 +272,6 @@ pub fn trajectory(path: &Path, title: &str, paths: &[PathSeries], landmarks: &[(
         .background_style(WHITE.mix(0.85))
         .border_style(BLACK)
         .draw()?;
-    root.present()?;
     Ok(())
 }
 
@@ -107,19 +293,29 @@ pub struct Panel<'a> {
     pub reference: Option<(String, Vec<(f64, f64)>)>,
 }
 
-/// Stacks the panels vertically in one SVG; times are shifted to start at zero.
-pub fn bands(path: &Path, panels: &[Panel]) -> PlotResult {
-    let root = SVGBackend::new(path, (1000, 380 * panels.len().max(1) as u32)).into_drawing_area();
-    root.fill(&WHITE)?;
-    for (area, panel) in root.split_evenly((panels.len().max(1), 1)).iter().zip(panels) {
-        draw_panel(area, panel)?;
+/// Stacks the panels vertically in one SVG, as text; times are shifted to start at zero. Lines
+/// are cut at the panel's edge and bands clamped to it.
+pub fn bands_svg(panels: &[Panel]) -> Result<String, Box<dyn std::error::Error>> {
+    let mut text = String::new();
+    {
+        let root = SVGBackend::with_string(&mut text, (1000, 380 * panels.len().max(1) as u32)).into_drawing_area();
+        root.fill(&WHITE)?;
+        for (area, panel) in root.split_evenly((panels.len().max(1), 1)).iter().zip(panels) {
+            draw_panel(area, panel)?;
+        }
+        root.present()?;
     }
-    root.present()?;
+    Ok(text)
+}
+
+/// [`bands_svg`] written to `path`.
+pub fn bands(path: &Path, panels: &[Panel]) -> PlotResult {
+    std::fs::write(path, bands_svg(panels)?)?;
     Ok(())
 }
 
 fn draw_panel(area: &DrawingArea<SVGBackend, Shift>, p: &Panel) -> PlotResult {
-    let times = || p.series.iter().flat_map(|s| s.times.iter().copied());
+    let times = || p.series.iter().flat_map(|s| s.times.iter().copied()).filter(|t| t.is_finite());
     let t0 = times().fold(f64::INFINITY, f64::min);
     let t0 = if t0.is_finite() { t0 } else { 0.0 };
     let t1 = times().fold(t0 + 1e-9, f64::max);
@@ -142,22 +338,33 @@ fn draw_panel(area: &DrawingArea<SVGBackend, Shift>, p: &Panel) -> PlotResult {
         .y_label_area_size(80)
         .build_cartesian_2d(0.0..(t1 - t0), y0..y1)?;
     chart.configure_mesh().x_desc("time [s]").y_desc(&p.y_label).draw()?;
+    let area: Area = (0.0, t1 - t0, y0, y1);
+    // A band's vertices clamped to the panel: its part inside is the same.
+    let clamp = |(t, v): (f64, f64)| {
+        let v = if v.is_nan() { y0 } else { v };
+        (t.clamp(area.0, area.1), v.clamp(area.2, area.3))
+    };
     for s in &p.series {
         let c = color(s.color);
         let n = s.times.len().min(s.estimates.len()).min(s.sigmas.len());
-        let mut band: Vec<(f64, f64)> = (0..n).map(|i| (s.times[i] - t0, s.estimates[i] + 2.0 * s.sigmas[i])).collect();
-        band.extend((0..n).rev().map(|i| (s.times[i] - t0, s.estimates[i] - 2.0 * s.sigmas[i])));
+        let mut band: Vec<(f64, f64)> =
+            (0..n).map(|i| clamp((s.times[i] - t0, s.estimates[i] + 2.0 * s.sigmas[i]))).collect();
+        band.extend((0..n).rev().map(|i| clamp((s.times[i] - t0, s.estimates[i] - 2.0 * s.sigmas[i]))));
         chart.draw_series(std::iter::once(Polygon::new(band, c.mix(0.18).filled())))?;
-        let line = (0..n).map(|i| (s.times[i] - t0, s.estimates[i]));
+        let line: Vec<(f64, f64)> = (0..n).map(|i| (s.times[i] - t0, s.estimates[i])).collect();
         chart
-            .draw_series(LineSeries::new(line, c.stroke_width(2)))?
+            .draw_series(
+                clip_polyline(area, &line).into_iter().map(|piece| PathElement::new(piece, c.stroke_width(2))),
+            )?
             .label(format!("{} (band: +-2 sigma)", s.label))
             .legend(legend_line(c));
     }
     if let Some((label, points)) = &p.reference {
-        let line = points.iter().map(|&(t, v)| (t - t0, v));
+        let line: Vec<(f64, f64)> = points.iter().map(|&(t, v)| (t - t0, v)).collect();
         chart
-            .draw_series(LineSeries::new(line, BLACK.stroke_width(2)))?
+            .draw_series(
+                clip_polyline(area, &line).into_iter().map(|piece| PathElement::new(piece, BLACK.stroke_width(2))),
+            )?
             .label(label.as_str())
             .legend(legend_line(BLACK));
     }
@@ -185,18 +392,85 @@ mod tests {
         assert!(lo < 1e6 && hi > 1e6 && hi - lo < 1.0, "{lo} {hi}");
     }
 
-    /// Landmarks at +-1e308 made the plot spin forever; now it is drawn in bounded time.
+    /// Every coordinate the SVG draws at: the numbers of `points`, `x`, `y`, `x1` ... attributes.
+    fn coordinates(svg: &str) -> Vec<f64> {
+        let mut out = Vec::new();
+        for attr in ["points=\"", " x=\"", " y=\"", " x1=\"", " y1=\"", " x2=\"", " y2=\"", " cx=\"", " cy=\""] {
+            for part in svg.split(attr).skip(1) {
+                let value = &part[..part.find('"').unwrap_or(0)];
+                out.extend(value.split([' ', ',']).filter_map(|v| v.parse::<f64>().ok()));
+            }
+        }
+        out
+    }
+
+    /// Landmarks at +-1e308 made the plot spin forever, then overflowed inside plotters (a panic in
+    /// debug, wrapped pixels in release). Now the far landmarks are left out, said in the caption,
+    /// and every drawn coordinate lies on the canvas.
     #[test]
-    fn a_trajectory_with_absurd_landmarks_is_drawn() {
-        let path = std::env::temp_dir().join(format!("plots-absurd-{}.svg", std::process::id()));
-        let (tx, rx) = std::sync::mpsc::channel();
-        let p = path.clone();
-        std::thread::spawn(move || {
-            let paths = [PathSeries { label: "path", points: vec![(0.0, 0.0), (1.0, 1.0)], color: Some(0) }];
-            let _ = tx.send(trajectory(&p, "absurd", &paths, &[(1e308, -1e308), (-1e308, 1e308)]).is_ok());
-        });
-        let drawn = rx.recv_timeout(std::time::Duration::from_secs(60)).expect("the plot hangs");
-        assert!(drawn);
-        std::fs::remove_file(path).ok();
+    fn a_trajectory_with_absurd_landmarks_leaves_them_out_and_says_so() {
+        let truth: Vec<(f64, f64)> = (0..50).map(|k| (0.1 * k as f64, (0.1 * k as f64).sin())).collect();
+        // An estimate that runs away at its end, far beyond anything plausible.
+        let mut estimate = truth.clone();
+        estimate.push((1e300, -1e300));
+        let paths = [
+            PathSeries { label: "truth", points: truth, color: None },
+            PathSeries { label: "estimate", points: estimate, color: Some(0) },
+        ];
+        let landmarks = [(1e308, -1e308), (-1e308, 1e308), (2.0, 3.0), (f64::NAN, 0.0)];
+        let svg = trajectory_svg("absurd", &paths, &landmarks).expect("drawn");
+        assert!(svg.contains("left out, far beyond this area: 3 landmark(s), 1 path point(s)"), "{}", &svg[..400]);
+        let xy = coordinates(&svg);
+        assert!(xy.len() > 100, "{} coordinates", xy.len());
+        assert!(
+            xy.iter().all(|v| (-1.0..=901.0).contains(v)),
+            "a coordinate off the canvas: {:?}",
+            xy.iter().find(|v| !(-1.0..=901.0).contains(*v))
+        );
+        // The plausible landmark is drawn (one triangle, and one in the legend).
+        assert_eq!(svg.matches("<polygon").count(), 2);
+    }
+
+    /// A band whose first values are far beyond the settled ones (a prior's sigma of 1e200) is
+    /// clamped to the panel; every coordinate lies on the canvas.
+    #[test]
+    fn bands_with_absurd_values_stay_on_the_canvas() {
+        let times: Vec<f64> = (0..100).map(|k| k as f64 * 0.1).collect();
+        let mut estimates: Vec<f64> = times.iter().map(|t| 0.3 + 0.01 * t).collect();
+        let mut sigmas = vec![0.01; 100];
+        sigmas[0] = 1e200;
+        estimates[1] = -1e300;
+        let panel = Panel {
+            title: "k".into(),
+            y_label: "k".into(),
+            series: vec![BandSeries { label: "estimate", times: &times, estimates, sigmas, color: 0 }],
+            reference: Some(("truth".into(), vec![(0.0, 1e300), (9.9, 0.3)])),
+        };
+        let svg = bands_svg(&[panel]).expect("drawn");
+        let xy = coordinates(&svg);
+        assert!(xy.len() > 100);
+        assert!(
+            xy.iter().all(|v| (-1.0..=1001.0).contains(v)),
+            "{:?}",
+            xy.iter().find(|v| !(-1.0..=1001.0).contains(*v))
+        );
+    }
+
+    #[test]
+    fn segments_are_clipped_to_the_area() {
+        let a = (0.0, 1.0, 0.0, 1.0);
+        assert_eq!(clip_segment(a, (-1.0, 0.5), (2.0, 0.5)), Some(((0.0, 0.5), (1.0, 0.5))));
+        assert_eq!(clip_segment(a, (0.25, 0.25), (0.75, 0.75)), Some(((0.25, 0.25), (0.75, 0.75))));
+        assert_eq!(clip_segment(a, (2.0, 2.0), (3.0, 3.0)), None);
+        assert_eq!(clip_segment(a, (-1.0, 2.0), (2.0, 2.0)), None);
+        let (s, e) = clip_segment(a, (0.5, 0.5), (1e308, 1e308)).expect("inside");
+        assert_eq!(s, (0.5, 0.5));
+        assert!((e.0 - 1.0).abs() < 1e-9 && (e.1 - 1.0).abs() < 1e-9, "{e:?}");
+        let (s, e) = clip_segment(a, (-1e308, 0.5), (1e308, 0.5)).expect("across");
+        assert!((s.0 - 0.0).abs() < 1e-9 && (e.0 - 1.0).abs() < 1e-9, "{s:?} {e:?}");
+        // A polyline that leaves and comes back is two pieces, cut at the edge.
+        let pieces = clip_polyline(a, &[(0.5, 0.5), (0.5, 5.0), (0.6, 0.5)]);
+        assert_eq!(pieces.len(), 2, "{pieces:?}");
+        assert_eq!(pieces[0], vec![(0.5, 0.5), (0.5, 1.0)]);
     }
 }

@@ -93,24 +93,37 @@ impl Settings {
         if !(self.max_gap.is_finite() && self.max_gap > 0.0) {
             return bad("max_gap", format!("{:e} s must be positive and finite", self.max_gap));
         }
-        if let Some(period) = self.snapshot_period
-            && !(period.is_finite() && period >= 1e-6 * self.max_gap && period >= 1e-6)
-        {
-            return bad(
-                "snapshot_period",
-                format!(
-                    "{period:e} s must be finite and at least 1e-6 s and a millionth of max_gap ({} s)",
-                    self.max_gap
-                ),
-            );
+        // A period or step that is fine by itself but too short for max_gap: max_gap is what to
+        // change, and the message says so.
+        if let Some(period) = self.snapshot_period {
+            if !(period.is_finite() && period >= 1e-6) {
+                return bad("snapshot_period", format!("{period:e} s must be finite and at least 1e-6 s"));
+            }
+            if period < 1e-6 * self.max_gap {
+                return bad(
+                    "max_gap",
+                    format!(
+                        "{:e} s is more than a million snapshot periods ({period} s): one gap would need more \
+                         than 1e6 look-ahead rows; lower max_gap or lengthen snapshot_period",
+                        self.max_gap
+                    ),
+                );
+            }
         }
-        if let Some(step) = self.max_step
-            && !(step.is_finite() && step >= 1e-7 * self.max_gap && step > 0.0)
-        {
-            return bad(
-                "max_step",
-                format!("{step:e} s must be positive and at least 1e-7 of max_gap ({} s)", self.max_gap),
-            );
+        if let Some(step) = self.max_step {
+            if !(step.is_finite() && step > 0.0) {
+                return bad("max_step", format!("{step:e} s must be positive and finite"));
+            }
+            if step < 1e-7 * self.max_gap {
+                return bad(
+                    "max_gap",
+                    format!(
+                        "{:e} s is more than 1e7 steps of max_step ({step} s): one gap would take more than 1e7 \
+                         predicts; lower max_gap or lengthen max_step",
+                        self.max_gap
+                    ),
+                );
+            }
         }
         if let Some(l) = self.lockout {
             if !(l.after.is_finite() && l.after > 0.0) {
@@ -123,7 +136,13 @@ impl Settings {
         if let Some(t) = self.start
             && !(t.is_finite() && t.abs() < MAX_TIME)
         {
-            return bad("start", format!("{t:e} s is not a usable time"));
+            return bad(
+                "start",
+                format!(
+                    "{t:e} s is not a usable time (at most {MAX_TIME:e} s: are the times in microseconds or \
+                     nanoseconds? Give them in seconds)"
+                ),
+            );
         }
         Ok(())
     }
@@ -508,6 +527,14 @@ where
     /// caller may stage more and commits).
     pub fn run(mut self, mut outputs: Option<&mut Outputs>) -> Result<Report, ReplayError> {
         self.settings.validate()?;
+        if let Some(o) = outputs.as_deref() {
+            let mut paths: Vec<&Path> = self.observations.iter().map(|o| o.path()).collect();
+            paths.extend(self.inputs.iter().map(|s| s.table.path()));
+            paths.extend(self.truth.iter().map(|s| s.table.path()));
+            for path in paths {
+                o.refuse_input(path)?;
+            }
+        }
         let settings = self.settings;
         let names = <F::Augmented as NamedVector<N>>::NAMES;
         let angles = <F::Augmented as NamedVector<N>>::ANGLES;
@@ -628,21 +655,8 @@ where
                 now = start;
                 first_time = start;
             }
-            if t < now {
-                // The file went back in time: the filter cannot go back, so the row is skipped and counted.
-                let (late, first) = match source {
-                    Source::Input => (&mut state.inputs_late, &mut state.inputs_first_late),
-                    Source::Truth => (&mut state.truth_late, &mut state.truth_first_late),
-                    Source::Observation(k) => {
-                        let r = self.observations[k].report();
-                        (&mut r.late, &mut r.first_late_line)
-                    }
-                };
-                *late += 1;
-                first.get_or_insert(ahead.line);
-                self.advance(source)?;
-                continue;
-            }
+            // Every stream is in time order (TimeOrder), so the earliest row ahead is never
+            // before `now`.
             if t - now > settings.max_gap {
                 return Err(time_error(
                     &self,
@@ -656,7 +670,7 @@ where
             let failed = |this: &Self, what: &str, e| {
                 let context = this.in_force(what, command_at);
                 ReplayError::Filter {
-                    context: format!("{}:{}: {context}", this.source_path(source).display(), ahead.line),
+                    context: format!("{}:{}: {context}", crate::error::shown(&this.source_path(source)), ahead.line),
                     source: e,
                 }
             };
@@ -784,10 +798,10 @@ where
             input_rows,
             inputs_before_start,
             zero_input_until,
-            inputs_late: state.inputs_late,
-            truth_late: state.truth_late,
-            inputs_first_late: state.inputs_first_late,
-            truth_first_late: state.truth_first_late,
+            inputs_late: self.inputs.as_ref().map_or(0, |s| s.order.late),
+            truth_late: self.truth.as_ref().map_or(0, |s| s.order.late),
+            inputs_first_late: self.inputs.as_ref().and_then(|s| s.order.first_line()),
+            truth_first_late: self.truth.as_ref().and_then(|s| s.order.first_line()),
             input_comments: self.inputs.as_ref().map_or(0, |s| s.table.comments()),
             truth_comments: self.truth.as_ref().map_or(0, |s| s.table.comments()),
             truth_before_start: state.truth_before_start,
@@ -816,7 +830,9 @@ where
     /// What a failed prediction was doing, and which input row was in force.
     fn in_force(&self, what: &str, line: Option<u64>) -> String {
         match (line, &self.inputs) {
-            (Some(line), Some(s)) => format!("{what} with the input of {}:{line} in force", s.table.path().display()),
+            (Some(line), Some(s)) => {
+                format!("{what} with the input of {}:{line} in force", crate::error::shown(s.table.path()))
+            }
             (None, Some(_)) => format!("{what} with the zero input before the first input row"),
             _ => what.to_string(),
         }
@@ -970,7 +986,7 @@ fn plot_parameters(
                 .map(|a| ("truth".to_string(), track.iter().map(|point| (point.t, point.truth[a])).collect())),
         })
         .collect();
-    outputs.draw("parameters.svg", |path| estimator_plots::bands(path, &panels))
+    outputs.draw("parameters.svg", || estimator_plots::bands_svg(&panels))
 }
 
 /// Scoring and lockout bookkeeping of one run.
@@ -985,10 +1001,6 @@ struct LoopState<const N: usize> {
     nees_count: usize,
     interval: (f64, f64),
     truth_before_start: usize,
-    truth_late: usize,
-    inputs_late: usize,
-    truth_first_late: Option<u64>,
-    inputs_first_late: Option<u64>,
     unscored: usize,
     first_unscored: Option<u64>,
     /// Per stream: since when, and how many, measurements have all been gated.
@@ -1010,10 +1022,6 @@ impl<const N: usize> LoopState<N> {
             nees_count: 0,
             interval: (chi2_quantile(dof, 0.025), chi2_quantile(dof, 0.975)),
             truth_before_start: 0,
-            truth_late: 0,
-            inputs_late: 0,
-            truth_first_late: None,
-            inputs_first_late: None,
             unscored: 0,
             first_unscored: None,
             gated_since: vec![None; streams],

@@ -132,9 +132,9 @@ impl Default for RunConfig {
 /// Why a configuration was rejected.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
-    #[error("{}: cannot read: {source}", path.display())]
+    #[error("{}: cannot read: {source}", estimator_replay::error::shown(path))]
     Io { path: std::path::PathBuf, source: std::io::Error },
-    #[error("{}: {message}", path.display())]
+    #[error("{}: {message}", estimator_replay::error::shown(path))]
     Toml { path: std::path::PathBuf, message: String },
     #[error("{0}")]
     Invalid(#[from] estimator_replay::ReplayError),

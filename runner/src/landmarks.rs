@@ -50,24 +50,52 @@ pub fn find(dir: &Path, name: &str) -> Result<PathBuf, ReplayError> {
     }
 }
 
+/// A file read twice (once for where to start) must be a file: a pipe would hold only the rest
+/// the second time.
+pub fn require_file(path: &Path) -> Result<(), ReplayError> {
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::FileTypeExt;
+        if std::fs::metadata(path).is_ok_and(|m| m.file_type().is_fifo() || m.file_type().is_char_device()) {
+            return Err(ReplayError::Io {
+                path: path.to_path_buf(),
+                action: "cannot read it twice",
+                source: std::io::Error::other("a pipe or device; give a file"),
+            });
+        }
+    }
+    let _ = path;
+    Ok(())
+}
+
 impl Layout {
-    /// The inputs and the truth are read twice (once for where to start), so they must be files:
-    /// a pipe would be empty the second time.
+    /// The inputs and the truth are read twice (once for where to start), so they must be files.
     pub fn check_files(&self) -> Result<(), ReplayError> {
-        #[cfg(unix)]
         if let Layout::Csv { inputs, truth, .. } = self {
-            use std::os::unix::fs::FileTypeExt;
             for path in std::iter::once(inputs).chain(truth) {
-                if std::fs::metadata(path).is_ok_and(|m| m.file_type().is_fifo() || m.file_type().is_char_device()) {
-                    return Err(ReplayError::Io {
-                        path: path.clone(),
-                        action: "cannot read it twice",
-                        source: std::io::Error::other("a pipe or device; give a file"),
-                    });
-                }
+                require_file(path)?;
             }
         }
         Ok(())
+    }
+
+    /// Every file of the log that exists, for the check that none lies inside the output folder.
+    pub fn files(&self) -> Vec<PathBuf> {
+        match self {
+            Layout::Mrclam { dir, robot } => [
+                format!("Robot{robot}_Odometry.dat"),
+                format!("Robot{robot}_Measurement.dat"),
+                format!("Robot{robot}_Groundtruth.dat"),
+                "Landmark_Groundtruth.dat".into(),
+                "Barcodes.dat".into(),
+            ]
+            .iter()
+            .filter_map(|name| find(dir, name).ok())
+            .collect(),
+            Layout::Csv { inputs, observations, landmarks, truth } => {
+                [inputs, observations, landmarks].into_iter().chain(truth).cloned().collect()
+            }
+        }
     }
 
     fn mrclam(dir: &Path, name: &str, columns: &[&str], counter: &Arc<AtomicU64>) -> Result<Table, ReplayError> {
@@ -171,10 +199,23 @@ impl Layout {
 /// Where the filter starts: the time and the pose.
 pub fn start(layout: &Layout, config: &RunConfig) -> Result<(Option<f64>, CommandedUnicycleState), ReplayError> {
     let counter = Arc::new(AtomicU64::new(0));
+    let usable = |table: &Table, t: f64| {
+        if t.abs() >= estimator_replay::replay::MAX_TIME {
+            return Err(ReplayError::Time {
+                path: table.path().to_path_buf(),
+                line: table.line(),
+                message: format!(
+                    "time {t:e} s is beyond {:e} s: are the times in microseconds or nanoseconds? Give them in seconds",
+                    estimator_replay::replay::MAX_TIME
+                ),
+            });
+        }
+        Ok(t)
+    };
     let first_input = {
         let mut t = layout.inputs(&counter)?;
         let time = t.resolve(&["time"], &["v", "omega"])?[0].unwrap_or_default();
-        if t.advance()? { Some(t.number(time)?) } else { None }
+        if t.advance()? { Some(usable(&t, t.number(time)?)?) } else { None }
     };
     if let Some(p) = config.initial_pose {
         return Ok((first_input, CommandedUnicycleState { x: p.x, y: p.y, phi: p.phi }));
@@ -192,15 +233,10 @@ pub fn start(layout: &Layout, config: &RunConfig) -> Result<(Option<f64>, Comman
     let col = |i: usize| cols[i].unwrap_or_default();
     // Start where both the commands and the truth exist: at the first truth row not before the
     // first command.
+    // The rows are in time order (the replay refuses a file that is not), so the first such row
+    // is the earliest.
     while truth.advance()? {
-        let t = truth.number(col(0))?;
-        if t.abs() >= estimator_replay::replay::MAX_TIME {
-            return Err(ReplayError::Time {
-                path: truth.path().to_path_buf(),
-                line: truth.line(),
-                message: format!("time {t:e} s: are the times in microseconds or nanoseconds? Give them in seconds"),
-            });
-        }
+        let t = usable(&truth, truth.number(col(0))?)?;
         if first_input.is_none_or(|t0| t >= t0) {
             let pose = CommandedUnicycleState {
                 x: truth.number(col(1))?,
@@ -338,5 +374,5 @@ pub fn plot_trajectory(
             color: Some(0),
         },
     ];
-    outputs.draw("trajectory.svg", |path| estimator_plots::trajectory(path, title, &paths, landmarks))
+    outputs.draw("trajectory.svg", || estimator_plots::trajectory_svg(title, &paths, landmarks))
 }

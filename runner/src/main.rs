@@ -168,6 +168,9 @@ fn run_landmarks(layout: &Layout, args: &RunArgs, title: &str) -> Result<(), Box
     use std::io::IsTerminal;
     let config = args.config()?;
     let mut outputs = outputs(&args.out)?;
+    for file in layout.files() {
+        outputs.refuse_input(&file)?;
+    }
     let keys = layout.landmarks()?;
     let positions = landmark_positions(&keys);
     let progress = std::io::stderr().is_terminal();
@@ -175,11 +178,18 @@ fn run_landmarks(layout: &Layout, args: &RunArgs, title: &str) -> Result<(), Box
     plot_trajectory(&mut outputs, &report, &positions, title)?;
     let written = outputs.commit()?;
     say(&format!("{report}"))?;
-    let names: Vec<String> = written.iter().map(|p| p.display().to_string()).collect();
+    let names: Vec<String> = written.iter().map(|p| estimator_replay::error::shown(p)).collect();
     say(&format!("wrote {}", names.join(", ")))
 }
 
 fn main() {
+    // Ctrl-C, SIGTERM and SIGHUP end the run without its partial outputs; the previous results
+    // stay. (Without a handler, the outputs' temporaries would be left in the folder.)
+    let _ = ctrlc::set_handler(|| {
+        estimator_replay::outputs::remove_temporaries();
+        let _ = writeln!(std::io::stderr(), "interrupted: nothing was written");
+        std::process::exit(130);
+    });
     // Past a file-size limit (ulimit -f) the kernel would kill the process without a word;
     // ignored, the write fails with EFBIG and the error names the file.
     #[cfg(unix)]
@@ -207,6 +217,11 @@ fn try_main() -> Result<(), Box<dyn std::error::Error>> {
                 Some(path) => RunConfig::from_file(&path)?,
                 None => RunConfig::default(),
             };
+            if base.initial_pose.is_some() {
+                return Err("[initial_pose] is one robot's start pose and mrclam-table runs all five: \
+                            remove it, and each robot starts from its own ground truth"
+                    .into());
+            }
             let mut table = String::from(
                 "| robot | plain RMSE [m] / [rad] | bias RMSE | bias+scale RMSE | b (bias) [mrad/s] | b (bias+scale) [mrad/s] | s (bias+scale) | pose NEES (bias+scale): mean, inside 95 % | gated (bias+scale) | lockouts |\n|---|---|---|---|---|---|---|---|---|---|",
             );
@@ -253,6 +268,7 @@ fn try_main() -> Result<(), Box<dyn std::error::Error>> {
             let p = &mut c.physical;
             (p.a1, p.m1, p.i1, p.g) = (a1.unwrap_or(p.a1), m1.unwrap_or(p.m1), i1.unwrap_or(p.i1), g.unwrap_or(p.g));
             let mut outputs = outputs(&out)?;
+            outputs.refuse_input(&file)?;
             let report = runner::pendulum::run(&file, &c, false, Some(&mut outputs))?;
             runner::pendulum::plot_friction(&mut outputs, &report, c.reference_k1)?;
             let written = outputs.commit()?;
@@ -260,7 +276,7 @@ fn try_main() -> Result<(), Box<dyn std::error::Error>> {
             if let (Some(reference), Some((k1, _))) = (c.reference_k1, report.get("k1")) {
                 say(&format!("  k1 / reference ({reference:.4e}) = {:.3}", k1 / reference))?;
             }
-            let names: Vec<String> = written.iter().map(|p| p.display().to_string()).collect();
+            let names: Vec<String> = written.iter().map(|p| estimator_replay::error::shown(p)).collect();
             say(&format!("wrote {}", names.join(", ")))?;
         }
     }

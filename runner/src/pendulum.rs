@@ -166,6 +166,7 @@ pub fn run(
     outputs: Option<&mut Outputs>,
 ) -> Result<Report, ReplayError> {
     c.validate()?;
+    crate::landmarks::require_file(path)?;
     let (_, theta0, omega0) = first_samples(path)?;
     let filter_error = |e| ReplayError::Filter {
         context: "pendulum settings (encoder_std, omega_walk, k1_mean, k1_std, omega_std, physical)".into(),
@@ -210,5 +211,5 @@ pub fn plot_friction(outputs: &mut Outputs, report: &Report, reference: Option<f
         }],
         reference: reference.map(|r| ("reference k1".to_string(), vec![(span.0, r), (span.1, r)])),
     };
-    outputs.draw("friction.svg", |path| estimator_plots::bands(path, &[panel]))
+    outputs.draw("friction.svg", || estimator_plots::bands_svg(&[panel]))
 }
