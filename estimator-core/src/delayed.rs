@@ -6,22 +6,72 @@
 //!
 //! The history is a ring of fixed capacity, allocated once: stepping allocates nothing. When it is
 //! full, the oldest step is forgotten, so the window that can be rewound is the shorter of
-//! `window` seconds and `capacity` steps.
+//! `window` seconds and `capacity` steps (at most [`MAX_CAPACITY`]); a measurement older than that
+//! is refused with the limit that applied ([`HistoryLimit`]).
 
 use crate::ekf::{Ekf, Innovation};
 use crate::error::EstimatorError;
 use crate::model::{Filter, Model, Observation};
 use std::collections::VecDeque;
 
+/// The most steps a history can hold: a million (83 minutes at 200 Hz). Each step keeps a copy of
+/// the filter, and the history has two rings of `capacity + 3` entries, so a million steps of a
+/// four-state filter (some 310 bytes a step) reserve about 0.6 GB, of a 20-state one some 7 GB.
+/// The rings are reserved fallibly: a capacity the allocator cannot give is refused
+/// ([`DelayedError::Allocation`]).
+pub const MAX_CAPACITY: usize = 1_000_000;
+
+/// Which limit of the history made a measurement too old to fuse.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum HistoryLimit {
+    /// The rewind window: the measurement is more than `seconds` older than the filter's time.
+    Window {
+        /// The window given to [`Delayed::new`].
+        seconds: f64,
+    },
+    /// The ring's capacity: it holds `steps` steps, and has forgotten older ones that the window
+    /// would still have covered.
+    Capacity {
+        /// The capacity given to [`Delayed::new`].
+        steps: usize,
+    },
+    /// The history's start: nothing before the first step it recorded (at time 0, where
+    /// [`Delayed::new`] starts) can be rewound to.
+    Start,
+}
+
+impl core::fmt::Display for HistoryLimit {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            HistoryLimit::Window { seconds } => write!(f, "the rewind window of {seconds} s"),
+            HistoryLimit::Capacity { steps } => {
+                write!(f, "the history's capacity of {steps} steps, which holds less than the window")
+            }
+            HistoryLimit::Start => write!(f, "the start of the history: nothing older was recorded"),
+        }
+    }
+}
+
 /// Why a delayed filter refused a call.
 #[allow(missing_docs)]
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum DelayedError {
-    /// The measurement is older than what the history can rewind.
+    /// The measurement is older than what the history can rewind: `oldest` is the oldest time that
+    /// can still be fused, and `limit` what set it.
     #[error(
-        "measurement at t = {time} s is {age} s old, beyond the rewind window ({window} s, back to t = {oldest} s)"
+        "measurement at t = {time} s is {age} s old, older than the oldest time that can still be fused, \
+         t = {oldest} s, set by {limit}"
     )]
-    TooOld { time: f64, age: f64, window: f64, oldest: f64 },
+    TooOld { time: f64, age: f64, oldest: f64, limit: HistoryLimit },
+    /// The rewind window given to [`Delayed::new`] is not a finite positive number of seconds.
+    #[error("rewind window {window} s is invalid: it must be finite and positive")]
+    InvalidWindow { window: f64 },
+    /// The capacity given to [`Delayed::new`] is zero or above [`MAX_CAPACITY`].
+    #[error("history capacity of {capacity} steps is invalid: it must be at least 1 and at most {max}")]
+    InvalidCapacity { capacity: usize, max: usize },
+    /// The allocator could not give the history's rings.
+    #[error("the history of {capacity} steps could not be allocated ({bytes} bytes for its two rings)")]
+    Allocation { capacity: usize, bytes: usize },
     /// The measurement is later than the filter's time: predict to it first.
     #[error("measurement at t = {time} s is ahead of the filter's time {now} s: predict to it first")]
     Ahead { time: f64, now: f64 },
@@ -81,6 +131,9 @@ pub struct Delayed<
     time: f64,
     window: f64,
     capacity: usize,
+    /// Whether a step was ever forgotten: a ring whose oldest step is later than the window's start
+    /// was trimmed by its capacity if so, and otherwise holds everything since it started.
+    forgotten: bool,
     history: Ring<F, O, NX, NU, NP, N, NZ, ND>,
     /// The steps after a rewind point, set aside while the new measurement is fused.
     later: Ring<F, O, NX, NU, NP, N, NZ, ND>,
@@ -104,6 +157,7 @@ where
             time: self.time,
             window: self.window,
             capacity: self.capacity,
+            forgotten: self.forgotten,
             history,
             later: VecDeque::with_capacity(self.later.capacity()),
         }
@@ -119,15 +173,27 @@ where
     Input<F, NX, NU, NP, N>: Copy,
 {
     /// Wraps `ekf`, at time 0, keeping up to `capacity` steps and `window` seconds of history.
-    pub fn new(ekf: Ekf<F, NX, NU, NP, N>, window: f64, capacity: usize) -> Self {
-        Self {
-            ekf,
-            time: 0.0,
-            window,
-            capacity: capacity.max(1),
-            history: VecDeque::with_capacity(capacity.max(1) + 3),
-            later: VecDeque::with_capacity(capacity.max(1) + 3),
+    ///
+    /// Returns [`DelayedError::InvalidWindow`] for a window that is not finite and positive (NaN,
+    /// infinite, zero, negative), [`DelayedError::InvalidCapacity`] for a capacity of 0 or above
+    /// [`MAX_CAPACITY`], and [`DelayedError::Allocation`] if the rings cannot be allocated.
+    pub fn new(ekf: Ekf<F, NX, NU, NP, N>, window: f64, capacity: usize) -> Result<Self, DelayedError> {
+        if !(window.is_finite() && window > 0.0) {
+            return Err(DelayedError::InvalidWindow { window });
         }
+        if capacity == 0 || capacity > MAX_CAPACITY {
+            return Err(DelayedError::InvalidCapacity { capacity, max: MAX_CAPACITY });
+        }
+        // Room for a split step and the new update beyond the capacity (see `trim`).
+        let room = capacity + 3;
+        let failed = |_| DelayedError::Allocation {
+            capacity,
+            bytes: 2 * room * core::mem::size_of::<Entry<Ekf<F, NX, NU, NP, N>, Input<F, NX, NU, NP, N>, O, O::Data>>(),
+        };
+        let (mut history, mut later) = (VecDeque::new(), VecDeque::new());
+        history.try_reserve_exact(room).map_err(failed)?;
+        later.try_reserve_exact(room).map_err(failed)?;
+        Ok(Self { ekf, time: 0.0, window, capacity, forgotten: false, history, later })
     }
 
     /// The filter at the latest time.
@@ -142,20 +208,39 @@ where
 
     /// The oldest time a measurement can still be fused at.
     pub fn oldest(&self) -> f64 {
-        let stored = self.history.front().map_or(self.time, |e| e.start);
-        stored.max(self.time - self.window)
+        self.stored_from().max(self.time - self.window)
     }
 
-    /// Forgets the steps beyond the capacity and the window. Called after a call's steps are all
-    /// recorded, never during a rewind, so that an error can restore the ring exactly; between
-    /// trims it holds at most three steps more than its capacity (a split step and the new
-    /// update), within the room allocated at `new`.
+    /// When the oldest stored step starts (the latest time if none is).
+    fn stored_from(&self) -> f64 {
+        self.history.front().map_or(self.time, |e| e.start)
+    }
+
+    /// What sets [`oldest`](Self::oldest): the window, or, if the ring does not reach back to the
+    /// window's start, its capacity (it has forgotten steps) or its start (it has not).
+    pub fn limit(&self) -> HistoryLimit {
+        if self.stored_from() <= self.time - self.window {
+            HistoryLimit::Window { seconds: self.window }
+        } else if self.forgotten {
+            HistoryLimit::Capacity { steps: self.capacity }
+        } else {
+            HistoryLimit::Start
+        }
+    }
+
+    /// Forgets the steps beyond the capacity and the window: a step is forgotten by age once the
+    /// next one starts at or before the window's start, so the step that holds that time stays.
+    /// Called after a call's steps are all recorded, never during a rewind, so that an error can
+    /// restore the ring exactly; between trims it holds at most three steps more than its capacity
+    /// (a split step and the new update), within the room allocated at `new`.
     fn trim(&mut self) {
         while self.history.len() > self.capacity {
             self.history.pop_front();
+            self.forgotten = true;
         }
-        while self.history.front().is_some_and(|e| e.start < self.time - self.window) && self.history.len() > 1 {
+        while self.history.get(1).is_some_and(|e| e.start <= self.time - self.window) {
             self.history.pop_front();
+            self.forgotten = true;
         }
     }
 
@@ -199,7 +284,7 @@ where
         }
         let oldest = self.oldest();
         if at < oldest {
-            return Err(DelayedError::TooOld { time: at, age: self.time - at, window: self.window, oldest });
+            return Err(DelayedError::TooOld { time: at, age: self.time - at, oldest, limit: self.limit() });
         }
         // The first step after `at`: one that starts later, or a predict that starts at `at` (an
         // update already fused at `at` stays before the new one); the step before may contain `at`.

@@ -166,7 +166,7 @@ fn motor_step(c: &mut Criterion) {
 /// A measurement that arrives k steps late: rewind, split the step, fuse, replay k steps.
 fn delayed_rewind(c: &mut Criterion) {
     let (generated, _) = bias_filters();
-    let mut delayed = estimator_core::delayed::Delayed::new(generated, 10.0, 200);
+    let mut delayed = estimator_core::delayed::Delayed::new(generated, 10.0, 200).expect("valid window and capacity");
     for _ in 0..150 {
         delayed.predict(&U, DT).expect("finite");
     }
