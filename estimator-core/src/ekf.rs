@@ -153,6 +153,12 @@ fn std_problem(s: f64) -> Option<&'static str> {
     }
 }
 
+/// Why [`Ekf::new`] refuses a transformed parameter's prior whose sigma, held in the filter's
+/// coordinate, is beyond f64.
+const INTERNAL_STD_OVERFLOWS: &str = "its standard deviation in the filter's coordinate (the logit of a #[bounded] \
+    parameter: sigma (1 / (k - lo) + 1 / (hi - k))), or that squared, overflows f64: the prior is far wider than the \
+    mean's distance to its bound";
+
 /// d g / d v by central differences; differences of angle outputs are wrapped.
 pub(crate) fn central_difference<const K: usize, const M: usize>(
     v: &SVector<f64, K>,
@@ -269,6 +275,9 @@ where
     if let Some(i) = (0..NZ).find(|&i| O::ANGLES[i] && z[i].abs() > 1e6) {
         return Err(EstimatorError::ImplausibleAngle { observation, name: O::NAMES[i], value: z[i] });
     }
+    if let Some(i) = (0..NZ).find(|&i| O::POSITIVE[i] && z[i] <= 0.0) {
+        return Err(EstimatorError::NotPositiveMeasurement { observation, name: O::NAMES[i], value: z[i] });
+    }
     let d = data.to_vector();
     check_finite(&d, &<O::Data as NamedVector<ND>>::NAMES, |name, value| EstimatorError::NonFiniteData {
         observation,
@@ -291,8 +300,13 @@ where
     Ok(Linearised { innovation: Innovation { residual, covariance: s, nis }, h, gain, r, chol })
 }
 
-/// P after `Ekf::set_covariance`'s checks: finite, symmetric, no negative variance, positive
-/// semi-definite (no eigenvalue below -1e-12 of the largest); symmetrised.
+/// P after `Ekf::set_covariance`'s checks: finite, symmetric, and positive semi-definite to the
+/// rounding of its eigendecomposition, tolerance = N eps max |eigenvalue|. A variance below
+/// -tolerance is refused naming its component, a smallest eigenvalue below it naming the filter
+/// ([`EstimatorError::NotPositiveSemiDefinite`]). Stored symmetrised; one whose negative
+/// eigenvalues are within the rounding is stored repaired as a step's P is
+/// ([`positive_definite`]: every eigenvalue raised to 1e-14 of the largest), so that the
+/// filter never holds an indefinite P.
 pub(crate) fn checked_covariance<const N: usize>(
     p: &SMatrix<f64, N, N>,
     names: &[&'static str; N],
@@ -305,14 +319,23 @@ pub(crate) fn checked_covariance<const N: usize>(
     if let Some(k) = (p - p.transpose()).iter().position(|d| d.abs() > 1e-12 * p.abs().max().max(1.0)) {
         return Err(invalid(names[k % N], "not symmetric"));
     }
-    if let Some(i) = p.diagonal().iter().position(|&v| v < 0.0) {
+    let p = symmetrise(p);
+    let eigenvalues = symmetric_eigen(&p).0;
+    let tolerance = psd_tolerance(&eigenvalues);
+    if let Some(i) = p.diagonal().iter().position(|&v| v < -tolerance) {
         return Err(invalid(names[i], "a variance must not be negative"));
     }
-    let eigenvalues = symmetric_eigen(p).0;
-    if eigenvalues.min() < -1e-12 * eigenvalues.max().max(0.0) {
-        return Err(invalid(filter, "not positive semi-definite"));
+    let smallest = eigenvalues.min();
+    if smallest < -tolerance {
+        return Err(EstimatorError::NotPositiveSemiDefinite { filter, smallest, tolerance });
     }
-    Ok(symmetrise(p))
+    Ok(if smallest < 0.0 { positive_definite(&p) } else { p })
+}
+
+/// How far below zero rounding can put the eigenvalues, as the Jacobi sweeps compute them, of a
+/// positive semi-definite matrix: N eps times the largest magnitude.
+fn psd_tolerance<const N: usize>(eigenvalues: &SVector<f64, N>) -> f64 {
+    N as f64 * f64::EPSILON * eigenvalues.amax()
 }
 
 /// D P D with D = diag(sqrt(factor)), after checking every factor as a standard deviation.
@@ -541,8 +564,10 @@ where
     /// Creates a filter from named initial values.
     ///
     /// Returns [`EstimatorError::InvalidInit`] if a mean is not finite, or a standard deviation or
-    /// noise density is negative, not finite or so large that its square overflows, and
-    /// [`EstimatorError::InvalidNoise`] if a measurement noise is.
+    /// noise density is negative, not finite or so large that its square overflows, a
+    /// `#[positive]` or `#[bounded]` mean is outside its domain, or a `#[bounded]` parameter's
+    /// sigma is beyond f64 in the filter's logit coordinate (see [`Transform::std_to_internal`]),
+    /// and [`EstimatorError::InvalidNoise`] if a measurement noise is.
     #[allow(clippy::type_complexity)]
     pub fn new(
         init: Init<
@@ -576,6 +601,14 @@ where
                 return Err(EstimatorError::InvalidInit { field: "mean", name: names[i], reason });
             }
             std[i] = t.std_to_internal(mean[i], std[i]);
+            // Only a logit's can overflow: a sigma far wider than k's distance to a bound.
+            if std_problem(std[i]).is_some() {
+                return Err(EstimatorError::InvalidInit {
+                    field: "std",
+                    name: names[i],
+                    reason: INTERNAL_STD_OVERFLOWS,
+                });
+            }
             mean[i] = t.to_internal(mean[i]);
         }
         let mut x = mean;
@@ -941,8 +974,11 @@ where
     }
 
     /// Replaces the covariance. Returns [`EstimatorError::InvalidInit`], and changes nothing, if it is
-    /// not finite, not symmetric, has a negative variance, or is not positive semi-definite (an
-    /// eigenvalue below -1e-12 of the largest).
+    /// not finite, not symmetric or has a negative variance, and
+    /// [`EstimatorError::NotPositiveSemiDefinite`] if an eigenvalue is below zero by more than the
+    /// rounding of the eigendecomposition (N eps times the largest magnitude). A P indefinite only
+    /// within that rounding is stored with its eigenvalues raised to 1e-14 of the largest, as a
+    /// step repairs one.
     pub fn set_covariance(&mut self, p: SMatrix<f64, N, N>) -> Result<(), EstimatorError> {
         self.p = checked_covariance(&p, &<F::Augmented as NamedVector<N>>::NAMES, F::NAME)?;
         Ok(())
@@ -1079,6 +1115,59 @@ mod tests {
             }
             assert!((v.transpose() * v - Matrix3::identity()).norm() < 1e-15);
         }
+    }
+
+    /// The smallest eigenvalue of a symmetric matrix, by nalgebra's decomposition (independent of
+    /// the Jacobi sweeps the check uses).
+    fn smallest_eigenvalue(p: &Matrix3<f64>) -> f64 {
+        nalgebra::DMatrix::from_column_slice(3, 3, p.as_slice()).symmetric_eigen().eigenvalues.min()
+    }
+
+    const NAMES: [&str; 3] = ["a", "b", "c"];
+
+    /// The rule of `checked_covariance`: below zero by more than N eps times the largest magnitude
+    /// is refused, within it is accepted and stored repaired. A diagonal P has its eigenvalues
+    /// exactly, so the variance check (the same tolerance) is tested at the boundary itself.
+    #[test]
+    fn a_covariance_indefinite_beyond_rounding_is_refused_and_within_it_repaired() {
+        let tolerance = 3.0 * f64::EPSILON * 2.0;
+        let diag = |c: f64| Matrix3::from_diagonal(&Vector3::new(2.0, 1.0, c));
+        let err = checked_covariance(&diag(-1.01 * tolerance), &NAMES, "f").unwrap_err();
+        assert_eq!(
+            err,
+            EstimatorError::InvalidInit { field: "covariance", name: "c", reason: "a variance must not be negative" }
+        );
+        let stored = checked_covariance(&diag(-0.99 * tolerance), &NAMES, "f").expect("within rounding");
+        // Raised as a step's repair raises it: to 1e-14 of the largest, nothing else moved.
+        assert_eq!(stored, diag(2e-14));
+        assert_eq!(checked_covariance(&diag(0.0), &NAMES, "f").expect("semi-definite"), diag(0.0));
+        // Rotated: an eigenvalue of -1e-9 beside 1 is refused, with its value; one of -1e-17 is
+        // accepted and stored with none negative.
+        let q = nalgebra::Rotation3::from_euler_angles(0.4, -1.1, 2.3).into_inner();
+        let rotated = |c: f64| symmetrise(&(q * diag(c) * q.transpose()));
+        match checked_covariance(&rotated(-1e-9), &NAMES, "f") {
+            Err(EstimatorError::NotPositiveSemiDefinite { filter: "f", smallest, tolerance: t }) => {
+                assert!((smallest + 1e-9).abs() < 1e-14, "{smallest}");
+                assert!((t - tolerance).abs() < 1e-15 * tolerance, "{t}");
+            }
+            other => panic!("{other:?}"),
+        }
+        for c in [-1e-17, -0.25 * tolerance] {
+            let stored = checked_covariance(&rotated(c), &NAMES, "f").expect("within rounding");
+            assert!(smallest_eigenvalue(&stored) > 0.0, "{c}: {stored}");
+            assert!(stored.cholesky().is_some());
+            assert!((stored - rotated(c)).abs().max() < 1e-13, "{c}: moved by {}", (stored - rotated(c)).abs().max());
+        }
+        // Beyond the rounding by a margin the rounding cannot close: four times the tolerance.
+        assert!(matches!(
+            checked_covariance(&rotated(-4.0 * tolerance), &NAMES, "f"),
+            Err(EstimatorError::NotPositiveSemiDefinite { .. })
+        ));
+        // The message names the filter and the value.
+        let err = checked_covariance(&rotated(-1e-9), &NAMES, "BiasEkf").unwrap_err();
+        let EstimatorError::NotPositiveSemiDefinite { smallest, .. } = err else { panic!("{err:?}") };
+        let named = format!("`BiasEkf` is not positive semi-definite: smallest eigenvalue {smallest:e}, below");
+        assert!(err.to_string().contains(&named), "{err}");
     }
 
     /// The repair raises only the eigenvalues below the floor, and moves P by no more than that.

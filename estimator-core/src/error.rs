@@ -21,6 +21,12 @@ pub enum EstimatorError {
     /// An angle output so large that wrapping it would be meaningless (a wrong unit, a corrupt row).
     #[error("angle `{name}` of observation `{observation}` is {value:e} rad, beyond +-1e6 rad: not an angle")]
     ImplausibleAngle { observation: &'static str, name: &'static str, value: f64 },
+    /// A `#[positive]` output (a range) measured zero or negative: a landmark at the sensor, or a
+    /// sensor's "no return" code. Its other outputs (a bearing) mean nothing then.
+    #[error(
+        "output `{name}` of observation `{observation}` is {value:e}, but it is `#[positive]`: the measurement is refused"
+    )]
+    NotPositiveMeasurement { observation: &'static str, name: &'static str, value: f64 },
     /// A per-measurement datum (for example a landmark coordinate) is NaN or infinite.
     #[error("data `{name}` of observation `{observation}` is not finite ({value})")]
     NonFiniteData { observation: &'static str, name: &'static str, value: f64 },
@@ -37,6 +43,13 @@ pub enum EstimatorError {
     /// The measurement failed the chi-square gate.
     #[error("observation `{observation}` rejected by the gate: NIS {nis:.3} > threshold {threshold:.3}")]
     Gated { observation: &'static str, nis: f64, threshold: f64 },
+    /// A covariance given to `set_covariance` has an eigenvalue below zero by more than the rounding
+    /// of its eigendecomposition, `tolerance` = N eps times the largest eigenvalue's magnitude.
+    #[error(
+        "covariance given to `{filter}` is not positive semi-definite: smallest eigenvalue {smallest:e}, below the \
+         rounding of its eigendecomposition (-{tolerance:e}, N eps times the largest magnitude)"
+    )]
+    NotPositiveSemiDefinite { filter: &'static str, smallest: f64, tolerance: f64 },
     /// An initial value is invalid (a negative or non-finite standard deviation, a non-finite mean).
     #[error("initial `{field}` of `{name}` is invalid: {reason}")]
     InvalidInit { field: &'static str, name: &'static str, reason: &'static str },

@@ -25,6 +25,9 @@ pub trait NamedVector<const K: usize>: Copy {
     const NAMES: [&'static str; K];
     /// Which components are angles, wrapped to (-pi, pi].
     const ANGLES: [bool; K] = [false; K];
+    /// Which components must be positive: an observation's `#[positive]` outputs (a range). A
+    /// measurement whose such output is not is refused, and the filter left as it was.
+    const POSITIVE: [bool; K] = [false; K];
     /// Returns the fields as a vector.
     fn to_vector(&self) -> SVector<f64, K>;
     /// Builds the struct from a vector.
@@ -213,7 +216,17 @@ impl Transform {
         match self {
             Transform::Identity => k,
             Transform::Log if k > 0.0 => crate::math::ln(k),
-            Transform::Logit { lo, hi } if lo < k && k < hi => crate::math::ln((k - lo) / (hi - k)),
+            Transform::Logit { lo, hi } if lo < k && k < hi => {
+                let (above, below) = (k - lo, hi - k);
+                let ratio = above / below;
+                // A ratio beyond f64 (k within a rounding of hi with a far lower bound) or below
+                // its normal range takes the logarithms apart: ln(above) - ln(below) is finite.
+                if ratio.is_finite() && ratio >= f64::MIN_POSITIVE {
+                    crate::math::ln(ratio)
+                } else {
+                    crate::math::ln(above) - crate::math::ln(below)
+                }
+            }
             _ => f64::NAN,
         }
     }
@@ -223,6 +236,12 @@ impl Transform {
         match self {
             Transform::Identity => theta,
             Transform::Log => theta.exp(),
+            // The logistic through e = exp(-|theta|) <= 1: for theta < 0, lo + (hi - lo) e / (1 + e),
+            // which keeps k - lo where 1 / (1 + exp(-theta)) would overflow to lo exactly.
+            Transform::Logit { lo, hi } if theta.re() < 0.0 => {
+                let e = theta.exp();
+                D::from(lo) + D::from(hi - lo) * e / (D::from(1.0) + e)
+            }
             Transform::Logit { lo, hi } => D::from(lo) + D::from(hi - lo) / (D::from(1.0) + (-theta).exp()),
         }
     }
@@ -234,27 +253,55 @@ impl Transform {
             Transform::Identity => 1.0,
             Transform::Log => crate::math::exp(theta),
             Transform::Logit { lo, hi } => {
-                let k = self.to_external(theta);
-                (k - lo) * (hi - k) / (hi - lo)
+                // (k - lo)(hi - k) / (hi - lo) = (hi - lo) e / (1 + e)^2 with e = exp(-|theta|) <= 1:
+                // from theta itself, so that it underflows only where the slope does (k - lo
+                // recomputed from theta is lost to rounding near a bound).
+                let e = crate::math::exp(-crate::math::abs(theta));
+                (hi - lo) * e / ((1.0 + e) * (1.0 + e))
             }
         }
     }
 
     /// theta's standard deviation for k's: for a log, the lognormal whose median is k and whose
     /// spread matches, sigma_theta^2 = ln(1 + (sigma_k / k)^2) (the delta method sigma_k / k when
-    /// that is small); otherwise the delta method.
+    /// that is small); for a logit the delta method, sigma_k (1 / (k - lo) + 1 / (hi - k)).
+    ///
+    /// Finite for every k inside the domain and finite sigma_k for a log (at most 54 for any
+    /// f64): where (sigma_k / k)^2 overflows it is 2 ln(sigma_k / k) + ln(1 + (k / sigma_k)^2).
+    /// A logit's overflows only for a sigma_k beyond f64::MAX times k's distance to a bound;
+    /// [`Ekf::new`](crate::Ekf::new) refuses such a prior.
     pub fn std_to_internal(self, k: f64, sigma_k: f64) -> f64 {
         match self {
-            Transform::Log => crate::math::sqrt(crate::math::ln_1p((sigma_k / k) * (sigma_k / k))),
-            _ => sigma_k / self.slope(self.to_internal(k)),
+            Transform::Identity => sigma_k,
+            Transform::Log => {
+                let r = sigma_k / k;
+                if r < 1e-8 {
+                    // ln(1 + r^2) = r^2 (1 - r^2 / 2 + ...): r itself to rounding, also where r^2
+                    // is below the normal range.
+                    r
+                } else if (r * r).is_finite() {
+                    crate::math::sqrt(crate::math::ln_1p(r * r))
+                } else {
+                    // r > 1.3e154: ln(1 + r^2) = 2 ln r + ln(1 + 1 / r^2), with ln r taken
+                    // apart so that r itself may overflow.
+                    let q = k / sigma_k;
+                    crate::math::sqrt(2.0 * (crate::math::ln(sigma_k) - crate::math::ln(k)) + crate::math::ln_1p(q * q))
+                }
+            }
+            // Each term alone: (hi - lo) / ((k - lo)(hi - k)) would lose a product below f64's range.
+            Transform::Logit { lo, hi } => sigma_k / (k - lo) + sigma_k / (hi - k),
         }
     }
 
     /// k's standard deviation for theta's: the inverse of [`std_to_internal`](Self::std_to_internal).
+    /// For a log, e^theta sqrt(e^(sigma_theta^2) - 1) computed as
+    /// e^(theta + sigma_theta^2 / 2) sqrt(1 - e^(-sigma_theta^2)): one exponential, which
+    /// overflows only where the result does.
     pub fn std_to_external(self, theta: f64, sigma_theta: f64) -> f64 {
         match self {
             Transform::Log => {
-                crate::math::exp(theta) * crate::math::sqrt(crate::math::exp_m1(sigma_theta * sigma_theta))
+                let s2 = sigma_theta * sigma_theta;
+                crate::math::exp(theta + 0.5 * s2) * crate::math::sqrt(-crate::math::exp_m1(-s2))
             }
             _ => self.slope(theta) * sigma_theta,
         }
@@ -314,5 +361,85 @@ mod tests {
         }
         // num-dual's own is NaN out there: the reason for this one.
         assert!(num_dual::DualNum::tanh(&Dual64::from_re(800.0).derivative()).re.is_nan());
+    }
+
+    fn close(a: f64, b: f64, tol: f64) -> bool {
+        (a - b).abs() <= tol * b.abs()
+    }
+
+    /// A small mean with a wide sigma: ln(1 + (sigma / k)^2) is finite, 2 ln(sigma / k) to f64
+    /// (the decimal exponents give it exactly, 600 ln 10 for 1 against 1e-300), where (sigma /
+    /// k)^2 overflows and the plain formula gave infinity; and it comes back to sigma.
+    #[test]
+    fn log_sigma_is_finite_for_a_small_mean_and_a_wide_prior() {
+        let ln10 = core::f64::consts::LN_10;
+        let log = Transform::Log;
+        for (k, sigma, variance) in
+            [(1e-300, 1.0, 600.0 * ln10), (1e-200, 1e10, 420.0 * ln10), (1e-10, 1e150, 320.0 * ln10)]
+        {
+            let s = log.std_to_internal(k, sigma);
+            assert!(close(s * s, variance, 1e-14), "k {k}, sigma {sigma}: {} vs {variance}", s * s);
+            let back = log.std_to_external(log.to_internal(k), s);
+            assert!(close(back, sigma, 1e-11), "k {k}: sigma back {back}");
+        }
+        // The smallest positive f64, 2^-1074: sigma / k overflows itself; 2 ln(2^1074).
+        let s = log.std_to_internal(f64::from_bits(1), 1.0);
+        assert!(close(s * s, 2.0 * 1074.0 * core::f64::consts::LN_2, 1e-14), "{s}");
+        // Either side of the switch, r^2 just finite and just beyond: both 2 ln r to rounding.
+        for r in [1.3e154, 1.35e154] {
+            let s = log.std_to_internal(1.0, r);
+            assert!(close(s * s, 2.0 * r.ln(), 1e-15), "r {r}: {}", s * s);
+        }
+        // An ordinary prior: ln(1 + 100) for sigma ten times k; and a tiny r is r itself, where
+        // r^2 is below the normal range (the plain formula gave 0 there).
+        assert!(close(log.std_to_internal(0.01, 0.1).powi(2), 101f64.ln(), 1e-15));
+        assert_eq!(log.std_to_internal(1.0, 1e-200), 1e-200);
+        assert!(close(log.std_to_internal(1.0, 1e-9), 1e-9, 1e-16));
+        assert_eq!(log.std_to_internal(0.5, 0.0), 0.0);
+        // The way back of an ordinary one: k sqrt(e^(s^2) - 1).
+        let s = 0.3;
+        assert!(close(log.std_to_external(0.2, s), 0.2f64.exp() * (s * s).exp_m1().sqrt(), 1e-14));
+    }
+
+    /// The logit's delta method sigma (1 / (k - lo) + 1 / (hi - k)) where the product
+    /// (k - lo)(hi - k) is below f64's range, and its slope and k where exp(-theta) overflows
+    /// (k recomputed from theta lost k - lo there: a slope of 0, a k of lo itself).
+    #[test]
+    fn logit_sigma_slope_and_value_near_a_bound() {
+        let narrow = Transform::Logit { lo: 0.0, hi: 1e-100 };
+        // k = 1e-250: (k - lo)(hi - k) = 1e-350 underflowed, and sigma / 0 was infinite.
+        let s = narrow.std_to_internal(1e-250, 1e-260);
+        assert!(close(s, 1e-10 + 1e-160, 1e-15), "{s}");
+        let unit = Transform::Logit { lo: 0.0, hi: 1.0 };
+        assert!(close(unit.std_to_internal(0.25, 0.1), 0.1 / (0.25 * 0.75), 1e-15));
+        // Slope: (hi - lo) e / (1 + e)^2, e = exp(-|theta|), against the logistic's derivative.
+        let g = Transform::Logit { lo: 5.0, hi: 15.0 };
+        assert_eq!(g.slope(0.0), 2.5);
+        assert!(close(g.slope(1.5f64.ln()), 6.0 * 4.0 / 10.0, 1e-15));
+        for theta in [-40.0, 40.0] {
+            let e = (-40f64).exp();
+            assert!(close(g.slope(theta), 10.0 * e / ((1.0 + e) * (1.0 + e)), 1e-15), "{theta}: {}", g.slope(theta));
+        }
+        // The value below theta = -709.8, where 1 / (1 + exp(-theta)) is 1 / inf: e^theta / (1 + e^theta).
+        assert_eq!(unit.to_external(-720.0f64), (-720f64).exp());
+        assert!(unit.to_external(-720.0f64) > 0.0);
+        // Dual numbers through both branches give the slope.
+        for theta in [-720.0, -40.0, -1.0, 0.0, 2.0, 40.0] {
+            let k = g.to_external(Dual64::from_re(theta).derivative());
+            assert!(close(k.eps, g.slope(theta), 1e-15), "{theta}: {} vs {}", k.eps, g.slope(theta));
+            assert_eq!(k.re, g.to_external(theta));
+        }
+        // A ratio (k - lo) / (hi - k) beyond f64: the logarithms taken apart, 300 ln 10 + 53 ln 2.
+        let wide = Transform::Logit { lo: -1e300, hi: 1.0 };
+        let theta = wide.to_internal(1.0 - f64::EPSILON / 2.0);
+        let expected = 300.0 * core::f64::consts::LN_10 + 53.0 * core::f64::consts::LN_2;
+        assert!(close(theta, expected, 1e-15), "{theta} vs {expected}");
+        // A ratio below the normal range rounds to its few bits (3/4 of 2^-1074 to 2^-1074): the
+        // logarithms apart too, ln(3 2^-1074) - ln 4.
+        let theta = Transform::Logit { lo: 0.0, hi: 4.0 }.to_internal(f64::from_bits(3));
+        let expected = -1074.0 * core::f64::consts::LN_2 + 0.75f64.ln();
+        assert!(close(theta, expected, 1e-15), "{theta} vs {expected}");
+        assert_eq!(unit.to_internal(0.5), 0.0);
+        assert!(close(unit.to_internal(0.75), 3f64.ln(), 1e-15));
     }
 }

@@ -73,7 +73,8 @@ pub(crate) enum Scaling {
 
 impl Scaling {
     /// The factor that multiplies Ju diag(s^2) Ju' for one step; `None` when the step adds nothing
-    /// (a zero step, where Ju = 0 and the density form would divide 0 by 0).
+    /// (a zero step, where Ju = 0 and the density form would divide 0 by 0). Infinite for a
+    /// positive dt below 1 / f64::MAX, which `StepNoise::add_to` takes another way.
     pub(crate) fn input_factor(self, dt: f64) -> Option<f64> {
         match self {
             Scaling::Density if dt > 0.0 => Some(1.0 / dt),
@@ -128,7 +129,11 @@ impl<const N: usize, const NU: usize> StepNoise<N, NU> {
         moving: &[bool; N],
     ) {
         if let Some(factor) = input_factor {
-            crate::covariance::add_input_noise(p, ju, &(self.input_var * factor), moving);
+            if factor.is_finite() {
+                crate::covariance::add_input_noise(p, ju, &(self.input_var * factor), moving);
+            } else {
+                Self::add_short_step_input_noise(p, ju, &self.input_var, dt, moving);
+            }
         }
         for k in (0..N).filter(|&k| self.walk[k] != 0.0) {
             let s = self.walk[k];
@@ -138,6 +143,26 @@ impl<const N: usize, const NU: usize> StepNoise<N, NU> {
                 Scaling::Density => crate::covariance::add_walk(p, j, k, s * s * dt, moving),
             }
         }
+    }
+}
+
+impl<const N: usize, const NU: usize> StepNoise<N, NU> {
+    /// The input noise Ju S Ju' / dt of a step so short that 1 / dt overflows (a subnormal dt,
+    /// below 1 / f64::MAX = 5.6e-309 s), as (Ju / sqrt(dt)) S (Ju / sqrt(dt))': 1 / sqrt(dt) is
+    /// at most 4.5e161, and Ju, about dt times df/du, scaled by it is about sqrt(dt) df/du, so no
+    /// intermediate overflows and the noise underflows towards dt S, as it should. Kept out of
+    /// line: the ordinary step takes the 1 / dt above.
+    #[cold]
+    #[inline(never)]
+    fn add_short_step_input_noise(
+        p: &mut SMatrix<f64, N, N>,
+        ju: &SMatrix<f64, N, NU>,
+        input_var: &SVector<f64, NU>,
+        dt: f64,
+        moving: &[bool; N],
+    ) {
+        let scaled = ju * (1.0 / crate::math::sqrt(dt));
+        crate::covariance::add_input_noise(p, &scaled, input_var, moving);
     }
 }
 
@@ -169,6 +194,37 @@ mod tests {
         assert_eq!(Scaling::Density.input_factor(0.0), None);
         assert_eq!(Scaling::PerStep.input_factor(0.0), Some(1.0));
         assert_eq!(Scaling::PerStep.input_factor(0.25), Some(1.0));
+    }
+
+    /// Ju S Ju' / dt for Ju = dt B (an Euler step): dt B S B', through 1 / dt on an ordinary step
+    /// and through Ju / sqrt(dt) where 1 / dt overflows, with nothing infinite on the way.
+    #[test]
+    fn input_noise_of_a_subnormal_step_is_finite_and_dt_b_s_b() {
+        let b = SMatrix::<f64, 2, 1>::new(0.8, 0.6);
+        let noise = StepNoise::<2, 1>::new(SVector::zeros(), Scaling::Density, SVector::from([0.5]), Scaling::Density);
+        let eye = SMatrix::<f64, 2, 2>::identity();
+        let added = |dt: f64| {
+            let mut p = SMatrix::<f64, 2, 2>::zeros();
+            noise.add_to(&mut p, &eye, &(b * dt), noise.input_factor(dt), dt, &[true, true]);
+            p
+        };
+        // 1 / dt is finite at 1e-300 and infinite at 1e-310.
+        for dt in [1e-3, 1e-300] {
+            let want = b * b.transpose() * (0.25 * dt);
+            assert!((added(dt) - want).abs().max() <= 1e-15 * want.abs().max(), "{dt}: {}", added(dt));
+        }
+        let mut p = SMatrix::<f64, 2, 2>::zeros();
+        let dt = 1e-3;
+        StepNoise::<2, 1>::add_short_step_input_noise(&mut p, &(b * dt), &SVector::from([0.25]), dt, &[true, true]);
+        let want = b * b.transpose() * (0.25 * dt);
+        assert!((p - want).abs().max() <= 1e-15 * want.abs().max(), "the short-step form at 1e-3: {p}");
+        // Subnormal: Ju = dt B and the result hold few bits, so to their grid (4.9e-324), 0 at 5e-324.
+        for dt in [1e-310, 5e-324] {
+            assert!(noise.input_factor(dt).is_some_and(f64::is_infinite));
+            let (got, want) = (added(dt), b * b.transpose() * (0.25 * dt));
+            assert!(got.iter().all(|v| v.is_finite()), "{dt}: {got:?}");
+            assert!((got - want).abs().max() <= 1e-9 * want.abs().max() + 1e-322, "{dt}: {got:?} vs {want:?}");
+        }
     }
 
     #[test]

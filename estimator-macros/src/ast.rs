@@ -58,6 +58,9 @@ pub struct Var {
     pub name: Ident,
     /// `#[angle]`, with the attribute kept to report misuse at it.
     pub angle: Option<Attribute>,
+    /// `#[positive]` on an observation output (a range): a measurement that is not positive is
+    /// refused. Kept to report misuse at it.
+    pub positive: Option<Attribute>,
 }
 
 /// A parameter and its nominal value.

@@ -328,6 +328,13 @@ fn check_process_target(
     if let Some(attr) = &target.angle {
         cx.error(attr.span(), "mark the state as `#[angle]` in `states { ... }`, not in its equation");
     }
+    if let Some(attr) = &target.positive {
+        cx.error(
+            attr.span(),
+            "`#[positive]` on an equation applies to observation outputs (a range); a state is not checked, \
+             and a parameter is kept positive by `params { #[positive] k = ... }`",
+        );
+    }
     let name = &target.name;
     match globals.get(&name.to_string()) {
         Some(Kind::State) => model.states.iter().position(|s| s.name == *name),
@@ -401,7 +408,12 @@ fn lower_observation(cx: &mut Ctxt, globals: &HashMap<String, Kind>, obs: &Obser
                     continue;
                 }
                 outputs.push((
-                    Var { docs: target.docs.clone(), name: target.name.clone(), angle: target.angle.clone() },
+                    Var {
+                        docs: target.docs.clone(),
+                        name: target.name.clone(),
+                        angle: target.angle.clone(),
+                        positive: target.positive.clone(),
+                    },
                     ex,
                 ));
                 scope.entry(target.name.to_string()).or_insert(Kind::Output);

@@ -101,11 +101,12 @@ struct Field {
     name: Ident,
     docs: Vec<Attribute>,
     angle: bool,
+    positive: bool,
 }
 
 impl Field {
     fn of(v: &Var) -> Self {
-        Field { name: v.name.clone(), docs: v.docs.clone(), angle: v.angle.is_some() }
+        Field { name: v.name.clone(), docs: v.docs.clone(), angle: v.angle.is_some(), positive: v.positive.is_some() }
     }
 }
 
@@ -123,6 +124,11 @@ fn named_struct(
     let name_strs: Vec<String> = names.iter().map(|n| n.to_string()).collect();
     let docs = fields.iter().map(|f| &f.docs);
     let angles = fields.iter().map(|f| f.angle);
+    // Only a struct with a `#[positive]` output says so; the others keep the trait's default.
+    let positive = fields.iter().any(|f| f.positive).then(|| {
+        let flags = fields.iter().map(|f| f.positive);
+        quote!(const POSITIVE: [bool; #k] = [#(#flags),*];)
+    });
     let idx: Vec<Literal> = (0..fields.len()).map(lit).collect();
     let consts: Vec<Ident> = names.iter().map(|n| format_ident!("{}", n.to_string().to_uppercase())).collect();
     let const_docs = name_strs.iter().map(|n| format!("Index of `{n}` in the vector form."));
@@ -159,6 +165,7 @@ fn named_struct(
         impl #rt::NamedVector<#k> for #ty {
             const NAMES: [&'static str; #k] = [#(#name_strs),*];
             const ANGLES: [bool; #k] = [#(#angles),*];
+            #positive
             fn to_vector(&self) -> #rt::SVector<f64, #k> {
                 <#rt::SVector<f64, #k>>::from([#(self.#names),*])
             }
@@ -429,7 +436,7 @@ fn expand_observation(model: &Model, ir: &ObservationIr, obs: &crate::ast::Obser
     let bind_data = bind_consts(&data, &d);
     let out_fields: Vec<Field> = ir.outputs.iter().map(|(v, _)| Field::of(v)).collect();
     let data_fields: Vec<Field> =
-        data.iter().map(|n| Field { name: (*n).clone(), docs: vec![], angle: false }).collect();
+        data.iter().map(|n| Field { name: (*n).clone(), docs: vec![], angle: false, positive: false }).collect();
     let meas_doc =
         format!("A measurement of observation `{name}` of [`{}`] (also its noise, as standard deviations).", decl.name);
     let meas_struct = named_struct(vis, name, &meas_doc, &out_fields, None);
@@ -546,12 +553,18 @@ fn expand_filter(model: &Model, ir: &FilterIr, filter: &crate::ast::FilterDecl) 
                         name: Ident::new(&format!("{rotation}_{a}"), rotation.span()),
                         docs: vec![doc.clone()],
                         angle: false,
+                        positive: false,
                     }));
                     i += 4;
                 }
                 None => {
                     let f = &fields[i];
-                    tangent_fields.push(Field { name: f.name.clone(), docs: f.docs.clone(), angle: f.angle });
+                    tangent_fields.push(Field {
+                        name: f.name.clone(),
+                        docs: f.docs.clone(),
+                        angle: f.angle,
+                        positive: false,
+                    });
                     i += 1;
                 }
             }

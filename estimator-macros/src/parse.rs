@@ -233,14 +233,15 @@ fn split_attrs(attrs: Vec<Attribute>) -> syn::Result<(Vec<Attribute>, Option<Att
         } else if attr.path().is_ident("positive") || attr.path().is_ident("bounded") {
             return Err(syn::Error::new_spanned(
                 attr.path(),
-                "`#[positive]` and `#[bounded(lo, hi)]` apply to parameters only: a filter keeps an estimated \
-                 parameter inside its domain",
+                "`#[positive]` and `#[bounded(lo, hi)]` apply to parameters, where a filter keeps an estimated \
+                 parameter inside its domain; `#[positive]` also to an observation output (`#[positive] range = ...;`), \
+                 whose measurements must be positive",
             ));
         } else {
             return Err(syn::Error::new_spanned(
                 attr.path(),
                 format!(
-                    "unknown attribute `#[{}]`; the model language knows `#[angle]`, `#[rotation]` (on states), `#[positive]` and `#[bounded(lo, hi)]` (on parameters) and doc comments",
+                    "unknown attribute `#[{}]`; the model language knows `#[angle]`, `#[rotation]` (on states), `#[positive]` (on parameters and observation outputs), `#[bounded(lo, hi)]` (on parameters) and doc comments",
                     quote::ToTokens::to_token_stream(attr.path()).to_string().replace(' ', "")
                 ),
             ));
@@ -323,7 +324,12 @@ fn parse_var(input: ParseStream, allow_rotation: bool, groups: &mut Vec<VectorGr
         }
         let components: Vec<Var> = ["w", "x", "y", "z"]
             .iter()
-            .map(|a| Var { docs: docs.clone(), name: Ident::new(&format!("{name}_{a}"), name.span()), angle: None })
+            .map(|a| Var {
+                docs: docs.clone(),
+                name: Ident::new(&format!("{name}_{a}"), name.span()),
+                angle: None,
+                positive: None,
+            })
             .collect();
         groups.push(VectorGroup {
             name: name.clone(),
@@ -334,7 +340,7 @@ fn parse_var(input: ParseStream, allow_rotation: bool, groups: &mut Vec<VectorGr
         return Ok(components);
     }
     let names = vector.unwrap_or_else(|| vec![name]);
-    Ok(names.into_iter().map(|name| Var { docs: docs.clone(), name, angle: angle.clone() }).collect())
+    Ok(names.into_iter().map(|name| Var { docs: docs.clone(), name, angle: angle.clone(), positive: None }).collect())
 }
 
 fn parse_vars(input: ParseStream, allow_rotation: bool, groups: &mut Vec<VectorGroup>) -> syn::Result<Vec<Var>> {
@@ -369,7 +375,7 @@ fn parse_params(input: ParseStream, groups: &mut Vec<VectorGroup>) -> syn::Resul
         content.parse::<Token![=]>()?;
         let nominal: Expr = content.parse()?;
         match vector {
-            None => params.push(Param { var: Var { docs, name, angle }, nominal, domain }),
+            None => params.push(Param { var: Var { docs, name, angle, positive: None }, nominal, domain }),
             Some(components) => {
                 // `g[3] = [0.0, 0.0, 9.81]`, or one value for all three.
                 let nominals: Vec<Expr> = match &nominal {
@@ -384,7 +390,7 @@ fn parse_params(input: ParseStream, groups: &mut Vec<VectorGroup>) -> syn::Resul
                 };
                 for (c, nominal) in components.into_iter().zip(nominals) {
                     params.push(Param {
-                        var: Var { docs: docs.clone(), name: c, angle: angle.clone() },
+                        var: Var { docs: docs.clone(), name: c, angle: angle.clone(), positive: None },
                         nominal,
                         domain,
                     });
@@ -419,6 +425,16 @@ fn parse_body(input: ParseStream) -> syn::Result<Vec<Stmt>> {
             end_of_statement(&content, &expr)?;
             stmts.push(Stmt::Let { attrs, name, expr: Box::new(expr) });
         } else {
+            // `#[positive]` on an assignment marks an observation output (checked in `check`).
+            let (positive, attrs): (Vec<Attribute>, Vec<Attribute>) =
+                attrs.into_iter().partition(|a| a.path().is_ident("positive"));
+            let positive = match positive.into_iter().next() {
+                Some(attr) => {
+                    attr.meta.require_path_only()?;
+                    Some(attr)
+                }
+                None => None,
+            };
             let (docs, angle) = split_attrs(attrs)?;
             let name: Ident = content.parse()?;
             component_target(&content, &name)?;
@@ -426,7 +442,7 @@ fn parse_body(input: ParseStream) -> syn::Result<Vec<Stmt>> {
             content.parse::<Token![=]>()?;
             let expr: Expr = content.parse()?;
             end_of_statement(&content, &expr)?;
-            stmts.push(Stmt::Assign { target: Var { docs, name, angle }, expr: Box::new(expr) });
+            stmts.push(Stmt::Assign { target: Var { docs, name, angle, positive }, expr: Box::new(expr) });
         }
     }
     Ok(stmts)

@@ -25,7 +25,7 @@ estimator_core::model! {
         }
         /// Range and bearing to a landmark at (xa, ya).
         observation RangeBearing(xa, ya) {
-            range = ((xa - x).powi(2) + (ya - y).powi(2)).sqrt();
+            #[positive] range = ((xa - x).powi(2) + (ya - y).powi(2)).sqrt();
             #[angle] bearing = (ya - y).atan2(xa - x) - phi;
         }
         /// Pose only: the commands are taken as they are.

@@ -21,7 +21,7 @@ estimator_core::model! {
         observation RangeBearing(xa, ya) {
             let xs = x + d * phi.cos();
             let ys = y + d * phi.sin();
-            range = ((xa - xs).powi(2) + (ya - ys).powi(2)).sqrt();
+            #[positive] range = ((xa - xs).powi(2) + (ya - ys).powi(2)).sqrt();
             #[angle] bearing = (ya - ys).atan2(xa - xs) - phi;
         }
         /// The simple EKF: the bias is ignored.

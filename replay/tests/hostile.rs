@@ -634,3 +634,24 @@ proptest! {
         }
     }
 }
+
+/// A sighting with range 0 (the landmark "at the sensor") is refused as invalid, named by line,
+/// and changes nothing: the same estimate and sigmas as without it.
+#[test]
+fn a_sighting_at_range_zero_is_invalid_and_changes_nothing() {
+    let d = dir("range-zero");
+    good_log(&d);
+    let without = replay(&d, Settings::default()).expect("runs");
+    let text = std::fs::read_to_string(d.join("obs.csv")).expect("read");
+    let mut lines: Vec<&str> = text.lines().collect();
+    // At an input's time, so that it splits no predict.
+    lines.insert(3, "1.0,0.0,0.3,5.0,0.0");
+    std::fs::write(d.join("obs.csv"), lines.join("\n") + "\n").expect("write");
+    let with = replay(&d, Settings::default()).expect("runs");
+    let s = &with.streams[0];
+    assert_eq!((s.invalid, s.accepted), (1, 20));
+    let reason = s.first_invalid.as_deref().expect("a reason");
+    assert!(reason.starts_with("line 4:") && reason.contains("`range`") && reason.contains("#[positive]"), "{reason}");
+    assert_eq!(with.estimate, without.estimate);
+    assert_eq!(with.sigma, without.sigma);
+}

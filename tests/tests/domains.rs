@@ -24,6 +24,32 @@ estimator_core::model! {
     }
 }
 
+estimator_core::model! {
+    /// A tank that drains a fraction a of its level per second, a kept inside (0, 1); a flow meter
+    /// reads a times the level.
+    pub model Tank {
+        states { level }
+        params { #[bounded(0.0, 1.0)] a = 0.5 }
+        dynamics(euler) {
+            level = -a * level;
+        }
+        observation Gauge() { reading = level; }
+        observation Flow() { flow = a * level; }
+        filter Drain estimates { a }
+    }
+}
+
+fn drain(a0: f64, sa: f64) -> Result<Drain, EstimatorError> {
+    Drain::new(DrainInit {
+        mean: DrainAugmented { level: 2.0, a: a0 },
+        std: DrainAugmented { level: 0.1, a: sa },
+        process_noise: ProcessNoise::Density(DrainAugmented { level: 1e-3, ..Default::default() }),
+        input_noise: InputNoise::Density(TankInput {}),
+        params: TankParams::default(),
+        noise: TankNoise { gauge: Gauge { reading: 0.01 }, flow: Flow { flow: 0.01 } },
+    })
+}
+
 fn swing(k: f64, seconds: f64, seed: u64) -> Vec<f64> {
     let mut rng = StdRng::seed_from_u64(seed);
     let p = SVector::<f64, 2>::new(k, 9.81);
@@ -153,4 +179,62 @@ fn starts_and_estimates_outside_the_domain_are_refused() {
     let truth = FrictionAugmented { theta: 0.1, omega: 0.0, k: 0.5 * 0.5f64.exp() };
     let nees = ekf.nees(&truth).expect("defined");
     assert!((nees - 0.25 / ekf.covariance()[(2, 2)]).abs() < 1e-9 * nees, "{nees}");
+}
+
+/// A small positive mean with a wide sigma: ln(1 + (sigma / k)^2) overflowed (to an infinite
+/// variance of ln k, after which every step failed); it is 2 ln(sigma / k) to f64, 600 ln 10 for
+/// k = 1e-300 with sigma 1 and 420 ln 10 for 1e-200 with 1e10. The sigma reads back in k's units,
+/// and a predict and updates through the log (the drag reads k) succeed with finite results.
+#[test]
+fn a_tiny_positive_prior_with_a_wide_sigma_runs() {
+    let ln10 = std::f64::consts::LN_10;
+    for (k0, sk, variance) in [(1e-300, 1.0, 600.0 * ln10), (1e-200, 1e10, 420.0 * ln10)] {
+        let mut ekf = friction(k0, sk).expect("a finite prior");
+        let var = ekf.covariance()[(2, 2)];
+        assert!((var - variance).abs() < 1e-13 * variance, "k0 {k0}: var(ln k) = {var} vs {variance}");
+        assert!((ekf.std().k - sk).abs() < 1e-11 * sk, "k0 {k0}: sigma back {}", ekf.std().k);
+        ekf.predict(&SwingInput {}, 0.01).expect("predict");
+        ekf.update(&Encoder { angle: 0.99 }, &EncoderData {}).expect("update");
+        ekf.update(&Drag { drag: 0.98 }, &DragData {}).expect("update through k");
+        ekf.predict(&SwingInput {}, 0.01).expect("predict");
+        assert!(ekf.mean().iter().chain(ekf.covariance().iter()).all(|v| v.is_finite()), "{ekf:?}");
+        let k = ekf.estimate().k;
+        assert!(k > 0.0 && k.is_finite(), "k0 {k0}: k = {k}");
+    }
+}
+
+/// A #[bounded(0, 1)] mean of 1e-310, below exp(-709): the logit is ln(1e-310) = -713.8, where
+/// 1 / (1 + exp(-theta)) gave a = 0 (outside the domain) and a slope of 0 (an infinite sigma of
+/// the logit); the filter now holds it, reads it back, and steps. A sigma whose logit sigma,
+/// sigma (1 / a + 1 / (1 - a)), is beyond f64, or squares beyond it, is refused naming `a`.
+#[test]
+fn a_bounded_prior_near_its_bound_runs_or_is_refused_by_name() {
+    let mut tank = drain(1e-310, 1e-320).expect("a finite prior");
+    assert!((tank.mean()[1] - 1e-310f64.ln()).abs() < 1e-13, "{}", tank.mean()[1]);
+    let a = tank.estimate().a;
+    assert!((a - 1e-310).abs() <= 1e-9 * 1e-310, "a read back as {a}");
+    // The delta method: sigma_a / (da / dtheta) with da / dtheta = a (1 - a), of the f64 values
+    // (1e-320 is a subnormal of a few bits).
+    let (a0, sa) = (1e-310_f64, 1e-320_f64);
+    let want = sa / (a0 * (1.0 - a0));
+    let sd = tank.covariance()[(1, 1)].sqrt();
+    assert!((sd - want).abs() < 1e-12 * want, "sd = {sd} vs {want}");
+    tank.predict(&TankInput {}, 0.1).expect("predict");
+    tank.update(&Flow { flow: 1e-300 }, &FlowData {}).expect("update through a");
+    tank.update(&Gauge { reading: 1.9 }, &GaugeData {}).expect("update");
+    assert!(tank.mean().iter().chain(tank.covariance().iter()).all(|v| v.is_finite()), "{tank:?}");
+    assert!(tank.estimate().a > 0.0);
+    // Ordinary: sigma 0.1 at a = 0.25 is 0.1 / (0.25 * 0.75) in the logit.
+    let ordinary = drain(0.25, 0.1).expect("valid");
+    assert!((ordinary.covariance()[(1, 1)].sqrt() - 0.1 / 0.1875).abs() < 1e-15);
+    assert!((ordinary.std().a - 0.1).abs() < 1e-15);
+    // 1 / 5e-324 overflows; 1 / 1e-300 squared overflows.
+    for (a0, sa) in [(5e-324, 1.0), (1e-300, 1.0)] {
+        let err = drain(a0, sa).unwrap_err();
+        assert!(
+            matches!(err, EstimatorError::InvalidInit { field: "std", name: "a", .. }),
+            "a0 {a0}, sigma {sa}: {err:?}"
+        );
+        assert!(err.to_string().contains("overflows"), "{err}");
+    }
 }

@@ -70,8 +70,9 @@ fn bias_filter_steps_do_not_allocate() {
         for k in 0..1000 {
             ekf.predict(&UnicycleInput { v: 1.0, omega: 0.1 }, 0.005).expect("finite");
             if k % 10 == 0 {
-                let z = ekf.innovation(&RangeBearing { range: 0.0, bearing: 0.0 }, &landmark).expect("finite");
-                let _ = ekf.update_gated(&RangeBearing { range: -z.residual[0] + 0.01, bearing: 0.1 }, &landmark, 1e9);
+                let z = ekf.innovation(&RangeBearing { range: 1.0, bearing: 0.0 }, &landmark).expect("finite");
+                let _ =
+                    ekf.update_gated(&RangeBearing { range: 1.0 - z.residual[0] + 0.01, bearing: 0.1 }, &landmark, 1e9);
             }
         }
         // The error path allocates nothing either.
@@ -114,7 +115,7 @@ fn delayed_measurements_do_not_allocate() {
         noise: UnicycleNoise { range_bearing: RangeBearing { range: 0.1, bearing: 0.01 } },
     })
     .expect("valid");
-    let mut delayed = estimator_core::delayed::Delayed::new(ekf, 1.0, 100);
+    let mut delayed = estimator_core::delayed::Delayed::new(ekf, 1.0, 100).expect("valid window and capacity");
     let landmark = RangeBearingData { xa: 10.0, ya: 5.0 };
     let u = UnicycleInput { v: 1.0, omega: 0.1 };
     let n = allocations_in(|| {

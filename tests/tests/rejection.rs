@@ -82,10 +82,11 @@ fn rejected_updates_change_nothing() {
 #[test]
 fn accepted_update_returns_the_innovation_and_wraps_angles() {
     let mut e = ekf();
-    let predicted = e.innovation(&RangeBearing { range: 0.0, bearing: 0.0 }, &LANDMARK).expect("valid");
+    // The residual of z = (1, 0) is (1 - h_range, -h_bearing).
+    let predicted = e.innovation(&RangeBearing { range: 1.0, bearing: 0.0 }, &LANDMARK).expect("valid");
     let h_bearing = -predicted.residual[1];
     // A measured bearing a full turn away from the prediction is the same bearing: residual ~ 0.
-    let z = RangeBearing { range: -predicted.residual[0], bearing: h_bearing + 2.0 * std::f64::consts::PI };
+    let z = RangeBearing { range: 1.0 - predicted.residual[0], bearing: h_bearing + 2.0 * std::f64::consts::PI };
     let innovation = e.update(&z, &LANDMARK).expect("valid");
     assert!(innovation.residual.norm() < 1e-9, "{}", innovation.residual);
     assert!(innovation.nis < 1e-12);
@@ -102,8 +103,8 @@ fn an_update_across_pi_wraps_the_heading() {
         i.std = BiasEkfAugmented { x: 0.1, y: 0.1, phi: 0.3, b: 0.01 };
         let mut e = BiasEkf::new(i).expect("valid");
         // The landmark reads 0.2 rad further right than predicted: the heading turns left.
-        let predicted = e.innovation(&RangeBearing { range: 0.0, bearing: 0.0 }, &landmark).expect("valid");
-        let z = RangeBearing { range: -predicted.residual[0], bearing: -predicted.residual[1] - 0.2 };
+        let predicted = e.innovation(&RangeBearing { range: 1.0, bearing: 0.0 }, &landmark).expect("valid");
+        let z = RangeBearing { range: 1.0 - predicted.residual[0], bearing: -predicted.residual[1] - 0.2 };
         e.update(&z, &landmark).expect("valid");
         e.state().phi
     };
@@ -356,18 +357,125 @@ fn set_covariance_names_rows_and_accepts_rounding() {
     let rank_one = SMatrix::<f64, 4, 4>::from_diagonal(&estimator_core::nalgebra::Vector4::new(1.0, 0.0, 0.0, 0.0));
     e.set_covariance(rank_one).expect("positive semi-definite");
     assert_eq!(*e.covariance(), rank_one);
-    // An eigenvalue of -1e-8 beside 1e6 is rounding (-1e-14 relative): accepted.
+    // Beside 1e6 the rounding of the eigendecomposition is 4 eps 1e6 = 8.9e-10: an eigenvalue of
+    // -1e-10 is within it (accepted, and stored with none negative), one of -1e-8 beyond it.
     let (c, s) = (0.6f64, 0.8f64);
     let r = SMatrix::<f64, 4, 4>::new(c, -s, 0.0, 0.0, s, c, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0);
-    let d = SMatrix::<f64, 4, 4>::from_diagonal(&estimator_core::nalgebra::Vector4::new(1e6, -1e-8, 1.0, 1.0));
-    let rounded = r * d * r.transpose();
-    e.set_covariance((rounded + rounded.transpose()) * 0.5).expect("indefinite only by rounding");
+    let turned = |l: f64| {
+        let d = SMatrix::<f64, 4, 4>::from_diagonal(&estimator_core::nalgebra::Vector4::new(1e6, l, 1.0, 1.0));
+        let rounded = r * d * r.transpose();
+        (rounded + rounded.transpose()) * 0.5
+    };
+    e.set_covariance(turned(-1e-10)).expect("indefinite only by rounding");
+    assert!(smallest_eigenvalue(e.covariance()) > 0.0, "{}", e.covariance());
+    let before = bits(&e);
+    let err = e.set_covariance(turned(-1e-8)).unwrap_err();
+    assert!(
+        matches!(err, EstimatorError::NotPositiveSemiDefinite { filter: "BiasEkf", smallest, .. } if (smallest + 1e-8).abs() < 1e-9),
+        "{err}"
+    );
+    assert_eq!(bits(&e), before);
     // An asymmetry of exactly the tolerance, 1e-12 of max(|P|, 1), is accepted; twice it is not.
     let mut edge = SMatrix::<f64, 4, 4>::identity();
     edge[(0, 1)] = 1e-12;
     e.set_covariance(edge).expect("at the tolerance");
     edge[(0, 1)] = 2e-12;
     assert!(e.set_covariance(edge).unwrap_err().to_string().contains("not symmetric"));
+}
+
+/// The smallest eigenvalue of a symmetric matrix by nalgebra's own decomposition, independent of
+/// the filter's Jacobi sweeps.
+fn smallest_eigenvalue<const N: usize>(p: &SMatrix<f64, N, N>) -> f64 {
+    estimator_core::nalgebra::DMatrix::from_column_slice(N, N, p.as_slice()).symmetric_eigen().eigenvalues.min()
+}
+
+/// The rule for an indefinite P: an eigenvalue below zero by more than the rounding of the
+/// eigendecomposition (N eps times the largest magnitude, 6.7e-16 beside 1 for the 3 states of
+/// `PoseEkf`) is refused with its value, changing nothing; one within it is accepted and stored
+/// with no negative eigenvalue. Q diag(1, 1, l) Q' for random rotations Q.
+#[test]
+fn an_indefinite_covariance_is_refused_beyond_rounding_and_repaired_within_it() {
+    use estimator_core::nalgebra::{Matrix3, Rotation3, Vector3};
+    use rand::{Rng, SeedableRng};
+    let mut pose = PoseEkf::new(PoseEkfInit {
+        mean: PoseEkfAugmented { x: 0.0, y: 0.0, phi: 0.5 },
+        std: PoseEkfAugmented { x: 0.1, y: 0.1, phi: 0.05 },
+        process_noise: ProcessNoise::default(),
+        input_noise: InputNoise::Density(UnicycleInput { v: 0.05, omega: 0.01 }),
+        params: UnicycleParams::default(),
+        noise: UnicycleNoise { range_bearing: RangeBearing { range: 0.1, bearing: 0.02 } },
+    })
+    .expect("valid");
+    let mut rng = rand::rngs::StdRng::seed_from_u64(7);
+    let tolerance = 3.0 * f64::EPSILON;
+    let mut repaired = 0;
+    for _ in 0..20 {
+        let axis = Vector3::from_fn(|_, _| rng.random_range(-3.0..3.0));
+        let q = Rotation3::from_scaled_axis(axis).into_inner();
+        let turned = |l: f64| {
+            let p: Matrix3<f64> = q * Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, l)) * q.transpose();
+            (p + p.transpose()) * 0.5
+        };
+        let before = pose.covariance().map(f64::to_bits);
+        let err = pose.set_covariance(turned(-1e-9)).unwrap_err();
+        match err {
+            EstimatorError::NotPositiveSemiDefinite { filter: "PoseEkf", smallest, tolerance: t } => {
+                assert!((smallest + 1e-9).abs() < 1e-14, "{smallest}");
+                assert!((t - tolerance).abs() <= 4.0 * f64::EPSILON * tolerance, "{t} vs {tolerance}");
+                let message = err.to_string();
+                let named = format!("`PoseEkf` is not positive semi-definite: smallest eigenvalue {smallest:e}");
+                assert!(message.contains(&named), "{message}");
+            }
+            other => panic!("{other}"),
+        }
+        assert_eq!(pose.covariance().map(f64::to_bits), before, "a refusal changes nothing");
+        // Within the rounding: where the filter's decomposition finds an eigenvalue below zero it
+        // stores P repaired, positive definite; where it finds none, P as given, which is then
+        // semi-definite to that rounding (another decomposition may put it a rounding below zero).
+        for l in [-1e-17, 0.0, -0.2 * tolerance] {
+            pose.set_covariance(turned(l)).expect("indefinite only by rounding");
+            let stored = *pose.covariance();
+            if stored == turned(l) {
+                assert!(smallest_eigenvalue(&stored) >= -tolerance, "{l}: {stored}");
+            } else {
+                repaired += 1;
+                assert!(smallest_eigenvalue(&stored) > 0.0 && stored.cholesky().is_some(), "{l}: {stored}");
+            }
+            assert!((stored - turned(l)).abs().max() < 1e-13, "{l}: moved by {}", (stored - turned(l)).abs().max());
+        }
+    }
+    assert!(repaired > 10, "the repair was taken {repaired} times of 60");
+    // Diagonal, where the eigenvalues are exact: -1e-17 is accepted and lifted to the repair's floor,
+    // 1e-14 of the largest; a variance of -1e-15, beyond 6.7e-16, is refused naming its state.
+    pose.set_covariance(Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, -1e-17))).expect("within rounding");
+    assert_eq!(*pose.covariance(), Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, 1e-14)));
+    let err = pose.set_covariance(Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, -1e-15))).unwrap_err();
+    assert!(err.to_string().contains("`phi` is invalid: a variance must not be negative"), "{err}");
+}
+
+/// A step too short to move anything is taken exactly: dt = 5e-324 (the smallest subnormal,
+/// where 1 / dt overflows), 1e-300 and 1e-20. The mean moves by the Euler step dt v (cos, sin)
+/// from the origin, to rounding, the heading not at all, and P by dt times the densities: the
+/// input noise on x and y correlates them by dt sigma_v^2 cos(phi) sin(phi), 0 where it underflows.
+#[test]
+fn a_step_too_short_to_move_anything_is_taken_exactly() {
+    let (phi, sigma_v) = (0.5_f64, 0.05);
+    for dt in [5e-324, 1e-300, 1e-20] {
+        let mut i = init();
+        i.mean = BiasEkfAugmented { x: 0.0, y: 0.0, phi, b: 0.0 };
+        let mut e = BiasEkf::new(i).expect("valid");
+        let p0 = *e.covariance();
+        e.predict(&U, dt).unwrap_or_else(|err| panic!("dt {dt:e}: {err}"));
+        let (x, p) = (e.mean(), e.covariance());
+        let near = |got: f64, want: f64| (got - want).abs() <= 1e-15 * want.abs() + 5e-324;
+        assert!(near(x[0], dt * U.v * phi.cos()) && near(x[1], dt * U.v * phi.sin()), "dt {dt:e}: {x}");
+        assert_eq!((x[2], x[3]), (phi, 0.0), "dt {dt:e}");
+        assert!(p.iter().all(|v| v.is_finite()) && p == &p.transpose(), "dt {dt:e}: {p}");
+        assert!((p - p0).abs().max() <= 4.0 * f64::EPSILON * p0.abs().max(), "dt {dt:e}: {p}");
+        let xy = dt * sigma_v * sigma_v * phi.cos() * phi.sin();
+        assert!((p[(0, 1)] - xy).abs() <= 1e-12 * xy + 1e-322, "dt {dt:e}: P_xy {} vs {xy}", p[(0, 1)]);
+        assert!(p.cholesky().is_some(), "dt {dt:e}");
+    }
 }
 
 /// The float just above pi wraps to pi exactly (rem_euclid rounds up to 2 pi there; the guard
@@ -432,4 +540,28 @@ fn debug_shows_the_filter_by_name_with_its_mean_and_covariance() {
     let shown = format!("{e:?}");
     assert!(shown.starts_with("BiasEkf { x: ") && shown.contains(", P: ") && shown.ends_with(", .. }"), "{shown}");
     assert!(shown.contains("0.5"), "the heading 0.5 is in the mean: {shown}");
+}
+
+/// A `#[positive]` output (the range) measured zero or negative is refused by name, and the filter
+/// is left bit for bit as it was: a sighting "at the sensor" has no bearing to speak of, and taken
+/// anyway it shrank sigma_x from 0.050 to 0.029 m.
+#[test]
+fn a_range_that_is_not_positive_is_refused() {
+    let mut e = ekf();
+    e.predict(&U, 0.1).expect("valid");
+    let before = bits(&e);
+    for range in [0.0, -0.0, -1.0, -1e-300] {
+        let err = e.update(&RangeBearing { range, bearing: 0.3 }, &LANDMARK).unwrap_err();
+        assert_eq!(
+            err,
+            EstimatorError::NotPositiveMeasurement { observation: "RangeBearing", name: "range", value: range },
+            "{err}"
+        );
+        assert!(err.to_string().contains("`range` of observation `RangeBearing`"), "{err}");
+        assert_eq!(bits(&e), before);
+    }
+    // The smallest positive range is a measurement like any other.
+    assert!(e.update(&RangeBearing { range: 5.8, bearing: 0.0 }, &LANDMARK).is_ok());
+    const { assert!(<RangeBearing as estimator_core::NamedVector<2>>::POSITIVE[0]) };
+    const { assert!(!<RangeBearing as estimator_core::NamedVector<2>>::POSITIVE[1]) };
 }

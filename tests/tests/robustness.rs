@@ -82,7 +82,7 @@ fn degenerate_geometry_gives_typed_errors() {
     let mut e = ekf_at(1.0, 2.0, 0.3, 0.0, 0.0);
     let before = bits(&e);
     // A landmark exactly at the sensor: the range Jacobian is undefined.
-    let err = e.update(&RangeBearing { range: 0.0, bearing: 0.0 }, &RangeBearingData { xa: 1.0, ya: 2.0 }).unwrap_err();
+    let err = e.update(&RangeBearing { range: 0.5, bearing: 0.0 }, &RangeBearingData { xa: 1.0, ya: 2.0 }).unwrap_err();
     assert!(matches!(err, EstimatorError::NonFiniteResult { step: "update", name: "RangeBearing" }), "{err}");
     assert_eq!(bits(&e), before);
     // A very large dt overflows the covariance: rejected, not poisoned.
@@ -185,9 +185,9 @@ proptest! {
     #[test]
     fn gated_outliers_change_nothing(mut e in start(), xa in -30.0..30.0, ya in -30.0..30.0, jump in 20.0..1000.0) {
         let data = RangeBearingData { xa, ya };
-        let predicted = e.innovation(&RangeBearing { range: 0.0, bearing: 0.0 }, &data);
+        let predicted = e.innovation(&RangeBearing { range: 1.0, bearing: 0.0 }, &data);
         prop_assume!(predicted.is_ok());
-        let range = -predicted.expect("checked").residual[0] + jump;
+        let range = 1.0 - predicted.expect("checked").residual[0] + jump;
         let before = bits(&e);
         let result = e.update_gated(&RangeBearing { range, bearing: 0.0 }, &data, 9.21);
         prop_assert!(matches!(result, Err(EstimatorError::Gated { nis, .. }) if nis > 9.21), "{:?}", result);
@@ -196,7 +196,7 @@ proptest! {
 
     /// A singular S (zero covariance and zero measurement noise) is rejected and changes nothing.
     #[test]
-    fn singular_innovation_changes_nothing(mut e in start(), range in 0.0..50.0, bearing in -3.0..3.0) {
+    fn singular_innovation_changes_nothing(mut e in start(), range in 0.01..50.0, bearing in -3.0..3.0) {
         e.set_covariance(SMatrix::zeros()).expect("zero is positive semi-definite");
         let before = bits(&e);
         let zero = RangeBearing { range: 0.0, bearing: 0.0 };
@@ -233,7 +233,7 @@ fn atan2_jacobian_is_right_dead_ahead_along_each_axis() {
     }
     let mut at_sensor = ekf_at(0.0, 0.0, 0.0, 0.0, 0.0);
     let before = bits(&at_sensor);
-    let err = at_sensor.update(&RangeBearing { range: 0.0, bearing: 0.0 }, &RangeBearingData { xa: 0.0, ya: 0.0 });
+    let err = at_sensor.update(&RangeBearing { range: 0.5, bearing: 0.0 }, &RangeBearingData { xa: 0.0, ya: 0.0 });
     assert!(matches!(err, Err(EstimatorError::NonFiniteResult { .. })), "{err:?}");
     assert_eq!(bits(&at_sensor), before);
 }

@@ -302,6 +302,28 @@ fn bad_input_is_refused_and_changes_nothing() {
     assert_eq!(before, (*ekf.mean(), *ekf.covariance()));
 }
 
+/// A step too short to move anything is taken exactly: dt = 5e-324 (where 1 / dt overflows),
+/// 1e-300 and 1e-20. The quaternion turns by dt |w - b| / 2, far below rounding, so the mean is
+/// the previous one to rounding (renormalised), the biases exactly; P is finite, exactly
+/// symmetric, and moved by no more than rounding (its increments are dt times the densities).
+#[test]
+fn a_step_too_short_to_move_anything_is_taken_exactly() {
+    let q = exp(&Vector3::new(0.3, -0.2, 0.1));
+    let b = Vector3::new(0.01, -0.02, 0.03);
+    let w = AttitudeInput { w_x: 0.5, w_y: -0.4, w_z: 0.3 };
+    for dt in [5e-324, 1e-300, 1e-20] {
+        let mut ekf = filter(q, b, tangent_std(0.1, 0.01));
+        let (x0, p0) = (*ekf.mean(), *ekf.covariance());
+        ekf.predict(&w, dt).unwrap_or_else(|err| panic!("dt {dt:e}: {err}"));
+        let (x, p) = (ekf.mean(), ekf.covariance());
+        assert!((x.fixed_rows::<4>(0) - x0.fixed_rows::<4>(0)).abs().max() <= 2.0 * f64::EPSILON, "dt {dt:e}: {x}");
+        assert_eq!(x.fixed_rows::<3>(4), x0.fixed_rows::<3>(4), "dt {dt:e}");
+        assert!(p.iter().all(|v| v.is_finite()) && p == &p.transpose(), "dt {dt:e}: {p}");
+        assert!((p - p0).abs().max() <= 4.0 * f64::EPSILON * p0.abs().max(), "dt {dt:e}: {p}");
+        assert!(p.cholesky().is_some(), "dt {dt:e}");
+    }
+}
+
 /// The chart's update is the multiplicative one: a heading measurement 0.1 rad off turns the
 /// quaternion about the world's vertical (body z when level) by K r, and only yaw's sigma shrinks.
 #[test]
