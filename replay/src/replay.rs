@@ -227,6 +227,8 @@ pub struct Report {
     pub truth_columns: Vec<usize>,
     pub score: Option<Score>,
     pub lockouts: Vec<LockoutSpan>,
+    /// Whether lockouts were looked for at all (`Settings::lockout`).
+    pub lockout_detection: bool,
     /// Times the covariance was repaired to stay positive definite.
     pub repairs: u64,
     /// Estimate against truth at the truth times (decimated), and the parameters over time.
@@ -365,7 +367,22 @@ impl fmt::Display for Report {
             writeln!(f, "  no truth: the sigmas above are the filter's own claim, unchecked")?;
         }
         if self.lockouts.is_empty() {
-            writeln!(f, "  no lockout")?;
+            writeln!(f, "  {}", if self.lockout_detection { "no lockout" } else { "lockout detection off" })?;
+        }
+        // A stream the gate mostly refused: the model or its noise does not fit the log, and the
+        // estimates above rest on the few measurements that passed.
+        for s in &self.streams {
+            let tried = s.accepted + s.gated;
+            if s.gated >= 10 && 2 * s.gated > tried {
+                writeln!(
+                    f,
+                    "  WARNING: {} of {tried} measurements of {} were gated ({:.0} %): the model or its noise does \
+                     not fit this log, and the estimates above cannot be trusted",
+                    s.gated,
+                    s.label,
+                    100.0 * s.gated as f64 / tried as f64
+                )?;
+            }
         }
         // Times from the start: logs often carry Unix times, unreadable at a glance.
         let t0 = self.span.0;
@@ -809,6 +826,7 @@ where
             score: state.finish(N),
             truth_columns,
             lockouts: state.lockouts,
+            lockout_detection: settings.lockout.is_some(),
             repairs: self.ekf.covariance_repairs(),
             track,
             parameters,

@@ -655,3 +655,40 @@ fn a_sighting_at_range_zero_is_invalid_and_changes_nothing() {
     assert_eq!(with.estimate, without.estimate);
     assert_eq!(with.sigma, without.sigma);
 }
+
+/// A run whose gate refuses most measurements says so, and one without lockout detection does not
+/// claim "no lockout": the pendulum subcommand on another pendulum's recording gated 4615 of 4760
+/// samples and printed "no lockout".
+#[test]
+fn a_run_that_gates_most_measurements_warns_and_says_when_detection_is_off() {
+    let d = dir("mostly-gated");
+    good_log(&d);
+    // Every range 3 m too long: 15 sigma.
+    let text = std::fs::read_to_string(d.join("obs.csv")).expect("read");
+    let shifted: Vec<String> = text
+        .lines()
+        .enumerate()
+        .map(|(i, l)| {
+            if i == 0 {
+                return l.to_string();
+            }
+            let mut f: Vec<String> = l.split(',').map(str::to_string).collect();
+            f[1] = format!("{}", f[1].parse::<f64>().expect("range") + 3.0);
+            f.join(",")
+        })
+        .collect();
+    std::fs::write(d.join("obs.csv"), shifted.join("\n") + "\n").expect("write");
+    let r = replay(&d, Settings { gate_probability: Some(0.999), lockout: None, ..Settings::default() }).expect("runs");
+    let s = &r.streams[0];
+    assert!(s.gated >= 10 && 2 * s.gated > s.accepted + s.gated, "{} gated of {}", s.gated, s.accepted + s.gated);
+    let text = r.to_string();
+    assert!(
+        text.contains(&format!("WARNING: {} of 20 measurements", s.gated)) && text.contains("cannot be trusted"),
+        "{text}"
+    );
+    assert!(text.contains("lockout detection off") && !text.contains("no lockout"), "{text}");
+    // The good log: no warning, and "no lockout" where detection is on.
+    good_log(&d);
+    let text = replay(&d, Settings { gate_probability: Some(0.999), ..Settings::default() }).expect("runs").to_string();
+    assert!(!text.contains("WARNING") && text.contains("no lockout"), "{text}");
+}

@@ -153,7 +153,8 @@ impl RunConfig {
     /// The replay settings of this configuration; validated.
     pub fn settings(&self, progress: bool) -> Result<Settings, estimator_replay::ReplayError> {
         let s = Settings {
-            gate_probability: Some(self.gate_probability),
+            // 1 is the whole distribution: no gate.
+            gate_probability: (self.gate_probability != 1.0).then_some(self.gate_probability),
             snapshot_period: Some(self.snapshot_period),
             lockout: self.lockout.enabled.then_some(Lockout {
                 after: self.lockout.after,

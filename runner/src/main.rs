@@ -96,7 +96,7 @@ struct RunArgs {
     /// A TOML file of noise and initial values; flags override it.
     #[arg(long)]
     config: Option<PathBuf>,
-    /// Chi-square gate probability for landmark updates, in (0, 1).
+    /// Chi-square gate probability for landmark updates, in (0, 1]; 1 turns the gate off.
     #[arg(long, allow_hyphen_values = true)]
     gate_probability: Option<f64>,
     /// Standard deviation of the range [m] and of the bearing [rad].

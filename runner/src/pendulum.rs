@@ -185,7 +185,7 @@ pub fn run(
     let settings = Settings {
         snapshot_period: Some(c.snapshot_period),
         max_step: Some(c.max_step),
-        gate_probability: Some(c.gate_probability),
+        gate_probability: (c.gate_probability != 1.0).then_some(c.gate_probability),
         lockout: None,
         progress,
         ..Settings::default()

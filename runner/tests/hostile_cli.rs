@@ -225,3 +225,32 @@ fn the_pendulum_on_a_pipe_is_refused() {
     assert!(stderr(&o).contains("rec.csv: cannot read it twice: a pipe or device; give a file"), "{}", stderr(&o));
     std::fs::remove_dir_all(dir).ok();
 }
+
+/// `--gate-probability 1` is the whole distribution: no gate, so an outlier 100 m off is taken.
+#[test]
+fn a_gate_probability_of_one_turns_the_gate_off() {
+    let dir = temp_dir("ungated");
+    csv_log(&dir, 0.0);
+    let mut obs = std::fs::read_to_string(dir.join("obs.csv")).expect("read");
+    obs.push_str("10.0,7,100.0,0.0\n");
+    std::fs::write(dir.join("obs.csv"), obs).expect("write");
+    let mut args = csv_args(&dir, &dir.join("out"));
+    let gated = estimate_owned(&args);
+    assert!(
+        String::from_utf8_lossy(&gated.stdout).contains("20 accepted, 1 gated"),
+        "{}",
+        String::from_utf8_lossy(&gated.stdout)
+    );
+    args.extend(["--gate-probability".into(), "1".into()]);
+    let o = estimate_owned(&args);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(
+        String::from_utf8_lossy(&o.stdout).contains("21 accepted, 0 gated"),
+        "{}",
+        String::from_utf8_lossy(&o.stdout)
+    );
+    args.pop();
+    args.push("1.5".into());
+    assert!(stderr(&estimate_owned(&args)).contains("gate_probability"));
+    std::fs::remove_dir_all(dir).ok();
+}
