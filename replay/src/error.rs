@@ -32,11 +32,19 @@ pub enum ReplayError {
 /// A path as it may appear in a message: control characters escaped (a file name can hold an
 /// ANSI escape), never cut.
 pub fn shown(path: &std::path::Path) -> String {
-    path.display()
-        .to_string()
-        .chars()
-        .map(|c| if c.is_control() || c == '\u{feff}' { c.escape_unicode().to_string() } else { c.to_string() })
-        .collect()
+    escaped(&path.display().to_string())
+}
+
+/// Whether a character would act on a terminal rather than show: a control character (an ANSI
+/// escape), a byte-order mark, or a bidirectional override that reorders what follows.
+fn invisible(c: char) -> bool {
+    c.is_control()
+        || matches!(c, '\u{feff}' | '\u{200e}' | '\u{200f}' | '\u{061c}' | '\u{202a}'..='\u{202e}' | '\u{2066}'..='\u{2069}')
+}
+
+/// Text as it may appear in a message, whole, with its invisible characters escaped.
+pub fn escaped(text: &str) -> String {
+    text.chars().map(|c| if invisible(c) { c.escape_unicode().to_string() } else { c.to_string() }).collect()
 }
 
 /// A value as it may appear in a message: at most 40 characters, with the full length said.
@@ -44,11 +52,7 @@ pub fn shown(path: &std::path::Path) -> String {
 /// so a message never writes them raw to a terminal.
 pub fn shorten(value: &str) -> String {
     const MAX: usize = 40;
-    let visible = |s: &str| -> String {
-        s.chars()
-            .map(|c| if c.is_control() || c == '\u{feff}' { c.escape_unicode().to_string() } else { c.to_string() })
-            .collect()
-    };
+    let visible = escaped;
     if value.chars().count() <= MAX {
         return visible(value);
     }

@@ -15,19 +15,50 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 
-/// The temporaries of every live [`Outputs`] of this process, for [`remove_temporaries`].
-static TEMPORARIES: Mutex<Vec<PathBuf>> = Mutex::new(Vec::new());
+/// The temporaries of every live [`Outputs`] of this process, for [`remove_temporaries`]; a
+/// temporary is created and registered under this lock, and a commit holds it throughout.
+static TEMPORARIES: Mutex<Registry> = Mutex::new(Registry { paths: Vec::new(), closed: false, committed: false });
 
-fn registry() -> std::sync::MutexGuard<'static, Vec<PathBuf>> {
+#[derive(Debug)]
+struct Registry {
+    paths: Vec<PathBuf>,
+    /// [`remove_temporaries`] ran: the process is ending, and nothing more is staged or committed.
+    closed: bool,
+    /// Some commit of this process completed.
+    committed: bool,
+}
+
+fn registry() -> std::sync::MutexGuard<'static, Registry> {
     TEMPORARIES.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
 }
 
+/// What an interruption left: whether a commit had already put this process's outputs in place.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Interrupted {
+    /// No output was committed: the folders are as they were before the run.
+    NothingWritten,
+    /// A commit had completed before the interruption: its outputs are in place, whole.
+    Written,
+}
+
 /// Removes every temporary file that the outputs of this process have staged and not yet
-/// committed. For a signal handler (Ctrl-C, SIGHUP, SIGTERM) that ends the process: the run's
-/// partial files go with it, the previous results stay.
-pub fn remove_temporaries() {
-    for path in registry().drain(..) {
+/// committed, and refuses every later stage and commit. For a signal handler (Ctrl-C, SIGHUP,
+/// SIGTERM) that ends the process: the run's partial files go with it, the previous results stay.
+/// A commit under way finishes first (they share a lock), so the answer says which happened.
+pub fn remove_temporaries() -> Interrupted {
+    let mut registry = registry();
+    registry.closed = true;
+    for path in registry.paths.drain(..) {
         let _ = std::fs::remove_file(path);
+    }
+    if registry.committed { Interrupted::Written } else { Interrupted::NothingWritten }
+}
+
+fn interrupted(path: &Path) -> ReplayError {
+    ReplayError::Io {
+        path: path.to_path_buf(),
+        action: "cannot write",
+        source: std::io::Error::new(std::io::ErrorKind::Interrupted, "the run was interrupted"),
     }
 }
 
@@ -111,6 +142,11 @@ impl Outputs {
     fn stage(&mut self, name: &str) -> Result<(PathBuf, std::fs::File), ReplayError> {
         self.own(name);
         let prefix = format!(".{name}.{MARK}{}-", std::process::id());
+        // Created and registered under the lock: an interruption either removes it or comes first.
+        let mut registered = registry();
+        if registered.closed {
+            return Err(interrupted(&self.dir.join(name)));
+        }
         let file = temporary(&prefix).tempfile_in(&self.dir).map_err(|source| ReplayError::Io {
             path: self.dir.join(name),
             action: "cannot create a temporary file for",
@@ -118,7 +154,8 @@ impl Outputs {
         })?;
         let (file, tmp) = file.into_parts();
         let path = tmp.to_path_buf();
-        registry().push(path.clone());
+        registered.paths.push(path.clone());
+        drop(registered);
         remove_abandoned(&self.dir, name, &path);
         self.staged.push(Staged { tmp, target: self.dir.join(name) });
         Ok((path, file))
@@ -153,6 +190,9 @@ impl Outputs {
         let _lock = lock(&self.dir)?;
         // Held to the end: a signal's cleanup waits for the commit rather than break it.
         let mut registered = registry();
+        if registered.closed {
+            return Err(interrupted(&self.dir));
+        }
         // A folder where a file should go: refused before anything moves.
         for s in &self.staged {
             if s.target.is_dir() {
@@ -163,11 +203,12 @@ impl Outputs {
                 });
             }
         }
+        // Owned and not produced this time (`swap` moves only what is a file).
         let stale: Vec<PathBuf> = self
             .owned
             .iter()
             .map(|n| self.dir.join(n))
-            .filter(|p| p.is_file() && !self.staged.iter().any(|s| &s.target == p))
+            .filter(|p| !self.staged.iter().any(|s| &s.target == p))
             .collect();
         // The files replaced or removed, kept aside until the end: (where it was, where it is).
         let mut aside: Vec<(PathBuf, tempfile::TempPath)> = Vec::new();
@@ -188,8 +229,9 @@ impl Outputs {
         // The old files go (the kept-aside temporaries delete themselves).
         drop(aside);
         self.created = false;
+        registered.committed = true;
         for s in self.staged.drain(..) {
-            registered.retain(|p| p.as_path() != s.tmp.as_ref() as &Path);
+            registered.paths.retain(|p| p.as_path() != s.tmp.as_ref() as &Path);
             // Already renamed: nothing left to delete.
             let _ = s.tmp.keep();
         }
@@ -242,7 +284,7 @@ impl Drop for Outputs {
     fn drop(&mut self) {
         let mut registered = registry();
         for s in &self.staged {
-            registered.retain(|p| p.as_path() != s.tmp.as_ref() as &Path);
+            registered.paths.retain(|p| p.as_path() != s.tmp.as_ref() as &Path);
         }
         drop(registered);
         // The staged TempPaths delete their files as they drop.
@@ -533,10 +575,11 @@ mod tests {
         o.commit().expect("commit");
         std::fs::write(dir.join("stale.svg"), "old").expect("write");
         let before = names(&dir);
+        // c.svg is new: placed before the failure at 1 and 2, it must go again.
         for fail in 0..3 {
             let mut o = Outputs::new(&dir).expect("outputs");
             o.own("stale.svg");
-            for name in ["a.csv", "b.svg", "c.svg"] {
+            for name in ["c.svg", "a.csv", "b.svg"] {
                 write(&mut o, name, "new");
             }
             o.fail_rename = Some(fail);
@@ -635,22 +678,41 @@ mod tests {
         let _ = std::fs::remove_dir_all(&dir);
     }
 
-    /// What a signal handler calls: the staged temporaries go, the committed outputs stay.
+    /// What a signal handler calls: the staged temporaries of every live `Outputs` go, the
+    /// committed outputs stay, the answer says whether a commit had completed, and nothing is
+    /// staged or committed after it.
     #[test]
-    fn remove_temporaries_removes_the_staged_files() {
+    fn remove_temporaries_removes_the_staged_files_and_closes() {
         let _serial = SERIAL.write().unwrap_or_else(|e| e.into_inner());
+        let reopen = || {
+            let mut r = registry();
+            (r.closed, r.committed) = (false, false);
+        };
+        reopen();
         let dir = folder("signal");
-        let mut o = Outputs::new(&dir).expect("outputs");
-        write(&mut o, "a.csv", "done");
-        o.commit().expect("commit");
-        let mut o = Outputs::new(&dir).expect("outputs");
-        let (tmp, w) = o.create("a.csv").expect("create");
+        let mut first = Outputs::new(&dir).expect("outputs");
+        let (a, w) = first.create("a.csv").expect("create");
+        finish(&a, w).expect("finish");
+        assert_eq!(remove_temporaries(), Interrupted::NothingWritten);
+        assert!(!a.exists(), "a staged temporary survived");
+        let e = first.create("b.csv").expect_err("closed").to_string();
+        assert!(e.contains("the run was interrupted"), "{e}");
+        assert!(first.commit().expect_err("closed").to_string().contains("the run was interrupted"));
+        assert!(names(&dir).is_empty(), "{:?}", names(&dir));
+        reopen();
+        // One run committed, another staged: only the staged one's temporary goes.
+        let mut done = Outputs::new(&dir).expect("outputs");
+        write(&mut done, "a.csv", "done");
+        let mut staged = Outputs::new(&dir).expect("outputs");
+        let (tmp, w) = staged.create("b.csv").expect("create");
         finish(&tmp, w).expect("finish");
+        done.commit().expect("commit");
         assert!(tmp.exists());
-        remove_temporaries();
-        assert!(!tmp.exists(), "a staged temporary survived");
+        assert_eq!(remove_temporaries(), Interrupted::Written);
+        assert!(!tmp.exists(), "the other run's temporary survived");
         assert_eq!(std::fs::read_to_string(dir.join("a.csv")).expect("read"), "done\n");
-        drop(o);
+        drop(staged);
+        reopen();
         let _ = std::fs::remove_dir_all(&dir);
     }
 

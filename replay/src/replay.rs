@@ -372,15 +372,13 @@ impl fmt::Display for Report {
         // A stream the gate mostly refused: the model or its noise does not fit the log, and the
         // estimates above rest on the few measurements that passed.
         for s in &self.streams {
-            let tried = s.accepted + s.gated;
-            if s.gated >= 10 && 2 * s.gated > tried {
+            let (refused, tried) = (s.gated + s.invalid, s.accepted + s.gated + s.invalid);
+            if refused >= 10 && 2 * refused > tried {
                 writeln!(
                     f,
-                    "  WARNING: {} of {tried} measurements of {} were gated ({:.0} %): the model or its noise does \
-                     not fit this log, and the estimates above cannot be trusted",
-                    s.gated,
-                    s.label,
-                    100.0 * s.gated as f64 / tried as f64
+                    "  WARNING: {refused} of {tried} measurements of {} were refused ({} gated, {} invalid): the \
+                     model, its noise or its start does not fit this log, and the estimates above cannot be trusted",
+                    s.label, s.gated, s.invalid
                 )?;
             }
         }
@@ -678,7 +676,8 @@ where
                 return Err(time_error(
                     &self,
                     format!(
-                        "time jumps from {now} s to {t} s, a gap of {:.6e} s, longer than max_gap = {} s",
+                        "time {t} s is {:.6e} s after the previous event of the log (at {now} s, in whichever file), \
+                         longer than max_gap = {} s",
                         t - now,
                         settings.max_gap
                     ),

@@ -231,6 +231,8 @@ enum Inner {
 pub struct Table {
     path: PathBuf,
     columns: Vec<String>,
+    /// The columns as the file names them (before [`Table::rename`]), for messages.
+    labels: Vec<String>,
     ignored: Vec<String>,
     comments: Arc<AtomicU64>,
     /// Data rows read so far.
@@ -275,6 +277,7 @@ impl Table {
         }
         let mut table = Table {
             path: path.to_path_buf(),
+            labels: columns.clone(),
             columns,
             ignored: Vec::new(),
             comments,
@@ -294,6 +297,7 @@ impl Table {
         let mut table = Table {
             path: path.to_path_buf(),
             columns: columns.iter().map(|c| c.to_string()).collect(),
+            labels: columns.iter().map(|c| c.to_string()).collect(),
             ignored: Vec::new(),
             comments: Arc::new(AtomicU64::new(0)),
             rows: 0,
@@ -332,8 +336,9 @@ impl Table {
         &self.columns
     }
 
-    /// Renames a column before it is looked up (a recording's `time_s` for the model's `time`).
-    /// A file that has both names is an error: which column was meant cannot be told.
+    /// Renames a column before it is looked up (a recording's `time_s` for the model's `time`);
+    /// messages still name it as the file does. A file that has both names is an error: which
+    /// column was meant cannot be told.
     pub fn rename(&mut self, from: &str, to: &str) -> Result<(), ReplayError> {
         if from != to && self.columns.iter().any(|c| c == from) && self.columns.iter().any(|c| c == to) {
             return Err(ReplayError::Columns {
@@ -452,7 +457,7 @@ impl Table {
         ReplayError::Parse {
             path: self.path.clone(),
             line: self.line,
-            message: format!("column `{}`: `{}` is not {what}", self.columns[i], shorten(self.field(i))),
+            message: format!("column `{}`: `{}` is not {what}", shorten(&self.labels[i]), shorten(self.field(i))),
         }
     }
 

@@ -64,10 +64,11 @@ impl TimeOrder {
 }
 
 /// The error of a file that names its columns and holds no row: a run on it would say nothing.
-pub(crate) fn no_rows(table: &Table, what: &str) -> ReplayError {
+/// `why` ends the sentence "the file has a header but no rows: ...".
+pub(crate) fn no_rows(table: &Table, why: &str) -> ReplayError {
     ReplayError::Columns {
         path: table.path().to_path_buf(),
-        message: format!("the file has a header but no rows: {what} need at least one"),
+        message: format!("the file has a header but no rows: {why}"),
     }
 }
 
@@ -107,7 +108,7 @@ impl<const NU: usize> InputStream<NU> {
             }
         }
         if self.table.rows() == 0 {
-            return Err(no_rows(&self.table, "the inputs"));
+            return Err(no_rows(&self.table, "the inputs need at least one"));
         }
         Ok(())
     }
@@ -156,7 +157,7 @@ impl<const ND: usize> KeyTable<ND> {
             out.rows.insert(key, d);
         }
         if out.rows.is_empty() {
-            return Err(no_rows(&table, "the measurements' data are looked up in it, so it"));
+            return Err(no_rows(&table, "the measurements' data are looked up in it, so it needs at least one"));
         }
         Ok(out)
     }
@@ -465,7 +466,7 @@ impl TruthStream {
             }
         }
         if self.table.rows() == 0 {
-            return Err(no_rows(&self.table, "the truth must name a time at least once, so it"));
+            return Err(no_rows(&self.table, "a truth needs at least one"));
         }
         Ok(())
     }

@@ -91,7 +91,13 @@ fn a_gap_far_too_long_is_an_error_that_gives_the_span_not_a_hang() {
     let mut f = std::fs::OpenOptions::new().append(true).open(d.join("inputs.csv")).expect("open");
     writeln!(f, "1000000000.0,0.5,0.0").expect("write");
     let e = err(&d, Settings { snapshot_period: Some(0.1), ..Settings::default() });
-    assert!(e.contains("inputs.csv:42:") && e.contains("a gap of 1.0") && e.contains("max_gap"), "{e}");
+    assert!(
+        e.contains("inputs.csv:42:")
+            && e.contains("is 1.0")
+            && e.contains("s after the previous event of the log")
+            && e.contains("max_gap"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -691,4 +697,68 @@ fn a_run_that_gates_most_measurements_warns_and_says_when_detection_is_off() {
     good_log(&d);
     let text = replay(&d, Settings { gate_probability: Some(0.999), ..Settings::default() }).expect("runs").to_string();
     assert!(!text.contains("WARNING") && text.contains("no lockout"), "{text}");
+}
+
+/// The line limit is exact and names the line: a line of 1 MiB is read, one byte more is an error
+/// at its line.
+#[test]
+fn the_line_limit_is_exact_and_names_the_line() {
+    let d = dir("line-limit");
+    good_log(&d);
+    let row = "0.25,0.5,0.0";
+    let padded = |len: usize| format!("{row}{}", " ".repeat(len - row.len()));
+    std::fs::write(d.join("inputs.csv"), format!("time,v,omega\n0.0,0.5,0.0\n{}\n", padded(1 << 20))).expect("write");
+    let r = replay(&d, Settings::default()).expect("a line of exactly 1 MiB is read");
+    assert_eq!(r.input_rows, 2);
+    std::fs::write(d.join("inputs.csv"), format!("time,v,omega\n0.0,0.5,0.0\n{}\n", padded((1 << 20) + 1)))
+        .expect("write");
+    let e = err(&d, Settings::default());
+    assert!(e.contains("inputs.csv:3: a line longer than 1048576 bytes"), "{e}");
+}
+
+/// A column renamed for the model (a layout's `x` read as `xa`) is named in messages as the file
+/// names it; bidirectional overrides in values are escaped like control characters.
+#[test]
+fn messages_name_columns_as_the_file_does_and_escape_overrides() {
+    let d = dir("labels");
+    let mut t = estimator_replay::Table::csv(
+        &{
+            std::fs::write(d.join("lm.csv"), "id,x,y\n500,NaN,0\n").expect("write");
+            d.join("lm.csv")
+        },
+        Default::default(),
+    )
+    .expect("table");
+    t.rename("x", "xa").expect("rename");
+    assert!(t.advance().expect("row"));
+    let e = t.number(1).expect_err("NaN").to_string();
+    assert!(e.contains("lm.csv:2: column `x`: `NaN` is not a finite number"), "{e}");
+    assert_eq!(estimator_replay::error::escaped("a\u{202e}b\u{1b}"), "a\\u{202e}b\\u{1b}");
+}
+
+/// A run in which most measurements are invalid (a start pose far off) warns like one that gates
+/// most of them.
+#[test]
+fn a_run_whose_measurements_are_mostly_invalid_warns() {
+    let d = dir("mostly-invalid");
+    good_log(&d);
+    // Every sighting of a landmark at the sensor's own (predicted) position... at range zero.
+    let text = std::fs::read_to_string(d.join("obs.csv")).expect("read");
+    let zeroed: Vec<String> = text
+        .lines()
+        .enumerate()
+        .map(|(i, l)| {
+            if i == 0 {
+                return l.to_string();
+            }
+            let mut f: Vec<&str> = l.split(',').collect();
+            f[1] = "0.0";
+            f.join(",")
+        })
+        .collect();
+    std::fs::write(d.join("obs.csv"), zeroed.join("\n") + "\n").expect("write");
+    let r = replay(&d, Settings::default()).expect("runs");
+    assert_eq!(r.streams[0].invalid, 20);
+    let text = r.to_string();
+    assert!(text.contains("WARNING: 20 of 20 measurements") && text.contains("(0 gated, 20 invalid)"), "{text}");
 }

@@ -134,7 +134,7 @@ impl Default for RunConfig {
 pub enum ConfigError {
     #[error("{}: cannot read: {source}", estimator_replay::error::shown(path))]
     Io { path: std::path::PathBuf, source: std::io::Error },
-    #[error("{}: {message}", estimator_replay::error::shown(path))]
+    #[error("{}: {}", estimator_replay::error::shown(path), estimator_replay::error::escaped(message))]
     Toml { path: std::path::PathBuf, message: String },
     #[error("{0}")]
     Invalid(#[from] estimator_replay::ReplayError),

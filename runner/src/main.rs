@@ -186,8 +186,13 @@ fn main() {
     // Ctrl-C, SIGTERM and SIGHUP end the run without its partial outputs; the previous results
     // stay. (Without a handler, the outputs' temporaries would be left in the folder.)
     let _ = ctrlc::set_handler(|| {
-        estimator_replay::outputs::remove_temporaries();
-        let _ = writeln!(std::io::stderr(), "interrupted: nothing was written");
+        let said = match estimator_replay::outputs::remove_temporaries() {
+            estimator_replay::outputs::Interrupted::NothingWritten => "interrupted: nothing was written",
+            estimator_replay::outputs::Interrupted::Written => {
+                "interrupted after the outputs were written (they are whole); the summary was not printed"
+            }
+        };
+        let _ = writeln!(std::io::stderr(), "{said}");
         std::process::exit(130);
     });
     // Past a file-size limit (ulimit -f) the kernel would kill the process without a word;

@@ -254,3 +254,17 @@ fn a_gate_probability_of_one_turns_the_gate_off() {
     assert!(stderr(&estimate_owned(&args)).contains("gate_probability"));
     std::fs::remove_dir_all(dir).ok();
 }
+
+/// A configuration's parse error quotes its line: control characters in it are escaped, never
+/// written raw to the terminal.
+#[test]
+fn a_configuration_error_escapes_control_characters() {
+    let dir = temp_dir("toml-escape");
+    csv_log(&dir, 0.0);
+    std::fs::write(dir.join("c.toml"), "[noise]\n\"\u{1b}[31mkey\" = 1\n").expect("write");
+    let mut args = csv_args(&dir, &dir.join("out"));
+    args.extend(["--config".into(), dir.join("c.toml").to_string_lossy().into_owned()]);
+    let e = stderr(&estimate_owned(&args));
+    assert!(e.contains("c.toml") && !e.contains('\u{1b}') && e.contains("\\u{1b}"), "{e:?}");
+    std::fs::remove_dir_all(dir).ok();
+}
