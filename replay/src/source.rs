@@ -187,10 +187,6 @@ impl<R: Read> CsvLines<R> {
                     format!("a quoted field opened in this row is still open after {MAX_LINE} bytes (a missing `\"`?)"),
                 ));
             }
-            // A file whose last line has no line break: the row ends there all the same.
-            if !self.line.ends_with(b"\n") && self.state != Quoting::Quoted {
-                self.state = Quoting::FieldStart;
-            }
             return Ok(());
         }
     }

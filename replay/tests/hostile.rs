@@ -762,3 +762,34 @@ fn a_run_whose_measurements_are_mostly_invalid_warns() {
     let text = r.to_string();
     assert!(text.contains("WARNING: 20 of 20 measurements") && text.contains("(0 gated, 20 invalid)"), "{text}");
 }
+
+/// A byte-order mark before a first-line comment does not hide the comment.
+#[test]
+fn a_byte_order_mark_before_a_comment_is_read_as_one() {
+    let d = dir("bom-comment");
+    good_log(&d);
+    let text = std::fs::read_to_string(d.join("inputs.csv")).expect("read");
+    std::fs::write(d.join("inputs.csv"), format!("\u{feff}# exported, \"v2\n{text}")).expect("write");
+    let r = replay(&d, Settings::default()).expect("runs");
+    assert_eq!((r.input_rows, r.input_comments), (40, 1));
+}
+
+/// The row limit is exact: a quoted field still open after exactly 1 MiB of its row is read
+/// (and closed on the next line); one byte more is an error at the row's first line.
+#[test]
+fn the_row_limit_is_exact() {
+    let d = dir("row-limit");
+    good_log(&d);
+    let open = "0.25,\"0.5\n";
+    let write = |spaces: usize| {
+        let text = format!("time,v,omega\n0.0,0.5,0.0\n{open}{}\n\",0.0\n", " ".repeat(spaces));
+        std::fs::write(d.join("inputs.csv"), text).expect("write");
+    };
+    // The open row's bytes at the end of its second line: the first line, the spaces, a line break.
+    write((1 << 20) - open.len() - 1);
+    let r = replay(&d, Settings::default()).expect("a row of exactly 1 MiB while quoted is read");
+    assert_eq!(r.input_rows, 2);
+    write((1 << 20) - open.len());
+    let e = err(&d, Settings::default());
+    assert!(e.contains("inputs.csv:3: a quoted field opened in this row is still open after 1048576 bytes"), "{e}");
+}
