@@ -793,3 +793,16 @@ fn the_row_limit_is_exact() {
     let e = err(&d, Settings::default());
     assert!(e.contains("inputs.csv:3: a quoted field opened in this row is still open after 1048576 bytes"), "{e}");
 }
+
+/// Rows at the same time are in order (two landmarks seen in one frame): none is skipped.
+#[test]
+fn rows_at_the_same_time_are_in_order() {
+    let d = dir("same-time");
+    good_log(&d);
+    let text = std::fs::read_to_string(d.join("obs.csv")).expect("read");
+    let doubled: String =
+        text.lines().enumerate().map(|(i, l)| if i == 0 { format!("{l}\n") } else { format!("{l}\n{l}\n") }).collect();
+    std::fs::write(d.join("obs.csv"), doubled).expect("write");
+    let r = replay(&d, Settings::default()).expect("runs");
+    assert_eq!((r.streams[0].rows, r.streams[0].accepted, r.streams[0].late), (40, 40, 0));
+}
