@@ -141,13 +141,12 @@ impl Outputs {
     /// A new temporary file for `name`, created exclusively; it becomes `dir/name` at the commit.
     fn stage(&mut self, name: &str) -> Result<(PathBuf, std::fs::File), ReplayError> {
         self.own(name);
-        let prefix = format!(".{name}.{MARK}{}-", std::process::id());
         // Created and registered under the lock: an interruption either removes it or comes first.
         let mut registered = registry();
         if registered.closed {
             return Err(interrupted(&self.dir.join(name)));
         }
-        let file = temporary(&prefix).tempfile_in(&self.dir).map_err(|source| ReplayError::Io {
+        let file = temporary(&self.dir, name).map_err(|source| ReplayError::Io {
             path: self.dir.join(name),
             action: "cannot create a temporary file for",
             source,
@@ -230,8 +229,8 @@ impl Outputs {
         drop(aside);
         self.created = false;
         registered.committed = true;
+        forget(&mut registered, &self.staged);
         for s in self.staged.drain(..) {
-            registered.paths.retain(|p| p.as_path() != s.tmp.as_ref() as &Path);
             // Already renamed: nothing left to delete.
             let _ = s.tmp.keep();
         }
@@ -251,8 +250,7 @@ impl Outputs {
                 continue;
             }
             // A fresh exclusive name to move the old file to; the rename replaces it.
-            let keep = temporary(&format!(".{}.{MARK}{}-", file_name(path), std::process::id()))
-                .tempfile_in(&self.dir)
+            let keep = temporary(&self.dir, &file_name(path))
                 .map_err(|e| io(path, "cannot set the old output aside", e))?
                 .into_temp_path();
             std::fs::rename(path, &keep).map_err(|e| io(path, "cannot set the old output aside", e))?;
@@ -282,11 +280,7 @@ impl Outputs {
 impl Drop for Outputs {
     /// An uncommitted run leaves no temporary files behind.
     fn drop(&mut self) {
-        let mut registered = registry();
-        for s in &self.staged {
-            registered.paths.retain(|p| p.as_path() != s.tmp.as_ref() as &Path);
-        }
-        drop(registered);
+        forget(&mut registry(), &self.staged);
         // The staged TempPaths delete their files as they drop.
         self.staged.clear();
         if self.created {
@@ -296,18 +290,24 @@ impl Drop for Outputs {
     }
 }
 
-/// A temporary's builder: `<prefix><random>.partial`, created exclusively, with the permissions
-/// of an ordinary new file (0666 less the umask) rather than tempfile's private 0600, since it
-/// becomes the output.
-fn temporary(prefix: &str) -> tempfile::Builder<'_, 'static> {
+/// A new temporary of `name` in `dir`, `.<name>.estimate-<pid>-<random>.partial`, created
+/// exclusively, with the permissions of an ordinary new file (0666 less the umask) rather than
+/// tempfile's private 0600, since it becomes the output.
+fn temporary(dir: &Path, name: &str) -> std::io::Result<tempfile::NamedTempFile> {
+    let prefix = format!(".{name}.{MARK}{}-", std::process::id());
     let mut b = tempfile::Builder::new();
-    b.prefix(prefix).suffix(".partial");
+    b.prefix(&prefix).suffix(".partial");
     #[cfg(unix)]
     {
         use std::os::unix::fs::PermissionsExt;
         b.permissions(std::fs::Permissions::from_mode(0o666));
     }
-    b
+    b.tempfile_in(dir)
+}
+
+/// Takes staged files out of the registry: committed (renamed) or dropped (deleted).
+fn forget(registered: &mut Registry, staged: &[Staged]) {
+    registered.paths.retain(|p| !staged.iter().any(|s| p.as_path() == s.tmp.as_ref() as &Path));
 }
 
 fn file_name(path: &Path) -> String {

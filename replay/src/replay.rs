@@ -634,21 +634,13 @@ where
             if events.is_multiple_of(4096) {
                 bar.set_position(self.read.load(Ordering::Relaxed));
             }
-            // Errors name the row; the path is looked up only when there is one.
+            // Errors name the row; the path is looked up only when there is one. Every time is
+            // within MAX_TIME (`Table::time`).
             let time_error = |this: &Self, message: String| ReplayError::Time {
                 path: this.source_path(source),
                 line: ahead.line,
                 message,
             };
-            if t.abs() >= MAX_TIME {
-                return Err(time_error(
-                    &self,
-                    format!(
-                        "time {t:e} s is beyond {MAX_TIME:e} s, where a double no longer resolves a microsecond; \
-                         are the times in microseconds or nanoseconds? Give them in seconds"
-                    ),
-                ));
-            }
             if !started {
                 let start = settings.start.unwrap_or(t);
                 if t < start {

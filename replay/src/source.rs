@@ -465,6 +465,25 @@ impl Table {
         }
     }
 
+    /// Field `i` as a time [s]: a finite number of magnitude below [`MAX_TIME`](crate::replay::MAX_TIME),
+    /// where a double still resolves a microsecond. Every stream reads its times through this, so
+    /// a log in micro- or nanoseconds is refused at its first row, naming it.
+    pub fn time(&self, i: usize) -> Result<f64, ReplayError> {
+        let t = self.number(i)?;
+        let limit = crate::replay::MAX_TIME;
+        if t.abs() >= limit {
+            return Err(ReplayError::Time {
+                path: self.path.clone(),
+                line: self.line,
+                message: format!(
+                    "time {t:e} s is beyond {limit:e} s, where a double no longer resolves a microsecond; \
+                     are the times in microseconds or nanoseconds? Give them in seconds"
+                ),
+            });
+        }
+        Ok(t)
+    }
+
     /// The fields at `cols` as finite numbers.
     pub fn numbers<const K: usize>(&self, cols: &[usize; K]) -> Result<SVector<f64, K>, ReplayError> {
         let mut v = SVector::<f64, K>::zeros();

@@ -100,7 +100,7 @@ impl<const NU: usize> InputStream<NU> {
     pub fn advance(&mut self) -> Result<(), ReplayError> {
         self.ahead = None;
         while self.table.advance()? {
-            let t = self.table.number(self.time)?;
+            let t = self.table.time(self.time)?;
             let u = self.table.numbers(&self.cols)?;
             if self.order.check(&self.table, t)? {
                 self.ahead = Some((Ahead { t, line: self.table.line() }, u));
@@ -344,11 +344,8 @@ where
 
     fn advance(&mut self) -> Result<(), ReplayError> {
         self.ahead = None;
-        let result = self.read_ahead();
-        self.report.late = self.order.late;
-        self.report.first_late_line = self.order.first_line();
         // A measurement file without rows is allowed: a run of the process alone.
-        result
+        self.read_ahead()
     }
 
     fn set_gate(&mut self, probability: Option<f64>) {
@@ -381,7 +378,10 @@ where
     }
 
     fn report(&mut self) -> &mut StreamReport {
+        // Counted by the reader and the time order; brought up to date when looked at.
         self.report.comments = self.table.comments();
+        self.report.late = self.order.late;
+        self.report.first_late_line = self.order.first_line();
         &mut self.report
     }
 }
@@ -394,7 +394,7 @@ where
     fn read_ahead(&mut self) -> Result<(), ReplayError> {
         while self.table.advance()? {
             self.report.rows += 1;
-            let t = self.table.number(self.time)?;
+            let t = self.table.time(self.time)?;
             let z = self.table.numbers(&self.outs)?;
             if !self.order.check(&self.table, t)? {
                 continue;
@@ -458,7 +458,7 @@ impl TruthStream {
     pub fn advance(&mut self) -> Result<(), ReplayError> {
         self.ahead = None;
         while self.table.advance()? {
-            let t = self.table.number(self.time)?;
+            let t = self.table.time(self.time)?;
             let values = self.cols.iter().map(|&(_, c)| self.table.number(c)).collect::<Result<Vec<_>, _>>()?;
             if self.order.check(&self.table, t)? {
                 self.ahead = Some((Ahead { t, line: self.table.line() }, values));

@@ -199,23 +199,10 @@ impl Layout {
 /// Where the filter starts: the time and the pose.
 pub fn start(layout: &Layout, config: &RunConfig) -> Result<(Option<f64>, CommandedUnicycleState), ReplayError> {
     let counter = Arc::new(AtomicU64::new(0));
-    let usable = |table: &Table, t: f64| {
-        if t.abs() >= estimator_replay::replay::MAX_TIME {
-            return Err(ReplayError::Time {
-                path: table.path().to_path_buf(),
-                line: table.line(),
-                message: format!(
-                    "time {t:e} s is beyond {:e} s: are the times in microseconds or nanoseconds? Give them in seconds",
-                    estimator_replay::replay::MAX_TIME
-                ),
-            });
-        }
-        Ok(t)
-    };
     let first_input = {
         let mut t = layout.inputs(&counter)?;
         let time = t.resolve(&["time"], &["v", "omega"])?[0].unwrap_or_default();
-        if t.advance()? { Some(usable(&t, t.number(time)?)?) } else { None }
+        if t.advance()? { Some(t.time(time)?) } else { None }
     };
     if let Some(p) = config.initial_pose {
         return Ok((first_input, CommandedUnicycleState { x: p.x, y: p.y, phi: p.phi }));
@@ -236,7 +223,7 @@ pub fn start(layout: &Layout, config: &RunConfig) -> Result<(Option<f64>, Comman
     // The rows are in time order (the replay refuses a file that is not), so the first such row
     // is the earliest.
     while truth.advance()? {
-        let t = usable(&truth, truth.number(col(0))?)?;
+        let t = truth.time(col(0))?;
         if first_input.is_none_or(|t0| t >= t0) {
             let pose = CommandedUnicycleState {
                 x: truth.number(col(1))?,

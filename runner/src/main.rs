@@ -272,8 +272,8 @@ fn try_main() -> Result<(), Box<dyn std::error::Error>> {
             c.omega_walk = omega_walk.unwrap_or(c.omega_walk);
             let p = &mut c.physical;
             (p.a1, p.m1, p.i1, p.g) = (a1.unwrap_or(p.a1), m1.unwrap_or(p.m1), i1.unwrap_or(p.i1), g.unwrap_or(p.g));
+            // The recording is a table of the replay, which refuses it inside the output folder.
             let mut outputs = outputs(&out)?;
-            outputs.refuse_input(&file)?;
             let report = runner::pendulum::run(&file, &c, false, Some(&mut outputs))?;
             runner::pendulum::plot_friction(&mut outputs, &report, c.reference_k1)?;
             let written = outputs.commit()?;

@@ -135,7 +135,7 @@ fn first_samples(path: &Path) -> Result<(f64, f64, f64), ReplayError> {
     let (tc, ac) = (cols[0].unwrap_or_default(), cols[1].unwrap_or_default());
     let mut samples = Vec::new();
     while samples.len() < 11 && table.advance()? {
-        samples.push((table.number(tc)?, table.number(ac)?));
+        samples.push((table.time(tc)?, table.number(ac)?));
     }
     let Some(&(t0, theta0)) = samples.first() else {
         return Err(ReplayError::Columns { path: path.to_path_buf(), message: "no samples".into() });
@@ -152,7 +152,7 @@ pub fn encoder_samples(path: &Path) -> Result<Vec<(f64, f64)>, ReplayError> {
     let (tc, ac) = (cols[0].unwrap_or_default(), cols[1].unwrap_or_default());
     let mut samples = Vec::new();
     while table.advance()? {
-        samples.push((table.number(tc)?, table.number(ac)?));
+        samples.push((table.time(tc)?, table.number(ac)?));
     }
     Ok(samples)
 }
