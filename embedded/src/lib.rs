@@ -10,6 +10,7 @@
 //! reports.
 #![no_std]
 
+use estimator_core::KalmanFilter;
 use estimator_core::{InputNoise, ProcessNoise};
 
 estimator_core::model! {

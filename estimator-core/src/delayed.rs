@@ -9,9 +9,10 @@
 //! `window` seconds and `capacity` steps (at most [`MAX_CAPACITY`]); a measurement older than that
 //! is refused with the limit that applied ([`HistoryLimit`]).
 
-use crate::ekf::{Ekf, Innovation};
+use crate::ekf::Innovation;
 use crate::error::EstimatorError;
-use crate::model::{Filter, Model, Observation};
+use crate::filter::{InputOf, KalmanFilter, NoiseOf};
+use crate::model::Observation;
 use std::collections::VecDeque;
 
 /// The most steps a history can hold: a million (83 minutes at 200 Hz). Each step keeps a copy of
@@ -106,48 +107,65 @@ struct Entry<E, U, Z, D> {
     step: Step<U, Z, D>,
 }
 
-type Input<F, const NX: usize, const NU: usize, const NP: usize, const N: usize> =
-    <<F as Filter<NX, NU, NP, N>>::Model as Model<NX, NU, NP>>::Input;
-
 /// The history's ring: each step with the filter as it was before it.
-type Ring<F, O, const NX: usize, const NU: usize, const NP: usize, const N: usize, const NZ: usize, const ND: usize> =
-    VecDeque<Entry<Ekf<F, NX, NU, NP, N>, Input<F, NX, NU, NP, N>, O, <O as Observation<NX, NP, NZ, ND>>::Data>>;
-
-/// A filter that fuses measurements of observation `O` at their own time, within a window.
-pub struct Delayed<
-    F,
+type Ring<
+    K,
     O,
     const NX: usize,
     const NU: usize,
     const NP: usize,
+    const M: usize,
+    const N: usize,
+    const NZ: usize,
+    const ND: usize,
+> = VecDeque<Entry<K, InputOf<K, NX, NU, NP, M, N>, O, <O as Observation<NX, NP, NZ, ND>>::Data>>;
+
+/// A filter of any kind that fuses measurements of observation `O` at their own time, within a
+/// window.
+pub struct Delayed<
+    K,
+    O,
+    const NX: usize,
+    const NU: usize,
+    const NP: usize,
+    const M: usize,
     const N: usize,
     const NZ: usize,
     const ND: usize,
 > where
-    F: Filter<NX, NU, NP, N>,
+    K: KalmanFilter<NX, NU, NP, M, N>,
     O: Observation<NX, NP, NZ, ND>,
 {
-    ekf: Ekf<F, NX, NU, NP, N>,
+    ekf: K,
     time: f64,
     window: f64,
     capacity: usize,
     /// Whether a step was ever forgotten: a ring whose oldest step is later than the window's start
     /// was trimmed by its capacity if so, and otherwise holds everything since it started.
     forgotten: bool,
-    history: Ring<F, O, NX, NU, NP, N, NZ, ND>,
+    history: Ring<K, O, NX, NU, NP, M, N, NZ, ND>,
     /// The steps after a rewind point, set aside while the new measurement is fused.
-    later: Ring<F, O, NX, NU, NP, N, NZ, ND>,
+    later: Ring<K, O, NX, NU, NP, M, N, NZ, ND>,
 }
 
 /// A clone keeps the ring's full capacity (a derived one would fit it to the length, and the
 /// next step would allocate).
-impl<F, O, const NX: usize, const NU: usize, const NP: usize, const N: usize, const NZ: usize, const ND: usize> Clone
-    for Delayed<F, O, NX, NU, NP, N, NZ, ND>
+impl<
+    K,
+    O,
+    const NX: usize,
+    const NU: usize,
+    const NP: usize,
+    const M: usize,
+    const N: usize,
+    const NZ: usize,
+    const ND: usize,
+> Clone for Delayed<K, O, NX, NU, NP, M, N, NZ, ND>
 where
-    F: Filter<NX, NU, NP, N>,
+    K: KalmanFilter<NX, NU, NP, M, N>,
     O: Observation<NX, NP, NZ, ND> + Clone,
     O::Data: Clone,
-    Input<F, NX, NU, NP, N>: Clone,
+    InputOf<K, NX, NU, NP, M, N>: Clone,
 {
     fn clone(&self) -> Self {
         let mut history = VecDeque::with_capacity(self.history.capacity());
@@ -164,20 +182,29 @@ where
     }
 }
 
-impl<F, O, const NX: usize, const NU: usize, const NP: usize, const N: usize, const NZ: usize, const ND: usize>
-    Delayed<F, O, NX, NU, NP, N, NZ, ND>
+impl<
+    K,
+    O,
+    const NX: usize,
+    const NU: usize,
+    const NP: usize,
+    const M: usize,
+    const N: usize,
+    const NZ: usize,
+    const ND: usize,
+> Delayed<K, O, NX, NU, NP, M, N, NZ, ND>
 where
-    F: Filter<NX, NU, NP, N>,
-    O: Observation<NX, NP, NZ, ND, Noise = <F::Model as Model<NX, NU, NP>>::Noise>,
+    K: KalmanFilter<NX, NU, NP, M, N>,
+    O: Observation<NX, NP, NZ, ND, Noise = NoiseOf<K, NX, NU, NP, M, N>>,
     O::Data: Copy,
-    Input<F, NX, NU, NP, N>: Copy,
+    InputOf<K, NX, NU, NP, M, N>: Copy,
 {
     /// Wraps `ekf`, at time 0, keeping up to `capacity` steps and `window` seconds of history.
     ///
     /// Returns [`DelayedError::InvalidWindow`] for a window that is not finite and positive (NaN,
     /// infinite, zero, negative), [`DelayedError::InvalidCapacity`] for a capacity of 0 or above
     /// [`MAX_CAPACITY`], and [`DelayedError::Allocation`] if the rings cannot be allocated.
-    pub fn new(ekf: Ekf<F, NX, NU, NP, N>, window: f64, capacity: usize) -> Result<Self, DelayedError> {
+    pub fn new(ekf: K, window: f64, capacity: usize) -> Result<Self, DelayedError> {
         if !(window.is_finite() && window > 0.0) {
             return Err(DelayedError::InvalidWindow { window });
         }
@@ -188,7 +215,7 @@ where
         let room = capacity + 3;
         let failed = |_| DelayedError::Allocation {
             capacity,
-            bytes: 2 * room * core::mem::size_of::<Entry<Ekf<F, NX, NU, NP, N>, Input<F, NX, NU, NP, N>, O, O::Data>>(),
+            bytes: 2 * room * core::mem::size_of::<Entry<K, InputOf<K, NX, NU, NP, M, N>, O, O::Data>>(),
         };
         let (mut history, mut later) = (VecDeque::new(), VecDeque::new());
         history.try_reserve_exact(room).map_err(failed)?;
@@ -197,7 +224,7 @@ where
     }
 
     /// The filter at the latest time.
-    pub fn filter(&self) -> &Ekf<F, NX, NU, NP, N> {
+    pub fn filter(&self) -> &K {
         &self.ekf
     }
 
@@ -245,14 +272,14 @@ where
     }
 
     /// Predicts by `dt` under `u`, and remembers the step.
-    pub fn predict(&mut self, u: &Input<F, NX, NU, NP, N>, dt: f64) -> Result<(), EstimatorError> {
+    pub fn predict(&mut self, u: &InputOf<K, NX, NU, NP, M, N>, dt: f64) -> Result<(), EstimatorError> {
         let end = self.time + dt;
         self.step_predict(*u, dt, end)?;
         self.trim();
         Ok(())
     }
 
-    fn step_predict(&mut self, input: Input<F, NX, NU, NP, N>, dt: f64, end: f64) -> Result<(), EstimatorError> {
+    fn step_predict(&mut self, input: InputOf<K, NX, NU, NP, M, N>, dt: f64, end: f64) -> Result<(), EstimatorError> {
         let before = self.ekf.clone();
         self.ekf.predict(&input, dt)?;
         self.history.push_back(Entry { before, start: self.time, step: Step::Predict { input, dt, end } });
@@ -326,7 +353,7 @@ where
         z: &O,
         data: &O::Data,
         at: f64,
-        split: Option<(Input<F, NX, NU, NP, N>, f64)>,
+        split: Option<(InputOf<K, NX, NU, NP, M, N>, f64)>,
     ) -> Result<Innovation<NZ>, DelayedError> {
         let Some((input, end)) = split else {
             let innovation = self.step_update(*z, *data)?;

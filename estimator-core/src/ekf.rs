@@ -4,9 +4,11 @@
 //! call leaves the mean and covariance bit-for-bit as they were.
 
 use crate::angle::wrap_angles;
+use crate::chart::Chart;
 use crate::covariance;
 use crate::error::EstimatorError;
-use crate::model::{Filter, Model, ModelScalar, NamedVector, Observation, Transform, check_observation_noise};
+use crate::filter::KalmanFilter;
+use crate::model::{Filter, Model, ModelScalar, NamedVector, Observation, Transform};
 use crate::noise::{InputNoise, ProcessNoise, StepNoise};
 use core::convert::identity;
 use core::marker::PhantomData;
@@ -741,36 +743,6 @@ where
         ProcessJacobians { mean, state, input }
     }
 
-    /// Computes h(X) and H = dh/dX for observation `O` at the current estimate, from the source
-    /// [`jacobians`](Self::jacobians) names.
-    pub fn observation_jacobian<O, const NZ: usize, const ND: usize>(
-        &self,
-        data: &O::Data,
-    ) -> (SVector<f64, NZ>, SMatrix<f64, NZ, N>)
-    where
-        O: Observation<NX, NP, NZ, ND>,
-    {
-        let d = data.to_vector();
-        #[cfg(feature = "std")]
-        if self.jacobians == Jacobians::DualNumbers {
-            use crate::autodiff::constant;
-            use num_dual::{DualSVec64, jacobian};
-            return jacobian(
-                |x: SVector<DualSVec64<N>, N>| self.augmented_observation::<O, _, NZ, ND>(&x, &d, constant),
-                &self.x,
-            );
-        }
-        let (xs, p) = self.split(&self.x, identity);
-        let l = O::linearise(&xs, &p, &d, &Self::ESTIMATED_MASK);
-        let mut h = SMatrix::<f64, NZ, N>::zeros();
-        h.fixed_columns_mut::<NX>(0).copy_from(&l.state);
-        for (j, &k) in F::ESTIMATED.iter().enumerate() {
-            let slope = Self::transform(NX + j).slope(self.x[NX + j]);
-            h.set_column(NX + j, &(l.params.column(k) * slope));
-        }
-        (l.value, h)
-    }
-
     /// Computes f(X, u), J and Ju by central finite differences with step `h`, independently of
     /// autodiff: a check for Jacobians, not a way to run the filter.
     pub fn process_jacobians_fd(
@@ -802,46 +774,6 @@ where
         (g(&self.x), central_difference(&self.x, h, &O::ANGLES, g))
     }
 
-    /// Propagates the estimate over a time step `dt` with input `u`:
-    /// X = f(X, u), P = J P J' + Ju Qu Ju' + Q, angles wrapped.
-    ///
-    /// Returns an error, and changes nothing, if `u` or `dt` is not finite, `dt` is negative, or the
-    /// model produces a non-finite value.
-    pub fn predict(&mut self, u: &<F::Model as Model<NX, NU, NP>>::Input, dt: f64) -> Result<(), EstimatorError> {
-        let u = u.to_vector();
-        check_step(dt, &u, &<<F::Model as Model<NX, NU, NP>>::Input as NamedVector<NU>>::NAMES)?;
-        let input_factor = self.step_noise.input_factor(dt);
-        let jac = self.process_jacobians_vec(&u, dt, input_factor.is_some());
-        let mut p = covariance::propagate(&self.p, &jac.state, &Self::MOVING);
-        self.step_noise.add_to(&mut p, &jac.state, &jac.input, input_factor, dt, &Self::MOVING);
-        let mut x = jac.mean;
-        wrap_angles(&mut x, &<F::Augmented as NamedVector<N>>::ANGLES);
-        self.commit("predict", x, p)
-    }
-
-    /// The filter as it would be after [`predict`](Self::predict)`(u, dt)`, leaving this one
-    /// untouched: scoring, snapshots and plots between measurements look through it, so how often
-    /// one looks never changes the estimate.
-    pub fn predicted(&self, u: &<F::Model as Model<NX, NU, NP>>::Input, dt: f64) -> Result<Self, EstimatorError> {
-        let mut ahead = self.clone();
-        ahead.predict(u, dt)?;
-        Ok(ahead)
-    }
-
-    /// Scales the variance of every component i by `factor_i` (>= 1 widens), keeping the
-    /// correlations: P = D P D with D = diag(sqrt(factor)). The way back from a lockout, where the
-    /// filter is surer than it should be and the gate rejects every measurement.
-    pub fn inflate_covariance(&mut self, factor: &F::Augmented) -> Result<(), EstimatorError> {
-        let p = inflated(&self.p, &factor.to_vector(), &<F::Augmented as NamedVector<N>>::NAMES)?;
-        self.commit("inflate_covariance", self.x, p)
-    }
-
-    /// How many times rounding left P indefinite after a step and the filter repaired it (see
-    /// [`commit`](Self::commit)); nonzero means the model has directions with no noise at all.
-    pub fn covariance_repairs(&self) -> u64 {
-        self.repairs
-    }
-
     /// Stores a step's result after checking it. A P that rounding made indefinite (it happens
     /// when a direction gets no process noise and its variance shrinks towards zero) is repaired by
     /// raising its eigenvalues to a small floor, so P stays positive definite and NEES defined.
@@ -860,18 +792,6 @@ where
         Ok(())
     }
 
-    /// Computes the innovation of a measurement without changing the filter.
-    pub fn innovation<O, const NZ: usize, const ND: usize>(
-        &self,
-        z: &O,
-        data: &O::Data,
-    ) -> Result<Innovation<NZ>, EstimatorError>
-    where
-        O: Observation<NX, NP, NZ, ND, Noise = <F::Model as Model<NX, NU, NP>>::Noise>,
-    {
-        self.linearise(z, data, &O::noise_std(&self.noise)).map(|l| l.innovation)
-    }
-
     /// Validates a measurement and linearises h at the estimate: everything an update needs
     /// before it decides to correct. Changes nothing. `std` is valid: the filter's own noise was
     /// checked by `new`, a caller's by `update_with_noise`.
@@ -886,60 +806,78 @@ where
     {
         linearise_measurement(&self.p, z, data, std, || self.observation_jacobian::<O, NZ, ND>(data))
     }
+}
 
-    /// The corrected mean and covariance from a linearised measurement.
-    fn correct<const NZ: usize>(&self, l: &Linearised<N, NZ>) -> (SVector<f64, N>, SMatrix<f64, N, N>) {
-        let (dx, p) = l.correction(&self.p);
-        let mut x = self.x + dx;
+impl<F, const NX: usize, const NU: usize, const NP: usize, const N: usize> KalmanFilter<NX, NU, NP, N, N>
+    for Ekf<F, NX, NU, NP, N>
+where
+    F: Filter<NX, NU, NP, N>,
+{
+    const NAME: &'static str = F::NAME;
+    type Model = F::Model;
+    type Estimate = F::Augmented;
+    type Tangent = F::Augmented;
+    const ESTIMATED: &'static [usize] = F::ESTIMATED;
+    const CHART: Chart<N, N> = Chart::new(&[], &<F::Augmented as NamedVector<N>>::ANGLES);
+
+    /// X = f(X, u), P = J P J' + Ju Qu Ju' + Q, angles wrapped.
+    fn predict(&mut self, u: &<F::Model as Model<NX, NU, NP>>::Input, dt: f64) -> Result<(), EstimatorError> {
+        let u = u.to_vector();
+        check_step(dt, &u, &<<F::Model as Model<NX, NU, NP>>::Input as NamedVector<NU>>::NAMES)?;
+        let input_factor = self.step_noise.input_factor(dt);
+        let jac = self.process_jacobians_vec(&u, dt, input_factor.is_some());
+        let mut p = covariance::propagate(&self.p, &jac.state, &Self::MOVING);
+        self.step_noise.add_to(&mut p, &jac.state, &jac.input, input_factor, dt, &Self::MOVING);
+        let mut x = jac.mean;
         wrap_angles(&mut x, &<F::Augmented as NamedVector<N>>::ANGLES);
-        (x, p)
+        self.commit("predict", x, p)
     }
 
-    /// Corrects the estimate with a measurement `z` of observation `O`, using the noise given at
-    /// initialisation, and returns the innovation.
-    ///
-    /// Returns an error, and changes nothing, if `z` or `data` is not finite, S is singular, or the
-    /// model produces a non-finite value.
-    pub fn update<O, const NZ: usize, const ND: usize>(
-        &mut self,
-        z: &O,
-        data: &O::Data,
-    ) -> Result<Innovation<NZ>, EstimatorError>
-    where
-        O: Observation<NX, NP, NZ, ND, Noise = <F::Model as Model<NX, NU, NP>>::Noise>,
-    {
-        self.update_inner(z, data, &O::noise_std(&self.noise), None)
+    fn transition_jacobian(&self, u: &<F::Model as Model<NX, NU, NP>>::Input, dt: f64) -> SMatrix<f64, N, N> {
+        self.process_jacobians_vec(&u.to_vector(), dt, false).state
     }
 
-    /// Like [`update`](Self::update), but rejects the measurement, changing nothing, when its NIS
-    /// exceeds `threshold` (for example the 99 % chi-square quantile with NZ degrees of freedom).
-    pub fn update_gated<O, const NZ: usize, const ND: usize>(
-        &mut self,
-        z: &O,
+    /// From the source [`Ekf::jacobians`] names.
+    fn observation_jacobian<O, const NZ: usize, const ND: usize>(
+        &self,
         data: &O::Data,
-        threshold: f64,
-    ) -> Result<Innovation<NZ>, EstimatorError>
-    where
-        O: Observation<NX, NP, NZ, ND, Noise = <F::Model as Model<NX, NU, NP>>::Noise>,
-    {
-        self.update_inner(z, data, &O::noise_std(&self.noise), Some(threshold))
-    }
-
-    /// Like [`update`](Self::update), with this measurement's own standard deviations `std`.
-    pub fn update_with_noise<O, const NZ: usize, const ND: usize>(
-        &mut self,
-        z: &O,
-        data: &O::Data,
-        std: &O,
-    ) -> Result<Innovation<NZ>, EstimatorError>
+    ) -> (SVector<f64, NZ>, SMatrix<f64, NZ, N>)
     where
         O: Observation<NX, NP, NZ, ND>,
     {
-        check_observation_noise(std)?;
-        self.update_inner(z, data, std, None)
+        let d = data.to_vector();
+        #[cfg(feature = "std")]
+        if self.jacobians == Jacobians::DualNumbers {
+            use crate::autodiff::constant;
+            use num_dual::{DualSVec64, jacobian};
+            return jacobian(
+                |x: SVector<DualSVec64<N>, N>| self.augmented_observation::<O, _, NZ, ND>(&x, &d, constant),
+                &self.x,
+            );
+        }
+        let (xs, p) = self.split(&self.x, identity);
+        let l = O::linearise(&xs, &p, &d, &Self::ESTIMATED_MASK);
+        let mut h = SMatrix::<f64, NZ, N>::zeros();
+        h.fixed_columns_mut::<NX>(0).copy_from(&l.state);
+        for (j, &k) in F::ESTIMATED.iter().enumerate() {
+            let slope = Self::transform(NX + j).slope(self.x[NX + j]);
+            h.set_column(NX + j, &(l.params.column(k) * slope));
+        }
+        (l.value, h)
     }
 
-    fn update_inner<O, const NZ: usize, const ND: usize>(
+    fn innovation<O, const NZ: usize, const ND: usize>(
+        &self,
+        z: &O,
+        data: &O::Data,
+    ) -> Result<Innovation<NZ>, EstimatorError>
+    where
+        O: Observation<NX, NP, NZ, ND, Noise = <F::Model as Model<NX, NU, NP>>::Noise>,
+    {
+        self.linearise(z, data, &O::noise_std(&self.noise)).map(|l| l.innovation)
+    }
+
+    fn fuse<O, const NZ: usize, const ND: usize>(
         &mut self,
         z: &O,
         data: &O::Data,
@@ -952,45 +890,44 @@ where
         let linearised = self.linearise(z, data, std)?;
         let innovation = linearised.innovation;
         check_gate(O::NAME, &innovation, gate)?;
-        let (x, p) = self.correct(&linearised);
+        let (dx, p) = linearised.correction(&self.p);
+        let x = Self::CHART.boxplus(&self.x, &dx);
         self.commit("update", x, p)?;
         Ok(innovation)
     }
 
     /// The augmented mean X, in the order of [`Filter::Augmented`], in the filter's own coordinates
     /// (theta for a `#[positive]` or `#[bounded]` parameter; [`estimate`](Self::estimate) gives k).
-    pub fn mean(&self) -> &SVector<f64, N> {
+    fn mean(&self) -> &SVector<f64, N> {
         &self.x
     }
 
-    /// The covariance P of the augmented state.
-    pub fn covariance(&self) -> &SMatrix<f64, N, N> {
+    fn covariance(&self) -> &SMatrix<f64, N, N> {
         &self.p
     }
 
-    /// The measurement noise table the filter was built with.
-    pub fn noise(&self) -> &<F::Model as Model<NX, NU, NP>>::Noise {
+    fn noise(&self) -> &<F::Model as Model<NX, NU, NP>>::Noise {
         &self.noise
     }
 
-    /// Replaces the covariance. Returns [`EstimatorError::InvalidInit`], and changes nothing, if it is
-    /// not finite, not symmetric or has a negative variance, and
-    /// [`EstimatorError::NotPositiveSemiDefinite`] if an eigenvalue is below zero by more than the
-    /// rounding of the eigendecomposition (N eps times the largest magnitude). A P indefinite only
-    /// within that rounding is stored with its eigenvalues raised to 1e-14 of the largest, as a
-    /// step repairs one.
-    pub fn set_covariance(&mut self, p: SMatrix<f64, N, N>) -> Result<(), EstimatorError> {
-        self.p = checked_covariance(&p, &<F::Augmented as NamedVector<N>>::NAMES, F::NAME)?;
-        Ok(())
-    }
-
-    /// The estimate of every state and estimated parameter, by name, in their own units.
-    pub fn estimate(&self) -> F::Augmented {
+    fn estimate(&self) -> F::Augmented {
         F::Augmented::from_vector(&self.external(&self.x))
     }
 
-    /// Replaces the augmented mean, angles wrapped. Returns [`EstimatorError::InvalidInit`] if it is not finite.
-    pub fn set_estimate(&mut self, estimate: &F::Augmented) -> Result<(), EstimatorError> {
+    /// The square roots of diag(P); for a transformed parameter, in its own units
+    /// ([`Transform::std_to_external`]: the lognormal's for `#[positive]`, the delta method for
+    /// `#[bounded]`).
+    fn std(&self) -> F::Augmented {
+        let sd = self.p.diagonal().map(crate::math::sqrt);
+        F::Augmented::from_vector(&SVector::from_fn(|i, _| Self::transform(i).std_to_external(self.x[i], sd[i])))
+    }
+
+    fn param(&self) -> <F::Model as Model<NX, NU, NP>>::Params {
+        NamedVector::from_vector(&self.full_params(&self.x, identity))
+    }
+
+    /// Angles wrapped; a `#[positive]` or `#[bounded]` value outside its domain is refused.
+    fn set_estimate(&mut self, estimate: &F::Augmented) -> Result<(), EstimatorError> {
         let mut x = estimate.to_vector();
         check_finite(&x, &<F::Augmented as NamedVector<N>>::NAMES, |name, _| EstimatorError::InvalidInit {
             field: "mean",
@@ -1013,54 +950,40 @@ where
         Ok(())
     }
 
-    /// The standard deviation of every state and estimated parameter, the square roots of diag(P);
-    /// for a transformed parameter, in its own units ([`Transform::std_to_external`]: the
-    /// lognormal's for `#[positive]`, the delta method for `#[bounded]`).
-    pub fn std(&self) -> F::Augmented {
-        let sd = self.p.diagonal().map(crate::math::sqrt);
-        F::Augmented::from_vector(&SVector::from_fn(|i, _| Self::transform(i).std_to_external(self.x[i], sd[i])))
+    fn retract(&mut self, d: &SVector<f64, N>) -> Result<(), EstimatorError> {
+        let x = Self::CHART.boxplus(&self.x, d);
+        check_finite(&x, &<F::Augmented as NamedVector<N>>::NAMES, |name, _| EstimatorError::NonFiniteResult {
+            step: "retract",
+            name,
+        })?;
+        self.x = x;
+        Ok(())
     }
 
-    /// The estimated model state.
-    pub fn state(&self) -> <F::Model as Model<NX, NU, NP>>::State {
-        NamedVector::from_vector(&self.x.fixed_rows::<NX>(0).into_owned())
+    fn set_covariance(&mut self, p: SMatrix<f64, N, N>) -> Result<(), EstimatorError> {
+        self.p = checked_covariance(&p, &<F::Augmented as NamedVector<N>>::NAMES, F::NAME)?;
+        Ok(())
     }
 
-    /// Every parameter: the current estimate of those the filter estimates, the known value of the others.
-    pub fn param(&self) -> <F::Model as Model<NX, NU, NP>>::Params {
-        NamedVector::from_vector(&self.full_params(&self.x, identity))
-    }
-
-    /// Sets the values of the parameters the filter does not estimate; estimated ones are ignored.
-    pub fn set_known_params(&mut self, params: <F::Model as Model<NX, NU, NP>>::Params) -> Result<(), EstimatorError> {
+    fn set_known_params(&mut self, params: <F::Model as Model<NX, NU, NP>>::Params) -> Result<(), EstimatorError> {
         self.params = checked_params::<F::Model, NX, NU, NP>(&params)?;
         Ok(())
     }
 
-    /// Builds the augmented vector of this filter from a model state and parameters, for example
-    /// the ground truth of a simulation to compare the estimate with.
-    pub fn augment(
-        state: &<F::Model as Model<NX, NU, NP>>::State,
-        params: &<F::Model as Model<NX, NU, NP>>::Params,
-    ) -> F::Augmented {
-        F::Augmented::from_vector(&augmented_vector(&state.to_vector(), &params.to_vector(), F::ESTIMATED))
+    fn inflate_covariance(&mut self, factor: &F::Augmented) -> Result<(), EstimatorError> {
+        let p = inflated(&self.p, &factor.to_vector(), &<F::Augmented as NamedVector<N>>::NAMES)?;
+        self.commit("inflate_covariance", self.x, p)
     }
 
-    /// Normalised estimation error squared against a true augmented vector, (X - X_true)' P^-1 (X - X_true),
-    /// with angle errors wrapped. `None` if P is not positive definite or the truth is not finite.
-    pub fn nees(&self, truth: &F::Augmented) -> Option<f64> {
-        self.nees_of(truth, &[true; N])
+    fn covariance_repairs(&self) -> u64 {
+        self.repairs
     }
 
-    /// The NEES of the marginal over the components marked in `which` (a truth that knows only the
-    /// pose, not the parameters), chi-square with as many degrees of freedom as are marked. The
-    /// others' values in `truth` are ignored. `None` as for [`nees`](Self::nees).
-    pub fn nees_of(&self, truth: &F::Augmented, which: &[bool; N]) -> Option<f64> {
+    fn tangent_error(&self, truth: &F::Augmented) -> SVector<f64, N> {
         // In the filter's own coordinates: a transformed parameter's truth goes through its map.
         let t = truth.to_vector();
-        let mut e = self.x - SVector::<f64, N>::from_fn(|i, _| Self::transform(i).to_internal(t[i]));
-        wrap_angles(&mut e, &<F::Augmented as NamedVector<N>>::ANGLES);
-        marginal_nees(e, &self.p, which)
+        let internal = SVector::<f64, N>::from_fn(|i, _| Self::transform(i).to_internal(t[i]));
+        Self::CHART.boxminus(&internal, &self.x)
     }
 }
 

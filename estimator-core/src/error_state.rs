@@ -10,16 +10,16 @@
 //! bit-for-bit rejection) is the [`Ekf`](crate::Ekf)'s own code.
 
 use crate::angle::wrap_angles;
+use crate::chart::{Chart, Slot};
 use crate::covariance;
 use crate::ekf::{
-    augmented_vector, central_difference, check_finite, check_gate, check_step, checked_covariance, checked_init,
-    checked_params, committed, diagonal_covariance, estimated_mask, inflated, linearise_measurement, marginal_nees,
-    ordinary,
+    central_difference, check_finite, check_gate, check_step, checked_covariance, checked_init, checked_params,
+    committed, diagonal_covariance, estimated_mask, inflated, linearise_measurement, ordinary,
 };
 use crate::error::EstimatorError;
-use crate::model::{ErrorStateFilter, Model, NamedVector, Observation, check_observation_noise};
+use crate::filter::KalmanFilter;
+use crate::model::{ErrorStateFilter, Model, NamedVector, Observation};
 use crate::noise::StepNoise;
-use crate::rotation::{Chart, Slot};
 use crate::{Init, Innovation};
 use core::marker::PhantomData;
 use nalgebra::{SMatrix, SVector};
@@ -91,8 +91,6 @@ where
         assert!(N + <F::Model as Model<NX, NU, NP>>::ROTATIONS.len() == M, "tangent dimension mismatch");
     };
 
-    const CHART: Chart<M, N> = Chart::new(<F::Model as Model<NX, NU, NP>>::ROTATIONS);
-
     /// The tangent components the step moves: the rotations, and the states the model does not
     /// leave still. Estimated parameters stay, so their rows of J are the identity's.
     const MOVING: [bool; N] = {
@@ -103,7 +101,7 @@ where
         while t < N {
             moving[t] = match slots[t] {
                 Slot::Rotation { .. } => true,
-                Slot::Plain { index } => index < NX && !still[index],
+                Slot::Plain { index, .. } => index < NX && !still[index],
             };
             t += 1;
         }
@@ -220,24 +218,6 @@ where
         TangentJacobians { mean: Self::CHART.normalise(&centre), state, input }
     }
 
-    /// h(X) and H = d h(X (+) d) / d d for observation `O` at the current estimate.
-    pub fn observation_jacobian<O, const NZ: usize, const ND: usize>(
-        &self,
-        data: &O::Data,
-    ) -> (SVector<f64, NZ>, SMatrix<f64, NZ, N>)
-    where
-        O: Observation<NX, NP, NZ, ND>,
-    {
-        let (xs, p) = self.split(&self.x);
-        let l = O::linearise(&xs, &p, &data.to_vector(), &Self::ESTIMATED_MASK);
-        let mut hm = SMatrix::<f64, NZ, M>::zeros();
-        hm.fixed_columns_mut::<NX>(0).copy_from(&l.state);
-        for (j, &k) in F::ESTIMATED.iter().enumerate() {
-            hm.set_column(NX + j, &l.params.column(k));
-        }
-        (l.value, hm * Self::CHART.retraction(&self.x))
-    }
-
     /// h(X) and H by central differences on the manifold, with step `h`.
     pub fn observation_jacobian_fd<O, const NZ: usize, const ND: usize>(
         &self,
@@ -254,30 +234,6 @@ where
         (self.observe::<O, NZ, ND>(&self.x, &d), jac)
     }
 
-    /// Propagates the estimate over a time step `dt` with input `u`: X = f(X, u) with every
-    /// quaternion normalised, P = J P J' + Ju Qu Ju' + Q on the tangent space.
-    ///
-    /// Returns an error, and changes nothing, as [`Ekf::predict`](crate::Ekf::predict) does, and
-    /// when the step sends a quaternion to zero.
-    pub fn predict(&mut self, u: &<F::Model as Model<NX, NU, NP>>::Input, dt: f64) -> Result<(), EstimatorError> {
-        let u = u.to_vector();
-        check_step(dt, &u, &<<F::Model as Model<NX, NU, NP>>::Input as NamedVector<NU>>::NAMES)?;
-        let input_factor = self.step_noise.input_factor(dt);
-        let jac = self.linearise_step(&u, dt, input_factor.is_some());
-        let mut p = covariance::propagate(&self.p, &jac.state, &Self::MOVING);
-        self.step_noise.add_to(&mut p, &jac.state, &jac.input, input_factor, dt, &Self::MOVING);
-        let mut x = jac.mean;
-        wrap_angles(&mut x, &<F::Augmented as NamedVector<M>>::ANGLES);
-        self.commit("predict", x, p)
-    }
-
-    /// The filter as it would be after [`predict`](Self::predict)`(u, dt)`, leaving this one untouched.
-    pub fn predicted(&self, u: &<F::Model as Model<NX, NU, NP>>::Input, dt: f64) -> Result<Self, EstimatorError> {
-        let mut ahead = self.clone();
-        ahead.predict(u, dt)?;
-        Ok(ahead)
-    }
-
     /// Stores a step's result after checking it, repairing a P that rounding made indefinite.
     fn commit(&mut self, step: &'static str, x: SVector<f64, M>, p: SMatrix<f64, N, N>) -> Result<(), EstimatorError> {
         if ordinary(&x, &p) {
@@ -290,27 +246,6 @@ where
         self.x = x;
         self.p = p;
         self.repairs += u64::from(repaired);
-        Ok(())
-    }
-
-    /// Scales the variance of every degree of freedom i by `factor_i` (>= 1 widens), keeping the
-    /// correlations: the way back from a lockout, as [`Ekf::inflate_covariance`](crate::Ekf::inflate_covariance).
-    pub fn inflate_covariance(&mut self, factor: &F::Tangent) -> Result<(), EstimatorError> {
-        let p = inflated(&self.p, &factor.to_vector(), &<F::Tangent as NamedVector<N>>::NAMES)?;
-        self.commit("inflate_covariance", self.x, p)
-    }
-
-    /// Replaces the covariance on the tangent space, with [`Ekf::set_covariance`](crate::Ekf::set_covariance)'s checks.
-    pub fn set_covariance(&mut self, p: SMatrix<f64, N, N>) -> Result<(), EstimatorError> {
-        self.p = checked_covariance(&p, &<F::Tangent as NamedVector<N>>::NAMES, F::NAME)?;
-        Ok(())
-    }
-
-    /// Replaces the mean. Returns [`EstimatorError::InvalidInit`], and changes nothing, if it is
-    /// not finite or a quaternion is not of unit norm (to 1e-6); angles are wrapped, quaternions
-    /// normalised exactly.
-    pub fn set_estimate(&mut self, estimate: &F::Augmented) -> Result<(), EstimatorError> {
-        self.x = Self::checked_mean(&estimate.to_vector())?;
         Ok(())
     }
 
@@ -330,13 +265,62 @@ where
         Ok(x)
     }
 
-    /// How many times rounding left P indefinite and the filter repaired it.
-    pub fn covariance_repairs(&self) -> u64 {
-        self.repairs
+    /// The error truth (-) X on the tangent space, by name: a rotation's is the rotation vector of
+    /// X^-1 truth, in rad about the body axes. Angles wrapped.
+    pub fn error(&self, truth: &F::Augmented) -> F::Tangent {
+        F::Tangent::from_vector(&self.tangent_error(truth))
+    }
+}
+
+impl<F, const NX: usize, const NU: usize, const NP: usize, const M: usize, const N: usize>
+    KalmanFilter<NX, NU, NP, M, N> for ErrorStateEkf<F, NX, NU, NP, M, N>
+where
+    F: ErrorStateFilter<NX, NU, NP, M, N>,
+{
+    const NAME: &'static str = F::NAME;
+    type Model = F::Model;
+    type Estimate = F::Augmented;
+    type Tangent = F::Tangent;
+    const ESTIMATED: &'static [usize] = F::ESTIMATED;
+    const CHART: Chart<M, N> =
+        Chart::new(<F::Model as Model<NX, NU, NP>>::ROTATIONS, &<F::Augmented as NamedVector<M>>::ANGLES);
+
+    /// X = f(X, u) with every quaternion normalised, P = J P J' + Ju Qu Ju' + Q on the tangent
+    /// space; a step that sends a quaternion to zero is refused.
+    fn predict(&mut self, u: &<F::Model as Model<NX, NU, NP>>::Input, dt: f64) -> Result<(), EstimatorError> {
+        let u = u.to_vector();
+        check_step(dt, &u, &<<F::Model as Model<NX, NU, NP>>::Input as NamedVector<NU>>::NAMES)?;
+        let input_factor = self.step_noise.input_factor(dt);
+        let jac = self.linearise_step(&u, dt, input_factor.is_some());
+        let mut p = covariance::propagate(&self.p, &jac.state, &Self::MOVING);
+        self.step_noise.add_to(&mut p, &jac.state, &jac.input, input_factor, dt, &Self::MOVING);
+        let mut x = jac.mean;
+        wrap_angles(&mut x, &<F::Augmented as NamedVector<M>>::ANGLES);
+        self.commit("predict", x, p)
     }
 
-    /// Computes the innovation of a measurement without changing the filter.
-    pub fn innovation<O, const NZ: usize, const ND: usize>(
+    fn transition_jacobian(&self, u: &<F::Model as Model<NX, NU, NP>>::Input, dt: f64) -> SMatrix<f64, N, N> {
+        self.linearise_step(&u.to_vector(), dt, false).state
+    }
+
+    fn observation_jacobian<O, const NZ: usize, const ND: usize>(
+        &self,
+        data: &O::Data,
+    ) -> (SVector<f64, NZ>, SMatrix<f64, NZ, N>)
+    where
+        O: Observation<NX, NP, NZ, ND>,
+    {
+        let (xs, p) = self.split(&self.x);
+        let l = O::linearise(&xs, &p, &data.to_vector(), &Self::ESTIMATED_MASK);
+        let mut hm = SMatrix::<f64, NZ, M>::zeros();
+        hm.fixed_columns_mut::<NX>(0).copy_from(&l.state);
+        for (j, &k) in F::ESTIMATED.iter().enumerate() {
+            hm.set_column(NX + j, &l.params.column(k));
+        }
+        (l.value, hm * Self::CHART.retraction(&self.x))
+    }
+
+    fn innovation<O, const NZ: usize, const ND: usize>(
         &self,
         z: &O,
         data: &O::Data,
@@ -349,50 +333,9 @@ where
             .map(|l| l.innovation)
     }
 
-    /// Corrects the estimate with a measurement `z` of observation `O`: the correction K r moves
-    /// the mean through the exponential map, and P is reset to the error about the new mean.
-    ///
-    /// Returns an error, and changes nothing, as [`Ekf::update`](crate::Ekf::update) does.
-    pub fn update<O, const NZ: usize, const ND: usize>(
-        &mut self,
-        z: &O,
-        data: &O::Data,
-    ) -> Result<Innovation<NZ>, EstimatorError>
-    where
-        O: Observation<NX, NP, NZ, ND, Noise = <F::Model as Model<NX, NU, NP>>::Noise>,
-    {
-        self.update_inner(z, data, &O::noise_std(&self.noise), None)
-    }
-
-    /// Like [`update`](Self::update), but rejects the measurement, changing nothing, when its NIS
-    /// exceeds `threshold`.
-    pub fn update_gated<O, const NZ: usize, const ND: usize>(
-        &mut self,
-        z: &O,
-        data: &O::Data,
-        threshold: f64,
-    ) -> Result<Innovation<NZ>, EstimatorError>
-    where
-        O: Observation<NX, NP, NZ, ND, Noise = <F::Model as Model<NX, NU, NP>>::Noise>,
-    {
-        self.update_inner(z, data, &O::noise_std(&self.noise), Some(threshold))
-    }
-
-    /// Like [`update`](Self::update), with this measurement's own standard deviations `std`.
-    pub fn update_with_noise<O, const NZ: usize, const ND: usize>(
-        &mut self,
-        z: &O,
-        data: &O::Data,
-        std: &O,
-    ) -> Result<Innovation<NZ>, EstimatorError>
-    where
-        O: Observation<NX, NP, NZ, ND>,
-    {
-        check_observation_noise(std)?;
-        self.update_inner(z, data, std, None)
-    }
-
-    fn update_inner<O, const NZ: usize, const ND: usize>(
+    /// The correction K r moves the mean through the exponential map, and P is reset to the error
+    /// about the new mean.
+    fn fuse<O, const NZ: usize, const ND: usize>(
         &mut self,
         z: &O,
         data: &O::Data,
@@ -405,8 +348,7 @@ where
         let l = linearise_measurement(&self.p, z, data, std, || self.observation_jacobian::<O, NZ, ND>(data))?;
         check_gate(O::NAME, &l.innovation, gate)?;
         let (dx, p) = l.correction(&self.p);
-        let mut x = Self::CHART.boxplus(&self.x, &dx);
-        wrap_angles(&mut x, &<F::Augmented as NamedVector<M>>::ANGLES);
+        let x = Self::CHART.boxplus(&self.x, &dx);
         let g = Self::CHART.reset(&dx);
         let p = crate::ekf::symmetrise(&(g * p * g.transpose()));
         self.commit("update", x, p)?;
@@ -414,80 +356,69 @@ where
     }
 
     /// The mean X, in the order of [`ErrorStateFilter::Augmented`], quaternions whole.
-    pub fn mean(&self) -> &SVector<f64, M> {
+    fn mean(&self) -> &SVector<f64, M> {
         &self.x
     }
 
-    /// The covariance P on the tangent space, in the order of [`ErrorStateFilter::Tangent`].
-    pub fn covariance(&self) -> &SMatrix<f64, N, N> {
+    fn covariance(&self) -> &SMatrix<f64, N, N> {
         &self.p
     }
 
-    /// The measurement noise table the filter was built with.
-    pub fn noise(&self) -> &<F::Model as Model<NX, NU, NP>>::Noise {
+    fn noise(&self) -> &<F::Model as Model<NX, NU, NP>>::Noise {
         &self.noise
     }
 
-    /// The estimate of every state component and estimated parameter, by name.
-    pub fn estimate(&self) -> F::Augmented {
+    fn estimate(&self) -> F::Augmented {
         F::Augmented::from_vector(&self.x)
     }
 
-    /// The standard deviation of every degree of freedom, the square roots of diag(P); a
-    /// rotation's are in rad about the body axes.
-    pub fn std(&self) -> F::Tangent {
+    /// The square roots of diag(P); a rotation's are in rad about the body axes.
+    fn std(&self) -> F::Tangent {
         F::Tangent::from_vector(&self.p.diagonal().map(crate::math::sqrt))
     }
 
-    /// The estimated model state.
-    pub fn state(&self) -> <F::Model as Model<NX, NU, NP>>::State {
-        NamedVector::from_vector(&self.x.fixed_rows::<NX>(0).into_owned())
-    }
-
-    /// Every parameter: the current estimate of those the filter estimates, the known value of the others.
-    pub fn param(&self) -> <F::Model as Model<NX, NU, NP>>::Params {
+    fn param(&self) -> <F::Model as Model<NX, NU, NP>>::Params {
         NamedVector::from_vector(&self.split(&self.x).1)
     }
 
-    /// Sets the values of the parameters the filter does not estimate (a local magnetic field, a
-    /// lever arm); estimated ones are ignored. Returns [`EstimatorError::InvalidInit`], and changes
-    /// nothing, if one is not finite.
-    pub fn set_known_params(&mut self, params: <F::Model as Model<NX, NU, NP>>::Params) -> Result<(), EstimatorError> {
+    /// A quaternion not of unit norm (to 1e-6) is refused; angles are wrapped, quaternions
+    /// normalised exactly.
+    fn set_estimate(&mut self, estimate: &F::Augmented) -> Result<(), EstimatorError> {
+        self.x = Self::checked_mean(&estimate.to_vector())?;
+        Ok(())
+    }
+
+    fn retract(&mut self, d: &SVector<f64, N>) -> Result<(), EstimatorError> {
+        let x = Self::CHART.boxplus(&self.x, d);
+        check_finite(&x, &<F::Augmented as NamedVector<M>>::NAMES, |name, _| EstimatorError::NonFiniteResult {
+            step: "retract",
+            name,
+        })?;
+        self.x = x;
+        Ok(())
+    }
+
+    fn set_covariance(&mut self, p: SMatrix<f64, N, N>) -> Result<(), EstimatorError> {
+        self.p = checked_covariance(&p, &<F::Tangent as NamedVector<N>>::NAMES, F::NAME)?;
+        Ok(())
+    }
+
+    fn set_known_params(&mut self, params: <F::Model as Model<NX, NU, NP>>::Params) -> Result<(), EstimatorError> {
         self.params = checked_params::<F::Model, NX, NU, NP>(&params)?;
         Ok(())
     }
 
-    /// Builds the mean of this filter from a model state and parameters (a simulation's truth).
-    pub fn augment(
-        state: &<F::Model as Model<NX, NU, NP>>::State,
-        params: &<F::Model as Model<NX, NU, NP>>::Params,
-    ) -> F::Augmented {
-        F::Augmented::from_vector(&augmented_vector(&state.to_vector(), &params.to_vector(), F::ESTIMATED))
+    fn inflate_covariance(&mut self, factor: &F::Tangent) -> Result<(), EstimatorError> {
+        let p = inflated(&self.p, &factor.to_vector(), &<F::Tangent as NamedVector<N>>::NAMES)?;
+        self.commit("inflate_covariance", self.x, p)
     }
 
-    /// The error of the estimate against a truth, truth (-) X, on the tangent space: a rotation's
-    /// is the rotation vector of X^-1 truth, in rad about the body axes. Angles wrapped.
-    pub fn error(&self, truth: &F::Augmented) -> F::Tangent {
-        F::Tangent::from_vector(&self.error_vector(&truth.to_vector()))
+    fn covariance_repairs(&self) -> u64 {
+        self.repairs
     }
 
-    fn error_vector(&self, truth: &SVector<f64, M>) -> SVector<f64, N> {
-        let mut e = Self::CHART.boxminus(truth, &self.x);
-        wrap_angles(&mut e, &<F::Tangent as NamedVector<N>>::ANGLES);
-        e
-    }
-
-    /// The NEES e' P^-1 e of the error `e` = truth (-) X, chi-square with N degrees of freedom
-    /// when the filter is consistent. `None` if P is not positive definite or the truth is not
-    /// finite or not a rotation (a zero quaternion).
-    pub fn nees(&self, truth: &F::Augmented) -> Option<f64> {
-        self.nees_of(truth, &[true; N])
-    }
-
-    /// The NEES of the marginal over the degrees of freedom marked in `which`; the others' values
-    /// in `truth` are ignored, as [`Ekf::nees_of`](crate::Ekf::nees_of) ignores them.
-    pub fn nees_of(&self, truth: &F::Augmented, which: &[bool; N]) -> Option<f64> {
-        // A non-finite or zero quaternion gives a NaN rotation error on its axes alone.
-        marginal_nees(self.error_vector(&truth.to_vector()), &self.p, which)
+    /// A non-finite or zero quaternion gives a NaN rotation error on its axes alone.
+    fn tangent_error(&self, truth: &F::Augmented) -> SVector<f64, N> {
+        Self::CHART.boxminus(&truth.to_vector(), &self.x)
     }
 }

@@ -11,6 +11,7 @@
 pub mod angle;
 #[cfg(feature = "std")]
 pub mod autodiff;
+pub mod chart;
 #[cfg(feature = "std")]
 pub mod consistency;
 mod covariance;
@@ -19,6 +20,7 @@ pub mod delayed;
 pub mod ekf;
 pub mod error;
 pub mod error_state;
+pub mod filter;
 pub mod integrate;
 pub mod math;
 pub mod model;
@@ -32,16 +34,23 @@ pub mod rotation;
 pub mod sim;
 
 pub use angle::{wrap_angle, wrap_angles};
+pub use chart::Chart;
 pub use ekf::{Ekf, Init, Innovation, Jacobians, ProcessJacobians};
 pub use error::EstimatorError;
 pub use error_state::{ErrorStateEkf, TangentJacobians};
 pub use estimator_macros::model;
+pub use filter::{InputOf, KalmanFilter, NoiseOf};
 pub use model::{
     ErrorStateFilter, Filter, Model, ModelScalar, NamedVector, Observation, ObservationLinearisation,
     ProcessLinearisation, Transform,
 };
 pub use nalgebra;
 pub use noise::{InputNoise, ProcessNoise};
+
+/// The names a program that runs a filter needs in scope: `use estimator_core::prelude::*;`.
+pub mod prelude {
+    pub use crate::{Ekf, ErrorStateEkf, EstimatorError, Init, InputNoise, KalmanFilter, NamedVector, ProcessNoise};
+}
 
 /// What generated code names; not part of the public API.
 #[doc(hidden)]

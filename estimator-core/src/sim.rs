@@ -161,25 +161,26 @@ where
 /// counted; any other error of an update, and any error of a prediction, ends the replay.
 #[allow(clippy::too_many_arguments)]
 pub fn replay<
-    F,
+    K,
     O,
     const NX: usize,
     const NU: usize,
     const NP: usize,
+    const M: usize,
     const N: usize,
     const NZ: usize,
     const ND: usize,
 >(
-    ekf: &mut crate::Ekf<F, NX, NU, NP, N>,
-    sim: &ModelSimulation<F::Model, NX, NU, NP>,
+    ekf: &mut K,
+    sim: &ModelSimulation<K::Model, NX, NU, NP>,
     measurements: &[Measurement<O, O::Data>],
     gate: Option<f64>,
     mut on_update: impl FnMut(usize, &Result<crate::Innovation<NZ>, crate::EstimatorError>),
-    mut on_step: impl FnMut(usize, &crate::Ekf<F, NX, NU, NP, N>),
+    mut on_step: impl FnMut(usize, &K),
 ) -> Result<(), crate::EstimatorError>
 where
-    F: crate::Filter<NX, NU, NP, N>,
-    O: Observation<NX, NP, NZ, ND, Noise = <F::Model as Model<NX, NU, NP>>::Noise>,
+    K: crate::KalmanFilter<NX, NU, NP, M, N>,
+    O: Observation<NX, NP, NZ, ND, Noise = crate::NoiseOf<K, NX, NU, NP, M, N>>,
 {
     let mut next = 0;
     for k in 0..=sim.steps() {

@@ -2,6 +2,7 @@
 //! and of the heading phi after 10 minutes without any measurement, at 200 Hz and at 20 Hz, under
 //! the density forms and under the lecture's per-step forms with the same numbers.
 
+use estimator_core::KalmanFilter;
 use estimator_core::noise::{density_from_per_step_rate, density_from_sample_std};
 use estimator_core::{EstimatorError, InputNoise, ProcessNoise};
 use models::unicycle::*;

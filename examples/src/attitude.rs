@@ -3,6 +3,7 @@
 //! ground truth (attitude, b_w, NEES) beside the baselines of [`crate::euroc`].
 
 use crate::euroc::{Baseline, Recording, rotate, truth_at};
+use estimator_core::KalmanFilter;
 use estimator_core::{EstimatorError, InputNoise, ProcessNoise};
 use models::attitude::*;
 

@@ -2,6 +2,7 @@
 //! estimating the gyro bias, the EKF estimating bias and lidar offset Lx, and the traditional
 //! calibration (average the gyro while stationary, subtract, run the simple EKF).
 
+use estimator_core::KalmanFilter;
 use estimator_core::consistency::{chi2_quantile, is_observable};
 use estimator_core::offline::record::{Recorder, Recording};
 use estimator_core::sim::{self, Measurement, Sensor, Simulation};
@@ -463,7 +464,7 @@ pub fn record<F, const N: usize>(
     ekf: Ekf<F, 3, 2, 2, N>,
     data: &Data,
     tuning: &Tuning,
-) -> Result<Recording<N>, EstimatorError>
+) -> Result<Recording<N, N>, EstimatorError>
 where
     F: Filter<3, 2, 2, N, Model = Unicycle>,
 {

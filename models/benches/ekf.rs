@@ -2,6 +2,7 @@
 //! with the state dimension. Run with `cargo bench -p models --bench ekf`.
 
 use criterion::{BatchSize, BenchmarkId, Criterion, criterion_group, criterion_main};
+use estimator_core::KalmanFilter;
 use estimator_core::nalgebra::{Matrix3, Vector3};
 use estimator_core::{InputNoise, Jacobians, ProcessNoise};
 use models::motor::*;

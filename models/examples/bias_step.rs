@@ -2,6 +2,7 @@
 //! once: prints the mean and P after it, so that `benches/filterpy/compare.sh` can check that
 //! FilterPy is timed on the same step.
 
+use estimator_core::KalmanFilter;
 use models::reference::bias_step::{DT, LANDMARK, U, Z, filters};
 
 fn main() -> Result<(), estimator_core::EstimatorError> {

@@ -1,5 +1,6 @@
 //! The generated filters equal the hand-written ones step for step: same mean, covariance and NIS.
 
+use estimator_core::KalmanFilter;
 use estimator_core::nalgebra::{Matrix2, Matrix3, Matrix4, Vector3, Vector4};
 use estimator_core::{InputNoise, ProcessNoise};
 use models::pendulum::*;

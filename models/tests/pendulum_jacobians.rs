@@ -1,6 +1,7 @@
 //! The pendulum's autodiff Jacobians through RK4 against a hand derivation of the RK4 chain rule
 //! (`models::reference`) and against finite differences.
 
+use estimator_core::KalmanFilter;
 use estimator_core::nalgebra::Vector2;
 use estimator_core::{InputNoise, ProcessNoise};
 use models::pendulum::*;

@@ -1,6 +1,7 @@
 //! The autodiff Jacobians of the unicycle against the lecture's hand derivations (to 1e-12) and
 //! against central finite differences, at many random points.
 
+use estimator_core::KalmanFilter;
 use estimator_core::nalgebra::{SMatrix, SVector};
 use estimator_core::{InputNoise, ProcessNoise};
 use models::unicycle::*;

@@ -11,7 +11,7 @@ use crate::streams::{
 };
 use estimator_core::consistency::chi2_quantile;
 use estimator_core::nalgebra::SVector;
-use estimator_core::{Ekf, Filter, Model, NamedVector, Observation, wrap_angle};
+use estimator_core::{InputOf, KalmanFilter, Model, NamedVector, NoiseOf, Observation, wrap_angle};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::fmt;
 use std::io::Write;
@@ -199,12 +199,14 @@ pub struct ParamSeries {
 /// What a replay did.
 #[derive(Debug, Clone)]
 pub struct Report {
-    /// The filter's name and its augmented components.
+    /// The filter's name and its mean's components (a rotation's four quaternion components).
     pub filter: &'static str,
     pub names: Vec<&'static str>,
-    /// Which components are parameters (not states).
+    /// The degrees of freedom of its covariance (a rotation's three axes), as `sigma` lists them.
+    pub sigma_names: Vec<&'static str>,
+    /// Which components are parameters (not states): those of the mean from this index on.
     pub states: usize,
-    /// The estimate and sigma at the end.
+    /// The estimate (per component of the mean) and sigma (per degree of freedom) at the end.
     pub estimate: Vec<f64>,
     pub sigma: Vec<f64>,
     /// First and last event time [s].
@@ -241,9 +243,16 @@ pub struct Report {
 }
 
 impl Report {
-    /// The estimate and sigma of a component by name.
+    /// The estimate and sigma of a component by name: a state or parameter held as a number (a
+    /// quaternion's components have no sigma of their own; see `sigma_of` for a rotation's axes).
     pub fn get(&self, name: &str) -> Option<(f64, f64)> {
-        self.names.iter().position(|n| *n == name).map(|i| (self.estimate[i], self.sigma[i]))
+        let i = self.names.iter().position(|n| *n == name)?;
+        Some((self.estimate[i], self.sigma_of(name)?))
+    }
+
+    /// The sigma of a degree of freedom by name (a rotation's axes as `q_x, q_y, q_z`).
+    pub fn sigma_of(&self, name: &str) -> Option<f64> {
+        self.sigma_names.iter().position(|n| *n == name).map(|i| self.sigma[i])
     }
 
     /// The RMSE of a component by name, if the truth had it.
@@ -269,7 +278,8 @@ impl fmt::Display for Report {
             self.input_rows
         )?;
         for (i, name) in self.names.iter().enumerate().skip(self.states) {
-            writeln!(f, "  {name} = {:.6e} +- {:.2e}", self.estimate[i], self.sigma[i])?;
+            let sigma = self.sigma_of(name).unwrap_or(f64::NAN);
+            writeln!(f, "  {name} = {:.6e} +- {:.2e}", self.estimate[i], sigma)?;
         }
         for s in &self.streams {
             write!(
@@ -402,28 +412,29 @@ impl fmt::Display for Report {
     }
 }
 
-/// A recorded log replayed through one filter.
-pub struct Replay<F, const NX: usize, const NU: usize, const NP: usize, const N: usize>
+/// A recorded log replayed through one filter, of any kind.
+pub struct Replay<K, const NX: usize, const NU: usize, const NP: usize, const M: usize, const N: usize>
 where
-    F: Filter<NX, NU, NP, N>,
+    K: KalmanFilter<NX, NU, NP, M, N>,
 {
-    ekf: Ekf<F, NX, NU, NP, N>,
+    ekf: K,
     inputs: Option<InputStream<NU>>,
-    observations: Vec<Box<dyn ObservationSource<F, NX, NU, NP, N>>>,
+    observations: Vec<Box<dyn ObservationSource<K, NX, NU, NP, M, N>>>,
     truth: Option<TruthStream>,
     settings: Settings,
     read: Arc<AtomicU64>,
 }
 
-type InputOf<F, const NX: usize, const NU: usize, const NP: usize, const N: usize> =
-    <<F as Filter<NX, NU, NP, N>>::Model as Model<NX, NU, NP>>::Input;
-
-impl<F, const NX: usize, const NU: usize, const NP: usize, const N: usize> Replay<F, NX, NU, NP, N>
+impl<K, const NX: usize, const NU: usize, const NP: usize, const M: usize, const N: usize> Replay<K, NX, NU, NP, M, N>
 where
-    F: Filter<NX, NU, NP, N> + 'static,
+    K: KalmanFilter<NX, NU, NP, M, N> + 'static,
 {
+    /// The first degree of freedom of the estimated parameters on the tangent space: every
+    /// rotation (a state) has one fewer there than in the mean.
+    const TANGENT_PARAMS: usize = NX - (M - N);
+
     /// A replay of the filter `ekf` as initialised; add streams, then [`run`](Self::run).
-    pub fn new(ekf: Ekf<F, NX, NU, NP, N>) -> Self {
+    pub fn new(ekf: K) -> Self {
         Replay {
             ekf,
             inputs: None,
@@ -452,7 +463,7 @@ where
 
     /// The inputs from a table built by hand.
     pub fn inputs_from(mut self, table: Table) -> Result<Self, ReplayError> {
-        let names = <InputOf<F, NX, NU, NP, N> as NamedVector<NU>>::NAMES;
+        let names = <InputOf<K, NX, NU, NP, M, N> as NamedVector<NU>>::NAMES;
         self.inputs = Some(InputStream::new(table, &names)?);
         Ok(self)
     }
@@ -461,7 +472,7 @@ where
     /// `.observation::<RangeBearing, _, _>("sightings.csv")`.
     pub fn observation<O, const NZ: usize, const ND: usize>(self, path: impl AsRef<Path>) -> Result<Self, ReplayError>
     where
-        O: Observation<NX, NP, NZ, ND, Noise = <F::Model as Model<NX, NU, NP>>::Noise> + 'static,
+        O: Observation<NX, NP, NZ, ND, Noise = NoiseOf<K, NX, NU, NP, M, N>> + 'static,
     {
         let table = self.csv(path)?;
         self.observation_from::<O, NZ, ND>(table, None)
@@ -476,7 +487,7 @@ where
         table: KeyTable<ND>,
     ) -> Result<Self, ReplayError>
     where
-        O: Observation<NX, NP, NZ, ND, Noise = <F::Model as Model<NX, NU, NP>>::Noise> + 'static,
+        O: Observation<NX, NP, NZ, ND, Noise = NoiseOf<K, NX, NU, NP, M, N>> + 'static,
     {
         let rows = self.csv(path)?;
         self.observation_from::<O, NZ, ND>(rows, Some((key, table)))
@@ -489,7 +500,7 @@ where
         keyed: Option<(&str, KeyTable<ND>)>,
     ) -> Result<Self, ReplayError>
     where
-        O: Observation<NX, NP, NZ, ND, Noise = <F::Model as Model<NX, NU, NP>>::Noise> + 'static,
+        O: Observation<NX, NP, NZ, ND, Noise = NoiseOf<K, NX, NU, NP, M, N>> + 'static,
     {
         let stream = ObservationStream::<O, NZ, ND>::new::<NX, NP>(table, keyed)?;
         self.observations.push(Box::new(stream));
@@ -504,10 +515,10 @@ where
 
     /// The truth from a table built by hand.
     pub fn truth_from(mut self, table: Table) -> Result<Self, ReplayError> {
-        let augmented = <F::Augmented as NamedVector<N>>::NAMES;
+        let augmented = <K::Estimate as NamedVector<M>>::NAMES;
         let mut model_names: Vec<&'static str> =
-            <<F::Model as Model<NX, NU, NP>>::State as NamedVector<NX>>::NAMES.to_vec();
-        model_names.extend(<<F::Model as Model<NX, NU, NP>>::Params as NamedVector<NP>>::NAMES);
+            <<K::Model as Model<NX, NU, NP>>::State as NamedVector<NX>>::NAMES.to_vec();
+        model_names.extend(<<K::Model as Model<NX, NU, NP>>::Params as NamedVector<NP>>::NAMES);
         self.truth = Some(TruthStream::new(table, &augmented, &model_names)?);
         Ok(self)
     }
@@ -551,8 +562,9 @@ where
             }
         }
         let settings = self.settings;
-        let names = <F::Augmented as NamedVector<N>>::NAMES;
-        let angles = <F::Augmented as NamedVector<N>>::ANGLES;
+        let names = <K::Estimate as NamedVector<M>>::NAMES;
+        let sigma_names = <K::Tangent as NamedVector<N>>::NAMES;
+        let angles = <K::Estimate as NamedVector<M>>::ANGLES;
         for o in &mut self.observations {
             o.set_gate(settings.gate_probability);
         }
@@ -573,12 +585,12 @@ where
         if let Ok(style) = ProgressStyle::with_template("{msg} [{bar:40}] {percent}% ({eta})") {
             bar.set_style(style.progress_chars("=> "));
         }
-        bar.set_message(F::NAME);
+        bar.set_message(K::NAME);
 
         let mut csv = match outputs.as_deref_mut() {
             Some(o) => {
                 let (path, mut w) = o.create("estimates.csv")?;
-                let sigmas: Vec<String> = names.iter().map(|n| format!("sigma_{n}")).collect();
+                let sigmas: Vec<String> = sigma_names.iter().map(|n| format!("sigma_{n}")).collect();
                 line(
                     &path,
                     &mut w,
@@ -591,13 +603,13 @@ where
 
         let truth_columns: Vec<usize> =
             self.truth.as_ref().map_or(Vec::new(), |t| t.cols.iter().map(|c| c.0).collect());
-        let mut state = LoopState::<N>::new(&truth_columns, self.observations.len());
-        let mut command = InputOf::<F, NX, NU, NP, N>::from_vector(&SVector::zeros());
+        let mut state = LoopState::<M, N>::new(&truth_columns, self.observations.len(), &K::CHART);
+        let mut command = InputOf::<K, NX, NU, NP, M, N>::from_vector(&SVector::zeros());
         let mut input_rows = 0usize;
         // Before the first input row the input is zero; the summary says until when.
         let mut zero_input_until = None;
         let mut inputs_before_start = 0usize;
-        let mut params: Vec<Decimator<(f64, f64, f64)>> = (NX..N).map(|_| Decimator::new(4000)).collect();
+        let mut params: Vec<Decimator<(f64, f64, f64)>> = (NX..M).map(|_| Decimator::new(4000)).collect();
         let mut track = Decimator::new(5000);
         let mut path_points = Decimator::new(5000);
         let mut rows = 0u64;
@@ -609,7 +621,7 @@ where
         // The look-ahead filter of the last snapshot or truth row, while no event has moved the
         // filter since: the next look continues from it, so a long gap costs one pass, not one
         // per look.
-        let mut looked: Option<(f64, Ekf<F, NX, NU, NP, N>)> = None;
+        let mut looked: Option<(f64, K)> = None;
         // The line of the input row in force, for messages.
         let mut command_at: Option<u64> = None;
 
@@ -648,7 +660,7 @@ where
                         Source::Input => {
                             inputs_before_start += 1;
                             if let Some((_, u)) = self.inputs.as_ref().and_then(|s| s.ahead.as_ref()) {
-                                command = InputOf::<F, NX, NU, NP, N>::from_vector(u);
+                                command = InputOf::<K, NX, NU, NP, M, N>::from_vector(u);
                                 command_at = Some(ahead.line);
                             }
                         }
@@ -695,12 +707,23 @@ where
                     }
                     let ahead_ekf = look(&mut looked, &self.ekf, now, &command, ts, settings.max_step)
                         .map_err(|e| failed(&self, "snapshot", e))?;
-                    record_params(&mut params, ahead_ekf, ts);
+                    record_params::<K, NX, NU, NP, M, N>(&mut params, ahead_ekf, ts, Self::TANGENT_PARAMS);
                     path_points.push((ts, ahead_ekf.mean().iter().copied().collect::<Vec<f64>>()));
                     // Bounded whether or not the rows are written: each costs a look-ahead.
                     count_row(&mut rows, settings.max_rows)?;
                     if let Some((p, w)) = &mut csv {
-                        write_row(p, w, ts, "predict", "", None, ahead_ekf, None, "", state.locked())?;
+                        write_row::<K, NX, NU, NP, M, N>(
+                            p,
+                            w,
+                            ts,
+                            "predict",
+                            "",
+                            None,
+                            ahead_ekf,
+                            None,
+                            "",
+                            state.locked(),
+                        )?;
                     }
                 }
             }
@@ -708,7 +731,7 @@ where
                 let ahead_ekf = look(&mut looked, &self.ekf, now, &command, t, settings.max_step)
                     .map_err(|e| failed(&self, "scoring", e))?;
                 if let Some((_, values)) = self.truth.as_ref().and_then(|s| s.ahead.as_ref()) {
-                    state.score(ahead_ekf, t, ahead.line, values, &angles, &mut track);
+                    state.score::<K, NX, NU, NP>(ahead_ekf, t, ahead.line, values, &angles, &mut track);
                 }
                 self.advance(source)?;
                 continue;
@@ -727,7 +750,7 @@ where
                         (r.label.clone(), r.observation)
                     };
                     let recovered = state.after_update(k, &label, t, &outcome, settings.lockout);
-                    record_params(&mut params, &self.ekf, t);
+                    record_params::<K, NX, NU, NP, M, N>(&mut params, &self.ekf, t, Self::TANGENT_PARAMS);
                     count_row(&mut rows, settings.max_rows)?;
                     if let Some((p, w)) = &mut csv {
                         let (nis, gate) = match &outcome {
@@ -735,24 +758,47 @@ where
                             Outcome::Gated { nis } => (Some(*nis), "gated"),
                             Outcome::Invalid(_) => (None, "invalid"),
                         };
-                        write_row(p, w, t, "update", observation, key, &self.ekf, nis, gate, state.locked())?;
+                        write_row::<K, NX, NU, NP, M, N>(
+                            p,
+                            w,
+                            t,
+                            "update",
+                            observation,
+                            key,
+                            &self.ekf,
+                            nis,
+                            gate,
+                            state.locked(),
+                        )?;
                     }
                     if recovered && let Some(l) = settings.lockout.filter(|l| l.inflation > 1.0) {
-                        let mut factor = SVector::<f64, N>::repeat(1.0);
-                        factor.fixed_rows_mut::<NX>(0).fill(l.inflation);
+                        // The states' degrees of freedom.
+                        let factor =
+                            SVector::<f64, N>::from_fn(|i, _| if i < Self::TANGENT_PARAMS { l.inflation } else { 1.0 });
                         self.ekf
-                            .inflate_covariance(&F::Augmented::from_vector(&factor))
+                            .inflate_covariance(&K::Tangent::from_vector(&factor))
                             .map_err(|e| failed(&self, "lockout recovery", e))?;
                         count_row(&mut rows, settings.max_rows)?;
                         if let Some((p, w)) = &mut csv {
-                            write_row(p, w, t, "recover", observation, key, &self.ekf, None, "", true)?;
+                            write_row::<K, NX, NU, NP, M, N>(
+                                p,
+                                w,
+                                t,
+                                "recover",
+                                observation,
+                                key,
+                                &self.ekf,
+                                None,
+                                "",
+                                true,
+                            )?;
                         }
                     }
                 }
                 // The truth was scored above: this is an input.
                 Source::Input | Source::Truth => {
                     if let Some((_, u)) = self.inputs.as_ref().and_then(|s| s.ahead.as_ref()) {
-                        command = InputOf::<F, NX, NU, NP, N>::from_vector(u);
+                        command = InputOf::<K, NX, NU, NP, M, N>::from_vector(u);
                         command_at = Some(ahead.line);
                     }
                     if input_rows == 0 && inputs_before_start == 0 && t > first_time {
@@ -792,13 +838,14 @@ where
         if let Some(o) = outputs {
             o.own("parameters.svg");
             if !parameters.is_empty() {
-                plot_parameters(o, F::NAME, &parameters, NX, &truth_columns, &track)?;
+                plot_parameters(o, K::NAME, &parameters, NX, &truth_columns, &track)?;
             }
         }
         let sigma = self.ekf.covariance().diagonal().map(f64::sqrt);
         Ok(Report {
-            filter: F::NAME,
+            filter: K::NAME,
             names: names.to_vec(),
+            sigma_names: sigma_names.to_vec(),
             states: NX,
             estimate: self.ekf.mean().iter().copied().collect(),
             sigma: sigma.iter().copied().collect(),
@@ -814,7 +861,7 @@ where
             truth_comments: self.truth.as_ref().map_or(0, |s| s.table.comments()),
             truth_before_start: state.truth_before_start,
             streams: report_streams,
-            score: state.finish(N),
+            score: state.finish(M),
             truth_columns,
             lockouts: state.lockouts,
             lockout_detection: settings.lockout.is_some(),
@@ -876,14 +923,14 @@ fn count_row(rows: &mut u64, max: u64) -> Result<(), ReplayError> {
 }
 
 /// Predicts over `dt`, in equal sub-steps no longer than `max_step`.
-fn advance_filter<F, const NX: usize, const NU: usize, const NP: usize, const N: usize>(
-    ekf: &mut Ekf<F, NX, NU, NP, N>,
-    u: &InputOf<F, NX, NU, NP, N>,
+fn advance_filter<K, const NX: usize, const NU: usize, const NP: usize, const M: usize, const N: usize>(
+    ekf: &mut K,
+    u: &InputOf<K, NX, NU, NP, M, N>,
     dt: f64,
     max_step: Option<f64>,
 ) -> Result<(), estimator_core::EstimatorError>
 where
-    F: Filter<NX, NU, NP, N>,
+    K: KalmanFilter<NX, NU, NP, M, N>,
 {
     let steps = max_step.map_or(1.0, |h| (dt / h).ceil().max(1.0));
     let step = dt / steps;
@@ -895,16 +942,16 @@ where
 
 /// The filter as it will be at `t`: continued from the cached look if it is not later than `t`,
 /// otherwise from the filter itself at `now`.
-fn look<'a, F, const NX: usize, const NU: usize, const NP: usize, const N: usize>(
-    cache: &'a mut Option<(f64, Ekf<F, NX, NU, NP, N>)>,
-    ekf: &Ekf<F, NX, NU, NP, N>,
+fn look<'a, K, const NX: usize, const NU: usize, const NP: usize, const M: usize, const N: usize>(
+    cache: &'a mut Option<(f64, K)>,
+    ekf: &K,
     now: f64,
-    u: &InputOf<F, NX, NU, NP, N>,
+    u: &InputOf<K, NX, NU, NP, M, N>,
     t: f64,
     max_step: Option<f64>,
-) -> Result<&'a Ekf<F, NX, NU, NP, N>, estimator_core::EstimatorError>
+) -> Result<&'a K, estimator_core::EstimatorError>
 where
-    F: Filter<NX, NU, NP, N>,
+    K: KalmanFilter<NX, NU, NP, M, N>,
 {
     let (from, mut ahead) = match cache.take() {
         Some((at, cached)) if at <= t => (at, cached),
@@ -914,36 +961,39 @@ where
     Ok(&cache.insert((t, ahead)).1)
 }
 
-fn record_params<F, const NX: usize, const NU: usize, const NP: usize, const N: usize>(
+/// Every estimated parameter's mean and sigma: parameter j is the mean's component NX + j and the
+/// tangent's `tangent_params` + j.
+fn record_params<K, const NX: usize, const NU: usize, const NP: usize, const M: usize, const N: usize>(
     params: &mut [Decimator<(f64, f64, f64)>],
-    ekf: &Ekf<F, NX, NU, NP, N>,
+    ekf: &K,
     t: f64,
+    tangent_params: usize,
 ) where
-    F: Filter<NX, NU, NP, N>,
+    K: KalmanFilter<NX, NU, NP, M, N>,
 {
     for (j, d) in params.iter_mut().enumerate() {
-        let i = NX + j;
-        d.push((t, ekf.mean()[i], ekf.covariance()[(i, i)].sqrt()));
+        let t_index = tangent_params + j;
+        d.push((t, ekf.mean()[NX + j], ekf.covariance()[(t_index, t_index)].sqrt()));
     }
 }
 
 #[allow(clippy::too_many_arguments)]
-fn write_row<F, const NX: usize, const NU: usize, const NP: usize, const N: usize>(
+fn write_row<K, const NX: usize, const NU: usize, const NP: usize, const M: usize, const N: usize>(
     path: &Path,
     w: &mut impl Write,
     t: f64,
     event: &str,
     source: &str,
     key: Option<i64>,
-    ekf: &Ekf<F, NX, NU, NP, N>,
+    ekf: &K,
     nis: Option<f64>,
     gate: &str,
     locked: bool,
 ) -> Result<(), ReplayError>
 where
-    F: Filter<NX, NU, NP, N>,
+    K: KalmanFilter<NX, NU, NP, M, N>,
 {
-    let mut text = String::with_capacity(32 * N);
+    let mut text = String::with_capacity(16 * (M + N));
     use std::fmt::Write as _;
     let _ = write!(text, "{t:.6},{event},{source},");
     if let Some(k) = key {
@@ -999,9 +1049,10 @@ fn plot_parameters(
 }
 
 /// Scoring and lockout bookkeeping of one run.
-struct LoopState<const N: usize> {
+struct LoopState<const M: usize, const N: usize> {
     truth_columns: Vec<usize>,
-    /// The same, as a mask over the augmented vector.
+    /// The degrees of freedom the truth has, as a mask over the tangent space (a rotation's
+    /// three when the truth has its whole quaternion).
     scored: [bool; N],
     sq: Vec<f64>,
     count: usize,
@@ -1018,13 +1069,14 @@ struct LoopState<const N: usize> {
     lockouts: Vec<LockoutSpan>,
 }
 
-impl<const N: usize> LoopState<N> {
-    fn new(truth_columns: &[usize], streams: usize) -> Self {
-        let dof = truth_columns.len().max(1) as f64;
+impl<const M: usize, const N: usize> LoopState<M, N> {
+    fn new(truth_columns: &[usize], streams: usize, chart: &estimator_core::Chart<M, N>) -> Self {
+        let scored = chart.tangent_mask(&std::array::from_fn(|i| truth_columns.contains(&i)));
+        let dof = scored.iter().filter(|&&s| s).count().max(1) as f64;
         LoopState {
             truth_columns: truth_columns.to_vec(),
-            scored: std::array::from_fn(|i| truth_columns.contains(&i)),
-            sq: vec![0.0; N],
+            scored,
+            sq: vec![0.0; M],
             count: 0,
             nees_sum: 0.0,
             nees_inside: 0,
@@ -1083,18 +1135,19 @@ impl<const N: usize> LoopState<N> {
         }
     }
 
-    fn score<F, const NX: usize, const NU: usize, const NP: usize>(
+    #[allow(clippy::too_many_arguments)]
+    fn score<K, const NX: usize, const NU: usize, const NP: usize>(
         &mut self,
-        ekf: &Ekf<F, NX, NU, NP, N>,
+        ekf: &K,
         t: f64,
         line: u64,
         truth: &[f64],
-        angles: &[bool; N],
+        angles: &[bool; M],
         track: &mut Decimator<TrackPoint>,
     ) where
-        F: Filter<NX, NU, NP, N>,
+        K: KalmanFilter<NX, NU, NP, M, N>,
     {
-        let mut e = SVector::<f64, N>::zeros();
+        let mut e = SVector::<f64, M>::zeros();
         let mut full = *ekf.mean();
         for (a, &i) in self.truth_columns.iter().enumerate() {
             let d = ekf.mean()[i] - truth[a];
@@ -1113,7 +1166,7 @@ impl<const N: usize> LoopState<N> {
         }
         self.count += 1;
         // The NEES of the marginal over the components the truth has.
-        if let Some(nees) = ekf.nees_of(&F::Augmented::from_vector(&full), &self.scored).filter(|v| v.is_finite()) {
+        if let Some(nees) = ekf.nees_of(&K::Estimate::from_vector(&full), &self.scored).filter(|v| v.is_finite()) {
             self.nees_sum += nees;
             self.nees_count += 1;
             if nees >= self.interval.0 && nees <= self.interval.1 {

@@ -5,7 +5,7 @@
 use crate::error::{ReplayError, shorten};
 use crate::source::Table;
 use estimator_core::nalgebra::SVector;
-use estimator_core::{Ekf, EstimatorError, Filter, Model, NamedVector, Observation};
+use estimator_core::{EstimatorError, KalmanFilter, NamedVector, NoiseOf, Observation};
 use std::collections::{BTreeMap, BTreeSet};
 use std::marker::PhantomData;
 use std::path::Path;
@@ -240,16 +240,16 @@ pub struct StreamReport {
 }
 
 /// One observation stream, with the observation's type erased so a replay can hold several.
-pub(crate) trait ObservationSource<F, const NX: usize, const NU: usize, const NP: usize, const N: usize>
+pub(crate) trait ObservationSource<K, const NX: usize, const NU: usize, const NP: usize, const M: usize, const N: usize>
 where
-    F: Filter<NX, NU, NP, N>,
+    K: KalmanFilter<NX, NU, NP, M, N>,
 {
     fn ahead(&self) -> Option<Ahead>;
     fn key(&self) -> Option<i64>;
     fn path(&self) -> &Path;
     fn advance(&mut self) -> Result<(), ReplayError>;
     fn set_gate(&mut self, probability: Option<f64>);
-    fn update(&mut self, ekf: &mut Ekf<F, NX, NU, NP, N>) -> Outcome;
+    fn update(&mut self, ekf: &mut K) -> Outcome;
     fn report(&mut self) -> &mut StreamReport;
     fn table_size(&self) -> u64;
 }
@@ -320,11 +320,20 @@ where
     }
 }
 
-impl<F, O, const NX: usize, const NU: usize, const NP: usize, const N: usize, const NZ: usize, const ND: usize>
-    ObservationSource<F, NX, NU, NP, N> for ObservationStream<O, NZ, ND>
+impl<
+    K,
+    O,
+    const NX: usize,
+    const NU: usize,
+    const NP: usize,
+    const M: usize,
+    const N: usize,
+    const NZ: usize,
+    const ND: usize,
+> ObservationSource<K, NX, NU, NP, M, N> for ObservationStream<O, NZ, ND>
 where
-    F: Filter<NX, NU, NP, N>,
-    O: Observation<NX, NP, NZ, ND, Noise = <F::Model as Model<NX, NU, NP>>::Noise>,
+    K: KalmanFilter<NX, NU, NP, M, N>,
+    O: Observation<NX, NP, NZ, ND, Noise = NoiseOf<K, NX, NU, NP, M, N>>,
 {
     fn ahead(&self) -> Option<Ahead> {
         self.ahead.as_ref().map(|a| a.0)
@@ -352,7 +361,7 @@ where
         self.threshold = probability.map(|p| estimator_core::consistency::chi2_quantile(NZ as f64, p));
     }
 
-    fn update(&mut self, ekf: &mut Ekf<F, NX, NU, NP, N>) -> Outcome {
+    fn update(&mut self, ekf: &mut K) -> Outcome {
         let Some((_, z, d, _)) = &self.ahead else { return Outcome::Invalid("no measurement".into()) };
         let (z, d) = (O::from_vector(z), O::Data::from_vector(d));
         let result = match self.threshold {

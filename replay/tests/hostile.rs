@@ -52,7 +52,7 @@ fn replay(d: &Path, settings: Settings) -> Result<Report, ReplayError> {
 }
 
 /// The good log with `truth.csv` beside it, ready to run.
-fn with_truth(d: &Path) -> Result<Replay<BiasEkfSpec, 3, 2, 2, 4>, ReplayError> {
+fn with_truth(d: &Path) -> Result<Replay<BiasEkf, 3, 2, 2, 4, 4>, ReplayError> {
     Replay::new(ekf())
         .inputs(d.join("inputs.csv"))?
         .observation::<RangeBearing, _, _>(d.join("obs.csv"))?

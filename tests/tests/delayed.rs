@@ -2,6 +2,7 @@
 //! the window gives the estimates of the time-ordered log; a measurement past the window is
 //! refused and the filter is left bit for bit as it was.
 
+use estimator_core::KalmanFilter;
 use estimator_core::delayed::{Delayed, DelayedError, HistoryLimit, MAX_CAPACITY};
 use estimator_core::{InputNoise, Model, NamedVector, ProcessNoise};
 use models::unicycle::*;
@@ -11,7 +12,7 @@ use rand::{Rng, SeedableRng};
 const DT: f64 = 0.01;
 
 /// The delayed bias filter of these tests.
-type Late = Delayed<BiasEkfSpec, RangeBearing, 3, 2, 2, 4, 2, 2>;
+type Late = Delayed<BiasEkf, RangeBearing, 3, 2, 2, 4, 4, 2, 2>;
 const STEPS: usize = 3000;
 
 fn filter() -> BiasEkf {

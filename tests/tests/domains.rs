@@ -1,6 +1,7 @@
 //! `#[positive]` and `#[bounded(lo, hi)]` parameters: the filter estimates ln k (or a logit) and
 //! reports k in its own units, so the estimate never leaves its domain.
 
+use estimator_core::KalmanFilter;
 use estimator_core::nalgebra::{SVector, Vector2};
 use estimator_core::{EstimatorError, InputNoise, Jacobians, Model, ProcessNoise, Transform};
 use rand::SeedableRng;

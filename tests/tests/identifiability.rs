@@ -29,7 +29,7 @@ fn the_lecture_filters_are_identifiable() {
         let (xa, ya) = landmark(r);
         RangeBearingData { xa, ya }
     };
-    let v = identifiability::<_, RangeBearing, 3, 2, 2, 5, 2, 2>(&ekf, input, data, 10, 0.1, 5, 1.0, &mut rng);
+    let v = identifiability::<_, RangeBearing, 3, 2, 2, 5, 5, 2, 2>(&ekf, input, data, 10, 0.1, 5, 1.0, &mut rng);
     assert!(v.identifiable(), "{}", v.verdict());
     assert!(v.verdict().starts_with("identifiable (rank 5 of 5 at 5 random points"), "{}", v.verdict());
 
@@ -43,7 +43,7 @@ fn the_lecture_filters_are_identifiable() {
         noise: PendulumNoise { encoder: Encoder { angle: 1e-3 } },
     })
     .expect("valid");
-    let v = identifiability::<_, Encoder, 2, 0, 5, 3, 1, 0>(
+    let v = identifiability::<_, Encoder, 2, 0, 5, 3, 3, 1, 0>(
         &ekf,
         |_| PendulumInput {},
         |_| EncoderData {},
@@ -65,7 +65,7 @@ fn the_lecture_filters_are_identifiable() {
         noise: c::CommandedUnicycleNoise { range_bearing: c::RangeBearing { range: 0.1, bearing: 0.01 } },
     })
     .expect("valid");
-    let v = identifiability::<_, c::RangeBearing, 3, 2, 2, 5, 2, 2>(
+    let v = identifiability::<_, c::RangeBearing, 3, 2, 2, 5, 5, 2, 2>(
         &ekf,
         |r| c::CommandedUnicycleInput { v: r.random_range(0.5..1.5), omega: r.random_range(-0.5..0.5) },
         |r| {
@@ -90,7 +90,7 @@ fn the_lecture_filters_are_identifiable() {
         noise: DcMotorNoise { tachometer: Tachometer { speed: 0.1 } },
     })
     .expect("valid");
-    let v = identifiability::<_, Tachometer, 2, 1, 5, 3, 1, 0>(
+    let v = identifiability::<_, Tachometer, 2, 1, 5, 3, 3, 1, 0>(
         &ekf,
         |r| DcMotorInput { v: r.random_range(-6.0..6.0) },
         |_| TachometerData {},
@@ -113,7 +113,7 @@ fn the_lecture_filters_are_identifiable() {
         noise: lidar::MisalignedLidarNoise { range_bearing: lidar::RangeBearing { range: 0.1, bearing: 0.01 } },
     })
     .expect("valid");
-    let v = identifiability::<_, lidar::RangeBearing, 3, 2, 2, 5, 2, 2>(
+    let v = identifiability::<_, lidar::RangeBearing, 3, 2, 2, 5, 5, 2, 2>(
         &ekf,
         |r| lidar::MisalignedLidarInput { v: r.random_range(0.5..1.5), omega: r.random_range(-0.5..0.5) },
         |r| {
@@ -138,7 +138,7 @@ fn the_lecture_filters_are_identifiable() {
         noise: speed::NoSpeedSensorNoise { range_bearing: speed::RangeBearing { range: 0.1, bearing: 0.01 } },
     })
     .expect("valid");
-    let v = identifiability::<_, speed::RangeBearing, 3, 1, 1, 4, 2, 2>(
+    let v = identifiability::<_, speed::RangeBearing, 3, 1, 1, 4, 4, 2, 2>(
         &ekf,
         |r| speed::NoSpeedSensorInput { omega: r.random_range(-0.5..0.5) },
         |r| {
@@ -194,7 +194,7 @@ fn broken_models_are_flagged_with_the_right_names() {
         noise: ProductNoise { position: Position { p: 0.1 } },
     })
     .expect("valid");
-    let v = identifiability::<_, Position, 1, 1, 2, 3, 1, 0>(
+    let v = identifiability::<_, Position, 1, 1, 2, 3, 3, 1, 0>(
         &ekf,
         |r| ProductInput { u: r.random_range(-1.0..1.0) },
         |_| PositionData {},
@@ -220,7 +220,7 @@ fn broken_models_are_flagged_with_the_right_names() {
         noise: CentredNoise { bearing: Bearing { bearing: 0.01 } },
     })
     .expect("valid");
-    let v = identifiability::<_, Bearing, 3, 2, 1, 4, 1, 2>(
+    let v = identifiability::<_, Bearing, 3, 2, 1, 4, 4, 1, 2>(
         &ekf,
         |r| CentredInput { v: r.random_range(0.5..1.5), omega: r.random_range(-0.5..0.5) },
         |r| {

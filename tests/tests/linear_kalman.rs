@@ -2,6 +2,7 @@
 //! filter, written here with plain matrices, step for step. The model also augments a constant
 //! sensor offset, which keeps the augmented system linear.
 
+use estimator_core::KalmanFilter;
 use estimator_core::nalgebra::{Matrix1, Matrix3, Matrix3x1, RowVector3, Vector3};
 use estimator_core::{InputNoise, ProcessNoise};
 use rand::rngs::StdRng;

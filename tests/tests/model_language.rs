@@ -1,6 +1,7 @@
 //! The parts of the model language that the lecture's models do not use: Euler discretisation,
 //! several observation models in one model, named constants, and the less common methods.
 
+use estimator_core::KalmanFilter;
 use estimator_core::nalgebra::SMatrix;
 use estimator_core::{InputNoise, ProcessNoise};
 use models::unicycle as discrete;

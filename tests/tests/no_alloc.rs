@@ -1,6 +1,7 @@
 //! For statically sized models, predict and update make no heap allocation. A counting global
 //! allocator counts the allocations of this thread between two points.
 
+use estimator_core::KalmanFilter;
 use estimator_core::{InputNoise, ProcessNoise};
 use models::pendulum::*;
 use models::unicycle::*;

@@ -2,6 +2,7 @@
 //! held input in 1, 2, 10 or 100 steps gives the same covariance; under the lecture's per-step forms
 //! it does not. Also: looking ahead with `predicted` never changes the filter.
 
+use estimator_core::KalmanFilter;
 use estimator_core::nalgebra::SMatrix;
 use estimator_core::{InputNoise, ProcessNoise};
 use models::pendulum::*;

@@ -2,6 +2,7 @@
 //! closed-form Kalman smoother on a linear model, the observability verdicts against the lecture's
 //! known answers, and the innovation diagnostics on a right and a wrong friction model.
 
+use estimator_core::KalmanFilter;
 use estimator_core::nalgebra::{Matrix3, RowVector3, Vector3};
 use estimator_core::offline::diagnostics::{whiteness, windowed_nis};
 use estimator_core::offline::observability::{Verdict, gramian};

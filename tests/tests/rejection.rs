@@ -1,6 +1,7 @@
 //! Bad input returns a typed error naming what was wrong, and leaves the filter bit-for-bit as it was.
 
 use estimator_core::EstimatorError;
+use estimator_core::KalmanFilter;
 use estimator_core::nalgebra::SMatrix;
 use estimator_core::{InputNoise, ProcessNoise};
 use models::unicycle::*;

@@ -2,6 +2,7 @@
 //! and degenerate geometry that must give a typed error, never a poisoned state.
 
 use estimator_core::EstimatorError;
+use estimator_core::KalmanFilter;
 use estimator_core::nalgebra::SMatrix;
 use estimator_core::{InputNoise, Jacobians, ProcessNoise};
 use models::unicycle::*;

@@ -3,6 +3,7 @@
 //! the quaternion's norm over a million steps, a simulated Monte Carlo ensemble against the
 //! chi-square bounds, the z-bias observable only with a heading reference, and bad input.
 
+use estimator_core::KalmanFilter;
 use estimator_core::consistency::{ConsistencyReport, chi2_interval};
 use estimator_core::nalgebra::{SMatrix, Vector3, Vector4};
 use estimator_core::rotation::{exp, multiply};

@@ -2,6 +2,7 @@
 //! finite differences: at random points on every model of the workspace's crates that the tests
 //! can reach, and as whole filters over 3000 steps.
 
+use estimator_core::KalmanFilter;
 use estimator_core::autodiff::{observation_discrepancy, process_discrepancy};
 use estimator_core::nalgebra::SVector;
 use estimator_core::{InputNoise, Jacobians, Model, Observation, ProcessNoise};

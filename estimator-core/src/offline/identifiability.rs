@@ -9,8 +9,8 @@
 //! It differs from [`super::observability`]: that one asks whether this run's data did pin the
 //! components down; this one whether any data could.
 
-use crate::ekf::Ekf;
-use crate::model::{Filter, Model, NamedVector, Observation};
+use crate::filter::{InputOf, KalmanFilter};
+use crate::model::{NamedVector, Observation};
 use nalgebra::{DMatrix, SVector};
 use rand::rngs::StdRng;
 use rand_distr::{Distribution, StandardNormal};
@@ -68,22 +68,25 @@ impl<const N: usize> Identifiability<N> {
 }
 
 /// Tests the filter's augmented system with observation `O`: `points` random points around the
-/// filter's estimate (each component perturbed by `spread` times its sigma, or its size where
-/// the sigma is zero), each followed for `steps` steps of `dt` under random inputs and data from
-/// `input` and `data`. The columns are scaled by the filter's sigmas, as in the Gramian.
+/// filter's estimate (each degree of freedom moved through the chart by `spread` times its sigma,
+/// or its size where the sigma is zero), each followed for `steps` steps of `dt` under random
+/// inputs and data from `input` and `data`. Works for every filter kind, on its tangent space and
+/// in its own coordinates (theta for a transformed parameter); the columns are scaled by the
+/// filter's sigmas, as in the Gramian.
 #[allow(clippy::too_many_arguments)]
 pub fn identifiability<
-    F,
+    K,
     O,
     const NX: usize,
     const NU: usize,
     const NP: usize,
+    const M: usize,
     const N: usize,
     const NZ: usize,
     const ND: usize,
 >(
-    ekf: &Ekf<F, NX, NU, NP, N>,
-    mut input: impl FnMut(&mut StdRng) -> <F::Model as Model<NX, NU, NP>>::Input,
+    ekf: &K,
+    mut input: impl FnMut(&mut StdRng) -> InputOf<K, NX, NU, NP, M, N>,
     mut data: impl FnMut(&mut StdRng) -> O::Data,
     steps: usize,
     dt: f64,
@@ -92,22 +95,24 @@ pub fn identifiability<
     rng: &mut StdRng,
 ) -> Identifiability<N>
 where
-    F: Filter<NX, NU, NP, N>,
+    K: KalmanFilter<NX, NU, NP, M, N>,
     O: Observation<NX, NP, NZ, ND>,
 {
-    let names = <F::Augmented as NamedVector<N>>::NAMES;
+    let names = <K::Tangent as NamedVector<N>>::NAMES;
     let tolerance = 1e-9;
-    let centre = ekf.estimate().to_vector();
-    let sigma = ekf.std().to_vector();
-    let scale = SVector::<f64, N>::from_fn(|i, _| if sigma[i] > 0.0 { sigma[i] } else { centre[i].abs().max(1.0) });
+    let centre = ekf.mean();
+    let sigma = ekf.covariance().diagonal().map(f64::sqrt);
+    // A component's size where its sigma is zero: a rotation's axes are of order one radian.
+    let size = |t: usize| K::CHART.plain_index(t).map_or(1.0, |i| centre[i].abs().max(1.0));
+    let scale = SVector::<f64, N>::from_fn(|t, _| if sigma[t] > 0.0 { sigma[t] } else { size(t) });
     let mut best: Option<(usize, nalgebra::SVD<f64, nalgebra::Dyn, nalgebra::Dyn>)> = None;
     for _ in 0..points.max(1) {
         let mut at = ekf.clone();
-        let start = SVector::<f64, N>::from_fn(|i, _| {
+        let offset = SVector::<f64, N>::from_fn(|t, _| {
             let n: f64 = StandardNormal.sample(rng);
-            centre[i] + spread * scale[i] * n
+            spread * scale[t] * n
         });
-        if at.set_estimate(&F::Augmented::from_vector(&start)).is_err() {
+        if at.retract(&offset).is_err() {
             continue;
         }
         let mut rows: Vec<f64> = Vec::new();
@@ -124,12 +129,9 @@ where
                 }
             }
             let u = input(rng);
-            let j = at.process_jacobians(&u, dt);
-            phi = j.state * phi;
-            // The predicted states; the parameters stay (their zero dynamics), in their own units.
-            let now = at.estimate().to_vector();
-            let next = SVector::<f64, N>::from_fn(|i, _| if i < NX { j.mean[i] } else { now[i] });
-            if at.set_estimate(&F::Augmented::from_vector(&next)).is_err() {
+            phi = at.transition_jacobian(&u, dt) * phi;
+            // The mean moves on (the parameters stay, their zero dynamics); its covariance is not read.
+            if at.predict(&u, dt).is_err() {
                 break;
             }
         }

@@ -146,7 +146,11 @@ impl<const N: usize> Observability<N> {
 }
 
 /// The observability over the recorded points with `from <= time <= to`.
-pub fn gramian<const N: usize>(recording: &Recording<N>, from: f64, to: f64) -> Result<Observability<N>, OfflineError> {
+pub fn gramian<const M: usize, const N: usize>(
+    recording: &Recording<M, N>,
+    from: f64,
+    to: f64,
+) -> Result<Observability<N>, OfflineError> {
     let points = &recording.points;
     let first = points.iter().position(|p| p.time >= from).filter(|&i| points[i].time <= to);
     let Some(first) = first else {
@@ -213,7 +217,11 @@ pub fn gramian<const N: usize>(recording: &Recording<N>, from: f64, to: f64) -> 
 
 /// The observability over sliding windows of `window` seconds, one ending every `every` seconds
 /// from `window` on: the smallest singular value over time is the picture to look at.
-pub fn over_time<const N: usize>(recording: &Recording<N>, window: f64, every: f64) -> Vec<Observability<N>> {
+pub fn over_time<const M: usize, const N: usize>(
+    recording: &Recording<M, N>,
+    window: f64,
+    every: f64,
+) -> Vec<Observability<N>> {
     let end = recording.points.last().map_or(0.0, |p| p.time);
     let mut out = Vec::new();
     let mut t = window.min(end);

@@ -2,18 +2,21 @@
 //! innovation diagnostics. Recording never changes the filter: the recorder takes the same
 //! Jacobians the filter takes, from the same estimate, before each step.
 
-use crate::ekf::{Ekf, Innovation};
+use crate::chart::Chart;
+use crate::ekf::Innovation;
 use crate::error::EstimatorError;
-use crate::model::{Filter, Model, NamedVector, Observation};
+use crate::filter::{InputOf, KalmanFilter, NoiseOf};
+use crate::model::{NamedVector, Observation};
 use nalgebra::{SMatrix, SVector};
 
-/// The filter's moments at one time, after the updates at that time.
+/// The filter's moments at one time, after the updates at that time: the mean's `M` components and
+/// the covariance's `N` degrees of freedom (M = N without rotations).
 #[derive(Debug, Clone, PartialEq)]
-pub struct Point<const N: usize> {
+pub struct Point<const M: usize, const N: usize> {
     /// Time since the recording started [s].
     pub time: f64,
     /// The filtered mean.
-    pub mean: SVector<f64, N>,
+    pub mean: SVector<f64, M>,
     /// The filtered covariance.
     pub covariance: SMatrix<f64, N, N>,
     /// The information the updates at this time brought, the sum of H' R^-1 H, each H taken at
@@ -25,11 +28,11 @@ pub struct Point<const N: usize> {
 
 /// One predict from a point to the next.
 #[derive(Debug, Clone, PartialEq)]
-pub struct Transition<const N: usize> {
-    /// J = df/dX at the filtered mean the step started from.
+pub struct Transition<const M: usize, const N: usize> {
+    /// J = df/dX on the tangent space, at the filtered mean the step started from.
     pub jacobian: SMatrix<f64, N, N>,
     /// The predicted mean.
-    pub mean: SVector<f64, N>,
+    pub mean: SVector<f64, M>,
     /// The predicted covariance.
     pub covariance: SMatrix<f64, N, N>,
 }
@@ -52,36 +55,36 @@ pub struct InnovationRecord {
 
 /// A recorded run: `points[k]` and `points[k + 1]` are joined by `transitions[k]`.
 #[derive(Debug, Clone, PartialEq)]
-pub struct Recording<const N: usize> {
-    /// The augmented components' names.
+pub struct Recording<const M: usize, const N: usize> {
+    /// The names of the degrees of freedom, the covariance's rows.
     pub names: [&'static str; N],
-    /// Which components are angles.
-    pub angles: [bool; N],
+    /// The filter's chart: how means are moved and compared (angles wrapped, rotations turned).
+    pub chart: Chart<M, N>,
     /// The filtered moments, one per time.
-    pub points: Vec<Point<N>>,
+    pub points: Vec<Point<M, N>>,
     /// The predicts between them.
-    pub transitions: Vec<Transition<N>>,
+    pub transitions: Vec<Transition<M, N>>,
     /// Every measurement's whitened innovation, fused or gated out.
     pub innovations: Vec<InnovationRecord>,
 }
 
-/// Runs a filter and records it. Use it as the filter itself: `predict`, `update`,
+/// Runs a filter of any kind and records it. Use it as the filter itself: `predict`, `update`,
 /// `update_gated`, then [`finish`](Self::finish).
 #[derive(Debug, Clone)]
-pub struct Recorder<F, const NX: usize, const NU: usize, const NP: usize, const N: usize>
+pub struct Recorder<K, const NX: usize, const NU: usize, const NP: usize, const M: usize, const N: usize>
 where
-    F: Filter<NX, NU, NP, N>,
+    K: KalmanFilter<NX, NU, NP, M, N>,
 {
-    ekf: Ekf<F, NX, NU, NP, N>,
-    recording: Recording<N>,
+    ekf: K,
+    recording: Recording<M, N>,
 }
 
-impl<F, const NX: usize, const NU: usize, const NP: usize, const N: usize> Recorder<F, NX, NU, NP, N>
+impl<K, const NX: usize, const NU: usize, const NP: usize, const M: usize, const N: usize> Recorder<K, NX, NU, NP, M, N>
 where
-    F: Filter<NX, NU, NP, N>,
+    K: KalmanFilter<NX, NU, NP, M, N>,
 {
     /// Starts recording at time 0, from the filter as it is.
-    pub fn new(ekf: Ekf<F, NX, NU, NP, N>) -> Self {
+    pub fn new(ekf: K) -> Self {
         let first = Point {
             time: 0.0,
             mean: *ekf.mean(),
@@ -90,8 +93,8 @@ where
             updates: 0,
         };
         let recording = Recording {
-            names: <F::Augmented as NamedVector<N>>::NAMES,
-            angles: <F::Augmented as NamedVector<N>>::ANGLES,
+            names: <K::Tangent as NamedVector<N>>::NAMES,
+            chart: K::CHART,
             points: vec![first],
             transitions: Vec::new(),
             innovations: Vec::new(),
@@ -100,12 +103,12 @@ where
     }
 
     /// The filter being recorded.
-    pub fn filter(&self) -> &Ekf<F, NX, NU, NP, N> {
+    pub fn filter(&self) -> &K {
         &self.ekf
     }
 
     /// The recording so far.
-    pub fn recording(&self) -> &Recording<N> {
+    pub fn recording(&self) -> &Recording<M, N> {
         &self.recording
     }
 
@@ -114,15 +117,15 @@ where
         self.last().time
     }
 
-    fn last(&self) -> &Point<N> {
+    fn last(&self) -> &Point<M, N> {
         // `new` pushes the first point and nothing removes one.
         &self.recording.points[self.recording.points.len() - 1]
     }
 
-    /// [`Ekf::predict`], recorded as a new point. On an error nothing is recorded and the filter
-    /// is unchanged.
-    pub fn predict(&mut self, u: &<F::Model as Model<NX, NU, NP>>::Input, dt: f64) -> Result<(), EstimatorError> {
-        let jacobian = self.ekf.process_jacobians(u, dt).state;
+    /// [`KalmanFilter::predict`], recorded as a new point. On an error nothing is recorded and the
+    /// filter is unchanged.
+    pub fn predict(&mut self, u: &InputOf<K, NX, NU, NP, M, N>, dt: f64) -> Result<(), EstimatorError> {
+        let jacobian = self.ekf.transition_jacobian(u, dt);
         self.ekf.predict(u, dt)?;
         let time = self.time() + dt;
         self.recording.transitions.push(Transition {
@@ -140,19 +143,19 @@ where
         Ok(())
     }
 
-    /// [`Ekf::update`], recorded at the latest point.
+    /// [`KalmanFilter::update`], recorded at the latest point.
     pub fn update<O, const NZ: usize, const ND: usize>(
         &mut self,
         z: &O,
         data: &O::Data,
     ) -> Result<Innovation<NZ>, EstimatorError>
     where
-        O: Observation<NX, NP, NZ, ND, Noise = <F::Model as Model<NX, NU, NP>>::Noise>,
+        O: Observation<NX, NP, NZ, ND, Noise = NoiseOf<K, NX, NU, NP, M, N>>,
     {
         self.update_inner(z, data, None)
     }
 
-    /// [`Ekf::update_gated`], recorded at the latest point; a gated-out measurement's innovation
+    /// [`KalmanFilter::update_gated`], recorded at the latest point; a gated-out measurement's innovation
     /// is recorded too, marked not fused.
     pub fn update_gated<O, const NZ: usize, const ND: usize>(
         &mut self,
@@ -161,7 +164,7 @@ where
         threshold: f64,
     ) -> Result<Innovation<NZ>, EstimatorError>
     where
-        O: Observation<NX, NP, NZ, ND, Noise = <F::Model as Model<NX, NU, NP>>::Noise>,
+        O: Observation<NX, NP, NZ, ND, Noise = NoiseOf<K, NX, NU, NP, M, N>>,
     {
         self.update_inner(z, data, Some(threshold))
     }
@@ -173,7 +176,7 @@ where
         gate: Option<f64>,
     ) -> Result<Innovation<NZ>, EstimatorError>
     where
-        O: Observation<NX, NP, NZ, ND, Noise = <F::Model as Model<NX, NU, NP>>::Noise>,
+        O: Observation<NX, NP, NZ, ND, Noise = NoiseOf<K, NX, NU, NP, M, N>>,
     {
         let (_, h) = self.ekf.observation_jacobian::<O, NZ, ND>(data);
         let std = O::noise_std(self.ekf.noise()).to_vector();
@@ -210,7 +213,7 @@ where
     }
 
     /// The filter and its recording.
-    pub fn finish(self) -> (Ekf<F, NX, NU, NP, N>, Recording<N>) {
+    pub fn finish(self) -> (K, Recording<M, N>) {
         (self.ekf, self.recording)
     }
 }

@@ -5,26 +5,26 @@
 //! x_k|n = x_k|k + C_k (x_k+1|n - x_k+1|k),
 //! P_k|n = P_k|k + C_k (P_k+1|n - P_k+1|k) C_k',
 //!
-//! with angle differences wrapped. For a linear model it is the exact smoother; for a nonlinear
+//! with the differences and the correction taken through the filter's chart (x (+) C (y (-) x):
+//! angles wrapped, rotations turned on the tangent space, as kalmanif's smoother does on a Lie group). For a linear model it is the exact smoother; for a nonlinear
 //! one, the extended RTS smoother, linearised where the filter linearised.
 
 use super::OfflineError;
 use super::record::Recording;
-use crate::angle::wrap_angles;
 use nalgebra::{SMatrix, SVector};
 
 /// One smoothed point.
 #[derive(Debug, Clone, PartialEq)]
-pub struct Smoothed<const N: usize> {
+pub struct Smoothed<const M: usize, const N: usize> {
     /// Time [s].
     pub time: f64,
     /// The smoothed mean.
-    pub mean: SVector<f64, N>,
+    pub mean: SVector<f64, M>,
     /// The smoothed covariance.
     pub covariance: SMatrix<f64, N, N>,
 }
 
-impl<const N: usize> Smoothed<N> {
+impl<const M: usize, const N: usize> Smoothed<M, N> {
     /// The standard deviations, the square roots of the covariance's diagonal.
     pub fn std(&self) -> SVector<f64, N> {
         self.covariance.diagonal().map(f64::sqrt)
@@ -34,7 +34,9 @@ impl<const N: usize> Smoothed<N> {
 /// Smooths a recording: one [`Smoothed`] per recorded point. Fails with
 /// [`OfflineError::SingularCovariance`] at the first predicted covariance that has no
 /// Cholesky factor (a predict that lost definiteness), naming the step's time.
-pub fn smooth<const N: usize>(recording: &Recording<N>) -> Result<Vec<Smoothed<N>>, OfflineError> {
+pub fn smooth<const M: usize, const N: usize>(
+    recording: &Recording<M, N>,
+) -> Result<Vec<Smoothed<M, N>>, OfflineError> {
     let points = &recording.points;
     let Some(last) = points.last() else {
         return Ok(Vec::new());
@@ -46,10 +48,8 @@ pub fn smooth<const N: usize>(recording: &Recording<N>) -> Result<Vec<Smoothed<N
         let chol = t.covariance.cholesky().ok_or(OfflineError::SingularCovariance { time: points[k + 1].time })?;
         // C' = P_k+1|k^-1 J P_k|k, solved rather than inverted.
         let c = chol.solve(&(t.jacobian * filtered.covariance)).transpose();
-        let mut step = next.mean - t.mean;
-        wrap_angles(&mut step, &recording.angles);
-        let mut mean = filtered.mean + c * step;
-        wrap_angles(&mut mean, &recording.angles);
+        let step = recording.chart.boxminus(&next.mean, &t.mean);
+        let mean = recording.chart.boxplus(&filtered.mean, &(c * step));
         let p = filtered.covariance + c * (next.covariance - t.covariance) * c.transpose();
         let covariance = (p + p.transpose()) * 0.5;
         out.push(Smoothed { time: filtered.time, mean, covariance });

@@ -5,6 +5,7 @@
 use super::ParamTrack;
 use crate::lecture::{Scenario, deg};
 use estimator_core::EstimatorError;
+use estimator_core::KalmanFilter;
 use estimator_core::noise::{density_from_per_step_rate, density_from_sample_std};
 use estimator_core::sim;
 use estimator_core::{InputNoise, ProcessNoise};

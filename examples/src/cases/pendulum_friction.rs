@@ -4,6 +4,7 @@
 
 use super::ParamTrack;
 use estimator_core::EstimatorError;
+use estimator_core::KalmanFilter;
 use estimator_core::noise::density_from_per_step_rate;
 use estimator_core::sim::{self, Sensor};
 use estimator_core::{InputNoise, ProcessNoise};

@@ -1,5 +1,6 @@
 //! A user's own model, declared outside the project's `models` crate with `estimator-core` alone:
 //! the lecture's pendulum whose viscous friction is unknown, in continuous time with RK4.
+use estimator_core::KalmanFilter;
 use estimator_core::{InputNoise, ProcessNoise};
 
 estimator_core::model! {

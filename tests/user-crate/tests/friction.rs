@@ -1,5 +1,6 @@
 //! The user's pendulum filter converges to the true friction from a wrong initial guess.
 
+use estimator_core::KalmanFilter;
 use pendulum_user::*;
 
 #[test]
