@@ -1192,7 +1192,7 @@ impl<const M: usize, const N: usize> LoopState<M, N> {
         Some(Score {
             count: self.count,
             rmse,
-            dof: self.truth_columns.len(),
+            dof: self.scored.iter().filter(|&&s| s).count(),
             nees_count: self.nees_count,
             nees_mean: if self.nees_count > 0 { self.nees_sum / k } else { f64::NAN },
             nees_inside: self.nees_inside as f64 / k,

@@ -1,0 +1,316 @@
+//! Every tool on the rotation filter, through the one filter trait: the attitude and gyro biases
+//! of `models::attitude` (an error-state EKF, mean of 7 components on a tangent of 6) with delayed
+//! heading fixes, recorded and smoothed, checked for identifiability, and replayed from CSV files.
+
+use estimator_core::delayed::Delayed;
+use estimator_core::nalgebra::{Vector3, Vector4};
+use estimator_core::offline::identifiability::identifiability;
+use estimator_core::offline::record::Recorder;
+use estimator_core::offline::smoother::smooth;
+use estimator_core::rotation::{exp, multiply};
+use estimator_core::sim::rng;
+use estimator_core::{InputNoise, KalmanFilter, NamedVector, ProcessNoise};
+use estimator_replay::Replay;
+use models::attitude::*;
+use rand::Rng;
+use rand::rngs::StdRng;
+use rand_distr::StandardNormal;
+use std::fmt::Write as _;
+
+const GYRO_DENSITY: f64 = 1.6968e-4;
+const BIAS_WALK: f64 = 1.9393e-5;
+const DT: f64 = 0.005;
+const FORWARD: HeadingData = HeadingData { c_x: 1.0, c_y: 0.0, c_z: 0.0 };
+
+fn filter(q: Vector4<f64>) -> GyroBiasEkf {
+    let rot = 0.1;
+    let bias = 0.03;
+    GyroBiasEkf::new(GyroBiasEkfInit {
+        mean: GyroBiasEkfAugmented { q_w: q[0], q_x: q[1], q_y: q[2], q_z: q[3], ..Default::default() },
+        std: GyroBiasEkfTangent { q_x: rot, q_y: rot, q_z: rot, b_x: bias, b_y: bias, b_z: bias },
+        process_noise: ProcessNoise::Density(GyroBiasEkfTangent {
+            b_x: BIAS_WALK,
+            b_y: BIAS_WALK,
+            b_z: BIAS_WALK,
+            ..Default::default()
+        }),
+        input_noise: InputNoise::Density(AttitudeInput { w_x: GYRO_DENSITY, w_y: GYRO_DENSITY, w_z: GYRO_DENSITY }),
+        params: AttitudeParams::default(),
+        noise: AttitudeNoise {
+            gravity: Gravity { f_x: 0.05, f_y: 0.05, f_z: 0.05 },
+            heading: Heading { azimuth: 0.02 },
+        },
+    })
+    .expect("valid init")
+}
+
+/// One simulated event: a gyro reading for the step from `t`, or a measurement at `t`.
+#[derive(Clone, Copy)]
+enum Event {
+    Gyro(AttitudeInput),
+    Gravity(Gravity),
+    Heading(Heading),
+}
+
+struct Log {
+    /// (time, event), in time order; a step's gyro reading comes first at its time.
+    events: Vec<(f64, Event)>,
+    /// The true attitude and biases at every step's end.
+    truth: Vec<(f64, Vector4<f64>, Vector3<f64>)>,
+    start: Vector4<f64>,
+}
+
+fn normal(rng: &mut StdRng) -> f64 {
+    rng.sample::<f64, _>(StandardNormal)
+}
+
+/// A swinging IMU with biases (0.02, -0.015, 0.075) rad/s: gyro at 200 Hz, gravity at 50 Hz and a
+/// heading fix every second (when `heading`), the filter started 0.1 rad off in every axis.
+fn simulate(seed: u64, seconds: f64, heading: bool) -> Log {
+    let mut rng = rng(seed);
+    let mut q = exp(&Vector3::new(0.1, -0.2, rng.random_range(-3.0..3.0)));
+    let b = Vector3::new(0.02, -0.015, 0.075);
+    let start = multiply(&q, &exp(&Vector3::new(0.1, -0.1, 0.1)));
+    let g = AttitudeParams::default().g;
+    let (mut events, mut truth) = (Vec::new(), Vec::new());
+    let steps = (seconds / DT) as usize;
+    for k in 0..steps {
+        let t = k as f64 * DT;
+        let w = Vector3::new(0.8 * (1.1 * t).cos(), 0.6 * (0.7 * t).sin(), 0.5 * (0.23 * t).cos());
+        let read =
+            w + b + Vector3::new(normal(&mut rng), normal(&mut rng), normal(&mut rng)) * (GYRO_DENSITY / DT.sqrt());
+        events.push((t, Event::Gyro(AttitudeInput { w_x: read[0], w_y: read[1], w_z: read[2] })));
+        q = multiply(&q, &exp(&(w * DT)));
+        let end = (k + 1) as f64 * DT;
+        truth.push((end, q, b));
+        if k % 4 == 3 {
+            let f = Vector3::new(
+                2.0 * (q[1] * q[3] - q[0] * q[2]),
+                2.0 * (q[2] * q[3] + q[0] * q[1]),
+                1.0 - 2.0 * (q[1] * q[1] + q[2] * q[2]),
+            ) * g;
+            let z = Gravity {
+                f_x: f[0] + 0.05 * normal(&mut rng),
+                f_y: f[1] + 0.05 * normal(&mut rng),
+                f_z: f[2] + 0.05 * normal(&mut rng),
+            };
+            events.push((end, Event::Gravity(z)));
+        }
+        if heading && k % 200 == 199 {
+            let yaw = (2.0 * (q[0] * q[3] + q[1] * q[2])).atan2(1.0 - 2.0 * (q[2] * q[2] + q[3] * q[3]));
+            events.push((end, Event::Heading(Heading { azimuth: yaw + 0.02 * normal(&mut rng) })));
+        }
+    }
+    Log { events, truth, start }
+}
+
+fn truth_of(q: &Vector4<f64>, b: &Vector3<f64>) -> GyroBiasEkfAugmented {
+    GyroBiasEkfAugmented { q_w: q[0], q_x: q[1], q_y: q[2], q_z: q[3], b_x: b[0], b_y: b[1], b_z: b[2] }
+}
+
+/// Heading fixes that arrive 0.3 s late (after 60 gyro steps), fused by `Delayed` at their own
+/// time, give the time-ordered run's mean and covariance to 1e-12. Gravity is left out: `Delayed`
+/// takes one observation, and the run it must reproduce is then heading and gyro alone.
+#[test]
+fn delayed_heading_fixes_equal_the_time_ordered_run() {
+    let log = simulate(3, 20.0, true);
+    let mut ordered = filter(log.start);
+    let mut late = Delayed::new(filter(log.start), 1.0, 400).expect("valid window");
+    let mut pending: Vec<(f64, Heading)> = Vec::new();
+    let mut fused = 0;
+    for &(t, event) in &log.events {
+        // A fix is delivered once the filter is 0.3 s past it.
+        while let Some(&(at, z)) = pending.first() {
+            if late.time() < at + 0.3 - 1e-9 {
+                break;
+            }
+            late.update(&z, &FORWARD, at).expect("within the window");
+            pending.remove(0);
+            fused += 1;
+        }
+        match event {
+            Event::Gyro(u) => {
+                ordered.predict(&u, DT).expect("predict");
+                late.predict(&u, DT).expect("predict");
+                assert!((late.time() - (t + DT)).abs() < 1e-9);
+            }
+            Event::Heading(z) => {
+                ordered.update(&z, &FORWARD).expect("heading");
+                pending.push((t, z));
+            }
+            Event::Gravity(_) => {}
+        }
+    }
+    assert!(fused >= 18, "{fused} late fixes fused");
+    // The fixes of the last 0.3 s arrive after the log's end.
+    for (at, z) in pending {
+        late.update(&z, &FORWARD, at).expect("within the window");
+    }
+    let (a, b) = (ordered.mean(), late.filter().mean());
+    let (pa, pb) = (ordered.covariance(), late.filter().covariance());
+    assert!((a - b).amax() < 1e-12, "mean {a} vs {b}");
+    assert!((pa - pb).amax() < 1e-12 * pa.amax(), "covariance differs by {:e}", (pa - pb).amax());
+}
+
+/// The RTS smoother on the rotation filter (the correction taken on the tangent space and applied
+/// through Exp): at the last point it is the filter; elsewhere its sigmas are no larger than the
+/// filter's; and the start, which the filter knew only from its prior, is known from the whole run
+/// (the smoothed attitude and biases at t = 0 far closer to the truth than the prior, and within
+/// 4 of their smoothed sigmas).
+#[test]
+fn the_smoother_runs_on_the_rotation_filter() {
+    let log = simulate(5, 30.0, true);
+    let mut recorder = Recorder::new(filter(log.start));
+    for &(_, event) in &log.events {
+        match event {
+            Event::Gyro(u) => recorder.predict(&u, DT).expect("predict"),
+            Event::Gravity(z) => recorder.update(&z, &GravityData {}).map(|_| ()).expect("gravity"),
+            Event::Heading(z) => recorder.update(&z, &FORWARD).map(|_| ()).expect("heading"),
+        }
+    }
+    let (ekf, recording) = recorder.finish();
+    assert_eq!(recording.names, <GyroBiasEkfTangent as NamedVector<6>>::NAMES);
+    let smoothed = smooth(&recording).expect("smoothable");
+    assert_eq!(smoothed.len(), recording.points.len());
+    let last = smoothed.last().expect("points");
+    assert_eq!(last.mean, *ekf.mean());
+    assert_eq!(last.covariance, *ekf.covariance());
+    for (s, p) in smoothed.iter().zip(&recording.points) {
+        let (ss, sp) = (s.std(), p.covariance.diagonal().map(f64::sqrt));
+        assert!(ss.iter().zip(sp.iter()).all(|(a, b)| *a <= b * (1.0 + 1e-9)), "t = {}: {ss} above {sp}", s.time);
+        assert!((s.mean.fixed_rows::<4>(0).norm() - 1.0).abs() < 1e-12, "the smoothed quaternion stays unit");
+    }
+    // At t = 0 the truth is the first step's start: undo the first step's rotation.
+    let (_, q1, b) = log.truth[0];
+    let Event::Gyro(u) = log.events[0].1 else { panic!("the log starts with a gyro reading") };
+    let w = Vector3::new(u.w_x, u.w_y, u.w_z) - b;
+    let q0 = multiply(&q1, &exp(&(-w * DT)));
+    let first = &smoothed[0];
+    let mut at_start = filter(log.start);
+    at_start.set_estimate(&GyroBiasEkfAugmented::from_vector(&first.mean)).expect("a unit quaternion");
+    let error = at_start.tangent_error(&truth_of(&q0, &b));
+    let sigma = first.std();
+    let prior_error = filter(log.start).tangent_error(&truth_of(&q0, &b));
+    for i in 0..6 {
+        assert!(error[i].abs() < 4.0 * sigma[i], "component {i}: error {:e} against sigma {:e}", error[i], sigma[i]);
+    }
+    assert!(error.norm() < 0.1 * prior_error.norm(), "smoothed start {error} against the prior's {prior_error}");
+}
+
+/// Identifiability on the tangent space of the rotation filter: from exactly level, turning about
+/// the vertical only, gravity cannot see the yaw nor the z-bias (both named, and nothing else);
+/// swinging about every axis it sees the z-bias too, and only the yaw stays unseen (gravity never
+/// sees a turn about itself).
+#[test]
+fn identifiability_names_the_yaw_and_the_vertical_bias_of_a_level_platform() {
+    let level = filter(Vector4::new(1.0, 0.0, 0.0, 0.0));
+    let mut rng = rng(1);
+    let turning = |rng: &mut StdRng| AttitudeInput { w_x: 0.0, w_y: 0.0, w_z: rng.random_range(-1.0..1.0) };
+    let v = identifiability::<_, Gravity, 4, 3, 4, 7, 6, 3, 0>(
+        &level,
+        turning,
+        |_| GravityData {},
+        50,
+        0.01,
+        1,
+        0.0,
+        &mut rng,
+    );
+    assert_eq!(v.rank, 4, "{}", v.verdict());
+    let verdict = v.verdict();
+    assert!(verdict.contains("q_z") && verdict.contains("b_z"), "{verdict}");
+    for seen in ["q_x", "q_y", "b_x", "b_y"] {
+        assert!(!verdict.contains(seen), "{seen} named in {verdict}");
+    }
+    let swinging = |rng: &mut StdRng| AttitudeInput {
+        w_x: rng.random_range(-1.0..1.0),
+        w_y: rng.random_range(-1.0..1.0),
+        w_z: rng.random_range(-1.0..1.0),
+    };
+    let v = identifiability::<_, Gravity, 4, 3, 4, 7, 6, 3, 0>(
+        &level,
+        swinging,
+        |_| GravityData {},
+        50,
+        0.01,
+        3,
+        0.5,
+        &mut rng,
+    );
+    assert_eq!(v.rank, 5, "{}", v.verdict());
+    assert_eq!(v.verdict().matches("not identifiable from these outputs").count(), 1, "{}", v.verdict());
+    assert!(v.verdict().contains("q_z: not identifiable"), "{}", v.verdict());
+}
+
+fn write(dir: &std::path::Path, name: &str, text: &str) -> std::path::PathBuf {
+    let path = dir.join(name);
+    std::fs::write(&path, text).expect("writable");
+    path
+}
+
+/// The rotation filter replayed from CSV files (the gyro as inputs, gravity and heading as
+/// observations, the true quaternion and biases as truth): the replay's final mean is the one the
+/// filter reaches driven by hand over the same events; its estimates file has a sigma per degree
+/// of freedom; the truth is scored on all six degrees of freedom and the errors are believable.
+#[test]
+fn the_rotation_filter_replays_from_csv() {
+    let log = simulate(9, 30.0, true);
+    let dir = tempfile::tempdir().expect("temporary folder");
+    let (mut inputs, mut gravity, mut heading) =
+        ("time,w_x,w_y,w_z\n".to_string(), "time,f_x,f_y,f_z\n".to_string(), "time,azimuth,c_x,c_y,c_z\n".to_string());
+    let mut by_hand = filter(log.start);
+    for &(t, event) in &log.events {
+        match event {
+            Event::Gyro(u) => {
+                writeln!(inputs, "{t:.6},{:e},{:e},{:e}", u.w_x, u.w_y, u.w_z).unwrap();
+            }
+            Event::Gravity(z) => {
+                writeln!(gravity, "{t:.6},{:e},{:e},{:e}", z.f_x, z.f_y, z.f_z).unwrap();
+            }
+            Event::Heading(z) => {
+                writeln!(heading, "{t:.6},{:e},1,0,0", z.azimuth).unwrap();
+            }
+        }
+    }
+    let mut truth = "time,q_w,q_x,q_y,q_z,b_x,b_y,b_z\n".to_string();
+    for (t, q, b) in log.truth.iter().step_by(20) {
+        writeln!(truth, "{t:.6},{:e},{:e},{:e},{:e},{:e},{:e},{:e}", q[0], q[1], q[2], q[3], b[0], b[1], b[2]).unwrap();
+    }
+    let out = dir.path().join("out");
+    let report = Replay::new(filter(log.start))
+        .inputs(write(dir.path(), "gyro.csv", &inputs))
+        .and_then(|r| r.observation::<Gravity, _, _>(write(dir.path(), "gravity.csv", &gravity)))
+        .and_then(|r| r.observation::<Heading, _, _>(write(dir.path(), "heading.csv", &heading)))
+        .and_then(|r| r.truth(write(dir.path(), "truth.csv", &truth)))
+        .and_then(|r| r.run_to(&out))
+        .expect("the replay runs");
+    // By hand: the replay predicts to each event's time from the last, under the input in force.
+    // The written times are rounded to 1 us, so the steps are too.
+    let mut now = 0.0;
+    let mut command = AttitudeInput { w_x: 0.0, w_y: 0.0, w_z: 0.0 };
+    for &(t, event) in &log.events {
+        let t: f64 = format!("{t:.6}").parse().unwrap();
+        if t > now {
+            by_hand.predict(&command, t - now).expect("predict");
+            now = t;
+        }
+        match event {
+            Event::Gyro(u) => command = u,
+            Event::Gravity(z) => by_hand.update(&z, &GravityData {}).map(|_| ()).expect("gravity"),
+            Event::Heading(z) => by_hand.update(&z, &FORWARD).map(|_| ()).expect("heading"),
+        }
+    }
+    let estimate: Vec<f64> = by_hand.mean().iter().copied().collect();
+    let gap = report.estimate.iter().zip(&estimate).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+    assert!(gap < 1e-12, "replay {:?} against by hand {estimate:?}", report.estimate);
+    assert_eq!(report.sigma_names, <GyroBiasEkfTangent as NamedVector<6>>::NAMES.to_vec());
+    let (b_z, sigma_b_z) = report.get("b_z").expect("b_z is estimated");
+    assert!((b_z - 0.075).abs() < 4.0 * sigma_b_z, "b_z {b_z} +- {sigma_b_z}");
+    let score = report.score.as_ref().expect("scored against the truth");
+    assert_eq!(score.dof, 6, "the quaternion's three degrees of freedom and the three biases");
+    assert!(score.nees_mean > 1.0 && score.nees_mean < 20.0, "mean NEES {}", score.nees_mean);
+    let header = std::fs::read_to_string(out.join("estimates.csv")).expect("written");
+    let header = header.lines().next().expect("a header");
+    assert!(header.contains(",q_w,q_x,q_y,q_z,b_x,b_y,b_z,sigma_q_x,sigma_q_y,sigma_q_z,sigma_b_x,"), "{header}");
+    eprintln!("{report}");
+}
