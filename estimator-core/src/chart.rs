@@ -68,7 +68,7 @@ impl<const M: usize, const N: usize> Chart<M, N> {
     }
 
     /// The mean's component that tangent component `t` adds to, if it is a plain one.
-    #[cfg(feature = "std")]
+    #[cfg(feature = "offline")]
     pub(crate) fn plain_index(&self, t: usize) -> Option<usize> {
         match self.slots[t] {
             Slot::Plain { index, .. } => Some(index),
@@ -280,9 +280,12 @@ mod tests {
         assert_eq!(CHART.tangent_mask(&which), [true, false, false, false, false, false]);
         which[5] = true;
         assert_eq!(CHART.tangent_mask(&which), [true, false, true, true, true, false]);
-        assert_eq!(CHART.plain_index(1), Some(1));
-        assert_eq!(CHART.plain_index(3), None);
-        assert_eq!(CHART.plain_index(5), Some(6));
+        #[cfg(feature = "offline")]
+        {
+            assert_eq!(CHART.plain_index(1), Some(1));
+            assert_eq!(CHART.plain_index(3), None);
+            assert_eq!(CHART.plain_index(5), Some(6));
+        }
     }
 
     /// E, D and G against central differences through Exp and Log, on a quaternion off the unit

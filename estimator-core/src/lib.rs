@@ -24,13 +24,13 @@ pub mod filter;
 pub mod integrate;
 pub mod math;
 pub mod model;
-#[cfg(feature = "std")]
+#[cfg(feature = "montecarlo")]
 pub mod montecarlo;
 pub mod noise;
-#[cfg(feature = "std")]
+#[cfg(feature = "offline")]
 pub mod offline;
 pub mod rotation;
-#[cfg(feature = "std")]
+#[cfg(feature = "sim")]
 pub mod sim;
 
 pub use angle::{wrap_angle, wrap_angles};
