@@ -180,6 +180,76 @@ pub(crate) fn joseph<const N: usize, const NZ: usize>(
     out
 }
 
+pub(crate) fn symmetrise<const K: usize>(p: &SMatrix<f64, K, K>) -> SMatrix<f64, K, K> {
+    (p + p.transpose()) * 0.5
+}
+
+/// The eigenvalues and eigenvectors (columns) of a symmetric matrix, by cyclic Jacobi rotations
+/// on the stack: nalgebra's decomposition is not generic over a const dimension, and a
+/// dynamically sized one would need an allocator, which an embedded build has not. Only the rare
+/// repair and `set_covariance` need it, never an ordinary step.
+pub(crate) fn symmetric_eigen<const K: usize>(p: &SMatrix<f64, K, K>) -> (SVector<f64, K>, SMatrix<f64, K, K>) {
+    let mut a = symmetrise(p);
+    let mut v = SMatrix::<f64, K, K>::identity();
+    let scale = a.iter().map(|x| x * x).sum::<f64>();
+    for _sweep in 0..64 {
+        let off: f64 = (0..K).flat_map(|j| (0..j).map(move |i| (i, j))).map(|(i, j)| a[(i, j)] * a[(i, j)]).sum();
+        if off <= 1e-34 * scale || off == 0.0 {
+            break;
+        }
+        for q in 1..K {
+            for p in 0..q {
+                let apq = a[(p, q)];
+                if apq == 0.0 {
+                    continue;
+                }
+                // The rotation that zeroes a[p][q]: t = tan(angle), the smaller root.
+                let theta = (a[(q, q)] - a[(p, p)]) / (2.0 * apq);
+                let t = if theta.abs() > 1e150 {
+                    0.5 / theta
+                } else {
+                    let t = 1.0 / (theta.abs() + crate::math::sqrt(theta * theta + 1.0));
+                    if theta < 0.0 { -t } else { t }
+                };
+                let c = 1.0 / crate::math::sqrt(t * t + 1.0);
+                let s = t * c;
+                for k in 0..K {
+                    let (akp, akq) = (a[(k, p)], a[(k, q)]);
+                    a[(k, p)] = c * akp - s * akq;
+                    a[(k, q)] = s * akp + c * akq;
+                }
+                for k in 0..K {
+                    let (apk, aqk) = (a[(p, k)], a[(q, k)]);
+                    a[(p, k)] = c * apk - s * aqk;
+                    a[(q, k)] = s * apk + c * aqk;
+                }
+                for k in 0..K {
+                    let (vkp, vkq) = (v[(k, p)], v[(k, q)]);
+                    v[(k, p)] = c * vkp - s * vkq;
+                    v[(k, q)] = s * vkp + c * vkq;
+                }
+            }
+        }
+    }
+    (a.diagonal(), v)
+}
+
+/// The nearest symmetric matrix whose eigenvalues are at least a floor of 1e-14 of the largest
+/// (and of 1e-300): P = V max(L, floor) V'. Rare, and kept out of line so that the ordinary step
+/// stays small enough to inline.
+#[cold]
+#[inline(never)]
+pub(crate) fn positive_definite<const K: usize>(p: &SMatrix<f64, K, K>) -> SMatrix<f64, K, K> {
+    let (l, v) = symmetric_eigen(p);
+    let floor = (1e-14 * l.max()).max(1e-300);
+    let l = l.map(|x| x.max(floor));
+    symmetrise(&(v * SMatrix::<f64, K, K>::from_diagonal(&l) * v.transpose()))
+}
+
+pub(crate) fn diagonal_covariance<const K: usize>(std: &SVector<f64, K>) -> SMatrix<f64, K, K> {
+    SMatrix::from_diagonal(&std.component_mul(std))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -247,5 +317,131 @@ mod tests {
         let out = joseph(&p, &h, &r, &k, &g);
         assert!((out - dense).norm() < 1e-14, "{out} vs {dense}");
         assert_eq!(out, out.transpose());
+    }
+}
+
+/// The eigendecomposition, the repair and the covariance check built on them.
+#[cfg(test)]
+mod decomposition_tests {
+    use super::*;
+    use crate::error::EstimatorError;
+    use crate::validation::checked_covariance;
+    use nalgebra::{Matrix3, Vector3};
+
+    /// The Jacobi decomposition against nalgebra's (dynamically sized) one, on random symmetric
+    /// matrices: the same eigenvalues, and V L V' gives the matrix back.
+    #[test]
+    fn jacobi_eigen_agrees_with_nalgebra() {
+        let mut seed = 3_u64;
+        let mut next = || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        for _ in 0..200 {
+            let a = SMatrix::<f64, 5, 5>::from_fn(|_, _| next());
+            let m = a + a.transpose();
+            let (l, v) = symmetric_eigen(&m);
+            assert!((v * SMatrix::<f64, 5, 5>::from_diagonal(&l) * v.transpose() - m).norm() < 1e-13);
+            assert!((v.transpose() * v - SMatrix::<f64, 5, 5>::identity()).norm() < 1e-13);
+            let mut ours: Vec<f64> = l.iter().copied().collect();
+            let mut theirs: Vec<f64> = nalgebra::DMatrix::from_column_slice(5, 5, m.as_slice())
+                .symmetric_eigen()
+                .eigenvalues
+                .iter()
+                .copied()
+                .collect();
+            ours.sort_by(f64::total_cmp);
+            theirs.sort_by(f64::total_cmp);
+            for (a, b) in ours.iter().zip(&theirs) {
+                assert!((a - b).abs() < 1e-13, "{ours:?} vs {theirs:?}");
+            }
+        }
+    }
+
+    /// Equal diagonal entries (theta = 0, the 45 degree rotation), as a sigma^2 I prior with a
+    /// correlation has: eigenvalues 1 -+ c in closed form.
+    #[test]
+    fn jacobi_eigen_handles_equal_diagonal_entries() {
+        for c in [1e-3, 0.5, -0.9] {
+            let m = Matrix3::new(1.0, c, 0.0, c, 1.0, 0.0, 0.0, 0.0, 2.0);
+            let (l, v) = symmetric_eigen(&m);
+            let mut l: Vec<f64> = l.iter().copied().collect();
+            l.sort_by(f64::total_cmp);
+            let mut expected = [1.0 - c.abs(), 1.0 + c.abs(), 2.0];
+            expected.sort_by(f64::total_cmp);
+            for (a, b) in l.iter().zip(expected) {
+                assert!((a - b).abs() < 1e-15, "{l:?} vs {expected:?}");
+            }
+            assert!((v.transpose() * v - Matrix3::identity()).norm() < 1e-15);
+        }
+    }
+
+    /// The smallest eigenvalue of a symmetric matrix, by nalgebra's decomposition (independent of
+    /// the Jacobi sweeps the check uses).
+    fn smallest_eigenvalue(p: &Matrix3<f64>) -> f64 {
+        nalgebra::DMatrix::from_column_slice(3, 3, p.as_slice()).symmetric_eigen().eigenvalues.min()
+    }
+
+    const NAMES: [&str; 3] = ["a", "b", "c"];
+
+    /// The rule of `checked_covariance`: below zero by more than N eps times the largest magnitude
+    /// is refused, within it is accepted and stored repaired. A diagonal P has its eigenvalues
+    /// exactly, so the variance check (the same tolerance) is tested at the boundary itself.
+    #[test]
+    fn a_covariance_indefinite_beyond_rounding_is_refused_and_within_it_repaired() {
+        let tolerance = 3.0 * f64::EPSILON * 2.0;
+        let diag = |c: f64| Matrix3::from_diagonal(&Vector3::new(2.0, 1.0, c));
+        let err = checked_covariance(&diag(-1.01 * tolerance), &NAMES, "f").unwrap_err();
+        assert_eq!(
+            err,
+            EstimatorError::InvalidInit { field: "covariance", name: "c", reason: "a variance must not be negative" }
+        );
+        let stored = checked_covariance(&diag(-0.99 * tolerance), &NAMES, "f").expect("within rounding");
+        // Raised as a step's repair raises it: to 1e-14 of the largest, nothing else moved.
+        assert_eq!(stored, diag(2e-14));
+        assert_eq!(checked_covariance(&diag(0.0), &NAMES, "f").expect("semi-definite"), diag(0.0));
+        // Rotated: an eigenvalue of -1e-9 beside 1 is refused, with its value; one of -1e-17 is
+        // accepted and stored with none negative.
+        let q = nalgebra::Rotation3::from_euler_angles(0.4, -1.1, 2.3).into_inner();
+        let rotated = |c: f64| symmetrise(&(q * diag(c) * q.transpose()));
+        match checked_covariance(&rotated(-1e-9), &NAMES, "f") {
+            Err(EstimatorError::NotPositiveSemiDefinite { filter: "f", smallest, tolerance: t }) => {
+                assert!((smallest + 1e-9).abs() < 1e-14, "{smallest}");
+                assert!((t - tolerance).abs() < 1e-15 * tolerance, "{t}");
+            }
+            other => panic!("{other:?}"),
+        }
+        for c in [-1e-17, -0.25 * tolerance] {
+            let stored = checked_covariance(&rotated(c), &NAMES, "f").expect("within rounding");
+            assert!(smallest_eigenvalue(&stored) > 0.0, "{c}: {stored}");
+            assert!(stored.cholesky().is_some());
+            assert!((stored - rotated(c)).abs().max() < 1e-13, "{c}: moved by {}", (stored - rotated(c)).abs().max());
+        }
+        // Beyond the rounding by a margin the rounding cannot close: four times the tolerance.
+        assert!(matches!(
+            checked_covariance(&rotated(-4.0 * tolerance), &NAMES, "f"),
+            Err(EstimatorError::NotPositiveSemiDefinite { .. })
+        ));
+        // The message names the filter and the value.
+        let err = checked_covariance(&rotated(-1e-9), &NAMES, "BiasEkf").unwrap_err();
+        let EstimatorError::NotPositiveSemiDefinite { smallest, .. } = err else { panic!("{err:?}") };
+        let named = format!("`BiasEkf` is not positive semi-definite: smallest eigenvalue {smallest:e}, below");
+        assert!(err.to_string().contains(&named), "{err}");
+    }
+
+    /// The repair raises only the eigenvalues below the floor, and moves P by no more than that.
+    #[test]
+    fn positive_definite_lifts_only_what_is_below_the_floor() {
+        let q = nalgebra::Rotation3::from_euler_angles(0.3, -0.2, 0.7).into_inner();
+        let p: Matrix3<f64> = q * Matrix3::from_diagonal(&Vector3::new(-1e-20, 1.0, 2.0)) * q.transpose();
+        assert!(p.cholesky().is_none());
+        let r = positive_definite(&p);
+        assert!(r.cholesky().is_some());
+        assert!((r - p).norm() < 1e-13, "moved by {}", (r - p).abs().max());
+        let eig = symmetric_eigen(&r).0;
+        assert!((eig.min() - 2e-14).abs() < 1e-15, "smallest eigenvalue {}", eig.min());
+        // An already positive definite P comes back as it was, to rounding.
+        let spd = Matrix3::new(2.0, 0.5, 0.0, 0.5, 1.0, 0.1, 0.0, 0.1, 0.5);
+        assert!((positive_definite(&spd) - spd).norm() < 1e-14);
     }
 }

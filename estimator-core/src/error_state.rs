@@ -12,15 +12,18 @@
 use crate::angle::wrap_angles;
 use crate::chart::{Chart, Slot};
 use crate::covariance;
-use crate::ekf::{
-    central_difference, check_finite, check_gate, check_step, checked_covariance, checked_init, checked_params,
-    committed, diagonal_covariance, estimated_mask, inflated, linearise_measurement, ordinary,
-};
+use crate::covariance::{diagonal_covariance, symmetrise};
 use crate::error::EstimatorError;
+use crate::filter::Init;
 use crate::filter::KalmanFilter;
+use crate::kernel::Innovation;
+use crate::kernel::{
+    central_difference, check_gate, checked_init, checked_params, committed, estimated_mask, linearise_measurement,
+    ordinary,
+};
 use crate::model::{ErrorStateFilter, Model, NamedVector, Observation};
 use crate::noise::StepNoise;
-use crate::{Init, Innovation};
+use crate::validation::{check_finite, check_step, checked_covariance, inflated};
 use core::marker::PhantomData;
 use nalgebra::{SMatrix, SVector};
 
@@ -350,7 +353,7 @@ where
         let (dx, p) = l.correction(&self.p);
         let x = Self::CHART.boxplus(&self.x, &dx);
         let g = Self::CHART.reset(&dx);
-        let p = crate::ekf::symmetrise(&(g * p * g.transpose()));
+        let p = symmetrise(&(g * p * g.transpose()));
         self.commit("update", x, p)?;
         Ok(l.innovation)
     }

@@ -9,10 +9,35 @@
 //! model's states, inputs and parameters, which the observations it takes are declared over.
 
 use crate::chart::Chart;
-use crate::ekf::{Innovation, augmented_vector, marginal_nees};
 use crate::error::EstimatorError;
+use crate::kernel::{Innovation, augmented_vector, marginal_nees};
 use crate::model::{Model, NamedVector, Observation, check_observation_noise};
+use crate::noise::{InputNoise, ProcessNoise};
 use nalgebra::{SMatrix, SVector};
+
+/// How a filter starts: every field is named after the model's own states and parameters.
+///
+/// `model!` generates an alias per filter (`BiasEkfInit`) with the type parameters filled in.
+///
+/// For an [`ErrorStateEkf`](crate::ErrorStateEkf) the standard deviations and the random walk are
+/// given per degree of freedom, `T` (a rotation's three axes), the mean per component, `A`.
+#[derive(Debug, Clone, Copy)]
+pub struct Init<A, U, P, R, T = A> {
+    /// Expected value of every state and estimated parameter, X(0|0).
+    pub mean: A,
+    /// Standard deviation of every state and estimated parameter; P(0|0) is diagonal with these squared.
+    pub std: T,
+    /// The random walk of every component: a density, sigma per sqrt(s), with q = sigma^2 dt
+    /// ([`ProcessNoise::Density`]), or the lecture's per-step rate ([`ProcessNoise::PerStepRate`]).
+    pub process_noise: ProcessNoise<T>,
+    /// The noise on the inputs, propagated through Ju: a density ([`InputNoise::Density`]) or a
+    /// per-sample standard deviation ([`InputNoise::PerSample`]).
+    pub input_noise: InputNoise<U>,
+    /// Values of the parameters; those the filter does not estimate are known constants.
+    pub params: P,
+    /// Standard deviation of every output of every observation model.
+    pub noise: R,
+}
 
 /// The model's input type of filter `K`.
 pub type InputOf<K, const NX: usize, const NU: usize, const NP: usize, const M: usize, const N: usize> =

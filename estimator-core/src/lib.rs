@@ -1,10 +1,17 @@
 //! Extended Kalman filters that estimate a system's state and its unknown model parameters together.
 //!
 //! Declare a model once with [`model!`]; it generates typed structs for the states, inputs,
-//! parameters and measurements, and one [`Ekf`] per `filter` over the augmented state
-//! X = [states; estimated parameters]. Jacobians are differentiated symbolically by the macro, with
-//! forward-mode dual numbers as the check and fallback (feature `std`).
-//! See the README for the model language and a worked example.
+//! parameters and measurements, and one filter per `filter` over the augmented state
+//! X = [states; estimated parameters]: an [`Ekf`], or an [`ErrorStateEkf`] for a model with
+//! rotation states. Every filter implements [`KalmanFilter`], and every tool (delayed measurements,
+//! the recorder and smoother, identifiability, the replay) takes any filter through it. Jacobians
+//! are differentiated symbolically by the macro, with forward-mode dual numbers as the check and
+//! fallback (feature `std`). See the README for the model language and a worked example.
+//!
+//! Layers, bottom up: validation and linear algebra (`math`, `covariance`, `angle`, `rotation`),
+//! the chart (`chart`), the model's traits (`model`, `noise`, `integrate`), the filters (`ekf`,
+//! `error_state`) and their trait (`filter`), the wrappers (`delayed`), then the tools behind
+//! features: `sim` and `montecarlo`, `offline`.
 #![deny(missing_docs)]
 #![cfg_attr(not(feature = "std"), no_std)]
 
@@ -22,6 +29,7 @@ pub mod error;
 pub mod error_state;
 pub mod filter;
 pub mod integrate;
+mod kernel;
 pub mod math;
 pub mod model;
 #[cfg(feature = "montecarlo")]
@@ -32,6 +40,7 @@ pub mod offline;
 pub mod rotation;
 #[cfg(feature = "sim")]
 pub mod sim;
+mod validation;
 
 pub use angle::{wrap_angle, wrap_angles};
 pub use chart::Chart;

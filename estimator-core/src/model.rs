@@ -87,7 +87,7 @@ pub fn check_observation_noise<O, const NX: usize, const NP: usize, const NZ: us
 where
     O: Observation<NX, NP, NZ, ND>,
 {
-    crate::ekf::check_std(&std.to_vector(), &O::NAMES, |name, reason| crate::EstimatorError::InvalidNoise {
+    crate::validation::check_std(&std.to_vector(), &O::NAMES, |name, reason| crate::EstimatorError::InvalidNoise {
         observation: O::NAME,
         name,
         reason,

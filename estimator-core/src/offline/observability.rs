@@ -178,7 +178,7 @@ pub fn gramian<const M: usize, const N: usize>(
     let d = SVector::<f64, N>::from_fn(|i, _| if known[i] { 0.0 } else { start[i].sqrt() });
     let scaled = SMatrix::<f64, N, N>::from_fn(|i, j| d[i] * w[(i, j)] * d[j]);
     let scaled = (scaled + scaled.transpose()) * 0.5;
-    let (values, vectors) = crate::ekf::symmetric_eigen(&scaled);
+    let (values, vectors) = crate::covariance::symmetric_eigen(&scaled);
     let mut order: [usize; N] = core::array::from_fn(|i| i);
     order.sort_by(|&a, &b| values[a].total_cmp(&values[b]));
     let eigenvalues = SVector::<f64, N>::from_fn(|i, _| values[order[i]]);
