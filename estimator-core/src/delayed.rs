@@ -9,7 +9,7 @@
 //! `window` seconds and `capacity` steps (at most [`MAX_CAPACITY`]); a measurement older than that
 //! is refused with the limit that applied ([`HistoryLimit`]).
 
-use crate::ekf::Innovation;
+use crate::kernel::Innovation;
 use crate::error::EstimatorError;
 use crate::filter::{InputOf, KalmanFilter, NoiseOf};
 use crate::model::Observation;

@@ -7,7 +7,7 @@
 //! of the retraction at the mean and D that of normalising and lifting the predicted mean. An update
 //! moves the mean through the exponential map and resets P with the right Jacobian of the
 //! correction. Everything else (validation, the Joseph form, the density noise, the repair of P,
-//! bit-for-bit rejection) is the [`Ekf`](crate::Ekf)'s own code.
+//! bit-for-bit rejection) is the kernel's, shared with the [`Ekf`](crate::Ekf).
 
 use crate::angle::wrap_angles;
 use crate::chart::{Chart, Slot};

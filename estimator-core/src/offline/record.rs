@@ -3,7 +3,7 @@
 //! Jacobians the filter takes, from the same estimate, before each step.
 
 use crate::chart::Chart;
-use crate::ekf::Innovation;
+use crate::kernel::Innovation;
 use crate::error::EstimatorError;
 use crate::filter::{InputOf, KalmanFilter, NoiseOf};
 use crate::model::{NamedVector, Observation};
