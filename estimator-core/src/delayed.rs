@@ -9,9 +9,9 @@
 //! `window` seconds and `capacity` steps (at most [`MAX_CAPACITY`]); a measurement older than that
 //! is refused with the limit that applied ([`HistoryLimit`]).
 
-use crate::kernel::Innovation;
 use crate::error::EstimatorError;
 use crate::filter::{InputOf, KalmanFilter, NoiseOf};
+use crate::kernel::Innovation;
 use crate::model::Observation;
 use std::collections::VecDeque;
 

@@ -314,3 +314,41 @@ fn the_rotation_filter_replays_from_csv() {
     assert!(header.contains(",q_w,q_x,q_y,q_z,b_x,b_y,b_z,sigma_q_x,sigma_q_y,sigma_q_z,sigma_b_x,"), "{header}");
     eprintln!("{report}");
 }
+
+/// `retract` moves the mean through the chart (a rotation turned by Exp on the right, a plain
+/// component added, an angle wrapped), keeps P, and refuses a result that is not finite, changing
+/// nothing: on the rotation filter and on a plain one.
+#[test]
+fn retract_moves_the_mean_through_the_chart_and_refuses_non_finite_steps() {
+    let mut ekf = filter(Vector4::new(1.0, 0.0, 0.0, 0.0));
+    let d = estimator_core::nalgebra::SVector::<f64, 6>::from_column_slice(&[0.0, 0.0, 0.3, 0.01, -0.02, 0.03]);
+    let p = *ekf.covariance();
+    ekf.retract(&d).expect("a finite step");
+    let turned = exp(&Vector3::new(0.0, 0.0, 0.3));
+    assert!((ekf.mean().fixed_rows::<4>(0) - turned).norm() < 1e-15, "{}", ekf.mean());
+    assert_eq!((ekf.mean()[4], ekf.mean()[5], ekf.mean()[6]), (0.01, -0.02, 0.03));
+    assert_eq!(*ekf.covariance(), p);
+    let before = ekf.clone();
+    let mut bad = d;
+    bad[4] = f64::NAN;
+    assert!(ekf.retract(&bad).is_err());
+    assert_eq!(ekf.mean(), before.mean());
+
+    use models::unicycle::*;
+    let mut plain = BiasEkf::new(BiasEkfInit {
+        mean: BiasEkfAugmented { x: 1.0, y: 2.0, phi: 3.0, b: 0.0 },
+        std: BiasEkfAugmented { x: 0.1, y: 0.1, phi: 0.1, b: 0.01 },
+        process_noise: ProcessNoise::Density(BiasEkfAugmented::default()),
+        input_noise: InputNoise::Density(UnicycleInput { v: 0.0, omega: 0.0 }),
+        params: UnicycleParams::default(),
+        noise: UnicycleNoise { range_bearing: RangeBearing { range: 0.1, bearing: 0.01 } },
+    })
+    .expect("valid");
+    plain.retract(&estimator_core::nalgebra::Vector4::new(0.5, -0.5, 0.5, 0.001)).expect("finite");
+    let m = plain.mean();
+    assert_eq!((m[0], m[1], m[3]), (1.5, 1.5, 0.001));
+    assert!((m[2] - (3.5 - 2.0 * std::f64::consts::PI)).abs() < 1e-15, "the heading wraps: {}", m[2]);
+    let before = *plain.mean();
+    assert!(plain.retract(&estimator_core::nalgebra::Vector4::new(f64::INFINITY, 0.0, 0.0, 0.0)).is_err());
+    assert_eq!(*plain.mean(), before);
+}

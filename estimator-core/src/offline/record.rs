@@ -3,9 +3,9 @@
 //! Jacobians the filter takes, from the same estimate, before each step.
 
 use crate::chart::Chart;
-use crate::kernel::Innovation;
 use crate::error::EstimatorError;
 use crate::filter::{InputOf, KalmanFilter, NoiseOf};
+use crate::kernel::Innovation;
 use crate::model::{NamedVector, Observation};
 use nalgebra::{SMatrix, SVector};
 
