@@ -200,21 +200,8 @@ impl<const M: usize, const N: usize> Chart<M, N> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use nalgebra::{Quaternion, UnitQuaternion};
-
-    fn random(seed: &mut u64) -> f64 {
-        *seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-        (*seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
-    }
-
-    fn unit(seed: &mut u64) -> Vector4<f64> {
-        let q = Vector4::from_fn(|_, _| random(seed));
-        q / q.norm()
-    }
-
-    fn nalgebra_of(q: &Vector4<f64>) -> UnitQuaternion<f64> {
-        UnitQuaternion::from_quaternion(Quaternion::new(q[0], q[1], q[2], q[3]))
-    }
+    use crate::rotation::tests::{nalgebra_of, random, unit};
+    use nalgebra::UnitQuaternion;
 
     /// A mean [a, q (4), b] is a tangent [a, rotation (3), b]; boxplus and boxminus invert each other.
     #[test]

@@ -12,7 +12,7 @@ use crate::filter::KalmanFilter;
 pub use crate::kernel::Innovation;
 use crate::kernel::{
     Linearised, central_difference, check_gate, checked_init, checked_params, committed, estimated_mask,
-    linearise_measurement, ordinary,
+    linearise_measurement, ordinary, retracted,
 };
 use crate::model::{Filter, Model, ModelScalar, NamedVector, Observation, Transform};
 use crate::noise::StepNoise;
@@ -429,7 +429,10 @@ where
         let innovation = linearised.innovation;
         check_gate(O::NAME, &innovation, gate)?;
         let (dx, p) = linearised.correction(&self.p);
-        let x = Self::CHART.boxplus(&self.x, &dx);
+        // The chart's boxplus for plain and angle slots, written as a vector add: the update's hot
+        // path has no rotation to look for.
+        let mut x = self.x + dx;
+        wrap_angles(&mut x, &<F::Augmented as NamedVector<N>>::ANGLES);
         self.commit("update", x, p)?;
         Ok(innovation)
     }
@@ -489,12 +492,7 @@ where
     }
 
     fn retract(&mut self, d: &SVector<f64, N>) -> Result<(), EstimatorError> {
-        let x = Self::CHART.boxplus(&self.x, d);
-        check_finite(&x, &<F::Augmented as NamedVector<N>>::NAMES, |name, _| EstimatorError::NonFiniteResult {
-            step: "retract",
-            name,
-        })?;
-        self.x = x;
+        self.x = retracted(&Self::CHART, &self.x, d, &<F::Augmented as NamedVector<N>>::NAMES)?;
         Ok(())
     }
 

@@ -19,7 +19,7 @@ use crate::filter::KalmanFilter;
 use crate::kernel::Innovation;
 use crate::kernel::{
     central_difference, check_gate, checked_init, checked_params, committed, estimated_mask, linearise_measurement,
-    ordinary,
+    ordinary, retracted,
 };
 use crate::model::{ErrorStateFilter, Model, NamedVector, Observation};
 use crate::noise::StepNoise;
@@ -392,12 +392,7 @@ where
     }
 
     fn retract(&mut self, d: &SVector<f64, N>) -> Result<(), EstimatorError> {
-        let x = Self::CHART.boxplus(&self.x, d);
-        check_finite(&x, &<F::Augmented as NamedVector<M>>::NAMES, |name, _| EstimatorError::NonFiniteResult {
-            step: "retract",
-            name,
-        })?;
-        self.x = x;
+        self.x = retracted(&Self::CHART, &self.x, d, &<F::Augmented as NamedVector<M>>::NAMES)?;
         Ok(())
     }
 

@@ -4,6 +4,7 @@
 //! filters (`ekf`, `error_state`) differ only in how they linearise and how they move the mean.
 
 use crate::angle::wrap_angles;
+use crate::chart::Chart;
 use crate::covariance::{self, positive_definite};
 use crate::error::EstimatorError;
 use crate::model::{Model, NamedVector, Observation};
@@ -279,4 +280,17 @@ pub(crate) fn marginal_nees<const N: usize>(
     }
     let chol = marginal.cholesky()?;
     Some(e.dot(&chol.solve(&e)))
+}
+
+/// The mean moved through the chart, x (+) d, after checking that it is finite (naming the first
+/// component that is not): what every filter's `retract` stores.
+pub(crate) fn retracted<const M: usize, const N: usize>(
+    chart: &Chart<M, N>,
+    x: &SVector<f64, M>,
+    d: &SVector<f64, N>,
+    names: &[&'static str; M],
+) -> Result<SVector<f64, M>, EstimatorError> {
+    let x = chart.boxplus(x, d);
+    check_finite(&x, names, |name, _| EstimatorError::NonFiniteResult { step: "retract", name })?;
+    Ok(x)
 }

@@ -65,21 +65,21 @@ pub fn right_jacobian(theta: &Vector3<f64>) -> nalgebra::Matrix3<f64> {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use nalgebra::{Quaternion, UnitQuaternion};
 
-    fn random(seed: &mut u64) -> f64 {
+    pub(crate) fn random(seed: &mut u64) -> f64 {
         *seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
         (*seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
     }
 
-    fn unit(seed: &mut u64) -> Vector4<f64> {
+    pub(crate) fn unit(seed: &mut u64) -> Vector4<f64> {
         let q = Vector4::from_fn(|_, _| random(seed));
         q / q.norm()
     }
 
-    fn nalgebra_of(q: &Vector4<f64>) -> UnitQuaternion<f64> {
+    pub(crate) fn nalgebra_of(q: &Vector4<f64>) -> UnitQuaternion<f64> {
         UnitQuaternion::from_quaternion(Quaternion::new(q[0], q[1], q[2], q[3]))
     }
 

@@ -13,40 +13,8 @@ use models::attitude::*;
 use rand::Rng;
 use rand_distr::StandardNormal;
 
-/// The ADIS16448 of EuRoC: gyro noise density [rad/s/sqrt(Hz)] and bias random walk [rad/s^2/sqrt(Hz)].
-const GYRO_DENSITY: f64 = 1.6968e-4;
-const BIAS_WALK: f64 = 1.9393e-5;
-const DT: f64 = 0.005;
-/// The heading of the body's x axis: the yaw of a level platform.
-const FORWARD: HeadingData = HeadingData { c_x: 1.0, c_y: 0.0, c_z: 0.0 };
-
-fn quaternion(q: Vector4<f64>) -> GyroBiasEkfAugmented {
-    GyroBiasEkfAugmented { q_w: q[0], q_x: q[1], q_y: q[2], q_z: q[3], ..Default::default() }
-}
-
-fn filter(q: Vector4<f64>, b: Vector3<f64>, std: GyroBiasEkfTangent) -> GyroBiasEkf {
-    GyroBiasEkf::new(GyroBiasEkfInit {
-        mean: GyroBiasEkfAugmented { b_x: b[0], b_y: b[1], b_z: b[2], ..quaternion(q) },
-        std,
-        process_noise: ProcessNoise::Density(GyroBiasEkfTangent {
-            b_x: BIAS_WALK,
-            b_y: BIAS_WALK,
-            b_z: BIAS_WALK,
-            ..Default::default()
-        }),
-        input_noise: InputNoise::Density(AttitudeInput { w_x: GYRO_DENSITY, w_y: GYRO_DENSITY, w_z: GYRO_DENSITY }),
-        params: AttitudeParams::default(),
-        noise: AttitudeNoise {
-            gravity: Gravity { f_x: 0.05, f_y: 0.05, f_z: 0.05 },
-            heading: Heading { azimuth: 0.02 },
-        },
-    })
-    .expect("valid init")
-}
-
-fn tangent_std(rot: f64, bias: f64) -> GyroBiasEkfTangent {
-    GyroBiasEkfTangent { q_x: rot, q_y: rot, q_z: rot, b_x: bias, b_y: bias, b_z: bias }
-}
+mod attitude_common;
+use attitude_common::*;
 
 fn random_unit(rng: &mut impl Rng) -> Vector4<f64> {
     let q = Vector4::from_fn(|_, _| rng.sample::<f64, _>(StandardNormal));
@@ -142,7 +110,6 @@ fn simulate(seed: u64, heading: bool, seconds: f64, swing: f64) -> Run {
     let mut ekf = filter(q0, b0, prior);
     let steps = (seconds / DT) as usize;
     let mut nees = Vec::with_capacity(steps / 10);
-    let g = AttitudeParams::default().g;
     let phase = rng.random_range(0.0..6.0);
     for k in 0..steps {
         let t = k as f64 * DT;
@@ -155,12 +122,7 @@ fn simulate(seed: u64, heading: bool, seconds: f64, swing: f64) -> Run {
         q = multiply(&q, &exp(&(w * DT)));
         b += Vector3::new(normal(&mut rng), normal(&mut rng), normal(&mut rng)) * (BIAS_WALK * DT.sqrt());
         if k % 4 == 3 {
-            // R(q)' [0, 0, g]: the third row of R.
-            let f = Vector3::new(
-                2.0 * (q[1] * q[3] - q[0] * q[2]),
-                2.0 * (q[2] * q[3] + q[0] * q[1]),
-                1.0 - 2.0 * (q[1] * q[1] + q[2] * q[2]),
-            ) * g;
+            let f = specific_force(&q);
             let z = Gravity {
                 f_x: f[0] + 0.05 * normal(&mut rng),
                 f_y: f[1] + 0.05 * normal(&mut rng),
@@ -169,8 +131,7 @@ fn simulate(seed: u64, heading: bool, seconds: f64, swing: f64) -> Run {
             ekf.update(&z, &GravityData {}).expect("gravity update");
         }
         if heading && k % 200 == 199 {
-            let yaw = (2.0 * (q[0] * q[3] + q[1] * q[2])).atan2(1.0 - 2.0 * (q[2] * q[2] + q[3] * q[3]));
-            ekf.update(&Heading { azimuth: yaw + 0.02 * normal(&mut rng) }, &FORWARD).expect("heading update");
+            ekf.update(&Heading { azimuth: yaw(&q) + 0.02 * normal(&mut rng) }, &FORWARD).expect("heading update");
         }
         if k % 10 == 9 {
             let truth = GyroBiasEkfAugmented { b_x: b[0], b_y: b[1], b_z: b[2], ..quaternion(q) };

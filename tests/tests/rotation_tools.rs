@@ -5,6 +5,7 @@
 use estimator_core::delayed::Delayed;
 use estimator_core::nalgebra::{Vector3, Vector4};
 use estimator_core::offline::identifiability::identifiability;
+use estimator_core::offline::observability::gramian;
 use estimator_core::offline::record::Recorder;
 use estimator_core::offline::smoother::smooth;
 use estimator_core::rotation::{exp, multiply};
@@ -17,31 +18,12 @@ use rand::rngs::StdRng;
 use rand_distr::StandardNormal;
 use std::fmt::Write as _;
 
-const GYRO_DENSITY: f64 = 1.6968e-4;
-const BIAS_WALK: f64 = 1.9393e-5;
-const DT: f64 = 0.005;
-const FORWARD: HeadingData = HeadingData { c_x: 1.0, c_y: 0.0, c_z: 0.0 };
+mod attitude_common;
+use attitude_common::*;
 
-fn filter(q: Vector4<f64>) -> GyroBiasEkf {
-    let rot = 0.1;
-    let bias = 0.03;
-    GyroBiasEkf::new(GyroBiasEkfInit {
-        mean: GyroBiasEkfAugmented { q_w: q[0], q_x: q[1], q_y: q[2], q_z: q[3], ..Default::default() },
-        std: GyroBiasEkfTangent { q_x: rot, q_y: rot, q_z: rot, b_x: bias, b_y: bias, b_z: bias },
-        process_noise: ProcessNoise::Density(GyroBiasEkfTangent {
-            b_x: BIAS_WALK,
-            b_y: BIAS_WALK,
-            b_z: BIAS_WALK,
-            ..Default::default()
-        }),
-        input_noise: InputNoise::Density(AttitudeInput { w_x: GYRO_DENSITY, w_y: GYRO_DENSITY, w_z: GYRO_DENSITY }),
-        params: AttitudeParams::default(),
-        noise: AttitudeNoise {
-            gravity: Gravity { f_x: 0.05, f_y: 0.05, f_z: 0.05 },
-            heading: Heading { azimuth: 0.02 },
-        },
-    })
-    .expect("valid init")
+/// The attitude filter of these tests: unbiased and 0.1 rad off at the start, as `simulate` puts it.
+fn start(q: Vector4<f64>) -> GyroBiasEkf {
+    filter(q, Vector3::zeros(), tangent_std(0.1, 0.03))
 }
 
 /// One simulated event: a gyro reading for the step from `t`, or a measurement at `t`.
@@ -71,7 +53,6 @@ fn simulate(seed: u64, seconds: f64, heading: bool) -> Log {
     let mut q = exp(&Vector3::new(0.1, -0.2, rng.random_range(-3.0..3.0)));
     let b = Vector3::new(0.02, -0.015, 0.075);
     let start = multiply(&q, &exp(&Vector3::new(0.1, -0.1, 0.1)));
-    let g = AttitudeParams::default().g;
     let (mut events, mut truth) = (Vec::new(), Vec::new());
     let steps = (seconds / DT) as usize;
     for k in 0..steps {
@@ -84,11 +65,7 @@ fn simulate(seed: u64, seconds: f64, heading: bool) -> Log {
         let end = (k + 1) as f64 * DT;
         truth.push((end, q, b));
         if k % 4 == 3 {
-            let f = Vector3::new(
-                2.0 * (q[1] * q[3] - q[0] * q[2]),
-                2.0 * (q[2] * q[3] + q[0] * q[1]),
-                1.0 - 2.0 * (q[1] * q[1] + q[2] * q[2]),
-            ) * g;
+            let f = specific_force(&q);
             let z = Gravity {
                 f_x: f[0] + 0.05 * normal(&mut rng),
                 f_y: f[1] + 0.05 * normal(&mut rng),
@@ -97,15 +74,14 @@ fn simulate(seed: u64, seconds: f64, heading: bool) -> Log {
             events.push((end, Event::Gravity(z)));
         }
         if heading && k % 200 == 199 {
-            let yaw = (2.0 * (q[0] * q[3] + q[1] * q[2])).atan2(1.0 - 2.0 * (q[2] * q[2] + q[3] * q[3]));
-            events.push((end, Event::Heading(Heading { azimuth: yaw + 0.02 * normal(&mut rng) })));
+            events.push((end, Event::Heading(Heading { azimuth: yaw(&q) + 0.02 * normal(&mut rng) })));
         }
     }
     Log { events, truth, start }
 }
 
 fn truth_of(q: &Vector4<f64>, b: &Vector3<f64>) -> GyroBiasEkfAugmented {
-    GyroBiasEkfAugmented { q_w: q[0], q_x: q[1], q_y: q[2], q_z: q[3], b_x: b[0], b_y: b[1], b_z: b[2] }
+    GyroBiasEkfAugmented { b_x: b[0], b_y: b[1], b_z: b[2], ..quaternion(*q) }
 }
 
 /// Heading fixes that arrive 0.3 s late (after 60 gyro steps), fused by `Delayed` at their own
@@ -114,8 +90,8 @@ fn truth_of(q: &Vector4<f64>, b: &Vector3<f64>) -> GyroBiasEkfAugmented {
 #[test]
 fn delayed_heading_fixes_equal_the_time_ordered_run() {
     let log = simulate(3, 20.0, true);
-    let mut ordered = filter(log.start);
-    let mut late = Delayed::new(filter(log.start), 1.0, 400).expect("valid window");
+    let mut ordered = start(log.start);
+    let mut late = Delayed::new(start(log.start), 1.0, 400).expect("valid window");
     let mut pending: Vec<(f64, Heading)> = Vec::new();
     let mut fused = 0;
     for &(t, event) in &log.events {
@@ -152,15 +128,16 @@ fn delayed_heading_fixes_equal_the_time_ordered_run() {
     assert!((pa - pb).amax() < 1e-12 * pa.amax(), "covariance differs by {:e}", (pa - pb).amax());
 }
 
-/// The RTS smoother on the rotation filter (the correction taken on the tangent space and applied
-/// through Exp): at the last point it is the filter; elsewhere its sigmas are no larger than the
+/// The recorder, the Gramian and the RTS smoother on the rotation filter (the correction taken on
+/// the tangent space and applied through Exp): the Gramian sees all six degrees of freedom; at the
+/// last point the smoother is the filter; elsewhere its sigmas are no larger than the
 /// filter's; and the start, which the filter knew only from its prior, is known from the whole run
 /// (the smoothed attitude and biases at t = 0 far closer to the truth than the prior, and within
 /// 4 of their smoothed sigmas).
 #[test]
 fn the_smoother_runs_on_the_rotation_filter() {
     let log = simulate(5, 30.0, true);
-    let mut recorder = Recorder::new(filter(log.start));
+    let mut recorder = Recorder::new(start(log.start));
     for &(_, event) in &log.events {
         match event {
             Event::Gyro(u) => recorder.predict(&u, DT).expect("predict"),
@@ -170,6 +147,11 @@ fn the_smoother_runs_on_the_rotation_filter() {
     }
     let (ekf, recording) = recorder.finish();
     assert_eq!(recording.names, <GyroBiasEkfTangent as NamedVector<6>>::NAMES);
+    // The Gramian over the same recording: with gravity and a heading reference, all six degrees
+    // of freedom are seen, named as the tangent names them.
+    let seen = gramian(&recording, 0.0, 30.0).expect("a window with points");
+    assert_eq!(seen.names, <GyroBiasEkfTangent as NamedVector<6>>::NAMES);
+    assert_eq!(seen.rank(), 6, "{}", seen.report());
     let smoothed = smooth(&recording).expect("smoothable");
     assert_eq!(smoothed.len(), recording.points.len());
     let last = smoothed.last().expect("points");
@@ -186,11 +168,11 @@ fn the_smoother_runs_on_the_rotation_filter() {
     let w = Vector3::new(u.w_x, u.w_y, u.w_z) - b;
     let q0 = multiply(&q1, &exp(&(-w * DT)));
     let first = &smoothed[0];
-    let mut at_start = filter(log.start);
+    let mut at_start = start(log.start);
     at_start.set_estimate(&GyroBiasEkfAugmented::from_vector(&first.mean)).expect("a unit quaternion");
     let error = at_start.tangent_error(&truth_of(&q0, &b));
     let sigma = first.std();
-    let prior_error = filter(log.start).tangent_error(&truth_of(&q0, &b));
+    let prior_error = start(log.start).tangent_error(&truth_of(&q0, &b));
     for i in 0..6 {
         assert!(error[i].abs() < 4.0 * sigma[i], "component {i}: error {:e} against sigma {:e}", error[i], sigma[i]);
     }
@@ -203,7 +185,7 @@ fn the_smoother_runs_on_the_rotation_filter() {
 /// sees a turn about itself).
 #[test]
 fn identifiability_names_the_yaw_and_the_vertical_bias_of_a_level_platform() {
-    let level = filter(Vector4::new(1.0, 0.0, 0.0, 0.0));
+    let level = start(Vector4::new(1.0, 0.0, 0.0, 0.0));
     let mut rng = rng(1);
     let turning = |rng: &mut StdRng| AttitudeInput { w_x: 0.0, w_y: 0.0, w_z: rng.random_range(-1.0..1.0) };
     let v = identifiability::<_, Gravity, 4, 3, 4, 7, 6, 3, 0>(
@@ -258,7 +240,7 @@ fn the_rotation_filter_replays_from_csv() {
     let dir = tempfile::tempdir().expect("temporary folder");
     let (mut inputs, mut gravity, mut heading) =
         ("time,w_x,w_y,w_z\n".to_string(), "time,f_x,f_y,f_z\n".to_string(), "time,azimuth,c_x,c_y,c_z\n".to_string());
-    let mut by_hand = filter(log.start);
+    let mut by_hand = start(log.start);
     for &(t, event) in &log.events {
         match event {
             Event::Gyro(u) => {
@@ -277,7 +259,7 @@ fn the_rotation_filter_replays_from_csv() {
         writeln!(truth, "{t:.6},{:e},{:e},{:e},{:e},{:e},{:e},{:e}", q[0], q[1], q[2], q[3], b[0], b[1], b[2]).unwrap();
     }
     let out = dir.path().join("out");
-    let report = Replay::new(filter(log.start))
+    let report = Replay::new(start(log.start))
         .inputs(write(dir.path(), "gyro.csv", &inputs))
         .and_then(|r| r.observation::<Gravity, _, _>(write(dir.path(), "gravity.csv", &gravity)))
         .and_then(|r| r.observation::<Heading, _, _>(write(dir.path(), "heading.csv", &heading)))
@@ -320,7 +302,7 @@ fn the_rotation_filter_replays_from_csv() {
 /// nothing: on the rotation filter and on a plain one.
 #[test]
 fn retract_moves_the_mean_through_the_chart_and_refuses_non_finite_steps() {
-    let mut ekf = filter(Vector4::new(1.0, 0.0, 0.0, 0.0));
+    let mut ekf = start(Vector4::new(1.0, 0.0, 0.0, 0.0));
     let d = estimator_core::nalgebra::SVector::<f64, 6>::from_column_slice(&[0.0, 0.0, 0.3, 0.01, -0.02, 0.03]);
     let p = *ekf.covariance();
     ekf.retract(&d).expect("a finite step");
