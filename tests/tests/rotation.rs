@@ -13,8 +13,8 @@ use models::attitude::*;
 use rand::Rng;
 use rand_distr::StandardNormal;
 
-mod attitude_common;
-use attitude_common::*;
+
+use crate::attitude_common::*;
 
 fn random_unit(rng: &mut impl Rng) -> Vector4<f64> {
     let q = Vector4::from_fn(|_, _| rng.sample::<f64, _>(StandardNormal));

@@ -18,8 +18,8 @@ use rand::rngs::StdRng;
 use rand_distr::StandardNormal;
 use std::fmt::Write as _;
 
-mod attitude_common;
-use attitude_common::*;
+
+use crate::attitude_common::*;
 
 /// The attitude filter of these tests: unbiased and 0.1 rad off at the start, as `simulate` puts it.
 fn start(q: Vector4<f64>) -> GyroBiasEkf {

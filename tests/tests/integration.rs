@@ -1,0 +1,19 @@
+//! The workspace's integration tests, one module per topic, linked as one test binary: each
+//! binary links the whole workspace with its dependencies, so one binary builds many times faster
+//! than one per file. `no_alloc` stays its own binary, since its counting allocator is global.
+
+mod attitude_common;
+mod delayed;
+mod domains;
+mod identifiability;
+mod linear_kalman;
+mod model_language;
+mod noise_units;
+mod offline;
+mod readme;
+mod rejection;
+mod robustness;
+mod rotation;
+mod rotation_tools;
+mod symbolic;
+mod ui;
