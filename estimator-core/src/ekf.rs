@@ -1,11 +1,23 @@
-//! The generic augmented Extended Kalman Filter. It owns augmentation (splicing the estimated
-//! parameters out of the state), autodiff Jacobians and the covariance algebra; it knows the model
-//! only through the traits in `model`. Every call validates first and commits last, so a rejected
-//! call leaves the mean and covariance bit-for-bit as they were.
+//! The augmented Extended Kalman Filter, one for every model: plain components, angles,
+//! `#[positive]` and `#[bounded]` parameters and unit quaternions are slots of its [`Chart`].
+//!
+//! The mean X = [x; p_e] has `M` components (each quaternion four, whole); the covariance lives on
+//! the tangent space, `N` degrees of freedom (each rotation three, the rotation vector of the error
+//! about the body axes, see [`crate::rotation`]). Without rotations M = N and the chart is the
+//! identity, which the filter's const parameters let the compiler see: the Euclidean step is the
+//! plain EKF's arithmetic, with no chart pass. With rotations, the model's Jacobians, taken in the
+//! mean's components, are composed with the chart's derivatives: J = D Jm E, Ju = D Jum, H = Hm E,
+//! with E the derivative of the retraction at the mean and D that of normalising and lifting the
+//! predicted mean; an update moves the mean through the exponential map and resets P with the right
+//! Jacobian of the correction. A transformed parameter is held as theta (ln k, or a logit) whatever
+//! the other slots are, its Jacobian columns taken by the chain rule.
+//!
+//! Every call validates first and commits last, so a rejected call leaves the mean and covariance
+//! bit-for-bit as they were.
 
 use crate::angle::wrap_angles;
-use crate::chart::Chart;
-use crate::covariance::{self, diagonal_covariance};
+use crate::chart::{Chart, Slot};
+use crate::covariance::{self, diagonal_covariance, symmetrise};
 use crate::error::EstimatorError;
 pub use crate::filter::Init;
 use crate::filter::KalmanFilter;
@@ -21,14 +33,14 @@ use core::convert::identity;
 use core::marker::PhantomData;
 use nalgebra::{SMatrix, SVector};
 
-/// The Jacobians of one prediction step, for inspection and tests.
+/// The Jacobians of one prediction step on the tangent space, for inspection and tests.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct ProcessJacobians<const N: usize, const NU: usize> {
-    /// The predicted mean f(X, u), angles not yet wrapped.
-    pub mean: SVector<f64, N>,
-    /// J = df/dX.
+pub struct ProcessJacobians<const M: usize, const N: usize, const NU: usize> {
+    /// The predicted mean f(X, u): quaternions normalised, angles not yet wrapped.
+    pub mean: SVector<f64, M>,
+    /// J = d (f(X (+) d) (-) f(X)) / d d (df/dX without rotations).
     pub state: SMatrix<f64, N, N>,
-    /// Ju = df/du.
+    /// Ju = d (f(X, u + w) (-) f(X, u)) / d w.
     pub input: SMatrix<f64, N, NU>,
 }
 
@@ -45,14 +57,15 @@ pub enum Jacobians {
     DualNumbers,
 }
 
-/// An Extended Kalman Filter over the augmented state X = [x; p_e] of filter `F`.
+/// An Extended Kalman Filter over the mean X = [x; p_e] (`M` components) of filter `F`, with its
+/// covariance on the tangent space (`N` degrees of freedom; `N` = `M` without rotations).
 ///
 /// Users name it through the alias `model!` generates (`BiasEkf`), never with its const parameters.
-pub struct Ekf<F, const NX: usize, const NU: usize, const NP: usize, const N: usize>
+pub struct Ekf<F, const NX: usize, const NU: usize, const NP: usize, const M: usize, const N: usize>
 where
-    F: Filter<NX, NU, NP, N>,
+    F: Filter<NX, NU, NP, M, N>,
 {
-    x: SVector<f64, N>,
+    x: SVector<f64, M>,
     p: SMatrix<f64, N, N>,
     params: SVector<f64, NP>,
     step_noise: StepNoise<N, NU>,
@@ -62,38 +75,82 @@ where
     _filter: PhantomData<F>,
 }
 
-impl<F, const NX: usize, const NU: usize, const NP: usize, const N: usize> Clone for Ekf<F, NX, NU, NP, N>
+impl<F, const NX: usize, const NU: usize, const NP: usize, const M: usize, const N: usize> Clone
+    for Ekf<F, NX, NU, NP, M, N>
 where
-    F: Filter<NX, NU, NP, N>,
+    F: Filter<NX, NU, NP, M, N>,
 {
     fn clone(&self) -> Self {
         Self { ..*self }
     }
 }
 
-impl<F, const NX: usize, const NU: usize, const NP: usize, const N: usize> core::fmt::Debug for Ekf<F, NX, NU, NP, N>
+impl<F, const NX: usize, const NU: usize, const NP: usize, const M: usize, const N: usize> core::fmt::Debug
+    for Ekf<F, NX, NU, NP, M, N>
 where
-    F: Filter<NX, NU, NP, N>,
+    F: Filter<NX, NU, NP, M, N>,
 {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         f.debug_struct(F::NAME).field("x", &self.x).field("P", &self.p).finish_non_exhaustive()
     }
 }
 
-impl<F, const NX: usize, const NU: usize, const NP: usize, const N: usize> Ekf<F, NX, NU, NP, N>
-where
-    F: Filter<NX, NU, NP, N>,
-{
-    const CONSISTENT: () = assert!(N == NX + F::ESTIMATED.len(), "augmented dimension mismatch");
+/// The init of filter `F`: the mean per component, the rest per degree of freedom.
+type InitOf<F, const NX: usize, const NU: usize, const NP: usize, const M: usize, const N: usize> = Init<
+    <F as Filter<NX, NU, NP, M, N>>::Augmented,
+    <<F as Filter<NX, NU, NP, M, N>>::Model as Model<NX, NU, NP>>::Input,
+    <<F as Filter<NX, NU, NP, M, N>>::Model as Model<NX, NU, NP>>::Params,
+    <<F as Filter<NX, NU, NP, M, N>>::Model as Model<NX, NU, NP>>::Noise,
+    <F as Filter<NX, NU, NP, M, N>>::Tangent,
+>;
 
-    /// The components the step moves: the states the model does not leave still. Estimated
-    /// parameters stay, so their rows of J are the identity's.
+/// The model's step and its Jacobians in the mean's components, before the chart: the unnormalised
+/// f(X, u), Jm = df/dX and Jum = df/du, `K` square (M with rotations, N = M without).
+struct MeanJacobians<const M: usize, const K: usize, const NU: usize> {
+    value: SVector<f64, M>,
+    state: SMatrix<f64, K, K>,
+    input: SMatrix<f64, K, NU>,
+}
+
+/// A matrix of one size read as another of the same size: `M` and `N` are equal without
+/// rotations, which the type system does not know.
+#[cfg(feature = "std")]
+fn same_size<const R: usize, const C: usize, const R2: usize, const C2: usize>(
+    a: &SMatrix<f64, R, C>,
+) -> SMatrix<f64, R2, C2> {
+    debug_assert!(R == R2 && C == C2);
+    SMatrix::from_fn(|i, j| a[(i, j)])
+}
+
+impl<F, const NX: usize, const NU: usize, const NP: usize, const M: usize, const N: usize> Ekf<F, NX, NU, NP, M, N>
+where
+    F: Filter<NX, NU, NP, M, N>,
+{
+    const CONSISTENT: () = {
+        assert!(M == NX + F::ESTIMATED.len(), "mean dimension mismatch");
+        assert!(N + <F::Model as Model<NX, NU, NP>>::ROTATIONS.len() == M, "tangent dimension mismatch");
+    };
+
+    /// Whether any slot is a rotation: a constant, so each filter compiles one path.
+    const ROTATING: bool = !<F::Model as Model<NX, NU, NP>>::ROTATIONS.is_empty();
+
+    /// The chart of the mean: its rotations and angles.
+    const CHART: Chart<M, N> =
+        Chart::new(<F::Model as Model<NX, NU, NP>>::ROTATIONS, &<F::Augmented as NamedVector<M>>::ANGLES);
+
+    /// The tangent components the step moves: the rotations, and the states the model does not
+    /// leave still. Estimated parameters stay, so their rows of J are the identity's.
     const MOVING: [bool; N] = {
+        let still = <F::Model as Model<NX, NU, NP>>::STILL;
+        let slots = Self::CHART.slots();
         let mut moving = [false; N];
-        let mut i = 0;
-        while i < NX {
-            moving[i] = !<F::Model as Model<NX, NU, NP>>::STILL[i];
-            i += 1;
+        let mut t = 0;
+        while t < N {
+            moving[t] = match slots[t] {
+                Slot::Rotation { .. } => true,
+                Slot::Plain { index, .. } => index < NX && !still[index],
+            };
+            t += 1;
         }
         moving
     };
@@ -101,31 +158,19 @@ where
     /// Which parameters the filter estimates: the only columns of df/dp and dh/dp it needs.
     const ESTIMATED_MASK: [bool; NP] = estimated_mask(F::ESTIMATED);
 
-    /// Creates a filter from named initial values.
+    /// Creates a filter from named initial values: the mean per component (a quaternion of unit
+    /// norm, to 1e-6, normalised exactly here), the standard deviations and the random walk per
+    /// degree of freedom (the same fields without rotations).
     ///
-    /// Returns [`EstimatorError::InvalidInit`] if a mean is not finite, or a standard deviation or
-    /// noise density is negative, not finite or so large that its square overflows, a
-    /// `#[positive]` or `#[bounded]` mean is outside its domain, or a `#[bounded]` parameter's
-    /// sigma is beyond f64 in the filter's logit coordinate (see [`Transform::std_to_internal`]),
-    /// and [`EstimatorError::InvalidNoise`] if a measurement noise is.
-    #[allow(clippy::type_complexity)]
-    pub fn new(
-        init: Init<
-            F::Augmented,
-            <F::Model as Model<NX, NU, NP>>::Input,
-            <F::Model as Model<NX, NU, NP>>::Params,
-            <F::Model as Model<NX, NU, NP>>::Noise,
-        >,
-    ) -> Result<Self, EstimatorError> {
+    /// Returns [`EstimatorError::InvalidInit`] if a mean is not finite, a quaternion not of unit
+    /// norm, or a standard deviation or noise density is negative, not finite or so large that its
+    /// square overflows, a `#[positive]` or `#[bounded]` mean is outside its domain, or a
+    /// `#[bounded]` parameter's sigma is beyond f64 in the filter's logit coordinate (see
+    /// [`Transform::std_to_internal`]), and [`EstimatorError::InvalidNoise`] if a measurement noise is.
+    pub fn new(init: InitOf<F, NX, NU, NP, M, N>) -> Result<Self, EstimatorError> {
         let () = Self::CONSISTENT;
-        let names = <F::Augmented as NamedVector<N>>::NAMES;
-        let mean = init.mean.to_vector();
-        check_finite(&mean, &names, |name, _| EstimatorError::InvalidInit {
-            field: "mean",
-            name,
-            reason: "not finite",
-        })?;
-        let checked = checked_init::<F::Model, F::Augmented, NX, NU, NP, N>(
+        let mean = Self::checked_external_mean(&init.mean.to_vector())?;
+        let checked = checked_init::<F::Model, F::Tangent, NX, NU, NP, N>(
             init.std,
             init.process_noise,
             init.input_noise,
@@ -134,27 +179,22 @@ where
         )?;
         // A transformed parameter starts at theta(k0), with theta's sigma from k's
         // (`Transform::std_to_internal`: lognormal for a log, the delta method otherwise).
-        let (mut mean, mut std) = (mean, checked.std);
-        for i in 0..N {
-            let t = Self::transform(i);
-            if let Some(reason) = t.outside(mean[i]) {
-                return Err(EstimatorError::InvalidInit { field: "mean", name: names[i], reason });
-            }
-            std[i] = t.std_to_internal(mean[i], std[i]);
+        let mut std = checked.std;
+        for (t, slot) in Self::CHART.slots().iter().enumerate() {
+            let Slot::Plain { index, .. } = *slot else { continue };
+            let transform = Self::transform(index);
+            std[t] = transform.std_to_internal(mean[index], std[t]);
             // Only a logit's can overflow: a sigma far wider than k's distance to a bound.
-            if std_problem(std[i]).is_some() {
+            if std_problem(std[t]).is_some() {
                 return Err(EstimatorError::InvalidInit {
                     field: "std",
-                    name: names[i],
+                    name: <F::Tangent as NamedVector<N>>::NAMES[t],
                     reason: INTERNAL_STD_OVERFLOWS,
                 });
             }
-            mean[i] = t.to_internal(mean[i]);
         }
-        let mut x = mean;
-        wrap_angles(&mut x, &<F::Augmented as NamedVector<N>>::ANGLES);
         Ok(Self {
-            x,
+            x: Self::internal(&mean),
             p: diagonal_covariance(&std),
             params: checked.params,
             step_noise: checked.noise,
@@ -165,14 +205,45 @@ where
         })
     }
 
-    /// How augmented component `i` is held (`#[positive]`, `#[bounded]`, or as it is).
+    /// A mean in the parameters' own units after `new`'s and `set_estimate`'s checks: finite,
+    /// quaternions of unit norm (then normalised exactly), transformed values inside their domains;
+    /// angles wrapped.
+    fn checked_external_mean(mean: &SVector<f64, M>) -> Result<SVector<f64, M>, EstimatorError> {
+        let names = <F::Augmented as NamedVector<M>>::NAMES;
+        let invalid = |name, reason| EstimatorError::InvalidInit { field: "mean", name, reason };
+        check_finite(mean, &names, |name, _| invalid(name, "not finite"))?;
+        if let Some(&s) = <F::Model as Model<NX, NU, NP>>::ROTATIONS
+            .iter()
+            .find(|&&s| (mean.fixed_rows::<4>(s).norm() - 1.0).abs() > 1e-6)
+        {
+            return Err(invalid(names[s], "a rotation's quaternion must have unit norm (to 1e-6)"));
+        }
+        let mut x = if Self::ROTATING { Self::CHART.normalise(mean) } else { *mean };
+        wrap_angles(&mut x, &<F::Augmented as NamedVector<M>>::ANGLES);
+        if let Some((i, reason)) = (0..M).find_map(|i| Self::transform(i).outside(x[i]).map(|r| (i, r))) {
+            return Err(invalid(names[i], reason));
+        }
+        Ok(x)
+    }
+
+    /// How mean component `i` is held (`#[positive]`, `#[bounded]`, or as it is).
     fn transform(i: usize) -> Transform {
         F::TRANSFORMS.get(i).copied().unwrap_or(Transform::Identity)
     }
 
-    /// The full parameter vector, with the estimated parameters taken from the augmented state
-    /// (mapped back to their own units) and the others made scalars by `constant`.
-    fn full_params<D: ModelScalar>(&self, x: &SVector<D, N>, constant: fn(f64) -> D) -> SVector<D, NP> {
+    /// A mean in the filter's own coordinates (theta for a transformed parameter).
+    fn internal(x: &SVector<f64, M>) -> SVector<f64, M> {
+        SVector::from_fn(|i, _| Self::transform(i).to_internal(x[i]))
+    }
+
+    /// A mean in the parameters' own units.
+    fn external(x: &SVector<f64, M>) -> SVector<f64, M> {
+        SVector::from_fn(|i, _| Self::transform(i).to_external(x[i]))
+    }
+
+    /// The full parameter vector, with the estimated parameters taken from the mean (mapped back
+    /// to their own units) and the others made scalars by `constant`.
+    fn full_params<D: ModelScalar>(&self, x: &SVector<D, M>, constant: fn(f64) -> D) -> SVector<D, NP> {
         let mut p = self.params.map(constant);
         for (j, &k) in F::ESTIMATED.iter().enumerate() {
             p[k] = Self::transform(NX + j).to_external(x[NX + j]);
@@ -180,24 +251,20 @@ where
         p
     }
 
-    /// The augmented vector in the parameters' own units.
-    fn external(&self, x: &SVector<f64, N>) -> SVector<f64, N> {
-        SVector::from_fn(|i, _| Self::transform(i).to_external(x[i]))
-    }
-
-    /// Splits an augmented vector into the model's states and its full parameter vector.
-    fn split<D: ModelScalar>(&self, x: &SVector<D, N>, constant: fn(f64) -> D) -> (SVector<D, NX>, SVector<D, NP>) {
+    /// Splits a mean into the model's states and its full parameter vector.
+    fn split<D: ModelScalar>(&self, x: &SVector<D, M>, constant: fn(f64) -> D) -> (SVector<D, NX>, SVector<D, NP>) {
         (x.fixed_rows::<NX>(0).into_owned(), self.full_params(x, constant))
     }
 
-    /// The augmented process model: the states move by f, the estimated parameters stay (random walk).
+    /// The augmented step in the mean's components: the states move by f, the estimated
+    /// parameters stay. Quaternions are left as f gives them, not yet normalised.
     fn augmented_process<D: ModelScalar>(
         &self,
-        x: &SVector<D, N>,
+        x: &SVector<D, M>,
         u: &SVector<D, NU>,
         dt: f64,
         constant: fn(f64) -> D,
-    ) -> SVector<D, N> {
+    ) -> SVector<D, M> {
         let (xs, p) = self.split(x, constant);
         let next = <F::Model as Model<NX, NU, NP>>::process(&xs, u, &p, dt);
         let mut out = *x;
@@ -207,7 +274,7 @@ where
 
     fn augmented_observation<O, D, const NZ: usize, const ND: usize>(
         &self,
-        x: &SVector<D, N>,
+        x: &SVector<D, M>,
         data: &SVector<f64, ND>,
         constant: fn(f64) -> D,
     ) -> SVector<D, NZ>
@@ -230,43 +297,73 @@ where
         self.jacobians
     }
 
-    /// Computes f(X, u), J = df/dX and Ju = df/du at the current estimate, from the source
-    /// [`jacobians`](Self::jacobians) names.
-    pub fn process_jacobians(&self, u: &<F::Model as Model<NX, NU, NP>>::Input, dt: f64) -> ProcessJacobians<N, NU> {
-        self.process_jacobians_vec(&u.to_vector(), dt, true)
+    /// Computes f(X, u), J and Ju on the tangent space at the current estimate, from the source
+    /// [`jacobians`](Self::jacobians) names, composed with the chart's.
+    pub fn process_jacobians(&self, u: &<F::Model as Model<NX, NU, NP>>::Input, dt: f64) -> ProcessJacobians<M, N, NU> {
+        self.linearise_step(&u.to_vector(), dt, true)
     }
 
-    fn process_jacobians_vec(&self, u: &SVector<f64, NU>, dt: f64, with_input: bool) -> ProcessJacobians<N, NU> {
+    /// The predicted mean and J, Ju on the tangent space. Without rotations the model's blocks are
+    /// placed straight into the N x N matrices; with them, in the mean's components first, then
+    /// composed with the chart's derivatives.
+    fn linearise_step(&self, u: &SVector<f64, NU>, dt: f64, with_input: bool) -> ProcessJacobians<M, N, NU> {
+        if !Self::ROTATING {
+            let l = self.mean_jacobians::<N>(u, dt, with_input);
+            return ProcessJacobians { mean: l.value, state: l.state, input: l.input };
+        }
+        let l = self.mean_jacobians::<M>(u, dt, with_input);
+        // A quaternion the step sent to zero or beyond f64 has no direction: normalising and
+        // lifting it give NaN, and the predict refuses the step.
+        let lift = Self::CHART.lift(&l.value);
+        ProcessJacobians {
+            mean: Self::CHART.normalise(&l.value),
+            state: lift * l.state * Self::CHART.retraction(&self.x),
+            input: lift * l.input,
+        }
+    }
+
+    /// f(X, u), Jm and Jum in the mean's components, from the source `jacobians` names.
+    fn mean_jacobians<const K: usize>(
+        &self,
+        u: &SVector<f64, NU>,
+        dt: f64,
+        with_input: bool,
+    ) -> MeanJacobians<M, K, NU> {
         #[cfg(feature = "std")]
         if self.jacobians == Jacobians::DualNumbers {
-            return self.process_jacobians_dual(u, dt, with_input);
+            return self.mean_jacobians_dual(u, dt, with_input);
         }
         // The model's blocks placed in the augmented matrices: estimated parameters stay, so
         // their rows are the identity's.
         let (xs, p) = self.split(&self.x, identity);
         let l = <F::Model as Model<NX, NU, NP>>::linearise_process(&xs, u, &p, dt, with_input, &Self::ESTIMATED_MASK);
-        let mut mean = self.x;
-        mean.fixed_rows_mut::<NX>(0).copy_from(&l.value);
-        let mut state = SMatrix::<f64, N, N>::identity();
+        let mut value = self.x;
+        value.fixed_rows_mut::<NX>(0).copy_from(&l.value);
+        let mut state = SMatrix::<f64, K, K>::identity();
         state.fixed_view_mut::<NX, NX>(0, 0).copy_from(&l.state);
         // By the chain rule, a transformed parameter's column is df/dk dk/dtheta.
         for (j, &k) in F::ESTIMATED.iter().enumerate() {
             let slope = Self::transform(NX + j).slope(self.x[NX + j]);
             state.fixed_view_mut::<NX, 1>(0, NX + j).copy_from(&(l.params.column(k) * slope));
         }
-        let mut input = SMatrix::<f64, N, NU>::zeros();
+        let mut input = SMatrix::<f64, K, NU>::zeros();
         input.fixed_rows_mut::<NX>(0).copy_from(&l.input);
-        ProcessJacobians { mean, state, input }
+        MeanJacobians { value, state, input }
     }
 
     /// The augmented process differentiated whole, independently of the block placement above:
-    /// one pass of dual numbers over the augmented state, one over the inputs.
+    /// one pass of dual numbers over the mean, one over the inputs.
     #[cfg(feature = "std")]
-    fn process_jacobians_dual(&self, u: &SVector<f64, NU>, dt: f64, with_input: bool) -> ProcessJacobians<N, NU> {
+    fn mean_jacobians_dual<const K: usize>(
+        &self,
+        u: &SVector<f64, NU>,
+        dt: f64,
+        with_input: bool,
+    ) -> MeanJacobians<M, K, NU> {
         use crate::autodiff::constant;
         use num_dual::{DualSVec64, jacobian};
-        let (mean, state) = jacobian(
-            |x: SVector<DualSVec64<N>, N>| self.augmented_process(&x, &u.map(constant), dt, constant),
+        let (value, state) = jacobian(
+            |x: SVector<DualSVec64<M>, M>| self.augmented_process(&x, &u.map(constant), dt, constant),
             &self.x,
         );
         let input = if with_input {
@@ -278,27 +375,32 @@ where
         } else {
             SMatrix::zeros()
         };
-        ProcessJacobians { mean, state, input }
+        MeanJacobians { value, state: same_size(&state), input: same_size(&input) }
     }
 
-    /// Computes f(X, u), J and Ju by central finite differences with step `h`, independently of
-    /// autodiff: a check for Jacobians, not a way to run the filter.
+    /// Computes f(X, u), J and Ju by central differences on the tangent space with step `h`: the
+    /// mean moved by the chart's boxplus, the result lifted by its boxminus. Independent of the
+    /// model's Jacobians and of the chart's derivatives: a check, not a way to run the filter.
     pub fn process_jacobians_fd(
         &self,
         u: &<F::Model as Model<NX, NU, NP>>::Input,
         dt: f64,
         h: f64,
-    ) -> ProcessJacobians<N, NU> {
+    ) -> ProcessJacobians<M, N, NU> {
         let u = u.to_vector();
-        let angles = <F::Augmented as NamedVector<N>>::ANGLES;
-        let f = |x: &SVector<f64, N>, u: &SVector<f64, NU>| self.augmented_process(x, u, dt, identity);
-        let mean = f(&self.x, &u);
-        let state = central_difference(&self.x, h, &angles, |x| f(x, &u));
-        let input = central_difference(&u, h, &angles, |u| f(&self.x, u));
-        ProcessJacobians { mean, state, input }
+        let step = |x: &SVector<f64, M>, u: &SVector<f64, NU>| self.augmented_process(x, u, dt, identity);
+        let centre = step(&self.x, &u);
+        let angles = <F::Tangent as NamedVector<N>>::ANGLES;
+        let lifted = |y: SVector<f64, M>| Self::CHART.boxminus(&y, &centre);
+        let state = central_difference(&SVector::<f64, N>::zeros(), h, &angles, |d| {
+            lifted(step(&Self::CHART.boxplus(&self.x, d), &u))
+        });
+        let input = central_difference(&u, h, &angles, |u| lifted(step(&self.x, u)));
+        ProcessJacobians { mean: Self::CHART.normalise(&centre), state, input }
     }
 
-    /// Computes h(X) and H for observation `O` by central finite differences with step `h`.
+    /// Computes h(X) and H for observation `O` by central differences on the tangent space with
+    /// step `h`.
     pub fn observation_jacobian_fd<O, const NZ: usize, const ND: usize>(
         &self,
         data: &O::Data,
@@ -308,22 +410,30 @@ where
         O: Observation<NX, NP, NZ, ND>,
     {
         let d = data.to_vector();
-        let g = |x: &SVector<f64, N>| self.augmented_observation::<O, f64, NZ, ND>(x, &d, identity);
-        (g(&self.x), central_difference(&self.x, h, &O::ANGLES, g))
+        let g = |x: &SVector<f64, M>| self.augmented_observation::<O, f64, NZ, ND>(x, &d, identity);
+        let jac =
+            central_difference(&SVector::<f64, N>::zeros(), h, &O::ANGLES, |e| g(&Self::CHART.boxplus(&self.x, e)));
+        (g(&self.x), jac)
+    }
+
+    /// The error truth (-) X on the tangent space, by name, in the filter's own coordinates: a
+    /// rotation's is the rotation vector of X^-1 truth, in rad about the body axes. Angles wrapped.
+    pub fn error(&self, truth: &F::Augmented) -> F::Tangent {
+        F::Tangent::from_vector(&self.tangent_error(truth))
     }
 
     /// Stores a step's result after checking it. A P that rounding made indefinite (it happens
     /// when a direction gets no process noise and its variance shrinks towards zero) is repaired by
     /// raising its eigenvalues to a small floor, so P stays positive definite and NEES defined.
-    fn commit(&mut self, step: &'static str, x: SVector<f64, N>, p: SMatrix<f64, N, N>) -> Result<(), EstimatorError> {
+    fn commit(&mut self, step: &'static str, x: SVector<f64, M>, p: SMatrix<f64, N, N>) -> Result<(), EstimatorError> {
         // The ordinary step stores directly; the rare rest is `committed`'s.
         if ordinary(&x, &p) {
             self.x = x;
             self.p = p;
             return Ok(());
         }
-        let names = <F::Augmented as NamedVector<N>>::NAMES;
-        let (p, repaired) = committed(step, &x, p, &names, &names)?;
+        let names = (<F::Augmented as NamedVector<M>>::NAMES, <F::Tangent as NamedVector<N>>::NAMES);
+        let (p, repaired) = committed(step, &x, p, &names.0, &names.1)?;
         self.x = x;
         self.p = p;
         self.repairs += u64::from(repaired);
@@ -344,38 +454,68 @@ where
     {
         linearise_measurement(&self.p, z, data, std, || self.observation_jacobian::<O, NZ, ND>(data))
     }
+
+    /// h(X) and Hm = dh/dX in the mean's components, `K` wide, from the source `jacobians` names.
+    fn mean_observation_jacobian<O, const NZ: usize, const ND: usize, const K: usize>(
+        &self,
+        d: &SVector<f64, ND>,
+    ) -> (SVector<f64, NZ>, SMatrix<f64, NZ, K>)
+    where
+        O: Observation<NX, NP, NZ, ND>,
+    {
+        #[cfg(feature = "std")]
+        if self.jacobians == Jacobians::DualNumbers {
+            use crate::autodiff::constant;
+            use num_dual::{DualSVec64, jacobian};
+            let (h, hm) = jacobian(
+                |x: SVector<DualSVec64<M>, M>| self.augmented_observation::<O, _, NZ, ND>(&x, d, constant),
+                &self.x,
+            );
+            return (h, same_size(&hm));
+        }
+        let (xs, p) = self.split(&self.x, identity);
+        let l = O::linearise(&xs, &p, d, &Self::ESTIMATED_MASK);
+        let mut hm = SMatrix::<f64, NZ, K>::zeros();
+        hm.fixed_columns_mut::<NX>(0).copy_from(&l.state);
+        for (j, &k) in F::ESTIMATED.iter().enumerate() {
+            let slope = Self::transform(NX + j).slope(self.x[NX + j]);
+            hm.set_column(NX + j, &(l.params.column(k) * slope));
+        }
+        (l.value, hm)
+    }
 }
 
-impl<F, const NX: usize, const NU: usize, const NP: usize, const N: usize> KalmanFilter<NX, NU, NP, N, N>
-    for Ekf<F, NX, NU, NP, N>
+impl<F, const NX: usize, const NU: usize, const NP: usize, const M: usize, const N: usize>
+    KalmanFilter<NX, NU, NP, M, N> for Ekf<F, NX, NU, NP, M, N>
 where
-    F: Filter<NX, NU, NP, N>,
+    F: Filter<NX, NU, NP, M, N>,
 {
     const NAME: &'static str = F::NAME;
     type Model = F::Model;
     type Estimate = F::Augmented;
-    type Tangent = F::Augmented;
+    type Tangent = F::Tangent;
     const ESTIMATED: &'static [usize] = F::ESTIMATED;
-    const CHART: Chart<N, N> = Chart::new(&[], &<F::Augmented as NamedVector<N>>::ANGLES);
+    const CHART: Chart<M, N> = Self::CHART;
 
-    /// X = f(X, u), P = J P J' + Ju Qu Ju' + Q, angles wrapped.
+    /// X = f(X, u) with every quaternion normalised and angles wrapped, P = J P J' + Ju Qu Ju' + Q
+    /// on the tangent space; a step that sends a quaternion to zero is refused.
     fn predict(&mut self, u: &<F::Model as Model<NX, NU, NP>>::Input, dt: f64) -> Result<(), EstimatorError> {
         let u = u.to_vector();
         check_step(dt, &u, &<<F::Model as Model<NX, NU, NP>>::Input as NamedVector<NU>>::NAMES)?;
         let input_factor = self.step_noise.input_factor(dt);
-        let jac = self.process_jacobians_vec(&u, dt, input_factor.is_some());
+        let jac = self.linearise_step(&u, dt, input_factor.is_some());
         let mut p = covariance::propagate(&self.p, &jac.state, &Self::MOVING);
         self.step_noise.add_to(&mut p, &jac.state, &jac.input, input_factor, dt, &Self::MOVING);
         let mut x = jac.mean;
-        wrap_angles(&mut x, &<F::Augmented as NamedVector<N>>::ANGLES);
+        wrap_angles(&mut x, &<F::Augmented as NamedVector<M>>::ANGLES);
         self.commit("predict", x, p)
     }
 
     fn transition_jacobian(&self, u: &<F::Model as Model<NX, NU, NP>>::Input, dt: f64) -> SMatrix<f64, N, N> {
-        self.process_jacobians_vec(&u.to_vector(), dt, false).state
+        self.linearise_step(&u.to_vector(), dt, false).state
     }
 
-    /// From the source [`Ekf::jacobians`] names.
+    /// From the source [`Ekf::jacobians`] names, composed with the chart's retraction.
     fn observation_jacobian<O, const NZ: usize, const ND: usize>(
         &self,
         data: &O::Data,
@@ -384,24 +524,11 @@ where
         O: Observation<NX, NP, NZ, ND>,
     {
         let d = data.to_vector();
-        #[cfg(feature = "std")]
-        if self.jacobians == Jacobians::DualNumbers {
-            use crate::autodiff::constant;
-            use num_dual::{DualSVec64, jacobian};
-            return jacobian(
-                |x: SVector<DualSVec64<N>, N>| self.augmented_observation::<O, _, NZ, ND>(&x, &d, constant),
-                &self.x,
-            );
+        if !Self::ROTATING {
+            return self.mean_observation_jacobian::<O, NZ, ND, N>(&d);
         }
-        let (xs, p) = self.split(&self.x, identity);
-        let l = O::linearise(&xs, &p, &d, &Self::ESTIMATED_MASK);
-        let mut h = SMatrix::<f64, NZ, N>::zeros();
-        h.fixed_columns_mut::<NX>(0).copy_from(&l.state);
-        for (j, &k) in F::ESTIMATED.iter().enumerate() {
-            let slope = Self::transform(NX + j).slope(self.x[NX + j]);
-            h.set_column(NX + j, &(l.params.column(k) * slope));
-        }
-        (l.value, h)
+        let (h, hm) = self.mean_observation_jacobian::<O, NZ, ND, M>(&d);
+        (h, hm * Self::CHART.retraction(&self.x))
     }
 
     fn innovation<O, const NZ: usize, const ND: usize>(
@@ -415,6 +542,8 @@ where
         self.linearise(z, data, &O::noise_std(&self.noise)).map(|l| l.innovation)
     }
 
+    /// The correction K r moves the mean through the chart; with rotations, P is reset to the
+    /// error about the new mean.
     fn fuse<O, const NZ: usize, const ND: usize>(
         &mut self,
         z: &O,
@@ -429,17 +558,27 @@ where
         let innovation = linearised.innovation;
         check_gate(O::NAME, &innovation, gate)?;
         let (dx, p) = linearised.correction(&self.p);
-        // The chart's boxplus for plain and angle slots, written as a vector add: the update's hot
-        // path has no rotation to look for.
-        let mut x = self.x + dx;
-        wrap_angles(&mut x, &<F::Augmented as NamedVector<N>>::ANGLES);
+        if !Self::ROTATING {
+            // The chart's boxplus without rotations, written as a vector add with the angles
+            // wrapped: the update's hot path has no rotation to look for.
+            let mut x = self.x;
+            let mut moved = x.fixed_rows_mut::<N>(0);
+            moved += &dx;
+            wrap_angles(&mut x, &<F::Augmented as NamedVector<M>>::ANGLES);
+            self.commit("update", x, p)?;
+            return Ok(innovation);
+        }
+        let x = Self::CHART.boxplus(&self.x, &dx);
+        let g = Self::CHART.reset(&dx);
+        let p = symmetrise(&(g * p * g.transpose()));
         self.commit("update", x, p)?;
         Ok(innovation)
     }
 
-    /// The augmented mean X, in the order of [`Filter::Augmented`], in the filter's own coordinates
-    /// (theta for a `#[positive]` or `#[bounded]` parameter; [`estimate`](Self::estimate) gives k).
-    fn mean(&self) -> &SVector<f64, N> {
+    /// The mean X, in the order of [`Filter::Augmented`], quaternions whole, in the filter's own
+    /// coordinates (theta for a `#[positive]` or `#[bounded]` parameter; [`estimate`](Self::estimate)
+    /// gives k).
+    fn mean(&self) -> &SVector<f64, M> {
         &self.x
     }
 
@@ -452,52 +591,39 @@ where
     }
 
     fn estimate(&self) -> F::Augmented {
-        F::Augmented::from_vector(&self.external(&self.x))
+        F::Augmented::from_vector(&Self::external(&self.x))
     }
 
-    /// The square roots of diag(P); for a transformed parameter, in its own units
-    /// ([`Transform::std_to_external`]: the lognormal's for `#[positive]`, the delta method for
-    /// `#[bounded]`).
-    fn std(&self) -> F::Augmented {
+    /// The square roots of diag(P): a rotation's in rad about the body axes; a transformed
+    /// parameter's in its own units ([`Transform::std_to_external`]: the lognormal's for
+    /// `#[positive]`, the delta method for `#[bounded]`).
+    fn std(&self) -> F::Tangent {
         let sd = self.p.diagonal().map(crate::math::sqrt);
-        F::Augmented::from_vector(&SVector::from_fn(|i, _| Self::transform(i).std_to_external(self.x[i], sd[i])))
+        let slots = Self::CHART.slots();
+        F::Tangent::from_vector(&SVector::from_fn(|t, _| match slots[t] {
+            Slot::Plain { index, .. } => Self::transform(index).std_to_external(self.x[index], sd[t]),
+            Slot::Rotation { .. } => sd[t],
+        }))
     }
 
     fn param(&self) -> <F::Model as Model<NX, NU, NP>>::Params {
         NamedVector::from_vector(&self.full_params(&self.x, identity))
     }
 
-    /// Angles wrapped; a `#[positive]` or `#[bounded]` value outside its domain is refused.
+    /// Angles wrapped, quaternions normalised exactly; a quaternion not of unit norm (to 1e-6) or a
+    /// `#[positive]` or `#[bounded]` value outside its domain is refused.
     fn set_estimate(&mut self, estimate: &F::Augmented) -> Result<(), EstimatorError> {
-        let mut x = estimate.to_vector();
-        check_finite(&x, &<F::Augmented as NamedVector<N>>::NAMES, |name, _| EstimatorError::InvalidInit {
-            field: "mean",
-            name,
-            reason: "not finite",
-        })?;
-        wrap_angles(&mut x, &<F::Augmented as NamedVector<N>>::ANGLES);
-        for i in 0..N {
-            let t = Self::transform(i);
-            if let Some(reason) = t.outside(x[i]) {
-                return Err(EstimatorError::InvalidInit {
-                    field: "mean",
-                    name: <F::Augmented as NamedVector<N>>::NAMES[i],
-                    reason,
-                });
-            }
-            x[i] = t.to_internal(x[i]);
-        }
-        self.x = x;
+        self.x = Self::internal(&Self::checked_external_mean(&estimate.to_vector())?);
         Ok(())
     }
 
     fn retract(&mut self, d: &SVector<f64, N>) -> Result<(), EstimatorError> {
-        self.x = retracted(&Self::CHART, &self.x, d, &<F::Augmented as NamedVector<N>>::NAMES)?;
+        self.x = retracted(&Self::CHART, &self.x, d, &<F::Augmented as NamedVector<M>>::NAMES)?;
         Ok(())
     }
 
     fn set_covariance(&mut self, p: SMatrix<f64, N, N>) -> Result<(), EstimatorError> {
-        self.p = checked_covariance(&p, &<F::Augmented as NamedVector<N>>::NAMES, F::NAME)?;
+        self.p = checked_covariance(&p, &<F::Tangent as NamedVector<N>>::NAMES, F::NAME)?;
         Ok(())
     }
 
@@ -506,8 +632,8 @@ where
         Ok(())
     }
 
-    fn inflate_covariance(&mut self, factor: &F::Augmented) -> Result<(), EstimatorError> {
-        let p = inflated(&self.p, &factor.to_vector(), &<F::Augmented as NamedVector<N>>::NAMES)?;
+    fn inflate_covariance(&mut self, factor: &F::Tangent) -> Result<(), EstimatorError> {
+        let p = inflated(&self.p, &factor.to_vector(), &<F::Tangent as NamedVector<N>>::NAMES)?;
         self.commit("inflate_covariance", self.x, p)
     }
 
@@ -515,10 +641,9 @@ where
         self.repairs
     }
 
+    /// In the filter's own coordinates: a transformed parameter's truth goes through its map. A
+    /// non-finite or zero quaternion gives a NaN rotation error on its axes alone.
     fn tangent_error(&self, truth: &F::Augmented) -> SVector<f64, N> {
-        // In the filter's own coordinates: a transformed parameter's truth goes through its map.
-        let t = truth.to_vector();
-        let internal = SVector::<f64, N>::from_fn(|i, _| Self::transform(i).to_internal(t[i]));
-        Self::CHART.boxminus(&internal, &self.x)
+        Self::CHART.boxminus(&Self::internal(&truth.to_vector()), &self.x)
     }
 }

@@ -19,8 +19,8 @@ use nalgebra::{SMatrix, SVector};
 ///
 /// `model!` generates an alias per filter (`BiasEkfInit`) with the type parameters filled in.
 ///
-/// For an [`ErrorStateEkf`](crate::ErrorStateEkf) the standard deviations and the random walk are
-/// given per degree of freedom, `T` (a rotation's three axes), the mean per component, `A`.
+/// The standard deviations and the random walk are given per degree of freedom, `T` (a rotation's
+/// three axes), the mean per component, `A`; they are the same type without rotations.
 #[derive(Debug, Clone, Copy)]
 pub struct Init<A, U, P, R, T = A> {
     /// Expected value of every state and estimated parameter, X(0|0).

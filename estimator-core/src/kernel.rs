@@ -1,7 +1,7 @@
 //! What every filter kind shares: a measurement validated and linearised, the Kalman correction
 //! in Joseph form, a step's result checked and committed (P repaired when rounding made it
 //! indefinite), the marginal NEES, the gate, and the checks of a filter's initial values. The
-//! filters (`ekf`, `error_state`) differ only in how they linearise and how they move the mean.
+//! filter (`ekf`) takes from here what does not depend on its chart.
 
 use crate::angle::wrap_angles;
 use crate::chart::Chart;

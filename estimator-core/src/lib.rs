@@ -2,15 +2,15 @@
 //!
 //! Declare a model once with [`model!`]; it generates typed structs for the states, inputs,
 //! parameters and measurements, and one filter per `filter` over the augmented state
-//! X = [states; estimated parameters]: an [`Ekf`], or an [`ErrorStateEkf`] for a model with
-//! rotation states. Every filter implements [`KalmanFilter`], and every tool (delayed measurements,
+//! X = [states; estimated parameters]: an [`Ekf`], whose chart holds plain components, angles,
+//! transformed parameters and unit quaternions alike. Every filter implements [`KalmanFilter`], and every tool (delayed measurements,
 //! the recorder and smoother, identifiability, the replay) takes any filter through it. Jacobians
 //! are differentiated symbolically by the macro, with forward-mode dual numbers as the check and
 //! fallback (feature `std`). See the README for the model language and a worked example.
 //!
 //! Layers, bottom up: validation and linear algebra (`math`, `covariance`, `angle`, `rotation`),
-//! the chart (`chart`), the model's traits (`model`, `noise`, `integrate`), the filters (`ekf`,
-//! `error_state`) and their trait (`filter`), the wrappers (`delayed`), then the tools behind
+//! the chart (`chart`), the model's traits (`model`, `noise`, `integrate`), the filter (`ekf`, with the
+//! shared steps in `kernel`) and its trait (`filter`), the wrappers (`delayed`), then the tools behind
 //! features: `sim` and `montecarlo`, `offline`.
 #![deny(missing_docs)]
 #![cfg_attr(not(feature = "std"), no_std)]
@@ -26,7 +26,6 @@ mod covariance;
 pub mod delayed;
 pub mod ekf;
 pub mod error;
-pub mod error_state;
 pub mod filter;
 pub mod integrate;
 mod kernel;
@@ -46,19 +45,17 @@ pub use angle::{wrap_angle, wrap_angles};
 pub use chart::Chart;
 pub use ekf::{Ekf, Init, Innovation, Jacobians, ProcessJacobians};
 pub use error::EstimatorError;
-pub use error_state::{ErrorStateEkf, TangentJacobians};
 pub use estimator_macros::model;
 pub use filter::{InputOf, KalmanFilter, NoiseOf};
 pub use model::{
-    ErrorStateFilter, Filter, Model, ModelScalar, NamedVector, Observation, ObservationLinearisation,
-    ProcessLinearisation, Transform,
+    Filter, Model, ModelScalar, NamedVector, Observation, ObservationLinearisation, ProcessLinearisation, Transform,
 };
 pub use nalgebra;
 pub use noise::{InputNoise, ProcessNoise};
 
 /// The names a program that runs a filter needs in scope: `use estimator_core::prelude::*;`.
 pub mod prelude {
-    pub use crate::{Ekf, ErrorStateEkf, EstimatorError, Init, InputNoise, KalmanFilter, NamedVector, ProcessNoise};
+    pub use crate::{Ekf, EstimatorError, Init, InputNoise, KalmanFilter, NamedVector, ProcessNoise};
 }
 
 /// What generated code names; not part of the public API.
@@ -72,8 +69,8 @@ pub mod __private {
     #[cfg(not(feature = "std"))]
     pub use crate::math::Scalar as DualNum;
     pub use crate::model::{
-        ErrorStateFilter, Filter, Model, ModelScalar, NamedVector, Observation, ObservationLinearisation,
-        ProcessLinearisation, Transform, atan2, check_observation_noise, tanh,
+        Filter, Model, ModelScalar, NamedVector, Observation, ObservationLinearisation, ProcessLinearisation,
+        Transform, atan2, check_observation_noise, tanh,
     };
     pub use nalgebra::SVector;
     #[cfg(feature = "std")]

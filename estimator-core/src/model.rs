@@ -57,7 +57,7 @@ pub trait Model<const NX: usize, const NU: usize, const NP: usize> {
 
     /// The index of the w component of every unit-quaternion state (`#[rotation] q` declares
     /// q_w, q_x, q_y, q_z): its filters hold it whole and keep its covariance on the 3-dof tangent
-    /// space ([`crate::ErrorStateEkf`]).
+    /// space ([`crate::Ekf`]).
     const ROTATIONS: &'static [usize] = &[];
 
     /// The step f and its Jacobians by the states, by the inputs if `input`, and by the
@@ -159,26 +159,13 @@ impl<const NZ: usize, const NX: usize, const NP: usize> ObservationLinearisation
     }
 }
 
-/// One filter generated from a model: which parameters it appends to the state.
+/// One filter generated from a model: which parameters it appends to the state, and how each
+/// component of its mean is held.
 ///
-/// The augmented state is X = [x; p_e] with `N` = `NX` + the number of estimated parameters.
-pub trait Filter<const NX: usize, const NU: usize, const NP: usize, const N: usize> {
-    /// The filter's name, for messages.
-    const NAME: &'static str;
-    /// The model the filter runs.
-    type Model: Model<NX, NU, NP>;
-    /// The typed augmented vector, with one field per state and estimated parameter.
-    type Augmented: NamedVector<N> + Default;
-    /// Indices, into the parameter vector, of the parameters appended to the state (in order).
-    const ESTIMATED: &'static [usize];
-    /// How each augmented component is held internally, in augmented order (`#[positive]` and
-    /// `#[bounded(lo, hi)]` parameters); components beyond the slice are held as they are.
-    const TRANSFORMS: &'static [Transform] = &[];
-}
-
-/// One filter generated from a model with rotation states: the mean X = [x; p_e] has `M`
-/// components (each quaternion four), the covariance `N` (each rotation three, about the body axes).
-pub trait ErrorStateFilter<const NX: usize, const NU: usize, const NP: usize, const M: usize, const N: usize> {
+/// The mean X = [x; p_e] has `M` = `NX` + the number of estimated parameters components (each
+/// quaternion four); the covariance `N` degrees of freedom (each rotation three, about the body
+/// axes; `N` = `M` without rotations).
+pub trait Filter<const NX: usize, const NU: usize, const NP: usize, const M: usize, const N: usize> {
     /// The filter's name, for messages.
     const NAME: &'static str;
     /// The model the filter runs.
@@ -186,10 +173,14 @@ pub trait ErrorStateFilter<const NX: usize, const NU: usize, const NP: usize, co
     /// The typed mean, with one field per state component and estimated parameter.
     type Augmented: NamedVector<M> + Default;
     /// The typed tangent vector: standard deviations, noise and errors, one field per degree of
-    /// freedom (a rotation `q` has `q_x, q_y, q_z`, in rad about the body axes).
+    /// freedom (a rotation `q` has `q_x, q_y, q_z`, in rad about the body axes). Without rotations
+    /// it is [`Filter::Augmented`].
     type Tangent: NamedVector<N> + Default;
     /// Indices, into the parameter vector, of the parameters appended to the state (in order).
     const ESTIMATED: &'static [usize];
+    /// How each mean component is held internally, in mean order (`#[positive]` and
+    /// `#[bounded(lo, hi)]` parameters); components beyond the slice are held as they are.
+    const TRANSFORMS: &'static [Transform] = &[];
 }
 
 /// How the filter holds an estimated parameter: as it is, or through a map that keeps it inside

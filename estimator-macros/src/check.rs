@@ -469,16 +469,6 @@ fn lower_filter(cx: &mut Ctxt, model: &ModelDecl, globals: &HashMap<String, Kind
                 let idx = model.params.iter().position(|p| p.var.name == *name).expect("declared");
                 if estimated.contains(&idx) {
                     cx.error(name.span(), format!("filter `{}` lists `{name}` twice", filter.name));
-                } else if model.params[idx].domain.is_some() && model.rotations().next().is_some() {
-                    cx.error(
-                        name.span(),
-                        format!(
-                            "filter `{}` of a model with a `#[rotation]` state cannot estimate `{name}`, a \
-                             `#[positive]` or `#[bounded]` parameter: the error-state filter holds its parameters \
-                             as they are; drop the domain or estimate it in a model without rotations",
-                            filter.name
-                        ),
-                    );
                 } else {
                     estimated.push(idx);
                 }

@@ -506,35 +506,40 @@ fn expand_filter(model: &Model, ir: &FilterIr, filter: &crate::ast::FilterDecl) 
     let params_ty = format_ident!("{}Params", model_name);
     let noise_ty = format_ident!("{}Noise", model_name);
     let rotations: Vec<(&Ident, usize)> = decl.rotations().collect();
-    // A model with rotations: an `ErrorStateEkf` whose mean holds each quaternion whole and whose
+    // How each mean component is held: the states as they are (a quaternion's four too), then the
+    // estimated parameters through their domain's map.
+    let transforms: Vec<TokenStream> = decl
+        .states
+        .iter()
+        .map(|_| quote!(#rt::Transform::Identity))
+        .chain(ir.estimated.iter().map(|&i| match decl.params[i].domain {
+            None => quote!(#rt::Transform::Identity),
+            Some(crate::ast::Domain::Positive) => quote!(#rt::Transform::Log),
+            Some(crate::ast::Domain::Bounded(lo, hi)) => {
+                let (lo, hi) = (Literal::f64_suffixed(lo), Literal::f64_suffixed(hi));
+                quote!(#rt::Transform::Logit { lo: #lo, hi: #hi })
+            }
+        }))
+        .collect();
+    // One `Ekf` either way. With rotations its mean holds each quaternion whole and its
     // covariance, standard deviations and noise are per degree of freedom (`...Tangent`, where a
-    // rotation `q` is `q_x, q_y, q_z` in rad); otherwise an `Ekf` over one augmented vector.
+    // rotation `q` is `q_x, q_y, q_z` in rad); without, one augmented vector serves both.
     let (filter_impl, alias_ty, alias_doc, init_doc, init_ty, structs) = if rotations.is_empty() {
-        let transforms =
-            decl.states.iter().map(|_| quote!(#rt::Transform::Identity)).chain(ir.estimated.iter().map(|&i| {
-                match decl.params[i].domain {
-                    None => quote!(#rt::Transform::Identity),
-                    Some(crate::ast::Domain::Positive) => quote!(#rt::Transform::Log),
-                    Some(crate::ast::Domain::Bounded(lo, hi)) => {
-                        let (lo, hi) = (Literal::f64_suffixed(lo), Literal::f64_suffixed(hi));
-                        quote!(#rt::Transform::Logit { lo: #lo, hi: #hi })
-                    }
-                }
-            }));
         let aug_doc = format!(
             "The augmented state of filter [`{name}`]: the states of [`{model_name}`], then the parameters it estimates."
         );
         (
             quote! {
-                impl #rt::Filter<#nx, #nu, #np, #m> for #spec {
+                impl #rt::Filter<#nx, #nu, #np, #m, #m> for #spec {
                     const NAME: &'static str = #name_str;
                     type Model = #model_name;
                     type Augmented = #augmented;
+                    type Tangent = #augmented;
                     const ESTIMATED: &'static [usize] = &[#(#estimated),*];
                     const TRANSFORMS: &'static [#rt::Transform] = &[#(#transforms),*];
                 }
             },
-            quote!(::estimator_core::Ekf<#spec, #nx, #nu, #np, #m>),
+            quote!(::estimator_core::Ekf<#spec, #nx, #nu, #np, #m, #m>),
             format!("An EKF of [`{model_name}`] that estimates {estimated_list} beside the states."),
             format!("How filter [`{name}`] starts."),
             quote!(::estimator_core::Init<#augmented, #input_ty, #params_ty, #noise_ty>),
@@ -579,15 +584,16 @@ fn expand_filter(model: &Model, ir: &FilterIr, filter: &crate::ast::FilterDecl) 
         let tangent_struct = named_struct(vis, &tangent, &tangent_doc, &tangent_fields, None);
         (
             quote! {
-                impl #rt::ErrorStateFilter<#nx, #nu, #np, #m, #n> for #spec {
+                impl #rt::Filter<#nx, #nu, #np, #m, #n> for #spec {
                     const NAME: &'static str = #name_str;
                     type Model = #model_name;
                     type Augmented = #augmented;
                     type Tangent = #tangent;
                     const ESTIMATED: &'static [usize] = &[#(#estimated),*];
+                    const TRANSFORMS: &'static [#rt::Transform] = &[#(#transforms),*];
                 }
             },
-            quote!(::estimator_core::ErrorStateEkf<#spec, #nx, #nu, #np, #m, #n>),
+            quote!(::estimator_core::Ekf<#spec, #nx, #nu, #np, #m, #n>),
             format!(
                 "An error-state EKF of [`{model_name}`] that estimates {estimated_list} beside the states; P is on the tangent space."
             ),

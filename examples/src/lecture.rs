@@ -309,12 +309,12 @@ const SNAPSHOT: f64 = 0.1;
 /// Runs one filter over the data: predict at every input, update at every lidar measurement.
 pub fn run_filter<F, const N: usize>(
     case: Case,
-    mut ekf: Ekf<F, 3, 2, 2, N>,
+    mut ekf: Ekf<F, 3, 2, 2, N, N>,
     data: &Data,
     tuning: &Tuning,
 ) -> Result<Run, EstimatorError>
 where
-    F: Filter<3, 2, 2, N, Model = Unicycle>,
+    F: Filter<3, 2, 2, N, N, Model = Unicycle>,
 {
     let sim = &data.sim;
     let names = <F::Augmented as NamedVector<N>>::NAMES.to_vec();
@@ -342,13 +342,13 @@ where
         Err(EstimatorError::Gated { nis: value, .. }) => nis.push((sim.time(k), *value, false)),
         Err(_) => {}
     };
-    let on_step = |k: usize, ekf: &Ekf<F, 3, 2, 2, N>| {
+    let on_step = |k: usize, ekf: &Ekf<F, 3, 2, 2, N, N>| {
         let truth = &sim.truth[k];
         let s = ekf.state();
         sq_pos += (s.x - truth.x).powi(2) + (s.y - truth.y).powi(2);
         sq_phi += wrap_angle(s.phi - truth.phi).powi(2);
         if k.is_multiple_of(every) || k == sim.steps() {
-            let truth_aug = Ekf::<F, 3, 2, 2, N>::augment(truth, &sim.params[k]);
+            let truth_aug = Ekf::<F, 3, 2, 2, N, N>::augment(truth, &sim.params[k]);
             snapshots.0.push(sim.time(k));
             snapshots.1.push(ekf.mean().iter().copied().collect());
             snapshots.2.push(ekf.std().to_vector().iter().copied().collect());
@@ -461,12 +461,12 @@ pub fn bias_offset_filter(data: &Data, tuning: &Tuning) -> Result<BiasOffsetEkf,
 /// Runs `ekf` over the data as [`run_filter`] does (updates at a step before its predict, the
 /// tuning's gate) and keeps the recording, for the smoother and the observability analysis.
 pub fn record<F, const N: usize>(
-    ekf: Ekf<F, 3, 2, 2, N>,
+    ekf: Ekf<F, 3, 2, 2, N, N>,
     data: &Data,
     tuning: &Tuning,
 ) -> Result<Recording<N, N>, EstimatorError>
 where
-    F: Filter<3, 2, 2, N, Model = Unicycle>,
+    F: Filter<3, 2, 2, N, N, Model = Unicycle>,
 {
     let sim = &data.sim;
     let gate = chi2_quantile(2.0, tuning.gate);

@@ -316,14 +316,14 @@ pub fn run_with_landmarks(
 }
 
 fn replay<F, const N: usize>(
-    ekf: Ekf<F, 3, 2, 2, N>,
+    ekf: Ekf<F, 3, 2, 2, N, N>,
     layout: &Layout,
     settings: estimator_replay::Settings,
     outputs: Option<&mut Outputs>,
     keys: KeyTable<2>,
 ) -> Result<Report, ReplayError>
 where
-    F: Filter<3, 2, 2, N, Model = CommandedUnicycle> + 'static,
+    F: Filter<3, 2, 2, N, N, Model = CommandedUnicycle> + 'static,
 {
     let replay = Replay::new(ekf).settings(settings);
     let counter = replay.counter();

@@ -151,7 +151,10 @@ fn jacobians_through_the_map_are_right() {
     assert!((h - h_dual).norm() < 1e-13 && (h - h_fd).norm() < 1e-7, "{h} vs {h_dual} vs {h_fd}");
     // g is held as a logit of (5, 15): the estimate reads back 11.
     assert!((ekf.estimate().g - 11.0).abs() < 1e-12);
-    assert_eq!(<BothSpec as estimator_core::Filter<2, 0, 2, 4>>::TRANSFORMS[3], Transform::Logit { lo: 5.0, hi: 15.0 });
+    assert_eq!(
+        <BothSpec as estimator_core::Filter<2, 0, 2, 4, 4>>::TRANSFORMS[3],
+        Transform::Logit { lo: 5.0, hi: 15.0 }
+    );
 }
 
 #[test]

@@ -14,6 +14,7 @@ mod readme;
 mod rejection;
 mod robustness;
 mod rotation;
+mod rotation_domains;
 mod rotation_tools;
 mod symbolic;
 mod ui;

@@ -13,7 +13,6 @@ use models::attitude::*;
 use rand::Rng;
 use rand_distr::StandardNormal;
 
-
 use crate::attitude_common::*;
 
 fn random_unit(rng: &mut impl Rng) -> Vector4<f64> {

@@ -18,7 +18,6 @@ use rand::rngs::StdRng;
 use rand_distr::StandardNormal;
 use std::fmt::Write as _;
 
-
 use crate::attitude_common::*;
 
 /// The attitude filter of these tests: unbiased and 0.1 rad off at the start, as `simulate` puts it.
