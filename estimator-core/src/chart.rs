@@ -93,6 +93,11 @@ impl<const M: usize, const N: usize> Chart<M, N> {
         Vector3::new(d[first], d[first + 1], d[first + 2])
     }
 
+    /// Each rotation: the tangent index of its first axis and the mean index of its q_w.
+    pub fn rotations(&self) -> impl Iterator<Item = (usize, usize)> + '_ {
+        self.rotation_slots()
+    }
+
     /// The tangent index of each rotation's first axis, with its mean index.
     fn rotation_slots(&self) -> impl Iterator<Item = (usize, usize)> + '_ {
         self.slots.iter().enumerate().filter_map(|(t, s)| match *s {

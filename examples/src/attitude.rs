@@ -87,18 +87,9 @@ pub fn azimuth(q: &[f64; 4], c: &HeadingData) -> f64 {
     w[1].atan2(w[0])
 }
 
-/// Runs the attitude and gyro-bias EKF over the recording from the first ground-truth time,
-/// started at the ground truth's attitude (as the baselines are) with zero biases.
-pub fn run_ekf(rec: &Recording, settings: &Settings) -> Result<EkfRun, EstimatorError> {
-    if let Some(rate) = settings.heading_rate
-        && !(rate.is_finite() && rate > 0.0)
-    {
-        return Err(EstimatorError::InvalidInit {
-            field: "heading_rate",
-            name: "Heading",
-            reason: "a reference's rate must be positive and finite",
-        });
-    }
+/// The attitude and gyro-bias EKF of the recording: started at the ground truth's first attitude
+/// (as the baselines are) with zero biases, with the settings' noise.
+pub fn start_filter(rec: &Recording, settings: &Settings) -> Result<GyroBiasEkf, EstimatorError> {
     let first = rec.truth.first().ok_or(EstimatorError::InvalidInit {
         field: "mean",
         name: "q_w",
@@ -106,7 +97,7 @@ pub fn run_ekf(rec: &Recording, settings: &Settings) -> Result<EkfRun, Estimator
     })?;
     let q0 = first.q;
     let d = settings.gyro_density;
-    let mut ekf = GyroBiasEkf::new(GyroBiasEkfInit {
+    GyroBiasEkf::new(GyroBiasEkfInit {
         mean: GyroBiasEkfAugmented { q_w: q0[0], q_x: q0[1], q_y: q0[2], q_z: q0[3], ..Default::default() },
         std: GyroBiasEkfTangent {
             q_x: 0.01,
@@ -128,35 +119,199 @@ pub fn run_ekf(rec: &Recording, settings: &Settings) -> Result<EkfRun, Estimator
             gravity: Gravity { f_x: settings.gravity_std, f_y: settings.gravity_std, f_z: settings.gravity_std },
             heading: Heading { azimuth: settings.heading_std },
         },
-    })?;
-    let axis = heading_axis(&q0);
-    let g = AttitudeParams::default().g;
-    let start = rec.imu.iter().position(|s| s.t >= first.t).unwrap_or(rec.imu.len());
-    let mut run = EkfRun::default();
-    let mut next_heading = first.t;
-    for k in start..rec.imu.len() {
-        let s = &rec.imu[k];
-        // Correct at the sample's time, then step to the next sample with this sample's rate.
+    })
+}
+
+/// Which measurements the EKF fuses at each IMU sample: the accelerometer as gravity when the
+/// sample is picked (every n-th, within the window of g), then the heading reference when one is
+/// due (from the ground truth, at the settings' rate). The EKF's own run and the CSV log it is
+/// replayed from ([`write_log`]) take their measurements from here, so they are the same.
+pub struct Fusion<'a> {
+    rec: &'a Recording,
+    settings: Settings,
+    axis: HeadingData,
+    /// The first IMU sample at or after the first ground-truth time.
+    pub start: usize,
+    next_heading: f64,
+}
+
+/// The measurements of one IMU sample.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SampleMeasurements {
+    /// The accelerometer as a gravity sensor, if fused.
+    pub gravity: Option<Gravity>,
+    /// The heading reference and the body axis it measures, if one is due.
+    pub heading: Option<(Heading, HeadingData)>,
+    /// The ground truth at the sample's time, where it has one.
+    pub truth: Option<crate::euroc::TruthSample>,
+}
+
+impl<'a> Fusion<'a> {
+    /// The schedule of a recording, refusing a heading rate that is not positive and finite.
+    pub fn new(rec: &'a Recording, settings: &Settings) -> Result<Self, EstimatorError> {
+        if let Some(rate) = settings.heading_rate
+            && !(rate.is_finite() && rate > 0.0)
+        {
+            return Err(EstimatorError::InvalidInit {
+                field: "heading_rate",
+                name: "Heading",
+                reason: "a reference's rate must be positive and finite",
+            });
+        }
+        let first = rec.truth.first().ok_or(EstimatorError::InvalidInit {
+            field: "mean",
+            name: "q_w",
+            reason: "the recording has no ground truth to start from",
+        })?;
+        let start = rec.imu.iter().position(|s| s.t >= first.t).unwrap_or(rec.imu.len());
+        Ok(Fusion { rec, settings: *settings, axis: heading_axis(&first.q), start, next_heading: first.t })
+    }
+
+    /// The measurements of sample k; call it once per sample, in order, from `start`.
+    pub fn at(&mut self, k: usize) -> SampleMeasurements {
+        let s = &self.rec.imu[k];
         let a = s.accel;
         let magnitude = (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt();
-        if (k - start) % settings.gravity_every.max(1) == 0 && (magnitude - g).abs() < settings.gravity_window {
-            ekf.update(&Gravity { f_x: a[0], f_y: a[1], f_z: a[2] }, &GravityData {})?;
+        let picked = (k - self.start).is_multiple_of(self.settings.gravity_every.max(1));
+        let g = AttitudeParams::default().g;
+        let gravity = (picked && (magnitude - g).abs() < self.settings.gravity_window).then_some(Gravity {
+            f_x: a[0],
+            f_y: a[1],
+            f_z: a[2],
+        });
+        let truth = truth_at(&self.rec.truth, s.t);
+        let mut heading = None;
+        if let (Some(rate), Some(truth)) = (self.settings.heading_rate, truth)
+            && s.t >= self.next_heading
+        {
+            heading = Some((Heading { azimuth: azimuth(&truth.q, &self.axis) }, self.axis));
+            self.next_heading += 1.0 / rate;
+        }
+        SampleMeasurements { gravity, heading, truth }
+    }
+}
+
+/// Runs the attitude and gyro-bias EKF over the recording from the first ground-truth time: at
+/// each IMU sample it fuses what [`Fusion`] gives, then steps to the next sample with this
+/// sample's rate.
+pub fn run_ekf(rec: &Recording, settings: &Settings) -> Result<EkfRun, EstimatorError> {
+    let mut fusion = Fusion::new(rec, settings)?;
+    let mut ekf = start_filter(rec, settings)?;
+    let mut run = EkfRun::default();
+    for k in fusion.start..rec.imu.len() {
+        let s = &rec.imu[k];
+        let m = fusion.at(k);
+        if let Some(z) = m.gravity {
+            ekf.update(&z, &GravityData {})?;
             run.gravity_updates += 1;
         }
-        let truth = truth_at(&rec.truth, s.t);
-        if let (Some(rate), Some(truth)) = (settings.heading_rate, truth)
-            && s.t >= next_heading
-        {
-            ekf.update(&Heading { azimuth: azimuth(&truth.q, &axis) }, &axis)?;
+        if let Some((z, axis)) = m.heading {
+            ekf.update(&z, &axis)?;
             run.heading_updates += 1;
-            next_heading += 1.0 / rate;
         }
-        record(&mut run, &ekf, s.t, truth.as_ref());
+        record(&mut run, &ekf, s.t, m.truth.as_ref());
         let Some(next) = rec.imu.get(k + 1) else { break };
         let w = s.gyro;
         ekf.predict(&AttitudeInput { w_x: w[0], w_y: w[1], w_z: w[2] }, next.t - s.t)?;
     }
     Ok(run)
+}
+
+/// The CSV log of a run, in the model's own words, for `estimator-replay`: the gyro as inputs
+/// (`inputs.csv`: time,w_x,w_y,w_z), the measurements [`Fusion`] picks (`gravity.csv`:
+/// time,f_x,f_y,f_z; `heading.csv`: time,azimuth,c_x,c_y,c_z), and the ground truth at every IMU
+/// sample that has one, the attitude and the biases apart so that each is scored on its own
+/// degrees of freedom (`truth_attitude.csv`: time,q_w,q_x,q_y,q_z; `truth_bias.csv`:
+/// time,b_x,b_y,b_z). Numbers are written in Rust's shortest round-trip form, so the replay reads
+/// back exactly what the run used.
+pub fn write_log(
+    rec: &Recording,
+    settings: &Settings,
+    dir: &std::path::Path,
+) -> Result<(), Box<dyn std::error::Error>> {
+    use std::io::Write;
+    std::fs::create_dir_all(dir)?;
+    let file = |name: &str, header: &str| -> std::io::Result<std::io::BufWriter<std::fs::File>> {
+        let mut w = std::io::BufWriter::new(std::fs::File::create(dir.join(name))?);
+        writeln!(w, "{header}")?;
+        Ok(w)
+    };
+    let mut inputs = file("inputs.csv", "time,w_x,w_y,w_z")?;
+    let mut gravity = file("gravity.csv", "time,f_x,f_y,f_z")?;
+    let mut heading = file("heading.csv", "time,azimuth,c_x,c_y,c_z")?;
+    let mut attitude = file("truth_attitude.csv", "time,q_w,q_x,q_y,q_z")?;
+    let mut bias = file("truth_bias.csv", "time,b_x,b_y,b_z")?;
+    let mut fusion = Fusion::new(rec, settings)?;
+    for k in fusion.start..rec.imu.len() {
+        let s = &rec.imu[k];
+        let t = s.t;
+        let m = fusion.at(k);
+        writeln!(inputs, "{t},{},{},{}", s.gyro[0], s.gyro[1], s.gyro[2])?;
+        if let Some(z) = m.gravity {
+            writeln!(gravity, "{t},{},{},{}", z.f_x, z.f_y, z.f_z)?;
+        }
+        if let Some((z, c)) = m.heading {
+            writeln!(heading, "{t},{},{},{},{}", z.azimuth, c.c_x, c.c_y, c.c_z)?;
+        }
+        if let Some(g) = m.truth {
+            writeln!(attitude, "{t},{},{},{},{}", g.q[0], g.q[1], g.q[2], g.q[3])?;
+            writeln!(bias, "{t},{},{},{}", g.bias[0], g.bias[1], g.bias[2])?;
+        }
+    }
+    for mut w in [inputs, gravity, heading, attitude, bias] {
+        w.flush()?;
+    }
+    Ok(())
+}
+
+/// What `estimator-replay` gives for a log [`write_log`] wrote: the replay scored once against
+/// the attitude's truth (3 dof) and once against the biases' (3 dof).
+#[derive(Debug, Clone)]
+pub struct Replayed {
+    /// The attitude error angle's RMS over the flight [rad].
+    pub attitude_rmse: f64,
+    /// The mean NEES of the attitude and of the biases.
+    pub anees_attitude: f64,
+    /// See [`anees_attitude`](Self::anees_attitude).
+    pub anees_bias: f64,
+    /// The final mean (q_w, q_x, q_y, q_z, b_x, b_y, b_z) and the measurements fused.
+    pub mean: Vec<f64>,
+    /// Gravity and heading updates accepted.
+    pub accepted: usize,
+    /// The replay's own summary (the attitude-scored run).
+    pub report: estimator_replay::Report,
+}
+
+/// Replays the log in `dir` through `estimator-replay`, ungated (the EKF's own run gates nothing),
+/// from the same filter [`start_filter`] builds.
+pub fn replay_log(
+    rec: &Recording,
+    settings: &Settings,
+    dir: &std::path::Path,
+) -> Result<Replayed, Box<dyn std::error::Error>> {
+    use estimator_replay::Replay;
+    let run = |truth: &str| -> Result<estimator_replay::Report, Box<dyn std::error::Error>> {
+        let mut replay = Replay::new(start_filter(rec, settings)?).inputs(dir.join("inputs.csv"))?;
+        replay = replay.observation::<Gravity, _, _>(dir.join("gravity.csv"))?;
+        if settings.heading_rate.is_some() {
+            replay = replay.observation::<Heading, _, _>(dir.join("heading.csv"))?;
+        }
+        let s =
+            estimator_replay::Settings { gate_probability: None, lockout: None, progress: false, ..Default::default() };
+        Ok(replay.truth(dir.join(truth))?.settings(s).run(None)?)
+    };
+    let (attitude, bias) = (run("truth_attitude.csv")?, run("truth_bias.csv")?);
+    let score = |r: &estimator_replay::Report| r.score.clone().ok_or("the replay scored no truth row");
+    let (sa, sb) = (score(&attitude)?, score(&bias)?);
+    let attitude_rmse = sa.rotation_rmse.first().map(|r| r.1).ok_or("no rotation scored")?;
+    Ok(Replayed {
+        attitude_rmse,
+        anees_attitude: sa.nees_mean,
+        anees_bias: sb.nees_mean,
+        mean: attitude.estimate.clone(),
+        accepted: attitude.updates().0,
+        report: attitude,
+    })
 }
 
 /// Stores the estimate at time t, with its NEES against the truth where there is one.

@@ -3,7 +3,7 @@
 //! gyro's own average over the second at rest before the flight lies from it is the measure of
 //! its uncertainty used here.
 
-use examples::attitude::{Settings, mean_finite, run_ekf, stationary_average};
+use examples::attitude::{Settings, mean_finite, replay_log, run_ekf, stationary_average, write_log};
 use examples::euroc::{self, late_bias};
 
 /// Per axis, the distance between the gyro averaged at rest and the ground truth's first b_w: how
@@ -76,5 +76,33 @@ fn a_heading_rate_that_is_not_positive_is_refused() {
     for rate in [0.0, -1.0, f64::NAN, f64::INFINITY] {
         let err = run_ekf(&rec, &Settings { heading_rate: Some(rate), ..Settings::default() }).expect_err("refused");
         assert!(matches!(err, estimator_core::EstimatorError::InvalidInit { field: "heading_rate", .. }), "{err:?}");
+    }
+}
+
+/// The flight replayed through `estimator-replay` from the CSV files `write_log` writes (the gyro
+/// as inputs, gravity and the heading reference as observations, the ground truth scored by the
+/// replay) gives the EKF's own run: the same final mean bit for bit, attitude error RMS and mean NEES of the
+/// attitude and of the biases, with and without the heading reference. The replay's attitude
+/// error is the rotation angle, which the direct run computes by its own formula
+/// (`euroc::rotation_angle_between`).
+#[test]
+fn the_flight_replayed_from_csv_files_is_the_ekfs_own_run() {
+    let rec = euroc::load().expect("the committed slice");
+    for settings in [Settings::default(), Settings { heading_rate: None, ..Settings::default() }] {
+        let dir = tempfile::tempdir().expect("a temporary folder");
+        write_log(&rec, &settings, dir.path()).expect("the log is written");
+        let replayed = replay_log(&rec, &settings, dir.path()).expect("the replay runs");
+        let direct = run_ekf(&rec, &settings).expect("the run");
+        let rmse = euroc::attitude_rmse(&rec, &direct.estimate.t, &direct.estimate.q);
+        let close = |a: f64, b: f64| (a - b).abs() <= 1e-9 * b.abs();
+        assert!(close(replayed.attitude_rmse, rmse), "{} against {rmse}", replayed.attitude_rmse);
+        let (a, b) = (mean_finite(&direct.nees_attitude), mean_finite(&direct.nees_bias));
+        assert!(close(replayed.anees_attitude, a), "{} against {a}", replayed.anees_attitude);
+        assert!(close(replayed.anees_bias, b), "{} against {b}", replayed.anees_bias);
+        let (q, bias) = (direct.estimate.q.last().expect("a run"), direct.estimate.bias.last().expect("a run"));
+        let last: Vec<f64> = q.iter().chain(bias).copied().collect();
+        let gap = replayed.mean.iter().zip(&last).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max);
+        assert!(gap == 0.0, "final mean {:?} against {last:?}", replayed.mean);
+        assert_eq!(replayed.accepted, direct.gravity_updates + direct.heading_updates);
     }
 }

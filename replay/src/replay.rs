@@ -166,6 +166,10 @@ pub struct Score {
     pub count: usize,
     /// Per component of the augmented vector: its RMSE, `None` where the truth has no column.
     pub rmse: Vec<Option<f64>>,
+    /// Per rotation whose four components the truth has (named by its q_w without the `_w`):
+    /// the RMS of the angle of estimate^-1 truth [rad], which, unlike the components', does not
+    /// depend on the quaternion's sign.
+    pub rotation_rmse: Vec<(&'static str, f64)>,
     /// NEES over the components the truth has (chi-square with `dof` degrees of freedom when the
     /// filter is consistent): its mean, and the share of times inside the two-sided 95 % interval.
     pub dof: usize,
@@ -344,9 +348,28 @@ impl fmt::Display for Report {
             writeln!(f, "  {} truth rows before the start not scored", self.truth_before_start)?;
         }
         if let Some(s) = &self.score {
-            let rmse: Vec<String> =
-                self.names.iter().zip(&s.rmse).filter_map(|(n, r)| r.map(|r| format!("{n} {r:.4}"))).collect();
-            writeln!(f, "  RMSE at {} truth times: {}", s.count, rmse.join(", "))?;
+            // A scored rotation's components are left out: their errors depend on the quaternion's
+            // sign, and its error angle says it.
+            let rotation = |n: &str| {
+                s.rotation_rmse
+                    .iter()
+                    .any(|(r, _)| n.strip_prefix(r).is_some_and(|c| c.len() == 2 && c.starts_with('_')))
+            };
+            let rmse: Vec<String> = self
+                .names
+                .iter()
+                .zip(&s.rmse)
+                .filter(|(n, _)| !rotation(n))
+                .filter_map(|(n, r)| r.map(|r| format!("{n} {r:.4}")))
+                .collect();
+            if rmse.is_empty() {
+                writeln!(f, "  scored at {} truth times", s.count)?;
+            } else {
+                writeln!(f, "  RMSE at {} truth times: {}", s.count, rmse.join(", "))?;
+            }
+            for (name, angle) in &s.rotation_rmse {
+                writeln!(f, "  attitude error {name}: {:.4} deg RMS", angle.to_degrees())?;
+            }
             if s.unscored > 0 {
                 writeln!(
                     f,
@@ -861,7 +884,7 @@ where
             truth_comments: self.truth.as_ref().map_or(0, |s| s.table.comments()),
             truth_before_start: state.truth_before_start,
             streams: report_streams,
-            score: state.finish(M),
+            score: state.finish(&names),
             truth_columns,
             lockouts: state.lockouts,
             lockout_detection: settings.lockout.is_some(),
@@ -932,6 +955,12 @@ fn advance_filter<K, const NX: usize, const NU: usize, const NP: usize, const M:
 where
     K: KalmanFilter<NX, NU, NP, M, N>,
 {
+    // No time passes between an input row and the measurements at its time: the filter is left
+    // exactly as it is. A predict of zero length would still add a per-step noise
+    // (`ProcessNoise::PerStepRate`) at every such event, and a rotation's chart would round P.
+    if dt == 0.0 {
+        return Ok(());
+    }
     let steps = max_step.map_or(1.0, |h| (dt / h).ceil().max(1.0));
     let step = dt / steps;
     for _ in 0..steps as u64 {
@@ -1055,6 +1084,10 @@ struct LoopState<const M: usize, const N: usize> {
     /// three when the truth has its whole quaternion).
     scored: [bool; N],
     sq: Vec<f64>,
+    /// The scored rotations (tangent index of the first axis, mean index of q_w) and their sums
+    /// of squared error angles.
+    rotations: Vec<(usize, usize)>,
+    rotation_sq: Vec<f64>,
     count: usize,
     nees_sum: f64,
     nees_inside: usize,
@@ -1073,10 +1106,13 @@ impl<const M: usize, const N: usize> LoopState<M, N> {
     fn new(truth_columns: &[usize], streams: usize, chart: &estimator_core::Chart<M, N>) -> Self {
         let scored = chart.tangent_mask(&std::array::from_fn(|i| truth_columns.contains(&i)));
         let dof = scored.iter().filter(|&&s| s).count().max(1) as f64;
+        let rotations: Vec<(usize, usize)> = chart.rotations().filter(|&(t, _)| scored[t]).collect();
         LoopState {
             truth_columns: truth_columns.to_vec(),
             scored,
             sq: vec![0.0; M],
+            rotation_sq: vec![0.0; rotations.len()],
+            rotations,
             count: 0,
             nees_sum: 0.0,
             nees_inside: 0,
@@ -1164,6 +1200,12 @@ impl<const M: usize, const N: usize> LoopState<M, N> {
         for &i in &self.truth_columns {
             self.sq[i] += e[i] * e[i];
         }
+        if !self.rotations.is_empty() {
+            let d = K::CHART.boxminus(&full, ekf.mean());
+            for (sq, &(t, _)) in self.rotation_sq.iter_mut().zip(&self.rotations) {
+                *sq += d[t] * d[t] + d[t + 1] * d[t + 1] + d[t + 2] * d[t + 2];
+            }
+        }
         self.count += 1;
         // The NEES of the marginal over the components the truth has.
         if let Some(nees) = ekf.nees_of(&K::Estimate::from_vector(&full), &self.scored).filter(|v| v.is_finite()) {
@@ -1180,7 +1222,8 @@ impl<const M: usize, const N: usize> LoopState<M, N> {
         });
     }
 
-    fn finish(&self, n: usize) -> Option<Score> {
+    fn finish(&self, names: &[&'static str; M]) -> Option<Score> {
+        let n = M;
         if self.count == 0 && self.unscored == 0 {
             return None;
         }
@@ -1189,9 +1232,19 @@ impl<const M: usize, const N: usize> LoopState<M, N> {
             rmse[i] = Some((self.sq[i] / self.count as f64).sqrt());
         }
         let k = self.nees_count.max(1) as f64;
+        let rotation_rmse = self
+            .rotations
+            .iter()
+            .zip(&self.rotation_sq)
+            .filter(|_| self.count > 0)
+            .map(|(&(_, start), sq)| {
+                (names[start].strip_suffix("_w").unwrap_or(names[start]), (sq / self.count as f64).sqrt())
+            })
+            .collect();
         Some(Score {
             count: self.count,
             rmse,
+            rotation_rmse,
             dof: self.scored.iter().filter(|&&s| s).count(),
             nees_count: self.nees_count,
             nees_mean: if self.nees_count > 0 { self.nees_sum / k } else { f64::NAN },

@@ -281,9 +281,10 @@ fn the_rotation_filter_replays_from_csv() {
             Event::Heading(z) => by_hand.update(&z, &FORWARD).map(|_| ()).expect("heading"),
         }
     }
+    // Bit for bit: no time passes between an input row and the measurements at its time, and
+    // the replay leaves the filter as it is there, as the hand-driven loop does.
     let estimate: Vec<f64> = by_hand.mean().iter().copied().collect();
-    let gap = report.estimate.iter().zip(&estimate).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
-    assert!(gap < 1e-12, "replay {:?} against by hand {estimate:?}", report.estimate);
+    assert_eq!(report.estimate, estimate, "replay against by hand");
     assert_eq!(report.sigma_names, <GyroBiasEkfTangent as NamedVector<6>>::NAMES.to_vec());
     let (b_z, sigma_b_z) = report.get("b_z").expect("b_z is estimated");
     assert!((b_z - 0.075).abs() < 4.0 * sigma_b_z, "b_z {b_z} +- {sigma_b_z}");
@@ -293,7 +294,37 @@ fn the_rotation_filter_replays_from_csv() {
     let header = std::fs::read_to_string(out.join("estimates.csv")).expect("written");
     let header = header.lines().next().expect("a header");
     assert!(header.contains(",q_w,q_x,q_y,q_z,b_x,b_y,b_z,sigma_q_x,sigma_q_y,sigma_q_z,sigma_b_x,"), "{header}");
+    assert_eq!(score.rotation_rmse.len(), 1);
+    assert_eq!(score.rotation_rmse[0].0, "q");
     eprintln!("{report}");
+
+    // The attitude error angle, scored at one truth row after the last event: the angle of
+    // q_est^-1 q_true by hand, 2 atan2(|v|, |w|), with the sign of the truth's quaternion flipped
+    // (the angle must not depend on it).
+    let (t, q, b) = *log.truth.last().expect("a truth row");
+    let t: f64 = format!("{:.6}", t + 0.01).parse().unwrap();
+    let flipped = -q;
+    let one = format!(
+        "time,q_w,q_x,q_y,q_z,b_x,b_y,b_z\n{t:.6},{:e},{:e},{:e},{:e},{:e},{:e},{:e}\n",
+        flipped[0], flipped[1], flipped[2], flipped[3], b[0], b[1], b[2]
+    );
+    let report = Replay::new(start(log.start))
+        .inputs(dir.path().join("gyro.csv"))
+        .and_then(|r| r.observation::<Gravity, _, _>(dir.path().join("gravity.csv")))
+        .and_then(|r| r.observation::<Heading, _, _>(dir.path().join("heading.csv")))
+        .and_then(|r| r.truth(write(dir.path(), "one.csv", &one)))
+        .and_then(|r| r.run(None))
+        .expect("the replay runs");
+    let ahead = by_hand.predicted(&command, t - now).expect("look ahead");
+    let e = ahead.estimate();
+    let d = multiply(&Vector4::new(e.q_w, -e.q_x, -e.q_y, -e.q_z), &flipped);
+    let angle = 2.0 * Vector3::new(d[1], d[2], d[3]).norm().atan2(d[0].abs());
+    let score = report.score.as_ref().expect("scored");
+    assert_eq!(score.count, 1);
+    let (name, rmse) = score.rotation_rmse[0];
+    assert_eq!(name, "q");
+    assert!(angle > 1e-5, "a visible error: {angle}");
+    assert!((rmse - angle).abs() < 1e-9 * angle, "replay {rmse} against by hand {angle}");
 }
 
 /// `retract` moves the mean through the chart (a rotation turned by Exp on the right, a plain
