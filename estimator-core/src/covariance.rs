@@ -83,7 +83,8 @@ pub(crate) fn add_input_noise<const N: usize, const NU: usize>(
     }
 }
 
-/// Adds the density walk of component k over a step, integrated with what it feeds:
+/// Adds the density walk of component k over a step of a discrete map (`StepKind::Map`), integrated
+/// with the one link it feeds:
 /// qk [m m' / 3 + (m e_k' + e_k m') / 2 + e_k e_k'] with m the column k of J - I, which is zero
 /// outside the moving rows. Generic over the scalar, so that the batch likelihood (in dual
 /// numbers of its unknowns) integrates the walk as the filter does.
@@ -277,8 +278,7 @@ mod tests {
     }
 
     #[test]
-    fn input_noise_and_walk_equal_the_dense_terms() {
-        let j = Matrix4::new(1.0, 0.0, -0.3, 0.0, 0.0, 1.0, 0.7, 0.0, 0.0, 0.0, 1.0, -0.01, 0.0, 0.0, 0.0, 1.0);
+    fn input_noise_equals_the_dense_term() {
         let moving = [true, true, true, false];
         let b = Matrix4x2::new(0.1, 0.0, 0.05, 0.0, 0.0, 0.01, 0.0, 0.0);
         let q = Vector2::new(2.0, 3.0);
@@ -286,17 +286,6 @@ mod tests {
         add_input_noise(&mut p, &b, &q, &moving);
         let dense = spd() + b * Matrix2::from_diagonal(&q) * b.transpose();
         assert!((p - dense).norm() < 1e-15);
-        // The walk of the still component 3 and of the moving component 2.
-        for k in [3, 2] {
-            let mut p = spd();
-            add_walk(&mut p, &j, k, 0.5, &moving);
-            let mut m = j.column(k).into_owned();
-            m[k] -= 1.0;
-            let e = Matrix4::identity().column(k).into_owned();
-            let dense = spd()
-                + (m * m.transpose() / 3.0 + (m * e.transpose() + e * m.transpose()) / 2.0 + e * e.transpose()) * 0.5;
-            assert!((p - dense).norm() < 1e-15, "k = {k}");
-        }
     }
 
     use nalgebra::Matrix2;

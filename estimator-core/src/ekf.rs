@@ -505,7 +505,15 @@ where
         let input_factor = self.step_noise.input_factor(dt);
         let jac = self.linearise_step(&u, dt, input_factor.is_some());
         let mut p = covariance::propagate(&self.p, &jac.state, &Self::MOVING);
-        self.step_noise.add_to(&mut p, &jac.state, &jac.input, input_factor, dt, &Self::MOVING);
+        self.step_noise.add_to(
+            &mut p,
+            &jac.state,
+            &jac.input,
+            input_factor,
+            dt,
+            &Self::MOVING,
+            <F::Model as Model<NX, NU, NP>>::STEP,
+        );
         let mut x = jac.mean;
         wrap_angles(&mut x, &<F::Augmented as NamedVector<M>>::ANGLES);
         self.commit("predict", x, p)

@@ -48,7 +48,8 @@ pub use error::EstimatorError;
 pub use estimator_macros::model;
 pub use filter::{InputOf, KalmanFilter, NoiseOf};
 pub use model::{
-    Filter, Model, ModelScalar, NamedVector, Observation, ObservationLinearisation, ProcessLinearisation, Transform,
+    Filter, Model, ModelScalar, NamedVector, Observation, ObservationLinearisation, ProcessLinearisation, StepKind,
+    Transform,
 };
 pub use nalgebra;
 pub use noise::{InputNoise, ProcessNoise};
@@ -69,7 +70,7 @@ pub mod __private {
     #[cfg(not(feature = "std"))]
     pub use crate::math::Scalar as DualNum;
     pub use crate::model::{
-        Filter, Model, ModelScalar, NamedVector, Observation, ObservationLinearisation, ProcessLinearisation,
+        Filter, Model, ModelScalar, NamedVector, Observation, ObservationLinearisation, ProcessLinearisation, StepKind,
         Transform, atan2, check_observation_noise, tanh,
     };
     pub use nalgebra::SVector;

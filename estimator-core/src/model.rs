@@ -60,6 +60,10 @@ pub trait Model<const NX: usize, const NU: usize, const NP: usize> {
     /// space ([`crate::Ekf`]).
     const ROTATIONS: &'static [usize] = &[];
 
+    /// What the step is of the continuous system its noise densities live on, so that a step's
+    /// noise is integrated over the dynamics the step stands for ([`crate::noise`]).
+    const STEP: StepKind = StepKind::Map;
+
     /// The step f and its Jacobians by the states, by the inputs if `input`, and by the
     /// parameters marked in `params` (the others' columns are left zero). `model!` generates it as
     /// straight-line code differentiated at compile time, or, for a model declared with
@@ -78,6 +82,24 @@ pub trait Model<const NX: usize, const NU: usize, const NP: usize> {
     fn validate_noise(_noise: &Self::Noise) -> Result<(), crate::EstimatorError> {
         Ok(())
     }
+}
+
+/// How a model's step relates to the continuous system dx/dt = g(x, u) whose noise densities
+/// the filter integrates over the step.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StepKind {
+    /// A discrete `process(dt)`: a map whose motion within the step is not declared (it may be an
+    /// Euler step, x + dt g, or an exact one, p + v dt + a dt^2 / 2, and the two give different
+    /// noise). The noise is integrated over the first-order reading Phi(s) = I + (s / dt)(J - I):
+    /// a walk with the one link it feeds, an input's noise as Ju S Ju' / dt. Declare the model
+    /// with `dynamics(euler)` or `dynamics(rk4)` for the exact integral.
+    Map,
+    /// `dynamics(euler)`: x + dt g(x, u), so J = I + dt A and Ju = dt B, and within the step the
+    /// state moves by exp(A s).
+    Euler,
+    /// The flow of g over the step (RK4): J = exp(A dt) and Ju = the integral of exp(A s) B, so
+    /// within the step the state moves by J^(s / dt).
+    Flow,
 }
 
 /// Checks the standard deviations of one observation, naming the output that is wrong.

@@ -6,16 +6,17 @@
 //!
 //! | convention | what you give | covariance of one step |
 //! |---|---|---|
-//! | [`ProcessNoise::Density`] | sigma per sqrt(s) of a random walk (a gyro's rate random walk, rad/s/sqrt(s)) | q = sigma^2 dt, integrated with what it feeds (see `Ekf::predict`) |
+//! | [`ProcessNoise::Density`] | sigma per sqrt(s) of a random walk (a gyro's rate random walk, rad/s/sqrt(s)) | q = sigma^2 dt, integrated over the step with everything it feeds (a discrete map: with the one link) |
 //! | [`ProcessNoise::PerStepRate`] | the lecture's rate r (unit per s) | q = (r dt)^2 |
-//! | [`InputNoise::Density`] | the density of the noise on the input (a gyro's angle random walk, rad/s/sqrt(Hz) = rad/sqrt(s)) | Ju S Ju' / dt |
+//! | [`InputNoise::Density`] | the density of the noise on the input (a gyro's angle random walk, rad/s/sqrt(Hz) = rad/sqrt(s)) | S integrated over the step through the input map (a discrete map: Ju S Ju' / dt) |
 //! | [`InputNoise::PerSample`] | a standard deviation per sample, added at every step | Ju diag(sigma^2) Ju' |
 //!
 //! A per-sample sigma measured at a sample period T is the density sigma sqrt(T) (see
 //! [`density_from_sample_std`]); the lecture's q44 = (T r)^2 on its fixed step T is the density
 //! r sqrt(T) (see [`density_from_per_step_rate`]).
 
-use nalgebra::{SMatrix, SVector};
+use crate::model::StepKind;
+use nalgebra::{RealField, SMatrix, SVector};
 
 /// The random walk of every state and parameter of the augmented vector `A`.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -31,8 +32,9 @@ pub enum ProcessNoise<A> {
 /// The noise on the inputs `U`, propagated through Ju = df/du.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum InputNoise<U> {
-    /// Density of white noise on each input (unit sqrt(s)): one step adds Ju S Ju' / dt with
-    /// S = diag(density^2), to first order independent of dt.
+    /// Density of white noise on each input (unit sqrt(s)), S = diag(density^2): one step adds it
+    /// integrated over the step through the input map (for a discrete map, Ju S Ju' / dt), to
+    /// first order independent of dt and exactly so for a model declared with its dynamics.
     Density(U),
     /// A standard deviation per sample, the lecture's Qu: one step adds Ju diag(sigma^2) Ju'.
     PerSample(U),
@@ -113,11 +115,16 @@ impl<const N: usize, const NU: usize> StepNoise<N, NU> {
     }
 
     /// Adds the step's noise to P = J P J': the input noise through Ju (with `input_factor`'s
-    /// factor), and the random walk. Per step the walk is diag((rate dt)^2). As a density
-    /// Qc = diag(sigma^2) it is the integral of Phi(s) Qc Phi(s)' over the step, to third order in
-    /// dt with M = J - I, dt [Qc + (M Qc + Qc M') / 2 + M Qc M' / 3]: sigma^2 dt for a parameter
-    /// that nothing moves, and exact for a random walk that feeds an integrator (a bias into a
-    /// heading, a rate into an angle), so slicing a step finer leaves P where it was.
+    /// factor), and the random walk. Per step the walk is diag((rate dt)^2) and a per-sample input
+    /// noise Ju diag(sigma^2) Ju'. As densities, for a model declared with its dynamics
+    /// (`StepKind::Euler`, `StepKind::Flow`), both are integrated exactly over the step
+    /// ([`add_density_walk`], [`add_density_input`]): the covariance that white noise builds up
+    /// within the step through every link it feeds (a gyro's noise into the heading, and the heading
+    /// into the position), so that slicing a step finer leaves P where it was. For a discrete map
+    /// (`StepKind::Map`), whose motion within the step is not declared, to first order: the walk
+    /// with the one link it feeds, the input as Ju S Ju' / dt.
+    // The step's Jacobians, its length, its mask and its kind: what the noise is integrated over.
+    #[allow(clippy::too_many_arguments)]
     #[inline(always)]
     pub(crate) fn add_to(
         &self,
@@ -127,22 +134,248 @@ impl<const N: usize, const NU: usize> StepNoise<N, NU> {
         input_factor: Option<f64>,
         dt: f64,
         moving: &[bool; N],
+        step: StepKind,
     ) {
+        // M = J - I, which the density forms integrate the noise over (zero in the still rows),
+        // and what they build up, added to P once.
+        let m = j - SMatrix::<f64, N, N>::identity();
+        let mut built = SMatrix::<f64, N, N>::zeros();
         if let Some(factor) = input_factor {
-            if factor.is_finite() {
-                crate::covariance::add_input_noise(p, ju, &(self.input_var * factor), moving);
-            } else {
-                Self::add_short_step_input_noise(p, ju, &self.input_var, dt, moving);
+            match self.input_scaling {
+                // A map's first-order reading: Ju S Ju' / dt.
+                Scaling::Density if factor.is_finite() && step == StepKind::Map => {
+                    crate::covariance::add_input_noise(p, ju, &(self.input_var * factor), moving);
+                }
+                Scaling::Density if factor.is_finite() => {
+                    add_density_input(&mut built, &m, ju, &(self.input_var * factor), step);
+                }
+                Scaling::Density => Self::add_short_step_input_noise(p, ju, &self.input_var, dt, moving),
+                Scaling::PerStep => crate::covariance::add_input_noise(p, ju, &(self.input_var * factor), moving),
             }
         }
         for k in (0..N).filter(|&k| self.walk[k] != 0.0) {
             let s = self.walk[k];
             match self.walk_scaling {
                 Scaling::PerStep => p[(k, k)] += (s * dt) * (s * dt),
-                // One rank-one term per component that walks (usually a parameter or two).
-                Scaling::Density => crate::covariance::add_walk(p, j, k, s * s * dt, moving),
+                // One channel per component that walks (usually a parameter or two).
+                Scaling::Density if step == StepKind::Map => crate::covariance::add_walk(p, j, k, s * s * dt, moving),
+                Scaling::Density => add_density_walk(&mut built, &m, k, s * s * dt, step),
             }
         }
+        if step != StepKind::Map {
+            add_symmetric(p, &built);
+        }
+    }
+}
+
+/// The most powers of M = J - I the exact discretisation takes. Where the noise feeds a chain of
+/// integrators (M nilpotent) the series ends by itself and is exact. Otherwise its truncation
+/// error is about |M|^13 / 13! of the noise for an Euler step, and for a flow (RK4), whose series
+/// is that of J^tau, about |M|^13 / 100: 1e-15 at |M| = 0.1 (a step a tenth of the model's time
+/// constant), 1e-7 at 0.56, 3e-4 at 1.45 (measured against Van Loan's construction); the tolerance
+/// below stops it at nine digits first.
+pub const CHAIN_TERMS: usize = 12;
+
+/// c_jk = the integral over tau in [0, 1] of C(tau, j) C(tau, k), with C(tau, k) = tau (tau - 1)
+/// ... (tau - k + 1) / k! the binomial coefficient of the fractional power (I + M)^tau = sum_k
+/// C(tau, k) M^k. Exact rationals (1, 1/2, -1/12, 1/24, ...; 1/3, -1/24, ...), computed once.
+#[rustfmt::skip]
+const CHAIN: [[f64; CHAIN_TERMS + 1]; CHAIN_TERMS + 1] = [
+    [1.0, 0.5, -0.08333333333333333, 0.041666666666666664, -0.02638888888888889, 0.01875, -0.014269179894179895, 0.01136739417989418, -0.00935653659611993, 0.00789255401234568, -0.006785849984634707, 0.005924056412337663, -0.005236693257950285],
+    [0.5, 0.3333333333333333, -0.041666666666666664, 0.019444444444444445, -0.011805555555555555, 0.008134920634920636, -0.006043320105820106, 0.004719466490299824, -0.0038193066578483246, 0.0031744862647640425, -0.0026938793106327827, 0.002324301440310865, -0.002032839803853982],
+    [-0.08333333333333333, -0.041666666666666664, 0.008333333333333333, -0.004166666666666667, 0.002628968253968254, -0.0018601190476190475, 0.0014098324514991182, -0.0011188271604938272, 0.0009176148889690557, -0.0007714514941077441, 0.0006612010238622342, -0.000575531621569568, 0.0005073427243764201],
+    [0.041666666666666664, 0.019444444444444445, -0.004166666666666667, 0.0021164021164021165, -0.00134755291005291, 0.0009595458553791887, -0.0007308201058201058, 0.0005822611030944365, -0.0004791247043851211, 0.00040394992662271103, -0.00034707988212245817, 0.00030277603279697633, -0.0002674317893687072],
+    [-0.02638888888888889, -0.011805555555555555, 0.002628968253968254, -0.00134755291005291, 0.0008625440917107584, -0.0006164572310405643, 0.00047084185105018437, -0.0003759883056758057, 0.00030998145441969846, -0.00026177481537207893, 0.00022524429647738318, -0.00019674330251216894, 0.00017397598865424952],
+    [0.01875, 0.008134920634920636, -0.0018601190476190475, 0.0009595458553791887, -0.0006164572310405643, 0.0004417187750521084, -0.0003380468875260542, 0.00027037734366603414, -0.0002232095041339833, 0.00018871377758268741, -0.00016254210975391185, 0.00014210174925316233, -0.0001257583282971527],
+    [-0.014269179894179895, -0.006043320105820106, 0.0014098324514991182, -0.0007308201058201058, 0.00047084185105018437, -0.0003380468875260542, 0.0002590990863560308, -0.000207486890956633, 0.00017146591430703946, -0.00014509433120139483, 0.00012506811550253773, -0.00010941490734114309, 9.689023371082905e-05],
+    [0.01136739417989418, 0.004719466490299824, -0.0011188271604938272, 0.0005822611030944365, -0.0003759883056758057, 0.00027037734366603414, -0.000207486890956633, 0.00016632006049995468, -0.00013755959317121065, 0.00011648545163159897, -0.00010047021696320328, 8.794403826060475e-05, -7.791564940828058e-05],
+    [-0.00935653659611993, -0.0038193066578483246, 0.0009176148889690557, -0.0004791247043851211, 0.00030998145441969846, -0.0002232095041339833, 0.00017146591430703946, -0.00013755959317121065, 0.00011385118393914751, -9.646640829610437e-05, 8.32467212471303e-05, -7.29014549821185e-05, 6.461510692168554e-05],
+    [0.00789255401234568, 0.0031744862647640425, -0.0007714514941077441, 0.00040394992662271103, -0.00026177481537207893, 0.00018871377758268741, -0.00014509433120139483, 0.00011648545163159897, -9.646640829610437e-05, 8.177786713057763e-05, -7.060250692322699e-05, 6.185299090154122e-05, -5.484191050860751e-05],
+    [-0.006785849984634707, -0.0026938793106327827, 0.0006612010238622342, -0.00034707988212245817, 0.00022524429647738318, -0.00016254210975391185, 0.00012506811550253773, -0.00010047021696320328, 8.32467212471303e-05, -7.060250692322699e-05, 6.0978039299372646e-05, -5.3439694430020765e-05, 4.739695427616008e-05],
+    [0.005924056412337663, 0.002324301440310865, -0.000575531621569568, 0.00030277603279697633, -0.00019674330251216894, 0.00014210174925316233, -0.00010941490734114309, 8.794403826060475e-05, -7.29014549821185e-05, 6.185299090154122e-05, -5.3439694430020765e-05, 4.684761426217274e-05, -4.156170367187731e-05],
+    [-0.005236693257950285, -0.002032839803853982, 0.0005073427243764201, -0.0002674317893687072, 0.00017397598865424952, -0.0001257583282971527, 9.689023371082905e-05, -7.791564940828058e-05, 6.461510692168554e-05, -5.484191050860751e-05, 4.739695427616008e-05, -4.156170367187731e-05, 3.688131298873589e-05],
+];
+
+/// c_jk = the integral over tau in [0, 1] of tau^(j + k) / (j! k!) = 1 / ((j + k + 1) j! k!):
+/// the same integral for an Euler step, whose state moves by exp(tau M) = sum_k tau^k M^k / k!.
+const EXP_CHAIN: [[f64; CHAIN_TERMS + 1]; CHAIN_TERMS + 1] = {
+    let mut c = [[0.0; CHAIN_TERMS + 1]; CHAIN_TERMS + 1];
+    let mut factorial = [1.0; CHAIN_TERMS + 1];
+    let mut n = 1;
+    while n <= CHAIN_TERMS {
+        factorial[n] = factorial[n - 1] * n as f64;
+        n += 1;
+    }
+    let mut a = 0;
+    while a <= CHAIN_TERMS {
+        let mut b = 0;
+        while b <= CHAIN_TERMS {
+            c[a][b] = 1.0 / ((a + b + 1) as f64 * factorial[a] * factorial[b]);
+            b += 1;
+        }
+        a += 1;
+    }
+    c
+};
+
+/// The coefficients of the step's kind.
+const fn chain(step: StepKind) -> &'static [[f64; CHAIN_TERMS + 1]; CHAIN_TERMS + 1] {
+    match step {
+        StepKind::Flow => &CHAIN,
+        // A map takes the first two terms alone (`StepNoise::add_to`), the same in both tables.
+        StepKind::Euler | StepKind::Map => &EXP_CHAIN,
+    }
+}
+
+/// A term of the series is negligible below this fraction of the largest earlier one, component
+/// by component: nine digits, far finer than any noise density is known, and the series' cost on
+/// an ordinary step (|M| about 0.005 at 200 Hz: four terms, where the earlier form took two).
+const CHAIN_TOLERANCE: f64 = 1e-9;
+
+/// `CHAIN_TOLERANCE` over each term's weight |c_n0|, per kind of step.
+const FLOW_TOLERANCE: [f64; CHAIN_TERMS + 1] = tolerances(StepKind::Flow);
+const EULER_TOLERANCE: [f64; CHAIN_TERMS + 1] = tolerances(StepKind::Euler);
+
+const fn tolerances(step: StepKind) -> [f64; CHAIN_TERMS + 1] {
+    let mut t = [0.0; CHAIN_TERMS + 1];
+    let mut n = 0;
+    while n <= CHAIN_TERMS {
+        let c = chain(step)[n][0];
+        t[n] = CHAIN_TOLERANCE / if c < 0.0 { -c } else { c };
+        n += 1;
+    }
+    t
+}
+
+/// The vectors v_j = M^j g, j = 0, 1, ..., for M = J - I (zero in the rows the step leaves still):
+/// until
+/// one is exactly zero, or every component of it, weighted by its term's coefficient, is below
+/// `CHAIN_TOLERANCE` of that component's largest earlier value (so the test does not mix units),
+/// or `CHAIN_TERMS`. Returns how many.
+fn krylov<T: RealField + Copy, const N: usize>(
+    m: &SMatrix<T, N, N>,
+    g: SVector<T, N>,
+    step: StepKind,
+    v: &mut [SVector<T, N>; CHAIN_TERMS + 1],
+) -> usize {
+    let mut largest = g.map(|x| x.abs());
+    v[0] = g;
+    for n in 1..=CHAIN_TERMS {
+        let next = m * v[n - 1];
+        // The term's weight in the series: c_n0 (1 / n! for an Euler step).
+        let tol = nalgebra::convert::<f64, T>(match step {
+            StepKind::Flow => FLOW_TOLERANCE[n],
+            StepKind::Euler | StepKind::Map => EULER_TOLERANCE[n],
+        });
+        if next.iter().zip(largest.iter()).all(|(x, l)| x.abs() <= tol * *l) {
+            return n;
+        }
+        largest.zip_apply(&next, |l, x| *l = l.max(x.abs()));
+        v[n] = next;
+    }
+    CHAIN_TERMS + 1
+}
+
+/// Adds to S q sum_jk c_jk v_j v_k' = q times the integral over the step of Phi g g' Phi', with
+/// Phi(tau) the linearised step's transition over a fraction tau of it (J^tau for a flow,
+/// exp(tau M) for an Euler step), for the vectors v_j = M^j g of [`krylov`]; both triangles,
+/// exactly symmetric.
+fn add_chain<T: RealField + Copy, const N: usize>(
+    s: &mut SMatrix<T, N, N>,
+    v: &[SVector<T, N>; CHAIN_TERMS + 1],
+    terms: usize,
+    q: T,
+    step: StepKind,
+) {
+    let table = chain(step);
+    // The short chains of an ordinary step as fixed-size products V C V' (unrolled by nalgebra).
+    macro_rules! fixed {
+        ($k:literal) => {{
+            let vk = SMatrix::<T, N, $k>::from_fn(|i, a| v[a][i]);
+            let ck = SMatrix::<T, $k, $k>::from_fn(|a, b| nalgebra::convert::<f64, T>(table[a][b]) * q);
+            *s += vk * ck * vk.transpose();
+        }};
+    }
+    match terms {
+        1 => s.ger(q, &v[0], &v[0], T::one()),
+        2 => fixed!(2),
+        3 => fixed!(3),
+        4 => fixed!(4),
+        5 => fixed!(5),
+        _ => {
+            // S += sum_a v_a w_a' with w_a = q sum_b c_ab v_b.
+            for a in 0..terms {
+                let mut w = SVector::<T, N>::zeros();
+                for (b, vb) in v.iter().enumerate().take(terms) {
+                    w.axpy(nalgebra::convert::<f64, T>(table[a][b]) * q, vb, T::one());
+                }
+                s.ger(T::one(), &v[a], &w, T::one());
+            }
+        }
+    }
+}
+
+/// P += (S + S') / 2: the noise the chains built up. S + S' is exactly symmetric (its two
+/// triangles add the same two numbers), so a symmetric P stays so.
+pub(crate) fn add_symmetric<T: RealField + Copy, const N: usize>(p: &mut SMatrix<T, N, N>, s: &SMatrix<T, N, N>) {
+    *p += (s + s.transpose()) * nalgebra::convert::<f64, T>(0.5);
+}
+
+/// The density walk of component k over a step, q_k = sigma_k^2 dt, integrated exactly with what
+/// it feeds: q_k times the integral of Phi e_k e_k' Phi' over the step, with Phi(tau) the
+/// transition over a fraction tau of the step of the linearisation held over it (J the step's
+/// Jacobian, M = J - I): J^tau for a flow (RK4), by its binomial series in M; exp(tau M) for an
+/// Euler step. Either way q_k sum_jk c_jk (M^j e_k) (M^k e_k)', whose first terms are the earlier
+/// form q_k [e_k e_k' + (m e_k' + e_k m') / 2 + m m' / 3] (m = M e_k), exact when the walk feeds
+/// one integrator; the rest carry it on down a chain (a bias into a heading into a position).
+/// Generic over the scalar, so that the batch likelihood (in dual numbers of its unknowns)
+/// integrates the walk as the filter does.
+pub(crate) fn add_density_walk<T: RealField + Copy, const N: usize>(
+    s: &mut SMatrix<T, N, N>,
+    m: &SMatrix<T, N, N>,
+    k: usize,
+    qk: T,
+    step: StepKind,
+) {
+    let mut v = [SVector::<T, N>::zeros(); CHAIN_TERMS + 1];
+    let mut e = SVector::<T, N>::zeros();
+    e[k] = T::one();
+    let terms = krylov(m, e, step, &mut v);
+    add_chain(s, &v, terms, qk, step);
+}
+
+/// White noise of density S (variance per input, per second) on the inputs, integrated exactly
+/// over the step: the integral of Phi B S B' Phi' with B the continuous input map; per input i,
+/// S_i / dt sum_jk c_jk (M^j g_i) (M^k g_i)' with g_i = B_i dt (`var_over_dt` is S / dt). An Euler
+/// step's Ju is dt B. A flow's is the integral of Phi B, dt W B with W = sum_k d_k M^k (d = 1,
+/// 1/2, -1/12, ...), so B dt = W^-1 Ju = sum_k (-1)^k M^k Ju / (k + 1), the series of
+/// log(I + M) M^-1. With M = 0 it is the earlier Ju S Ju' / dt. Generic over the scalar, as the
+/// walk is.
+pub(crate) fn add_density_input<T: RealField + Copy, const N: usize, const NU: usize>(
+    s: &mut SMatrix<T, N, N>,
+    m: &SMatrix<T, N, N>,
+    ju: &SMatrix<T, N, NU>,
+    var_over_dt: &SVector<T, NU>,
+    step: StepKind,
+) {
+    let mut v = [SVector::<T, N>::zeros(); CHAIN_TERMS + 1];
+    for i in (0..NU).filter(|&i| !var_over_dt[i].is_zero()) {
+        let g = match step {
+            // An Euler step's Ju is dt B itself.
+            StepKind::Euler | StepKind::Map => ju.column(i).into_owned(),
+            // A flow's is W dt B: g = W^-1 Ju_i, from the powers of M.
+            StepKind::Flow => {
+                let terms = krylov(m, ju.column(i).into_owned(), StepKind::Flow, &mut v);
+                let mut g = SVector::<T, N>::zeros();
+                for (n, vn) in v.iter().enumerate().take(terms) {
+                    let d = nalgebra::convert::<f64, T>(if n % 2 == 0 { 1.0 } else { -1.0 } / (n as f64 + 1.0));
+                    g += vn * d;
+                }
+                g
+            }
+        };
+        let terms = krylov(m, g, step, &mut v);
+        add_chain(s, &v, terms, var_over_dt[i], step);
     }
 }
 
@@ -205,7 +438,7 @@ mod tests {
         let eye = SMatrix::<f64, 2, 2>::identity();
         let added = |dt: f64| {
             let mut p = SMatrix::<f64, 2, 2>::zeros();
-            noise.add_to(&mut p, &eye, &(b * dt), noise.input_factor(dt), dt, &[true, true]);
+            noise.add_to(&mut p, &eye, &(b * dt), noise.input_factor(dt), dt, &[true, true], StepKind::Euler);
             p
         };
         // 1 / dt is finite at 1e-300 and infinite at 1e-310.
@@ -226,6 +459,118 @@ mod tests {
             assert!((got - want).abs().max() <= 1e-9 * want.abs().max() + 1e-322, "{dt}: {got:?} vs {want:?}");
         }
     }
+
+    use nalgebra::{DMatrix, Matrix4, Matrix4x2, Vector2, Vector4};
+
+    /// Van Loan's construction, the independent derivation: for dx = A x dt + G dw with
+    /// E[dw dw'] = Qc dt, exp([[-A, G Qc G'], [0, A']] dt) holds Phi(dt)' in its lower right block
+    /// and Phi(dt)^-1 Qd in its upper right, so Qd = F22' F12. Also Phi(dt) = exp(A dt) and the
+    /// integral of Phi B over the step, from exp([[A, B], [0, 0]] dt).
+    fn van_loan(
+        a: &Matrix4<f64>,
+        b: &Matrix4x2<f64>,
+        gqg: &Matrix4<f64>,
+        dt: f64,
+    ) -> (Matrix4<f64>, Matrix4x2<f64>, Matrix4<f64>) {
+        let mut big = DMatrix::<f64>::zeros(8, 8);
+        big.view_mut((0, 0), (4, 4)).copy_from(&(-a * dt));
+        big.view_mut((0, 4), (4, 4)).copy_from(&(gqg * dt));
+        big.view_mut((4, 4), (4, 4)).copy_from(&(a.transpose() * dt));
+        let f = big.exp();
+        let f22: Matrix4<f64> = f.view((4, 4), (4, 4)).into_owned().fixed_view::<4, 4>(0, 0).into_owned();
+        let f12: Matrix4<f64> = f.view((0, 4), (4, 4)).into_owned().fixed_view::<4, 4>(0, 0).into_owned();
+        let qd = f22.transpose() * f12;
+        let mut generator = DMatrix::<f64>::zeros(6, 6);
+        generator.view_mut((0, 0), (4, 4)).copy_from(&(a * dt));
+        generator.view_mut((0, 4), (4, 2)).copy_from(&(b * dt));
+        let e = generator.exp();
+        let phi: Matrix4<f64> = e.view((0, 0), (4, 4)).into_owned().fixed_view::<4, 4>(0, 0).into_owned();
+        let ju: Matrix4x2<f64> = e.view((0, 4), (4, 2)).into_owned().fixed_view::<4, 2>(0, 0).into_owned();
+        (phi, ju, (qd + qd.transpose()) * 0.5)
+    }
+
+    /// Three linear systems over a step: a chain of integrators (a bias into a heading into a
+    /// position, as the unicycle's), a damped oscillator with a bias on its rate (the pendulum's
+    /// friction), and a dense coupling; steps of 0.01 to 1 s.
+    fn systems() -> Vec<(&'static str, Matrix4<f64>, Matrix4x2<f64>)> {
+        let chain = Matrix4::new(0.0, 0.0, -0.8, 0.0, 0.0, 0.0, 0.6, 0.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, 0.0);
+        let oscillator =
+            Matrix4::new(0.0, 1.0, 0.0, 0.0, -0.4, -0.05, -1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+        let dense = Matrix4::new(-0.2, 0.3, 0.1, 0.0, 0.1, -0.3, 0.2, 0.05, 0.0, 0.2, -0.1, 0.3, 0.0, 0.0, 0.0, 0.0);
+        let b = Matrix4x2::new(1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0);
+        vec![
+            ("chain", chain, b),
+            ("oscillator", oscillator, Matrix4x2::new(0.0, 0.0, 1.0, 0.0, 0.0, 1.0, 0.0, 0.0)),
+            ("dense", dense, b),
+        ]
+    }
+
+    /// The truncation of the series at |M| = |J - I| (Frobenius), as measured: a step a fifth of the
+    /// time constants or shorter to the tolerance's nine digits, a long one to less.
+    fn bound(m: f64) -> f64 {
+        if m < 0.2 {
+            1e-8
+        } else if m < 0.6 {
+            1e-6
+        } else {
+            1e-3
+        }
+    }
+
+    /// The walk of each component, alone, against Van Loan's Qd, to `bound` of its largest entry,
+    /// and the input noise of each input alone; on a chain of integrators exactly (M nilpotent).
+    /// The walk of an Euler step too, against Van Loan's for its A = (J - I) / dt.
+    #[test]
+    fn the_exact_discretisation_is_van_loans() {
+        for (name, a, b) in systems() {
+            for dt in [0.01, 0.1, 1.0] {
+                for k in 0..4 {
+                    let mut e = Vector4::zeros();
+                    e[k] = 1.0;
+                    let (phi, _, want) = van_loan(&a, &b, &(e * e.transpose() * 0.3), dt);
+                    let mut got = Matrix4::zeros();
+                    add_density_walk(&mut got, &(phi - Matrix4::identity()), k, 0.3 * dt, StepKind::Flow);
+                    let got = (got + got.transpose()) * 0.5;
+                    let err = (got - want).abs().max() / want.abs().max();
+                    let bound = bound((phi - Matrix4::identity()).norm());
+                    assert!(err < bound, "{name}, dt {dt}, walk of {k}: {err:e}\n{got}\n{want}");
+                    let mut got = Matrix4::zeros();
+                    add_density_walk(&mut got, &(a * dt), k, 0.3 * dt, StepKind::Euler);
+                    let got = (got + got.transpose()) * 0.5;
+                    let err = (got - want).abs().max() / want.abs().max();
+                    assert!(err < 1e-7, "{name}, dt {dt}, walk of {k}, Euler: {err:e}");
+                    // The earlier form (two powers of M) misses what the chain carries further.
+                    if name == "chain" && k == 3 && dt == 1.0 {
+                        let m = phi - Matrix4::identity();
+                        let first = (e * e.transpose()
+                            + (m * e * e.transpose() + e * e.transpose() * m.transpose()) / 2.0
+                            + m * e * e.transpose() * m.transpose() / 3.0)
+                            * (0.3 * dt);
+                        assert!((first - want).abs().max() > 1e-3 * want.abs().max(), "the old form would do");
+                    }
+                }
+                for i in 0..2 {
+                    let s = if i == 0 { Vector2::new(0.2, 0.0) } else { Vector2::new(0.0, 0.5) };
+                    let (phi, ju, want) = van_loan(&a, &b, &(b * Matrix2::from_diagonal(&s) * b.transpose()), dt);
+                    let mut got = Matrix4::zeros();
+                    add_density_input(&mut got, &(phi - Matrix4::identity()), &ju, &(s / dt), StepKind::Flow);
+                    let got = (got + got.transpose()) * 0.5;
+                    let err = (got - want).abs().max() / want.abs().max();
+                    let bound = bound((phi - Matrix4::identity()).norm());
+                    assert!(err < bound, "{name}, dt {dt}, input {i}: {err:e}\n{got}\n{want}");
+                    // An Euler step of the same system (J = I + A dt, Ju = B dt) integrates the
+                    // noise over exp(A s), Van Loan's, to the series' truncation.
+                    let mut got = Matrix4::zeros();
+                    add_density_input(&mut got, &(a * dt), &(b * dt), &(s / dt), StepKind::Euler);
+                    let got = (got + got.transpose()) * 0.5;
+                    let err = (got - want).abs().max() / want.abs().max();
+                    assert!(err < 1e-7, "{name}, dt {dt}, input {i}, Euler: {err:e}");
+                }
+            }
+        }
+    }
+
+    use nalgebra::Matrix2;
 
     #[test]
     fn conversions_match_the_per_step_forms_on_their_step() {

@@ -60,6 +60,13 @@ pub fn expand(model: &Model) -> TokenStream {
     let filters = model.filters.iter().zip(&decl.filters).map(|(f, d)| expand_filter(model, f, d));
     let name_str = name.to_string();
     let rotations = decl.rotations().map(|(_, start)| lit(start));
+    // What the step is of the continuous system (see `Model::STEP`): an RK4 step its flow, an
+    // Euler step x + dt g, a discrete `process(dt)` a map.
+    let step = match decl.process.as_ref().map(|p| &p.kind) {
+        Some(crate::ast::Discretisation::Rk4) => quote!(#rt::StepKind::Flow),
+        Some(crate::ast::Discretisation::Euler) => quote!(#rt::StepKind::Euler),
+        _ => quote!(#rt::StepKind::Map),
+    };
 
     quote! {
         #(#docs)*
@@ -85,6 +92,7 @@ pub fn expand(model: &Model) -> TokenStream {
             #process
             #linearise_process
             const ROTATIONS: &'static [usize] = &[#(#rotations),*];
+            const STEP: #rt::StepKind = #step;
             fn validate_noise(noise: &#noise_ty) -> ::core::result::Result<(), #rt::EstimatorError> {
                 #( #rt::check_observation_noise(&noise.#noise_fields)?; )*
                 Ok(())

@@ -48,9 +48,12 @@ fn generated_bias_filter_equals_the_hand_written_one() {
     }
 }
 
+/// Without a random walk: the hand-written filter integrates a walk over the step to first order
+/// only, where the generated RK4 filter integrates it exactly (`tests/tests/noise_units.rs`
+/// checks that against Van Loan's construction on this pendulum).
 #[test]
 fn generated_pendulum_filter_equals_the_hand_written_one() {
-    let (r, drift) = (1e-3f64, 1e-5);
+    let (r, drift) = (1e-3f64, 0.0);
     let mut generated = FrictionEkf::new(FrictionEkfInit {
         mean: FrictionEkfAugmented { theta: 2.5, omega: 0.0, k1: 1e-4 },
         std: FrictionEkfAugmented { theta: 0.01, omega: 0.1, k1: 1e-4 },

@@ -294,6 +294,10 @@ where
                         &x,
                     );
                     let mut next = j * cov * j.transpose();
+                    // The noise integrated over the step as the filter's is (`noise`), built up
+                    // apart and added to P once.
+                    let m = j - SMatrix::<T, NX, NX>::identity();
+                    let mut built = SMatrix::<T, NX, NX>::zeros();
                     if dt > 0.0 && qu.iter().any(|v| v.re() > 0.0) {
                         let (_, ju) = jacobian(
                             |ud: SVector<DualVec<T, nalgebra::Const<NU>>, NU>| {
@@ -301,13 +305,22 @@ where
                             },
                             &u.map(c),
                         );
-                        let s = SMatrix::<T, NU, NU>::from_diagonal(&qu.component_mul(&qu).map(|v| v / c(dt)));
-                        next += ju * s * ju.transpose();
+                        let s = qu.component_mul(&qu).map(|v| v / c(dt));
+                        if M::STEP == crate::model::StepKind::Map {
+                            next += ju * SMatrix::<T, NU, NU>::from_diagonal(&s) * ju.transpose();
+                        } else {
+                            crate::noise::add_density_input(&mut built, &m, &ju, &s, M::STEP);
+                        }
                     }
-                    // The random walk of each state over the step, integrated as the filter does.
+                    // The random walk of each state over the step.
                     for k in (0..NX).filter(|&k| q[k].re() > 0.0) {
-                        crate::covariance::add_walk(&mut next, &j, k, q[k] * q[k] * c(dt), &[true; NX]);
+                        if M::STEP == crate::model::StepKind::Map {
+                            crate::covariance::add_walk(&mut next, &j, k, q[k] * q[k] * c(dt), &[true; NX]);
+                        } else {
+                            crate::noise::add_density_walk(&mut built, &m, k, q[k] * q[k] * c(dt), M::STEP);
+                        }
                     }
+                    crate::noise::add_symmetric(&mut next, &built);
                     x = fx;
                     wrap(&mut x, &state_angles);
                     cov = (next + next.transpose()) * c(0.5);
