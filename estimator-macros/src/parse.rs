@@ -110,16 +110,16 @@ impl Parse for ModelDecl {
                     let name: Ident = content.parse()?;
                     let args;
                     parenthesized!(args in content);
-                    let data = Punctuated::<Ident, Token![,]>::parse_terminated_with(&args, |input| {
-                        let name: Ident = input.parse()?;
-                        if input.peek(syn::token::Bracket) {
-                            return Err(input
-                                .error(format!("observation data are scalars: write `{name}_x, {name}_y, {name}_z`")));
+                    // A datum is a name or a vector `c[3]`, which declares c_x, c_y, c_z (in that order).
+                    let mut data = Vec::new();
+                    while !args.is_empty() {
+                        let (name, vector) = parse_declared_names(&args, &mut groups, false)?;
+                        data.extend(vector.unwrap_or_else(|| vec![name]));
+                        if args.is_empty() {
+                            break;
                         }
-                        Ok(name)
-                    })?
-                    .into_iter()
-                    .collect();
+                        args.parse::<Token![,]>()?;
+                    }
                     let body = parse_body(&content)?;
                     model.observations.push(ObservationDecl { docs, name, data, body });
                 }
@@ -279,6 +279,13 @@ fn parse_declared_names(
     if !input.peek(syn::token::Bracket) {
         return Ok((name, None));
     }
+    let components = vector_components(input, &name)?;
+    groups.push(VectorGroup { name: name.clone(), components: components.clone(), param, rotation: false });
+    Ok((name, Some(components)))
+}
+
+/// `[3]` after `name`: name_x, name_y, name_z.
+fn vector_components(input: ParseStream, name: &Ident) -> syn::Result<Vec<Ident>> {
     let inner;
     let brackets = syn::bracketed!(inner in input);
     let wrong = || {
@@ -291,9 +298,7 @@ fn parse_declared_names(
     if len.base10_parse::<usize>().ok() != Some(3) || !inner.is_empty() {
         return Err(wrong());
     }
-    let components: Vec<Ident> = AXES.iter().map(|a| Ident::new(&format!("{name}_{a}"), name.span())).collect();
-    groups.push(VectorGroup { name: name.clone(), components: components.clone(), param, rotation: false });
-    Ok((name, Some(components)))
+    Ok(AXES.iter().map(|a| Ident::new(&format!("{name}_{a}"), name.span())).collect())
 }
 
 /// One entry of a `states` or `inputs` list: a name, a vector `b[3]`, or (states only) a
@@ -437,6 +442,35 @@ fn parse_body(input: ParseStream) -> syn::Result<Vec<Stmt>> {
             };
             let (docs, angle) = split_attrs(attrs)?;
             let name: Ident = content.parse()?;
+            if content.peek(syn::token::Bracket) {
+                // `f[3] = [fx, fy, fz];`: three equations, f_x, f_y, f_z. Anything else in brackets
+                // (`f[0] = ...`) is `component_target`'s error.
+                let fork = content.fork();
+                if !(vector_components(&fork, &name).is_ok() && fork.peek(Token![=])) {
+                    component_target(&content, &name)?;
+                }
+                let components = vector_components(&content, &name)?;
+                content.parse::<Token![=]>()?;
+                let expr: Expr = content.parse()?;
+                end_of_statement(&content, &expr)?;
+                let Expr::Array(array) = &expr else {
+                    return Err(syn::Error::new_spanned(
+                        &expr,
+                        format!("`{name}[3]` takes three equations as `[x, y, z]`"),
+                    ));
+                };
+                if array.elems.len() != 3 {
+                    return Err(syn::Error::new_spanned(
+                        array,
+                        format!("`{name}[3]` takes three equations, `[x, y, z]`, one per component"),
+                    ));
+                }
+                for (c, e) in components.into_iter().zip(array.elems.iter()) {
+                    let target = Var { docs: docs.clone(), name: c, angle: angle.clone(), positive: positive.clone() };
+                    stmts.push(Stmt::Assign { target, expr: Box::new(e.clone()) });
+                }
+                continue;
+            }
             component_target(&content, &name)?;
             compound_assignment(&content, &name)?;
             content.parse::<Token![=]>()?;
@@ -472,8 +506,7 @@ fn component_target(input: ParseStream, name: &Ident) -> syn::Result<()> {
     }
     if input.peek(syn::token::Bracket) {
         return Err(input.error(format!(
-            "an equation assigns one scalar: write each component's, `{name}_x = ...;`, and so on (outputs and \
-             observation data are scalars)"
+            "an equation assigns one scalar, `{name}_x = ...;`, or a vector's three, `{name}[3] = [x, y, z];`"
         )));
     }
     Ok(())

@@ -127,3 +127,94 @@ fn less_common_methods_differentiate_correctly() {
         assert!((h[0] - expected).abs() < 1e-14);
     }
 }
+
+mod vectors {
+    //! Vector outputs and vector data: `f[3] = [x, y, z];` is three equations f_x, f_y, f_z, and
+    //! `Heading(c[3])` the data c_x, c_y, c_z, so this model is `models::attitude` written
+    //! compactly, and its filter equals that one's step for step.
+    use estimator_core::KalmanFilter;
+    use estimator_core::{InputNoise, ProcessNoise};
+
+    estimator_core::model! {
+        pub model CompactAttitude {
+            states { #[rotation] q }
+            inputs { w[3] }
+            params { b[3] = 0.0, g = 9.81 }
+            dynamics(rk4) {
+                let wx = w_x - b_x;
+                let wy = w_y - b_y;
+                let wz = w_z - b_z;
+                q_w = -0.5 * (q_x * wx + q_y * wy + q_z * wz);
+                q_x = 0.5 * (q_w * wx + q_y * wz - q_z * wy);
+                q_y = 0.5 * (q_w * wy - q_x * wz + q_z * wx);
+                q_z = 0.5 * (q_w * wz + q_x * wy - q_y * wx);
+            }
+            observation Gravity() {
+                f[3] = [
+                    g * 2.0 * (q_x * q_z - q_w * q_y),
+                    g * 2.0 * (q_y * q_z + q_w * q_x),
+                    g * (1.0 - 2.0 * (q_x * q_x + q_y * q_y)),
+                ];
+            }
+            observation Heading(c[3]) {
+                let east = 2.0 * (q_x * q_y + q_w * q_z) * c_x + (1.0 - 2.0 * (q_x * q_x + q_z * q_z)) * c_y
+                    + 2.0 * (q_y * q_z - q_w * q_x) * c_z;
+                let north = (1.0 - 2.0 * (q_y * q_y + q_z * q_z)) * c_x + 2.0 * (q_x * q_y - q_w * q_z) * c_y
+                    + 2.0 * (q_x * q_z + q_w * q_y) * c_z;
+                #[angle] azimuth = east.atan2(north);
+            }
+            filter CompactEkf estimates { b }
+        }
+    }
+
+    #[test]
+    fn vector_outputs_and_data_are_their_components() {
+        use models::attitude as scalar;
+        assert_eq!(<Gravity as estimator_core::NamedVector<3>>::NAMES, ["f_x", "f_y", "f_z"]);
+        assert_eq!(<HeadingData as estimator_core::NamedVector<3>>::NAMES, ["c_x", "c_y", "c_z"]);
+        let q = [0.9, 0.1, -0.3, (1.0f64 - 0.81 - 0.01 - 0.09).sqrt()];
+        let mut compact = CompactEkf::new(CompactEkfInit {
+            mean: CompactEkfAugmented { q_w: q[0], q_x: q[1], q_y: q[2], q_z: q[3], ..Default::default() },
+            std: CompactEkfTangent { q_x: 0.1, q_y: 0.1, q_z: 0.1, b_x: 0.01, b_y: 0.01, b_z: 0.01 },
+            process_noise: ProcessNoise::default(),
+            input_noise: InputNoise::Density(CompactAttitudeInput { w_x: 1e-3, w_y: 1e-3, w_z: 1e-3 }),
+            params: CompactAttitudeParams::default(),
+            noise: CompactAttitudeNoise {
+                gravity: Gravity { f_x: 0.05, f_y: 0.05, f_z: 0.05 },
+                heading: Heading { azimuth: 0.02 },
+            },
+        })
+        .expect("valid");
+        let mut reference = scalar::GyroBiasEkf::new(scalar::GyroBiasEkfInit {
+            mean: scalar::GyroBiasEkfAugmented { q_w: q[0], q_x: q[1], q_y: q[2], q_z: q[3], ..Default::default() },
+            std: scalar::GyroBiasEkfTangent { q_x: 0.1, q_y: 0.1, q_z: 0.1, b_x: 0.01, b_y: 0.01, b_z: 0.01 },
+            process_noise: ProcessNoise::default(),
+            input_noise: InputNoise::Density(scalar::AttitudeInput { w_x: 1e-3, w_y: 1e-3, w_z: 1e-3 }),
+            params: scalar::AttitudeParams::default(),
+            noise: scalar::AttitudeNoise {
+                gravity: scalar::Gravity { f_x: 0.05, f_y: 0.05, f_z: 0.05 },
+                heading: scalar::Heading { azimuth: 0.02 },
+            },
+        })
+        .expect("valid");
+        for k in 0..200 {
+            let t = k as f64 * 0.01;
+            let w = [0.3 * t.cos(), -0.2, 0.25 * t.sin()];
+            compact.predict(&CompactAttitudeInput { w_x: w[0], w_y: w[1], w_z: w[2] }, 0.01).expect("predict");
+            reference.predict(&scalar::AttitudeInput { w_x: w[0], w_y: w[1], w_z: w[2] }, 0.01).expect("predict");
+            let f = [0.3 + 0.01 * t, -0.2, 9.7];
+            compact.update(&Gravity { f_x: f[0], f_y: f[1], f_z: f[2] }, &GravityData {}).expect("gravity");
+            reference
+                .update(&scalar::Gravity { f_x: f[0], f_y: f[1], f_z: f[2] }, &scalar::GravityData {})
+                .expect("gravity");
+            if k % 20 == 19 {
+                let c = HeadingData { c_x: 0.0, c_y: 1.0, c_z: 0.0 };
+                compact.update(&Heading { azimuth: 0.4 }, &c).expect("heading");
+                let c = scalar::HeadingData { c_x: 0.0, c_y: 1.0, c_z: 0.0 };
+                reference.update(&scalar::Heading { azimuth: 0.4 }, &c).expect("heading");
+            }
+        }
+        assert_eq!(compact.mean(), reference.mean());
+        assert_eq!(compact.covariance(), reference.covariance());
+    }
+}
