@@ -570,6 +570,27 @@ mod tests {
         }
     }
 
+    /// Where the series stops: on M = eps I with g = e_1, v_n = eps^n e_1 against the tolerance
+    /// 1e-9 / |c_n0| (Flow: 1/2, 1/12, 1/24, 19/720; Euler: 1 / n!). At eps = 0.01, v_3 = 1e-6 is
+    /// above both kinds' tolerances and v_4 = 1e-8 below (Flow 3.8e-8, Euler 2.4e-8), so four
+    /// vectors are kept; at 0.9 (a flow) or 10 (Euler, whose weights fall as 1 / (n + 1)!) it never stops,
+    /// 13; on a chain of two integrators it ends at the
+    /// exact zero, 3; on M = 0 at once, 1.
+    #[test]
+    fn the_series_stops_where_its_terms_are_negligible() {
+        let e1 = Vector4::new(1.0, 0.0, 0.0, 0.0);
+        let mut v = [Vector4::zeros(); CHAIN_TERMS + 1];
+        for step in [StepKind::Flow, StepKind::Euler] {
+            assert_eq!(krylov(&(Matrix4::identity() * 0.01), e1, step, &mut v), 4, "{step:?}");
+            assert!((v[3] - e1 * 1e-6).norm() < 1e-20);
+            let never = if step == StepKind::Flow { 0.9 } else { 10.0 };
+            assert_eq!(krylov(&(Matrix4::identity() * never), e1, step, &mut v), CHAIN_TERMS + 1, "{step:?}");
+            let chain = Matrix4::new(0.0, 0.3, 0.0, 0.0, 0.0, 0.0, 0.2, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+            assert_eq!(krylov(&chain, Vector4::new(0.0, 0.0, 1.0, 0.0), step, &mut v), 3, "{step:?}");
+            assert_eq!(krylov(&Matrix4::zeros(), e1, step, &mut v), 1, "{step:?}");
+        }
+    }
+
     use nalgebra::Matrix2;
 
     #[test]
