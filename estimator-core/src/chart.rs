@@ -95,11 +95,6 @@ impl<const M: usize, const N: usize> Chart<M, N> {
 
     /// Each rotation: the tangent index of its first axis and the mean index of its q_w.
     pub fn rotations(&self) -> impl Iterator<Item = (usize, usize)> + '_ {
-        self.rotation_slots()
-    }
-
-    /// The tangent index of each rotation's first axis, with its mean index.
-    fn rotation_slots(&self) -> impl Iterator<Item = (usize, usize)> + '_ {
         self.slots.iter().enumerate().filter_map(|(t, s)| match *s {
             Slot::Rotation { start, axis: 0 } => Some((t, start)),
             _ => None,
@@ -109,7 +104,7 @@ impl<const M: usize, const N: usize> Chart<M, N> {
     /// `x` with every quaternion scaled to unit norm.
     pub(crate) fn normalise(&self, x: &SVector<f64, M>) -> SVector<f64, M> {
         let mut out = *x;
-        for (_, start) in self.rotation_slots() {
+        for (_, start) in self.rotations() {
             let q = Self::quaternion(x, start);
             Self::set_quaternion(&mut out, start, &(q / q.norm()));
         }
@@ -128,7 +123,7 @@ impl<const M: usize, const N: usize> Chart<M, N> {
                 }
             }
         }
-        for (t, start) in self.rotation_slots() {
+        for (t, start) in self.rotations() {
             let q = multiply(&Self::quaternion(x, start), &exp(&Self::axes(d, t)));
             Self::set_quaternion(&mut out, start, &(q / q.norm()));
         }
@@ -163,7 +158,7 @@ impl<const M: usize, const N: usize> Chart<M, N> {
                 e[(index, t)] = 1.0;
             }
         }
-        for (t, start) in self.rotation_slots() {
+        for (t, start) in self.rotations() {
             let half = xi(&Self::quaternion(x, start)) * 0.5;
             e.fixed_view_mut::<4, 3>(start, t).copy_from(&half);
         }
@@ -180,7 +175,7 @@ impl<const M: usize, const N: usize> Chart<M, N> {
                 d[(t, index)] = 1.0;
             }
         }
-        for (t, start) in self.rotation_slots() {
+        for (t, start) in self.rotations() {
             let q = Self::quaternion(y, start);
             let norm = q.norm();
             let block = xi(&(q / norm)).transpose() * (2.0 / norm);
@@ -195,7 +190,7 @@ impl<const M: usize, const N: usize> Chart<M, N> {
     /// I - [d x] / 2 to first order). The identity elsewhere.
     pub(crate) fn reset(&self, d: &SVector<f64, N>) -> SMatrix<f64, N, N> {
         let mut g = SMatrix::<f64, N, N>::identity();
-        for (t, _) in self.rotation_slots() {
+        for (t, _) in self.rotations() {
             g.fixed_view_mut::<3, 3>(t, t).copy_from(&right_jacobian(&Self::axes(d, t)));
         }
         g

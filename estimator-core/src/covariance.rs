@@ -66,15 +66,16 @@ pub(crate) fn propagate<const N: usize>(
 }
 
 /// Adds B diag(q) B' where B is zero outside the `moving` rows (Ju Qu Ju').
-pub(crate) fn add_input_noise<const N: usize, const NU: usize>(
-    p: &mut SMatrix<f64, N, N>,
-    b: &SMatrix<f64, N, NU>,
-    q: &SVector<f64, NU>,
+/// Generic over the scalar, as [`add_walk`] is.
+pub(crate) fn add_input_noise<T: nalgebra::RealField + Copy, const N: usize, const NU: usize>(
+    p: &mut SMatrix<T, N, N>,
+    b: &SMatrix<T, N, NU>,
+    q: &SVector<T, NU>,
     moving: &[bool; N],
 ) {
     for i in (0..N).filter(|&i| moving[i]) {
         for a in (0..=i).filter(|&a| moving[a]) {
-            let v: f64 = (0..NU).map(|u| b[(a, u)] * q[u] * b[(i, u)]).sum();
+            let v = (0..NU).fold(T::zero(), |acc, u| acc + b[(a, u)] * q[u] * b[(i, u)]);
             p[(a, i)] += v;
             if a != i {
                 p[(i, a)] += v;
@@ -286,6 +287,23 @@ mod tests {
         add_input_noise(&mut p, &b, &q, &moving);
         let dense = spd() + b * Matrix2::from_diagonal(&q) * b.transpose();
         assert!((p - dense).norm() < 1e-15);
+    }
+
+    #[test]
+    fn the_first_order_walk_equals_the_dense_terms() {
+        let j = Matrix4::new(1.0, 0.0, -0.3, 0.0, 0.0, 1.0, 0.7, 0.0, 0.0, 0.0, 1.0, -0.01, 0.0, 0.0, 0.0, 1.0);
+        let moving = [true, true, true, false];
+        // The walk of the still component 3 and of the moving component 2.
+        for k in [3, 2] {
+            let mut p = spd();
+            add_walk(&mut p, &j, k, 0.5, &moving);
+            let mut m = j.column(k).into_owned();
+            m[k] -= 1.0;
+            let e = Matrix4::identity().column(k).into_owned();
+            let dense = spd()
+                + (m * m.transpose() / 3.0 + (m * e.transpose() + e * m.transpose()) / 2.0 + e * e.transpose()) * 0.5;
+            assert!((p - dense).norm() < 1e-15, "k = {k}");
+        }
     }
 
     use nalgebra::Matrix2;

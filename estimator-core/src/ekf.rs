@@ -70,6 +70,7 @@ where
     params: SVector<f64, NP>,
     step_noise: StepNoise<N, NU>,
     repairs: u64,
+    coarse_noise: u64,
     jacobians: Jacobians,
     noise: <F::Model as Model<NX, NU, NP>>::Noise,
     _filter: PhantomData<F>,
@@ -199,6 +200,7 @@ where
             params: checked.params,
             step_noise: checked.noise,
             repairs: 0,
+            coarse_noise: 0,
             jacobians: Jacobians::Generated,
             noise: init.noise,
             _filter: PhantomData,
@@ -416,6 +418,14 @@ where
         (g(&self.x), jac)
     }
 
+    /// How many steps took their density noise to first order because the exact series could
+    /// not be summed (a step as long as the model's time constants, |J - I| near or beyond 1;
+    /// [`crate::noise`]). Such a step's noise is the earlier approximation, not step-invariant:
+    /// predict in shorter steps (the replay's `max_step`) to avoid it.
+    pub fn coarse_noise_steps(&self) -> u64 {
+        self.coarse_noise
+    }
+
     /// The error truth (-) X on the tangent space, by name, in the filter's own coordinates: a
     /// rotation's is the rotation vector of X^-1 truth, in rad about the body axes. Angles wrapped.
     pub fn error(&self, truth: &F::Augmented) -> F::Tangent {
@@ -505,7 +515,7 @@ where
         let input_factor = self.step_noise.input_factor(dt);
         let jac = self.linearise_step(&u, dt, input_factor.is_some());
         let mut p = covariance::propagate(&self.p, &jac.state, &Self::MOVING);
-        self.step_noise.add_to(
+        let summed = self.step_noise.add_to(
             &mut p,
             &jac.state,
             &jac.input,
@@ -516,7 +526,9 @@ where
         );
         let mut x = jac.mean;
         wrap_angles(&mut x, &<F::Augmented as NamedVector<M>>::ANGLES);
-        self.commit("predict", x, p)
+        self.commit("predict", x, p)?;
+        self.coarse_noise += u64::from(!summed);
+        Ok(())
     }
 
     fn transition_jacobian(&self, u: &<F::Model as Model<NX, NU, NP>>::Input, dt: f64) -> SMatrix<f64, N, N> {

@@ -116,13 +116,8 @@ impl<const N: usize, const NU: usize> StepNoise<N, NU> {
 
     /// Adds the step's noise to P = J P J': the input noise through Ju (with `input_factor`'s
     /// factor), and the random walk. Per step the walk is diag((rate dt)^2) and a per-sample input
-    /// noise Ju diag(sigma^2) Ju'. As densities, for a model declared with its dynamics
-    /// (`StepKind::Euler`, `StepKind::Flow`), both are integrated exactly over the step
-    /// ([`add_density_walk`], [`add_density_input`]): the covariance that white noise builds up
-    /// within the step through every link it feeds (a gyro's noise into the heading, and the heading
-    /// into the position), so that slicing a step finer leaves P where it was. For a discrete map
-    /// (`StepKind::Map`), whose motion within the step is not declared, to first order: the walk
-    /// with the one link it feeds, the input as Ju S Ju' / dt.
+    /// noise Ju diag(sigma^2) Ju'; as densities, [`add_density_noise`]'s. Returns false where the
+    /// densities' exact series could not be summed and took the first-order form.
     // The step's Jacobians, its length, its mask and its kind: what the noise is integrated over.
     #[allow(clippy::too_many_arguments)]
     #[inline(always)]
@@ -135,37 +130,84 @@ impl<const N: usize, const NU: usize> StepNoise<N, NU> {
         dt: f64,
         moving: &[bool; N],
         step: StepKind,
-    ) {
-        // M = J - I, which the density forms integrate the noise over (zero in the still rows),
-        // and what they build up, added to P once.
-        let m = j - SMatrix::<f64, N, N>::identity();
-        let mut built = SMatrix::<f64, N, N>::zeros();
+    ) -> bool {
+        let mut density_input = None;
         if let Some(factor) = input_factor {
             match self.input_scaling {
-                // A map's first-order reading: Ju S Ju' / dt.
-                Scaling::Density if factor.is_finite() && step == StepKind::Map => {
-                    crate::covariance::add_input_noise(p, ju, &(self.input_var * factor), moving);
-                }
-                Scaling::Density if factor.is_finite() => {
-                    add_density_input(&mut built, &m, ju, &(self.input_var * factor), step);
-                }
+                Scaling::Density if factor.is_finite() => density_input = Some(self.input_var * factor),
                 Scaling::Density => Self::add_short_step_input_noise(p, ju, &self.input_var, dt, moving),
-                Scaling::PerStep => crate::covariance::add_input_noise(p, ju, &(self.input_var * factor), moving),
+                // Per sample the factor is 1: Ju diag(sigma^2) Ju'.
+                Scaling::PerStep => crate::covariance::add_input_noise(p, ju, &self.input_var, moving),
             }
         }
-        for k in (0..N).filter(|&k| self.walk[k] != 0.0) {
-            let s = self.walk[k];
-            match self.walk_scaling {
-                Scaling::PerStep => p[(k, k)] += (s * dt) * (s * dt),
-                // One channel per component that walks (usually a parameter or two).
-                Scaling::Density if step == StepKind::Map => crate::covariance::add_walk(p, j, k, s * s * dt, moving),
-                Scaling::Density => add_density_walk(&mut built, &m, k, s * s * dt, step),
+        let density_walk = self.walk_scaling == Scaling::Density;
+        let summed = add_density_noise(
+            p,
+            j,
+            density_input.as_ref().map(|s| (ju, s)),
+            density_walk.then_some((&self.walk, dt)),
+            moving,
+            step,
+        );
+        if !density_walk {
+            for k in (0..N).filter(|&k| self.walk[k] != 0.0) {
+                let s = self.walk[k];
+                p[(k, k)] += (s * dt) * (s * dt);
             }
         }
-        if step != StepKind::Map {
+        summed
+    }
+}
+
+/// The density noise of one step of `step`'s kind added to P: the inputs' S / dt through Ju, if
+/// given, then the walk sigma_k^2 dt of each component with a nonzero sigma, if given. For a
+/// model declared with its dynamics (`StepKind::Euler`, `StepKind::Flow`) both are integrated
+/// exactly over the step ([`add_density_walk`], [`add_density_input`]): the covariance that white
+/// noise builds up within the step through every link it feeds (a gyro's noise into the heading,
+/// and the heading into the position), so that slicing a step finer leaves P where it was. For a
+/// discrete map (`StepKind::Map`), whose motion within the step is not declared, and for a step
+/// too long for the series to be summed (it returns false then), to first order: the walk with
+/// the one link it feeds, the input as Ju S Ju' / dt. The filter and the batch likelihood (in
+/// dual numbers) both take their noise from here.
+pub(crate) fn add_density_noise<T: RealField + Copy, const N: usize, const NU: usize>(
+    p: &mut SMatrix<T, N, N>,
+    j: &SMatrix<T, N, N>,
+    input: Option<(&SMatrix<T, N, NU>, &SVector<T, NU>)>,
+    walk: Option<(&SVector<T, N>, T)>,
+    moving: &[bool; N],
+    step: StepKind,
+) -> bool {
+    let mut summed = true;
+    if step != StepKind::Map && (input.is_some() || walks(walk).next().is_some()) {
+        // M = J - I (zero in the still rows), and what the series build up, added to P once.
+        let m = j - SMatrix::<T, N, N>::identity();
+        let mut built = SMatrix::<T, N, N>::zeros();
+        if let Some((ju, s)) = input {
+            summed &= add_density_input(&mut built, &m, ju, s, step);
+        }
+        for (k, q) in walks(walk) {
+            summed &= add_density_walk(&mut built, &m, k, q, step);
+        }
+        if summed {
             add_symmetric(p, &built);
+            return true;
         }
     }
+    if let Some((ju, s)) = input {
+        crate::covariance::add_input_noise(p, ju, s, moving);
+    }
+    for (k, q) in walks(walk) {
+        crate::covariance::add_walk(p, j, k, q, moving);
+    }
+    summed
+}
+
+/// The walk's components with a nonzero sigma, and their q_k = sigma_k^2 dt.
+fn walks<T: RealField + Copy, const N: usize>(
+    walk: Option<(&SVector<T, N>, T)>,
+) -> impl Iterator<Item = (usize, T)> + '_ {
+    walk.into_iter()
+        .flat_map(|(sigma, dt)| (0..N).filter(|&k| !sigma[k].is_zero()).map(move |k| (k, sigma[k] * sigma[k] * dt)))
 }
 
 /// The most powers of M = J - I the exact discretisation takes. Where the noise feeds a chain of
@@ -222,7 +264,7 @@ const EXP_CHAIN: [[f64; CHAIN_TERMS + 1]; CHAIN_TERMS + 1] = {
 const fn chain(step: StepKind) -> &'static [[f64; CHAIN_TERMS + 1]; CHAIN_TERMS + 1] {
     match step {
         StepKind::Flow => &CHAIN,
-        // A map takes the first two terms alone (`StepNoise::add_to`), the same in both tables.
+        // A map never reaches the series (`add_density_noise` takes its first-order form).
         StepKind::Euler | StepKind::Map => &EXP_CHAIN,
     }
 }
@@ -232,49 +274,43 @@ const fn chain(step: StepKind) -> &'static [[f64; CHAIN_TERMS + 1]; CHAIN_TERMS 
 /// an ordinary step (|M| about 0.005 at 200 Hz: four terms, where the earlier form took two).
 const CHAIN_TOLERANCE: f64 = 1e-9;
 
-/// `CHAIN_TOLERANCE` over each term's weight |c_n0|, per kind of step.
-const FLOW_TOLERANCE: [f64; CHAIN_TERMS + 1] = tolerances(StepKind::Flow);
-const EULER_TOLERANCE: [f64; CHAIN_TERMS + 1] = tolerances(StepKind::Euler);
-
-const fn tolerances(step: StepKind) -> [f64; CHAIN_TERMS + 1] {
-    let mut t = [0.0; CHAIN_TERMS + 1];
-    let mut n = 0;
-    while n <= CHAIN_TERMS {
-        let c = chain(step)[n][0];
-        t[n] = CHAIN_TOLERANCE / if c < 0.0 { -c } else { c };
-        n += 1;
-    }
-    t
-}
-
 /// The vectors v_j = M^j g, j = 0, 1, ..., for M = J - I (zero in the rows the step leaves still):
 /// until
 /// one is exactly zero, or every component of it, weighted by its term's coefficient, is below
-/// `CHAIN_TOLERANCE` of that component's largest earlier value (so the test does not mix units),
-/// or `CHAIN_TERMS`. Returns how many.
+/// `CHAIN_TOLERANCE` of that component's largest weighted earlier value (so the test does not mix units),
+/// or `CHAIN_TERMS`. Returns how many, and whether the series counts as summed.
 fn krylov<T: RealField + Copy, const N: usize>(
     m: &SMatrix<T, N, N>,
     g: SVector<T, N>,
     step: StepKind,
     v: &mut [SVector<T, N>; CHAIN_TERMS + 1],
-) -> usize {
+) -> (usize, bool) {
+    // Each term weighted by its coefficient c_n0 (1 / (n + 1)! for an Euler step), component by
+    // component, against the largest weighted term so far.
+    let weight = |n: usize| nalgebra::convert::<f64, T>(chain(step)[n][0].abs());
     let mut largest = g.map(|x| x.abs());
     v[0] = g;
+    let negligible = |n: usize, x: &SVector<T, N>, largest: &SVector<T, N>, tolerance: f64| {
+        let (w, tol) = (weight(n), nalgebra::convert::<f64, T>(tolerance));
+        x.iter().zip(largest.iter()).all(|(x, l)| x.abs() * w <= tol * *l)
+    };
     for n in 1..=CHAIN_TERMS {
         let next = m * v[n - 1];
-        // The term's weight in the series: c_n0 (1 / n! for an Euler step).
-        let tol = nalgebra::convert::<f64, T>(match step {
-            StepKind::Flow => FLOW_TOLERANCE[n],
-            StepKind::Euler | StepKind::Map => EULER_TOLERANCE[n],
-        });
-        if next.iter().zip(largest.iter()).all(|(x, l)| x.abs() <= tol * *l) {
-            return n;
+        if negligible(n, &next, &largest, CHAIN_TOLERANCE) {
+            return (n, true);
         }
-        largest.zip_apply(&next, |l, x| *l = l.max(x.abs()));
+        largest.zip_apply(&next, |l, x| *l = l.max(x.abs() * weight(n)));
         v[n] = next;
     }
-    CHAIN_TERMS + 1
+    // Every term kept: summed where the last one is below `SUMMED`, not where the series
+    // converges too slowly or diverges (|M| near or beyond 1: a step as long as the model's
+    // time constants).
+    (CHAIN_TERMS + 1, negligible(CHAIN_TERMS, &v[CHAIN_TERMS], &largest, SUMMED))
 }
+
+/// Where every term is kept, the series counts as summed if its last weighted term is below this
+/// fraction of the largest: the truncation then stays about as small.
+const SUMMED: f64 = 1e-3;
 
 /// Adds to S q sum_jk c_jk v_j v_k' = q times the integral over the step of Phi g g' Phi', with
 /// Phi(tau) the linearised step's transition over a fraction tau of it (J^tau for a flow,
@@ -336,12 +372,13 @@ pub(crate) fn add_density_walk<T: RealField + Copy, const N: usize>(
     k: usize,
     qk: T,
     step: StepKind,
-) {
+) -> bool {
     let mut v = [SVector::<T, N>::zeros(); CHAIN_TERMS + 1];
     let mut e = SVector::<T, N>::zeros();
     e[k] = T::one();
-    let terms = krylov(m, e, step, &mut v);
+    let (terms, summed) = krylov(m, e, step, &mut v);
     add_chain(s, &v, terms, qk, step);
+    summed
 }
 
 /// White noise of density S (variance per input, per second) on the inputs, integrated exactly
@@ -357,15 +394,17 @@ pub(crate) fn add_density_input<T: RealField + Copy, const N: usize, const NU: u
     ju: &SMatrix<T, N, NU>,
     var_over_dt: &SVector<T, NU>,
     step: StepKind,
-) {
+) -> bool {
     let mut v = [SVector::<T, N>::zeros(); CHAIN_TERMS + 1];
+    let mut summed = true;
     for i in (0..NU).filter(|&i| !var_over_dt[i].is_zero()) {
         let g = match step {
             // An Euler step's Ju is dt B itself.
             StepKind::Euler | StepKind::Map => ju.column(i).into_owned(),
             // A flow's is W dt B: g = W^-1 Ju_i, from the powers of M.
             StepKind::Flow => {
-                let terms = krylov(m, ju.column(i).into_owned(), StepKind::Flow, &mut v);
+                let (terms, inverted) = krylov(m, ju.column(i).into_owned(), StepKind::Flow, &mut v);
+                summed &= inverted;
                 let mut g = SVector::<T, N>::zeros();
                 for (n, vn) in v.iter().enumerate().take(terms) {
                     let d = nalgebra::convert::<f64, T>(if n % 2 == 0 { 1.0 } else { -1.0 } / (n as f64 + 1.0));
@@ -374,9 +413,11 @@ pub(crate) fn add_density_input<T: RealField + Copy, const N: usize, const NU: u
                 g
             }
         };
-        let terms = krylov(m, g, step, &mut v);
+        let (terms, chained) = krylov(m, g, step, &mut v);
+        summed &= chained;
         add_chain(s, &v, terms, var_over_dt[i], step);
     }
+    summed
 }
 
 impl<const N: usize, const NU: usize> StepNoise<N, NU> {
@@ -581,14 +622,81 @@ mod tests {
         let e1 = Vector4::new(1.0, 0.0, 0.0, 0.0);
         let mut v = [Vector4::zeros(); CHAIN_TERMS + 1];
         for step in [StepKind::Flow, StepKind::Euler] {
-            assert_eq!(krylov(&(Matrix4::identity() * 0.01), e1, step, &mut v), 4, "{step:?}");
+            assert_eq!(krylov(&(Matrix4::identity() * 0.01), e1, step, &mut v), (4, true), "{step:?}");
             assert!((v[3] - e1 * 1e-6).norm() < 1e-20);
             let never = if step == StepKind::Flow { 0.9 } else { 10.0 };
-            assert_eq!(krylov(&(Matrix4::identity() * never), e1, step, &mut v), CHAIN_TERMS + 1, "{step:?}");
+            assert_eq!(krylov(&(Matrix4::identity() * never), e1, step, &mut v), (CHAIN_TERMS + 1, false), "{step:?}");
             let chain = Matrix4::new(0.0, 0.3, 0.0, 0.0, 0.0, 0.0, 0.2, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
-            assert_eq!(krylov(&chain, Vector4::new(0.0, 0.0, 1.0, 0.0), step, &mut v), 3, "{step:?}");
-            assert_eq!(krylov(&Matrix4::zeros(), e1, step, &mut v), 1, "{step:?}");
+            assert_eq!(krylov(&chain, Vector4::new(0.0, 0.0, 1.0, 0.0), step, &mut v), (3, true), "{step:?}");
+            assert_eq!(krylov(&Matrix4::zeros(), e1, step, &mut v), (1, true), "{step:?}");
         }
+    }
+
+    /// A step the series cannot sum (M = 1.5 I, beyond the binomial series' radius): the noise is
+    /// the first-order form exactly, and the call says so; a short step of the same system is
+    /// summed. Every term kept but a last one below 1e-3 still counts as summed (M = 0.7 I).
+    #[test]
+    fn a_step_too_long_for_the_series_takes_the_first_order_form_and_says_so() {
+        let moving = [true, true, true, true];
+        let ju = Matrix4x2::new(0.1, 0.0, 0.0, 0.2, 0.05, 0.0, 0.0, 0.0);
+        let (sigma, s) = (Vector4::new(0.0, 0.0, 0.3, 0.1), Vector2::new(2.0, 3.0));
+        for step in [StepKind::Flow, StepKind::Euler] {
+            let j = Matrix4::identity() * if step == StepKind::Flow { 2.5 } else { 11.0 };
+            let mut got = Matrix4::zeros();
+            assert!(!add_density_noise(&mut got, &j, Some((&ju, &s)), Some((&sigma, 0.5)), &moving, step));
+            let mut want = Matrix4::zeros();
+            crate::covariance::add_input_noise(&mut want, &ju, &s, &moving);
+            for k in [2, 3] {
+                crate::covariance::add_walk(&mut want, &j, k, sigma[k] * sigma[k] * 0.5, &moving);
+            }
+            assert_eq!(got, want, "{step:?}");
+            let mut short = Matrix4::zeros();
+            assert!(add_density_noise(
+                &mut short,
+                &(Matrix4::identity() * 1.01),
+                Some((&ju, &s)),
+                Some((&sigma, 0.5)),
+                &moving,
+                step
+            ));
+        }
+        let mut v = [Vector4::zeros(); CHAIN_TERMS + 1];
+        let e1 = Vector4::new(1.0, 0.0, 0.0, 0.0);
+        assert_eq!(krylov(&(Matrix4::identity() * 0.7), e1, StepKind::Flow, &mut v), (CHAIN_TERMS + 1, true));
+        // A discrete map takes the first-order form by design, and that is not a failure.
+        let j = Matrix4::identity() * 2.5;
+        let mut map = Matrix4::zeros();
+        assert!(add_density_noise(&mut map, &j, Some((&ju, &s)), Some((&sigma, 0.5)), &moving, StepKind::Map));
+        let mut want = Matrix4::zeros();
+        crate::covariance::add_input_noise(&mut want, &ju, &s, &moving);
+        for k in [2, 3] {
+            crate::covariance::add_walk(&mut want, &j, k, sigma[k] * sigma[k] * 0.5, &moving);
+        }
+        assert_eq!(map, want);
+        // The input alone, or the walk alone: each summed on a short step, each taken to first
+        // order on a long one.
+        let m = Matrix4::new(0.0, 0.02, 0.0, 0.0, -0.01, 0.0, 0.03, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+        let short = Matrix4::identity() + m;
+        let mut got = Matrix4::zeros();
+        assert!(add_density_noise::<f64, 4, 2>(&mut got, &short, Some((&ju, &s)), None, &moving, StepKind::Flow));
+        let mut exact = Matrix4::zeros();
+        assert!(add_density_input(&mut exact, &m, &ju, &s, StepKind::Flow));
+        assert_eq!(got, (exact + exact.transpose()) * 0.5);
+        let mut got = Matrix4::zeros();
+        assert!(add_density_noise::<f64, 4, 2>(&mut got, &short, None, Some((&sigma, 0.5)), &moving, StepKind::Flow));
+        let mut first = Matrix4::zeros();
+        for k in [2, 3] {
+            crate::covariance::add_walk(&mut first, &short, k, sigma[k] * sigma[k] * 0.5, &moving);
+        }
+        assert!((got - first).abs().max() > 1e-12, "the exact walk reaches further than one link");
+        let long = Matrix4::identity() * 2.5;
+        let mut got = Matrix4::zeros();
+        assert!(!add_density_noise::<f64, 4, 2>(&mut got, &long, Some((&ju, &s)), None, &moving, StepKind::Flow));
+        let mut want = Matrix4::zeros();
+        crate::covariance::add_input_noise(&mut want, &ju, &s, &moving);
+        assert_eq!(got, want);
+        let mut got = Matrix4::zeros();
+        assert!(!add_density_noise::<f64, 4, 2>(&mut got, &long, None, Some((&sigma, 0.5)), &moving, StepKind::Flow));
     }
 
     use nalgebra::Matrix2;

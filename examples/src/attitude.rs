@@ -90,12 +90,7 @@ pub fn azimuth(q: &[f64; 4], c: &HeadingData) -> f64 {
 /// The attitude and gyro-bias EKF of the recording: started at the ground truth's first attitude
 /// (as the baselines are) with zero biases, with the settings' noise.
 pub fn start_filter(rec: &Recording, settings: &Settings) -> Result<GyroBiasEkf, EstimatorError> {
-    let first = rec.truth.first().ok_or(EstimatorError::InvalidInit {
-        field: "mean",
-        name: "q_w",
-        reason: "the recording has no ground truth to start from",
-    })?;
-    let q0 = first.q;
+    let q0 = first_truth(rec)?.q;
     let d = settings.gyro_density;
     GyroBiasEkf::new(GyroBiasEkfInit {
         mean: GyroBiasEkfAugmented { q_w: q0[0], q_x: q0[1], q_y: q0[2], q_z: q0[3], ..Default::default() },
@@ -119,6 +114,15 @@ pub fn start_filter(rec: &Recording, settings: &Settings) -> Result<GyroBiasEkf,
             gravity: Gravity { f_x: settings.gravity_std, f_y: settings.gravity_std, f_z: settings.gravity_std },
             heading: Heading { azimuth: settings.heading_std },
         },
+    })
+}
+
+/// The ground truth's first sample, where the run starts.
+fn first_truth(rec: &Recording) -> Result<&crate::euroc::TruthSample, EstimatorError> {
+    rec.truth.first().ok_or(EstimatorError::InvalidInit {
+        field: "mean",
+        name: "q_w",
+        reason: "the recording has no ground truth to start from",
     })
 }
 
@@ -158,11 +162,7 @@ impl<'a> Fusion<'a> {
                 reason: "a reference's rate must be positive and finite",
             });
         }
-        let first = rec.truth.first().ok_or(EstimatorError::InvalidInit {
-            field: "mean",
-            name: "q_w",
-            reason: "the recording has no ground truth to start from",
-        })?;
+        let first = first_truth(rec)?;
         let start = rec.imu.iter().position(|s| s.t >= first.t).unwrap_or(rec.imu.len());
         Ok(Fusion { rec, settings: *settings, axis: heading_axis(&first.q), start, next_heading: first.t })
     }

@@ -215,25 +215,12 @@ fn unicycle_sources(sources: Sources, steps: usize) -> SMatrix<f64, 4, 4> {
     *ekf.covariance()
 }
 
-estimator_core::model! {
-    /// The lecture's unicycle declared in continuous time: the same Euler step as
-    /// `models::unicycle`'s discrete `process(dt)`, but the filter now knows the system it steps.
-    model ContinuousUnicycle {
-        states { x, y, #[angle] phi }
-        inputs { v, omega }
-        params { b = 0.0 }
-        dynamics(euler) {
-            x = v * phi.cos();
-            y = v * phi.sin();
-            phi = omega - b;
-        }
-        observation Fix() {
-            fx = x;
-            fy = y;
-        }
-        filter ContinuousBiasEkf estimates { b }
-    }
-}
+/// The lecture's unicycle declared in continuous time (`model_language`'s): the same Euler step
+/// as `models::unicycle`'s discrete `process(dt)`, but the filter now knows the system it steps.
+use crate::model_language::{
+    BiasEkf as ContinuousBiasEkf, BiasEkfAugmented as ContinuousBiasEkfAugmented, BiasEkfInit as ContinuousBiasEkfInit,
+    Compass, ContinuousUnicycleInput, ContinuousUnicycleNoise, ContinuousUnicycleParams, Gps,
+};
 
 fn continuous_unicycle_sources(sources: Sources, steps: usize) -> SMatrix<f64, 4, 4> {
     let walk = ContinuousBiasEkfAugmented { b: if sources.walk() { 1e-3 } else { 0.0 }, ..Default::default() };
@@ -248,7 +235,7 @@ fn continuous_unicycle_sources(sources: Sources, steps: usize) -> SMatrix<f64, 4
         process_noise: ProcessNoise::Density(walk),
         input_noise: InputNoise::Density(input),
         params: ContinuousUnicycleParams::default(),
-        noise: ContinuousUnicycleNoise { fix: Fix { fx: 1.0, fy: 1.0 } },
+        noise: ContinuousUnicycleNoise { gps: Gps { east: 1.0, north: 1.0 }, compass: Compass { heading: 0.1 } },
     })
     .expect("valid init");
     for _ in 0..steps {
@@ -386,4 +373,42 @@ fn the_pendulums_walk_over_a_step_is_van_loans() {
             assert!(err < 1e-7, "theta {theta}, dt {dt}: {err:e}\n{got}\n{want}");
         }
     }
+}
+
+/// A step as long as the model's time constants (the UW pendulum, period about 1 s, in one 5 s
+/// predict) is too long for the exact series: its noise is the first-order form, computed here by
+/// hand from the step's own J, and the filter counts the step (`coarse_noise_steps`); ordinary
+/// steps are summed and not counted.
+#[test]
+fn a_step_too_long_for_the_exact_noise_is_first_order_and_counted() {
+    let walk = FrictionEkfAugmented { theta: 0.0, omega: 0.05, k1: 1e-3 };
+    let mut ekf = FrictionEkf::new(FrictionEkfInit {
+        mean: FrictionEkfAugmented { theta: 2.5, omega: 0.1, k1: 1e-4 },
+        std: FrictionEkfAugmented { theta: 1e-3, omega: 1e-3, k1: 1e-4 },
+        process_noise: ProcessNoise::Density(walk),
+        input_noise: InputNoise::default(),
+        params: PendulumParams::default(),
+        noise: PendulumNoise { encoder: Encoder { angle: 1e-3 } },
+    })
+    .expect("valid init");
+    for _ in 0..100 {
+        ekf.predict(&PendulumInput {}, 0.01).expect("finite");
+    }
+    assert_eq!(ekf.coarse_noise_steps(), 0);
+    let (dt, p0) = (5.0, *ekf.covariance());
+    let j = ekf.process_jacobians(&PendulumInput {}, dt).state;
+    let mut want = j * p0 * j.transpose();
+    for (k, s) in [(1, walk.omega), (2, walk.k1)] {
+        // q dt [e e' + (m e' + e m') / 2 + m m' / 3], m the column k of J - I.
+        let mut m = j.column(k).into_owned();
+        m[k] -= 1.0;
+        let mut e = SMatrix::<f64, 3, 1>::zeros();
+        e[k] = 1.0;
+        want += (e * e.transpose() + (m * e.transpose() + e * m.transpose()) / 2.0 + m * m.transpose() / 3.0)
+            * (s * s * dt);
+    }
+    ekf.predict(&PendulumInput {}, dt).expect("finite");
+    assert_eq!(ekf.coarse_noise_steps(), 1);
+    let got = ekf.covariance();
+    assert!((got - want).norm() < 1e-12 * want.norm(), "{got}\n{want}");
 }

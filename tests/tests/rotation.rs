@@ -15,11 +15,6 @@ use rand_distr::StandardNormal;
 
 use crate::attitude_common::*;
 
-fn random_unit(rng: &mut impl Rng) -> Vector4<f64> {
-    let q = Vector4::from_fn(|_, _| rng.sample::<f64, _>(StandardNormal));
-    q / q.norm()
-}
-
 /// J, Ju and H on the tangent space (the model's symbolic Jacobians composed with the chart's)
 /// against central differences of the filter's own step, perturbed through Exp and lifted by Log.
 #[test]
@@ -121,12 +116,8 @@ fn simulate(seed: u64, heading: bool, seconds: f64, swing: f64) -> Run {
         q = multiply(&q, &exp(&(w * DT)));
         b += Vector3::new(normal(&mut rng), normal(&mut rng), normal(&mut rng)) * (BIAS_WALK * DT.sqrt());
         if k % 4 == 3 {
-            let f = specific_force(&q);
-            let z = Gravity {
-                f_x: f[0] + 0.05 * normal(&mut rng),
-                f_y: f[1] + 0.05 * normal(&mut rng),
-                f_z: f[2] + 0.05 * normal(&mut rng),
-            };
+            let f = measured_force(&q, &mut rng);
+            let z = Gravity { f_x: f[0], f_y: f[1], f_z: f[2] };
             ekf.update(&z, &GravityData {}).expect("gravity update");
         }
         if heading && k % 200 == 199 {

@@ -12,7 +12,7 @@ use estimator_core::{KalmanFilter, NamedVector};
 use rand::Rng;
 use rand_distr::StandardNormal;
 
-use crate::attitude_common::{BIAS_WALK, DT, FORWARD, GYRO_DENSITY, specific_force, yaw};
+use crate::attitude_common::{BIAS_WALK, DT, FORWARD, GYRO_DENSITY, measured_force, random_unit, yaw};
 
 estimator_core::model! {
     /// Attitude kinematics with a gyroscope of unknown scale: dq/dt = q (x) [0; s (w - b)] / 2.
@@ -76,11 +76,6 @@ fn filter(q: Vector4<f64>, b: Vector3<f64>, s: f64) -> ScaleEkf {
     .expect("valid init")
 }
 
-fn random_unit(rng: &mut impl Rng) -> Vector4<f64> {
-    let q = Vector4::from_fn(|_, _| rng.sample::<f64, _>(StandardNormal));
-    q / q.norm()
-}
-
 /// The filter holds s as ln s, in the mean's last slot, and reports it in its own units.
 #[test]
 fn the_scale_is_held_as_its_logarithm_beside_the_quaternion() {
@@ -96,7 +91,7 @@ fn the_scale_is_held_as_its_logarithm_beside_the_quaternion() {
     let mut moved = ekf.clone();
     let bad = ScaleEkfAugmented { s: -1.0, ..ekf.estimate() };
     let err = moved.set_estimate(&bad).expect_err("a negative scale");
-    assert!(err.to_string().contains('s'), "{err}");
+    assert!(matches!(err, estimator_core::EstimatorError::InvalidInit { field: "mean", name: "s", .. }), "{err}");
     assert_eq!(moved.mean(), ekf.mean());
 }
 
@@ -190,12 +185,8 @@ fn the_scale_is_found_on_a_swinging_platform() {
                 .expect("predict");
             q = multiply(&q, &exp(&(w * DT)));
             if k % 4 == 3 {
-                let f = specific_force(&q);
-                let z = Gravity {
-                    f_x: f[0] + 0.05 * normal(&mut rng),
-                    f_y: f[1] + 0.05 * normal(&mut rng),
-                    f_z: f[2] + 0.05 * normal(&mut rng),
-                };
+                let f = measured_force(&q, &mut rng);
+                let z = Gravity { f_x: f[0], f_y: f[1], f_z: f[2] };
                 ekf.update(&z, &GravityData {}).expect("gravity");
             }
             if k % 200 == 199 {

@@ -64,12 +64,8 @@ fn simulate(seed: u64, seconds: f64, heading: bool) -> Log {
         let end = (k + 1) as f64 * DT;
         truth.push((end, q, b));
         if k % 4 == 3 {
-            let f = specific_force(&q);
-            let z = Gravity {
-                f_x: f[0] + 0.05 * normal(&mut rng),
-                f_y: f[1] + 0.05 * normal(&mut rng),
-                f_z: f[2] + 0.05 * normal(&mut rng),
-            };
+            let f = measured_force(&q, &mut rng);
+            let z = Gravity { f_x: f[0], f_y: f[1], f_z: f[2] };
             events.push((end, Event::Gravity(z)));
         }
         if heading && k % 200 == 199 {

@@ -294,33 +294,27 @@ where
                         &x,
                     );
                     let mut next = j * cov * j.transpose();
-                    // The noise integrated over the step as the filter's is (`noise`), built up
-                    // apart and added to P once.
-                    let m = j - SMatrix::<T, NX, NX>::identity();
-                    let mut built = SMatrix::<T, NX, NX>::zeros();
-                    if dt > 0.0 && qu.iter().any(|v| v.re() > 0.0) {
+                    // The step's noise, as the filter's is (`noise::add_density_noise`).
+                    let ju_s = if dt > 0.0 && qu.iter().any(|v| v.re() > 0.0) {
                         let (_, ju) = jacobian(
                             |ud: SVector<DualVec<T, nalgebra::Const<NU>>, NU>| {
                                 M::process(&x.map(DualVec::from_re), &ud, &p.map(DualVec::from_re), dt)
                             },
                             &u.map(c),
                         );
-                        let s = qu.component_mul(&qu).map(|v| v / c(dt));
-                        if M::STEP == crate::model::StepKind::Map {
-                            next += ju * SMatrix::<T, NU, NU>::from_diagonal(&s) * ju.transpose();
-                        } else {
-                            crate::noise::add_density_input(&mut built, &m, &ju, &s, M::STEP);
-                        }
-                    }
-                    // The random walk of each state over the step.
-                    for k in (0..NX).filter(|&k| q[k].re() > 0.0) {
-                        if M::STEP == crate::model::StepKind::Map {
-                            crate::covariance::add_walk(&mut next, &j, k, q[k] * q[k] * c(dt), &[true; NX]);
-                        } else {
-                            crate::noise::add_density_walk(&mut built, &m, k, q[k] * q[k] * c(dt), M::STEP);
-                        }
-                    }
-                    crate::noise::add_symmetric(&mut next, &built);
+                        Some((ju, qu.component_mul(&qu).map(|v| v / c(dt))))
+                    } else {
+                        None
+                    };
+                    let walk = q.map(|v| if v.re() > 0.0 { v } else { T::zero() });
+                    crate::noise::add_density_noise(
+                        &mut next,
+                        &j,
+                        ju_s.as_ref().map(|(ju, s)| (ju, s)),
+                        Some((&walk, c(dt))),
+                        &[true; NX],
+                        M::STEP,
+                    );
                     x = fx;
                     wrap(&mut x, &state_angles);
                     cov = (next + next.transpose()) * c(0.5);

@@ -4,6 +4,8 @@
 use estimator_core::nalgebra::{Vector3, Vector4};
 use estimator_core::{InputNoise, ProcessNoise};
 use models::attitude::*;
+use rand::Rng;
+use rand_distr::StandardNormal;
 
 /// The ADIS16448 of EuRoC: gyro noise density [rad/s/sqrt(Hz)] and bias random walk [rad/s^2/sqrt(Hz)].
 pub const GYRO_DENSITY: f64 = 1.6968e-4;
@@ -52,4 +54,16 @@ pub fn specific_force(q: &Vector4<f64>) -> Vector3<f64> {
 /// The yaw of the body's x axis (the Z-Y-X Euler angle), what `FORWARD` headings measure.
 pub fn yaw(q: &Vector4<f64>) -> f64 {
     (2.0 * (q[0] * q[3] + q[1] * q[2])).atan2(1.0 - 2.0 * (q[2] * q[2] + q[3] * q[3]))
+}
+
+/// A unit quaternion drawn uniformly over the rotations.
+pub fn random_unit(rng: &mut impl Rng) -> Vector4<f64> {
+    let q = Vector4::from_fn(|_, _| rng.sample::<f64, _>(StandardNormal));
+    q / q.norm()
+}
+
+/// The accelerometer at rest: `specific_force(q)` with 0.05 m/s^2 of white noise on each axis,
+/// the gravity noise of `filter`.
+pub fn measured_force(q: &Vector4<f64>, rng: &mut impl Rng) -> Vector3<f64> {
+    specific_force(q) + Vector3::from_fn(|_, _| 0.05 * rng.sample::<f64, _>(StandardNormal))
 }
