@@ -290,22 +290,24 @@ fn krylov<T: RealField + Copy, const N: usize>(
     let weight = |n: usize| nalgebra::convert::<f64, T>(chain(step)[n][0].abs());
     let mut largest = g.map(|x| x.abs());
     v[0] = g;
-    let negligible = |n: usize, x: &SVector<T, N>, largest: &SVector<T, N>, tolerance: f64| {
-        let (w, tol) = (weight(n), nalgebra::convert::<f64, T>(tolerance));
-        x.iter().zip(largest.iter()).all(|(x, l)| x.abs() * w <= tol * *l)
+    let negligible = |w: T, x: &SVector<T, N>, largest: &SVector<T, N>, tolerance: T| {
+        x.iter().zip(largest.iter()).all(|(x, l)| x.abs() * w <= tolerance * *l)
     };
+    let tolerance = nalgebra::convert::<f64, T>(CHAIN_TOLERANCE);
     for n in 1..=CHAIN_TERMS {
         let next = m * v[n - 1];
-        if negligible(n, &next, &largest, CHAIN_TOLERANCE) {
+        let w = weight(n);
+        if negligible(w, &next, &largest, tolerance) {
             return (n, true);
         }
-        largest.zip_apply(&next, |l, x| *l = l.max(x.abs() * weight(n)));
+        largest.zip_apply(&next, |l, x| *l = l.max(x.abs() * w));
         v[n] = next;
     }
     // Every term kept: summed where the last one is below `SUMMED`, not where the series
     // converges too slowly or diverges (|M| near or beyond 1: a step as long as the model's
     // time constants).
-    (CHAIN_TERMS + 1, negligible(CHAIN_TERMS, &v[CHAIN_TERMS], &largest, SUMMED))
+    let last = negligible(weight(CHAIN_TERMS), &v[CHAIN_TERMS], &largest, nalgebra::convert::<f64, T>(SUMMED));
+    (CHAIN_TERMS + 1, last)
 }
 
 /// Where every term is kept, the series counts as summed if its last weighted term is below this
