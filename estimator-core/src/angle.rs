@@ -22,10 +22,11 @@ pub fn wrap_angle(a: f64) -> f64 {
 }
 
 /// Wraps to (-pi, pi] the components of `v` that `angles` marks.
-pub fn wrap_angles<const K: usize>(v: &mut nalgebra::SVector<f64, K>, angles: &[bool; K]) {
+/// In any [`KernelScalar`](crate::KernelScalar): a dual number's derivatives are kept.
+pub fn wrap_angles<S: crate::KernelScalar, const K: usize>(v: &mut nalgebra::SVector<S, K>, angles: &[bool; K]) {
     for (a, &is_angle) in v.iter_mut().zip(angles) {
         if is_angle {
-            *a = wrap_angle(*a);
+            *a = a.wrapped();
         }
     }
 }

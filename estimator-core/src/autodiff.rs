@@ -16,6 +16,12 @@ pub(crate) fn constant<const K: usize>(value: f64) -> DualSVec64<K> {
     DualVec::new(value, Derivative::some(SVector::zeros()))
 }
 
+/// [`constant`] over any scalar: a value of `T` (itself `f64`, or dual numbers of a batch fit's
+/// unknowns) as a constant of a pass of `K` directions nested over it.
+pub(crate) fn constant_of<T: crate::KernelScalar, const K: usize>(value: T) -> DualVec<T, nalgebra::Const<K>> {
+    DualVec::new(value, Derivative::some(SVector::zeros()))
+}
+
 /// f and its Jacobians by x, by u if `input`, and by the parameters marked in `params` (the
 /// others' columns are left zero), each by one pass of dual numbers through the model.
 pub fn linearise_process<M, const NX: usize, const NU: usize, const NP: usize>(

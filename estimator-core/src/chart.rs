@@ -7,6 +7,7 @@
 
 use crate::angle::wrap_angle;
 use crate::rotation::{conjugate, exp, log, multiply, right_jacobian, xi};
+use crate::scalar::KernelScalar;
 use nalgebra::{SMatrix, SVector, Vector3, Vector4};
 
 /// One component of the tangent space: a component held as it is, or an axis of a rotation.
@@ -80,16 +81,16 @@ impl<const M: usize, const N: usize> Chart<M, N> {
         &self.slots
     }
 
-    fn quaternion(x: &SVector<f64, M>, start: usize) -> Vector4<f64> {
+    fn quaternion<S: KernelScalar>(x: &SVector<S, M>, start: usize) -> Vector4<S> {
         Vector4::new(x[start], x[start + 1], x[start + 2], x[start + 3])
     }
 
-    fn set_quaternion(x: &mut SVector<f64, M>, start: usize, q: &Vector4<f64>) {
+    fn set_quaternion<S: KernelScalar>(x: &mut SVector<S, M>, start: usize, q: &Vector4<S>) {
         x.fixed_rows_mut::<4>(start).copy_from(q);
     }
 
     /// The tangent vector's three components of the rotation at `start`.
-    fn axes(d: &SVector<f64, N>, first: usize) -> Vector3<f64> {
+    fn axes<S: KernelScalar>(d: &SVector<S, N>, first: usize) -> Vector3<S> {
         Vector3::new(d[first], d[first + 1], d[first + 2])
     }
 
@@ -102,7 +103,7 @@ impl<const M: usize, const N: usize> Chart<M, N> {
     }
 
     /// `x` with every quaternion scaled to unit norm.
-    pub(crate) fn normalise(&self, x: &SVector<f64, M>) -> SVector<f64, M> {
+    pub(crate) fn normalise<S: KernelScalar>(&self, x: &SVector<S, M>) -> SVector<S, M> {
         let mut out = *x;
         for (_, start) in self.rotations() {
             let q = Self::quaternion(x, start);
@@ -113,13 +114,13 @@ impl<const M: usize, const N: usize> Chart<M, N> {
 
     /// x (+) d: plain components added (angles wrapped), each quaternion turned by Exp(d) on the
     /// right.
-    pub fn boxplus(&self, x: &SVector<f64, M>, d: &SVector<f64, N>) -> SVector<f64, M> {
+    pub fn boxplus<S: KernelScalar>(&self, x: &SVector<S, M>, d: &SVector<S, N>) -> SVector<S, M> {
         let mut out = *x;
         for (t, slot) in self.slots.iter().enumerate() {
             if let Slot::Plain { index, angle } = *slot {
                 out[index] += d[t];
                 if angle {
-                    out[index] = wrap_angle(out[index]);
+                    out[index] = out[index].wrapped();
                 }
             }
         }
@@ -151,15 +152,15 @@ impl<const M: usize, const N: usize> Chart<M, N> {
 
     /// E = d (x (+) d) / d d at d = 0, M x N: the identity on plain components, Xi(q) / 2 on a
     /// rotation's (q (x) Exp(d) = q + Xi(q) d / 2 to first order).
-    pub(crate) fn retraction(&self, x: &SVector<f64, M>) -> SMatrix<f64, M, N> {
-        let mut e = SMatrix::<f64, M, N>::zeros();
+    pub(crate) fn retraction<S: KernelScalar>(&self, x: &SVector<S, M>) -> SMatrix<S, M, N> {
+        let mut e = SMatrix::<S, M, N>::zeros();
         for (t, slot) in self.slots.iter().enumerate() {
             if let Slot::Plain { index, .. } = *slot {
-                e[(index, t)] = 1.0;
+                e[(index, t)] = S::one();
             }
         }
         for (t, start) in self.rotations() {
-            let half = xi(&Self::quaternion(x, start)) * 0.5;
+            let half = xi(&Self::quaternion(x, start)) * S::from(0.5);
             e.fixed_view_mut::<4, 3>(start, t).copy_from(&half);
         }
         e
@@ -168,17 +169,17 @@ impl<const M: usize, const N: usize> Chart<M, N> {
     /// D = d (normalise(y) (-) normalise(y0)) / d y at y = y0, N x M, for a y0 that a step left
     /// off the unit sphere: the identity on plain components, 2 Xi(n)' / |y0| on a rotation's, with
     /// n = y0 / |y0| (normalising takes out the radial part, and Xi(n)' n = 0).
-    pub(crate) fn lift(&self, y: &SVector<f64, M>) -> SMatrix<f64, N, M> {
-        let mut d = SMatrix::<f64, N, M>::zeros();
+    pub(crate) fn lift<S: KernelScalar>(&self, y: &SVector<S, M>) -> SMatrix<S, N, M> {
+        let mut d = SMatrix::<S, N, M>::zeros();
         for (t, slot) in self.slots.iter().enumerate() {
             if let Slot::Plain { index, .. } = *slot {
-                d[(t, index)] = 1.0;
+                d[(t, index)] = S::one();
             }
         }
         for (t, start) in self.rotations() {
             let q = Self::quaternion(y, start);
             let norm = q.norm();
-            let block = xi(&(q / norm)).transpose() * (2.0 / norm);
+            let block = xi(&(q / norm)).transpose() * (S::from(2.0) / norm);
             d.fixed_view_mut::<3, 4>(t, start).copy_from(&block);
         }
         d
@@ -188,8 +189,8 @@ impl<const M: usize, const N: usize> Chart<M, N> {
     /// is e' = Log(Exp(-d) Exp(e)), whose derivative at e = d is the right Jacobian of SO(3),
     /// Jr(d) = I - (1 - cos a) / a^2 [d x] + (a - sin a) / a^3 [d x]^2 with a = |d| (Sola's
     /// I - [d x] / 2 to first order). The identity elsewhere.
-    pub(crate) fn reset(&self, d: &SVector<f64, N>) -> SMatrix<f64, N, N> {
-        let mut g = SMatrix::<f64, N, N>::identity();
+    pub(crate) fn reset<S: KernelScalar>(&self, d: &SVector<S, N>) -> SMatrix<S, N, N> {
+        let mut g = SMatrix::<S, N, N>::identity();
         for (t, _) in self.rotations() {
             g.fixed_view_mut::<3, 3>(t, t).copy_from(&right_jacobian(&Self::axes(d, t)));
         }

@@ -11,6 +11,7 @@
 //! (I - K H) P (I - K H)' + K R K'), with the zero terms left out. The tests compare them with
 //! the dense formulas.
 
+use crate::scalar::{KernelScalar, sum};
 use nalgebra::{SMatrix, SVector};
 
 /// The columns of a matrix that have a nonzero entry.
@@ -20,9 +21,9 @@ pub(crate) struct NonzeroColumns<const C: usize> {
 }
 
 impl<const C: usize> NonzeroColumns<C> {
-    fn of<const R: usize>(a: &SMatrix<f64, R, C>) -> Self {
+    fn of<S: KernelScalar, const R: usize>(a: &SMatrix<S, R, C>) -> Self {
         let mut cols = Self { list: [0; C], len: 0 };
-        for j in (0..C).filter(|&j| a.column(j).iter().any(|&v| v != 0.0)) {
+        for j in (0..C).filter(|&j| a.column(j).iter().any(|v| !v.is_zero())) {
             cols.list[cols.len] = j;
             cols.len += 1;
         }
@@ -35,18 +36,18 @@ impl<const C: usize> NonzeroColumns<C> {
 }
 
 /// J P J' where the rows of J not marked `moving` are the identity's.
-pub(crate) fn propagate<const N: usize>(
-    p: &SMatrix<f64, N, N>,
-    j: &SMatrix<f64, N, N>,
+pub(crate) fn propagate<S: KernelScalar, const N: usize>(
+    p: &SMatrix<S, N, N>,
+    j: &SMatrix<S, N, N>,
     moving: &[bool; N],
-) -> SMatrix<f64, N, N> {
+) -> SMatrix<S, N, N> {
     // T = P J' on the moving columns: T[:, i] = sum_k J[i, k] P[:, k].
-    let mut t = SMatrix::<f64, N, N>::zeros();
+    let mut t = SMatrix::<S, N, N>::zeros();
     for i in (0..N).filter(|&i| moving[i]) {
         for k in 0..N {
             let jik = j[(i, k)];
-            if jik != 0.0 {
-                t.column_mut(i).axpy(jik, &p.column(k), 1.0);
+            if !jik.is_zero() {
+                t.column_mut(i).axpy(jik, &p.column(k), S::one());
             }
         }
     }
@@ -114,32 +115,32 @@ pub(crate) fn add_walk<T: nalgebra::RealField + Copy, const N: usize>(
 }
 
 /// The parts of an update that come before the decision to correct.
-pub(crate) struct Gain<const N: usize, const NZ: usize> {
+pub(crate) struct Gain<const N: usize, const NZ: usize, S = f64> {
     /// U = P H'.
-    pub pht: SMatrix<f64, N, NZ>,
+    pub pht: SMatrix<S, N, NZ>,
     /// S = H P H' + R, exactly symmetric.
-    pub s: SMatrix<f64, NZ, NZ>,
+    pub s: SMatrix<S, NZ, NZ>,
     /// The columns H reads, for the correction too.
     cols: NonzeroColumns<N>,
 }
 
 /// U = P H' and S = H U + diag(r), over the columns of H that are not zero.
-pub(crate) fn innovation_covariance<const N: usize, const NZ: usize>(
-    p: &SMatrix<f64, N, N>,
-    h: &SMatrix<f64, NZ, N>,
-    r: &SVector<f64, NZ>,
-) -> Gain<N, NZ> {
+pub(crate) fn innovation_covariance<S: KernelScalar, const N: usize, const NZ: usize>(
+    p: &SMatrix<S, N, N>,
+    h: &SMatrix<S, NZ, N>,
+    r: &SVector<S, NZ>,
+) -> Gain<N, NZ, S> {
     let cols = NonzeroColumns::of(h);
-    let mut pht = SMatrix::<f64, N, NZ>::zeros();
+    let mut pht = SMatrix::<S, N, NZ>::zeros();
     for z in 0..NZ {
         for c in cols.iter() {
-            pht.column_mut(z).axpy(h[(z, c)], &p.column(c), 1.0);
+            pht.column_mut(z).axpy(h[(z, c)], &p.column(c), S::one());
         }
     }
-    let mut s = SMatrix::<f64, NZ, NZ>::zeros();
+    let mut s = SMatrix::<S, NZ, NZ>::zeros();
     for w in 0..NZ {
         for z in 0..=w {
-            let v: f64 = cols.iter().map(|c| h[(z, c)] * pht[(c, w)]).sum();
+            let v = sum(cols.iter().map(|c| h[(z, c)] * pht[(c, w)]));
             s[(z, w)] = v;
             s[(w, z)] = v;
         }
@@ -150,31 +151,31 @@ pub(crate) fn innovation_covariance<const N: usize, const NZ: usize>(
 
 /// The Joseph form (I - K H) P (I - K H)' + K diag(r) K', as A - W K' with A = (I - K H) P =
 /// P - K U' and W = A H' - K diag(r), A H' over the nonzero columns of H only.
-pub(crate) fn joseph<const N: usize, const NZ: usize>(
-    p: &SMatrix<f64, N, N>,
-    h: &SMatrix<f64, NZ, N>,
-    r: &SVector<f64, NZ>,
-    k: &SMatrix<f64, N, NZ>,
-    gain: &Gain<N, NZ>,
-) -> SMatrix<f64, N, N> {
+pub(crate) fn joseph<S: KernelScalar, const N: usize, const NZ: usize>(
+    p: &SMatrix<S, N, N>,
+    h: &SMatrix<S, NZ, N>,
+    r: &SVector<S, NZ>,
+    k: &SMatrix<S, N, NZ>,
+    gain: &Gain<N, NZ, S>,
+) -> SMatrix<S, N, N> {
     let pht = &gain.pht;
     let mut a = *p;
     for z in 0..NZ {
         for c in 0..N {
-            a.column_mut(c).axpy(-pht[(c, z)], &k.column(z), 1.0);
+            a.column_mut(c).axpy(-pht[(c, z)], &k.column(z), S::one());
         }
     }
-    let mut w = SMatrix::<f64, N, NZ>::zeros();
+    let mut w = SMatrix::<S, N, NZ>::zeros();
     for z in 0..NZ {
         for c in gain.cols.iter() {
-            w.column_mut(z).axpy(h[(z, c)], &a.column(c), 1.0);
+            w.column_mut(z).axpy(h[(z, c)], &a.column(c), S::one());
         }
-        w.column_mut(z).axpy(-r[z], &k.column(z), 1.0);
+        w.column_mut(z).axpy(-r[z], &k.column(z), S::one());
     }
-    let mut out = SMatrix::<f64, N, N>::zeros();
+    let mut out = SMatrix::<S, N, N>::zeros();
     for col in 0..N {
         for row in 0..=col {
-            let v = a[(row, col)] - (0..NZ).map(|z| w[(row, z)] * k[(col, z)]).sum::<f64>();
+            let v = a[(row, col)] - sum((0..NZ).map(|z| w[(row, z)] * k[(col, z)]));
             out[(row, col)] = v;
             out[(col, row)] = v;
         }
@@ -182,8 +183,8 @@ pub(crate) fn joseph<const N: usize, const NZ: usize>(
     out
 }
 
-pub(crate) fn symmetrise<const K: usize>(p: &SMatrix<f64, K, K>) -> SMatrix<f64, K, K> {
-    (p + p.transpose()) * 0.5
+pub(crate) fn symmetrise<S: KernelScalar, const K: usize>(p: &SMatrix<S, K, K>) -> SMatrix<S, K, K> {
+    (p + p.transpose()) * S::from(0.5)
 }
 
 /// The eigenvalues and eigenvectors (columns) of a symmetric matrix, by cyclic Jacobi rotations
@@ -248,7 +249,7 @@ pub(crate) fn positive_definite<const K: usize>(p: &SMatrix<f64, K, K>) -> SMatr
     symmetrise(&(v * SMatrix::<f64, K, K>::from_diagonal(&l) * v.transpose()))
 }
 
-pub(crate) fn diagonal_covariance<const K: usize>(std: &SVector<f64, K>) -> SMatrix<f64, K, K> {
+pub(crate) fn diagonal_covariance<S: KernelScalar, const K: usize>(std: &SVector<S, K>) -> SMatrix<S, K, K> {
     SMatrix::from_diagonal(&std.component_mul(std))
 }
 

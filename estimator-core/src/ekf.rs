@@ -28,20 +28,22 @@ use crate::kernel::{
 };
 use crate::model::{Filter, Model, ModelScalar, NamedVector, Observation, Transform};
 use crate::noise::StepNoise;
+use crate::scalar::KernelScalar;
 use crate::validation::{INTERNAL_STD_OVERFLOWS, check_finite, check_step, checked_covariance, inflated, std_problem};
 use core::convert::identity;
 use core::marker::PhantomData;
 use nalgebra::{SMatrix, SVector};
 
-/// The Jacobians of one prediction step on the tangent space, for inspection and tests.
+/// The Jacobians of one prediction step on the tangent space, for inspection and tests, in the
+/// filter's scalar `S`.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct ProcessJacobians<const M: usize, const N: usize, const NU: usize> {
+pub struct ProcessJacobians<const M: usize, const N: usize, const NU: usize, S = f64> {
     /// The predicted mean f(X, u): quaternions normalised, angles not yet wrapped.
-    pub mean: SVector<f64, M>,
+    pub mean: SVector<S, M>,
     /// J = d (f(X (+) d) (-) f(X)) / d d (df/dX without rotations).
-    pub state: SMatrix<f64, N, N>,
+    pub state: SMatrix<S, N, N>,
     /// Ju = d (f(X, u + w) (-) f(X, u)) / d w.
-    pub input: SMatrix<f64, N, NU>,
+    pub input: SMatrix<S, N, NU>,
 }
 
 /// Where a filter's Jacobians come from.
@@ -61,14 +63,17 @@ pub enum Jacobians {
 /// covariance on the tangent space (`N` degrees of freedom; `N` = `M` without rotations).
 ///
 /// Users name it through the alias `model!` generates (`BiasEkf`), never with its const parameters.
-pub struct Ekf<F, const NX: usize, const NU: usize, const NP: usize, const M: usize, const N: usize>
+/// Its scalar `S` is `f64`; the batch fit runs the same filter in dual numbers of its unknowns
+/// ([`KernelScalar`]), and only the `f64` filter is a [`KalmanFilter`].
+pub struct Ekf<F, const NX: usize, const NU: usize, const NP: usize, const M: usize, const N: usize, S = f64>
 where
     F: Filter<NX, NU, NP, M, N>,
+    S: KernelScalar,
 {
-    x: SVector<f64, M>,
-    p: SMatrix<f64, N, N>,
-    params: SVector<f64, NP>,
-    step_noise: StepNoise<N, NU>,
+    x: SVector<S, M>,
+    p: SMatrix<S, N, N>,
+    params: SVector<S, NP>,
+    step_noise: StepNoise<N, NU, S>,
     repairs: u64,
     coarse_noise: u64,
     jacobians: Jacobians,
@@ -76,20 +81,22 @@ where
     _filter: PhantomData<F>,
 }
 
-impl<F, const NX: usize, const NU: usize, const NP: usize, const M: usize, const N: usize> Clone
-    for Ekf<F, NX, NU, NP, M, N>
+impl<F, const NX: usize, const NU: usize, const NP: usize, const M: usize, const N: usize, S> Clone
+    for Ekf<F, NX, NU, NP, M, N, S>
 where
     F: Filter<NX, NU, NP, M, N>,
+    S: KernelScalar,
 {
     fn clone(&self) -> Self {
         Self { ..*self }
     }
 }
 
-impl<F, const NX: usize, const NU: usize, const NP: usize, const M: usize, const N: usize> core::fmt::Debug
-    for Ekf<F, NX, NU, NP, M, N>
+impl<F, const NX: usize, const NU: usize, const NP: usize, const M: usize, const N: usize, S> core::fmt::Debug
+    for Ekf<F, NX, NU, NP, M, N, S>
 where
     F: Filter<NX, NU, NP, M, N>,
+    S: KernelScalar,
 {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         f.debug_struct(F::NAME).field("x", &self.x).field("P", &self.p).finish_non_exhaustive()
@@ -107,25 +114,27 @@ type InitOf<F, const NX: usize, const NU: usize, const NP: usize, const M: usize
 
 /// The model's step and its Jacobians in the mean's components, before the chart: the unnormalised
 /// f(X, u), Jm = df/dX and Jum = df/du, `K` square (M with rotations, N = M without).
-struct MeanJacobians<const M: usize, const K: usize, const NU: usize> {
-    value: SVector<f64, M>,
-    state: SMatrix<f64, K, K>,
-    input: SMatrix<f64, K, NU>,
+struct MeanJacobians<const M: usize, const K: usize, const NU: usize, S> {
+    value: SVector<S, M>,
+    state: SMatrix<S, K, K>,
+    input: SMatrix<S, K, NU>,
 }
 
 /// A matrix of one size read as another of the same size: `M` and `N` are equal without
 /// rotations, which the type system does not know.
 #[cfg(feature = "std")]
-fn same_size<const R: usize, const C: usize, const R2: usize, const C2: usize>(
-    a: &SMatrix<f64, R, C>,
-) -> SMatrix<f64, R2, C2> {
+fn same_size<S: KernelScalar, const R: usize, const C: usize, const R2: usize, const C2: usize>(
+    a: &SMatrix<S, R, C>,
+) -> SMatrix<S, R2, C2> {
     debug_assert!(R == R2 && C == C2);
     SMatrix::from_fn(|i, j| a[(i, j)])
 }
 
-impl<F, const NX: usize, const NU: usize, const NP: usize, const M: usize, const N: usize> Ekf<F, NX, NU, NP, M, N>
+impl<F, const NX: usize, const NU: usize, const NP: usize, const M: usize, const N: usize, S>
+    Ekf<F, NX, NU, NP, M, N, S>
 where
     F: Filter<NX, NU, NP, M, N>,
+    S: KernelScalar,
 {
     const CONSISTENT: () = {
         assert!(M == NX + F::ESTIMATED.len(), "mean dimension mismatch");
@@ -159,6 +168,351 @@ where
     /// Which parameters the filter estimates: the only columns of df/dp and dh/dp it needs.
     const ESTIMATED_MASK: [bool; NP] = estimated_mask(F::ESTIMATED);
 
+    /// How mean component `i` is held (`#[positive]`, `#[bounded]`, or as it is).
+    fn transform(i: usize) -> Transform {
+        F::TRANSFORMS.get(i).copied().unwrap_or(Transform::Identity)
+    }
+
+    /// The full parameter vector, with the estimated parameters taken from the mean (mapped back
+    /// to their own units) and the others made scalars by `constant`.
+    fn full_params<D: ModelScalar>(&self, x: &SVector<D, M>, constant: impl Fn(S) -> D) -> SVector<D, NP> {
+        let mut p = self.params.map(constant);
+        for (j, &k) in F::ESTIMATED.iter().enumerate() {
+            p[k] = Self::transform(NX + j).to_external(x[NX + j]);
+        }
+        p
+    }
+
+    /// Splits a mean into the model's states and its full parameter vector.
+    fn split<D: ModelScalar>(&self, x: &SVector<D, M>, constant: impl Fn(S) -> D) -> (SVector<D, NX>, SVector<D, NP>) {
+        (x.fixed_rows::<NX>(0).into_owned(), self.full_params(x, constant))
+    }
+
+    /// The augmented step in the mean's components: the states move by f, the estimated
+    /// parameters stay. Quaternions are left as f gives them, not yet normalised.
+    fn augmented_process<D: ModelScalar>(
+        &self,
+        x: &SVector<D, M>,
+        u: &SVector<D, NU>,
+        dt: f64,
+        constant: impl Fn(S) -> D,
+    ) -> SVector<D, M> {
+        let (xs, p) = self.split(x, constant);
+        let next = <F::Model as Model<NX, NU, NP>>::process(&xs, u, &p, dt);
+        let mut out = *x;
+        out.fixed_rows_mut::<NX>(0).copy_from(&next);
+        out
+    }
+
+    fn augmented_observation<O, D, const NZ: usize, const ND: usize>(
+        &self,
+        x: &SVector<D, M>,
+        data: &SVector<f64, ND>,
+        constant: impl Fn(S) -> D,
+    ) -> SVector<D, NZ>
+    where
+        O: Observation<NX, NP, NZ, ND>,
+        D: ModelScalar,
+    {
+        let (xs, p) = self.split(x, constant);
+        O::observe(&xs, &p, data)
+    }
+
+    /// The filter, taking its Jacobians from `jacobians` from now on.
+    pub fn with_jacobians(mut self, jacobians: Jacobians) -> Self {
+        self.jacobians = jacobians;
+        self
+    }
+
+    /// Where the filter's Jacobians come from.
+    pub fn jacobians(&self) -> Jacobians {
+        self.jacobians
+    }
+
+    /// Computes f(X, u), J and Ju on the tangent space at the current estimate, from the source
+    /// [`jacobians`](Self::jacobians) names, composed with the chart's.
+    pub fn process_jacobians(
+        &self,
+        u: &<F::Model as Model<NX, NU, NP>>::Input,
+        dt: f64,
+    ) -> ProcessJacobians<M, N, NU, S> {
+        self.linearise_step(&u.to_vector(), dt, true)
+    }
+
+    /// The predicted mean and J, Ju on the tangent space. Without rotations the model's blocks are
+    /// placed straight into the N x N matrices; with them, in the mean's components first, then
+    /// composed with the chart's derivatives.
+    fn linearise_step(&self, u: &SVector<f64, NU>, dt: f64, with_input: bool) -> ProcessJacobians<M, N, NU, S> {
+        if !Self::ROTATING {
+            let l = self.mean_jacobians::<N>(u, dt, with_input);
+            return ProcessJacobians { mean: l.value, state: l.state, input: l.input };
+        }
+        let l = self.mean_jacobians::<M>(u, dt, with_input);
+        // A quaternion the step sent to zero or beyond f64 has no direction: normalising and
+        // lifting it give NaN, and the predict refuses the step.
+        let lift = Self::CHART.lift(&l.value);
+        ProcessJacobians {
+            mean: Self::CHART.normalise(&l.value),
+            state: lift * l.state * Self::CHART.retraction(&self.x),
+            input: lift * l.input,
+        }
+    }
+
+    /// f(X, u), Jm and Jum in the mean's components, from the source `jacobians` names: the
+    /// model's generated code where the scalar has it (`f64`), dual numbers otherwise.
+    fn mean_jacobians<const K: usize>(
+        &self,
+        u: &SVector<f64, NU>,
+        dt: f64,
+        with_input: bool,
+    ) -> MeanJacobians<M, K, NU, S> {
+        let (xs, p) = self.split(&self.x, identity);
+        let generated = match self.jacobians {
+            Jacobians::Generated => {
+                S::generated_process::<F::Model, NX, NU, NP>(&xs, u, &p, dt, with_input, &Self::ESTIMATED_MASK)
+            }
+            #[cfg(feature = "std")]
+            Jacobians::DualNumbers => None,
+        };
+        let Some(l) = generated else {
+            return self.mean_jacobians_dual(u, dt, with_input);
+        };
+        // The model's blocks placed in the augmented matrices: estimated parameters stay, so
+        // their rows are the identity's.
+        let mut value = self.x;
+        value.fixed_rows_mut::<NX>(0).copy_from(&l.value);
+        let mut state = SMatrix::<S, K, K>::identity();
+        state.fixed_view_mut::<NX, NX>(0, 0).copy_from(&l.state);
+        // By the chain rule, a transformed parameter's column is df/dk dk/dtheta.
+        for (j, &k) in F::ESTIMATED.iter().enumerate() {
+            let slope = Self::transform(NX + j).slope_of(self.x[NX + j]);
+            state.fixed_view_mut::<NX, 1>(0, NX + j).copy_from(&(l.params.column(k) * slope));
+        }
+        let mut input = SMatrix::<S, K, NU>::zeros();
+        input.fixed_rows_mut::<NX>(0).copy_from(&l.input);
+        MeanJacobians { value, state, input }
+    }
+
+    /// The augmented process differentiated whole, independently of the block placement above:
+    /// one pass of dual numbers over the mean, one over the inputs, nested over the filter's
+    /// scalar (itself dual numbers in a batch fit).
+    #[cfg(feature = "std")]
+    fn mean_jacobians_dual<const K: usize>(
+        &self,
+        u: &SVector<f64, NU>,
+        dt: f64,
+        with_input: bool,
+    ) -> MeanJacobians<M, K, NU, S> {
+        use crate::autodiff::constant_of;
+        use nalgebra::Const;
+        use num_dual::{DualVec, jacobian};
+        let lift = |v: f64| constant_of::<S, M>(S::from(v));
+        let (value, state) = jacobian(
+            |x: SVector<DualVec<S, Const<M>>, M>| self.augmented_process(&x, &u.map(lift), dt, constant_of::<S, M>),
+            &self.x,
+        );
+        let input = if with_input {
+            jacobian(
+                |w: SVector<DualVec<S, Const<NU>>, NU>| {
+                    self.augmented_process(&self.x.map(constant_of::<S, NU>), &w, dt, constant_of::<S, NU>)
+                },
+                &u.map(S::from),
+            )
+            .1
+        } else {
+            SMatrix::zeros()
+        };
+        MeanJacobians { value, state: same_size(&state), input: same_size(&input) }
+    }
+
+    /// Without `std` the only scalar is `f64`, which has its generated Jacobians: never reached.
+    #[cfg(not(feature = "std"))]
+    fn mean_jacobians_dual<const K: usize>(&self, _: &SVector<f64, NU>, _: f64, _: bool) -> MeanJacobians<M, K, NU, S> {
+        let nan = S::from(f64::NAN);
+        MeanJacobians { value: self.x.map(|_| nan), state: SMatrix::repeat(nan), input: SMatrix::repeat(nan) }
+    }
+
+    /// How many steps took their density noise to first order because the exact series could
+    /// not be summed (a step as long as the model's time constants, |J - I| near or beyond 1;
+    /// [`crate::noise`]). Such a step's noise is the earlier approximation, not step-invariant:
+    /// predict in shorter steps (the replay's `max_step`) to avoid it.
+    pub fn coarse_noise_steps(&self) -> u64 {
+        self.coarse_noise
+    }
+
+    /// Stores a step's result after checking it. A P that rounding made indefinite (it happens
+    /// when a direction gets no process noise and its variance shrinks towards zero) is repaired by
+    /// raising its eigenvalues to a small floor, so P stays positive definite and NEES defined.
+    fn commit(&mut self, step: &'static str, x: SVector<S, M>, p: SMatrix<S, N, N>) -> Result<(), EstimatorError> {
+        // The ordinary step stores directly; the rare rest is `committed`'s.
+        if ordinary(&x, &p) {
+            self.x = x;
+            self.p = p;
+            return Ok(());
+        }
+        let names = (<F::Augmented as NamedVector<M>>::NAMES, <F::Tangent as NamedVector<N>>::NAMES);
+        let (p, repaired) = committed(step, &x, p, &names.0, &names.1)?;
+        self.x = x;
+        self.p = p;
+        self.repairs += u64::from(repaired);
+        Ok(())
+    }
+
+    /// Validates a measurement and linearises h at the estimate: everything an update needs
+    /// before it decides to correct. Changes nothing. `std` is valid: the filter's own noise was
+    /// checked by `new`, a caller's by `update_with_noise`.
+    fn linearise<O, const NZ: usize, const ND: usize>(
+        &self,
+        z: &O,
+        data: &O::Data,
+        std: &SVector<S, NZ>,
+    ) -> Result<Linearised<N, NZ, S>, EstimatorError>
+    where
+        O: Observation<NX, NP, NZ, ND>,
+    {
+        linearise_measurement(&self.p, z, data, std, || self.tangent_observation_jacobian::<O, NZ, ND>(data))
+    }
+
+    /// h(X) and Hm = dh/dX in the mean's components, `K` wide, from the source `jacobians` names.
+    fn mean_observation_jacobian<O, const NZ: usize, const ND: usize, const K: usize>(
+        &self,
+        d: &SVector<f64, ND>,
+    ) -> (SVector<S, NZ>, SMatrix<S, NZ, K>)
+    where
+        O: Observation<NX, NP, NZ, ND>,
+    {
+        let (xs, p) = self.split(&self.x, identity);
+        let generated = match self.jacobians {
+            Jacobians::Generated => S::generated_observation::<O, NX, NP, NZ, ND>(&xs, &p, d, &Self::ESTIMATED_MASK),
+            #[cfg(feature = "std")]
+            Jacobians::DualNumbers => None,
+        };
+        let Some(l) = generated else {
+            return self.mean_observation_jacobian_dual::<O, NZ, ND, K>(d);
+        };
+        let mut hm = SMatrix::<S, NZ, K>::zeros();
+        hm.fixed_columns_mut::<NX>(0).copy_from(&l.state);
+        for (j, &k) in F::ESTIMATED.iter().enumerate() {
+            let slope = Self::transform(NX + j).slope_of(self.x[NX + j]);
+            hm.set_column(NX + j, &(l.params.column(k) * slope));
+        }
+        (l.value, hm)
+    }
+
+    /// h(X) and Hm by one pass of dual numbers through the augmented observation.
+    #[cfg(feature = "std")]
+    fn mean_observation_jacobian_dual<O, const NZ: usize, const ND: usize, const K: usize>(
+        &self,
+        d: &SVector<f64, ND>,
+    ) -> (SVector<S, NZ>, SMatrix<S, NZ, K>)
+    where
+        O: Observation<NX, NP, NZ, ND>,
+    {
+        use crate::autodiff::constant_of;
+        use num_dual::{DualVec, jacobian};
+        let (h, hm) = jacobian(
+            |x: SVector<DualVec<S, nalgebra::Const<M>>, M>| {
+                self.augmented_observation::<O, _, NZ, ND>(&x, d, constant_of::<S, M>)
+            },
+            &self.x,
+        );
+        (h, same_size(&hm))
+    }
+
+    /// Without `std` the only scalar is `f64`, which has its generated Jacobians: never reached.
+    #[cfg(not(feature = "std"))]
+    #[allow(clippy::extra_unused_type_parameters)] // the std version's signature
+    fn mean_observation_jacobian_dual<O, const NZ: usize, const ND: usize, const K: usize>(
+        &self,
+        _: &SVector<f64, ND>,
+    ) -> (SVector<S, NZ>, SMatrix<S, NZ, K>)
+    where
+        O: Observation<NX, NP, NZ, ND>,
+    {
+        let nan = S::from(f64::NAN);
+        (SVector::repeat(nan), SMatrix::repeat(nan))
+    }
+
+    /// h(X) and H on the tangent space: the mean's Jacobian composed with the chart's retraction.
+    fn tangent_observation_jacobian<O, const NZ: usize, const ND: usize>(
+        &self,
+        data: &O::Data,
+    ) -> (SVector<S, NZ>, SMatrix<S, NZ, N>)
+    where
+        O: Observation<NX, NP, NZ, ND>,
+    {
+        let d = data.to_vector();
+        if !Self::ROTATING {
+            return self.mean_observation_jacobian::<O, NZ, ND, N>(&d);
+        }
+        let (h, hm) = self.mean_observation_jacobian::<O, NZ, ND, M>(&d);
+        (h, hm * Self::CHART.retraction(&self.x))
+    }
+
+    /// The prediction: X = f(X, u) with every quaternion normalised and angles wrapped,
+    /// P = J P J' + the step's noise on the tangent space. What [`KalmanFilter::predict`] runs.
+    pub(crate) fn step(&mut self, u: &SVector<f64, NU>, dt: f64) -> Result<(), EstimatorError> {
+        check_step(dt, u, &<<F::Model as Model<NX, NU, NP>>::Input as NamedVector<NU>>::NAMES)?;
+        let input_factor = self.step_noise.input_factor(dt);
+        let jac = self.linearise_step(u, dt, input_factor.is_some());
+        let mut p = covariance::propagate(&self.p, &jac.state, &Self::MOVING);
+        let summed = self.step_noise.add_to(
+            &mut p,
+            &jac.state,
+            &jac.input,
+            input_factor,
+            dt,
+            &Self::MOVING,
+            <F::Model as Model<NX, NU, NP>>::STEP,
+        );
+        let mut x = jac.mean;
+        wrap_angles(&mut x, &<F::Augmented as NamedVector<M>>::ANGLES);
+        self.commit("predict", x, p)?;
+        self.coarse_noise += u64::from(!summed);
+        Ok(())
+    }
+
+    /// The update with measurement standard deviations `std`: the correction K r moves the mean
+    /// through the chart; with rotations, P is reset to the error about the new mean. Returns the
+    /// innovation and ln det S / 2 (from the factor the update took). What
+    /// [`KalmanFilter::fuse`] runs.
+    pub(crate) fn correct<O, const NZ: usize, const ND: usize>(
+        &mut self,
+        z: &O,
+        data: &O::Data,
+        std: &SVector<S, NZ>,
+        gate: Option<f64>,
+    ) -> Result<(Innovation<NZ, S>, S), EstimatorError>
+    where
+        O: Observation<NX, NP, NZ, ND>,
+    {
+        let linearised = self.linearise(z, data, std)?;
+        let innovation = linearised.innovation;
+        check_gate(O::NAME, &innovation, gate)?;
+        let half_ln_det = linearised.half_ln_det();
+        let (dx, p) = linearised.correction(&self.p);
+        if !Self::ROTATING {
+            // The chart's boxplus without rotations, written as a vector add with the angles
+            // wrapped: the update's hot path has no rotation to look for.
+            let mut x = self.x;
+            let mut moved = x.fixed_rows_mut::<N>(0);
+            moved += &dx;
+            wrap_angles(&mut x, &<F::Augmented as NamedVector<M>>::ANGLES);
+            self.commit("update", x, p)?;
+            return Ok((innovation, half_ln_det));
+        }
+        let x = Self::CHART.boxplus(&self.x, &dx);
+        let g = Self::CHART.reset(&dx);
+        let p = symmetrise(&(g * p * g.transpose()));
+        self.commit("update", x, p)?;
+        Ok((innovation, half_ln_det))
+    }
+}
+
+impl<F, const NX: usize, const NU: usize, const NP: usize, const M: usize, const N: usize> Ekf<F, NX, NU, NP, M, N>
+where
+    F: Filter<NX, NU, NP, M, N>,
+{
     /// Creates a filter from named initial values: the mean per component (a quaternion of unit
     /// norm, to 1e-6, normalised exactly here), the standard deviations and the random walk per
     /// degree of freedom (the same fields without rotations).
@@ -228,11 +582,6 @@ where
         Ok(x)
     }
 
-    /// How mean component `i` is held (`#[positive]`, `#[bounded]`, or as it is).
-    fn transform(i: usize) -> Transform {
-        F::TRANSFORMS.get(i).copied().unwrap_or(Transform::Identity)
-    }
-
     /// A mean in the filter's own coordinates (theta for a transformed parameter).
     fn internal(x: &SVector<f64, M>) -> SVector<f64, M> {
         SVector::from_fn(|i, _| Self::transform(i).to_internal(x[i]))
@@ -243,141 +592,35 @@ where
         SVector::from_fn(|i, _| Self::transform(i).to_external(x[i]))
     }
 
-    /// The full parameter vector, with the estimated parameters taken from the mean (mapped back
-    /// to their own units) and the others made scalars by `constant`.
-    fn full_params<D: ModelScalar>(&self, x: &SVector<D, M>, constant: fn(f64) -> D) -> SVector<D, NP> {
-        let mut p = self.params.map(constant);
-        for (j, &k) in F::ESTIMATED.iter().enumerate() {
-            p[k] = Self::transform(NX + j).to_external(x[NX + j]);
-        }
-        p
-    }
-
-    /// Splits a mean into the model's states and its full parameter vector.
-    fn split<D: ModelScalar>(&self, x: &SVector<D, M>, constant: fn(f64) -> D) -> (SVector<D, NX>, SVector<D, NP>) {
-        (x.fixed_rows::<NX>(0).into_owned(), self.full_params(x, constant))
-    }
-
-    /// The augmented step in the mean's components: the states move by f, the estimated
-    /// parameters stay. Quaternions are left as f gives them, not yet normalised.
-    fn augmented_process<D: ModelScalar>(
+    /// The filter in scalar `T`, its known parameters, random walk and input noise given by
+    /// `params`, `walk` and `input_std` (index and `f64` value in, `T` out): the batch fit's filter
+    /// at theta, in dual numbers of its unknowns. Mean and covariance are this filter's.
+    #[cfg(feature = "offline")]
+    pub(crate) fn in_scalar<T: KernelScalar>(
         &self,
-        x: &SVector<D, M>,
-        u: &SVector<D, NU>,
-        dt: f64,
-        constant: fn(f64) -> D,
-    ) -> SVector<D, M> {
-        let (xs, p) = self.split(x, constant);
-        let next = <F::Model as Model<NX, NU, NP>>::process(&xs, u, &p, dt);
-        let mut out = *x;
-        out.fixed_rows_mut::<NX>(0).copy_from(&next);
-        out
-    }
-
-    fn augmented_observation<O, D, const NZ: usize, const ND: usize>(
-        &self,
-        x: &SVector<D, M>,
-        data: &SVector<f64, ND>,
-        constant: fn(f64) -> D,
-    ) -> SVector<D, NZ>
-    where
-        O: Observation<NX, NP, NZ, ND>,
-        D: ModelScalar,
-    {
-        let (xs, p) = self.split(x, constant);
-        O::observe(&xs, &p, data)
-    }
-
-    /// The filter, taking its Jacobians from `jacobians` from now on.
-    pub fn with_jacobians(mut self, jacobians: Jacobians) -> Self {
-        self.jacobians = jacobians;
-        self
-    }
-
-    /// Where the filter's Jacobians come from.
-    pub fn jacobians(&self) -> Jacobians {
-        self.jacobians
-    }
-
-    /// Computes f(X, u), J and Ju on the tangent space at the current estimate, from the source
-    /// [`jacobians`](Self::jacobians) names, composed with the chart's.
-    pub fn process_jacobians(&self, u: &<F::Model as Model<NX, NU, NP>>::Input, dt: f64) -> ProcessJacobians<M, N, NU> {
-        self.linearise_step(&u.to_vector(), dt, true)
-    }
-
-    /// The predicted mean and J, Ju on the tangent space. Without rotations the model's blocks are
-    /// placed straight into the N x N matrices; with them, in the mean's components first, then
-    /// composed with the chart's derivatives.
-    fn linearise_step(&self, u: &SVector<f64, NU>, dt: f64, with_input: bool) -> ProcessJacobians<M, N, NU> {
-        if !Self::ROTATING {
-            let l = self.mean_jacobians::<N>(u, dt, with_input);
-            return ProcessJacobians { mean: l.value, state: l.state, input: l.input };
-        }
-        let l = self.mean_jacobians::<M>(u, dt, with_input);
-        // A quaternion the step sent to zero or beyond f64 has no direction: normalising and
-        // lifting it give NaN, and the predict refuses the step.
-        let lift = Self::CHART.lift(&l.value);
-        ProcessJacobians {
-            mean: Self::CHART.normalise(&l.value),
-            state: lift * l.state * Self::CHART.retraction(&self.x),
-            input: lift * l.input,
+        params: impl Fn(usize, f64) -> T,
+        walk: impl Fn(usize, f64) -> T,
+        input_std: impl Fn(usize, f64) -> T,
+    ) -> Ekf<F, NX, NU, NP, M, N, T> {
+        Ekf {
+            x: self.x.map(T::from),
+            p: self.p.map(T::from),
+            params: SVector::from_fn(|i, _| params(i, self.params[i])),
+            step_noise: self.step_noise.with_scalar(walk, input_std),
+            repairs: 0,
+            coarse_noise: 0,
+            jacobians: self.jacobians,
+            noise: self.noise,
+            _filter: PhantomData,
         }
     }
 
-    /// f(X, u), Jm and Jum in the mean's components, from the source `jacobians` names.
-    fn mean_jacobians<const K: usize>(
-        &self,
-        u: &SVector<f64, NU>,
-        dt: f64,
-        with_input: bool,
-    ) -> MeanJacobians<M, K, NU> {
-        #[cfg(feature = "std")]
-        if self.jacobians == Jacobians::DualNumbers {
-            return self.mean_jacobians_dual(u, dt, with_input);
-        }
-        // The model's blocks placed in the augmented matrices: estimated parameters stay, so
-        // their rows are the identity's.
-        let (xs, p) = self.split(&self.x, identity);
-        let l = <F::Model as Model<NX, NU, NP>>::linearise_process(&xs, u, &p, dt, with_input, &Self::ESTIMATED_MASK);
-        let mut value = self.x;
-        value.fixed_rows_mut::<NX>(0).copy_from(&l.value);
-        let mut state = SMatrix::<f64, K, K>::identity();
-        state.fixed_view_mut::<NX, NX>(0, 0).copy_from(&l.state);
-        // By the chain rule, a transformed parameter's column is df/dk dk/dtheta.
-        for (j, &k) in F::ESTIMATED.iter().enumerate() {
-            let slope = Self::transform(NX + j).slope(self.x[NX + j]);
-            state.fixed_view_mut::<NX, 1>(0, NX + j).copy_from(&(l.params.column(k) * slope));
-        }
-        let mut input = SMatrix::<f64, K, NU>::zeros();
-        input.fixed_rows_mut::<NX>(0).copy_from(&l.input);
-        MeanJacobians { value, state, input }
-    }
-
-    /// The augmented process differentiated whole, independently of the block placement above:
-    /// one pass of dual numbers over the mean, one over the inputs.
-    #[cfg(feature = "std")]
-    fn mean_jacobians_dual<const K: usize>(
-        &self,
-        u: &SVector<f64, NU>,
-        dt: f64,
-        with_input: bool,
-    ) -> MeanJacobians<M, K, NU> {
-        use crate::autodiff::constant;
-        use num_dual::{DualSVec64, jacobian};
-        let (value, state) = jacobian(
-            |x: SVector<DualSVec64<M>, M>| self.augmented_process(&x, &u.map(constant), dt, constant),
-            &self.x,
-        );
-        let input = if with_input {
-            jacobian(
-                |u: SVector<DualSVec64<NU>, NU>| self.augmented_process(&self.x.map(constant), &u, dt, constant),
-                u,
-            )
-            .1
-        } else {
-            SMatrix::zeros()
-        };
-        MeanJacobians { value, state: same_size(&state), input: same_size(&input) }
+    /// The known parameters, the random walk's standard deviations (per degree of freedom) and the
+    /// inputs', as the batch fit starts from them.
+    #[cfg(feature = "offline")]
+    pub(crate) fn noise_stds(&self) -> (SVector<f64, NP>, SVector<f64, N>, SVector<f64, NU>) {
+        let (walk, input) = self.step_noise.stds();
+        (self.params, walk, input)
     }
 
     /// Computes f(X, u), J and Ju by central differences on the tangent space with step `h`: the
@@ -418,80 +661,10 @@ where
         (g(&self.x), jac)
     }
 
-    /// How many steps took their density noise to first order because the exact series could
-    /// not be summed (a step as long as the model's time constants, |J - I| near or beyond 1;
-    /// [`crate::noise`]). Such a step's noise is the earlier approximation, not step-invariant:
-    /// predict in shorter steps (the replay's `max_step`) to avoid it.
-    pub fn coarse_noise_steps(&self) -> u64 {
-        self.coarse_noise
-    }
-
     /// The error truth (-) X on the tangent space, by name, in the filter's own coordinates: a
     /// rotation's is the rotation vector of X^-1 truth, in rad about the body axes. Angles wrapped.
     pub fn error(&self, truth: &F::Augmented) -> F::Tangent {
         F::Tangent::from_vector(&self.tangent_error(truth))
-    }
-
-    /// Stores a step's result after checking it. A P that rounding made indefinite (it happens
-    /// when a direction gets no process noise and its variance shrinks towards zero) is repaired by
-    /// raising its eigenvalues to a small floor, so P stays positive definite and NEES defined.
-    fn commit(&mut self, step: &'static str, x: SVector<f64, M>, p: SMatrix<f64, N, N>) -> Result<(), EstimatorError> {
-        // The ordinary step stores directly; the rare rest is `committed`'s.
-        if ordinary(&x, &p) {
-            self.x = x;
-            self.p = p;
-            return Ok(());
-        }
-        let names = (<F::Augmented as NamedVector<M>>::NAMES, <F::Tangent as NamedVector<N>>::NAMES);
-        let (p, repaired) = committed(step, &x, p, &names.0, &names.1)?;
-        self.x = x;
-        self.p = p;
-        self.repairs += u64::from(repaired);
-        Ok(())
-    }
-
-    /// Validates a measurement and linearises h at the estimate: everything an update needs
-    /// before it decides to correct. Changes nothing. `std` is valid: the filter's own noise was
-    /// checked by `new`, a caller's by `update_with_noise`.
-    fn linearise<O, const NZ: usize, const ND: usize>(
-        &self,
-        z: &O,
-        data: &O::Data,
-        std: &O,
-    ) -> Result<Linearised<N, NZ>, EstimatorError>
-    where
-        O: Observation<NX, NP, NZ, ND>,
-    {
-        linearise_measurement(&self.p, z, data, std, || self.observation_jacobian::<O, NZ, ND>(data))
-    }
-
-    /// h(X) and Hm = dh/dX in the mean's components, `K` wide, from the source `jacobians` names.
-    fn mean_observation_jacobian<O, const NZ: usize, const ND: usize, const K: usize>(
-        &self,
-        d: &SVector<f64, ND>,
-    ) -> (SVector<f64, NZ>, SMatrix<f64, NZ, K>)
-    where
-        O: Observation<NX, NP, NZ, ND>,
-    {
-        #[cfg(feature = "std")]
-        if self.jacobians == Jacobians::DualNumbers {
-            use crate::autodiff::constant;
-            use num_dual::{DualSVec64, jacobian};
-            let (h, hm) = jacobian(
-                |x: SVector<DualSVec64<M>, M>| self.augmented_observation::<O, _, NZ, ND>(&x, d, constant),
-                &self.x,
-            );
-            return (h, same_size(&hm));
-        }
-        let (xs, p) = self.split(&self.x, identity);
-        let l = O::linearise(&xs, &p, d, &Self::ESTIMATED_MASK);
-        let mut hm = SMatrix::<f64, NZ, K>::zeros();
-        hm.fixed_columns_mut::<NX>(0).copy_from(&l.state);
-        for (j, &k) in F::ESTIMATED.iter().enumerate() {
-            let slope = Self::transform(NX + j).slope(self.x[NX + j]);
-            hm.set_column(NX + j, &(l.params.column(k) * slope));
-        }
-        (l.value, hm)
     }
 }
 
@@ -510,25 +683,7 @@ where
     /// X = f(X, u) with every quaternion normalised and angles wrapped, P = J P J' + Ju Qu Ju' + Q
     /// on the tangent space; a step that sends a quaternion to zero is refused.
     fn predict(&mut self, u: &<F::Model as Model<NX, NU, NP>>::Input, dt: f64) -> Result<(), EstimatorError> {
-        let u = u.to_vector();
-        check_step(dt, &u, &<<F::Model as Model<NX, NU, NP>>::Input as NamedVector<NU>>::NAMES)?;
-        let input_factor = self.step_noise.input_factor(dt);
-        let jac = self.linearise_step(&u, dt, input_factor.is_some());
-        let mut p = covariance::propagate(&self.p, &jac.state, &Self::MOVING);
-        let summed = self.step_noise.add_to(
-            &mut p,
-            &jac.state,
-            &jac.input,
-            input_factor,
-            dt,
-            &Self::MOVING,
-            <F::Model as Model<NX, NU, NP>>::STEP,
-        );
-        let mut x = jac.mean;
-        wrap_angles(&mut x, &<F::Augmented as NamedVector<M>>::ANGLES);
-        self.commit("predict", x, p)?;
-        self.coarse_noise += u64::from(!summed);
-        Ok(())
+        self.step(&u.to_vector(), dt)
     }
 
     fn transition_jacobian(&self, u: &<F::Model as Model<NX, NU, NP>>::Input, dt: f64) -> SMatrix<f64, N, N> {
@@ -543,12 +698,7 @@ where
     where
         O: Observation<NX, NP, NZ, ND>,
     {
-        let d = data.to_vector();
-        if !Self::ROTATING {
-            return self.mean_observation_jacobian::<O, NZ, ND, N>(&d);
-        }
-        let (h, hm) = self.mean_observation_jacobian::<O, NZ, ND, M>(&d);
-        (h, hm * Self::CHART.retraction(&self.x))
+        self.tangent_observation_jacobian::<O, NZ, ND>(data)
     }
 
     fn innovation<O, const NZ: usize, const ND: usize>(
@@ -559,7 +709,7 @@ where
     where
         O: Observation<NX, NP, NZ, ND, Noise = <F::Model as Model<NX, NU, NP>>::Noise>,
     {
-        self.linearise(z, data, &O::noise_std(&self.noise)).map(|l| l.innovation)
+        self.linearise(z, data, &O::noise_std(&self.noise).to_vector()).map(|l| l.innovation)
     }
 
     /// The correction K r moves the mean through the chart; with rotations, P is reset to the
@@ -574,25 +724,7 @@ where
     where
         O: Observation<NX, NP, NZ, ND>,
     {
-        let linearised = self.linearise(z, data, std)?;
-        let innovation = linearised.innovation;
-        check_gate(O::NAME, &innovation, gate)?;
-        let (dx, p) = linearised.correction(&self.p);
-        if !Self::ROTATING {
-            // The chart's boxplus without rotations, written as a vector add with the angles
-            // wrapped: the update's hot path has no rotation to look for.
-            let mut x = self.x;
-            let mut moved = x.fixed_rows_mut::<N>(0);
-            moved += &dx;
-            wrap_angles(&mut x, &<F::Augmented as NamedVector<M>>::ANGLES);
-            self.commit("update", x, p)?;
-            return Ok(innovation);
-        }
-        let x = Self::CHART.boxplus(&self.x, &dx);
-        let g = Self::CHART.reset(&dx);
-        let p = symmetrise(&(g * p * g.transpose()));
-        self.commit("update", x, p)?;
-        Ok(innovation)
+        self.correct(z, data, &std.to_vector(), gate).map(|(innovation, _)| innovation)
     }
 
     /// The mean X, in the order of [`Filter::Augmented`], quaternions whole, in the filter's own

@@ -37,6 +37,10 @@ pub enum EstimatorError {
     /// the sensor's position, where the bearing is undefined, or a time step far too large).
     #[error("{step} produced a non-finite value in `{name}`")]
     NonFiniteResult { step: &'static str, name: &'static str },
+    /// Rounding left P indefinite in a filter whose scalar has no repair for it: the dual numbers
+    /// of a batch fit, which counts such a theta as one where the filter diverged.
+    #[error("{step} left the covariance indefinite, and a filter in dual numbers has no repair for it")]
+    IndefiniteCovariance { step: &'static str },
     /// A measurement noise standard deviation is negative or not finite.
     #[error("noise of output `{name}` of observation `{observation}` is invalid: {reason}")]
     InvalidNoise { observation: &'static str, name: &'static str, reason: &'static str },

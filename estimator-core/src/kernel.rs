@@ -5,58 +5,60 @@
 
 use crate::angle::wrap_angles;
 use crate::chart::Chart;
-use crate::covariance::{self, positive_definite};
+use crate::covariance;
 use crate::error::EstimatorError;
 use crate::model::{Model, NamedVector, Observation};
 use crate::noise::{InputNoise, ProcessNoise, StepNoise};
+use crate::scalar::KernelScalar;
 use crate::validation::{check_finite, check_std};
 use nalgebra::{SMatrix, SVector};
 
-/// The innovation of one update, for gating and logging.
+/// The innovation of one update, for gating and logging, in the filter's scalar `S`.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Innovation<const NZ: usize> {
+pub struct Innovation<const NZ: usize, S = f64> {
     /// z - h(x), with angle outputs wrapped to (-pi, pi].
-    pub residual: SVector<f64, NZ>,
+    pub residual: SVector<S, NZ>,
     /// S = H P H' + R.
-    pub covariance: SMatrix<f64, NZ, NZ>,
+    pub covariance: SMatrix<S, NZ, NZ>,
     /// Normalised innovation squared, residual' S^-1 residual; chi-square with NZ degrees of freedom
     /// when the filter is consistent.
-    pub nis: f64,
+    pub nis: S,
 }
 
 /// A validated measurement, linearised at the current estimate.
-pub(crate) struct Linearised<const N: usize, const NZ: usize> {
-    pub(crate) innovation: Innovation<NZ>,
-    h: SMatrix<f64, NZ, N>,
+pub(crate) struct Linearised<const N: usize, const NZ: usize, S: KernelScalar = f64> {
+    pub(crate) innovation: Innovation<NZ, S>,
+    h: SMatrix<S, NZ, N>,
     /// P H', S and the columns H reads.
-    gain: covariance::Gain<N, NZ>,
+    gain: covariance::Gain<N, NZ, S>,
     /// The measurement variances, diag(R).
-    r: SVector<f64, NZ>,
-    chol: nalgebra::Cholesky<f64, nalgebra::Const<NZ>>,
+    r: SVector<S, NZ>,
+    chol: nalgebra::Cholesky<S, nalgebra::Const<NZ>>,
 }
 
 /// Validates a measurement of `O` and linearises it through `jacobian` (h and H at the estimate,
 /// in the covariance's coordinates): the residual, S, its factor and the NIS. Changes nothing.
+/// `std` holds the measurement's standard deviations, in the filter's scalar.
 pub(crate) fn linearise_measurement<
     O,
+    S: KernelScalar,
     const NX: usize,
     const NP: usize,
     const N: usize,
     const NZ: usize,
     const ND: usize,
 >(
-    p: &SMatrix<f64, N, N>,
+    p: &SMatrix<S, N, N>,
     z: &O,
     data: &O::Data,
-    std: &O,
-    jacobian: impl FnOnce() -> (SVector<f64, NZ>, SMatrix<f64, NZ, N>),
-) -> Result<Linearised<N, NZ>, EstimatorError>
+    std: &SVector<S, NZ>,
+    jacobian: impl FnOnce() -> (SVector<S, NZ>, SMatrix<S, NZ, N>),
+) -> Result<Linearised<N, NZ, S>, EstimatorError>
 where
     O: Observation<NX, NP, NZ, ND>,
 {
     let observation = O::NAME;
-    let std = std.to_vector();
-    let r = std.component_mul(&std);
+    let r = std.component_mul(std);
     let z = z.to_vector();
     check_finite(&z, &O::NAMES, |name, value| EstimatorError::NonFiniteMeasurement { observation, name, value })?;
     if let Some(i) = (0..NZ).find(|&i| O::ANGLES[i] && z[i].abs() > 1e6) {
@@ -72,14 +74,14 @@ where
         value,
     })?;
     let (h_value, h) = jacobian();
-    if h_value.iter().chain(h.iter()).any(|a| !a.is_finite()) {
+    if h_value.iter().chain(h.iter()).any(|a| !a.re().is_finite()) {
         return Err(EstimatorError::NonFiniteResult { step: "update", name: observation });
     }
-    let mut residual = z - h_value;
+    let mut residual = z.map(S::from) - h_value;
     wrap_angles(&mut residual, &O::ANGLES);
     let gain = covariance::innovation_covariance(p, &h, &r);
     let s = gain.s;
-    if s.iter().any(|a| !a.is_finite()) {
+    if s.iter().any(|a| !a.re().is_finite()) {
         return Err(EstimatorError::SingularInnovation { observation });
     }
     let chol = s.cholesky().ok_or(EstimatorError::SingularInnovation { observation })?;
@@ -87,9 +89,15 @@ where
     Ok(Linearised { innovation: Innovation { residual, covariance: s, nis }, h, gain, r, chol })
 }
 
-impl<const N: usize, const NZ: usize> Linearised<N, NZ> {
+impl<const N: usize, const NZ: usize, S: KernelScalar> Linearised<N, NZ, S> {
+    /// ln det S / 2, the sum of the logarithms of the factor's diagonal: with half the NIS, what
+    /// the measurement adds to -ln L (less NZ ln(2 pi) / 2).
+    pub(crate) fn half_ln_det(&self) -> S {
+        crate::scalar::sum((0..NZ).map(|i| self.chol.l()[(i, i)].ln()))
+    }
+
     /// The correction K r of the mean and the Joseph-form covariance, with K = P H' S^-1.
-    pub(crate) fn correction(&self, p: &SMatrix<f64, N, N>) -> (SVector<f64, N>, SMatrix<f64, N, N>) {
+    pub(crate) fn correction(&self, p: &SMatrix<S, N, N>) -> (SVector<S, N>, SMatrix<S, N, N>) {
         // K as the solution of S K' = H P (S and P are symmetric).
         let k = self.chol.solve(&self.gain.pht.transpose()).transpose();
         // Joseph form: stays symmetric positive semi-definite even when K is not the optimal gain.
@@ -98,19 +106,18 @@ impl<const N: usize, const NZ: usize> Linearised<N, NZ> {
 }
 
 /// Rejects an innovation whose NIS exceeds the gate's threshold; a NaN NIS fails it too.
-pub(crate) fn check_gate<const NZ: usize>(
+pub(crate) fn check_gate<S: KernelScalar, const NZ: usize>(
     observation: &'static str,
-    innovation: &Innovation<NZ>,
+    innovation: &Innovation<NZ, S>,
     gate: Option<f64>,
 ) -> Result<(), EstimatorError> {
+    let nis = innovation.nis.re();
     // A NaN NIS compares as neither.
     let within = |threshold: f64| {
-        matches!(innovation.nis.partial_cmp(&threshold), Some(core::cmp::Ordering::Less | core::cmp::Ordering::Equal))
+        matches!(nis.partial_cmp(&threshold), Some(core::cmp::Ordering::Less | core::cmp::Ordering::Equal))
     };
     match gate {
-        Some(threshold) if !within(threshold) => {
-            Err(EstimatorError::Gated { observation, nis: innovation.nis, threshold })
-        }
+        Some(threshold) if !within(threshold) => Err(EstimatorError::Gated { observation, nis, threshold }),
         _ => Ok(()),
     }
 }
@@ -140,17 +147,20 @@ pub(crate) fn central_difference<const K: usize, const M: usize>(
 /// Whether a step's result is the ordinary one: finite, and a Cholesky factor of P exists (the
 /// test `nees` relies on).
 #[inline]
-pub(crate) fn ordinary<const M: usize, const N: usize>(x: &SVector<f64, M>, p: &SMatrix<f64, N, N>) -> bool {
-    x.iter().chain(p.iter()).all(|a| a.is_finite()) && p.cholesky().is_some()
+pub(crate) fn ordinary<S: KernelScalar, const M: usize, const N: usize>(
+    x: &SVector<S, M>,
+    p: &SMatrix<S, N, N>,
+) -> bool {
+    x.iter().chain(p.iter()).all(|a| a.re().is_finite()) && p.cholesky().is_some()
 }
 
-pub(crate) fn committed<const M: usize, const N: usize>(
+pub(crate) fn committed<S: KernelScalar, const M: usize, const N: usize>(
     step: &'static str,
-    x: &SVector<f64, M>,
-    p: SMatrix<f64, N, N>,
+    x: &SVector<S, M>,
+    p: SMatrix<S, N, N>,
     mean_names: &[&'static str; M],
     covariance_names: &[&'static str; N],
-) -> Result<(SMatrix<f64, N, N>, bool), EstimatorError> {
+) -> Result<(SMatrix<S, N, N>, bool), EstimatorError> {
     if ordinary(x, &p) {
         return Ok((p, false));
     }
@@ -161,20 +171,21 @@ pub(crate) fn committed<const M: usize, const N: usize>(
 /// the ordinary step stays small enough to inline.
 #[cold]
 #[inline(never)]
-fn repaired<const M: usize, const N: usize>(
+fn repaired<S: KernelScalar, const M: usize, const N: usize>(
     step: &'static str,
-    x: &SVector<f64, M>,
-    p: &SMatrix<f64, N, N>,
+    x: &SVector<S, M>,
+    p: &SMatrix<S, N, N>,
     mean_names: &[&'static str; M],
     covariance_names: &[&'static str; N],
-) -> Result<(SMatrix<f64, N, N>, bool), EstimatorError> {
-    if let Some(i) = x.iter().position(|a| !a.is_finite()) {
+) -> Result<(SMatrix<S, N, N>, bool), EstimatorError> {
+    if let Some(i) = x.iter().position(|a| !a.re().is_finite()) {
         return Err(EstimatorError::NonFiniteResult { step, name: mean_names[i] });
     }
-    if let Some(k) = p.iter().position(|a| !a.is_finite()) {
+    if let Some(k) = p.iter().position(|a| !a.re().is_finite()) {
         return Err(EstimatorError::NonFiniteResult { step, name: covariance_names[k % N] });
     }
-    Ok((positive_definite(p), true))
+    let p = S::repaired(p).ok_or(EstimatorError::IndefiniteCovariance { step })?;
+    Ok((p, true))
 }
 
 /// Which parameters a filter estimates, as a mask over the parameter vector: the only columns of

@@ -37,6 +37,7 @@ pub mod noise;
 #[cfg(feature = "offline")]
 pub mod offline;
 pub mod rotation;
+pub mod scalar;
 #[cfg(feature = "sim")]
 pub mod sim;
 mod validation;
@@ -53,6 +54,7 @@ pub use model::{
 };
 pub use nalgebra;
 pub use noise::{InputNoise, ProcessNoise};
+pub use scalar::KernelScalar;
 
 /// The names a program that runs a filter needs in scope: `use estimator_core::prelude::*;`.
 pub mod prelude {

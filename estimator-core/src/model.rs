@@ -143,17 +143,18 @@ pub trait Observation<const NX: usize, const NP: usize, const NZ: usize, const N
     ) -> ObservationLinearisation<NZ, NX, NP>;
 }
 
-/// One step of a process model and its Jacobians, in the model's own coordinates.
+/// One step of a process model and its Jacobians, in the model's own coordinates, in scalar `S`
+/// (`f64` for the generated code).
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct ProcessLinearisation<const NX: usize, const NU: usize, const NP: usize> {
+pub struct ProcessLinearisation<const NX: usize, const NU: usize, const NP: usize, S = f64> {
     /// f(x, u, p).
-    pub value: SVector<f64, NX>,
+    pub value: SVector<S, NX>,
     /// df/dx.
-    pub state: SMatrix<f64, NX, NX>,
+    pub state: SMatrix<S, NX, NX>,
     /// df/du.
-    pub input: SMatrix<f64, NX, NU>,
+    pub input: SMatrix<S, NX, NU>,
     /// df/dp; a linearisation computes only the columns it is asked for.
-    pub params: SMatrix<f64, NX, NP>,
+    pub params: SMatrix<S, NX, NP>,
 }
 
 impl<const NX: usize, const NU: usize, const NP: usize> ProcessLinearisation<NX, NU, NP> {
@@ -163,15 +164,15 @@ impl<const NX: usize, const NU: usize, const NP: usize> ProcessLinearisation<NX,
     }
 }
 
-/// A predicted measurement and its Jacobians, in the model's own coordinates.
+/// A predicted measurement and its Jacobians, in the model's own coordinates, in scalar `S`.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct ObservationLinearisation<const NZ: usize, const NX: usize, const NP: usize> {
+pub struct ObservationLinearisation<const NZ: usize, const NX: usize, const NP: usize, S = f64> {
     /// h(x, p; data).
-    pub value: SVector<f64, NZ>,
+    pub value: SVector<S, NZ>,
     /// dh/dx.
-    pub state: SMatrix<f64, NZ, NX>,
+    pub state: SMatrix<S, NZ, NX>,
     /// dh/dp.
-    pub params: SMatrix<f64, NZ, NP>,
+    pub params: SMatrix<S, NZ, NP>,
 }
 
 impl<const NZ: usize, const NX: usize, const NP: usize> ObservationLinearisation<NZ, NX, NP> {
@@ -262,15 +263,21 @@ impl Transform {
     /// dk / dtheta at theta: what turns a derivative by k into one by theta, and theta's sigma
     /// into k's (the delta method).
     pub fn slope(self, theta: f64) -> f64 {
+        self.slope_of(theta)
+    }
+
+    /// [`slope`](Self::slope) in any scalar: dual numbers carry the slope's own derivative.
+    pub fn slope_of<D: ModelScalar>(self, theta: D) -> D {
         match self {
-            Transform::Identity => 1.0,
-            Transform::Log => crate::math::exp(theta),
+            Transform::Identity => D::from(1.0),
+            Transform::Log => theta.exp(),
             Transform::Logit { lo, hi } => {
                 // (k - lo)(hi - k) / (hi - lo) = (hi - lo) e / (1 + e)^2 with e = exp(-|theta|) <= 1:
                 // from theta itself, so that it underflows only where the slope does (k - lo
                 // recomputed from theta is lost to rounding near a bound).
-                let e = crate::math::exp(-crate::math::abs(theta));
-                (hi - lo) * e / ((1.0 + e) * (1.0 + e))
+                let e = if theta.re() < 0.0 { theta.exp() } else { (-theta).exp() };
+                let one = D::from(1.0);
+                D::from(hi - lo) * e / ((one + e) * (one + e))
             }
         }
     }

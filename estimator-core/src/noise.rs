@@ -16,6 +16,7 @@
 //! r sqrt(T) (see [`density_from_per_step_rate`]).
 
 use crate::model::StepKind;
+use crate::scalar::KernelScalar;
 use nalgebra::{RealField, SMatrix, SVector};
 
 /// The random walk of every state and parameter of the augmented vector `A`.
@@ -89,10 +90,10 @@ impl Scaling {
 /// A filter's random walk and input noise, checked, as one step of length dt turns them into a
 /// covariance.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub(crate) struct StepNoise<const N: usize, const NU: usize> {
-    walk: SVector<f64, N>,
+pub(crate) struct StepNoise<const N: usize, const NU: usize, S = f64> {
+    walk: SVector<S, N>,
     walk_scaling: Scaling,
-    input_var: SVector<f64, NU>,
+    input_var: SVector<S, NU>,
     input_scaling: Scaling,
 }
 
@@ -107,11 +108,38 @@ impl<const N: usize, const NU: usize> StepNoise<N, NU> {
         StepNoise { walk, walk_scaling, input_var: input_std.component_mul(&input_std), input_scaling }
     }
 
+    #[cfg(feature = "offline")]
+    /// The same noise in scalar `S`, with the walk's and the inputs' standard deviations that
+    /// `walk` and `input_std` give (the batch fit's, in dual numbers of its unknowns).
+    pub(crate) fn with_scalar<S: KernelScalar>(
+        &self,
+        walk: impl Fn(usize, f64) -> S,
+        input_std: impl Fn(usize, f64) -> S,
+    ) -> StepNoise<N, NU, S> {
+        StepNoise {
+            walk: SVector::from_fn(|i, _| walk(i, self.walk[i])),
+            walk_scaling: self.walk_scaling,
+            input_var: SVector::from_fn(|i, _| {
+                let s = input_std(i, crate::math::sqrt(self.input_var[i]));
+                s * s
+            }),
+            input_scaling: self.input_scaling,
+        }
+    }
+
+    /// The random walk's standard deviations, and the inputs'.
+    #[cfg(feature = "offline")]
+    pub(crate) fn stds(&self) -> (SVector<f64, N>, SVector<f64, NU>) {
+        (self.walk, self.input_var.map(crate::math::sqrt))
+    }
+}
+
+impl<const N: usize, const NU: usize, S: KernelScalar> StepNoise<N, NU, S> {
     /// The factor on Ju diag(input variances) Ju' for a step of `dt`; `None` when the step adds
     /// no input noise, so that Ju need not be computed.
     #[inline(always)]
     pub(crate) fn input_factor(&self, dt: f64) -> Option<f64> {
-        self.input_scaling.input_factor(dt).filter(|_| self.input_var.iter().any(|&q| q != 0.0))
+        self.input_scaling.input_factor(dt).filter(|_| self.input_var.iter().any(|q| !q.is_zero()))
     }
 
     /// Adds the step's noise to P = J P J': the input noise through Ju (with `input_factor`'s
@@ -123,9 +151,9 @@ impl<const N: usize, const NU: usize> StepNoise<N, NU> {
     #[inline(always)]
     pub(crate) fn add_to(
         &self,
-        p: &mut SMatrix<f64, N, N>,
-        j: &SMatrix<f64, N, N>,
-        ju: &SMatrix<f64, N, NU>,
+        p: &mut SMatrix<S, N, N>,
+        j: &SMatrix<S, N, N>,
+        ju: &SMatrix<S, N, NU>,
         input_factor: Option<f64>,
         dt: f64,
         moving: &[bool; N],
@@ -134,7 +162,7 @@ impl<const N: usize, const NU: usize> StepNoise<N, NU> {
         let mut density_input = None;
         if let Some(factor) = input_factor {
             match self.input_scaling {
-                Scaling::Density if factor.is_finite() => density_input = Some(self.input_var * factor),
+                Scaling::Density if factor.is_finite() => density_input = Some(self.input_var * S::from(factor)),
                 Scaling::Density => Self::add_short_step_input_noise(p, ju, &self.input_var, dt, moving),
                 // Per sample the factor is 1: Ju diag(sigma^2) Ju'.
                 Scaling::PerStep => crate::covariance::add_input_noise(p, ju, &self.input_var, moving),
@@ -145,14 +173,14 @@ impl<const N: usize, const NU: usize> StepNoise<N, NU> {
             p,
             j,
             density_input.as_ref().map(|s| (ju, s)),
-            density_walk.then_some((&self.walk, dt)),
+            density_walk.then_some((&self.walk, S::from(dt))),
             moving,
             step,
         );
         if !density_walk {
-            for k in (0..N).filter(|&k| self.walk[k] != 0.0) {
+            for k in (0..N).filter(|&k| !self.walk[k].is_zero()) {
                 let s = self.walk[k];
-                p[(k, k)] += (s * dt) * (s * dt);
+                p[(k, k)] += (s * S::from(dt)) * (s * S::from(dt));
             }
         }
         summed
@@ -422,7 +450,7 @@ pub(crate) fn add_density_input<T: RealField + Copy, const N: usize, const NU: u
     summed
 }
 
-impl<const N: usize, const NU: usize> StepNoise<N, NU> {
+impl<const N: usize, const NU: usize, S: KernelScalar> StepNoise<N, NU, S> {
     /// The input noise Ju S Ju' / dt of a step so short that 1 / dt overflows (a subnormal dt,
     /// below 1 / f64::MAX = 5.6e-309 s), as (Ju / sqrt(dt)) S (Ju / sqrt(dt))': 1 / sqrt(dt) is
     /// at most 4.5e161, and Ju, about dt times df/du, scaled by it is about sqrt(dt) df/du, so no
@@ -431,13 +459,13 @@ impl<const N: usize, const NU: usize> StepNoise<N, NU> {
     #[cold]
     #[inline(never)]
     fn add_short_step_input_noise(
-        p: &mut SMatrix<f64, N, N>,
-        ju: &SMatrix<f64, N, NU>,
-        input_var: &SVector<f64, NU>,
+        p: &mut SMatrix<S, N, N>,
+        ju: &SMatrix<S, N, NU>,
+        input_var: &SVector<S, NU>,
         dt: f64,
         moving: &[bool; N],
     ) {
-        let scaled = ju * (1.0 / crate::math::sqrt(dt));
+        let scaled = ju * S::from(1.0 / crate::math::sqrt(dt));
         crate::covariance::add_input_noise(p, &scaled, input_var, moving);
     }
 }

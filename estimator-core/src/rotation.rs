@@ -8,10 +8,11 @@
 //! et al. (2013): the model's own Jacobians, in quaternion components, are composed with the
 //! derivatives of the chart, so they come from the same generated code as every other model's.
 
-use nalgebra::{SMatrix, Vector3, Vector4};
+use crate::scalar::KernelScalar;
+use nalgebra::{ComplexField, SMatrix, Vector3, Vector4};
 
 /// q (x) p, the Hamilton product.
-pub fn multiply(q: &Vector4<f64>, p: &Vector4<f64>) -> Vector4<f64> {
+pub fn multiply<S: KernelScalar>(q: &Vector4<S>, p: &Vector4<S>) -> Vector4<S> {
     Vector4::new(
         q[0] * p[0] - q[1] * p[1] - q[2] * p[2] - q[3] * p[3],
         q[0] * p[1] + q[1] * p[0] + q[2] * p[3] - q[3] * p[2],
@@ -26,12 +27,13 @@ pub fn conjugate(q: &Vector4<f64>) -> Vector4<f64> {
 }
 
 /// Exp(theta): the unit quaternion of the rotation vector theta [rad].
-pub fn exp(theta: &Vector3<f64>) -> Vector4<f64> {
+pub fn exp<S: KernelScalar>(theta: &Vector3<S>) -> Vector4<S> {
     let angle = theta.norm();
-    let half = 0.5 * angle;
+    let half = S::from(0.5) * angle;
     // sin(a / 2) / a by its series below 1e-4 rad, where the quotient loses digits.
-    let k = if angle < 1e-4 { 0.5 - angle * angle / 48.0 } else { crate::math::sin(half) / angle };
-    Vector4::new(crate::math::cos(half), k * theta[0], k * theta[1], k * theta[2])
+    let k =
+        if angle.re() < 1e-4 { S::from(0.5) - angle * angle / S::from(48.0) } else { ComplexField::sin(half) / angle };
+    Vector4::new(ComplexField::cos(half), k * theta[0], k * theta[1], k * theta[2])
 }
 
 /// Log(q): the rotation vector of a unit quaternion, of the shorter of the two ways (angle <= pi).
@@ -46,19 +48,20 @@ pub fn log(q: &Vector4<f64>) -> Vector3<f64> {
 }
 
 /// Xi(q), 4 x 3: q (x) [0; v] = Xi(q) v. For a unit q, Xi' Xi = I and Xi' q = 0.
-pub fn xi(q: &Vector4<f64>) -> SMatrix<f64, 4, 3> {
-    SMatrix::<f64, 4, 3>::new(-q[1], -q[2], -q[3], q[0], -q[3], q[2], q[3], q[0], -q[1], -q[2], q[1], q[0])
+pub fn xi<S: KernelScalar>(q: &Vector4<S>) -> SMatrix<S, 4, 3> {
+    SMatrix::<S, 4, 3>::new(-q[1], -q[2], -q[3], q[0], -q[3], q[2], q[3], q[0], -q[1], -q[2], q[1], q[0])
 }
 
 /// Jr(theta) of SO(3): Exp(theta + s) = Exp(theta) Exp(Jr(theta) s) to first order in s.
-pub fn right_jacobian(theta: &Vector3<f64>) -> nalgebra::Matrix3<f64> {
+pub fn right_jacobian<S: KernelScalar>(theta: &Vector3<S>) -> nalgebra::Matrix3<S> {
     let a2 = theta.norm_squared();
-    let a = crate::math::sqrt(a2);
+    let a = ComplexField::sqrt(a2);
+    let c = S::from;
     // The two coefficients by their series below 1e-3 rad, where they cancel.
-    let (c1, c2) = if a < 1e-3 {
-        (0.5 - a2 / 24.0, 1.0 / 6.0 - a2 / 120.0)
+    let (c1, c2) = if a.re() < 1e-3 {
+        (c(0.5) - a2 / c(24.0), c(1.0 / 6.0) - a2 / c(120.0))
     } else {
-        ((1.0 - crate::math::cos(a)) / a2, (a - crate::math::sin(a)) / (a2 * a))
+        ((c(1.0) - ComplexField::cos(a)) / a2, (a - ComplexField::sin(a)) / (a2 * a))
     };
     let k = theta.cross_matrix();
     nalgebra::Matrix3::identity() - k * c1 + k * k * c2

@@ -8,7 +8,8 @@
 use clap::Parser;
 use estimator_core::montecarlo::monte_carlo;
 use estimator_core::noise::density_from_sample_std;
-use estimator_core::offline::batch::{Batch, Event, Tune};
+use estimator_core::offline::batch::{Batch, Event};
+use estimator_core::{InputNoise, ProcessNoise};
 use examples::lecture::{Case, Scenario, Tuning, run_case};
 use models::unicycle::*;
 
@@ -52,25 +53,23 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         // The online filter first; the batch starts from its estimate, as one would.
         let run = run_case(Case::BiasOffset, &data, &tuning).map_err(|e| format!("seed {seed}: {e}"))?;
         let (x0, (sx, sy, sphi)) = (data.sim.truth[0], tuning.pose_std);
-        let batch = Batch::<Unicycle, RangeBearing, 3, 2, 2, 2, 2> {
-            log: &log,
-            mean: x0,
-            std: UnicycleState { x: sx, y: sy, phi: sphi },
-            params: UnicycleParams { b: run.params[0].estimate, d: run.params[1].estimate },
-            estimate: &["b", "d"],
-            process_noise: UnicycleState::default(),
-            input_noise: UnicycleInput {
+        let filter = PoseEkf::new(PoseEkfInit {
+            mean: PoseEkfAugmented { x: x0.x, y: x0.y, phi: x0.phi },
+            std: PoseEkfAugmented { x: sx, y: sy, phi: sphi },
+            process_noise: ProcessNoise::default(),
+            input_noise: InputNoise::Density(UnicycleInput {
                 v: density_from_sample_std(s.input_std.v, s.dt),
                 omega: density_from_sample_std(s.input_std.omega, s.dt),
-            },
-            measurement_noise: s.lidar_std,
-            tune: Tune::default(),
-            skip: None,
-        };
+            }),
+            params: UnicycleParams { b: run.params[0].estimate, d: run.params[1].estimate },
+            noise: UnicycleNoise { range_bearing: s.lidar_std },
+        })
+        .map_err(|e| format!("seed {seed}: {e}"))?;
+        let batch = Batch::new(&filter, &log, &["b", "d"]);
         // The sightings the batch's filter gates out at that start stay out of the fit.
         let gate = estimator_core::consistency::chi2_quantile(2.0, tuning.gate);
         let outliers = batch.outliers(gate).map_err(|e| format!("seed {seed}: {e}"))?;
-        let batch = Batch { skip: Some(&outliers), ..batch };
+        let batch = batch.skip(&outliers);
         let t = std::time::Instant::now();
         let fit = batch.solve(100).map_err(|e| format!("seed {seed}: {e}"))?;
         let seconds = t.elapsed().as_secs_f64();

@@ -40,6 +40,8 @@ macro_rules! pendulum {
                 }
                 /// Angle, rate and friction.
                 filter FrictionEkf estimates { k1 }
+                /// Angle and rate, the parameters known: the filter a batch fit runs.
+                filter AngleEkf estimates {}
             }
         }
     };
@@ -90,6 +92,8 @@ pub mod coulomb {
             }
             /// Angle, rate and both frictions.
             filter FrictionsEkf estimates { k1, c1 }
+            /// Angle and rate, the parameters known: the filter a batch fit runs.
+            filter AngleEkf estimates {}
         }
     }
 }

@@ -114,24 +114,29 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let layout = Layout::Mrclam { dir: args.dir.clone(), robot };
         let (t0, pose) = start(&layout, &defaults)?;
         let log = events(&layout, t0.unwrap_or(0.0), defaults.max_step)?;
-        let batch = Batch::<CommandedUnicycle, RangeBearing, 3, 2, 2, 2, 2> {
-            log: &log,
-            mean: pose,
-            std: CommandedUnicycleState { x: defaults.pose_std.x, y: defaults.pose_std.y, phi: defaults.pose_std.phi },
+        // The pose filter with the hand-set noises, the biases at their nominal values: the batch
+        // fits b and s and tunes the noises from there.
+        let filter = PlainEkf::new(PlainEkfInit {
+            mean: PlainEkfAugmented { x: pose.x, y: pose.y, phi: pose.phi },
+            std: PlainEkfAugmented { x: defaults.pose_std.x, y: defaults.pose_std.y, phi: defaults.pose_std.phi },
+            process_noise: estimator_core::ProcessNoise::default(),
+            input_noise: estimator_core::InputNoise::Density(CommandedUnicycleInput {
+                v: defaults.input_noise.v,
+                omega: defaults.input_noise.omega,
+            }),
             params: CommandedUnicycleParams { b: 0.0, s: 1.0 },
-            estimate: &["b", "s"],
-            process_noise: CommandedUnicycleState::default(),
-            input_noise: CommandedUnicycleInput { v: defaults.input_noise.v, omega: defaults.input_noise.omega },
-            measurement_noise: RangeBearing {
-                range: defaults.measurement_std.range,
-                bearing: defaults.measurement_std.bearing,
+            noise: CommandedUnicycleNoise {
+                range_bearing: RangeBearing {
+                    range: defaults.measurement_std.range,
+                    bearing: defaults.measurement_std.bearing,
+                },
             },
-            tune: Tune { measurement: true, process: false, input: true },
-            skip: None,
-        };
+        })?;
+        let batch =
+            Batch::new(&filter, &log, &["b", "s"]).tune(Tune { measurement: true, process: false, input: true });
         // The sightings the hand-set filter gates out stay out of the fit.
         let outliers = batch.outliers(chi2_quantile(2.0, defaults.gate_probability))?;
-        let batch = Batch { skip: Some(&outliers), ..batch };
+        let batch = batch.skip(&outliers);
         let started = std::time::Instant::now();
         let fit = batch.solve(100)?;
         let value = |name: &str| fit.estimates.iter().find(|e| e.name == name).map_or(f64::NAN, |e| e.value);

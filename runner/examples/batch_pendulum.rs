@@ -10,10 +10,10 @@ use clap::Parser;
 use estimator_core::offline::batch::{Batch, Event, Solution, Tune};
 use estimator_core::offline::diagnostics::{whiteness, windowed_nis};
 use estimator_core::offline::record::Recorder;
-use estimator_core::{InputNoise, ProcessNoise};
+use estimator_core::{InputNoise, KalmanFilter, ProcessNoise};
 use estimator_plots::{BandSeries, Panel, bands};
-use models::pendulum::coulomb::{self, CoulombPendulum};
-use models::pendulum::{self as viscous, Pendulum};
+use models::pendulum as viscous;
+use models::pendulum::coulomb;
 use runner::pendulum::{AUTHORS_K1, PendulumConfig, encoder_samples};
 use std::path::PathBuf;
 use std::time::Instant;
@@ -84,18 +84,16 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     // The viscous model, as the online filter runs it, with its noises tuned by the batch.
     let log = events(&samples, viscous::PendulumInput {}, |angle| viscous::Encoder { angle }, viscous::EncoderData {});
     let params = viscous::PendulumParams { k1: 1e-4, a1: physical.a1, m1: physical.m1, i1: physical.i1, g: physical.g };
-    let batch = Batch::<Pendulum, viscous::Encoder, 2, 0, 5, 1, 0> {
-        log: &log,
-        mean: viscous::PendulumState { theta: theta0, omega: omega0 },
-        std: viscous::PendulumState { theta: c.encoder_std, omega: c.omega_std },
+    let filter = viscous::AngleEkf::new(viscous::AngleEkfInit {
+        mean: viscous::AngleEkfAugmented { theta: theta0, omega: omega0 },
+        std: viscous::AngleEkfAugmented { theta: c.encoder_std, omega: c.omega_std },
+        process_noise: ProcessNoise::Density(viscous::AngleEkfAugmented { theta: 0.0, omega: c.omega_walk }),
+        input_noise: InputNoise::Density(viscous::PendulumInput {}),
         params,
-        estimate: &["k1"],
-        process_noise: viscous::PendulumState { theta: 0.0, omega: c.omega_walk },
-        input_noise: viscous::PendulumInput {},
-        measurement_noise: viscous::Encoder { angle: c.encoder_std },
-        tune: Tune { measurement: true, process: true, input: false },
-        skip: None,
-    };
+        noise: viscous::PendulumNoise { encoder: viscous::Encoder { angle: c.encoder_std } },
+    })?;
+    let tune = Tune { measurement: true, process: true, input: false };
+    let batch = Batch::new(&filter, &log, &["k1"]).tune(tune);
     let started = Instant::now();
     let one = batch.value_and_gradient(&batch.start()?)?;
     let per_evaluation = started.elapsed().as_secs_f64();
@@ -117,10 +115,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     // Viscous plus Coulomb on the same log.
     let log_c =
         events(&samples, coulomb::CoulombPendulumInput {}, |angle| coulomb::Encoder { angle }, coulomb::EncoderData {});
-    let batch_c = Batch::<CoulombPendulum, coulomb::Encoder, 2, 0, 6, 1, 0> {
-        log: &log_c,
-        mean: coulomb::CoulombPendulumState { theta: theta0, omega: omega0 },
-        std: coulomb::CoulombPendulumState { theta: c.encoder_std, omega: c.omega_std },
+    let filter_c = coulomb::AngleEkf::new(coulomb::AngleEkfInit {
+        mean: coulomb::AngleEkfAugmented { theta: theta0, omega: omega0 },
+        std: coulomb::AngleEkfAugmented { theta: c.encoder_std, omega: c.omega_std },
+        process_noise: ProcessNoise::Density(coulomb::AngleEkfAugmented { theta: 0.0, omega: c.omega_walk }),
+        input_noise: InputNoise::Density(coulomb::CoulombPendulumInput {}),
         params: coulomb::CoulombPendulumParams {
             k1: 1e-4,
             c1: 1e-5,
@@ -129,13 +128,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             i1: physical.i1,
             g: physical.g,
         },
-        estimate: &["k1", "c1"],
-        process_noise: coulomb::CoulombPendulumState { theta: 0.0, omega: c.omega_walk },
-        input_noise: coulomb::CoulombPendulumInput {},
-        measurement_noise: coulomb::Encoder { angle: c.encoder_std },
-        tune: Tune { measurement: true, process: true, input: false },
-        skip: None,
-    };
+        noise: coulomb::CoulombPendulumNoise { encoder: coulomb::Encoder { angle: c.encoder_std } },
+    })?;
+    let batch_c = Batch::new(&filter_c, &log_c, &["k1", "c1"]).tune(tune);
     let started = Instant::now();
     let fit_coulomb = batch_c.solve(200)?;
     print("viscous + Coulomb, noises autotuned", &fit_coulomb, started.elapsed().as_secs_f64());
@@ -150,15 +145,15 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
 
     // The diagnostics of both fits: the production filter at each optimum, recorded.
     let q = |s: &Solution, name: &str| s.estimates.iter().find(|e| e.name == name).map_or(f64::NAN, |e| e.value);
-    let mut recorder = Recorder::new(viscous::FrictionEkf::new(viscous::FrictionEkfInit {
-        mean: viscous::FrictionEkfAugmented { theta: theta0, omega: omega0, k1: q(&fit_viscous, "k1") },
-        std: viscous::FrictionEkfAugmented { theta: c.encoder_std, omega: c.omega_std, k1: 0.0 },
-        process_noise: ProcessNoise::Density(viscous::FrictionEkfAugmented {
+    let mut recorder = Recorder::new(viscous::AngleEkf::new(viscous::AngleEkfInit {
+        mean: viscous::AngleEkfAugmented { theta: theta0, omega: omega0 },
+        std: viscous::AngleEkfAugmented { theta: c.encoder_std, omega: c.omega_std },
+        process_noise: ProcessNoise::Density(viscous::AngleEkfAugmented {
+            theta: 0.0,
             omega: q(&fit_viscous, "q omega"),
-            ..Default::default()
         }),
         input_noise: InputNoise::default(),
-        params,
+        params: viscous::PendulumParams { k1: q(&fit_viscous, "k1"), ..params },
         noise: viscous::PendulumNoise { encoder: viscous::Encoder { angle: q(&fit_viscous, "sigma angle") } },
     })?);
     for e in &log {
@@ -168,20 +163,19 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         }
     }
     let viscous_innovations = recorder.finish().1.innovations;
-    let mut recorder = Recorder::new(coulomb::FrictionsEkf::new(coulomb::FrictionsEkfInit {
-        mean: coulomb::FrictionsEkfAugmented {
-            theta: theta0,
-            omega: omega0,
-            k1: q(&fit_coulomb, "k1"),
-            c1: q(&fit_coulomb, "c1"),
-        },
-        std: coulomb::FrictionsEkfAugmented { theta: c.encoder_std, omega: c.omega_std, k1: 0.0, c1: 0.0 },
-        process_noise: ProcessNoise::Density(coulomb::FrictionsEkfAugmented {
+    let mut recorder = Recorder::new(coulomb::AngleEkf::new(coulomb::AngleEkfInit {
+        mean: coulomb::AngleEkfAugmented { theta: theta0, omega: omega0 },
+        std: coulomb::AngleEkfAugmented { theta: c.encoder_std, omega: c.omega_std },
+        process_noise: ProcessNoise::Density(coulomb::AngleEkfAugmented {
+            theta: 0.0,
             omega: q(&fit_coulomb, "q omega"),
-            ..Default::default()
         }),
         input_noise: InputNoise::default(),
-        params: batch_c.params,
+        params: coulomb::CoulombPendulumParams {
+            k1: q(&fit_coulomb, "k1"),
+            c1: q(&fit_coulomb, "c1"),
+            ..filter_c.param()
+        },
         noise: coulomb::CoulombPendulumNoise { encoder: coulomb::Encoder { angle: q(&fit_coulomb, "sigma angle") } },
     })?);
     for e in &log_c {
@@ -254,12 +248,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
 
     // Cost: a batch over 1e5 simulated steps of the same pendulum (100 s at 1 kHz).
     let simulated = simulate(1e-3, 100_000, params);
-    let sim_batch = Batch {
-        log: &simulated,
-        mean: viscous::PendulumState { theta: 2.5, omega: 0.0 },
-        std: viscous::PendulumState { theta: 1e-3, omega: 0.01 },
-        ..batch
-    };
+    let mut sim_filter = filter.clone();
+    sim_filter.set_estimate(&viscous::AngleEkfAugmented { theta: 2.5, omega: 0.0 })?;
+    sim_filter.set_covariance(estimator_core::nalgebra::Matrix2::from_diagonal(
+        &estimator_core::nalgebra::Vector2::new(1e-3f64.powi(2), 0.01f64.powi(2)),
+    ))?;
+    let sim_batch = Batch::new(&sim_filter, &simulated, &["k1"]).tune(tune);
     let started = Instant::now();
     let fit = sim_batch.solve(200)?;
     let elapsed = started.elapsed().as_secs_f64();
@@ -307,7 +301,7 @@ fn simulate(
     };
     let mut log = Vec::with_capacity(2 * steps);
     for _ in 0..steps {
-        x = <Pendulum as Model<2, 0, 5>>::process(&x, &SVector::zeros(), &p, dt);
+        x = <viscous::Pendulum as Model<2, 0, 5>>::process(&x, &SVector::zeros(), &p, dt);
         x[1] += 0.05 * dt.sqrt() * normal();
         log.push(Event::Predict { input: viscous::PendulumInput {}, dt });
         log.push(Event::Update {

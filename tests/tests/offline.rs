@@ -178,6 +178,7 @@ estimator_core::model! {
         }
         observation Encoder() { #[angle] angle = theta; }
         filter Viscous estimates { k }
+        filter SwingEkf estimates {}
     }
 }
 
@@ -244,45 +245,52 @@ fn swing_log(k: f64, sz: f64, steps: usize, seed: u64) -> Vec<Event<SwingInput, 
     log
 }
 
+/// The swing's filter, the parameters known (k = `k`, no Coulomb friction): the one a batch
+/// fits k, and the noises, to.
+fn swing_filter(k: f64) -> SwingEkf {
+    SwingEkf::new(SwingEkfInit {
+        mean: SwingEkfAugmented { theta: 1.0, omega: 0.0 },
+        std: SwingEkfAugmented { theta: 0.01, omega: 0.01 },
+        process_noise: ProcessNoise::Density(SwingEkfAugmented { theta: 0.0, omega: 1e-3 }),
+        input_noise: InputNoise::Density(SwingInput {}),
+        params: SwingParams { k, c: 0.0 },
+        noise: SwingNoise { encoder: Encoder { angle: 5e-3 } },
+    })
+    .expect("valid")
+}
+
 fn swing_batch<'a>(
     log: &'a [Event<SwingInput, Encoder, EncoderData>],
     estimate: &'a [&'static str],
     tune: Tune,
-) -> Batch<'a, Swing, Encoder, 2, 0, 2, 1, 0> {
-    Batch {
-        log,
-        mean: SwingState { theta: 1.0, omega: 0.0 },
-        std: SwingState { theta: 0.01, omega: 0.01 },
-        params: SwingParams { k: 0.05, c: 0.0 },
-        estimate,
-        process_noise: SwingState { theta: 0.0, omega: 1e-3 },
-        input_noise: SwingInput {},
-        measurement_noise: Encoder { angle: 5e-3 },
-        tune,
-        skip: None,
-    }
+    k: f64,
+) -> Batch<'a, SwingEkfSpec, Encoder, 2, 0, 2, 2, 2, 1, 0> {
+    Batch::new(&swing_filter(k), log, estimate).tune(tune)
 }
 
+use estimator_core::offline::OfflineError;
 use estimator_core::offline::batch::{Batch, Event, Tune};
 
-/// The batch's filter is the production filter: at the same theta, its -ln L equals the one
-/// summed from the Ekf's own innovations, to 1e-9.
+/// The batch's likelihood is the filter's: at theta, -ln L equals the one summed from the
+/// innovations of the same filter run online with theta's values, to rounding (the batch's
+/// Jacobians in f64 are the generated ones, as the online filter's).
 #[test]
 fn the_batch_likelihood_is_the_filters() {
     let log = swing_log(0.1, 2e-3, 1000, 5);
-    let batch = swing_batch(&log, &["k"], Tune { measurement: true, process: true, input: false });
+    let batch = swing_batch(&log, &["k"], Tune { measurement: true, process: true, input: false }, 0.05);
+    assert_eq!(batch.names().expect("valid"), ["k", "sigma angle", "q omega"]);
+    assert_eq!(batch.start().expect("valid"), [0.05, (5e-3f64).ln(), (1e-3f64).ln()]);
     let theta = vec![0.07, (4e-3f64).ln(), (2e-3f64).ln()];
     let (nll, fused) = batch.negative_log_likelihood(&theta).expect("runs");
-    let mut ekf = Viscous::new(ViscousInit {
-        mean: ViscousAugmented { theta: 1.0, omega: 0.0, k: 0.07 },
-        std: ViscousAugmented { theta: 0.01, omega: 0.01, k: 0.0 },
-        process_noise: ProcessNoise::Density(ViscousAugmented { omega: 2e-3, ..Default::default() }),
+    let mut ekf = SwingEkf::new(SwingEkfInit {
+        mean: SwingEkfAugmented { theta: 1.0, omega: 0.0 },
+        std: SwingEkfAugmented { theta: 0.01, omega: 0.01 },
+        process_noise: ProcessNoise::Density(SwingEkfAugmented { theta: 0.0, omega: 2e-3 }),
         input_noise: InputNoise::Density(SwingInput {}),
         params: SwingParams { k: 0.07, c: 0.0 },
         noise: SwingNoise { encoder: Encoder { angle: 4e-3 } },
     })
     .expect("valid");
-    // k is estimated by this filter but held still: zero prior variance, no walk.
     let mut expected = 0.0;
     for event in &log {
         match event {
@@ -295,13 +303,34 @@ fn the_batch_likelihood_is_the_filters() {
         }
     }
     assert_eq!(fused, 500);
-    assert!((nll - expected).abs() < 1e-9 * expected.abs(), "{nll} vs {expected}");
+    assert!((nll - expected).abs() < 1e-12 * expected.abs(), "{nll} vs {expected}");
+    // A parameter the filter estimates online is not one a batch fits; one the model lacks neither.
+    let online = Batch::new(
+        &Viscous::new(ViscousInit {
+            mean: ViscousAugmented { theta: 1.0, omega: 0.0, k: 0.07 },
+            std: ViscousAugmented { theta: 0.01, omega: 0.01, k: 0.1 },
+            process_noise: ProcessNoise::default(),
+            input_noise: InputNoise::Density(SwingInput {}),
+            params: SwingParams::default(),
+            noise: SwingNoise { encoder: Encoder { angle: 4e-3 } },
+        })
+        .expect("valid"),
+        &log,
+        &["k"],
+    );
+    assert_eq!(online.start(), Err(OfflineError::EstimatedOnline { filter: "Viscous", name: "k" }));
+    let c = Batch::new(&ekf, &log, &["c"]);
+    assert_eq!(c.start().expect("c is known"), [0.0]);
+    assert!(matches!(
+        Batch::new(&ekf, &log, &["mass"]).start(),
+        Err(OfflineError::UnknownParameter { name: "mass", .. })
+    ));
 }
 
 #[test]
 fn the_likelihood_gradient_matches_finite_differences() {
     let log = swing_log(0.1, 2e-3, 800, 6);
-    let batch = swing_batch(&log, &["k"], Tune { measurement: true, process: true, input: false });
+    let batch = swing_batch(&log, &["k"], Tune { measurement: true, process: true, input: false }, 0.05);
     let theta = vec![0.08, (3e-3f64).ln(), (1.5e-3f64).ln()];
     let (value, gradient) = batch.value_and_gradient(&theta).expect("runs");
     assert!((value - batch.negative_log_likelihood(&theta).expect("runs").0).abs() < 1e-9 * value.abs());
@@ -325,7 +354,7 @@ fn batch_estimates_cover_the_truth() {
     let mut sigma_z = Vec::new();
     for seed in 0..50 {
         let log = swing_log(0.1, 2e-3, 1500, 100 + seed);
-        let batch = swing_batch(&log, &["k"], Tune { measurement: true, process: false, input: false });
+        let batch = swing_batch(&log, &["k"], Tune { measurement: true, process: false, input: false }, 0.05);
         let solution = batch.solve(100).expect("converges");
         let k = &solution.estimates[0];
         assert_eq!(k.name, "k");
@@ -346,7 +375,7 @@ fn batch_estimates_cover_the_truth() {
 #[test]
 fn the_profile_likelihood_agrees_with_the_hessian_sigma() {
     let log = swing_log(0.1, 2e-3, 1500, 7);
-    let batch = swing_batch(&log, &["k"], Tune { measurement: true, process: false, input: false });
+    let batch = swing_batch(&log, &["k"], Tune { measurement: true, process: false, input: false }, 0.05);
     let fit = batch.solve(100).expect("converges");
     let (k, sigma) = (fit.estimates[0].value, fit.estimates[0].sigma);
     let profile = batch.profile(&fit.theta, 0, &[k - 2.0 * sigma, k, k + 2.0 * sigma]).expect("runs");
@@ -368,14 +397,13 @@ fn outliers_found_at_the_start_are_left_out_of_the_fit() {
     }
     let tune = Tune { measurement: true, process: false, input: false };
     // Started near the answer, as a batch usually is (from the online filter's estimate).
-    let near = SwingParams { k: 0.1, c: 0.0 };
-    let batch = Batch { params: near, ..swing_batch(&wild, &["k"], tune) };
+    let batch = swing_batch(&wild, &["k"], tune, 0.1);
     let outliers = batch.outliers(estimator_core::consistency::chi2_quantile(1.0, 0.999_999)).expect("runs");
     assert_eq!(outliers.len(), updates.len());
     assert_eq!(outliers.iter().filter(|&&o| o).count(), 1);
     assert!(outliers[200]);
-    let skipped = Batch { skip: Some(&outliers), params: near, ..swing_batch(&wild, &["k"], tune) };
-    let clean = Batch { params: near, ..swing_batch(&clean, &["k"], tune) };
+    let skipped = swing_batch(&wild, &["k"], tune, 0.1).skip(&outliers);
+    let clean = swing_batch(&clean, &["k"], tune, 0.1);
     let (a, b) = (skipped.solve(100).expect("converges"), clean.solve(100).expect("converges"));
     // Leaving the reading out differs from the clean log only by that one update.
     assert_eq!(a.measurements + 1, b.measurements);
@@ -400,19 +428,6 @@ fn the_batch_likelihood_with_input_noise_is_the_filters() {
     let x0 = data.sim.truth[0];
     let (qv, qw) = (0.02, 0.01);
     let noise = UnicycleNoise { range_bearing: RangeBearing { range: 0.1, bearing: 0.02 } };
-    let batch = Batch::<Unicycle, RangeBearing, 3, 2, 2, 2, 2> {
-        log: &log,
-        mean: x0,
-        std: UnicycleState { x: 0.05, y: 0.05, phi: 0.02 },
-        params: UnicycleParams { b: 0.006, d: 0.4 },
-        estimate: &["b"],
-        process_noise: UnicycleState::default(),
-        input_noise: UnicycleInput { v: qv, omega: qw },
-        measurement_noise: noise.range_bearing,
-        tune: Tune { measurement: false, process: false, input: true },
-        skip: None,
-    };
-    let (nll, fused) = batch.negative_log_likelihood(&[0.006, qv.ln(), qw.ln()]).expect("runs");
     let mut ekf = PoseEkf::new(PoseEkfInit {
         mean: PoseEkfAugmented { x: x0.x, y: x0.y, phi: x0.phi },
         std: PoseEkfAugmented { x: 0.05, y: 0.05, phi: 0.02 },
@@ -422,6 +437,9 @@ fn the_batch_likelihood_with_input_noise_is_the_filters() {
         noise,
     })
     .expect("valid");
+    let batch = Batch::new(&ekf, &log, &["b"]).tune(Tune { measurement: false, process: false, input: true });
+    assert_eq!(batch.names().expect("valid"), ["b", "q v", "q omega"]);
+    let (nll, fused) = batch.negative_log_likelihood(&[0.006, qv.ln(), qw.ln()]).expect("runs");
     let mut expected = 0.0;
     for event in &log {
         match event {

@@ -360,3 +360,71 @@ fn retract_moves_the_mean_through_the_chart_and_refuses_non_finite_steps() {
     assert!(plain.retract(&estimator_core::nalgebra::Vector4::new(f64::INFINITY, 0.0, 0.0, 0.0)).is_err());
     assert_eq!(*plain.mean(), before);
 }
+
+/// The batch fit on the rotation filter: the three gyro biases as constants of `AttitudeEkf`
+/// (attitude only, the biases known to it), fitted to 10 s of the swinging IMU's gyro and gravity.
+/// The likelihood is the filter's own (at the optimum, equal to the one summed from the same
+/// filter's innovations run online with the fitted biases, to 1e-12); its gradient, through the
+/// quaternion chart, agrees with central differences; each bias lies within 3 of its sigma of the
+/// truth, and the sigmas are a small fraction of the biases.
+#[test]
+fn the_batch_fit_runs_on_the_rotation_filter() {
+    use estimator_core::offline::batch::{Batch, Event as Logged};
+    let log = simulate(9, 10.0, false);
+    let filter = |b: [f64; 3]| {
+        let q = log.start;
+        AttitudeEkf::new(AttitudeEkfInit {
+            mean: AttitudeEkfAugmented { q_w: q[0], q_x: q[1], q_y: q[2], q_z: q[3] },
+            std: AttitudeEkfTangent { q_x: 0.1, q_y: 0.1, q_z: 0.1 },
+            process_noise: ProcessNoise::default(),
+            input_noise: InputNoise::Density(AttitudeInput { w_x: GYRO_DENSITY, w_y: GYRO_DENSITY, w_z: GYRO_DENSITY }),
+            params: AttitudeParams { b_x: b[0], b_y: b[1], b_z: b[2], ..Default::default() },
+            noise: AttitudeNoise {
+                gravity: Gravity { f_x: 0.05, f_y: 0.05, f_z: 0.05 },
+                heading: Heading { azimuth: 0.02 },
+            },
+        })
+        .expect("valid init")
+    };
+    let events: Vec<Logged<AttitudeInput, Gravity, GravityData>> = log
+        .events
+        .iter()
+        .filter_map(|&(_, e)| match e {
+            Event::Gyro(u) => Some(Logged::Predict { input: u, dt: DT }),
+            Event::Gravity(z) => Some(Logged::Update { z, data: GravityData {} }),
+            Event::Heading(_) => None,
+        })
+        .collect();
+    let batch = Batch::new(&filter([0.0; 3]), &events, &["b_x", "b_y", "b_z"]);
+    let theta = [0.01, -0.01, 0.05];
+    let (value, gradient) = batch.value_and_gradient(&theta).expect("runs");
+    for i in 0..3 {
+        let (mut up, mut down) = (theta, theta);
+        up[i] += 1e-6;
+        down[i] -= 1e-6;
+        let nll = |t: &[f64; 3]| batch.negative_log_likelihood(t).expect("runs").0;
+        let fd = (nll(&up) - nll(&down)) / 2e-6;
+        assert!((gradient[i] - fd).abs() < 1e-5 * fd.abs().max(1.0), "b {i}: {} vs {fd}", gradient[i]);
+    }
+    assert!((value - batch.negative_log_likelihood(&theta).expect("runs").0).abs() < 1e-9 * value.abs());
+
+    let fit = batch.solve(50).expect("converges");
+    let truth = log.truth[0].2;
+    let b: Vec<f64> = fit.estimates.iter().map(|e| e.value).collect();
+    for (i, e) in fit.estimates.iter().enumerate() {
+        assert!((e.value - truth[i]).abs() < 3.0 * e.sigma, "{e:?} against {}", truth[i]);
+        assert!(e.sigma < 0.05 * truth.amax(), "{e:?}");
+    }
+    let mut online = filter([b[0], b[1], b[2]]);
+    let mut expected = 0.0;
+    for event in &events {
+        match event {
+            Logged::Predict { input, dt } => online.predict(input, *dt).expect("predict"),
+            Logged::Update { z, data } => {
+                let i = online.update(z, data).expect("gravity");
+                expected += 0.5 * (i.covariance.determinant().ln() + i.nis + 3.0 * (2.0 * std::f64::consts::PI).ln());
+            }
+        }
+    }
+    assert!((fit.negative_log_likelihood - expected).abs() < 1e-12 * expected.abs(), "{fit:?} vs {expected}");
+}

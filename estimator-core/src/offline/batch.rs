@@ -3,24 +3,32 @@
 //!
 //! -ln L(theta) = 1/2 sum_k [ln det S_k + nu_k' S_k^-1 nu_k + nz ln 2 pi],
 //!
-//! with nu_k and S_k the innovations and their covariances of an EKF on the model's states run at
-//! theta. The gradient is exact: the whole filter runs in dual numbers of theta (num-dual), its
-//! Jacobians in dual numbers nested inside those. The solver is argmin's L-BFGS with a More-Thuente
-//! line search; the uncertainty is the inverse of the Hessian, by central differences of the exact
-//! gradient (the observed Fisher information).
+//! with nu_k and S_k the innovations and their covariances of the production filter run at
+//! theta: the batch takes an [`Ekf`] as the user built it and runs that filter's own step
+//! ([`Ekf`] is generic over its scalar, [`KernelScalar`]), so its likelihood is the filter's by
+//! construction, rotations, angles and transformed parameters included. The gradient is exact:
+//! the filter runs in dual numbers of theta (num-dual), its Jacobians in dual numbers nested
+//! inside those. The solver is argmin's L-BFGS with a More-Thuente line search; the uncertainty
+//! is the inverse of the Hessian, by central differences of the exact gradient (the observed
+//! Fisher information).
 //!
-//! Noise densities are estimated as their logarithms, so they stay positive; their sigmas are
-//! reported through the transform (the delta method).
+//! theta holds known parameters of the filter (not those it estimates online) and, with
+//! [`Tune`], the noises: measurement standard deviations, random-walk densities per degree of
+//! freedom and input densities, estimated as their logarithms so that they stay positive; their
+//! sigmas are reported through the transform (the delta method).
 
 use super::OfflineError;
-use crate::angle::wrap_angle;
-use crate::model::{Model, ModelScalar, NamedVector, Observation};
+use crate::ekf::Ekf;
+use crate::error::EstimatorError;
+use crate::filter::InputOf;
+use crate::model::{Filter, Model, NamedVector, Observation};
+use crate::scalar::KernelScalar;
 use argmin::core::{CostFunction, Executor, Gradient, State};
 use argmin::solver::linesearch::MoreThuenteLineSearch;
 use argmin::solver::quasinewton::LBFGS;
 use core::cell::Cell;
-use nalgebra::{RealField, SMatrix, SVector};
-use num_dual::{DualSVec64, DualVec, jacobian};
+use nalgebra::SVector;
+use num_dual::{DualSVec64, DualVec};
 use std::rc::Rc;
 
 /// One event of a log, in time order.
@@ -54,35 +62,45 @@ pub struct Tune {
     pub input: bool,
 }
 
-/// A batch problem: a log, a model, what is known and what is to be estimated.
-pub struct Batch<'a, M, O, const NX: usize, const NU: usize, const NP: usize, const NZ: usize, const ND: usize>
-where
-    M: Model<NX, NU, NP>,
+/// One event of filter `F`'s log of observation `O`.
+pub type LogEvent<
+    F,
+    O,
+    const NX: usize,
+    const NU: usize,
+    const NP: usize,
+    const M: usize,
+    const N: usize,
+    const NZ: usize,
+    const ND: usize,
+> = Event<InputOf<Ekf<F, NX, NU, NP, M, N>, NX, NU, NP, M, N>, O, <O as Observation<NX, NP, NZ, ND>>::Data>;
+
+/// A batch problem: the filter, a log of its inputs and of one observation's measurements, and
+/// the names of the known parameters to estimate.
+///
+/// ```ignore
+/// let fit = Batch::new(&filter, &log, &["k1"]).tune(Tune { measurement: true, ..Tune::default() }).solve(100)?;
+/// ```
+pub struct Batch<
+    'a,
+    F,
+    O,
+    const NX: usize,
+    const NU: usize,
+    const NP: usize,
+    const M: usize,
+    const N: usize,
+    const NZ: usize,
+    const ND: usize,
+> where
+    F: Filter<NX, NU, NP, M, N>,
     O: Observation<NX, NP, NZ, ND>,
 {
-    /// The log.
-    pub log: &'a [Event<M::Input, O, O::Data>],
-    /// The initial state's mean and standard deviations.
-    pub mean: M::State,
-    /// See `mean`.
-    pub std: M::State,
-    /// The parameters: the estimated ones' starting values, the others' known values.
-    pub params: M::Params,
-    /// The names of the parameters to estimate.
-    pub estimate: &'a [&'static str],
-    /// Process noise density of each state (unit per sqrt(s)), as [`crate::ProcessNoise::Density`].
-    pub process_noise: M::State,
-    /// Input noise density of each input, as [`crate::InputNoise::Density`].
-    pub input_noise: M::Input,
-    /// The measurement noise standard deviations.
-    pub measurement_noise: O,
-    /// Which noises to estimate (from the values above).
-    pub tune: Tune,
-    /// Updates left out of every evaluation, one flag per `Update` event in log order (true:
-    /// left out); [`Batch::outliers`] finds the ones a chi-square gate rejects at the start. The
-    /// set is fixed: gating at each theta would let the fit shrink a noise and gate away whatever
-    /// then fails to fit.
-    pub skip: Option<&'a [bool]>,
+    filter: Ekf<F, NX, NU, NP, M, N>,
+    log: &'a [LogEvent<F, O, NX, NU, NP, M, N, NZ, ND>],
+    estimate: &'a [&'static str],
+    tune: Tune,
+    skip: Option<&'a [bool]>,
 }
 
 /// One estimated quantity.
@@ -140,29 +158,74 @@ enum Slot {
 /// The most unknowns one batch estimates: one dual-number width per count is compiled.
 pub const MAX_UNKNOWNS: usize = 8;
 
-impl<'a, M, O, const NX: usize, const NU: usize, const NP: usize, const NZ: usize, const ND: usize>
-    Batch<'a, M, O, NX, NU, NP, NZ, ND>
+impl<
+    'a,
+    F,
+    O,
+    const NX: usize,
+    const NU: usize,
+    const NP: usize,
+    const M: usize,
+    const N: usize,
+    const NZ: usize,
+    const ND: usize,
+> Batch<'a, F, O, NX, NU, NP, M, N, NZ, ND>
 where
-    M: Model<NX, NU, NP>,
-    O: Observation<NX, NP, NZ, ND>,
+    F: Filter<NX, NU, NP, M, N>,
+    O: Observation<NX, NP, NZ, ND, Noise = <F::Model as Model<NX, NU, NP>>::Noise>,
 {
+    /// The problem of fitting the known parameters named in `estimate` to `log`, with `filter`
+    /// run from the state it is in (its mean and covariance are the prior of the log's start),
+    /// its noises as it holds them. Nothing is estimated beside the parameters until
+    /// [`tune`](Self::tune) says so.
+    pub fn new(
+        filter: &Ekf<F, NX, NU, NP, M, N>,
+        log: &'a [LogEvent<F, O, NX, NU, NP, M, N, NZ, ND>],
+        estimate: &'a [&'static str],
+    ) -> Self {
+        Self { filter: filter.clone(), log, estimate, tune: Tune::default(), skip: None }
+    }
+
+    /// Which noises to estimate beside the parameters, from the filter's values.
+    pub fn tune(self, tune: Tune) -> Self {
+        Self { tune, ..self }
+    }
+
+    /// Updates left out of every evaluation, one flag per `Update` event in log order (true:
+    /// left out); [`Batch::outliers`] finds the ones a chi-square gate rejects at the start. The
+    /// set is fixed: gating at each theta would let the fit shrink a noise and gate away whatever
+    /// then fails to fit.
+    pub fn skip(self, skip: &'a [bool]) -> Self {
+        Self { skip: Some(skip), ..self }
+    }
+
+    /// The measurement standard deviations the filter holds for `O`.
+    fn measurement_std(&self) -> SVector<f64, NZ> {
+        use crate::filter::KalmanFilter;
+        O::noise_std(self.filter.noise()).to_vector()
+    }
+
     fn slots(&self) -> Result<Vec<Slot>, OfflineError> {
-        let names = <M::Params as NamedVector<NP>>::NAMES;
+        let names = <<F::Model as Model<NX, NU, NP>>::Params as NamedVector<NP>>::NAMES;
+        let model = <F::Model as Model<NX, NU, NP>>::NAME;
         let mut slots = Vec::new();
         for name in self.estimate {
-            let k = names.iter().position(|n| n == name);
-            slots.push(Slot::Param(k.ok_or(OfflineError::UnknownParameter { model: M::NAME, name })?));
+            let k = names.iter().position(|n| n == name).ok_or(OfflineError::UnknownParameter { model, name })?;
+            if F::ESTIMATED.contains(&k) {
+                return Err(OfflineError::EstimatedOnline { filter: F::NAME, name });
+            }
+            slots.push(Slot::Param(k));
         }
-        let (z, q, u) =
-            (self.measurement_noise.to_vector(), self.process_noise.to_vector(), self.input_noise.to_vector());
+        let (_, walk, input) = self.filter.noise_stds();
+        let z = self.measurement_std();
         if self.tune.measurement {
             slots.extend((0..NZ).filter(|&i| z[i] > 0.0).map(Slot::MeasurementStd));
         }
         if self.tune.process {
-            slots.extend((0..NX).filter(|&i| q[i] > 0.0).map(Slot::ProcessDensity));
+            slots.extend((0..N).filter(|&i| walk[i] > 0.0).map(Slot::ProcessDensity));
         }
         if self.tune.input {
-            slots.extend((0..NU).filter(|&i| u[i] > 0.0).map(Slot::InputDensity));
+            slots.extend((0..NU).filter(|&i| input[i] > 0.0).map(Slot::InputDensity));
         }
         if slots.is_empty() || slots.len() > MAX_UNKNOWNS {
             return Err(OfflineError::Solver(format!(
@@ -173,34 +236,36 @@ where
         Ok(slots)
     }
 
-    /// The names of theta's entries.
+    /// The names of theta's entries: a parameter's own, "sigma <output>", "q <degree of freedom>"
+    /// and "q <input>".
     pub fn names(&self) -> Result<Vec<String>, OfflineError> {
-        let (p, z) = (<M::Params as NamedVector<NP>>::NAMES, O::NAMES);
-        let (x, u) = (<M::State as NamedVector<NX>>::NAMES, <M::Input as NamedVector<NU>>::NAMES);
+        let p = <<F::Model as Model<NX, NU, NP>>::Params as NamedVector<NP>>::NAMES;
+        let (t, u) =
+            (<F::Tangent as NamedVector<N>>::NAMES, <<F::Model as Model<NX, NU, NP>>::Input as NamedVector<NU>>::NAMES);
         Ok(self
             .slots()?
             .iter()
             .map(|s| match *s {
                 Slot::Param(k) => p[k].to_string(),
-                Slot::MeasurementStd(i) => format!("sigma {}", z[i]),
-                Slot::ProcessDensity(i) => format!("q {}", x[i]),
+                Slot::MeasurementStd(i) => format!("sigma {}", O::NAMES[i]),
+                Slot::ProcessDensity(i) => format!("q {}", t[i]),
                 Slot::InputDensity(i) => format!("q {}", u[i]),
             })
             .collect())
     }
 
-    /// theta at the problem's starting values (noises as logarithms).
+    /// theta at the filter's values (noises as logarithms).
     pub fn start(&self) -> Result<Vec<f64>, OfflineError> {
-        let (p, z) = (self.params.to_vector(), self.measurement_noise.to_vector());
-        let (q, u) = (self.process_noise.to_vector(), self.input_noise.to_vector());
+        let (p, walk, input) = self.filter.noise_stds();
+        let z = self.measurement_std();
         Ok(self
             .slots()?
             .iter()
             .map(|s| match *s {
                 Slot::Param(k) => p[k],
                 Slot::MeasurementStd(i) => z[i].ln(),
-                Slot::ProcessDensity(i) => q[i].ln(),
-                Slot::InputDensity(i) => u[i].ln(),
+                Slot::ProcessDensity(i) => walk[i].ln(),
+                Slot::InputDensity(i) => input[i].ln(),
             })
             .collect())
     }
@@ -252,73 +317,34 @@ where
         Ok((value.re, gradient.iter().copied().collect()))
     }
 
-    /// The EKF over the log at theta, in scalar T (f64, or dual numbers of theta): -ln L, the
+    /// The filter over the log at theta, in scalar T (f64, or dual numbers of theta): -ln L, the
     /// updates fused, and, with a `gate`, which updates it rejected.
-    fn run<T>(&self, slots: &[Slot], theta: &[T], gate: Option<f64>) -> Result<(T, usize, Vec<bool>), OfflineError>
-    where
-        T: ModelScalar + RealField,
-    {
-        let c = |v: f64| T::from(v);
-        let mut p = self.params.to_vector().map(c);
-        let mut z_std = self.measurement_noise.to_vector().map(c);
-        let mut q = self.process_noise.to_vector().map(c);
-        let mut qu = self.input_noise.to_vector().map(c);
-        for (slot, &t) in slots.iter().zip(theta) {
-            match *slot {
-                Slot::Param(k) => p[k] = t,
-                Slot::MeasurementStd(i) => z_std[i] = t.exp(),
-                Slot::ProcessDensity(i) => q[i] = t.exp(),
-                Slot::InputDensity(i) => qu[i] = t.exp(),
-            }
-        }
-        let r = SMatrix::<T, NZ, NZ>::from_diagonal(&z_std.component_mul(&z_std));
-        let state_angles = <M::State as NamedVector<NX>>::ANGLES;
-        let mut x = self.mean.to_vector().map(c);
-        let s0 = self.std.to_vector();
-        let mut cov = SMatrix::<T, NX, NX>::from_diagonal(&s0.component_mul(&s0).map(c));
+    fn run<T: KernelScalar>(
+        &self,
+        slots: &[Slot],
+        theta: &[T],
+        gate: Option<f64>,
+    ) -> Result<(T, usize, Vec<bool>), OfflineError> {
+        let theta_of =
+            |wanted: &dyn Fn(&Slot) -> bool| slots.iter().zip(theta).find(|(s, _)| wanted(s)).map(|(_, &t)| t);
+        let mut ekf = self.filter.in_scalar::<T>(
+            |k, v| theta_of(&|s| matches!(s, Slot::Param(j) if *j == k)).unwrap_or(T::from(v)),
+            |i, v| theta_of(&|s| matches!(s, Slot::ProcessDensity(j) if *j == i)).map_or(T::from(v), |t| t.exp()),
+            |i, v| theta_of(&|s| matches!(s, Slot::InputDensity(j) if *j == i)).map_or(T::from(v), |t| t.exp()),
+        );
+        let z0 = self.measurement_std();
+        let z_std = SVector::<T, NZ>::from_fn(|i, _| {
+            theta_of(&|s| matches!(s, Slot::MeasurementStd(j) if *j == i)).map_or(T::from(z0[i]), |t| t.exp())
+        });
         let mut nll = T::zero();
         let mut fused = 0;
         let mut rejected = Vec::new();
         let mut update = 0;
-        let half_ln_2pi = 0.5 * (2.0 * core::f64::consts::PI).ln();
-        let failed = |event| OfflineError::Solver(format!("the filter diverged at event {event} of the log"));
+        let half_ln_2pi = T::from(0.5 * NZ as f64 * (2.0 * core::f64::consts::PI).ln());
+        let failed = |event, source| OfflineError::Filter { event, source };
         for (event, e) in self.log.iter().enumerate() {
             match e {
-                Event::Predict { input, dt } => {
-                    let dt = *dt;
-                    let u = input.to_vector();
-                    let (fx, j) = jacobian(
-                        |xd: SVector<DualVec<T, nalgebra::Const<NX>>, NX>| {
-                            M::process(&xd, &u.map(|v| DualVec::from_re(c(v))), &p.map(DualVec::from_re), dt)
-                        },
-                        &x,
-                    );
-                    let mut next = j * cov * j.transpose();
-                    // The step's noise, as the filter's is (`noise::add_density_noise`).
-                    let ju_s = if dt > 0.0 && qu.iter().any(|v| v.re() > 0.0) {
-                        let (_, ju) = jacobian(
-                            |ud: SVector<DualVec<T, nalgebra::Const<NU>>, NU>| {
-                                M::process(&x.map(DualVec::from_re), &ud, &p.map(DualVec::from_re), dt)
-                            },
-                            &u.map(c),
-                        );
-                        Some((ju, qu.component_mul(&qu).map(|v| v / c(dt))))
-                    } else {
-                        None
-                    };
-                    let walk = q.map(|v| if v.re() > 0.0 { v } else { T::zero() });
-                    crate::noise::add_density_noise(
-                        &mut next,
-                        &j,
-                        ju_s.as_ref().map(|(ju, s)| (ju, s)),
-                        Some((&walk, c(dt))),
-                        &[true; NX],
-                        M::STEP,
-                    );
-                    x = fx;
-                    wrap(&mut x, &state_angles);
-                    cov = (next + next.transpose()) * c(0.5);
-                }
+                Event::Predict { input, dt } => ekf.step(&input.to_vector(), *dt).map_err(|e| failed(event, e))?,
                 Event::Update { z, data } => {
                     update += 1;
                     if self.skip.is_some_and(|s| s.get(update - 1) == Some(&true)) {
@@ -327,41 +353,21 @@ where
                         }
                         continue;
                     }
-                    let d = data.to_vector();
-                    let (hx, h) = jacobian(
-                        |xd: SVector<DualVec<T, nalgebra::Const<NX>>, NX>| {
-                            O::observe(&xd, &p.map(DualVec::from_re), &d)
-                        },
-                        &x,
-                    );
-                    let mut nu = z.to_vector().map(c) - hx;
-                    wrap(&mut nu, &O::ANGLES);
-                    let pht = cov * h.transpose();
-                    let s = h * pht + r;
-                    let s = (s + s.transpose()) * c(0.5);
-                    let chol = s.cholesky().ok_or_else(|| failed(event))?;
-                    let white = chol.l().solve_lower_triangular(&nu).ok_or_else(|| failed(event))?;
-                    let nis = white.dot(&white);
-                    if let Some(g) = gate {
-                        let out = nis.re().partial_cmp(&g) != Some(core::cmp::Ordering::Less);
-                        rejected.push(out);
-                        if out {
-                            continue;
+                    match ekf.correct(z, data, &z_std, gate) {
+                        Ok((innovation, half_ln_det)) => {
+                            nll += half_ln_det + innovation.nis * T::from(0.5) + half_ln_2pi;
+                            fused += 1;
+                            if gate.is_some() {
+                                rejected.push(false);
+                            }
                         }
+                        Err(EstimatorError::Gated { .. }) if gate.is_some() => rejected.push(true),
+                        Err(e) => return Err(failed(event, e)),
                     }
-                    let ln_det = (0..NZ).fold(T::zero(), |acc, i| acc + chol.l()[(i, i)].ln());
-                    nll += ln_det + nis * c(0.5) + c(half_ln_2pi * NZ as f64);
-                    let k = chol.solve(&pht.transpose()).transpose();
-                    x += k * nu;
-                    wrap(&mut x, &state_angles);
-                    let ikh = SMatrix::<T, NX, NX>::identity() - k * h;
-                    let next = ikh * cov * ikh.transpose() + k * r * k.transpose();
-                    cov = (next + next.transpose()) * c(0.5);
-                    fused += 1;
                 }
             }
-            if !nll.re().is_finite() || !x.iter().all(|v| v.re().is_finite()) {
-                return Err(failed(event));
+            if !nll.re().is_finite() {
+                return Err(failed(event, EstimatorError::NonFiniteResult { step: "likelihood", name: O::NAME }));
             }
         }
         Ok((nll, fused, rejected))
@@ -502,24 +508,40 @@ where
     }
 }
 
-fn wrap<T: ModelScalar, const K: usize>(v: &mut SVector<T, K>, angles: &[bool; K]) {
-    for i in (0..K).filter(|&i| angles[i]) {
-        let re = v[i].re();
-        let shift = wrap_angle(re) - re;
-        if shift != 0.0 {
-            v[i] += T::from(shift);
-        }
+/// What the solver asks of a batch: -ln L, and with its exact gradient.
+trait Objective {
+    fn cost(&self, theta: &[f64]) -> Result<f64, OfflineError>;
+    fn cost_and_gradient(&self, theta: &[f64]) -> Result<(f64, Vec<f64>), OfflineError>;
+}
+
+impl<
+    F,
+    O,
+    const NX: usize,
+    const NU: usize,
+    const NP: usize,
+    const M: usize,
+    const N: usize,
+    const NZ: usize,
+    const ND: usize,
+> Objective for Batch<'_, F, O, NX, NU, NP, M, N, NZ, ND>
+where
+    F: Filter<NX, NU, NP, M, N>,
+    O: Observation<NX, NP, NZ, ND, Noise = <F::Model as Model<NX, NU, NP>>::Noise>,
+{
+    fn cost(&self, theta: &[f64]) -> Result<f64, OfflineError> {
+        self.negative_log_likelihood(theta).map(|v| v.0)
+    }
+
+    fn cost_and_gradient(&self, theta: &[f64]) -> Result<(f64, Vec<f64>), OfflineError> {
+        self.value_and_gradient(theta)
     }
 }
 
 /// The batch as argmin's problem, in scaled coordinates u over the entries not held:
 /// theta_i = start_i + scale_i u_j.
-struct Problem<'b, 'a, M, O, const NX: usize, const NU: usize, const NP: usize, const NZ: usize, const ND: usize>
-where
-    M: Model<NX, NU, NP>,
-    O: Observation<NX, NP, NZ, ND>,
-{
-    batch: &'b Batch<'a, M, O, NX, NU, NP, NZ, ND>,
+struct Problem<'b> {
+    batch: &'b dyn Objective,
     start: Vec<f64>,
     scale: Vec<f64>,
     /// The entry held at its start (a profile likelihood's), if any.
@@ -530,12 +552,7 @@ where
     diverged: f64,
 }
 
-impl<M, O, const NX: usize, const NU: usize, const NP: usize, const NZ: usize, const ND: usize>
-    Problem<'_, '_, M, O, NX, NU, NP, NZ, ND>
-where
-    M: Model<NX, NU, NP>,
-    O: Observation<NX, NP, NZ, ND>,
-{
+impl Problem<'_> {
     fn free(&self) -> impl Iterator<Item = usize> + '_ {
         (0..self.start.len()).filter(|&i| Some(i) != self.held)
     }
@@ -545,7 +562,7 @@ where
     }
 
     /// u to theta, apart from the problem (argmin keeps the problem).
-    fn mapping(&self) -> impl Fn(&[f64]) -> Vec<f64> + use<M, O, NX, NU, NP, NZ, ND> {
+    fn mapping(&self) -> impl Fn(&[f64]) -> Vec<f64> + use<> {
         let (start, scale, free): (Vec<f64>, Vec<f64>, Vec<usize>) =
             (self.start.clone(), self.scale.clone(), self.free().collect());
         move |u| {
@@ -558,12 +575,7 @@ where
     }
 }
 
-impl<M, O, const NX: usize, const NU: usize, const NP: usize, const NZ: usize, const ND: usize> CostFunction
-    for Problem<'_, '_, M, O, NX, NU, NP, NZ, ND>
-where
-    M: Model<NX, NU, NP>,
-    O: Observation<NX, NP, NZ, ND>,
-{
+impl CostFunction for Problem<'_> {
     type Param = Vec<f64>;
     type Output = f64;
     fn cost(&self, u: &Vec<f64>) -> Result<f64, argmin::core::Error> {
@@ -571,21 +583,16 @@ where
         if u.iter().any(|v| v.abs().partial_cmp(&1e3) != Some(core::cmp::Ordering::Less)) {
             return Ok(self.diverged);
         }
-        Ok(self.batch.negative_log_likelihood(&self.theta(u)).map_or(self.diverged, |v| v.0))
+        Ok(self.batch.cost(&self.theta(u)).unwrap_or(self.diverged))
     }
 }
 
-impl<M, O, const NX: usize, const NU: usize, const NP: usize, const NZ: usize, const ND: usize> Gradient
-    for Problem<'_, '_, M, O, NX, NU, NP, NZ, ND>
-where
-    M: Model<NX, NU, NP>,
-    O: Observation<NX, NP, NZ, ND>,
-{
+impl Gradient for Problem<'_> {
     type Param = Vec<f64>;
     type Gradient = Vec<f64>;
     fn gradient(&self, u: &Vec<f64>) -> Result<Vec<f64>, argmin::core::Error> {
         self.evaluations.set(self.evaluations.get() + 1);
-        let g = self.batch.value_and_gradient(&self.theta(u)).map_or_else(|_| vec![0.0; self.start.len()], |v| v.1);
+        let g = self.batch.cost_and_gradient(&self.theta(u)).map_or_else(|_| vec![0.0; self.start.len()], |v| v.1);
         Ok(self.free().map(|i| g[i] * self.scale[i]).collect())
     }
 }

@@ -35,6 +35,9 @@ pub enum OfflineError {
     /// A batch parameter is not one of the model's.
     #[error("`{name}` is not a parameter of model `{model}`")]
     UnknownParameter { model: &'static str, name: &'static str },
+    /// A batch parameter is one the filter estimates online: the batch fits known ones.
+    #[error("`{name}` is estimated online by filter `{filter}`; a batch fits the parameters it holds known")]
+    EstimatedOnline { filter: &'static str, name: &'static str },
     /// The filter rejected a step of the log.
     #[error("event {event} of the log: {source}")]
     Filter { event: usize, source: EstimatorError },
