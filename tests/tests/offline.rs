@@ -328,7 +328,7 @@ fn the_batch_likelihood_is_the_filters() {
 }
 
 #[test]
-fn the_likelihood_gradient_matches_finite_differences() {
+fn the_batch_gradient_matches_finite_differences() {
     let log = swing_log(0.1, 2e-3, 800, 6);
     let batch = swing_batch(&log, &["k"], Tune { measurement: true, process: true, input: false }, 0.05);
     let theta = vec![0.08, (3e-3f64).ln(), (1.5e-3f64).ln()];
@@ -373,7 +373,7 @@ fn batch_estimates_cover_the_truth() {
 /// Near the optimum -ln L is quadratic, so the profile likelihood 2 sigma away (the other
 /// entries re-optimised) rises by 2, and at the optimum by 0.
 #[test]
-fn the_profile_likelihood_agrees_with_the_hessian_sigma() {
+fn the_batch_profile_likelihood_agrees_with_the_hessian_sigma() {
     let log = swing_log(0.1, 2e-3, 1500, 7);
     let batch = swing_batch(&log, &["k"], Tune { measurement: true, process: false, input: false }, 0.05);
     let fit = batch.solve(100).expect("converges");
@@ -388,7 +388,7 @@ fn the_profile_likelihood_agrees_with_the_hessian_sigma() {
 /// A wild encoder reading is found by the gate at the start and left out of the fit, which then
 /// equals the fit of the clean log.
 #[test]
-fn outliers_found_at_the_start_are_left_out_of_the_fit() {
+fn batch_outliers_found_at_the_start_are_left_out_of_the_fit() {
     let clean = swing_log(0.1, 2e-3, 1000, 8);
     let mut wild = clean.clone();
     let updates: Vec<usize> = (0..wild.len()).filter(|&i| matches!(wild[i], Event::Update { .. })).collect();
