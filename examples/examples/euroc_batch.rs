@@ -80,7 +80,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     );
     println!("|---|---|---|---|---|");
     let cell = |e: &estimator_core::offline::batch::Estimate, truth: f64| {
-        format!("{:+.5} +- {:.5} ({:+.1} sigma)", e.value, e.sigma, (e.value - truth) / e.sigma)
+        format!(
+            "{:+.5} +- {:.5} ({:+.1} sigma); robust +- {:.5} ({:+.1})",
+            e.value,
+            e.sigma,
+            (e.value - truth) / e.sigma,
+            e.robust_sigma,
+            (e.value - truth) / e.robust_sigma
+        )
     };
     for (i, axis) in biases.iter().enumerate() {
         println!(

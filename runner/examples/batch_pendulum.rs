@@ -62,7 +62,7 @@ fn print(title: &str, s: &Solution, seconds: f64) {
         s.evaluations
     );
     for e in &s.estimates {
-        println!("  {:<12} {:>12.5e} +- {:.2e}", e.name, e.value, e.sigma);
+        println!("  {:<12} {:>12.5e} +- {:.2e} (robust {:.2e})", e.name, e.value, e.sigma, e.robust_sigma);
     }
 }
 

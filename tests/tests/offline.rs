@@ -452,4 +452,307 @@ fn the_batch_likelihood_with_input_noise_is_the_filters() {
     }
     assert!(fused > 50);
     assert!((nll - expected).abs() < 1e-9 * expected.abs(), "{nll} vs {expected}");
+
+    // Over the whole run, whose loop takes the heading through +-pi: the dual numbers' -ln L is
+    // the f64 one's, and their gradient the differences' (a heading left unwrapped in either
+    // would move the bearing residuals by 2 pi).
+    let mut whole = Vec::new();
+    let mut next = 0;
+    for k in 0..data.sim.steps() {
+        while next < data.measurements.len() && data.measurements[next].step == k {
+            whole.push(Event::Update { z: data.measurements[next].z, data: data.measurements[next].data });
+            next += 1;
+        }
+        whole.push(Event::Predict { input: data.sim.inputs[k], dt: data.sim.dt });
+    }
+    let phi: Vec<f64> = data.sim.truth.iter().map(|t| t.phi).collect();
+    assert!(phi.windows(2).any(|w| (w[1] - w[0]).abs() > 6.0), "the heading wraps");
+    let start = PoseEkf::new(PoseEkfInit {
+        mean: PoseEkfAugmented { x: x0.x, y: x0.y, phi: x0.phi },
+        std: PoseEkfAugmented { x: 0.05, y: 0.05, phi: 0.02 },
+        process_noise: ProcessNoise::default(),
+        input_noise: InputNoise::Density(UnicycleInput { v: qv, omega: qw }),
+        params: UnicycleParams { b: 0.006, d: 0.4 },
+        noise,
+    })
+    .expect("valid");
+    let batch = Batch::new(&start, &whole, &["b"]).tune(Tune { measurement: false, process: false, input: true });
+    let theta = [0.0065, (0.03f64).ln(), (0.012f64).ln()];
+    let (value, gradient) = batch.value_and_gradient(&theta).expect("runs");
+    let nll = |t: &[f64]| batch.negative_log_likelihood(t).expect("runs").0;
+    assert!((value - nll(&theta)).abs() < 1e-9 * value.abs(), "{value} vs {}", nll(&theta));
+    for i in 0..3 {
+        let h = 1e-6 * theta[i].abs().max(1e-2);
+        let (mut up, mut down) = (theta, theta);
+        up[i] += h;
+        down[i] -= h;
+        let fd = (nll(&up) - nll(&down)) / (2.0 * h);
+        assert!((gradient[i] - fd).abs() < 1e-5 * fd.abs().max(1.0), "entry {i}: {} vs {fd}", gradient[i]);
+    }
+}
+
+/// Akaike's and the Bayesian criteria from -ln L, the unknowns k and the measurements n:
+/// 2 k + 2 (-ln L) and k ln n + 2 (-ln L).
+#[test]
+fn the_batch_criteria_are_akaikes_and_schwarzs() {
+    let log = swing_log(0.1, 2e-3, 600, 13);
+    let fit = swing_batch(&log, &["k"], Tune { measurement: true, process: false, input: false }, 0.1)
+        .solve(100)
+        .expect("converges");
+    let (k, n, nll) = (2.0, fit.measurements as f64, fit.negative_log_likelihood);
+    assert_eq!(fit.measurements, 300);
+    assert!((fit.aic() - (2.0 * k + 2.0 * nll)).abs() < 1e-9 * nll.abs(), "{}", fit.aic());
+    assert!((fit.bic() - (k * n.ln() + 2.0 * nll)).abs() < 1e-9 * nll.abs(), "{}", fit.bic());
+}
+
+/// A batch fit that stops away from the optimum says so: one iteration from a far start is an
+/// error that names the iterations, the gradient and how many sigmas the optimum may be away, and
+/// carries the partial result; given the iterations, the same fit converges (every Newton step
+/// within 0.01 of its sigma) at a lower -ln L.
+#[test]
+fn a_batch_fit_stopped_early_is_an_error_with_its_partial_result() {
+    let log = swing_log(0.1, 2e-3, 1500, 11);
+    let batch = swing_batch(&log, &["k"], Tune { measurement: true, process: false, input: false }, 0.02);
+    let Err(OfflineError::NotConverged { iterations, gradient_norm, step, partial }) = batch.solve(1) else {
+        panic!("one iteration from k = 0.02 is not the optimum")
+    };
+    assert_eq!(iterations, 1);
+    assert!(step > 0.01 || step.is_nan(), "{step}");
+    assert!(!partial.convergence.converged);
+    let partial_gradient = partial.convergence.gradient_norm;
+    assert_eq!(gradient_norm, partial_gradient);
+    assert!(gradient_norm > 1.0, "{gradient_norm}");
+    let message = batch.solve(1).unwrap_err().to_string();
+    assert!(message.contains("did not converge") && message.contains("after 1 iterations"), "{message}");
+    // Asked for, the partial result is returned as it is.
+    let same = batch.solve_partial(1).expect("runs");
+    assert_eq!(same.theta, partial.theta);
+
+    let fit = batch.solve(100).expect("converges");
+    let c = &fit.convergence;
+    assert!(c.converged && c.undetermined.is_empty());
+    assert!(c.newton_step.iter().all(|s| s.abs() <= 0.01), "{c:?}");
+    assert!(fit.negative_log_likelihood < partial.negative_log_likelihood - 1.0, "{fit:?}");
+    assert!((fit.estimates[0].value - 0.1).abs() < 3.0 * fit.estimates[0].sigma, "{fit:?}");
+}
+
+estimator_core::model! {
+    /// A decay whose rate is the product of two gains: no log can tell them apart.
+    pub model Gains {
+        states { x }
+        params { a = 1.0, b = 1.0 }
+        dynamics(rk4) { x = -a * b * x + 1.0; }
+        observation Level() { y = x; }
+        filter GainsEkf estimates {}
+    }
+}
+
+/// A direction of theta the log leaves undetermined is named, where the Hessian's inverse gave NaN
+/// sigmas: two gains that enter as a product (their sigmas infinite), and a process noise the log
+/// does not need (the truth has none: its estimate runs towards zero, where -ln L flattens, and
+/// stops at 1e-7 with a sigma thousands of times that).
+#[test]
+fn a_batch_fit_names_what_the_log_does_not_determine() {
+    use estimator_core::Model;
+    use estimator_core::nalgebra::SVector;
+    let mut rng = StdRng::seed_from_u64(12);
+    let p = SVector::<f64, 2>::new(0.5, 0.4);
+    let mut x = SVector::<f64, 1>::new(3.0);
+    let mut log = Vec::new();
+    for _ in 0..400 {
+        x = <Gains as Model<1, 0, 2>>::process(&x, &SVector::zeros(), &p, 0.05);
+        log.push(Event::Predict { input: GainsInput {}, dt: 0.05 });
+        let noise: f64 = StandardNormal.sample(&mut rng);
+        log.push(Event::Update { z: Level { y: x[0] + 0.01 * noise }, data: LevelData {} });
+    }
+    let filter = |walk: f64| {
+        GainsEkf::new(GainsEkfInit {
+            mean: GainsEkfAugmented { x: 3.0 },
+            std: GainsEkfAugmented { x: 0.1 },
+            process_noise: ProcessNoise::Density(GainsEkfAugmented { x: walk }),
+            input_noise: InputNoise::Density(GainsInput {}),
+            params: GainsParams { a: 0.6, b: 0.3 },
+            noise: GainsNoise { level: Level { y: 0.01 } },
+        })
+        .expect("valid")
+    };
+    let product = Batch::new(&filter(0.0), &log, &["a", "b"]);
+    let Err(OfflineError::Undetermined { directions, partial }) = product.solve(100) else {
+        panic!("a and b enter only as a product")
+    };
+    assert_eq!(directions.len(), 1, "{directions:?}");
+    assert!(directions[0].contains(" a") && directions[0].contains(" b"), "{directions:?}");
+    assert!(partial.estimates.iter().all(|e| e.sigma == f64::INFINITY), "{partial:?}");
+    // The product itself is pinned.
+    let (a, b) = (partial.estimates[0].value, partial.estimates[1].value);
+    assert!((a * b - 0.2).abs() < 0.01, "{a} {b}");
+    let message = product.solve(100).unwrap_err().to_string();
+    assert!(message.contains("does not determine") && message.contains(&directions[0]), "{message}");
+
+    let walk = Batch::new(&filter(0.05), &log, &["a"]).tune(Tune { process: true, ..Tune::default() });
+    let outcome = walk.solve(100);
+    let Err(OfflineError::Undetermined { directions, partial }) = outcome else {
+        panic!("the log needs no process noise: {outcome:?}")
+    };
+    assert_eq!(directions, ["q x"]);
+    // Its logarithm's sigma is beyond 3; the gain's is finite, and a b = 0.2 within it (b = 0.3 known).
+    let q = &partial.estimates[1];
+    assert!(partial.covariance[1][1] > 9.0, "{partial:?}");
+    assert!(q.sigma > 10.0 * q.value, "{q:?}");
+    let a = &partial.estimates[0];
+    assert!(a.sigma.is_finite() && (a.value - 0.2 / 0.3).abs() < 3.0 * a.sigma, "{a:?}");
+}
+
+estimator_core::model! {
+    /// A sensor's constant offset m, read with noise: a batch estimates it as the readings' mean.
+    pub model Offset {
+        states { x }
+        params { m = 0.0 }
+        dynamics(euler) { x = 0.0; }
+        observation Reading() { y = x + m; }
+        filter OffsetEkf estimates {}
+    }
+}
+
+/// The sandwich sigma against its closed form, and where the model's noise is wrong. A constant
+/// offset m read n = 1000 times with noise of sigma 0.1, the state known: the batch's m is the
+/// readings' mean, its sigma 0.1 / sqrt(n), and its robust sigma sqrt(B) / n with B the Newey-West
+/// sum of the residuals' autocovariances up to lag ceil(n^(1/3)) = 10 (Bartlett weights). With the
+/// readings' noise correlated (AR(1), rho = 0.7) where the model takes it white, over 50 seeds the
+/// model's sigma covers the true m in far fewer than the nominal 95.4 % (the mean's sd is
+/// sqrt((1 + rho) / (1 - rho)) = 2.4 times it), the sandwich's in about that. Where a swing's
+/// model misses a term (Coulomb friction in the truth, viscous only in the filter), the sandwich
+/// is several times the model's sigma: the innovations carry the missing term's pattern.
+#[test]
+fn the_batch_robust_sigma_is_the_sandwich_and_covers_where_the_model_is_wrong() {
+    let readings = |rho: f64, seed: u64| {
+        let mut rng = StdRng::seed_from_u64(seed);
+        let mut e = 0.0;
+        (0..1000)
+            .map(|_| {
+                let w: f64 = StandardNormal.sample(&mut rng);
+                e = rho * e + (1.0 - rho * rho).sqrt() * 0.1 * w;
+                0.5 + e
+            })
+            .collect::<Vec<f64>>()
+    };
+    let filter = OffsetEkf::new(OffsetEkfInit {
+        mean: OffsetEkfAugmented { x: 0.0 },
+        std: OffsetEkfAugmented { x: 1e-9 },
+        process_noise: ProcessNoise::default(),
+        input_noise: InputNoise::Density(OffsetInput {}),
+        params: OffsetParams { m: 0.4 },
+        noise: OffsetNoise { reading: Reading { y: 0.1 } },
+    })
+    .expect("valid");
+    let fit = |y: &[f64]| {
+        let log: Vec<Event<OffsetInput, Reading, ReadingData>> = y
+            .iter()
+            .flat_map(|&y| {
+                [
+                    Event::Update { z: Reading { y }, data: ReadingData {} },
+                    Event::Predict { input: OffsetInput {}, dt: 0.01 },
+                ]
+            })
+            .collect();
+        Batch::new(&filter, &log, &["m"]).solve(100).expect("converges").estimates[0].clone()
+    };
+    // The closed form, on correlated readings.
+    let y = readings(0.7, 500);
+    let n = y.len() as f64;
+    let mean = y.iter().sum::<f64>() / n;
+    let r: Vec<f64> = y.iter().map(|v| v - mean).collect();
+    let lags = 10;
+    let mut b: f64 = r.iter().map(|v| v * v).sum();
+    for j in 1..=lags {
+        let gamma: f64 = (j..r.len()).map(|t| r[t] * r[t - j]).sum();
+        b += 2.0 * (1.0 - j as f64 / (lags as f64 + 1.0)) * gamma;
+    }
+    let m = fit(&y);
+    assert!((m.value - mean).abs() < 1e-9, "{m:?} vs the mean {mean}");
+    assert!((m.sigma / (0.1 / n.sqrt()) - 1.0).abs() < 1e-6, "{m:?}");
+    assert!((m.robust_sigma / (b.sqrt() / n) - 1.0).abs() < 1e-5, "{m:?} vs {}", b.sqrt() / n);
+    assert!(m.robust_sigma > 1.8 * m.sigma, "{m:?}");
+
+    let (mut model, mut robust) = (0, 0);
+    for seed in 0..50 {
+        let m = fit(&readings(0.7, 600 + seed));
+        model += usize::from((m.value - 0.5).abs() <= 2.0 * m.sigma);
+        robust += usize::from((m.value - 0.5).abs() <= 2.0 * m.robust_sigma);
+    }
+    eprintln!("correlated noise: the model's sigma covers m in {model} of 50, the sandwich's in {robust}");
+    assert!(model <= 40, "{model} of 50 within the model's 2 sigma");
+    assert!(robust >= 42, "{robust} of 50 within the robust 2 sigma");
+    // White readings: the two agree, to the estimator's own noise.
+    let m = fit(&readings(0.0, 700));
+    assert!((m.robust_sigma / m.sigma - 1.0).abs() < 0.2, "{m:?}");
+
+    // The swing whose filter misses its Coulomb friction.
+    use estimator_core::Model;
+    use estimator_core::nalgebra::{SVector, Vector2};
+    let mut rng = StdRng::seed_from_u64(401);
+    let p = SVector::<f64, 2>::new(0.1, 0.05);
+    let mut x = Vector2::new(1.0, 0.0);
+    let mut log = Vec::new();
+    for step in 0..1500 {
+        x = <Swing as Model<2, 0, 2>>::process(&x, &SVector::zeros(), &p, 0.01);
+        log.push(Event::Predict { input: SwingInput {}, dt: 0.01 });
+        if step % 2 == 0 {
+            let w: f64 = StandardNormal.sample(&mut rng);
+            log.push(Event::Update { z: Encoder { angle: x[0] + 2e-3 * w }, data: EncoderData {} });
+        }
+    }
+    let tune = Tune { measurement: true, process: false, input: false };
+    let k = swing_batch(&log, &["k"], tune, 0.1).solve(100).expect("converges").estimates[0].clone();
+    assert!(k.robust_sigma > 2.0 * k.sigma, "{k:?}");
+}
+
+/// Only the noises with a nonzero value are tuned (a zero one has no logarithm to start from),
+/// and a batch estimates 1 to 8 unknowns: none, or nine, is refused before anything runs.
+#[test]
+fn a_batch_tunes_the_nonzero_noises_and_counts_its_unknowns() {
+    use models::unicycle::*;
+    let filter = |range: f64, omega: f64| {
+        PoseEkf::new(PoseEkfInit {
+            mean: PoseEkfAugmented { x: 0.0, y: 0.0, phi: 0.0 },
+            std: PoseEkfAugmented { x: 0.05, y: 0.05, phi: 0.02 },
+            process_noise: ProcessNoise::Density(PoseEkfAugmented { x: 0.0, y: 0.01, phi: 0.0 }),
+            input_noise: InputNoise::Density(UnicycleInput { v: 0.02, omega }),
+            params: UnicycleParams { b: 0.0, d: 0.4 },
+            noise: UnicycleNoise { range_bearing: RangeBearing { range, bearing: 0.02 } },
+        })
+        .expect("valid")
+    };
+    let log: Vec<Event<UnicycleInput, RangeBearing, RangeBearingData>> = Vec::new();
+    let all = Tune { measurement: true, process: true, input: true };
+    let f = filter(0.0, 0.0);
+    let names = Batch::new(&f, &log, &["b"]).tune(all).names().expect("valid");
+    assert_eq!(names, ["b", "sigma bearing", "q y", "q v"]);
+    let f = filter(0.1, 0.01);
+    let names = Batch::new(&f, &log, &["b", "d"]).tune(all).names().expect("valid");
+    assert_eq!(names, ["b", "d", "sigma range", "sigma bearing", "q y", "q v", "q omega"]);
+    use models::attitude::*;
+    // Two bias walks, three gravity sigmas and three gyro densities: eight; with g, nine.
+    let g = GyroBiasEkf::new(GyroBiasEkfInit {
+        mean: GyroBiasEkfAugmented { q_w: 1.0, ..Default::default() },
+        std: GyroBiasEkfTangent { q_x: 0.1, q_y: 0.1, q_z: 0.1, b_x: 0.01, b_y: 0.01, b_z: 0.01 },
+        process_noise: ProcessNoise::Density(GyroBiasEkfTangent { b_x: 1e-5, b_y: 1e-5, ..Default::default() }),
+        input_noise: InputNoise::Density(AttitudeInput { w_x: 1e-4, w_y: 1e-4, w_z: 1e-4 }),
+        params: AttitudeParams::default(),
+        noise: AttitudeNoise {
+            gravity: Gravity { f_x: 0.05, f_y: 0.05, f_z: 0.05 },
+            heading: Heading { azimuth: 0.02 },
+        },
+    })
+    .expect("valid");
+    let empty: Vec<Event<AttitudeInput, Gravity, GravityData>> = Vec::new();
+    let eight = Batch::new(&g, &empty, &[]).tune(all);
+    assert_eq!(eight.start().expect("eight unknowns").len(), 8);
+    let message = Batch::new(&g, &empty, &["g"]).tune(all).start().unwrap_err().to_string();
+    assert!(message.contains("9 unknowns: a batch estimates 1 to 8"), "{message}");
+    let none = Batch::new(&f, &log, &[]);
+    let message = none.start().unwrap_err().to_string();
+    assert!(message.contains("0 unknowns"), "{message}");
+    let one = Batch::new(&f, &log, &[]).tune(Tune { input: true, ..Tune::default() });
+    assert_eq!(one.names().expect("valid"), ["q v", "q omega"]);
 }

@@ -110,8 +110,13 @@ pub struct Estimate {
     pub name: String,
     /// The maximum-likelihood value.
     pub value: f64,
-    /// Its standard deviation from the inverse Hessian (NaN if the Hessian is not definite).
+    /// Its standard deviation from the inverse Hessian (infinite in a direction the log does
+    /// not determine, see [`Convergence::undetermined`]): right where the model is.
     pub sigma: f64,
+    /// Its standard deviation from the sandwich, [`Batch::robust_covariance`]: right also where
+    /// the model's noise is not (innovations that are not white). NaN where the Hessian is not
+    /// positive definite.
+    pub robust_sigma: f64,
 }
 
 /// The result of [`Batch::solve`].
@@ -129,9 +134,45 @@ pub struct Solution {
     pub evaluations: u64,
     /// theta at the optimum (the noises as logarithms).
     pub theta: Vec<f64>,
-    /// The covariance of theta, the inverse Hessian.
+    /// The covariance of theta, the inverse Hessian (entries in an undetermined direction
+    /// infinite on the diagonal; see [`Convergence::undetermined`]).
     pub covariance: Vec<Vec<f64>>,
+    /// Whether theta is the optimum, and how far it may be from it.
+    pub convergence: Convergence,
 }
+
+/// How far a fit's theta may be from the optimum of -ln L, from the gradient g and the Hessian H
+/// there: the Newton step H^-1 g, which reaches the optimum of the quadratic that -ln L is near
+/// its minimum, measured in each entry's sigma.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Convergence {
+    /// Every entry's Newton step is within [`STEP_TOLERANCE`] of its sigma, and every direction
+    /// of theta is determined: the estimates are the optimum's, to a small fraction of their
+    /// sigmas.
+    pub converged: bool,
+    /// The Newton step of each entry of theta, in units of its sigma (NaN where H is not positive
+    /// definite, which a minimum's is).
+    pub newton_step: Vec<f64>,
+    /// |g| at theta, in theta's own units (the noises' logarithms).
+    pub gradient_norm: f64,
+    /// The combinations of theta the log leaves undetermined, in its entries' names (a flat
+    /// direction of -ln L: two parameters that enter only as a product, "0.71 a - 0.71 b", whose
+    /// sigmas are infinite; or a noise the log cannot pin, "sigma angle", flat or pinned to no
+    /// better than a factor of 20 either way, [`LOG_SIGMA_LIMIT`]).
+    pub undetermined: Vec<String>,
+    /// How often the quasi-Newton solver was restarted from where it stopped, and the Newton
+    /// steps taken after it (each with the Hessian by differences of the exact gradient).
+    pub restarts: u32,
+    /// See [`restarts`](Self::restarts).
+    pub newton_steps: u32,
+}
+
+/// The sigma of a noise's logarithm beyond which the log does not determine the noise (a factor
+/// of e^3 = 20 either way).
+pub const LOG_SIGMA_LIMIT: f64 = 3.0;
+
+/// The Newton step, in units of an entry's sigma, below which a fit has converged.
+pub const STEP_TOLERANCE: f64 = 0.01;
 
 impl Solution {
     /// Akaike's information criterion, 2 k + 2 (-ln L): lower is better, for comparing models
@@ -143,6 +184,29 @@ impl Solution {
     /// The Bayesian information criterion, k ln n + 2 (-ln L), with n the measurements.
     pub fn bic(&self) -> f64 {
         self.theta.len() as f64 * (self.measurements.max(1) as f64).ln() + 2.0 * self.negative_log_likelihood
+    }
+}
+
+/// The gradient and Hessian at a theta, and what follows from them.
+struct Curvature {
+    gradient: Vec<f64>,
+    covariance: Vec<Vec<f64>>,
+    /// H^-1 g, where H is positive definite and every direction determined.
+    step: Option<Vec<f64>>,
+    newton_step: Vec<f64>,
+    undetermined: Vec<String>,
+    evaluations: u64,
+}
+
+impl Curvature {
+    fn converged(&self) -> bool {
+        self.undetermined.is_empty()
+            && self.newton_step.iter().all(|s| {
+                matches!(
+                    s.abs().partial_cmp(&STEP_TOLERANCE),
+                    Some(core::cmp::Ordering::Less | core::cmp::Ordering::Equal)
+                )
+            })
     }
 }
 
@@ -305,16 +369,48 @@ where
                 slots.len()
             )));
         }
-        let t: Vec<DualSVec64<K>> = (0..K)
-            .map(|i| {
-                let mut e = SVector::<f64, K>::zeros();
-                e[i] = 1.0;
-                DualVec::new(theta[i], num_dual::Derivative::some(e))
-            })
-            .collect();
-        let (value, _, _) = self.run::<DualSVec64<K>>(slots, &t, None)?;
+        let (value, _, _) = self.run::<DualSVec64<K>>(slots, &dual_theta::<K>(theta), None)?;
         let gradient = value.eps.unwrap_generic(nalgebra::Const::<K>, nalgebra::Const::<1>);
         Ok((value.re, gradient.iter().copied().collect()))
+    }
+
+    /// Each fused update's score, the gradient of its term of -ln L by theta, in log order.
+    fn scores(&self, slots: &[Slot], theta: &[f64]) -> Result<Vec<Vec<f64>>, OfflineError> {
+        macro_rules! width {
+            ($($k:literal)*) => {
+                match theta.len() {
+                    $($k => self.scores_of::<$k>(slots, theta),)*
+                    n => Err(OfflineError::Solver(format!("theta has {n} entries, the problem {}", slots.len()))),
+                }
+            };
+        }
+        width!(1 2 3 4 5 6 7 8)
+    }
+
+    fn scores_of<const K: usize>(&self, slots: &[Slot], theta: &[f64]) -> Result<Vec<Vec<f64>>, OfflineError> {
+        let mut scores = Vec::new();
+        self.run_terms::<DualSVec64<K>>(slots, &dual_theta::<K>(theta), None, &mut |l| {
+            let g = l.eps.unwrap_generic(nalgebra::Const::<K>, nalgebra::Const::<1>);
+            scores.push(g.iter().copied().collect());
+        })?;
+        Ok(scores)
+    }
+
+    /// The misspecification-robust covariance of theta, H^-1 B H^-1 (the sandwich of White,
+    /// 1982), with B the variance of the summed scores by Newey and West's (1987) estimator:
+    /// the scores' autocovariances up to lag L = ceil(n^(1/3)) weighted by 1 - j / (L + 1). Where
+    /// the model is right the scores of a prediction-error likelihood are uncorrelated with
+    /// variance H, and the sandwich is H^-1; where it is wrong (innovations that are not white, a
+    /// noise that is not the declared one) B is not H, and only the sandwich's sigma covers.
+    /// `None` where H is not positive definite.
+    pub fn robust_covariance(&self, theta: &[f64]) -> Result<Option<Vec<Vec<f64>>>, OfflineError> {
+        let slots = self.slots()?;
+        let n = theta.len();
+        let Some(inverse) = self.hessian(theta)?.cholesky().map(|c| c.inverse()) else { return Ok(None) };
+        let scores = self.scores(&slots, theta)?;
+        let b = newey_west(&scores, n);
+        let c = &inverse * b * &inverse;
+        Ok(Some((0..n).map(|i| (0..n).map(|j| c[(i, j)]).collect()).collect()))
     }
 
     /// The filter over the log at theta, in scalar T (f64, or dual numbers of theta): -ln L, the
@@ -324,6 +420,17 @@ where
         slots: &[Slot],
         theta: &[T],
         gate: Option<f64>,
+    ) -> Result<(T, usize, Vec<bool>), OfflineError> {
+        self.run_terms(slots, theta, gate, &mut |_| ())
+    }
+
+    /// [`run`](Self::run), handing each fused update's term of -ln L to `term` as it goes.
+    fn run_terms<T: KernelScalar>(
+        &self,
+        slots: &[Slot],
+        theta: &[T],
+        gate: Option<f64>,
+        term: &mut dyn FnMut(T),
     ) -> Result<(T, usize, Vec<bool>), OfflineError> {
         let theta_of =
             |wanted: &dyn Fn(&Slot) -> bool| slots.iter().zip(theta).find(|(s, _)| wanted(s)).map(|(_, &t)| t);
@@ -355,7 +462,9 @@ where
                     }
                     match ekf.correct(z, data, &z_std, gate) {
                         Ok((innovation, half_ln_det)) => {
-                            nll += half_ln_det + innovation.nis * T::from(0.5) + half_ln_2pi;
+                            let l = half_ln_det + innovation.nis * T::from(0.5) + half_ln_2pi;
+                            term(l);
+                            nll += l;
                             fused += 1;
                             if gate.is_some() {
                                 rejected.push(false);
@@ -374,13 +483,76 @@ where
     }
 
     /// The maximum-likelihood estimate from the problem's starting values: L-BFGS until the
-    /// gradient's norm is below 1e-6 or the cost changes by less than 1e-12, at most `max_iters`.
-    /// The solver works in theta scaled by the Hessian's diagonal at the start (a Newton step's
-    /// size), so that a friction of 1e-4 and a log-noise of -6 are steps of one.
+    /// gradient's norm is below 1e-6 or the cost changes by less than 1e-12, in theta scaled by the Hessian's diagonal at the start (a Newton step's size), so
+    /// that a friction of 1e-4 and a log-noise of -6 are steps of one; then Newton steps with
+    /// the Hessian until the [`Convergence`] test passes, and L-BFGS again from there (twice at
+    /// most) where the Hessian is not positive definite: at most `max_iters` iterations and
+    /// Newton steps in all.
+    ///
+    /// A result that is not the optimum is an error, [`OfflineError::NotConverged`], and so is
+    /// one with a direction the log does not determine, [`OfflineError::Undetermined`]; both
+    /// carry the partial result, which [`solve_partial`](Self::solve_partial) returns as it is.
     pub fn solve(&self, max_iters: u64) -> Result<Solution, OfflineError> {
-        let start = self.start()?;
-        let (theta, _, iterations, evaluations) = self.minimise(&start, None, max_iters)?;
-        self.summarise(theta, iterations, evaluations)
+        let solution = self.solve_partial(max_iters)?;
+        let c = &solution.convergence;
+        if !c.undetermined.is_empty() {
+            return Err(OfflineError::Undetermined { directions: c.undetermined.clone(), partial: Box::new(solution) });
+        }
+        if !c.converged {
+            let (iterations, gradient_norm) = (solution.iterations, c.gradient_norm);
+            let step = c.newton_step.iter().fold(0.0f64, |m, s| if s.is_nan() { f64::NAN } else { m.max(s.abs()) });
+            return Err(OfflineError::NotConverged { iterations, gradient_norm, step, partial: Box::new(solution) });
+        }
+        Ok(solution)
+    }
+
+    /// [`solve`](Self::solve)'s search, its result returned whether or not it converged: read
+    /// [`Solution::convergence`] before trusting it.
+    pub fn solve_partial(&self, max_iters: u64) -> Result<Solution, OfflineError> {
+        let mut theta = self.start()?;
+        let (mut iterations, mut evaluations, mut restarts, mut newton_steps) = (0, 0, 0, 0);
+        loop {
+            let (next, _, it, ev) = self.minimise(&theta, None, max_iters.saturating_sub(iterations))?;
+            theta = next;
+            iterations += it;
+            evaluations += ev;
+            let mut curvature = self.curvature(&theta)?;
+            evaluations += curvature.evaluations;
+            // Newton from where the quasi-Newton search stopped: near a minimum it doubles the
+            // digits each step, where L-BFGS may stop on a cost that barely changes.
+            while !curvature.converged()
+                && curvature.undetermined.is_empty()
+                && newton_steps < 8
+                && iterations + u64::from(newton_steps) < max_iters
+            {
+                let Some((next, ev)) = self.newton(&theta, &curvature)? else { break };
+                theta = next;
+                newton_steps += 1;
+                curvature = self.curvature(&theta)?;
+                evaluations += ev + curvature.evaluations;
+            }
+            let settled = curvature.converged() || !curvature.undetermined.is_empty();
+            if settled || restarts >= 2 || iterations + u64::from(newton_steps) >= max_iters {
+                return self.summarise_at(theta, iterations, evaluations, curvature, restarts, newton_steps);
+            }
+            restarts += 1;
+        }
+    }
+
+    /// One Newton step from theta, backtracked until -ln L decreases: the new theta and the
+    /// evaluations it took; `None` where H is not positive definite or no step length helps.
+    fn newton(&self, theta: &[f64], curvature: &Curvature) -> Result<Option<(Vec<f64>, u64)>, OfflineError> {
+        let Some(step) = curvature.step.as_ref() else { return Ok(None) };
+        let at = self.negative_log_likelihood(theta)?.0;
+        let mut length = 1.0;
+        for tries in 1..=20 {
+            let next: Vec<f64> = theta.iter().zip(step).map(|(t, s)| t - length * s).collect();
+            if self.negative_log_likelihood(&next).is_ok_and(|v| v.0 < at) {
+                return Ok(Some((next, tries + 1)));
+            }
+            length *= 0.5;
+        }
+        Ok(None)
     }
 
     /// L-BFGS from `start` in Hessian-scaled coordinates, with entry `held.0` held at `held.1`
@@ -445,40 +617,62 @@ where
         Ok(out)
     }
 
-    /// The estimates, sigmas and criteria at theta.
+    /// The estimates, sigmas and criteria at theta, with its [`Convergence`].
     pub fn summarise(&self, theta: Vec<f64>, iterations: u64, evaluations: u64) -> Result<Solution, OfflineError> {
+        let curvature = self.curvature(&theta)?;
+        self.summarise_at(theta, iterations, evaluations, curvature, 0, 0)
+    }
+
+    fn summarise_at(
+        &self,
+        theta: Vec<f64>,
+        iterations: u64,
+        evaluations: u64,
+        curvature: Curvature,
+        restarts: u32,
+        newton_steps: u32,
+    ) -> Result<Solution, OfflineError> {
         let (nll, measurements) = self.negative_log_likelihood(&theta)?;
-        let covariance = self.inverse_hessian(&theta)?;
         let names = self.names()?;
         let slots = self.slots()?;
+        let covariance = curvature.covariance.clone();
+        let robust = if curvature.step.is_some() { self.robust_covariance(&theta)? } else { None };
         let estimates = slots
             .iter()
             .enumerate()
             .map(|(i, slot)| {
-                let sd = covariance.as_ref().map_or(f64::NAN, |c| c[i][i].sqrt());
-                let (value, sigma) = match slot {
-                    Slot::Param(_) => (theta[i], sd),
+                let sd = covariance[i][i].sqrt();
+                let robust_sd = robust.as_ref().map_or(f64::NAN, |c| c[i][i].sqrt());
+                let (value, sigma, robust_sigma) = match slot {
+                    Slot::Param(_) => (theta[i], sd, robust_sd),
                     // The delta method through sigma = exp(theta).
-                    _ => (theta[i].exp(), theta[i].exp() * sd),
+                    _ => (theta[i].exp(), theta[i].exp() * sd, theta[i].exp() * robust_sd),
                 };
-                Estimate { name: names[i].clone(), value, sigma }
+                Estimate { name: names[i].clone(), value, sigma, robust_sigma }
             })
             .collect();
-        let n = theta.len();
+        let convergence = Convergence {
+            converged: curvature.converged(),
+            newton_step: curvature.newton_step.clone(),
+            gradient_norm: curvature.gradient.iter().map(|g| g * g).sum::<f64>().sqrt(),
+            undetermined: curvature.undetermined,
+            restarts,
+            newton_steps,
+        };
         Ok(Solution {
             estimates,
             negative_log_likelihood: nll,
             measurements,
             iterations,
             evaluations,
-            covariance: covariance.unwrap_or_else(|| vec![vec![f64::NAN; n]; n]),
+            covariance,
             theta,
+            convergence,
         })
     }
 
-    /// The inverse of the Hessian of -ln L at theta, by central differences of the exact
-    /// gradient; `None` if it is not positive definite.
-    pub fn inverse_hessian(&self, theta: &[f64]) -> Result<Option<Vec<Vec<f64>>>, OfflineError> {
+    /// The Hessian of -ln L at theta, by central differences of the exact gradient, symmetrised.
+    fn hessian(&self, theta: &[f64]) -> Result<nalgebra::DMatrix<f64>, OfflineError> {
         let n = theta.len();
         let mut hessian = nalgebra::DMatrix::<f64>::zeros(n, n);
         for i in 0..n {
@@ -491,11 +685,116 @@ where
                 hessian[(i, j)] = (gu[j] - gd[j]) / (2.0 * h);
             }
         }
-        let hessian = (&hessian + hessian.transpose()) * 0.5;
+        Ok((&hessian + hessian.transpose()) * 0.5)
+    }
+
+    /// The inverse of the Hessian of -ln L at theta, by central differences of the exact
+    /// gradient; `None` if it is not positive definite.
+    pub fn inverse_hessian(&self, theta: &[f64]) -> Result<Option<Vec<Vec<f64>>>, OfflineError> {
+        let hessian = self.hessian(theta)?;
+        let n = theta.len();
         Ok(hessian.cholesky().map(|c| {
             let inv = c.inverse();
             (0..n).map(|i| (0..n).map(|j| inv[(i, j)]).collect()).collect()
         }))
+    }
+
+    /// The gradient and the Hessian at theta, and what they say: the Newton step, the
+    /// directions the log does not determine, the covariance.
+    fn curvature(&self, theta: &[f64]) -> Result<Curvature, OfflineError> {
+        let n = theta.len();
+        let gradient = nalgebra::DVector::from_vec(self.value_and_gradient(theta)?.1);
+        let hessian = self.hessian(theta)?;
+        let slots = self.slots()?;
+        let names = self.names()?;
+        let mut undetermined = Vec::new();
+        // A noise whose e-fold changes -ln L by less than 1e-8 nats (its log's sigma beyond
+        // 1e4): the log does not pin it, whatever the other entries.
+        let flat: Vec<bool> =
+            (0..n).map(|i| !matches!(slots[i], Slot::Param(_)) && hessian[(i, i)].abs() < 1e-8).collect();
+        for i in (0..n).filter(|&i| flat[i]) {
+            undetermined.push(names[i].clone());
+        }
+        // The other entries, scaled to a unit diagonal so that units do not matter: an eigenvalue
+        // at or below 1e-9 of the largest is a combination they do not determine.
+        let kept: Vec<usize> = (0..n).filter(|&i| !flat[i]).collect();
+        let scale: Vec<f64> = kept.iter().map(|&i| 1.0 / hessian[(i, i)].abs().sqrt().max(f64::MIN_POSITIVE)).collect();
+        let scaled = nalgebra::DMatrix::from_fn(kept.len(), kept.len(), |a, b| {
+            hessian[(kept[a], kept[b])] * scale[a] * scale[b]
+        });
+        let eigen = scaled.clone().symmetric_eigen();
+        let largest = eigen.eigenvalues.iter().fold(0.0f64, |m, &l| m.max(l));
+        let mut unseen = vec![false; n];
+        for (k, &l) in eigen.eigenvalues.iter().enumerate() {
+            if l.abs() <= 1e-9 * largest || !l.is_finite() {
+                let v = eigen.eigenvectors.column(k);
+                let named: Vec<&str> = kept.iter().map(|&i| names[i].as_str()).collect();
+                let terms: Vec<(f64, &str)> = {
+                    let mut t: Vec<(f64, &str)> =
+                        v.iter().zip(&named).filter(|(w, _)| w.abs() > 0.1).map(|(w, n)| (*w, *n)).collect();
+                    t.sort_by(|a, b| b.0.abs().total_cmp(&a.0.abs()));
+                    if t.first().is_some_and(|t| t.0 < 0.0) {
+                        t.iter_mut().for_each(|t| t.0 = -t.0);
+                    }
+                    t
+                };
+                for (a, w) in v.iter().enumerate() {
+                    unseen[kept[a]] |= w.abs() > 0.1;
+                }
+                undetermined.push(super::combination(&terms));
+            }
+        }
+        for i in (0..n).filter(|&i| flat[i]) {
+            unseen[i] = true;
+        }
+        // The covariance: H^-1 where H is positive definite; otherwise the pseudo-inverse of the
+        // scaled H over its determined directions, with the entries in an undetermined one infinite.
+        let (covariance, step) = match hessian.clone().cholesky() {
+            Some(c) if undetermined.is_empty() => {
+                let inv = c.inverse();
+                let step = c.solve(&gradient);
+                ((0..n).map(|i| (0..n).map(|j| inv[(i, j)]).collect()).collect::<Vec<Vec<f64>>>(), Some(step))
+            }
+            _ => {
+                let mut inv = nalgebra::DMatrix::<f64>::zeros(kept.len(), kept.len());
+                for (k, &l) in eigen.eigenvalues.iter().enumerate() {
+                    if l > 1e-9 * largest {
+                        let v = eigen.eigenvectors.column(k);
+                        inv += v * v.transpose() / l;
+                    }
+                }
+                let mut cov = vec![vec![0.0; n]; n];
+                for (a, &i) in kept.iter().enumerate() {
+                    for (b, &j) in kept.iter().enumerate() {
+                        cov[i][j] = inv[(a, b)] * scale[a] * scale[b];
+                    }
+                }
+                for i in (0..n).filter(|&i| unseen[i]) {
+                    cov[i][i] = f64::INFINITY;
+                }
+                (cov, None)
+            }
+        };
+        // A noise the log pins to no better than a factor of 20 either way (its logarithm's
+        // sigma beyond 3): its estimate is wherever the search stopped, most often on the way
+        // to zero, where -ln L flattens out.
+        for i in 0..n {
+            if !matches!(slots[i], Slot::Param(_)) && !flat[i] && covariance[i][i] > LOG_SIGMA_LIMIT * LOG_SIGMA_LIMIT {
+                undetermined.push(names[i].clone());
+            }
+        }
+        let newton_step = match &step {
+            Some(s) => (0..n).map(|i| s[i] / covariance[i][i].sqrt()).collect(),
+            None => vec![f64::NAN; n],
+        };
+        Ok(Curvature {
+            gradient: gradient.iter().copied().collect(),
+            covariance,
+            step: step.map(|s| s.iter().copied().collect()),
+            newton_step,
+            undetermined,
+            evaluations: 2 * n as u64 + 1,
+        })
     }
 
     /// The profile likelihood of theta's entry `index`: at each value, -ln L minimised over the
@@ -506,6 +805,43 @@ where
         }
         values.iter().map(|&v| Ok((v, self.minimise(theta, Some((index, v)), 50)?.1))).collect()
     }
+}
+
+/// theta as dual numbers of its own `K` entries: entry i with the unit derivative e_i.
+fn dual_theta<const K: usize>(theta: &[f64]) -> Vec<DualSVec64<K>> {
+    (0..K)
+        .map(|i| {
+            let mut e = SVector::<f64, K>::zeros();
+            e[i] = 1.0;
+            DualVec::new(theta[i], num_dual::Derivative::some(e))
+        })
+        .collect()
+}
+
+/// The Newey-West estimate of the variance of the sum of `scores` (n x k): the lag-0 sum of
+/// outer products plus the lags up to L = ceil(n^(1/3)), each with its transpose, weighted by
+/// Bartlett's 1 - j / (L + 1), which keeps the estimate positive semi-definite.
+fn newey_west(scores: &[Vec<f64>], k: usize) -> nalgebra::DMatrix<f64> {
+    let n = scores.len();
+    let lags = (n as f64).cbrt().ceil() as usize;
+    let mut b = nalgebra::DMatrix::<f64>::zeros(k, k);
+    for lag in 0..=lags.min(n.saturating_sub(1)) {
+        let weight = if lag == 0 { 1.0 } else { 1.0 - lag as f64 / (lags as f64 + 1.0) };
+        let mut gamma = nalgebra::DMatrix::<f64>::zeros(k, k);
+        for t in lag..n {
+            for i in 0..k {
+                for j in 0..k {
+                    gamma[(i, j)] += scores[t][i] * scores[t - lag][j];
+                }
+            }
+        }
+        if lag == 0 {
+            b += gamma;
+        } else {
+            b += (&gamma + gamma.transpose()) * weight;
+        }
+    }
+    b
 }
 
 /// What the solver asks of a batch: -ln L, and with its exact gradient.

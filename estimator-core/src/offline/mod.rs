@@ -41,6 +41,18 @@ pub enum OfflineError {
     /// The filter rejected a step of the log.
     #[error("event {event} of the log: {source}")]
     Filter { event: usize, source: EstimatorError },
+    /// The batch fit stopped away from the optimum: `step` is the largest Newton step left, in
+    /// units of its entry's sigma (NaN where the Hessian is not positive definite). `partial`
+    /// is the result where it stopped.
+    #[error(
+        "the batch fit did not converge: after {iterations} iterations the gradient's norm is {gradient_norm:.3e} and \
+         the optimum may be {step:.3} sigma away"
+    )]
+    NotConverged { iterations: u64, gradient_norm: f64, step: f64, partial: Box<batch::Solution> },
+    /// The log does not determine these combinations of the batch's unknowns (their sigmas are
+    /// infinite); `partial` is the result, the others' sigmas finite.
+    #[error("the log does not determine {}: fix or drop what they name", directions.join("; "))]
+    Undetermined { directions: Vec<String>, partial: Box<batch::Solution> },
     /// The optimiser stopped without an answer.
     #[error("the optimiser failed: {0}")]
     Solver(String),
