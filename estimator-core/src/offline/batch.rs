@@ -404,13 +404,18 @@ where
     /// noise that is not the declared one) B is not H, and only the sandwich's sigma covers.
     /// `None` where H is not positive definite.
     pub fn robust_covariance(&self, theta: &[f64]) -> Result<Option<Vec<Vec<f64>>>, OfflineError> {
+        let Some(inverse) = self.hessian(theta)?.cholesky().map(|c| c.inverse()) else { return Ok(None) };
+        self.sandwich(theta, &inverse).map(Some)
+    }
+
+    /// H^-1 B H^-1 at theta, from H^-1.
+    fn sandwich(&self, theta: &[f64], inverse: &nalgebra::DMatrix<f64>) -> Result<Vec<Vec<f64>>, OfflineError> {
         let slots = self.slots()?;
         let n = theta.len();
-        let Some(inverse) = self.hessian(theta)?.cholesky().map(|c| c.inverse()) else { return Ok(None) };
         let scores = self.scores(&slots, theta)?;
         let b = newey_west(&scores, n);
-        let c = &inverse * b * &inverse;
-        Ok(Some((0..n).map(|i| (0..n).map(|j| c[(i, j)]).collect()).collect()))
+        let c = inverse * b * inverse;
+        Ok((0..n).map(|i| (0..n).map(|j| c[(i, j)]).collect()).collect())
     }
 
     /// The filter over the log at theta, in scalar T (f64, or dual numbers of theta): -ln L, the
@@ -636,7 +641,15 @@ where
         let names = self.names()?;
         let slots = self.slots()?;
         let covariance = curvature.covariance.clone();
-        let robust = if curvature.step.is_some() { self.robust_covariance(&theta)? } else { None };
+        // The sandwich where H is positive definite: H^-1 is then the covariance already taken.
+        let robust = match curvature.step {
+            Some(_) => {
+                let n = theta.len();
+                let inverse = nalgebra::DMatrix::from_fn(n, n, |i, j| covariance[i][j]);
+                Some(self.sandwich(&theta, &inverse)?)
+            }
+            None => None,
+        };
         let estimates = slots
             .iter()
             .enumerate()
