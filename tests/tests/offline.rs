@@ -673,6 +673,28 @@ fn the_batch_robust_sigma_is_the_sandwich_and_covers_where_the_model_is_wrong() 
     assert!((m.sigma / (0.1 / n.sqrt()) - 1.0).abs() < 1e-6, "{m:?}");
     assert!((m.robust_sigma / (b.sqrt() / n) - 1.0).abs() < 1e-5, "{m:?} vs {}", b.sqrt() / n);
     assert!(m.robust_sigma > 1.8 * m.sigma, "{m:?}");
+    // With the noise tuned too: its estimate is the residuals' RMS, and in ln sigma the curvature
+    // of n ln sigma + S / (2 sigma^2) at its minimum is 2 n, so the delta method's sigma is
+    // sigma / sqrt(2 n).
+    let log: Vec<Event<OffsetInput, Reading, ReadingData>> = y
+        .iter()
+        .flat_map(|&y| {
+            [
+                Event::Update { z: Reading { y }, data: ReadingData {} },
+                Event::Predict { input: OffsetInput {}, dt: 0.01 },
+            ]
+        })
+        .collect();
+    let both = Batch::new(&filter, &log, &["m"])
+        .tune(Tune { measurement: true, ..Tune::default() })
+        .solve(100)
+        .expect("converges");
+    let rms = (r.iter().map(|v| v * v).sum::<f64>() / n).sqrt();
+    let noise = &both.estimates[1];
+    assert_eq!(noise.name, "sigma y");
+    assert!((noise.value / rms - 1.0).abs() < 1e-6, "{noise:?} vs {rms}");
+    assert!((noise.sigma / (rms / (2.0 * n).sqrt()) - 1.0).abs() < 1e-4, "{noise:?}");
+    assert!((both.estimates[0].value - mean).abs() < 1e-9, "{both:?}");
 
     let (mut model, mut robust) = (0, 0);
     for seed in 0..50 {
