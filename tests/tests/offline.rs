@@ -517,6 +517,9 @@ fn a_batch_fit_stopped_early_is_an_error_with_its_partial_result() {
         panic!("one iteration from k = 0.02 is not the optimum")
     };
     assert_eq!(iterations, 1);
+    // The search's own evaluations (a cost and a gradient at least) beside the 2 n + 1 gradients
+    // of the convergence test.
+    assert!(partial.evaluations >= 2 + 5, "{} evaluations", partial.evaluations);
     assert!(step > 0.01 || step.is_nan(), "{step}");
     assert!(!partial.convergence.converged);
     let partial_gradient = partial.convergence.gradient_norm;
