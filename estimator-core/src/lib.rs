@@ -9,7 +9,8 @@
 //! fallback (feature `std`). See the README for the model language and a worked example.
 //!
 //! Layers, bottom up: validation and linear algebra (`math`, `covariance`, `angle`, `rotation`),
-//! the chart (`chart`), the model's traits (`model`, `noise`, `integrate`), the filter (`ekf`, with the
+//! the scalar the arithmetic runs in (`scalar`: f64, or the batch fit's dual numbers), the chart
+//! (`chart`), the model's traits (`model`, `noise`, `integrate`), the filter (`ekf`, with the
 //! shared steps in `kernel`) and its trait (`filter`), the wrappers (`delayed`), then the tools behind
 //! features: `sim` and `montecarlo`, `offline`.
 #![deny(missing_docs)]

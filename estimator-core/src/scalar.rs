@@ -1,6 +1,6 @@
 //! The scalar a filter's arithmetic runs in: `f64` for every filter that runs online, and, with
 //! `std`, dual numbers of a batch fit's unknowns, so that the fit differentiates the production
-//! filter itself rather than a copy of its loop ([`crate::offline::batch`]). The kernel, the
+//! filter itself rather than a copy of its loop (`offline::batch`). The kernel, the
 //! chart, the noise and the filter's step are written once, generic over it; what differs
 //! between the scalars is here: how an angle is wrapped, where the model's Jacobians come from,
 //! and the repair of a covariance that rounding left indefinite.
