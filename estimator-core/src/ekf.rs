@@ -29,7 +29,9 @@ use crate::kernel::{
 use crate::model::{Filter, Model, ModelScalar, NamedVector, Observation, Transform};
 use crate::noise::StepNoise;
 use crate::scalar::KernelScalar;
-use crate::validation::{INTERNAL_STD_OVERFLOWS, check_finite, check_step, checked_covariance, inflated, std_problem};
+use crate::validation::{
+    FROZEN_PARAMETER, INTERNAL_STD_OVERFLOWS, check_finite, check_step, checked_covariance, inflated, std_problem,
+};
 use core::convert::identity;
 use core::marker::PhantomData;
 use nalgebra::{SMatrix, SVector};
@@ -532,6 +534,18 @@ where
             init.params,
             &init.noise,
         )?;
+        // An estimated parameter that cannot move is a known one written as estimated.
+        let (std, walk) = (init.std.to_vector(), init.process_noise.split().0.to_vector());
+        for (t, slot) in Self::CHART.slots().iter().enumerate() {
+            if let Slot::Plain { index, .. } = *slot
+                && index >= NX
+                && std[t] == 0.0
+                && walk[t] == 0.0
+            {
+                let name = <F::Tangent as NamedVector<N>>::NAMES[t];
+                return Err(EstimatorError::InvalidInit { field: "std", name, reason: FROZEN_PARAMETER });
+            }
+        }
         // A transformed parameter starts at theta(k0), with theta's sigma from k's
         // (`Transform::std_to_internal`: lognormal for a log, the delta method otherwise).
         let mut std = checked.std;

@@ -41,6 +41,11 @@ pub(crate) fn std_problem(s: f64) -> Option<&'static str> {
     }
 }
 
+/// Why a filter refuses an estimated parameter with a zero prior sigma and no random walk.
+pub(crate) const FROZEN_PARAMETER: &str = "an estimated parameter with a zero prior standard deviation and no random \
+     walk can never move (the other components absorb its error): give it a prior sigma, or leave it out of the \
+     filter's estimates and make it a known parameter";
+
 /// Why [`Ekf::new`] refuses a transformed parameter's prior whose sigma, held in the filter's
 /// coordinate, is beyond f64.
 pub(crate) const INTERNAL_STD_OVERFLOWS: &str = "its standard deviation in the filter's coordinate (the logit of a #[bounded] \

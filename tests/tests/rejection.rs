@@ -566,3 +566,28 @@ fn a_range_that_is_not_positive_is_refused() {
     const { assert!(<RangeBearing as estimator_core::NamedVector<2>>::POSITIVE[0]) };
     const { assert!(!<RangeBearing as estimator_core::NamedVector<2>>::POSITIVE[1]) };
 }
+
+/// An estimated parameter with a zero prior sigma and no random walk can never move, and the
+/// other components would absorb its error: the filter refuses it, naming it. With a walk, or a
+/// prior sigma, it is a parameter like any other.
+#[test]
+fn an_estimated_parameter_that_cannot_move_is_refused() {
+    let frozen = BiasEkfInit {
+        std: BiasEkfAugmented { b: 0.0, ..init().std },
+        process_noise: ProcessNoise::Density(BiasEkfAugmented::default()),
+        ..init()
+    };
+    let err = BiasEkf::new(frozen).unwrap_err();
+    assert!(
+        matches!(err, EstimatorError::InvalidInit { field: "std", name: "b", reason } if reason.contains("can never move")),
+        "{err}"
+    );
+    let walking = BiasEkfInit {
+        process_noise: ProcessNoise::Density(BiasEkfAugmented { b: 1e-4, ..Default::default() }),
+        ..frozen
+    };
+    assert!(BiasEkf::new(walking).is_ok());
+    // A state with a zero prior sigma is known exactly at the start, which is allowed.
+    let known_start = BiasEkfInit { std: BiasEkfAugmented { x: 0.0, ..init().std }, ..init() };
+    assert!(BiasEkf::new(known_start).is_ok());
+}
