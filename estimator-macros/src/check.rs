@@ -114,10 +114,13 @@ pub fn check(model: ModelDecl) -> syn::Result<Model> {
             None
         }
     };
-    let observations = model.observations.iter().map(|o| lower_observation(&mut cx, &globals, o)).collect();
-    let filters = model.filters.iter().map(|f| lower_filter(&mut cx, &model, &globals, f)).collect();
+    let observations: Vec<ObservationIr> =
+        model.observations.iter().map(|o| lower_observation(&mut cx, &globals, o)).collect();
+    let filters: Vec<FilterIr> = model.filters.iter().map(|f| lower_filter(&mut cx, &model, &globals, f)).collect();
     cx.finish()?;
-    Ok(Model { decl: model, process: process.expect("checked"), observations, filters })
+    let process = process.expect("checked");
+    check_estimates_are_read(&model, &process, &observations)?;
+    Ok(Model { decl: model, process, observations, filters })
 }
 
 /// `model M { }`: nothing declared at all is one mistake, not one per missing section.
@@ -493,6 +496,50 @@ fn lower_filter(cx: &mut Ctxt, model: &ModelDecl, globals: &HashMap<String, Kind
         }
     }
     FilterIr { estimated }
+}
+
+/// An estimated parameter that no equation reads (neither the process nor any observation): no
+/// log can tell anything about it, and its filter would carry it unchanged. Checked once the model
+/// is otherwise valid, so that it is never a second error beside another.
+fn check_estimates_are_read(model: &ModelDecl, process: &ProcessIr, observations: &[ObservationIr]) -> syn::Result<()> {
+    fn reads(ex: &Ex, out: &mut std::collections::HashSet<String>) {
+        match ex {
+            Ex::Var(name) => {
+                out.insert(name.to_string());
+            }
+            Ex::Const(_) | Ex::Float(_) | Ex::Int(_) => {}
+            Ex::Neg(a) | Ex::Paren(a) => reads(a, out),
+            Ex::Binary(a, _, b) => {
+                reads(a, out);
+                reads(b, out);
+            }
+            Ex::Method { receiver, args, .. } => {
+                reads(receiver, out);
+                args.iter().for_each(|a| reads(a, out));
+            }
+        }
+    }
+    let mut read = std::collections::HashSet::new();
+    process.lets.iter().map(|l| &l.1).chain(&process.equations).for_each(|e| reads(e, &mut read));
+    for o in observations {
+        o.lets.iter().map(|l| &l.1).chain(o.outputs.iter().map(|o| &o.1)).for_each(|e| reads(e, &mut read));
+    }
+    let mut cx = Ctxt::default();
+    for filter in &model.filters {
+        for name in &filter.estimates {
+            if !read.contains(&name.to_string()) {
+                cx.error(
+                    name.span(),
+                    format!(
+                        "filter `{}` estimates `{name}`, which no equation reads: no measurement can tell anything \
+                         about it; use it in the process or an observation, or leave it out of the estimates",
+                        filter.name
+                    ),
+                );
+            }
+        }
+    }
+    cx.finish()
 }
 
 /// Methods of the model language, by how they take their arguments.
