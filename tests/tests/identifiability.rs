@@ -167,7 +167,9 @@ estimator_core::model! {
 }
 
 estimator_core::model! {
-    /// A lidar offset d ahead of the axle, but a bearing-only sensor at the vehicle's centre.
+    /// A lidar offset d ahead of the axle, checked with a bearing-only sensor at the vehicle's
+    /// centre: only the lidar's range reads d (a parameter no equation reads is a compile error),
+    /// and the bearings alone cannot tell it.
     pub model Centred {
         states { x, y, #[angle] phi }
         inputs { v, omega }
@@ -178,6 +180,9 @@ estimator_core::model! {
             phi = phi + dt * omega;
         }
         observation Bearing(xa, ya) { #[angle] bearing = (ya - y).atan2(xa - x) - phi; }
+        observation LidarRange(xb, yb) {
+            range = ((xb - x - d * phi.cos()).powi(2) + (yb - y - d * phi.sin()).powi(2)).sqrt();
+        }
         filter Offset estimates { d }
     }
 }
@@ -217,7 +222,7 @@ fn broken_models_are_flagged_with_the_right_names() {
         process_noise: ProcessNoise::default(),
         input_noise: InputNoise::default(),
         params: CentredParams::default(),
-        noise: CentredNoise { bearing: Bearing { bearing: 0.01 } },
+        noise: CentredNoise { bearing: Bearing { bearing: 0.01 }, lidar_range: LidarRange { range: 0.05 } },
     })
     .expect("valid");
     let v = identifiability::<_, Bearing, 3, 2, 1, 4, 4, 1, 2>(
