@@ -539,6 +539,23 @@ fn a_batch_fit_stopped_early_is_an_error_with_its_partial_result() {
     assert!((fit.estimates[0].value - 0.1).abs() < 3.0 * fit.estimates[0].sigma, "{fit:?}");
 }
 
+/// A search cut short is finished by Newton steps: with 4 iterations in all, 2 of L-BFGS and
+/// Newton steps with the Hessian after them reach the optimum that 100 iterations
+/// reach, to a hundredth of its sigma.
+#[test]
+fn a_batch_search_cut_short_is_finished_by_newton_steps() {
+    let log = swing_log(0.1, 2e-3, 1500, 11);
+    let batch = swing_batch(&log, &["k"], Tune { measurement: false, process: false, input: false }, 0.05);
+    let full = batch.solve(100).expect("converges");
+    let short = batch.solve(4).expect("converges with Newton steps");
+    let c = &short.convergence;
+    assert!(c.newton_steps >= 1 && short.iterations <= 2, "{c:?}, {} iterations", short.iterations);
+    for (a, b) in short.estimates.iter().zip(&full.estimates) {
+        assert!((a.value - b.value).abs() < 0.01 * b.sigma, "{a:?} against {b:?}");
+    }
+    assert_eq!(full.convergence.newton_steps, 0, "{:?}", full.convergence);
+}
+
 estimator_core::model! {
     /// A decay whose rate is the product of two gains: no log can tell them apart.
     pub model Gains {

@@ -516,8 +516,11 @@ where
     pub fn solve_partial(&self, max_iters: u64) -> Result<Solution, OfflineError> {
         let mut theta = self.start()?;
         let (mut iterations, mut evaluations, mut restarts, mut newton_steps) = (0, 0, 0, 0);
+        // Newton steps keep a share of the budget: up to 8, and never more than half of it.
+        let reserve = (max_iters / 2).min(8);
         loop {
-            let (next, _, it, ev) = self.minimise(&theta, None, max_iters.saturating_sub(iterations))?;
+            let left = max_iters.saturating_sub(iterations + u64::from(newton_steps));
+            let (next, _, it, ev) = self.minimise(&theta, None, left.saturating_sub(reserve).max(left.min(1)))?;
             theta = next;
             iterations += it;
             evaluations += ev;
