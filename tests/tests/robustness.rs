@@ -3,7 +3,7 @@
 
 use estimator_core::EstimatorError;
 use estimator_core::KalmanFilter;
-use estimator_core::nalgebra::SMatrix;
+use estimator_core::nalgebra::{SMatrix, SVector};
 use estimator_core::{InputNoise, Jacobians, ProcessNoise};
 use models::unicycle::*;
 use proptest::prelude::*;
@@ -284,7 +284,10 @@ fn covariance_stays_positive_definite_without_any_process_noise() {
         .expect("valid")
     };
     // The truth is the same model run without noise from the true mu.
-    let mut truth = filter(MuEkfAugmented { p: 2.0, q: 0.0, mu: 1.5 }, MuEkfAugmented::default());
+    let step = |x: &SVector<f64, 2>| {
+        <VanDerPol as estimator_core::Model<2, 0, 1>>::process(x, &SVector::zeros(), &SVector::from([1.5]), 0.01)
+    };
+    let mut truth = SVector::<f64, 2>::new(2.0, 0.0);
     let mut ekf = filter(MuEkfAugmented { p: 2.0, q: 0.0, mu: 1.0 }, MuEkfAugmented { p: 0.1, q: 0.1, mu: 1.0 });
     let mut seed = 7u64;
     let mut noise = || {
@@ -292,12 +295,12 @@ fn covariance_stays_positive_definite_without_any_process_noise() {
         ((seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 0.02
     };
     for k in 0..6000 {
-        truth.predict(&VanDerPolInput {}, 0.01).expect("finite");
+        truth = step(&truth);
         ekf.predict(&VanDerPolInput {}, 0.01).expect("finite");
-        let z = Position { pos: truth.mean()[0] + noise() };
+        let z = Position { pos: truth[0] + noise() };
         ekf.update(&z, &PositionData {}).expect("finite");
         assert!(symmetric_positive_definite(ekf.covariance()), "step {k}: P = {}", ekf.covariance());
-        let nees = ekf.nees(&MuEkfAugmented { p: truth.mean()[0], q: truth.mean()[1], mu: 1.5 });
+        let nees = ekf.nees(&MuEkfAugmented { p: truth[0], q: truth[1], mu: 1.5 });
         assert!(nees.is_some_and(f64::is_finite), "step {k}: NEES undefined");
     }
     assert!((ekf.param().mu - 1.5).abs() < 0.01, "mu = {}", ekf.param().mu);
