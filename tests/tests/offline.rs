@@ -437,6 +437,7 @@ fn the_batch_likelihood_with_input_noise_is_the_filters() {
         noise,
     })
     .expect("valid");
+    let start = ekf.clone();
     let batch = Batch::new(&ekf, &log, &["b"]).tune(Tune { measurement: false, process: false, input: true });
     assert_eq!(batch.names().expect("valid"), ["b", "q v", "q omega"]);
     let (nll, fused) = batch.negative_log_likelihood(&[0.006, qv.ln(), qw.ln()]).expect("runs");
@@ -467,15 +468,6 @@ fn the_batch_likelihood_with_input_noise_is_the_filters() {
     }
     let phi: Vec<f64> = data.sim.truth.iter().map(|t| t.phi).collect();
     assert!(phi.windows(2).any(|w| (w[1] - w[0]).abs() > 6.0), "the heading wraps");
-    let start = PoseEkf::new(PoseEkfInit {
-        mean: PoseEkfAugmented { x: x0.x, y: x0.y, phi: x0.phi },
-        std: PoseEkfAugmented { x: 0.05, y: 0.05, phi: 0.02 },
-        process_noise: ProcessNoise::default(),
-        input_noise: InputNoise::Density(UnicycleInput { v: qv, omega: qw }),
-        params: UnicycleParams { b: 0.006, d: 0.4 },
-        noise,
-    })
-    .expect("valid");
     let batch = Batch::new(&start, &whole, &["b"]).tune(Tune { measurement: false, process: false, input: true });
     let theta = [0.0065, (0.03f64).ln(), (0.012f64).ln()];
     let (value, gradient) = batch.value_and_gradient(&theta).expect("runs");

@@ -350,18 +350,17 @@ where
     /// -ln L and its exact gradient at theta.
     pub fn value_and_gradient(&self, theta: &[f64]) -> Result<(f64, Vec<f64>), OfflineError> {
         let slots = self.slots()?;
-        macro_rules! width {
-            ($($k:literal)*) => {
-                match theta.len() {
-                    $($k => self.gradient_of::<$k>(&slots, theta),)*
-                    n => Err(OfflineError::Solver(format!("theta has {n} entries, the problem {}", slots.len()))),
-                }
-            };
-        }
-        width!(1 2 3 4 5 6 7 8)
+        self.dual_pass(&slots, theta, false).map(|(value, gradient, _)| (value, gradient))
     }
 
-    fn gradient_of<const K: usize>(&self, slots: &[Slot], theta: &[f64]) -> Result<(f64, Vec<f64>), OfflineError> {
+    /// Each fused update's score, the gradient of its term of -ln L by theta, in log order.
+    fn scores(&self, slots: &[Slot], theta: &[f64]) -> Result<Vec<Vec<f64>>, OfflineError> {
+        self.dual_pass(slots, theta, true).map(|(_, _, scores)| scores)
+    }
+
+    /// The filter over the log in dual numbers of theta's entries: -ln L, its gradient, and, if
+    /// `keep_scores`, each fused update's score. One dual-number width per count of unknowns.
+    fn dual_pass(&self, slots: &[Slot], theta: &[f64], keep_scores: bool) -> DualPass {
         if theta.len() != slots.len() {
             return Err(OfflineError::Solver(format!(
                 "theta has {} entries, the problem {}",
@@ -369,31 +368,28 @@ where
                 slots.len()
             )));
         }
-        let (value, _, _) = self.run::<DualSVec64<K>>(slots, &dual_theta::<K>(theta), None)?;
-        let gradient = value.eps.unwrap_generic(nalgebra::Const::<K>, nalgebra::Const::<1>);
-        Ok((value.re, gradient.iter().copied().collect()))
-    }
-
-    /// Each fused update's score, the gradient of its term of -ln L by theta, in log order.
-    fn scores(&self, slots: &[Slot], theta: &[f64]) -> Result<Vec<Vec<f64>>, OfflineError> {
         macro_rules! width {
             ($($k:literal)*) => {
                 match theta.len() {
-                    $($k => self.scores_of::<$k>(slots, theta),)*
-                    n => Err(OfflineError::Solver(format!("theta has {n} entries, the problem {}", slots.len()))),
+                    $($k => self.dual_pass_of::<$k>(slots, theta, keep_scores),)*
+                    n => Err(OfflineError::Solver(format!("theta has {n} entries: a batch estimates 1 to {MAX_UNKNOWNS}"))),
                 }
             };
         }
         width!(1 2 3 4 5 6 7 8)
     }
 
-    fn scores_of<const K: usize>(&self, slots: &[Slot], theta: &[f64]) -> Result<Vec<Vec<f64>>, OfflineError> {
+    fn dual_pass_of<const K: usize>(&self, slots: &[Slot], theta: &[f64], keep_scores: bool) -> DualPass {
+        let derivative = |d: DualSVec64<K>| -> Vec<f64> {
+            d.eps.unwrap_generic(nalgebra::Const::<K>, nalgebra::Const::<1>).iter().copied().collect()
+        };
         let mut scores = Vec::new();
-        self.run_terms::<DualSVec64<K>>(slots, &dual_theta::<K>(theta), None, &mut |l| {
-            let g = l.eps.unwrap_generic(nalgebra::Const::<K>, nalgebra::Const::<1>);
-            scores.push(g.iter().copied().collect());
+        let (value, _, _) = self.run_terms::<DualSVec64<K>>(slots, &dual_theta::<K>(theta), None, &mut |l| {
+            if keep_scores {
+                scores.push(derivative(l));
+            }
         })?;
-        Ok(scores)
+        Ok((value.re, derivative(value), scores))
     }
 
     /// The misspecification-robust covariance of theta, H^-1 B H^-1 (the sandwich of White,
@@ -745,15 +741,7 @@ where
             if l.abs() <= 1e-9 * largest || !l.is_finite() {
                 let v = eigen.eigenvectors.column(k);
                 let named: Vec<&str> = kept.iter().map(|&i| names[i].as_str()).collect();
-                let terms: Vec<(f64, &str)> = {
-                    let mut t: Vec<(f64, &str)> =
-                        v.iter().zip(&named).filter(|(w, _)| w.abs() > 0.1).map(|(w, n)| (*w, *n)).collect();
-                    t.sort_by(|a, b| b.0.abs().total_cmp(&a.0.abs()));
-                    if t.first().is_some_and(|t| t.0 < 0.0) {
-                        t.iter_mut().for_each(|t| t.0 = -t.0);
-                    }
-                    t
-                };
+                let terms = super::terms(v.iter().copied(), &named);
                 for (a, w) in v.iter().enumerate() {
                     unseen[kept[a]] |= w.abs() > 0.1;
                 }
@@ -822,6 +810,9 @@ where
         values.iter().map(|&v| Ok((v, self.minimise(theta, Some((index, v)), 50)?.1))).collect()
     }
 }
+
+/// -ln L, its gradient and the per-update scores of one pass in dual numbers.
+type DualPass = Result<(f64, Vec<f64>, Vec<Vec<f64>>), OfflineError>;
 
 /// theta as dual numbers of its own `K` entries: entry i with the unit derivative e_i.
 fn dual_theta<const K: usize>(theta: &[f64]) -> Vec<DualSVec64<K>> {

@@ -50,7 +50,7 @@ impl<const N: usize> Identifiability<N> {
         }
         let mut lines = Vec::new();
         for v in &self.unseen {
-            let terms = super::terms(v, &self.names);
+            let terms = super::terms(v.iter().copied(), &self.names);
             match terms.as_slice() {
                 [(_, name)] => lines.push(format!("{name}: not identifiable from these outputs")),
                 _ => {

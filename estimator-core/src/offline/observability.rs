@@ -94,7 +94,7 @@ impl<const N: usize> Observability<N> {
     pub fn direction(&self, k: usize) -> String {
         let v = self.directions.column(k.min(N - 1)).component_mul(&self.scale);
         let v = if v.norm() > 0.0 { v.normalize() } else { v };
-        super::combination(&super::terms(&v, &self.names))
+        super::combination(&super::terms(v.iter().copied(), &self.names))
     }
 
     /// A report in the model's own names: one line per component, then the least observable
