@@ -632,7 +632,7 @@ where
     /// The known parameters, the random walk's standard deviations (per degree of freedom) and the
     /// inputs', as the batch fit starts from them.
     #[cfg(feature = "offline")]
-    pub(crate) fn noise_stds(&self) -> (SVector<f64, NP>, SVector<f64, N>, SVector<f64, NU>) {
+    pub(crate) fn known_params_and_noise(&self) -> (SVector<f64, NP>, SVector<f64, N>, SVector<f64, NU>) {
         let (walk, input) = self.step_noise.stds();
         (self.params, walk, input)
     }

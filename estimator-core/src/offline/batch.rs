@@ -280,7 +280,7 @@ where
             }
             slots.push(Slot::Param(k));
         }
-        let (_, walk, input) = self.filter.noise_stds();
+        let (_, walk, input) = self.filter.known_params_and_noise();
         let z = self.measurement_std();
         if self.tune.measurement {
             slots.extend((0..NZ).filter(|&i| z[i] > 0.0).map(Slot::MeasurementStd));
@@ -320,7 +320,7 @@ where
 
     /// theta at the filter's values (noises as logarithms).
     pub fn start(&self) -> Result<Vec<f64>, OfflineError> {
-        let (p, walk, input) = self.filter.noise_stds();
+        let (p, walk, input) = self.filter.known_params_and_noise();
         let z = self.measurement_std();
         Ok(self
             .slots()?
