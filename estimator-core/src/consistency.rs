@@ -11,9 +11,13 @@ use statrs::distribution::{ChiSquared, ContinuousCDF};
 /// use estimator_core::consistency::chi2_interval;
 /// let (lo, hi) = chi2_interval(2.0, 1.0, 0.95);
 /// assert!((lo - 0.0506356).abs() < 1e-6 && (hi - 7.3777589).abs() < 1e-6);
+/// assert!(chi2_interval(2.0, 1.0, 1.5).0.is_nan());
 /// ```
 pub fn chi2_interval(dof: f64, runs: f64, confidence: f64) -> (f64, f64) {
     let tail = 0.5 * (1.0 - confidence);
+    if !(0.0..=1.0).contains(&confidence) {
+        return (f64::NAN, f64::NAN);
+    }
     match ChiSquared::new(dof) {
         Ok(chi2) => (chi2.inverse_cdf(tail) / runs, chi2.inverse_cdf(1.0 - tail) / runs),
         Err(_) => (f64::NAN, f64::NAN),
@@ -25,8 +29,13 @@ pub fn chi2_interval(dof: f64, runs: f64, confidence: f64) -> (f64, f64) {
 /// ```
 /// use estimator_core::consistency::chi2_quantile;
 /// assert!((chi2_quantile(2.0, 0.99) - 9.2103404).abs() < 1e-6);
+/// assert!(chi2_quantile(2.0, 1.5).is_nan() && chi2_quantile(2.0, f64::NAN).is_nan());
 /// ```
 pub fn chi2_quantile(dof: f64, probability: f64) -> f64 {
+    // statrs panics outside [0, 1] (NaN included); a caller's bad probability is a NaN here.
+    if !(0.0..=1.0).contains(&probability) {
+        return f64::NAN;
+    }
     ChiSquared::new(dof).map(|c| c.inverse_cdf(probability)).unwrap_or(f64::NAN)
 }
 

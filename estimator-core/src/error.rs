@@ -44,6 +44,10 @@ pub enum EstimatorError {
     /// A measurement noise standard deviation is negative or not finite.
     #[error("noise of output `{name}` of observation `{observation}` is invalid: {reason}")]
     InvalidNoise { observation: &'static str, name: &'static str, reason: &'static str },
+    /// The gate given to an update is invalid: a probability not strictly between 0 and 1, or a
+    /// NIS threshold that is not positive.
+    #[error("gate {value} is invalid: {reason}")]
+    InvalidGate { value: f64, reason: &'static str },
     /// The measurement failed the chi-square gate.
     #[error("observation `{observation}` rejected by the gate: NIS {nis:.3} > threshold {threshold:.3}")]
     Gated { observation: &'static str, nis: f64, threshold: f64 },

@@ -10,6 +10,7 @@
 
 use crate::chart::Chart;
 use crate::error::EstimatorError;
+use crate::gate::Gate;
 use crate::kernel::{Innovation, augmented_vector, marginal_nees};
 use crate::model::{Model, NamedVector, Observation, check_observation_noise};
 use crate::noise::{InputNoise, ProcessNoise};
@@ -132,16 +133,19 @@ pub trait KalmanFilter<const NX: usize, const NU: usize, const NP: usize, const 
     }
 
     /// Like [`update`](Self::update), but rejects the measurement, changing nothing, when its NIS
-    /// exceeds `threshold` (for example the 99 % chi-square quantile with NZ degrees of freedom).
+    /// fails `gate` ([`Gate::probability(0.999)`](Gate::probability): beyond the 99.9 % chi-square
+    /// quantile with NZ degrees of freedom), with [`EstimatorError::Gated`]; an invalid gate is
+    /// [`EstimatorError::InvalidGate`].
     fn update_gated<O, const NZ: usize, const ND: usize>(
         &mut self,
         z: &O,
         data: &O::Data,
-        threshold: f64,
+        gate: Gate,
     ) -> Result<Innovation<NZ>, EstimatorError>
     where
         O: Observation<NX, NP, NZ, ND, Noise = NoiseOf<Self, NX, NU, NP, M, N>>,
     {
+        let threshold = gate.threshold(NZ)?;
         let std = O::noise_std(self.noise());
         self.fuse(z, data, &std, Some(threshold))
     }

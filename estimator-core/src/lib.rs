@@ -28,6 +28,7 @@ pub mod delayed;
 pub mod ekf;
 pub mod error;
 pub mod filter;
+pub mod gate;
 pub mod integrate;
 mod kernel;
 pub mod math;
@@ -49,6 +50,7 @@ pub use ekf::{Ekf, Init, Innovation, Jacobians, ProcessJacobians};
 pub use error::EstimatorError;
 pub use estimator_macros::model;
 pub use filter::{InputOf, KalmanFilter, NoiseOf};
+pub use gate::Gate;
 pub use model::{
     Filter, Model, ModelScalar, NamedVector, Observation, ObservationLinearisation, ProcessLinearisation, StepKind,
     Transform,
@@ -59,7 +61,7 @@ pub use scalar::KernelScalar;
 
 /// The names a program that runs a filter needs in scope: `use estimator_core::prelude::*;`.
 pub mod prelude {
-    pub use crate::{Ekf, EstimatorError, Init, InputNoise, KalmanFilter, NamedVector, ProcessNoise};
+    pub use crate::{Ekf, EstimatorError, Gate, Init, InputNoise, KalmanFilter, NamedVector, ProcessNoise};
 }
 
 /// What generated code names; not part of the public API.

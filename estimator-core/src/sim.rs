@@ -174,7 +174,7 @@ pub fn replay<
     ekf: &mut K,
     sim: &ModelSimulation<K::Model, NX, NU, NP>,
     measurements: &[Measurement<O, O::Data>],
-    gate: Option<f64>,
+    gate: Option<crate::Gate>,
     mut on_update: impl FnMut(usize, &Result<crate::Innovation<NZ>, crate::EstimatorError>),
     mut on_step: impl FnMut(usize, &K),
 ) -> Result<(), crate::EstimatorError>
@@ -187,7 +187,7 @@ where
         while next < measurements.len() && measurements[next].step == k {
             let m = &measurements[next];
             let outcome = match gate {
-                Some(threshold) => ekf.update_gated(&m.z, &m.data, threshold),
+                Some(gate) => ekf.update_gated(&m.z, &m.data, gate),
                 None => ekf.update(&m.z, &m.data),
             };
             on_update(k, &outcome);

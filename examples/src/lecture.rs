@@ -3,10 +3,10 @@
 //! calibration (average the gyro while stationary, subtract, run the simple EKF).
 
 use estimator_core::KalmanFilter;
-use estimator_core::consistency::{chi2_quantile, is_observable};
+use estimator_core::consistency::is_observable;
 use estimator_core::offline::record::{Recorder, Recording};
 use estimator_core::sim::{self, Measurement, Sensor, Simulation};
-use estimator_core::{Ekf, EstimatorError, Filter, Innovation, NamedVector, wrap_angle};
+use estimator_core::{Ekf, EstimatorError, Filter, Gate, Innovation, NamedVector, wrap_angle};
 use estimator_core::{InputNoise, ProcessNoise};
 use models::unicycle::*;
 use std::f64::consts::PI;
@@ -319,7 +319,7 @@ where
     let sim = &data.sim;
     let names = <F::Augmented as NamedVector<N>>::NAMES.to_vec();
     let prior_sigma = ekf.std().to_vector();
-    let gate = chi2_quantile(2.0, tuning.gate);
+    let gate = Gate::probability(tuning.gate);
     let every = (SNAPSHOT / sim.dt).round() as usize;
     let mut run = Run {
         case,
@@ -469,7 +469,7 @@ where
     F: Filter<3, 2, 2, N, N, Model = Unicycle>,
 {
     let sim = &data.sim;
-    let gate = chi2_quantile(2.0, tuning.gate);
+    let gate = Gate::probability(tuning.gate);
     let mut recorder = Recorder::new(ekf);
     let mut next = 0;
     for k in 0..=sim.steps() {

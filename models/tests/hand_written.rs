@@ -39,7 +39,10 @@ fn generated_bias_filter_equals_the_hand_written_one() {
             let (range, bearing) = (rng.random_range(1.0..30.0), rng.random_range(-3.0..3.0));
             let data = RangeBearingData { xa, ya };
             // Skip what the generated filter would gate anyway, to stay on the same path.
-            let Ok(i) = generated.update_gated(&RangeBearing { range, bearing }, &data, 1e6) else { continue };
+            let Ok(i) = generated.update_gated(&RangeBearing { range, bearing }, &data, estimator_core::Gate::nis(1e6))
+            else {
+                continue;
+            };
             let nis = hand.update(range, bearing, xa, ya).expect("positive definite S");
             assert!((i.nis - nis).abs() < 1e-8 * nis.max(1.0), "step {k}: NIS {} vs {nis}", i.nis);
         }

@@ -266,7 +266,7 @@ where
     outs: [usize; NZ],
     data: DataSource<ND>,
     ahead: Option<Measurement<NZ, ND>>,
-    threshold: Option<f64>,
+    gate: Option<estimator_core::Gate>,
     order: TimeOrder,
     report: StreamReport,
     _observation: PhantomData<O>,
@@ -312,7 +312,7 @@ where
             data,
             table,
             ahead: None,
-            threshold: None,
+            gate: None,
             order: TimeOrder::default(),
             report: StreamReport { observation: O::NAME, label, ..Default::default() },
             _observation: PhantomData,
@@ -358,14 +358,14 @@ where
     }
 
     fn set_gate(&mut self, probability: Option<f64>) {
-        self.threshold = probability.map(|p| estimator_core::consistency::chi2_quantile(NZ as f64, p));
+        self.gate = probability.map(estimator_core::Gate::probability);
     }
 
     fn update(&mut self, ekf: &mut K) -> Outcome {
         let Some((_, z, d, _)) = &self.ahead else { return Outcome::Invalid("no measurement".into()) };
         let (z, d) = (O::from_vector(z), O::Data::from_vector(d));
-        let result = match self.threshold {
-            Some(threshold) => ekf.update_gated(&z, &d, threshold),
+        let result = match self.gate {
+            Some(gate) => ekf.update_gated(&z, &d, gate),
             None => ekf.update(&z, &d),
         };
         match result {

@@ -241,3 +241,52 @@ fn broken_models_are_flagged_with_the_right_names() {
     assert!(!v.identifiable());
     assert!(v.verdict().contains("d: not identifiable from these outputs"), "{}", v.verdict());
 }
+
+#[test]
+fn a_horizon_too_short_is_undecided_and_never_names_the_measured_component() {
+    // One output row (steps = 0) for three components: the rank is one whatever the model. The
+    // two unseen directions must be orthogonal to the one the output does see (x), and the
+    // verdict must not call the model unidentifiable.
+    let mut rng = StdRng::seed_from_u64(3);
+    let ekf = Gains::new(GainsInit {
+        mean: GainsAugmented { x: 0.0, a: 2.0, b: 0.5 },
+        std: GainsAugmented { x: 0.1, a: 0.5, b: 0.5 },
+        process_noise: ProcessNoise::default(),
+        input_noise: InputNoise::default(),
+        params: ProductParams::default(),
+        noise: ProductNoise { position: Position { p: 0.1 } },
+    })
+    .expect("valid");
+    let v = identifiability::<_, Position, 1, 1, 2, 3, 3, 1, 0>(
+        &ekf,
+        |r| ProductInput { u: r.random_range(-1.0..1.0) },
+        |_| PositionData {},
+        0,
+        0.1,
+        3,
+        0.5,
+        &mut rng,
+    );
+    assert_eq!((v.rank, v.rows), (1, 1), "{}", v.verdict());
+    assert_eq!(v.unseen.len(), 2, "{}", v.verdict());
+    for u in &v.unseen {
+        assert!(u[0].abs() < 1e-12, "x is measured, yet named unseen: {u:?}");
+        assert!((u.norm() - 1.0).abs() < 1e-12);
+    }
+    assert!(v.verdict().starts_with("undecided (rank 1 of 3): too few outputs to decide: 1 rows"), "{}", v.verdict());
+    assert!(!v.verdict().contains("x:"), "{}", v.verdict());
+
+    // Ten steps give the structural answer again, with ten rows or more.
+    let v = identifiability::<_, Position, 1, 1, 2, 3, 3, 1, 0>(
+        &ekf,
+        |r| ProductInput { u: r.random_range(-1.0..1.0) },
+        |_| PositionData {},
+        10,
+        0.1,
+        3,
+        0.5,
+        &mut rng,
+    );
+    assert_eq!((v.rank, v.rows), (2, 11), "{}", v.verdict());
+    assert!(v.verdict().starts_with("not identifiable (rank 2 of 3)"), "{}", v.verdict());
+}

@@ -72,8 +72,11 @@ fn bias_filter_steps_do_not_allocate() {
             ekf.predict(&UnicycleInput { v: 1.0, omega: 0.1 }, 0.005).expect("finite");
             if k % 10 == 0 {
                 let z = ekf.innovation(&RangeBearing { range: 1.0, bearing: 0.0 }, &landmark).expect("finite");
-                let _ =
-                    ekf.update_gated(&RangeBearing { range: 1.0 - z.residual[0] + 0.01, bearing: 0.1 }, &landmark, 1e9);
+                let _ = ekf.update_gated(
+                    &RangeBearing { range: 1.0 - z.residual[0] + 0.01, bearing: 0.1 },
+                    &landmark,
+                    estimator_core::Gate::nis(1e9),
+                );
             }
         }
         // The error path allocates nothing either.

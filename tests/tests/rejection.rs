@@ -75,9 +75,58 @@ fn rejected_updates_change_nothing() {
     assert_eq!(err, EstimatorError::SingularInnovation { observation: "RangeBearing" });
     assert_eq!(bits(&certain), frozen);
     // An outlier fails the gate.
-    let err = e.update_gated(&RangeBearing { range: 50.0, bearing: 0.0 }, &LANDMARK, 9.21).unwrap_err();
+    let err = e
+        .update_gated(&RangeBearing { range: 50.0, bearing: 0.0 }, &LANDMARK, estimator_core::Gate::nis(9.21))
+        .unwrap_err();
     assert!(matches!(err, EstimatorError::Gated { nis, .. } if nis > 9.21), "{err}");
     assert_eq!(bits(&e), before);
+}
+
+/// One gate vocabulary: a probability (the replay's and the command line's) or an explicit NIS
+/// threshold, never a bare number. A probability gates at the chi-square quantile of the
+/// observation's own output count; an invalid gate is refused and changes nothing.
+#[test]
+fn a_gate_is_a_probability_or_a_nis_threshold_and_an_invalid_one_is_refused() {
+    use estimator_core::Gate;
+    use estimator_core::consistency::chi2_quantile;
+    let mut e = ekf();
+    let before = bits(&e);
+    for (gate, value) in [
+        (Gate::probability(1.5), 1.5),
+        (Gate::probability(1.0), 1.0),
+        (Gate::probability(0.0), 0.0),
+        (Gate::nis(0.0), 0.0),
+        (Gate::nis(-3.0), -3.0),
+    ] {
+        let err = e.update_gated(&RangeBearing { range: 5.8, bearing: 0.0 }, &LANDMARK, gate).unwrap_err();
+        assert!(matches!(err, EstimatorError::InvalidGate { value: v, .. } if v == value), "{err}");
+        assert!(err.to_string().starts_with(&format!("gate {value} is invalid: a ")), "{err}");
+        assert_eq!(bits(&e), before);
+    }
+    for gate in [Gate::probability(f64::NAN), Gate::nis(f64::NAN)] {
+        let err = e.update_gated(&RangeBearing { range: 5.8, bearing: 0.0 }, &LANDMARK, gate).unwrap_err();
+        assert!(matches!(err, EstimatorError::InvalidGate { .. }), "{err}");
+        assert_eq!(bits(&e), before);
+    }
+    // The measurement's NIS, then a probability just below and just above its chi-square(2) level.
+    let z = RangeBearing { range: 5.63, bearing: 0.06 };
+    let nis = e.innovation(&z, &LANDMARK).expect("valid").nis;
+    let level = 1.0 - (-nis / 2.0).exp(); // the chi-square(2) CDF in closed form
+    assert!(level > 0.01 && level < 0.99, "{level}");
+    let err = e.clone().update_gated(&z, &LANDMARK, Gate::probability(level - 1e-6)).unwrap_err();
+    match err {
+        EstimatorError::Gated { threshold, .. } => {
+            assert!((threshold - chi2_quantile(2.0, level - 1e-6)).abs() < 1e-9, "{threshold}")
+        }
+        other => panic!("{other}"),
+    }
+    let mut passed = e.clone();
+    passed.update_gated(&z, &LANDMARK, Gate::probability(level + 1e-6)).expect("inside the gate");
+    let mut plain = e.clone();
+    plain.update(&z, &LANDMARK).expect("valid");
+    assert_eq!(bits(&passed), bits(&plain));
+    // An infinite threshold passes everything.
+    e.update_gated(&RangeBearing { range: 500.0, bearing: 0.0 }, &LANDMARK, Gate::nis(f64::INFINITY)).expect("no gate");
 }
 
 #[test]
@@ -499,7 +548,7 @@ fn covariance_is_exactly_symmetric() {
         assert_eq!(*e.covariance(), e.covariance().transpose(), "after predict {k}");
         if k % 5 == 0 {
             let z = RangeBearing { range: 5.0, bearing: 0.3 };
-            let _ = e.update_gated(&z, &LANDMARK, 1e9);
+            let _ = e.update_gated(&z, &LANDMARK, estimator_core::Gate::nis(1e9));
             assert_eq!(*e.covariance(), e.covariance().transpose(), "after update {k}");
         }
     }

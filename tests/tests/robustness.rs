@@ -60,7 +60,7 @@ fn soak_ten_million_steps() {
             range: ((xa - xs).powi(2) + (ya - ys).powi(2)).sqrt() + 0.1 * noise(),
             bearing: estimator_core::wrap_angle((ya - ys).atan2(xa - xs) - tphi + 0.01 * noise()),
         };
-        match ekf.update_gated(&z, &RangeBearingData { xa, ya }, 30.0) {
+        match ekf.update_gated(&z, &RangeBearingData { xa, ya }, estimator_core::Gate::nis(30.0)) {
             Ok(_) => updates += 1,
             Err(EstimatorError::Gated { .. }) => gated += 1,
             Err(e) => panic!("step {k}: {e}"),
@@ -134,7 +134,7 @@ fn apply(e: &mut BiasOffsetEkf, call: &Call) -> Result<(), EstimatorError> {
         Call::Update { range, bearing, xa, ya, gate } => {
             let (z, data) = (RangeBearing { range, bearing }, RangeBearingData { xa, ya });
             match gate {
-                Some(g) => e.update_gated(&z, &data, g).map(drop),
+                Some(g) => e.update_gated(&z, &data, estimator_core::Gate::nis(g)).map(drop),
                 None => e.update(&z, &data).map(drop),
             }
         }
@@ -190,7 +190,7 @@ proptest! {
         prop_assume!(predicted.is_ok());
         let range = 1.0 - predicted.expect("checked").residual[0] + jump;
         let before = bits(&e);
-        let result = e.update_gated(&RangeBearing { range, bearing: 0.0 }, &data, 9.21);
+        let result = e.update_gated(&RangeBearing { range, bearing: 0.0 }, &data, estimator_core::Gate::nis(9.21));
         prop_assert!(matches!(result, Err(EstimatorError::Gated { nis, .. }) if nis > 9.21), "{:?}", result);
         prop_assert_eq!(bits(&e), before);
     }

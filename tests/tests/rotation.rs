@@ -236,7 +236,9 @@ fn bad_input_is_refused_and_changes_nothing() {
     assert!(matches!(err, EstimatorError::NonFiniteInput { name: "w_x", value } if value.is_nan()), "{err:?}");
     let err = ekf.update(&Gravity { f_x: 0.0, f_y: f64::INFINITY, f_z: 9.81 }, &GravityData {}).expect_err("inf");
     assert!(matches!(err, EstimatorError::NonFiniteMeasurement { observation: "Gravity", name: "f_y", .. }));
-    let err = ekf.update_gated(&Gravity { f_x: 9.81, f_y: 0.0, f_z: 0.0 }, &GravityData {}, 16.0).expect_err("gate");
+    let err = ekf
+        .update_gated(&Gravity { f_x: 9.81, f_y: 0.0, f_z: 0.0 }, &GravityData {}, estimator_core::Gate::nis(16.0))
+        .expect_err("gate");
     assert!(matches!(err, EstimatorError::Gated { observation: "Gravity", .. }));
     let err = ekf.update(&Heading { azimuth: 1e7 }, &FORWARD).expect_err("not an angle");
     assert!(matches!(err, EstimatorError::ImplausibleAngle { name: "azimuth", .. }));

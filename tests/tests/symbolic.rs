@@ -202,7 +202,10 @@ fn symbolic_filters_equal_dual_number_filters_over_3000_steps() {
             let (xa, ya) = landmarks[k / 5 % 3];
             let z = RangeBearing { range: rng.random_range(5.0..9.0), bearing: rng.random_range(-3.0..3.0) };
             let data = RangeBearingData { xa, ya };
-            let (a, b) = (symbolic.update_gated(&z, &data, 1e9), dual.update_gated(&z, &data, 1e9));
+            let (a, b) = (
+                symbolic.update_gated(&z, &data, estimator_core::Gate::nis(1e9)),
+                dual.update_gated(&z, &data, estimator_core::Gate::nis(1e9)),
+            );
             assert_eq!(a.is_ok(), b.is_ok());
         }
         let scale = symbolic.covariance().abs().max();

@@ -26,9 +26,12 @@ pub struct Identifiability<const N: usize> {
     pub points: usize,
     /// Relative tolerance on the singular values (of the largest).
     pub tolerance: f64,
+    /// The rows of the stacked output Jacobians at the point of generic rank (`steps + 1`
+    /// outputs of NZ rows each, less any that were not finite). Fewer than N rows cap the rank
+    /// below N whatever the model: the verdict then says the horizon was too short.
+    pub rows: usize,
     /// Unit directions, in the components' own units, that the outputs never see: one per
-    /// missing rank, from the point of generic rank (`steps + 1` outputs must give at least N
-    /// rows, or fewer directions are listed).
+    /// missing rank, from the point of generic rank.
     pub unseen: Vec<SVector<f64, N>>,
 }
 
@@ -40,7 +43,8 @@ impl<const N: usize> Identifiability<N> {
 
     /// The verdict in the model's names: "identifiable", or each unseen direction, as a single
     /// component ("d: not identifiable from these outputs") or a combination ("b and d trade
-    /// against each other: 0.71 b + 0.71 d").
+    /// against each other: 0.71 b + 0.71 d"); "undecided" when the horizon gave fewer rows than
+    /// components.
     pub fn verdict(&self) -> String {
         if self.identifiable() {
             return format!(
@@ -49,6 +53,14 @@ impl<const N: usize> Identifiability<N> {
             );
         }
         let mut lines = Vec::new();
+        if self.rows < N {
+            // A short horizon is not a structural deficiency: say so before naming directions.
+            lines.push(format!(
+                "too few outputs to decide: {} rows for {N} components, so the rank cannot reach \
+                 {N} (take more steps)",
+                self.rows
+            ));
+        }
         for v in &self.unseen {
             let terms = super::terms(v.iter().copied(), &self.names);
             match terms.as_slice() {
@@ -63,7 +75,8 @@ impl<const N: usize> Identifiability<N> {
                 }
             }
         }
-        format!("not identifiable (rank {} of {N}): {}", self.rank, lines.join("; "))
+        let verdict = if self.rows < N { "undecided" } else { "not identifiable" };
+        format!("{verdict} (rank {} of {N}): {}", self.rank, lines.join("; "))
     }
 }
 
@@ -105,7 +118,7 @@ where
     // A component's size where its sigma is zero: a rotation's axes are of order one radian.
     let size = |t: usize| K::CHART.plain_index(t).map_or(1.0, |i| centre[i].abs().max(1.0));
     let scale = SVector::<f64, N>::from_fn(|t, _| if sigma[t] > 0.0 { sigma[t] } else { size(t) });
-    let mut best: Option<(usize, nalgebra::SVD<f64, nalgebra::Dyn, nalgebra::Dyn>)> = None;
+    let mut best: Option<(usize, usize, nalgebra::SVD<f64, nalgebra::Dyn, nalgebra::Dyn>)> = None;
     for _ in 0..points.max(1) {
         let mut at = ekf.clone();
         let offset = SVector::<f64, N>::from_fn(|t, _| {
@@ -135,15 +148,19 @@ where
                 break;
             }
         }
-        let svd = DMatrix::from_row_slice(count, N, &rows).svd(false, true);
+        // Zero rows up to N: a thin SVD of fewer rows than columns has fewer right singular
+        // vectors than N, and would miss the null space (or name a seen direction as unseen).
+        let filled = count.max(N);
+        rows.resize(filled * N, 0.0);
+        let svd = DMatrix::from_row_slice(filled, N, &rows).svd(false, true);
         let largest = svd.singular_values.iter().copied().fold(0.0, f64::max);
         let rank = svd.singular_values.iter().filter(|&&s| s > tolerance * largest).count();
-        if best.as_ref().is_none_or(|(r, _)| rank > *r) {
-            best = Some((rank, svd));
+        if best.as_ref().is_none_or(|(r, _, _)| rank > *r) {
+            best = Some((rank, count, svd));
         }
     }
-    let Some((rank, svd)) = best else {
-        return Identifiability { names, rank: 0, points, tolerance, unseen: Vec::new() };
+    let Some((rank, rows, svd)) = best else {
+        return Identifiability { names, rank: 0, points, tolerance, rows: 0, unseen: Vec::new() };
     };
     // The right singular vectors of the smallest singular values span what is never seen.
     let mut order: Vec<usize> = (0..svd.singular_values.len()).collect();
@@ -160,5 +177,5 @@ where
             .collect(),
         None => Vec::new(),
     };
-    Identifiability { names, rank, points, tolerance, unseen }
+    Identifiability { names, rank, points, tolerance, rows, unseen }
 }

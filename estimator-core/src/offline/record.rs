@@ -5,6 +5,7 @@
 use crate::chart::Chart;
 use crate::error::EstimatorError;
 use crate::filter::{InputOf, KalmanFilter, NoiseOf};
+use crate::gate::Gate;
 use crate::kernel::Innovation;
 use crate::model::{NamedVector, Observation};
 use nalgebra::{SMatrix, SVector};
@@ -161,19 +162,19 @@ where
         &mut self,
         z: &O,
         data: &O::Data,
-        threshold: f64,
+        gate: Gate,
     ) -> Result<Innovation<NZ>, EstimatorError>
     where
         O: Observation<NX, NP, NZ, ND, Noise = NoiseOf<K, NX, NU, NP, M, N>>,
     {
-        self.update_inner(z, data, Some(threshold))
+        self.update_inner(z, data, Some(gate))
     }
 
     fn update_inner<O, const NZ: usize, const ND: usize>(
         &mut self,
         z: &O,
         data: &O::Data,
-        gate: Option<f64>,
+        gate: Option<Gate>,
     ) -> Result<Innovation<NZ>, EstimatorError>
     where
         O: Observation<NX, NP, NZ, ND, Noise = NoiseOf<K, NX, NU, NP, M, N>>,
@@ -181,7 +182,7 @@ where
         let (_, h) = self.ekf.observation_jacobian::<O, NZ, ND>(data);
         let std = O::noise_std(self.ekf.noise()).to_vector();
         let outcome = match gate {
-            Some(threshold) => self.ekf.update_gated(z, data, threshold),
+            Some(gate) => self.ekf.update_gated(z, data, gate),
             None => self.ekf.update(z, data),
         };
         let time = self.time();
