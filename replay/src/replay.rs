@@ -418,7 +418,10 @@ impl fmt::Display for Report {
         // Times from the start: logs often carry Unix times, unreadable at a glance.
         let t0 = self.span.0;
         for l in &self.lockouts {
-            let end = l.end.map_or("NEVER RECOVERED".to_string(), |e| format!("recovered at +{:.1} s", e - t0));
+            // Without an inflation the lockout ends by itself (a measurement passed): not a recovery.
+            let ended = if l.inflations > 0 { "recovered" } else { "ended" };
+            let never = if l.inflations > 0 { "NEVER RECOVERED" } else { "NEVER ENDED" };
+            let end = l.end.map_or(never.to_string(), |e| format!("{ended} at +{:.1} s", e - t0));
             writeln!(
                 f,
                 "  LOCKOUT {}: every measurement gated from +{:.1} s, detected +{:.1} s, covariance inflated {} time(s), {end}",

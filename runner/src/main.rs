@@ -62,8 +62,10 @@ enum Command {
     },
     /// The pendulum-friction filter on a single-pendulum encoder recording (default: the UW one).
     Pendulum {
-        #[arg(long, default_value = "data/pendulum_uw/single_pendulum_free_swing_1kHz.csv.gz")]
-        file: PathBuf,
+        /// The recording (default: the UW one, data/pendulum_uw/single_pendulum_free_swing_1kHz.csv.gz,
+        /// whose authors' k1 is then the reference).
+        #[arg(long)]
+        file: Option<PathBuf>,
         /// Folder for the estimates CSV and the plots.
         #[arg(long, default_value = "out/pendulum")]
         out: PathBuf,
@@ -273,13 +275,25 @@ fn try_main() -> Result<(), Box<dyn std::error::Error>> {
             let p = &mut c.physical;
             (p.a1, p.m1, p.i1, p.g) = (a1.unwrap_or(p.a1), m1.unwrap_or(p.m1), i1.unwrap_or(p.i1), g.unwrap_or(p.g));
             // The recording is a table of the replay, which refuses it inside the output folder.
+            // The authors' k1 is a reference for their recording only: another pendulum's ratio
+            // to it would mean nothing.
+            let (file, reference) = match file {
+                Some(file) => (file, c.reference_k1.map(|r| (r, "reference_k1"))),
+                None => (
+                    PathBuf::from(runner::pendulum::UW_RECORDING),
+                    Some(
+                        c.reference_k1
+                            .map_or((runner::pendulum::AUTHORS_K1, "the UW authors' k1"), |r| (r, "reference_k1")),
+                    ),
+                ),
+            };
             let mut outputs = outputs(&out)?;
             let report = runner::pendulum::run(&file, &c, false, Some(&mut outputs))?;
-            runner::pendulum::plot_friction(&mut outputs, &report, c.reference_k1)?;
+            runner::pendulum::plot_friction(&mut outputs, &report, reference.map(|r| r.0))?;
             let written = outputs.commit()?;
             say(&format!("{report}"))?;
-            if let (Some(reference), Some((k1, _))) = (c.reference_k1, report.get("k1")) {
-                say(&format!("  k1 / reference ({reference:.4e}) = {:.3}", k1 / reference))?;
+            if let (Some((value, name)), Some((k1, _))) = (reference, report.get("k1")) {
+                say(&format!("  k1 / {name} ({value:.4e}) = {:.3}", k1 / value))?;
             }
             let names: Vec<String> = written.iter().map(|p| estimator_replay::error::shown(p)).collect();
             say(&format!("wrote {}", names.join(", ")))?;

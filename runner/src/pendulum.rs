@@ -7,12 +7,15 @@
 
 use crate::config::read_config;
 use estimator_core::{InputNoise, ProcessNoise};
-use estimator_replay::{Outputs, Replay, ReplayError, Report, Settings, Table};
+use estimator_replay::{Lockout, Outputs, Replay, ReplayError, Report, Settings, Table};
 use models::pendulum::*;
 use serde::Deserialize;
 use std::path::Path;
 use std::sync::Arc;
 use std::sync::atomic::AtomicU64;
+
+/// The UW single-pendulum recording the command line runs by default.
+pub const UW_RECORDING: &str = "data/pendulum_uw/single_pendulum_free_swing_1kHz.csv.gz";
 
 /// The authors' identified viscous friction of the UW pendulum [N m s / rad].
 pub const AUTHORS_K1: f64 = 2.239_401_254_935_462e-4;
@@ -60,7 +63,8 @@ pub struct PendulumConfig {
     pub gate_probability: f64,
     /// The known constants.
     pub physical: Physical,
-    /// The reference k1 to draw beside the estimate (the authors' for the UW pendulum).
+    /// A reference k1 to draw beside the estimate and divide it by (none by default: the
+    /// command line takes the UW authors' value only for the UW recording it runs by default).
     pub reference_k1: Option<f64>,
 }
 
@@ -76,7 +80,7 @@ impl Default for PendulumConfig {
             max_step: 0.002,
             gate_probability: 0.999_999,
             physical: Physical::default(),
-            reference_k1: Some(AUTHORS_K1),
+            reference_k1: None,
         }
     }
 }
@@ -186,7 +190,9 @@ pub fn run(
         snapshot_period: Some(c.snapshot_period),
         max_step: Some(c.max_step),
         gate_probability: (c.gate_probability != 1.0).then_some(c.gate_probability),
-        lockout: None,
+        // Detected and reported like every other replay's, so that a recording the model does not
+        // fit (a run gated almost throughout) says so.
+        lockout: Some(Lockout::default()),
         progress,
         ..Settings::default()
     };

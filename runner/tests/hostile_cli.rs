@@ -268,3 +268,36 @@ fn a_configuration_error_escapes_control_characters() {
     assert!(e.contains("c.toml") && !e.contains('\u{1b}') && e.contains("\\u{1b}"), "{e:?}");
     std::fs::remove_dir_all(dir).ok();
 }
+
+/// Another pendulum's recording under the UW constants: the summary says the gate refused most
+/// of it, lockout detection is on, and no ratio to the UW authors' friction is printed (it would
+/// mean nothing); a reference from the configuration is named as such. The UW recording, run by
+/// default, is divided by the authors' k1.
+#[test]
+fn only_the_uw_recording_is_compared_with_the_uw_authors_friction() {
+    let dir = temp_dir("other-pendulum");
+    recording(&dir.join("other.csv"), 20_000);
+    let file = dir.join("other.csv").to_string_lossy().into_owned();
+    let o = estimate(&["pendulum", "--file", &file, "--out", &dir.join("a").to_string_lossy()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = String::from_utf8_lossy(&o.stdout).into_owned();
+    assert!(text.contains("  WARNING: ") && text.contains("measurements of Encoder"), "{text}");
+    assert!(!text.contains("lockout detection off"), "{text}");
+    assert!(!text.contains("k1 / "), "{text}");
+
+    std::fs::write(dir.join("p.toml"), "reference_k1 = 1e-2\n").expect("write");
+    let config = dir.join("p.toml").to_string_lossy().into_owned();
+    let o = estimate(&["pendulum", "--file", &file, "--config", &config, "--out", &dir.join("b").to_string_lossy()]);
+    let text = String::from_utf8_lossy(&o.stdout).into_owned();
+    assert!(text.contains("  k1 / reference_k1 (1.0000e-2) = "), "{text}");
+
+    let o = Command::new(env!("CARGO_BIN_EXE_estimate"))
+        .current_dir(Path::new(env!("CARGO_MANIFEST_DIR")).join(".."))
+        .args(["pendulum", "--out", &dir.join("uw").to_string_lossy()])
+        .output()
+        .expect("runs");
+    let text = String::from_utf8_lossy(&o.stdout).into_owned();
+    assert!(text.contains("  no lockout\n"), "{text}");
+    assert!(text.contains("  k1 / the UW authors' k1 (2.2394e-4) = 0.8"), "{text}");
+    std::fs::remove_dir_all(dir).ok();
+}

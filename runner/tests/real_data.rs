@@ -76,7 +76,7 @@ fn an_overconfident_filter_locks_out_and_the_recovery_brings_it_back() {
     let lost = run(&robot(3), &off, false, None).expect("runs");
     assert!(lost.lockouts.iter().any(|l| l.end.is_none()), "no lockout left open: {:?}", lost.lockouts);
     assert!(position_rmse(&lost) > 0.5, "RMSE {}", position_rmse(&lost));
-    assert!(format!("{lost}").contains("NEVER RECOVERED"));
+    assert!(format!("{lost}").contains("NEVER ENDED"));
     let kept = run(&robot(3), &tight, false, None).expect("runs");
     assert!(!kept.lockouts.is_empty());
     assert!(kept.lockouts.iter().all(|l| l.end.is_some() && l.inflations >= 1), "{:?}", kept.lockouts);
