@@ -29,6 +29,8 @@ pub mod ekf;
 pub mod error;
 pub mod filter;
 pub mod gate;
+#[cfg(feature = "std")]
+pub mod health;
 pub mod integrate;
 mod kernel;
 pub mod math;

@@ -10,6 +10,7 @@ use crate::streams::{
     Ahead, InputStream, KeyTable, ObservationSource, ObservationStream, Outcome, StreamReport, TruthStream,
 };
 use estimator_core::consistency::chi2_quantile;
+use estimator_core::health::{Health, HealthReport};
 use estimator_core::nalgebra::SVector;
 use estimator_core::{InputOf, KalmanFilter, Model, NamedVector, NoiseOf, Observation, wrap_angle};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -237,6 +238,9 @@ pub struct Report {
     pub lockout_detection: bool,
     /// Times the covariance was repaired to stay positive definite.
     pub repairs: u64,
+    /// The health report: per stream and output, the parameters, the repairs and the truth, each
+    /// ok or suspect with its likely cause (the summary prints the suspect ones).
+    pub health: HealthReport,
     /// Estimate against truth at the truth times (decimated), and the parameters over time.
     pub track: Vec<TrackPoint>,
     pub parameters: Vec<ParamSeries>,
@@ -402,18 +406,12 @@ impl fmt::Display for Report {
         if self.lockouts.is_empty() {
             writeln!(f, "  {}", if self.lockout_detection { "no lockout" } else { "lockout detection off" })?;
         }
-        // A stream the gate mostly refused: the model or its noise does not fit the log, and the
-        // estimates above rest on the few measurements that passed.
-        for s in &self.streams {
-            let (refused, tried) = (s.gated + s.invalid, s.accepted + s.gated + s.invalid);
-            if refused >= 10 && 2 * refused > tried {
-                writeln!(
-                    f,
-                    "  WARNING: {refused} of {tried} measurements of {} were refused ({} gated, {} invalid): the \
-                     model, its noise or its start does not fit this log, and the estimates above cannot be trusted",
-                    s.label, s.gated, s.invalid
-                )?;
-            }
+        // The health report's suspect items: what the numbers above cannot be trusted for, and why.
+        let (suspects, total) = (self.health.suspects().count(), self.health.items.len());
+        writeln!(f, "  health: {} of {total} checks ok", total - suspects)?;
+        for item in self.health.suspects() {
+            let cause = item.cause.as_deref().unwrap_or_default();
+            writeln!(f, "  SUSPECT {}: {}: {cause}", item.subject, item.finding)?;
         }
         // Times from the start: logs often carry Unix times, unreadable at a glance.
         let t0 = self.span.0;
@@ -629,7 +627,8 @@ where
 
         let truth_columns: Vec<usize> =
             self.truth.as_ref().map_or(Vec::new(), |t| t.cols.iter().map(|c| c.0).collect());
-        let mut state = LoopState::<M, N>::new(&truth_columns, self.observations.len(), &K::CHART);
+        let health = Health::new(&self.ekf);
+        let mut state = LoopState::<M, N>::new(&truth_columns, self.observations.len(), &K::CHART, health);
         let mut command = InputOf::<K, NX, NU, NP, M, N>::from_vector(&SVector::zeros());
         let mut input_rows = 0usize;
         // Before the first input row the input is zero; the summary says until when.
@@ -770,7 +769,7 @@ where
             match source {
                 Source::Observation(k) => {
                     let key = self.observations[k].key();
-                    let outcome = self.observations[k].update(&mut self.ekf);
+                    let outcome = self.observations[k].update(&mut self.ekf, &mut state.health);
                     let (label, observation) = {
                         let r = self.observations[k].report();
                         (r.label.clone(), r.observation)
@@ -892,6 +891,7 @@ where
             lockouts: state.lockouts,
             lockout_detection: settings.lockout.is_some(),
             repairs: self.ekf.covariance_repairs(),
+            health: state.health.report(),
             track,
             parameters,
             path: path_points.into_items(),
@@ -1103,10 +1103,11 @@ struct LoopState<const M: usize, const N: usize> {
     gated_since: Vec<Option<(f64, usize)>>,
     open: Vec<Option<usize>>,
     lockouts: Vec<LockoutSpan>,
+    health: Health<N>,
 }
 
 impl<const M: usize, const N: usize> LoopState<M, N> {
-    fn new(truth_columns: &[usize], streams: usize, chart: &estimator_core::Chart<M, N>) -> Self {
+    fn new(truth_columns: &[usize], streams: usize, chart: &estimator_core::Chart<M, N>, health: Health<N>) -> Self {
         let scored = chart.tangent_mask(&std::array::from_fn(|i| truth_columns.contains(&i)));
         let dof = scored.iter().filter(|&&s| s).count().max(1) as f64;
         let rotations: Vec<(usize, usize)> = chart.rotations().filter(|&(t, _)| scored[t]).collect();
@@ -1127,6 +1128,7 @@ impl<const M: usize, const N: usize> LoopState<M, N> {
             gated_since: vec![None; streams],
             open: vec![None; streams],
             lockouts: Vec::new(),
+            health,
         }
     }
 
@@ -1198,6 +1200,7 @@ impl<const M: usize, const N: usize> LoopState<M, N> {
         if e.iter().any(|v| !(v * v).is_finite()) {
             self.unscored += 1;
             self.first_unscored.get_or_insert(line);
+            self.health.truth(t, f64::MAX, self.scored.iter().filter(|&&s| s).count());
             return;
         }
         for &i in &self.truth_columns {
@@ -1212,6 +1215,7 @@ impl<const M: usize, const N: usize> LoopState<M, N> {
         self.count += 1;
         // The NEES of the marginal over the components the truth has.
         if let Some(nees) = ekf.nees_of(&K::Estimate::from_vector(&full), &self.scored).filter(|v| v.is_finite()) {
+            self.health.truth(t, nees, self.scored.iter().filter(|&&s| s).count());
             self.nees_sum += nees;
             self.nees_count += 1;
             if nees >= self.interval.0 && nees <= self.interval.1 {

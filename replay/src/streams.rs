@@ -4,6 +4,7 @@
 
 use crate::error::{ReplayError, shorten};
 use crate::source::Table;
+use estimator_core::health::Health;
 use estimator_core::nalgebra::SVector;
 use estimator_core::{EstimatorError, KalmanFilter, NamedVector, NoiseOf, Observation};
 use std::collections::{BTreeMap, BTreeSet};
@@ -249,7 +250,8 @@ where
     fn path(&self) -> &Path;
     fn advance(&mut self) -> Result<(), ReplayError>;
     fn set_gate(&mut self, probability: Option<f64>);
-    fn update(&mut self, ekf: &mut K) -> Outcome;
+    /// Updates the filter with the measurement ahead, through `health` (which records it).
+    fn update(&mut self, ekf: &mut K, health: &mut Health<N>) -> Outcome;
     fn report(&mut self) -> &mut StreamReport;
     fn table_size(&self) -> u64;
 }
@@ -361,13 +363,10 @@ where
         self.gate = probability.map(estimator_core::Gate::probability);
     }
 
-    fn update(&mut self, ekf: &mut K) -> Outcome {
+    fn update(&mut self, ekf: &mut K, health: &mut Health<N>) -> Outcome {
         let Some((_, z, d, _)) = &self.ahead else { return Outcome::Invalid("no measurement".into()) };
         let (z, d) = (O::from_vector(z), O::Data::from_vector(d));
-        let result = match self.gate {
-            Some(gate) => ekf.update_gated(&z, &d, gate),
-            None => ekf.update(&z, &d),
-        };
+        let result = health.update(ekf, &z, &d, self.gate);
         match result {
             Ok(innovation) => {
                 self.report.accepted += 1;

@@ -689,14 +689,17 @@ fn a_run_that_gates_most_measurements_warns_and_says_when_detection_is_off() {
     assert!(s.gated >= 10 && 2 * s.gated > s.accepted + s.gated, "{} gated of {}", s.gated, s.accepted + s.gated);
     let text = r.to_string();
     assert!(
-        text.contains(&format!("WARNING: {} of 20 measurements", s.gated)) && text.contains("cannot be trusted"),
+        text.contains(&format!(": {} of 20 measurements refused ({} gated, 0 invalid", s.gated, s.gated))
+            && text.contains("SUSPECT ")
+            && text.contains("the estimates rest on the few that passed"),
         "{text}"
     );
     assert!(text.contains("lockout detection off") && !text.contains("no lockout"), "{text}");
-    // The good log: no warning, and "no lockout" where detection is on.
+    // The good log: no refused share among the suspects, and "no lockout" where detection is on.
     good_log(&d);
-    let text = replay(&d, Settings { gate_probability: Some(0.999), ..Settings::default() }).expect("runs").to_string();
-    assert!(!text.contains("WARNING") && text.contains("no lockout"), "{text}");
+    let good = replay(&d, Settings { gate_probability: Some(0.999), ..Settings::default() }).expect("runs");
+    assert!(good.health.suspects().all(|i| !i.finding.contains("measurements refused")), "{}", good.health);
+    assert!(good.to_string().contains("no lockout"), "{good}");
 }
 
 /// The line limit is exact and names the line: a line of 1 MiB is read, one byte more is an error
@@ -760,7 +763,10 @@ fn a_run_whose_measurements_are_mostly_invalid_warns() {
     let r = replay(&d, Settings::default()).expect("runs");
     assert_eq!(r.streams[0].invalid, 20);
     let text = r.to_string();
-    assert!(text.contains("WARNING: 20 of 20 measurements") && text.contains("(0 gated, 20 invalid)"), "{text}");
+    assert!(
+        text.contains("SUSPECT ") && text.contains(": 20 of 20 measurements refused (0 gated, 20 invalid"),
+        "{text}"
+    );
 }
 
 /// A byte-order mark before a first-line comment does not hide the comment.

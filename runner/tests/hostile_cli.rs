@@ -281,7 +281,7 @@ fn only_the_uw_recording_is_compared_with_the_uw_authors_friction() {
     let o = estimate(&["pendulum", "--file", &file, "--out", &dir.join("a").to_string_lossy()]);
     assert!(o.status.success(), "{}", stderr(&o));
     let text = String::from_utf8_lossy(&o.stdout).into_owned();
-    assert!(text.contains("  WARNING: ") && text.contains("measurements of Encoder"), "{text}");
+    assert!(text.contains("  SUSPECT Encoder: ") && text.contains("measurements refused ("), "{text}");
     assert!(!text.contains("lockout detection off"), "{text}");
     assert!(!text.contains("k1 / "), "{text}");
 

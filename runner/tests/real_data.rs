@@ -296,6 +296,13 @@ fn real_pendulum_friction_is_close_to_the_authors() {
     let (k1, sigma) = r.get("k1").expect("estimated");
     assert!((0.7..1.3).contains(&(k1 / AUTHORS_K1)), "k1 = {k1:e}");
     assert!(sigma < 0.1 * c.k1_std && sigma < 0.1 * k1, "sigma {sigma:e}");
+    // The health report says what the sigma cannot be trusted for: the encoder's innovations are
+    // far from white (the viscous model misses part of the friction), while k1 is observed.
+    let suspect = |subject: &str, text: &str| {
+        r.health.suspects().any(|i| i.subject == subject && i.cause.as_deref().is_some_and(|c| c.contains(text)))
+    };
+    assert!(suspect("Encoder.angle", "innovations are not white"), "{}", r.health);
+    assert!(r.health.items.iter().any(|i| i.subject == "k1" && !i.suspect()), "{}", r.health);
     let series = &r.parameters[0];
     let settled: Vec<f64> =
         series.times.iter().zip(&series.values).filter(|(t, _)| **t > 5.0).map(|(_, k)| *k).collect();

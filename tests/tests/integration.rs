@@ -5,6 +5,7 @@
 mod attitude_common;
 mod delayed;
 mod domains;
+mod health;
 mod identifiability;
 mod linear_kalman;
 mod model_language;
