@@ -694,6 +694,10 @@ where
     const ESTIMATED: &'static [usize] = F::ESTIMATED;
     const CHART: Chart<M, N> = Self::CHART;
 
+    fn component_transform(i: usize) -> Transform {
+        Self::transform(i)
+    }
+
     /// X = f(X, u) with every quaternion normalised and angles wrapped, P = J P J' + Ju Qu Ju' + Q
     /// on the tangent space; a step that sends a quaternion to zero is refused.
     fn predict(&mut self, u: &<F::Model as Model<NX, NU, NP>>::Input, dt: f64) -> Result<(), EstimatorError> {

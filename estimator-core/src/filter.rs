@@ -12,7 +12,7 @@ use crate::chart::Chart;
 use crate::error::EstimatorError;
 use crate::gate::Gate;
 use crate::kernel::{Innovation, augmented_vector, marginal_nees};
-use crate::model::{Model, NamedVector, Observation, check_observation_noise};
+use crate::model::{Model, NamedVector, Observation, Transform, check_observation_noise};
 use crate::noise::{InputNoise, ProcessNoise};
 use nalgebra::{SMatrix, SVector};
 
@@ -67,6 +67,13 @@ pub trait KalmanFilter<const NX: usize, const NU: usize, const NP: usize, const 
     const ESTIMATED: &'static [usize];
     /// The chart between the mean and the tangent space of the covariance.
     const CHART: Chart<M, N>;
+
+    /// How mean component `i` is held: as it is, or theta for a `#[positive]` or `#[bounded]`
+    /// parameter. What the offline tools need to report a mean in its own units.
+    fn component_transform(i: usize) -> Transform {
+        let _ = i;
+        Transform::Identity
+    }
 
     /// Propagates the estimate over a time step `dt` with input `u`. Returns an error, and changes
     /// nothing, if `u` or `dt` is not finite, `dt` is negative, or the model produces a non-finite

@@ -242,3 +242,32 @@ fn a_bounded_prior_near_its_bound_runs_or_is_refused_by_name() {
         assert!(err.to_string().contains("overflows"), "{err}");
     }
 }
+
+/// The smoother reports a `#[positive]` parameter as the filter does, in its own units: at the
+/// last point (where the smoothed moments are the filtered ones) its estimate and sigma are the
+/// filter's `estimate()` and `std()`, while its `mean` stays theta = ln k.
+#[test]
+fn the_smoother_reports_a_transformed_parameter_in_its_own_units() {
+    use estimator_core::offline::record::Recorder;
+    use estimator_core::offline::smoother::smooth;
+    let mut recorder = Recorder::new(friction(0.2, 0.1).expect("valid"));
+    for z in swing(0.3, 10.0, 4) {
+        recorder.predict(&SwingInput {}, 0.01).expect("predicts");
+        recorder.update(&Encoder { angle: z }, &EncoderData {}).expect("updates");
+    }
+    let (filter, recording) = recorder.finish();
+    let smoothed = smooth(&recording).expect("definite");
+    let (last, first) = (smoothed.last().expect("points"), &smoothed[0]);
+    let (k, sk) = (filter.estimate().k, filter.std().k);
+    assert!((k - 0.3).abs() < 0.05, "k = {k}");
+    assert_eq!((last.estimate[2], last.std()[2]), (k, sk));
+    assert_eq!(last.mean[2], filter.mean()[2]);
+    assert!((last.mean[2] - k.ln()).abs() < 1e-12);
+    // Every point: the estimate is exp(theta), the sigma the lognormal's of theta's.
+    for s in [first, last] {
+        let sd = s.covariance[(2, 2)].sqrt();
+        assert!((s.estimate[2] - s.mean[2].exp()).abs() < 1e-15 * s.estimate[2].max(1.0));
+        assert_eq!(s.sigma[2], Transform::Log.std_to_external(s.mean[2], sd));
+        assert_eq!((s.estimate[0], s.sigma[0]), (s.mean[0], s.covariance[(0, 0)].sqrt()));
+    }
+}

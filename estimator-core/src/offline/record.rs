@@ -7,7 +7,7 @@ use crate::error::EstimatorError;
 use crate::filter::{InputOf, KalmanFilter, NoiseOf};
 use crate::gate::Gate;
 use crate::kernel::Innovation;
-use crate::model::{NamedVector, Observation};
+use crate::model::{NamedVector, Observation, Transform};
 use nalgebra::{SMatrix, SVector};
 
 /// The filter's moments at one time, after the updates at that time: the mean's `M` components and
@@ -61,6 +61,9 @@ pub struct Recording<const M: usize, const N: usize> {
     pub names: [&'static str; N],
     /// The filter's chart: how means are moved and compared (angles wrapped, rotations turned).
     pub chart: Chart<M, N>,
+    /// How each mean component is held (theta for a `#[positive]` or `#[bounded]` parameter):
+    /// what maps a recorded or smoothed mean back to its own units.
+    pub transforms: [Transform; M],
     /// The filtered moments, one per time.
     pub points: Vec<Point<M, N>>,
     /// The predicts between them.
@@ -96,6 +99,7 @@ where
         let recording = Recording {
             names: <K::Tangent as NamedVector<N>>::NAMES,
             chart: K::CHART,
+            transforms: core::array::from_fn(K::component_transform),
             points: vec![first],
             transitions: Vec::new(),
             innovations: Vec::new(),

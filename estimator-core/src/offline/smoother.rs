@@ -18,16 +18,37 @@ use nalgebra::{SMatrix, SVector};
 pub struct Smoothed<const M: usize, const N: usize> {
     /// Time [s].
     pub time: f64,
-    /// The smoothed mean.
+    /// The smoothed mean in the filter's own coordinates (theta for a `#[positive]` or
+    /// `#[bounded]` parameter), as [`KalmanFilter::mean`](crate::KalmanFilter::mean).
     pub mean: SVector<f64, M>,
-    /// The smoothed covariance.
+    /// The smoothed covariance on the tangent space, in those coordinates.
     pub covariance: SMatrix<f64, N, N>,
+    /// The smoothed mean in every component's own units (k, not theta), as
+    /// [`KalmanFilter::estimate`](crate::KalmanFilter::estimate).
+    pub estimate: SVector<f64, M>,
+    /// The standard deviations in every degree of freedom's own units, as
+    /// [`KalmanFilter::std`](crate::KalmanFilter::std): a transformed parameter's mapped from
+    /// theta's ([`Transform::std_to_external`](crate::Transform::std_to_external)).
+    pub sigma: SVector<f64, N>,
 }
 
 impl<const M: usize, const N: usize> Smoothed<M, N> {
-    /// The standard deviations, the square roots of the covariance's diagonal.
+    /// The standard deviations in their own units ([`sigma`](Self::sigma)).
     pub fn std(&self) -> SVector<f64, N> {
-        self.covariance.diagonal().map(f64::sqrt)
+        self.sigma
+    }
+
+    fn new(recording: &Recording<M, N>, time: f64, mean: SVector<f64, M>, covariance: SMatrix<f64, N, N>) -> Self {
+        let transform = |i: usize| recording.transforms[i];
+        let estimate = SVector::from_fn(|i, _| transform(i).to_external(mean[i]));
+        let sigma = SVector::from_fn(|t, _| {
+            let sd = covariance[(t, t)].max(0.0).sqrt();
+            match recording.chart.plain_index(t) {
+                Some(i) => transform(i).std_to_external(mean[i], sd),
+                None => sd,
+            }
+        });
+        Smoothed { time, mean, covariance, estimate, sigma }
     }
 }
 
@@ -41,7 +62,7 @@ pub fn smooth<const M: usize, const N: usize>(
     let Some(last) = points.last() else {
         return Ok(Vec::new());
     };
-    let mut out = vec![Smoothed { time: last.time, mean: last.mean, covariance: last.covariance }];
+    let mut out = vec![Smoothed::new(recording, last.time, last.mean, last.covariance)];
     for (k, t) in recording.transitions.iter().enumerate().rev() {
         let filtered = &points[k];
         let next = &out[out.len() - 1];
@@ -52,7 +73,7 @@ pub fn smooth<const M: usize, const N: usize>(
         let mean = recording.chart.boxplus(&filtered.mean, &(c * step));
         let p = filtered.covariance + c * (next.covariance - t.covariance) * c.transpose();
         let covariance = (p + p.transpose()) * 0.5;
-        out.push(Smoothed { time: filtered.time, mean, covariance });
+        out.push(Smoothed::new(recording, filtered.time, mean, covariance));
     }
     out.reverse();
     Ok(out)
