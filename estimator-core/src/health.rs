@@ -191,19 +191,8 @@ impl<const N: usize> Health<N> {
     /// Counts a measurement of `observation` the filter refused as invalid (not finite, a
     /// singular S, a non-finite result).
     pub fn refused(&mut self, observation: &'static str) {
-        if let Some(s) = self.streams.iter_mut().find(|s| s.observation == observation) {
-            s.refused += 1;
-        } else {
-            self.streams.push(StreamSums {
-                observation,
-                outputs: Vec::new(),
-                nis_sum: 0.0,
-                nis_n: 0,
-                fused: 0,
-                gated: 0,
-                refused: 1,
-            });
-        }
+        // Its outputs' names are filled in by the stream's first innovation.
+        self.stream(observation, &[], &[]).refused += 1;
     }
 
     /// Looks at the filter after a step: the smallest sigma each parameter reached, the repairs.
