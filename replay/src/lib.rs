@@ -24,6 +24,7 @@
 
 pub mod error;
 pub mod outputs;
+mod recovery;
 pub mod replay;
 pub mod source;
 pub mod streams;

@@ -5,6 +5,7 @@
 
 use crate::error::ReplayError;
 use crate::outputs::{Decimator, Outputs, finish, line};
+use crate::recovery::Recovery;
 use crate::source::Table;
 use crate::streams::{
     Ahead, InputStream, KeyTable, ObservationSource, ObservationStream, Outcome, StreamReport, TruthStream,
@@ -24,24 +25,30 @@ use std::sync::atomic::{AtomicU64, Ordering};
 /// always microseconds or nanoseconds given as seconds.
 pub const MAX_TIME: f64 = 8_589_934_592.0; // 2^33 s, the year 2242 in Unix time
 
-/// What to do when a stream's measurements have all been gated for a while: the filter is surer
-/// than it should be and would otherwise never take a measurement again.
+/// What to do when a stream's measurements, or one key's (a landmark's), have all been gated for
+/// a while: the filter is surer than it should be and would never take them again, or the
+/// measurements are wrong. Recovery tries a candidate beside the filter and adopts it only on
+/// consistent evidence (the `recovery` module's trial).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Lockout {
-    /// How long every measurement of a stream must have been gated [s] ...
+    /// How long every measurement of a stream or key must have been gated [s] ...
     pub after: f64,
     /// ... and how many at least, before it counts as a lockout.
     pub min_gated: usize,
-    /// The recovery: the variance of every state (not the parameters) is multiplied by this,
-    /// keeping the correlations; repeated after each further `after` seconds of lockout. 1 only
-    /// reports the lockout.
+    /// The candidate's widening: the variance of every degree of freedom, parameters included,
+    /// multiplied by this (keeping the correlations), and by its square, cube, ... for each
+    /// further candidate of the same lockout. 1 only reports the lockout.
     pub inflation: f64,
+    /// The measurements of evidence: a candidate relocalises on this many of the stream's
+    /// measurements, then is tested on as many more, of which it must take at least 80 %, and a
+    /// fifth of them more than the filter does, to replace the filter.
+    pub evidence: usize,
 }
 
 impl Default for Lockout {
-    /// 5 s and 5 gated measurements; variances times 25 (sigmas times 5).
+    /// 5 s and 5 gated measurements; variances times 25 (sigmas times 5); 5 measurements of evidence.
     fn default() -> Self {
-        Lockout { after: 5.0, min_gated: 5, inflation: 25.0 }
+        Lockout { after: 5.0, min_gated: 5, inflation: 25.0, evidence: 5 }
     }
 }
 
@@ -133,6 +140,9 @@ impl Settings {
             if !(1.0..=1e6).contains(&l.inflation) {
                 return bad("lockout.inflation", format!("{:e} must be between 1 and 1e6", l.inflation));
             }
+            if !(1..=1000).contains(&l.evidence) {
+                return bad("lockout.evidence", format!("{} must be between 1 and 1000 measurements", l.evidence));
+            }
         }
         if let Some(t) = self.start
             && !(t.is_finite() && t.abs() < MAX_TIME)
@@ -149,14 +159,19 @@ impl Settings {
     }
 }
 
-/// One lockout: when every measurement of a stream began to be gated, when it was detected, how
-/// often the covariance was inflated, and when a measurement was accepted again (`None`: never).
+/// One lockout: of which stream (or `<stream> key <id>`), when all its measurements began to be
+/// gated, when it was detected, how many candidates were tried and how many of them the
+/// measurements contradicted, what the adopted one had admitted and how far it moved the
+/// states (in their sigmas before), and when it ended (`None`: never).
 #[derive(Debug, Clone, PartialEq)]
 pub struct LockoutSpan {
     pub stream: String,
     pub start: f64,
     pub detected: f64,
     pub inflations: usize,
+    pub refused: usize,
+    pub admitted: usize,
+    pub jump: Option<f64>,
     pub end: Option<f64>,
 }
 
@@ -416,17 +431,26 @@ impl fmt::Display for Report {
         // Times from the start: logs often carry Unix times, unreadable at a glance.
         let t0 = self.span.0;
         for l in &self.lockouts {
-            // Without an inflation the lockout ends by itself (a measurement passed): not a recovery.
-            let ended = if l.inflations > 0 { "recovered" } else { "ended" };
+            // Recovered: a candidate replaced the filter. A lockout that ends by itself (a
+            // measurement passed the filter's own gate) is not a recovery.
+            let ended = if l.jump.is_some() { "recovered" } else { "ended" };
             let never = if l.inflations > 0 { "NEVER RECOVERED" } else { "NEVER ENDED" };
-            let end = l.end.map_or(never.to_string(), |e| format!("{ended} at +{:.1} s", e - t0));
+            let mut end = l.end.map_or(never.to_string(), |e| format!("{ended} at +{:.1} s", e - t0));
+            if let Some(jump) = l.jump {
+                end.push_str(&format!(
+                    " by a candidate that took {} measurements, moving the states {jump:.1} sigma",
+                    l.admitted
+                ));
+            }
             writeln!(
                 f,
-                "  LOCKOUT {}: every measurement gated from +{:.1} s, detected +{:.1} s, covariance inflated {} time(s), {end}",
+                "  LOCKOUT {}: every measurement gated from +{:.1} s, detected +{:.1} s, {} candidate(s) tried, {} \
+                 refused as inconsistent with the measurements, {end}",
                 l.stream,
                 l.start - t0,
                 l.detected - t0,
-                l.inflations
+                l.inflations,
+                l.refused
             )?;
         }
         if self.repairs > 0 {
@@ -628,7 +652,8 @@ where
         let truth_columns: Vec<usize> =
             self.truth.as_ref().map_or(Vec::new(), |t| t.cols.iter().map(|c| c.0).collect());
         let health = Health::new(&self.ekf);
-        let mut state = LoopState::<M, N>::new(&truth_columns, self.observations.len(), &K::CHART, health);
+        let mut recovery = Recovery::<K>::new(settings.lockout);
+        let mut state = LoopState::<M, N>::new(&truth_columns, &K::CHART, health);
         let mut command = InputOf::<K, NX, NU, NP, M, N>::from_vector(&SVector::zeros());
         let mut input_rows = 0usize;
         // Before the first input row the input is zero; the summary says until when.
@@ -747,7 +772,7 @@ where
                             ahead_ekf,
                             None,
                             "",
-                            state.locked(),
+                            recovery.locked(),
                         )?;
                     }
                 }
@@ -765,6 +790,7 @@ where
             looked = None;
             advance_filter(&mut self.ekf, &command, t - now, settings.max_step)
                 .map_err(|e| failed(&self, "predict", e))?;
+            recovery.advance(|c| advance_filter(c, &command, t - now, settings.max_step));
             now = t;
             match source {
                 Source::Observation(k) => {
@@ -774,7 +800,9 @@ where
                         let r = self.observations[k].report();
                         (r.label.clone(), r.observation)
                     };
-                    let recovered = state.after_update(k, &label, t, &outcome, settings.lockout);
+                    let recovered = recovery
+                        .after_update(&mut self.ekf, self.observations[k].as_mut(), k, &label, key, t, &outcome)
+                        .is_some();
                     record_params::<K, NX, NU, NP, M, N>(&mut params, &self.ekf, t, Self::TANGENT_PARAMS);
                     count_row(&mut rows, settings.max_rows)?;
                     if let Some((p, w)) = &mut csv {
@@ -793,16 +821,10 @@ where
                             &self.ekf,
                             nis,
                             gate,
-                            state.locked(),
+                            recovery.locked(),
                         )?;
                     }
-                    if recovered && let Some(l) = settings.lockout.filter(|l| l.inflation > 1.0) {
-                        // The states' degrees of freedom.
-                        let factor =
-                            SVector::<f64, N>::from_fn(|i, _| if i < Self::TANGENT_PARAMS { l.inflation } else { 1.0 });
-                        self.ekf
-                            .inflate_covariance(&K::Tangent::from_vector(&factor))
-                            .map_err(|e| failed(&self, "lockout recovery", e))?;
+                    if recovered {
                         count_row(&mut rows, settings.max_rows)?;
                         if let Some((p, w)) = &mut csv {
                             write_row::<K, NX, NU, NP, M, N>(
@@ -815,7 +837,7 @@ where
                                 &self.ekf,
                                 None,
                                 "",
-                                true,
+                                recovery.locked(),
                             )?;
                         }
                     }
@@ -888,7 +910,7 @@ where
             streams: report_streams,
             score: state.finish(&names),
             truth_columns,
-            lockouts: state.lockouts,
+            lockouts: recovery.spans,
             lockout_detection: settings.lockout.is_some(),
             repairs: self.ekf.covariance_repairs(),
             health: state.health.report(),
@@ -1080,7 +1102,7 @@ fn plot_parameters(
     outputs.draw("parameters.svg", || estimator_plots::bands_svg(&panels))
 }
 
-/// Scoring and lockout bookkeeping of one run.
+/// Scoring of one run, and its health monitor.
 struct LoopState<const M: usize, const N: usize> {
     truth_columns: Vec<usize>,
     /// The degrees of freedom the truth has, as a mask over the tangent space (a rotation's
@@ -1099,15 +1121,11 @@ struct LoopState<const M: usize, const N: usize> {
     truth_before_start: usize,
     unscored: usize,
     first_unscored: Option<u64>,
-    /// Per stream: since when, and how many, measurements have all been gated.
-    gated_since: Vec<Option<(f64, usize)>>,
-    open: Vec<Option<usize>>,
-    lockouts: Vec<LockoutSpan>,
     health: Health<N>,
 }
 
 impl<const M: usize, const N: usize> LoopState<M, N> {
-    fn new(truth_columns: &[usize], streams: usize, chart: &estimator_core::Chart<M, N>, health: Health<N>) -> Self {
+    fn new(truth_columns: &[usize], chart: &estimator_core::Chart<M, N>, health: Health<N>) -> Self {
         let scored = chart.tangent_mask(&std::array::from_fn(|i| truth_columns.contains(&i)));
         let dof = scored.iter().filter(|&&s| s).count().max(1) as f64;
         let rotations: Vec<(usize, usize)> = chart.rotations().filter(|&(t, _)| scored[t]).collect();
@@ -1125,54 +1143,7 @@ impl<const M: usize, const N: usize> LoopState<M, N> {
             truth_before_start: 0,
             unscored: 0,
             first_unscored: None,
-            gated_since: vec![None; streams],
-            open: vec![None; streams],
-            lockouts: Vec::new(),
             health,
-        }
-    }
-
-    fn locked(&self) -> bool {
-        self.open.iter().any(Option::is_some)
-    }
-
-    /// Books an update; `true` when a lockout was detected now and the recovery is due.
-    fn after_update(&mut self, k: usize, label: &str, t: f64, outcome: &Outcome, lockout: Option<Lockout>) -> bool {
-        match outcome {
-            Outcome::Accepted { .. } => {
-                self.gated_since[k] = None;
-                if let Some(i) = self.open[k].take() {
-                    self.lockouts[i].end = Some(t);
-                }
-                false
-            }
-            Outcome::Gated { .. } => {
-                let since = self.gated_since[k].get_or_insert((t, 0));
-                since.1 += 1;
-                let Some(l) = lockout else { return false };
-                let recovery = l.inflation > 1.0;
-                let (first, count) = *since;
-                if t - first < l.after || count < l.min_gated {
-                    return false;
-                }
-                // Restart the clock: if still locked out after another `after`, inflate again.
-                self.gated_since[k] = Some((t, 0));
-                match self.open[k] {
-                    Some(i) => self.lockouts[i].inflations += usize::from(recovery),
-                    None => {
-                        self.lockouts.push(LockoutSpan {
-                            stream: label.to_string(),
-                            start: first,
-                            detected: t,
-                            inflations: usize::from(recovery),
-                            end: None,
-                        });
-                        self.open[k] = Some(self.lockouts.len() - 1);
-                    }
-                }
-                true
-            }
-            Outcome::Invalid(_) => false,
         }
     }
 

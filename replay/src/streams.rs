@@ -252,6 +252,9 @@ where
     fn set_gate(&mut self, probability: Option<f64>);
     /// Updates the filter with the measurement ahead, through `health` (which records it).
     fn update(&mut self, ekf: &mut K, health: &mut Health<N>) -> Outcome;
+    /// Tries the measurement ahead on another filter (a recovery's candidate), through the same
+    /// gate, booking nothing: `Some(true)` accepted, `Some(false)` gated, `None` invalid.
+    fn try_update(&self, ekf: &mut K) -> Option<bool>;
     fn report(&mut self) -> &mut StreamReport;
     fn table_size(&self) -> u64;
 }
@@ -382,6 +385,20 @@ where
                 self.report.first_invalid.get_or_insert(reason.clone());
                 Outcome::Invalid(reason)
             }
+        }
+    }
+
+    fn try_update(&self, ekf: &mut K) -> Option<bool> {
+        let (_, z, d, _) = self.ahead.as_ref()?;
+        let (z, d) = (O::from_vector(z), O::Data::from_vector(d));
+        let result = match self.gate {
+            Some(gate) => ekf.update_gated(&z, &d, gate),
+            None => ekf.update(&z, &d),
+        };
+        match result {
+            Ok(_) => Some(true),
+            Err(EstimatorError::Gated { .. }) => Some(false),
+            Err(_) => None,
         }
     }
 

@@ -160,6 +160,7 @@ impl RunConfig {
                 after: self.lockout.after,
                 min_gated: self.lockout.min_gated,
                 inflation: self.lockout.inflation,
+                ..Lockout::default()
             }),
             max_step: Some(self.max_step),
             max_gap: self.max_gap,

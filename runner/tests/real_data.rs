@@ -79,7 +79,8 @@ fn an_overconfident_filter_locks_out_and_the_recovery_brings_it_back() {
     assert!(format!("{lost}").contains("NEVER ENDED"));
     let kept = run(&robot(3), &tight, false, None).expect("runs");
     assert!(!kept.lockouts.is_empty());
-    assert!(kept.lockouts.iter().all(|l| l.end.is_some() && l.inflations >= 1), "{:?}", kept.lockouts);
+    assert!(kept.lockouts.iter().all(|l| l.end.is_some()), "{:?}", kept.lockouts);
+    assert!(kept.lockouts.iter().any(|l| l.jump.is_some() && l.admitted >= 5), "{:?}", kept.lockouts);
     assert!(position_rmse(&kept) < 0.35, "RMSE {}", position_rmse(&kept));
 }
 
@@ -479,4 +480,79 @@ fn a_recording_both_plain_and_gzipped_is_an_error_not_a_silent_choice() {
     let err = run(&Layout::Mrclam { dir: dir.clone(), robot: 1 }, &RunConfig::default(), false, None).unwrap_err();
     assert!(err.to_string().contains("Robot1_Odometry.dat.gz is there too"), "{err}");
     std::fs::remove_dir_all(dir).ok();
+}
+
+/// MRCLAM Dataset 6 copied to a temporary folder, with robot `r`'s landmark sightings between
+/// `from` and `from + seconds` (from its first measurement) given another landmark's barcode.
+fn wrong_id_burst(name: &str, r: u32, from: f64, seconds: f64) -> Layout {
+    use std::io::Read;
+    let dir = temp_dir(name);
+    for entry in std::fs::read_dir(data("mrclam6")).expect("dir").flatten() {
+        std::fs::copy(entry.path(), dir.join(entry.file_name())).expect("copy");
+    }
+    let barcodes: Vec<(u32, u32)> = std::fs::read_to_string(data("mrclam6/Barcodes.dat"))
+        .expect("barcodes")
+        .lines()
+        .filter(|l| !l.starts_with('#'))
+        .filter_map(|l| {
+            let mut f = l.split_whitespace().map(|v| v.parse::<u32>());
+            Some((f.next()?.ok()?, f.next()?.ok()?))
+        })
+        .collect();
+    // Landmarks are subjects 6 to 20; each burst sighting takes the barcode of the landmark five on.
+    let landmarks: Vec<u32> = barcodes.iter().filter(|(s, _)| *s >= 6).map(|(_, b)| *b).collect();
+    let file = format!("Robot{r}_Measurement.dat.gz");
+    let mut text = String::new();
+    flate2::read::GzDecoder::new(std::fs::File::open(data("mrclam6").join(&file)).expect("open"))
+        .read_to_string(&mut text)
+        .expect("gzip");
+    let mut first = None;
+    let mut out = String::new();
+    for line in text.lines() {
+        let mut fields: Vec<String> = line.split_whitespace().map(str::to_string).collect();
+        if !line.starts_with('#') && fields.len() == 4 {
+            let t: f64 = fields[0].parse().expect("time");
+            let t0 = *first.get_or_insert(t);
+            let barcode: u32 = fields[1].parse().expect("barcode");
+            if t - t0 >= from
+                && t - t0 < from + seconds
+                && let Some(i) = landmarks.iter().position(|&b| b == barcode)
+            {
+                fields[1] = landmarks[(i + 5) % landmarks.len()].to_string();
+            }
+            out.push_str(&fields.join("\t"));
+        } else {
+            out.push_str(line);
+        }
+        out.push('\n');
+    }
+    std::fs::remove_file(dir.join(&file)).expect("remove");
+    std::fs::write(dir.join(format!("Robot{r}_Measurement.dat")), out).expect("write");
+    Layout::Mrclam { dir, robot: r }
+}
+
+/// Ten seconds of sightings given the wrong landmark's barcode (each landmark's taken by the one
+/// five on), on every robot at three times: the recovery's candidates relocalise on the burst but
+/// fail the test that spans the good sightings after it, so the run ends as it would without
+/// recovery (the inflate-and-admit recovery of before took robot 4 at +400 s from 0.27 m to 0.79 m).
+#[test]
+fn a_burst_of_wrong_ids_is_not_readmitted_by_the_recovery() {
+    let mut refused = 0;
+    for r in 1..=5 {
+        for from in [200.0, 400.0, 600.0] {
+            let layout = wrong_id_burst(&format!("burst{r}-{from}"), r, from, 10.0);
+            let with = run(&layout, &RunConfig::default(), false, None).expect("runs");
+            let mut off = RunConfig::default();
+            off.lockout.inflation = 1.0;
+            let without = run(&layout, &off, false, None).expect("runs");
+            let (a, b) = (position_rmse(&with), position_rmse(&without));
+            assert!(a <= 1.15 * b, "robot {r} from +{from} s: RMSE {a:.3} with recovery, {b:.3} without\n{with}");
+            refused += with.lockouts.iter().map(|l| l.refused).sum::<usize>();
+            if let Layout::Mrclam { dir, .. } = layout {
+                std::fs::remove_dir_all(dir).ok();
+            }
+        }
+    }
+    // Candidates were tried on the bursts and refused, not merely never opened.
+    assert!(refused > 0);
 }
