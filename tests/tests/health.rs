@@ -156,3 +156,80 @@ fn a_bearing_without_angle_and_a_parameter_the_log_never_sees_are_named() {
     assert!(s[0].starts_with("d: ") && s[0].contains("d is not observed in this log"), "{s:?}");
     assert!(wrapped.items.iter().all(|i| !i.subject.starts_with("Wrapped") || !i.suspect()));
 }
+
+/// Each item's figure against its closed form, from innovations made up for it: what the report
+/// says is what was fed, not only whether it is suspect.
+#[test]
+fn each_item_reports_its_closed_form_figure() {
+    use estimator_core::Innovation;
+    use estimator_core::nalgebra::{SMatrix, SVector};
+    let ekf = TurnEkf::new(TurnEkfInit {
+        mean: TurnEkfAugmented { x: 0.0, y: 0.0, phi: 0.0, d: 0.3 },
+        std: TurnEkfAugmented { x: 0.05, y: 0.05, phi: 0.02, d: 0.1 },
+        process_noise: ProcessNoise::default(),
+        input_noise: InputNoise::default(),
+        params: TurnParams::default(),
+        noise: TurnNoise { plain: Plain { bearing: 0.02 }, wrapped: Wrapped { bearing: 0.02 }, range: Range { range: 0.1 } },
+    })
+    .expect("valid");
+    let item = |report: &HealthReport, subject: &str, starts: &str| {
+        report
+            .items
+            .iter()
+            .find(|i| i.subject == subject && i.finding.starts_with(starts))
+            .unwrap_or_else(|| panic!("no {subject} item starting {starts:?} in\n{report}"))
+            .clone()
+    };
+    let innovation = |r: f64, s: f64| Innovation::<1> {
+        residual: SVector::from([r]),
+        covariance: SMatrix::from([[s * s]]),
+        nis: r * r / (s * s),
+    };
+    // 80 residuals alternating +3 and -1 with S = 4: e = r / 2 alternates +1.5 and -0.5, so the
+    // bias is +0.5 sigma (4.5 of its standard errors), the variance 1, and the lag-one
+    // autocorrelation -1. NIS alternates 2.25 and 0.25: mean 1.25, inside a factor of 2 of 1.
+    let mut health = Health::new(&ekf);
+    for k in 0..80 {
+        health.innovation::<Plain, 3, 1, 1, 2>(&innovation(if k % 2 == 0 { 3.0 } else { -1.0 }, 2.0), true);
+    }
+    let report = health.report();
+    let bias = item(&report, "Plain.bearing", "innovation bias");
+    assert_eq!(bias.finding, "innovation bias +0.500 sigma");
+    assert!(bias.suspect(), "{bias:?}");
+    let rho = item(&report, "Plain.bearing", "lag-one");
+    assert_eq!(rho.finding, "lag-one autocorrelation -1.000");
+    assert!(rho.suspect());
+    let nis = item(&report, "Plain", "NIS mean");
+    assert!(nis.finding.starts_with("NIS mean 1.250 over 80 innovations"), "{}", nis.finding);
+    assert!(!nis.suspect());
+    // Residuals of 2 pi + 0.01 and of 4 with a sigma of 0.1: beyond pi, one near a turn.
+    health.innovation::<Plain, 3, 1, 1, 2>(&innovation(std::f64::consts::TAU + 0.01, 0.1), false);
+    health.innovation::<Plain, 3, 1, 1, 2>(&innovation(4.0, 0.1), false);
+    for _ in 0..3 {
+        health.refused("Plain");
+    }
+    let report = health.report();
+    let turns = item(&report, "Plain.bearing", "2 of 82 innovations beyond pi");
+    assert!(turns.finding.ends_with("(1 within 3 sigma of a turn)"), "{}", turns.finding);
+    assert!(!turns.suspect(), "2 < 3");
+    let refused = item(&report, "Plain", "5 of 85 measurements refused");
+    assert_eq!(refused.finding, "5 of 85 measurements refused (2 gated, 3 invalid, 5.9 %)");
+    assert!(refused.suspect());
+    // d's sigma is its prior's until the filter says otherwise; then the ratio is P's.
+    assert_eq!(item(&report, "d", "sigma").finding, "sigma fell to 100 % of its prior's at least");
+    let mut narrower = ekf.clone();
+    let mut p = *narrower.covariance();
+    p[(3, 3)] *= 0.25;
+    narrower.set_covariance(p).expect("valid");
+    health.filter(&narrower);
+    let d = item(&health.report(), "d", "sigma");
+    assert_eq!(d.finding, "sigma fell to 50 % of its prior's at least");
+    assert!(!d.suspect());
+    // Truth rows: 2 of 100 beyond the 99.99 % quantile for 3 dof (21.1).
+    for k in 0..100 {
+        health.truth(k as f64, if k == 10 || k == 20 { 30.0 } else { 3.0 }, 3);
+    }
+    let truth = item(&health.report(), "truth", "2 of 100 rows");
+    assert!(truth.finding.ends_with("for 3 dof, between t = 10 s and 20 s"), "{}", truth.finding);
+    assert!(truth.suspect() && truth.cause.as_deref().is_some_and(|c| c.contains("the filter, not the truth")));
+}
