@@ -10,6 +10,8 @@ use estimator_core::{Ekf, EstimatorError, Filter, Gate, Innovation, NamedVector,
 use estimator_core::{InputNoise, ProcessNoise};
 use models::unicycle::*;
 use std::f64::consts::PI;
+use std::io::Write;
+use std::path::Path;
 
 /// Degrees to radians.
 pub fn deg(d: f64) -> f64 {
@@ -540,4 +542,64 @@ pub fn table(runs: &[Run]) -> String {
         ));
     }
     out
+}
+
+/// Writes the run's inputs (`time,v,omega`) and lidar (`time,range,bearing,xa,ya`) as CSV files in `dir`.
+pub fn write_log(data: &Data, dir: &Path) -> std::io::Result<()> {
+    let sim = &data.sim;
+    let mut inputs = std::io::BufWriter::new(std::fs::File::create(dir.join("inputs.csv"))?);
+    writeln!(inputs, "time,v,omega")?;
+    for (k, u) in sim.inputs.iter().enumerate() {
+        writeln!(inputs, "{:.6},{:.17e},{:.17e}", k as f64 * sim.dt, u.v, u.omega)?;
+    }
+    let mut lidar = std::io::BufWriter::new(std::fs::File::create(dir.join("lidar.csv"))?);
+    writeln!(lidar, "time,range,bearing,xa,ya")?;
+    for m in &data.measurements {
+        writeln!(
+            lidar,
+            "{:.6},{:.17e},{:.17e},{},{}",
+            m.step as f64 * sim.dt,
+            m.z.range,
+            m.z.bearing,
+            m.data.xa,
+            m.data.ya
+        )?;
+    }
+    Ok(())
+}
+
+/// Case 2's filter started `heading_error` off its true heading (with the lecture's 1 degree
+/// sigma: an overconfident start), replayed through `estimator-replay` from the CSV files of the
+/// run written to `dir`, with `settings`: whether it converged (the final position within
+/// 0.1 m, the bias within 3 sigma).
+pub fn converges_through_replay(
+    data: &Data,
+    dir: &Path,
+    heading_error: f64,
+    settings: estimator_replay::Settings,
+) -> Result<bool, Box<dyn std::error::Error>> {
+    write_log(data, dir)?;
+    let (s, x0) = (&data.scenario, data.sim.truth[0]);
+    let tuning = Tuning::lecture();
+    let (sx, sy, sphi) = tuning.pose_std;
+    let ekf = BiasEkf::new(BiasEkfInit {
+        mean: BiasEkfAugmented { x: x0.x, y: x0.y, phi: x0.phi + heading_error, b: tuning.bias_mean },
+        std: BiasEkfAugmented { x: sx, y: sy, phi: sphi, b: tuning.bias_std },
+        process_noise: ProcessNoise::PerStepRate(BiasEkfAugmented { b: tuning.bias_drift, ..Default::default() }),
+        input_noise: InputNoise::PerSample(s.input_std),
+        params: UnicycleParams { b: 0.0, d: s.lidar_offset },
+        noise: UnicycleNoise { range_bearing: s.lidar_std },
+    })?;
+    let report = estimator_replay::Replay::new(ekf)
+        .inputs(dir.join("inputs.csv"))?
+        .observation::<RangeBearing, 2, 2>(dir.join("lidar.csv"))?
+        .settings(settings)
+        .run(None)?;
+    let last = data.sim.truth.last().expect("truth");
+    let (x, _) = report.get("x").expect("x");
+    let (y, _) = report.get("y").expect("y");
+    let (b, sb) = report.get("b").expect("b");
+    let bias = data.sim.params.last().expect("params").b;
+    let e = ((x - last.x).powi(2) + (y - last.y).powi(2)).sqrt();
+    Ok(e < 0.1 && (b - bias).abs() < 3.0 * sb)
 }

@@ -17,8 +17,10 @@ use std::collections::BTreeMap;
 /// and below which it is dropped as contradicted.
 const ADOPT_SHARE: f64 = 0.8;
 const DROP_SHARE: f64 = 0.5;
-/// A candidate whose test decides nothing within this many times `after` is dropped.
+/// A candidate whose test decides nothing within this many times `after` is dropped, and one
+/// that has not relocalised within this many.
 const TRIAL_LIMIT: usize = 4;
+const RELOCALISATION_LIMIT: usize = 8;
 
 /// A widened copy of the filter on trial, for the lockout `span` of stream `stream`.
 struct Candidate<K> {
@@ -30,8 +32,12 @@ struct Candidate<K> {
     tried: usize,
     accepted: usize,
     filter_accepted: usize,
-    /// When the test began.
+    /// When the relocalisation and the test began, the relocalisation's run of measurements that
+    /// would have passed the gate, and the measurements tested.
+    started: Option<f64>,
+    streak: usize,
     test_from: Option<f64>,
+    tested: usize,
 }
 
 /// The bookkeeping of every stream's and key's lockouts, and the candidate on trial.
@@ -43,14 +49,29 @@ pub(crate) struct Recovery<K> {
     open: BTreeMap<(usize, Option<i64>), usize>,
     pub(crate) spans: Vec<LockoutSpan>,
     candidate: Option<Candidate<K>>,
+    /// The filter's variances at the start, per degree of freedom.
+    prior: Vec<f64>,
 }
 
 /// A candidate that replaced the filter: the recovery's row of the estimates.
 pub(crate) struct Adopted;
 
 impl<K> Recovery<K> {
-    pub(crate) fn new(lockout: Option<Lockout>) -> Self {
-        Recovery { lockout, gated_since: BTreeMap::new(), open: BTreeMap::new(), spans: Vec::new(), candidate: None }
+    pub(crate) fn new<const NX: usize, const NU: usize, const NP: usize, const M: usize, const N: usize>(
+        filter: &K,
+        lockout: Option<Lockout>,
+    ) -> Self
+    where
+        K: KalmanFilter<NX, NU, NP, M, N>,
+    {
+        Recovery {
+            lockout,
+            gated_since: BTreeMap::new(),
+            open: BTreeMap::new(),
+            spans: Vec::new(),
+            candidate: None,
+            prior: filter.covariance().diagonal().iter().copied().collect(),
+        }
     }
 
     /// Whether some lockout is open.
@@ -90,7 +111,7 @@ impl<K> Recovery<K> {
         K: KalmanFilter<NX, NU, NP, M, N>,
     {
         let adopted = self.trial(filter, source, k, outcome, t);
-        let keys = [None, key.map(Some)].into_iter().flatten().map(|key| (k, key));
+        let keys = [Some(None), key.map(Some)].into_iter().flatten().map(|key| (k, key));
         match outcome {
             Outcome::Accepted { .. } => {
                 for id in keys {
@@ -157,9 +178,17 @@ impl<K> Recovery<K> {
         K: KalmanFilter<NX, NU, NP, M, N>,
     {
         let tries = self.spans[span].inflations as i32 + 1;
-        let factor = inflation.powi(tries).min(1e12);
+        let widest = inflation.powi(tries).min(1e12);
+        // A parameter is widened at most to its prior's variance times `inflation`: a gyro bias
+        // widened like the pose, 25^n, would make every step between two measurements a guess.
+        let states = NX - (M - N);
+        let p = filter.covariance();
+        let factor = SVector::<f64, N>::from_fn(|i, _| {
+            let (now, prior) = (p[(i, i)], self.prior.get(i).copied().unwrap_or(0.0));
+            if i < states || now <= 0.0 { widest } else { widest.min((prior * inflation / now).max(1.0)) }
+        });
         let mut candidate = filter.clone();
-        if candidate.inflate_covariance(&K::Tangent::from_vector(&SVector::repeat(factor))).is_ok() {
+        if candidate.inflate_covariance(&K::Tangent::from_vector(&factor)).is_ok() {
             self.spans[span].inflations += 1;
             self.candidate = Some(Candidate {
                 filter: candidate,
@@ -168,7 +197,10 @@ impl<K> Recovery<K> {
                 tried: 0,
                 accepted: 0,
                 filter_accepted: 0,
+                started: None,
+                streak: 0,
                 test_from: None,
+                tested: 0,
             });
         }
     }
@@ -187,16 +219,26 @@ impl<K> Recovery<K> {
         K: KalmanFilter<NX, NU, NP, M, N>,
     {
         let c = self.candidate.as_mut()?;
-        let taken = source.try_update(&mut c.filter);
+        // The candidate relocalises on every measurement, ungated (a gate on a filter that far off
+        // refuses what it needs), until `evidence` of its stream's in a row would have passed the
+        // gate and `after` seconds have gone by. A wide covariance takes almost anything, so
+        // these are no evidence. Then the test: the stream's next measurements through the gate,
+        // for as many and as long again; measurements that disagree with each other (wrong ids)
+        // fail it.
+        let (evidence, after) = self.lockout.map_or((5, 0.0), |l| (l.evidence.max(1), l.after));
+        let started = *c.started.get_or_insert(t);
+        let testing = c.streak >= evidence && t - started >= after;
+        let taken = source.try_update(&mut c.filter, testing);
         if c.stream != k || taken.is_none() {
             return None;
         }
-        // The first `evidence` measurements relocalise the widened candidate: a wide covariance
-        // takes almost anything, so they are no evidence. The next `evidence` are the test, once
-        // its covariance has shrunk: measurements that disagree with each other (wrong ids) fail it.
-        let evidence = self.lockout.map_or(5, |l| l.evidence.max(1));
         c.tried += 1;
-        if c.tried <= evidence {
+        if !testing {
+            c.streak = if taken == Some(true) { c.streak + 1 } else { 0 };
+            if t - started >= RELOCALISATION_LIMIT as f64 * after {
+                self.spans[c.span].refused += 1;
+                self.candidate = None;
+            }
             return None;
         }
         c.accepted += usize::from(taken == Some(true));
@@ -204,11 +246,11 @@ impl<K> Recovery<K> {
         // The test spans `after` seconds too: a burst of consistently wrong measurements (ids
         // permuted) can agree with each other, but not with the good ones that follow it.
         let from = *c.test_from.get_or_insert(t);
-        let after = self.lockout.map_or(0.0, |l| l.after);
-        if c.tried < 2 * evidence || t - from < after {
+        c.tested += 1;
+        if c.tested < evidence || t - from < after {
             return None;
         }
-        let tested = (c.tried - evidence) as f64;
+        let tested = c.tested as f64;
         let (share, filter_share) = (c.accepted as f64 / tested, c.filter_accepted as f64 / tested);
         let span = c.span;
         if share >= ADOPT_SHARE && share >= filter_share + 0.2 {
@@ -223,7 +265,10 @@ impl<K> Recovery<K> {
             s.admitted += c.accepted;
             s.jump = Some(jump);
             s.end = Some(t);
-            self.open.retain(|_, &mut i| i != span);
+            // The stream's other open lockouts (its keys') were the replaced filter's: they end too.
+            for (_, i) in self.open.extract_if(.., |id, _| id.0 == k) {
+                self.spans[i].end.get_or_insert(t);
+            }
             self.gated_since.retain(|id, _| id.0 != k);
             return Some(Adopted);
         }

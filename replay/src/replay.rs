@@ -39,9 +39,10 @@ pub struct Lockout {
     /// multiplied by this (keeping the correlations), and by its square, cube, ... for each
     /// further candidate of the same lockout. 1 only reports the lockout.
     pub inflation: f64,
-    /// The measurements of evidence: a candidate relocalises on this many of the stream's
-    /// measurements, then is tested on as many more, of which it must take at least 80 %, and a
-    /// fifth of them more than the filter does, to replace the filter.
+    /// The measurements of evidence: a candidate relocalises, ungated, until this many of the
+    /// stream's in a row would have passed the gate, then is tested on as many more through the
+    /// gate, of which it must take at least 80 %, and a fifth of them more than the filter does,
+    /// to replace the filter (both phases last `after` seconds at least).
     pub evidence: usize,
 }
 
@@ -652,7 +653,7 @@ where
         let truth_columns: Vec<usize> =
             self.truth.as_ref().map_or(Vec::new(), |t| t.cols.iter().map(|c| c.0).collect());
         let health = Health::new(&self.ekf);
-        let mut recovery = Recovery::<K>::new(settings.lockout);
+        let mut recovery = Recovery::new(&self.ekf, settings.lockout);
         let mut state = LoopState::<M, N>::new(&truth_columns, &K::CHART, health);
         let mut command = InputOf::<K, NX, NU, NP, M, N>::from_vector(&SVector::zeros());
         let mut input_rows = 0usize;

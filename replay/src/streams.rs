@@ -252,9 +252,10 @@ where
     fn set_gate(&mut self, probability: Option<f64>);
     /// Updates the filter with the measurement ahead, through `health` (which records it).
     fn update(&mut self, ekf: &mut K, health: &mut Health<N>) -> Outcome;
-    /// Tries the measurement ahead on another filter (a recovery's candidate), through the same
-    /// gate, booking nothing: `Some(true)` accepted, `Some(false)` gated, `None` invalid.
-    fn try_update(&self, ekf: &mut K) -> Option<bool>;
+    /// Tries the measurement ahead on another filter (a recovery's candidate), booking nothing:
+    /// through the gate if `gated` (`Some(true)`: accepted, `Some(false)`: gated), otherwise
+    /// fused whatever its NIS (`Some(true)`: it would have passed the gate). `None`: invalid.
+    fn try_update(&self, ekf: &mut K, gated: bool) -> Option<bool>;
     fn report(&mut self) -> &mut StreamReport;
     fn table_size(&self) -> u64;
 }
@@ -388,15 +389,16 @@ where
         }
     }
 
-    fn try_update(&self, ekf: &mut K) -> Option<bool> {
+    fn try_update(&self, ekf: &mut K, gated: bool) -> Option<bool> {
         let (_, z, d, _) = self.ahead.as_ref()?;
         let (z, d) = (O::from_vector(z), O::Data::from_vector(d));
-        let result = match self.gate {
+        let result = match self.gate.filter(|_| gated) {
             Some(gate) => ekf.update_gated(&z, &d, gate),
             None => ekf.update(&z, &d),
         };
+        let threshold = self.gate.and_then(|g| g.threshold(NZ).ok()).unwrap_or(f64::INFINITY);
         match result {
-            Ok(_) => Some(true),
+            Ok(innovation) => Some(innovation.nis <= threshold),
             Err(EstimatorError::Gated { .. }) => Some(false),
             Err(_) => None,
         }

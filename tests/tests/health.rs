@@ -169,7 +169,11 @@ fn each_item_reports_its_closed_form_figure() {
         process_noise: ProcessNoise::default(),
         input_noise: InputNoise::default(),
         params: TurnParams::default(),
-        noise: TurnNoise { plain: Plain { bearing: 0.02 }, wrapped: Wrapped { bearing: 0.02 }, range: Range { range: 0.1 } },
+        noise: TurnNoise {
+            plain: Plain { bearing: 0.02 },
+            wrapped: Wrapped { bearing: 0.02 },
+            range: Range { range: 0.1 },
+        },
     })
     .expect("valid");
     let item = |report: &HealthReport, subject: &str, starts: &str| {

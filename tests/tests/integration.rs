@@ -12,6 +12,7 @@ mod model_language;
 mod noise_units;
 mod offline;
 mod readme;
+mod recovery;
 mod rejection;
 mod robustness;
 mod rotation;

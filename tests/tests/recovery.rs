@@ -1,0 +1,31 @@
+//! The replay's lockout recovery on the lecture scenario without its stationary start: a heading
+//! prior 60 or 90 degrees off with the lecture's 1 degree sigma locks the filter out at once. The
+//! recovery's candidate relocalises and is adopted; without it nothing converges.
+//! (`cargo run --release -p examples --example lecture_recovery` gives the 50-seed table.)
+
+use estimator_replay::{Lockout, Settings};
+use examples::lecture::{Scenario, converges_through_replay, deg};
+
+#[test]
+fn the_recovery_brings_back_a_filter_started_far_off_at_5_hz_and_1_hz() {
+    let dir = std::env::temp_dir().join(format!("recovery-lecture-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    let gated = Settings { gate_probability: Some(0.999), ..Settings::default() };
+    let off = Settings { lockout: Some(Lockout { inflation: 1.0, ..Lockout::default() }), ..gated };
+    for period in [0.2, 1.0] {
+        for error in [60.0, 90.0] {
+            let (mut with, mut without) = (0, 0);
+            for seed in 0..6 {
+                let scenario =
+                    Scenario { stationary: 0.0, driving: 140.0, lidar_period: period, ..Scenario::lecture(seed) };
+                let data = scenario.simulate();
+                let e = if seed % 2 == 0 { deg(error) } else { -deg(error) };
+                with += usize::from(converges_through_replay(&data, &dir, e, gated).expect("runs"));
+                without += usize::from(converges_through_replay(&data, &dir, e, off).expect("runs"));
+            }
+            assert!(with >= 5, "{period} s lidar, {error} deg: {with} of 6 converge with the recovery");
+            assert_eq!(without, 0, "{period} s lidar, {error} deg: {without} of 6 converge without it");
+        }
+    }
+    std::fs::remove_dir_all(dir).ok();
+}
