@@ -355,8 +355,40 @@ impl<const N: usize> Health<N> {
                 }),
             });
         }
-        HealthReport { items }
+        HealthReport { items, robust_factor: self.robust_factor() }
     }
+}
+
+impl<const N: usize> Health<N> {
+    /// The factor that makes the filter's sigmas survive a wrong model, from the innovations
+    /// alone (fixed memory, online): sqrt(max(1, NIS mean / dimension) x (1 + rho) / (1 - rho)),
+    /// the worst over the streams and their outputs, with rho the lag-one autocorrelation
+    /// (clamped to [0, 0.99]). A parameter's information is a sum over innovations: innovations
+    /// larger than S claims scale its variance by their NIS ratio, and correlated ones by their
+    /// long-run variance ratio, (1 + rho) / (1 - rho) for an AR(1) sequence (the parametric
+    /// plug-in of Andrews, 1991). The batch fit's sandwich (`Estimate::robust_sigma`) is the
+    /// exact counterpart for a whole log; this is the online one, and an approximation where the
+    /// correlation does not decay like an AR(1)'s.
+    pub fn robust_factor(&self) -> f64 {
+        let mut factor: f64 = 1.0;
+        for s in &self.streams {
+            let dim = s.outputs.len().max(1) as f64;
+            let scale = if s.nis_n > 0 { (s.nis_sum / s.nis_n as f64 / dim).max(1.0) } else { 1.0 };
+            for o in s.outputs.iter().filter(|o| o.n >= 10) {
+                let rho = lag_one(o).clamp(0.0, 0.99);
+                factor = factor.max((scale * (1.0 + rho) / (1.0 - rho)).sqrt());
+            }
+        }
+        factor
+    }
+}
+
+/// The lag-one autocorrelation of an output's normalised innovations.
+fn lag_one(o: &OutputSums) -> f64 {
+    let n = o.n as f64;
+    let mean = o.sum / n;
+    let variance = (o.sum_sq / n - mean * mean).max(0.0);
+    if variance > 0.0 { (o.lag_one / (n - 1.0).max(1.0) - mean * mean) / variance } else { 0.0 }
 }
 
 /// Bias, whiteness and the missing `#[angle]` of one output.
@@ -368,7 +400,6 @@ fn output_items(observation: &str, o: &OutputSums) -> Vec<HealthItem> {
     let n = o.n as f64;
     let subject = format!("{observation}.{}", o.name);
     let mean = o.sum / n;
-    let variance = (o.sum_sq / n - mean * mean).max(0.0);
     // White innovations: the mean is N(0, 1/n) and the lag-one autocorrelation N(0, 1/n).
     let biased = mean.abs() > EFFECT && mean.abs() * n.sqrt() > 4.0;
     items.push(HealthItem {
@@ -376,7 +407,7 @@ fn output_items(observation: &str, o: &OutputSums) -> Vec<HealthItem> {
         finding: format!("innovation bias {mean:+.3} sigma"),
         cause: biased.then(|| format!("{subject} is offset: a missing bias or offset in the model, or a wrong unit")),
     });
-    let rho = if variance > 0.0 { (o.lag_one / (n - 1.0).max(1.0) - mean * mean) / variance } else { 0.0 };
+    let rho = lag_one(o);
     let correlated = rho.abs() > EFFECT && rho.abs() * n.sqrt() > 4.0;
     items.push(HealthItem {
         subject: subject.clone(),
@@ -431,6 +462,9 @@ impl HealthItem {
 pub struct HealthReport {
     /// One per item.
     pub items: Vec<HealthItem>,
+    /// What the filter's sigmas are to be multiplied by where its model is wrong: see
+    /// [`Health::robust_factor`]. 1 where the innovations are white and their NIS not too large.
+    pub robust_factor: f64,
 }
 
 impl HealthReport {

@@ -279,6 +279,12 @@ impl Report {
         self.sigma_names.iter().position(|n| *n == name).map(|i| self.sigma[i])
     }
 
+    /// The sigma of a degree of freedom that survives a wrong model: the filter's, times the
+    /// health report's [`robust_factor`](estimator_core::health::Health::robust_factor).
+    pub fn robust_sigma_of(&self, name: &str) -> Option<f64> {
+        Some(self.sigma_of(name)? * self.health.robust_factor)
+    }
+
     /// The RMSE of a component by name, if the truth had it.
     pub fn rmse(&self, name: &str) -> Option<f64> {
         let i = self.names.iter().position(|n| *n == name)?;
@@ -301,9 +307,15 @@ impl fmt::Display for Report {
             self.span.0,
             self.input_rows
         )?;
+        let factor = self.health.robust_factor;
         for (i, name) in self.names.iter().enumerate().skip(self.states) {
             let sigma = self.sigma_of(name).unwrap_or(f64::NAN);
-            writeln!(f, "  {name} = {:.6e} +- {:.2e}", self.estimate[i], sigma)?;
+            write!(f, "  {name} = {:.6e} +- {:.2e}", self.estimate[i], sigma)?;
+            // The sigma that allows for a wrong model, where the innovations say it is wrong.
+            if factor > 1.05 {
+                write!(f, " (robust +- {:.2e}: the innovations' correlation and size allowed for)", sigma * factor)?;
+            }
+            writeln!(f)?;
         }
         for s in &self.streams {
             write!(

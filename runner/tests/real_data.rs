@@ -304,6 +304,10 @@ fn real_pendulum_friction_is_close_to_the_authors() {
     };
     assert!(suspect("Encoder.angle", "innovations are not white"), "{}", r.health);
     assert!(r.health.items.iter().any(|i| i.subject == "k1" && !i.suspect()), "{}", r.health);
+    // And the robust sigma allows for it: about 3 times the filter's (lag-one 0.81).
+    let robust = r.robust_sigma_of("k1").expect("k1");
+    assert!((2.0..5.0).contains(&(robust / sigma)), "{robust:e} against {sigma:e}");
+    assert!(r.to_string().contains("(robust +- "), "{r}");
     let series = &r.parameters[0];
     let settled: Vec<f64> =
         series.times.iter().zip(&series.values).filter(|(t, _)| **t > 5.0).map(|(_, k)| *k).collect();

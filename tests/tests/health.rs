@@ -237,3 +237,62 @@ fn each_item_reports_its_closed_form_figure() {
     assert!(truth.finding.ends_with("for 3 dof, between t = 10 s and 20 s"), "{}", truth.finding);
     assert!(truth.suspect() && truth.cause.as_deref().is_some_and(|c| c.contains("the filter, not the truth")));
 }
+
+estimator_core::model! {
+    /// A sensor's constant offset m, read with noise, estimated online.
+    pub model Reader {
+        states { x }
+        params { m = 0.0 }
+        dynamics(euler) { x = 0.0; }
+        observation Reading() { y = x + m; }
+        filter OffsetEkf estimates { m }
+    }
+}
+
+/// The online robust sigma where the model's noise is wrong: readings of m = 0.5 whose noise is
+/// AR(1) (rho = 0.7, sigma 0.1) where the model takes it white. The filter's sigma of m is
+/// 0.1 / sqrt(n), while the mean's true sd is sqrt((1 + rho) / (1 - rho)) = 2.38 times that; the
+/// health report's factor estimates it from the innovations. Over 50 seeds the model's 2 sigma
+/// covers m far less often than the nominal 95 %, the robust one about that often; on white
+/// readings the factor stays near 1.
+#[test]
+fn the_online_robust_sigma_covers_where_the_noise_is_correlated() {
+    use rand::SeedableRng;
+    use rand_distr::{Distribution, StandardNormal};
+    let run = |rho: f64, seed: u64| {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+        let mut ekf = OffsetEkf::new(OffsetEkfInit {
+            mean: OffsetEkfAugmented { x: 0.0, m: 0.4 },
+            std: OffsetEkfAugmented { x: 1e-9, m: 1.0 },
+            process_noise: ProcessNoise::default(),
+            input_noise: InputNoise::Density(ReaderInput {}),
+            params: ReaderParams::default(),
+            noise: ReaderNoise { reading: Reading { y: 0.1 } },
+        })
+        .expect("valid");
+        let mut health = Health::new(&ekf);
+        let mut e = 0.0;
+        for _ in 0..1000 {
+            let w: f64 = StandardNormal.sample(&mut rng);
+            e = rho * e + (1.0 - rho * rho).sqrt() * 0.1 * w;
+            health.update(&mut ekf, &Reading { y: 0.5 + e }, &ReadingData {}, None).expect("valid");
+            ekf.predict(&ReaderInput {}, 0.01).expect("predicts");
+        }
+        let (m, sigma) = (ekf.estimate().m, ekf.std().m);
+        (m, sigma, health.report().robust_factor)
+    };
+    let (_, sigma, factor) = run(0.7, 1);
+    assert!((sigma * 1000f64.sqrt() / 0.1 - 1.0).abs() < 0.01, "{sigma}");
+    assert!((1.9..2.9).contains(&factor), "{factor}");
+    let (mut model, mut robust) = (0, 0);
+    for seed in 0..50 {
+        let (m, sigma, factor) = run(0.7, 100 + seed);
+        model += usize::from((m - 0.5).abs() <= 2.0 * sigma);
+        robust += usize::from((m - 0.5).abs() <= 2.0 * sigma * factor);
+    }
+    eprintln!("correlated readings: the filter's sigma covers m in {model} of 50, the robust one in {robust}");
+    assert!(model <= 40, "{model} of 50 within the model's 2 sigma");
+    assert!(robust >= 44, "{robust} of 50 within the robust 2 sigma");
+    let (_, _, factor) = run(0.0, 7);
+    assert!(factor < 1.2, "{factor}");
+}
