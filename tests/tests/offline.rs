@@ -613,6 +613,13 @@ fn a_batch_fit_names_what_the_log_does_not_determine() {
     assert!(q.sigma > 10.0 * q.value, "{q:?}");
     let a = &partial.estimates[0];
     assert!(a.sigma.is_finite() && (a.value - 0.2 / 0.3).abs() < 3.0 * a.sigma, "{a:?}");
+    // Profiles, each point converged over the other entries: the gain's rises by 1/2 one sigma
+    // away, with the flat noise free; the product's is flat, b following 0.2 / a.
+    let rise = walk.profile(&partial.theta, 0, &[a.value, a.value + a.sigma]).expect("converges");
+    assert!((rise[1].1 - rise[0].1 - 0.5).abs() < 0.05, "{rise:?}");
+    let at = product.solve_partial(100).expect("partial");
+    let flat = product.profile(&at.theta, 0, &[0.4, 0.8, 2.0]).expect("converges");
+    assert!(flat.iter().all(|p| (p.1 - at.negative_log_likelihood).abs() < 1e-5), "{flat:?}");
 }
 
 estimator_core::model! {

@@ -802,12 +802,66 @@ where
     }
 
     /// The profile likelihood of theta's entry `index`: at each value, -ln L minimised over the
-    /// other entries (from `theta`, the optimum), or -ln L itself when it is the only one.
+    /// other entries (from `theta`, the optimum), or -ln L itself when it is the only one. Each
+    /// point is converged as a fit is (Newton steps on the other entries until each is within
+    /// [`STEP_TOLERANCE`] of its conditional sigma), or the profile is
+    /// [`OfflineError::ProfileNotConverged`], naming the value.
     pub fn profile(&self, theta: &[f64], index: usize, values: &[f64]) -> Result<Vec<(f64, f64)>, OfflineError> {
         if index >= theta.len() {
             return Err(OfflineError::Solver(format!("theta has no entry {index}")));
         }
-        values.iter().map(|&v| Ok((v, self.minimise(theta, Some((index, v)), 50)?.1))).collect()
+        values
+            .iter()
+            .map(|&value| {
+                let (mut at, mut cost, _, _) = self.minimise(theta, Some((index, value)), 50)?;
+                if at.len() == 1 {
+                    return Ok((value, cost));
+                }
+                let mut step = f64::NAN;
+                for _ in 0..=8 {
+                    let (newton, size) = self.held_newton_step(&at, index)?;
+                    step = size;
+                    if size <= STEP_TOLERANCE {
+                        return Ok((value, cost));
+                    }
+                    if !size.is_finite() {
+                        break;
+                    }
+                    // Backtracking: a step that raises -ln L is halved, up to 10 times.
+                    let mut length = 1.0;
+                    let moved = loop {
+                        let next: Vec<f64> = at.iter().zip(&newton).map(|(t, d)| t - length * d).collect();
+                        match self.negative_log_likelihood(&next) {
+                            Ok((c, _)) if c <= cost => break Some((next, c)),
+                            _ if length < 1e-3 => break None,
+                            _ => length *= 0.5,
+                        }
+                    };
+                    let Some((next, c)) = moved else { break };
+                    (at, cost) = (next, c);
+                }
+                Err(OfflineError::ProfileNotConverged { index, value, step })
+            })
+            .collect()
+    }
+
+    /// The Newton step of every entry of theta but `held` (zero there), and the largest of them
+    /// in units of its sigma given `held` (NaN where that block of H is not positive definite).
+    fn held_newton_step(&self, theta: &[f64], held: usize) -> Result<(Vec<f64>, f64), OfflineError> {
+        let gradient = self.value_and_gradient(theta)?.1;
+        let hessian = self.hessian(theta)?;
+        let free: Vec<usize> = (0..theta.len()).filter(|&i| i != held).collect();
+        let block = nalgebra::DMatrix::from_fn(free.len(), free.len(), |a, b| hessian[(free[a], free[b])]);
+        let g = nalgebra::DVector::from_iterator(free.len(), free.iter().map(|&i| gradient[i]));
+        let Some(c) = block.cholesky() else { return Ok((vec![0.0; theta.len()], f64::NAN)) };
+        let step = c.solve(&g);
+        let inverse = c.inverse();
+        let size = (0..free.len()).map(|a| (step[a] / inverse[(a, a)].sqrt()).abs()).fold(0.0, f64::max);
+        let mut full = vec![0.0; theta.len()];
+        for (a, &i) in free.iter().enumerate() {
+            full[i] = step[a];
+        }
+        Ok((full, size))
     }
 }
 

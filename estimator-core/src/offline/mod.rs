@@ -53,6 +53,13 @@ pub enum OfflineError {
     /// infinite); `partial` is the result, the others' sigmas finite.
     #[error("the log does not determine {}: fix or drop what they name", directions.join("; "))]
     Undetermined { directions: Vec<String>, partial: Box<batch::Solution> },
+    /// A profile likelihood's point where the minimisation over the other entries did not
+    /// converge: `step` is the largest Newton step left, in units of its conditional sigma (NaN
+    /// where the Hessian of the other entries is not positive definite).
+    #[error(
+        "the profile of entry {index} did not converge at {value}: the other entries' optimum may be {step:.3} sigma away"
+    )]
+    ProfileNotConverged { index: usize, value: f64, step: f64 },
     /// The optimiser stopped without an answer.
     #[error("the optimiser failed: {0}")]
     Solver(String),
