@@ -797,3 +797,40 @@ fn a_batch_tunes_the_nonzero_noises_and_counts_its_unknowns() {
     let one = Batch::new(&f, &log, &[]).tune(Tune { input: true, ..Tune::default() });
     assert_eq!(one.names().expect("valid"), ["q v", "q omega"]);
 }
+
+/// A swing with Coulomb friction (c = 0.05) filtered online by a viscous-only model: k absorbs the
+/// missing term (0.139 against the true viscous 0.1, the same to 1e-4 over seeds), a bias no
+/// sigma can cover, robust or not. What the user gets is the warning: the health report calls
+/// the encoder's innovations not white, and its robust factor is large.
+#[test]
+fn a_wrong_friction_model_online_is_flagged_by_the_health_report() {
+    use estimator_core::Model;
+    use estimator_core::health::Health;
+    use estimator_core::nalgebra::{SVector, Vector2};
+    let mut rng = StdRng::seed_from_u64(3000);
+    let p = SVector::<f64, 2>::new(0.1, 0.05);
+    let mut x = Vector2::new(1.0, 0.0);
+    let mut ekf = Viscous::new(ViscousInit {
+        mean: ViscousAugmented { theta: 1.0, omega: 0.0, k: 0.05 },
+        std: ViscousAugmented { theta: 0.01, omega: 0.01, k: 0.1 },
+        process_noise: ProcessNoise::Density(ViscousAugmented { omega: 1e-3, ..Default::default() }),
+        input_noise: InputNoise::Density(SwingInput {}),
+        params: SwingParams::default(),
+        noise: SwingNoise { encoder: Encoder { angle: 2e-3 } },
+    })
+    .expect("valid");
+    let mut health = Health::new(&ekf);
+    for k in 0..3000 {
+        x = <Swing as Model<2, 0, 2>>::process(&x, &SVector::zeros(), &p, 0.01);
+        ekf.predict(&SwingInput {}, 0.01).expect("finite");
+        if k % 2 == 0 {
+            let noise: f64 = StandardNormal.sample(&mut rng);
+            health.update(&mut ekf, &Encoder { angle: x[0] + 2e-3 * noise }, &EncoderData {}, None).expect("fused");
+        }
+    }
+    let (k, sigma) = (ekf.estimate().k, ekf.std().k);
+    assert!((k - 0.1).abs() > 50.0 * sigma, "k = {k} +- {sigma}: the bias of the missing term");
+    let report = health.report();
+    assert!(report.suspects().any(|i| i.subject == "Encoder.angle" && i.finding.starts_with("lag-one")), "{report}");
+    assert!(report.robust_factor > 5.0, "{}", report.robust_factor);
+}
