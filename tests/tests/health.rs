@@ -236,6 +236,48 @@ fn each_item_reports_its_closed_form_figure() {
     let truth = item(&health.report(), "truth", "2 of 100 rows");
     assert!(truth.finding.ends_with("for 3 dof, between t = 10 s and 20 s"), "{}", truth.finding);
     assert!(truth.suspect() && truth.cause.as_deref().is_some_and(|c| c.contains("the filter, not the truth")));
+
+    // The NIS verdict: its interval is chi-square(80 n) / 80 for 80 innovations; a mean outside it
+    // is suspect only off its dimension by a factor of 2 either way, and says which way.
+    use estimator_core::consistency::chi2_interval;
+    let mut health = Health::new(&ekf);
+    for (mean, count) in [(1.6, 80), (2.5, 80)] {
+        for _ in 0..count {
+            let i = innovation(f64::sqrt(mean), 1.0);
+            if mean < 2.0 {
+                health.innovation::<Wrapped, 3, 1, 1, 2>(&i, true);
+            } else {
+                health.innovation::<Range, 3, 1, 1, 2>(&i, true);
+            }
+        }
+    }
+    // Three residuals within 3 sigma of a turn, one of them below -pi, and one far from any.
+    for r in [std::f64::consts::TAU + 0.01, -std::f64::consts::TAU - 0.02, 4.0 * std::f64::consts::PI + 0.05, 4.0] {
+        health.innovation::<Range, 3, 1, 1, 2>(&innovation(r, 0.1), false);
+    }
+    health.refused("Plain");
+    health.truth(1.0, f64::NAN, 3);
+    health.truth(2.0, 3.0, 0);
+    let report = health.report();
+    let (lo, hi) = chi2_interval(80.0, 80.0, 0.95);
+    let wrapped = item(&report, "Wrapped", "NIS mean");
+    assert_eq!(wrapped.finding, format!("NIS mean 1.600 over 80 innovations, 95 % interval [{lo:.3}, {hi:.3}] for 1"));
+    assert!(1.6 > hi && !wrapped.suspect(), "{wrapped:?}");
+    let range = item(&report, "Range", "NIS mean");
+    assert!(range.cause.as_deref().is_some_and(|c| c.starts_with("the filter is surer than Range")), "{range:?}");
+    let turns = item(&report, "Range.range", "4 of 84 innovations beyond pi");
+    assert!(turns.finding.ends_with("(3 within 3 sigma of a turn)"), "{}", turns.finding);
+    assert!(turns.suspect());
+    // A stream only ever refused has no NIS; a truth row that is not finite, or of no degree of
+    // freedom, is not counted.
+    assert!(report.items.iter().all(|i| !(i.subject == "Plain" && i.finding.starts_with("NIS"))), "{report}");
+    assert!(report.items.iter().all(|i| i.subject != "truth"), "{report}");
+    let mut low = Health::new(&ekf);
+    for _ in 0..80 {
+        low.innovation::<Plain, 3, 1, 1, 2>(&innovation(f64::sqrt(0.3), 1.0), true);
+    }
+    let plain = item(&low.report(), "Plain", "NIS mean");
+    assert!(plain.cause.as_deref().is_some_and(|c| c.starts_with("the noise of Plain is larger")), "{plain:?}");
 }
 
 estimator_core::model! {
