@@ -104,6 +104,23 @@ estimator_core::model! {
     }
 }
 
+/// The vehicle standing at the origin, heading along x; d at its prior.
+fn turn_ekf(input_noise: InputNoise<TurnInput>) -> TurnEkf {
+    TurnEkf::new(TurnEkfInit {
+        mean: TurnEkfAugmented { x: 0.0, y: 0.0, phi: 0.0, d: 0.3 },
+        std: TurnEkfAugmented { x: 0.05, y: 0.05, phi: 0.02, d: 0.1 },
+        process_noise: ProcessNoise::default(),
+        input_noise,
+        params: TurnParams::default(),
+        noise: TurnNoise {
+            plain: Plain { bearing: 0.02 },
+            wrapped: Wrapped { bearing: 0.02 },
+            range: Range { range: 0.1 },
+        },
+    })
+    .expect("valid")
+}
+
 /// A vehicle standing at the origin, a landmark behind it (its bearing at +-pi, the sensor's
 /// reading wrapped as a real one is) and one ahead, read in turn for 60 s.
 fn bearings<O>(observation: impl Fn(f64) -> O) -> HealthReport
@@ -114,19 +131,7 @@ where
     use rand_distr::{Distribution, Normal};
     let mut rng = rand::rngs::StdRng::seed_from_u64(5);
     let noise = Normal::new(0.0, 0.02).expect("valid");
-    let mut ekf = TurnEkf::new(TurnEkfInit {
-        mean: TurnEkfAugmented { x: 0.0, y: 0.0, phi: 0.0, d: 0.3 },
-        std: TurnEkfAugmented { x: 0.05, y: 0.05, phi: 0.02, d: 0.1 },
-        process_noise: ProcessNoise::default(),
-        input_noise: InputNoise::Density(TurnInput { v: 0.01, omega: 0.001 }),
-        params: TurnParams::default(),
-        noise: TurnNoise {
-            plain: Plain { bearing: 0.02 },
-            wrapped: Wrapped { bearing: 0.02 },
-            range: Range { range: 0.1 },
-        },
-    })
-    .expect("valid");
+    let mut ekf = turn_ekf(InputNoise::Density(TurnInput { v: 0.01, omega: 0.001 }));
     let mut health = Health::new(&ekf);
     for k in 0..600 {
         let (xa, ya) = if k % 2 == 0 { (-5.0, 0.0) } else { (5.0, 3.0) };
@@ -163,19 +168,7 @@ fn a_bearing_without_angle_and_a_parameter_the_log_never_sees_are_named() {
 fn each_item_reports_its_closed_form_figure() {
     use estimator_core::Innovation;
     use estimator_core::nalgebra::{SMatrix, SVector};
-    let ekf = TurnEkf::new(TurnEkfInit {
-        mean: TurnEkfAugmented { x: 0.0, y: 0.0, phi: 0.0, d: 0.3 },
-        std: TurnEkfAugmented { x: 0.05, y: 0.05, phi: 0.02, d: 0.1 },
-        process_noise: ProcessNoise::default(),
-        input_noise: InputNoise::default(),
-        params: TurnParams::default(),
-        noise: TurnNoise {
-            plain: Plain { bearing: 0.02 },
-            wrapped: Wrapped { bearing: 0.02 },
-            range: Range { range: 0.1 },
-        },
-    })
-    .expect("valid");
+    let ekf = turn_ekf(InputNoise::default());
     let item = |report: &HealthReport, subject: &str, starts: &str| {
         report
             .items

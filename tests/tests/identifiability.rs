@@ -187,10 +187,9 @@ estimator_core::model! {
     }
 }
 
-#[test]
-fn broken_models_are_flagged_with_the_right_names() {
-    let mut rng = StdRng::seed_from_u64(2);
-    let ekf = Gains::new(GainsInit {
+/// The two gains' filter, a and b at 2 and 0.5 (their product 1, as declared).
+fn gains() -> Gains {
+    Gains::new(GainsInit {
         mean: GainsAugmented { x: 0.0, a: 2.0, b: 0.5 },
         std: GainsAugmented { x: 0.1, a: 0.5, b: 0.5 },
         process_noise: ProcessNoise::default(),
@@ -198,7 +197,13 @@ fn broken_models_are_flagged_with_the_right_names() {
         params: ProductParams::default(),
         noise: ProductNoise { position: Position { p: 0.1 } },
     })
-    .expect("valid");
+    .expect("valid")
+}
+
+#[test]
+fn broken_models_are_flagged_with_the_right_names() {
+    let mut rng = StdRng::seed_from_u64(2);
+    let ekf = gains();
     let v = identifiability::<_, Position, 1, 1, 2, 3, 3, 1, 0>(
         &ekf,
         |r| ProductInput { u: r.random_range(-1.0..1.0) },
@@ -248,15 +253,7 @@ fn a_horizon_too_short_is_undecided_and_never_names_the_measured_component() {
     // two unseen directions must be orthogonal to the one the output does see (x), and the
     // verdict must not call the model unidentifiable.
     let mut rng = StdRng::seed_from_u64(3);
-    let ekf = Gains::new(GainsInit {
-        mean: GainsAugmented { x: 0.0, a: 2.0, b: 0.5 },
-        std: GainsAugmented { x: 0.1, a: 0.5, b: 0.5 },
-        process_noise: ProcessNoise::default(),
-        input_noise: InputNoise::default(),
-        params: ProductParams::default(),
-        noise: ProductNoise { position: Position { p: 0.1 } },
-    })
-    .expect("valid");
+    let ekf = gains();
     let v = identifiability::<_, Position, 1, 1, 2, 3, 3, 1, 0>(
         &ekf,
         |r| ProductInput { u: r.random_range(-1.0..1.0) },

@@ -182,6 +182,19 @@ estimator_core::model! {
     }
 }
 
+/// The viscous-only filter of the swing, k started at half its truth.
+fn viscous() -> Viscous {
+    Viscous::new(ViscousInit {
+        mean: ViscousAugmented { theta: 1.0, omega: 0.0, k: 0.05 },
+        std: ViscousAugmented { theta: 0.01, omega: 0.01, k: 0.1 },
+        process_noise: ProcessNoise::Density(ViscousAugmented { omega: 1e-3, ..Default::default() }),
+        input_noise: InputNoise::Density(SwingInput {}),
+        params: SwingParams::default(),
+        noise: SwingNoise { encoder: Encoder { angle: 2e-3 } },
+    })
+    .expect("valid")
+}
+
 /// A swing with Coulomb friction, filtered by a viscous-only model: its innovations are not
 /// white, where the right model's are.
 #[test]
@@ -192,15 +205,7 @@ fn diagnostics_flag_the_wrong_friction_model() {
         let mut rng = StdRng::seed_from_u64(seed);
         let p = SVector::<f64, 2>::new(0.1, coulomb);
         let mut x = Vector2::new(1.0, 0.0);
-        let ekf = Viscous::new(ViscousInit {
-            mean: ViscousAugmented { theta: 1.0, omega: 0.0, k: 0.05 },
-            std: ViscousAugmented { theta: 0.01, omega: 0.01, k: 0.1 },
-            process_noise: ProcessNoise::Density(ViscousAugmented { omega: 1e-3, ..Default::default() }),
-            input_noise: InputNoise::Density(SwingInput {}),
-            params: SwingParams::default(),
-            noise: SwingNoise { encoder: Encoder { angle: 2e-3 } },
-        })
-        .expect("valid");
+        let ekf = viscous();
         let mut recorder = Recorder::new(ekf);
         for k in 0..3000 {
             x = <Swing as Model<2, 0, 2>>::process(&x, &SVector::zeros(), &p, 0.01);
@@ -810,15 +815,7 @@ fn a_wrong_friction_model_online_is_flagged_by_the_health_report() {
     let mut rng = StdRng::seed_from_u64(3000);
     let p = SVector::<f64, 2>::new(0.1, 0.05);
     let mut x = Vector2::new(1.0, 0.0);
-    let mut ekf = Viscous::new(ViscousInit {
-        mean: ViscousAugmented { theta: 1.0, omega: 0.0, k: 0.05 },
-        std: ViscousAugmented { theta: 0.01, omega: 0.01, k: 0.1 },
-        process_noise: ProcessNoise::Density(ViscousAugmented { omega: 1e-3, ..Default::default() }),
-        input_noise: InputNoise::Density(SwingInput {}),
-        params: SwingParams::default(),
-        noise: SwingNoise { encoder: Encoder { angle: 2e-3 } },
-    })
-    .expect("valid");
+    let mut ekf = viscous();
     let mut health = Health::new(&ekf);
     for k in 0..3000 {
         x = <Swing as Model<2, 0, 2>>::process(&x, &SVector::zeros(), &p, 0.01);
