@@ -271,6 +271,31 @@ fn each_item_reports_its_closed_form_figure() {
     }
     let plain = item(&low.report(), "Plain", "NIS mean");
     assert!(plain.cause.as_deref().is_some_and(|c| c.starts_with("the noise of Plain is larger")), "{plain:?}");
+
+    // A far truth blames the truth only when the innovations are consistent: not when the NIS
+    // alone is suspect, nor when the refused share alone is.
+    let blame = |nis: f64, refused: usize| {
+        let mut h = Health::new(&ekf);
+        for _ in 0..80 {
+            h.innovation::<Wrapped, 3, 1, 1, 2>(&innovation(f64::sqrt(nis), 1.0), true);
+        }
+        for _ in 0..refused {
+            h.refused("Wrapped");
+        }
+        for k in 0..10 {
+            h.truth(k as f64, 100.0, 3);
+        }
+        item(&h.report(), "truth", "10 of 10 rows").cause.expect("suspect")
+    };
+    assert!(blame(1.0, 0).starts_with("the innovations are consistent"));
+    assert!(blame(2.5, 0).starts_with("the innovations are not consistent"));
+    assert!(blame(1.0, 6).starts_with("the innovations are not consistent"));
+    // One far row in 200 is within the 1 % a truth may have.
+    let mut h = Health::new(&ekf);
+    for k in 0..200 {
+        h.truth(k as f64, if k == 50 { 100.0 } else { 3.0 }, 3);
+    }
+    assert!(!item(&h.report(), "truth", "1 of 200 rows").suspect());
 }
 
 estimator_core::model! {
