@@ -290,6 +290,13 @@ fn each_item_reports_its_closed_form_figure() {
     assert!(blame(1.0, 0).starts_with("the innovations are consistent"));
     assert!(blame(2.5, 0).starts_with("the innovations are not consistent"));
     assert!(blame(1.0, 6).starts_with("the innovations are not consistent"));
+    // The robust factor: residuals of +-2 with S = 1, alternating, have NIS 4 and a lag-one
+    // autocorrelation of -1 (clamped to 0): sqrt(4 / 1 x 1) = 2.
+    let mut h = Health::new(&ekf);
+    for k in 0..80 {
+        h.innovation::<Wrapped, 3, 1, 1, 2>(&innovation(if k % 2 == 0 { 2.0 } else { -2.0 }, 1.0), true);
+    }
+    assert!((h.report().robust_factor - 2.0).abs() < 1e-12, "{}", h.report().robust_factor);
     // One far row in 200 is within the 1 % a truth may have.
     let mut h = Health::new(&ekf);
     for k in 0..200 {
