@@ -152,9 +152,23 @@ pub trait KalmanFilter<const NX: usize, const NU: usize, const NP: usize, const 
     where
         O: Observation<NX, NP, NZ, ND, Noise = NoiseOf<Self, NX, NU, NP, M, N>>,
     {
-        let threshold = gate.threshold(NZ)?;
+        self.update_with_gate(z, data, Some(gate))
+    }
+
+    /// [`update_gated`](Self::update_gated) through `gate` where there is one, [`update`](Self::update)
+    /// where there is none: what a driver with an optional gate calls.
+    fn update_with_gate<O, const NZ: usize, const ND: usize>(
+        &mut self,
+        z: &O,
+        data: &O::Data,
+        gate: Option<Gate>,
+    ) -> Result<Innovation<NZ>, EstimatorError>
+    where
+        O: Observation<NX, NP, NZ, ND, Noise = NoiseOf<Self, NX, NU, NP, M, N>>,
+    {
+        let threshold = gate.map(|g| g.threshold(NZ)).transpose()?;
         let std = O::noise_std(self.noise());
-        self.fuse(z, data, &std, Some(threshold))
+        self.fuse(z, data, &std, threshold)
     }
 
     /// Like [`update`](Self::update), with this measurement's own standard deviations `std`.

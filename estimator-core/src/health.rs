@@ -80,8 +80,10 @@ pub struct Health<const N: usize> {
     truth_rows: usize,
     truth_far: usize,
     truth_dof: usize,
-    /// The first and last time of a truth row beyond the quantile, and the longest run of them.
+    /// The first and last time of a truth row beyond the quantile.
     truth_far_span: Option<(f64, f64)>,
+    /// The quantile for `truth_dof` (a quantile costs more than the rest of a row's bookkeeping).
+    truth_threshold: f64,
 }
 
 impl<const N: usize> Health<N> {
@@ -103,6 +105,7 @@ impl<const N: usize> Health<N> {
             truth_far: 0,
             truth_dof: 0,
             truth_far_span: None,
+            truth_threshold: f64::NAN,
         }
     }
 
@@ -129,10 +132,7 @@ impl<const N: usize> Health<N> {
         K: KalmanFilter<NX, NU, NP, M, N>,
         O: Observation<NX, NP, NZ, ND, Noise = NoiseOf<K, NX, NU, NP, M, N>>,
     {
-        let outcome = match gate {
-            Some(gate) => filter.update_gated(z, data, gate),
-            None => filter.update(z, data),
-        };
+        let outcome = filter.update_with_gate(z, data, gate);
         match &outcome {
             Ok(innovation) => self.innovation::<O, NX, NP, NZ, ND>(innovation, true),
             Err(EstimatorError::Gated { .. }) => match filter.innovation(z, data) {
@@ -217,8 +217,11 @@ impl<const N: usize> Health<N> {
             return;
         }
         self.truth_rows += 1;
-        self.truth_dof = dof;
-        if nees > chi2_quantile(dof as f64, TRUTH_QUANTILE) {
+        if dof != self.truth_dof || self.truth_threshold.is_nan() {
+            self.truth_dof = dof;
+            self.truth_threshold = chi2_quantile(dof as f64, TRUTH_QUANTILE);
+        }
+        if nees > self.truth_threshold {
             self.truth_far += 1;
             let span = self.truth_far_span.get_or_insert((t, t));
             span.1 = t;

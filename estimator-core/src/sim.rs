@@ -186,10 +186,7 @@ where
     for k in 0..=sim.steps() {
         while next < measurements.len() && measurements[next].step == k {
             let m = &measurements[next];
-            let outcome = match gate {
-                Some(gate) => ekf.update_gated(&m.z, &m.data, gate),
-                None => ekf.update(&m.z, &m.data),
-            };
+            let outcome = ekf.update_with_gate(&m.z, &m.data, gate);
             on_update(k, &outcome);
             match outcome {
                 Ok(_) | Err(crate::EstimatorError::Gated { .. }) => {}

@@ -27,9 +27,7 @@ struct Candidate<K> {
     filter: K,
     stream: usize,
     span: usize,
-    /// The stream's measurements tried, and of the test's (those after the first `evidence`), those
-    /// the candidate and the filter each accepted.
-    tried: usize,
+    /// Of the test's measurements, those the candidate and the filter each accepted.
     accepted: usize,
     filter_accepted: usize,
     /// When the relocalisation and the test began, the relocalisation's run of measurements that
@@ -52,9 +50,6 @@ pub(crate) struct Recovery<K> {
     /// The filter's variances at the start, per degree of freedom.
     prior: Vec<f64>,
 }
-
-/// A candidate that replaced the filter: the recovery's row of the estimates.
-pub(crate) struct Adopted;
 
 impl<K> Recovery<K> {
     pub(crate) fn new<const NX: usize, const NU: usize, const NP: usize, const M: usize, const N: usize>(
@@ -95,7 +90,7 @@ impl<K> Recovery<K> {
 
     /// Books the filter's update of stream `k` (measurement key `key`) at `t`, tries the same
     /// measurement on the candidate, and decides: the candidate replaces `filter` (returns
-    /// `Some`), is dropped, or goes on; a new lockout opens a candidate.
+    /// `true`), is dropped, or goes on; a new lockout opens a candidate.
     #[allow(clippy::too_many_arguments)]
     pub(crate) fn after_update<const NX: usize, const NU: usize, const NP: usize, const M: usize, const N: usize>(
         &mut self,
@@ -106,7 +101,7 @@ impl<K> Recovery<K> {
         key: Option<i64>,
         t: f64,
         outcome: &Outcome,
-    ) -> Option<Adopted>
+    ) -> bool
     where
         K: KalmanFilter<NX, NU, NP, M, N>,
     {
@@ -194,7 +189,6 @@ impl<K> Recovery<K> {
                 filter: candidate,
                 stream: k,
                 span,
-                tried: 0,
                 accepted: 0,
                 filter_accepted: 0,
                 started: None,
@@ -214,11 +208,11 @@ impl<K> Recovery<K> {
         k: usize,
         outcome: &Outcome,
         t: f64,
-    ) -> Option<Adopted>
+    ) -> bool
     where
         K: KalmanFilter<NX, NU, NP, M, N>,
     {
-        let c = self.candidate.as_mut()?;
+        let Some(c) = self.candidate.as_mut() else { return false };
         // The candidate relocalises on every measurement, ungated (a gate on a filter that far off
         // refuses what it needs), until `evidence` of its stream's in a row would have passed the
         // gate and `after` seconds have gone by. A wide covariance takes almost anything, so
@@ -230,16 +224,15 @@ impl<K> Recovery<K> {
         let testing = c.streak >= evidence && t - started >= after;
         let taken = source.try_update(&mut c.filter, testing);
         if c.stream != k || taken.is_none() {
-            return None;
+            return false;
         }
-        c.tried += 1;
         if !testing {
             c.streak = if taken == Some(true) { c.streak + 1 } else { 0 };
             if t - started >= RELOCALISATION_LIMIT as f64 * after {
                 self.spans[c.span].refused += 1;
                 self.candidate = None;
             }
-            return None;
+            return false;
         }
         c.accepted += usize::from(taken == Some(true));
         c.filter_accepted += usize::from(matches!(outcome, Outcome::Accepted { .. }));
@@ -248,13 +241,13 @@ impl<K> Recovery<K> {
         let from = *c.test_from.get_or_insert(t);
         c.tested += 1;
         if c.tested < evidence || t - from < after {
-            return None;
+            return false;
         }
         let tested = c.tested as f64;
         let (share, filter_share) = (c.accepted as f64 / tested, c.filter_accepted as f64 / tested);
         let span = c.span;
         if share >= ADOPT_SHARE && share >= filter_share + 0.2 {
-            let c = self.candidate.take()?;
+            let Some(c) = self.candidate.take() else { return false };
             // The jump the recovery caused, in the states' own sigmas before it.
             let d = K::CHART.boxminus(c.filter.mean(), filter.mean());
             let p = filter.covariance();
@@ -270,12 +263,12 @@ impl<K> Recovery<K> {
                 self.spans[i].end.get_or_insert(t);
             }
             self.gated_since.retain(|id, _| id.0 != k);
-            return Some(Adopted);
+            return true;
         }
         if share < DROP_SHARE || share <= filter_share || t - from >= TRIAL_LIMIT as f64 * after {
             self.spans[span].refused += 1;
             self.candidate = None;
         }
-        None
+        false
     }
 }

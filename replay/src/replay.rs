@@ -813,9 +813,15 @@ where
                         let r = self.observations[k].report();
                         (r.label.clone(), r.observation)
                     };
-                    let recovered = recovery
-                        .after_update(&mut self.ekf, self.observations[k].as_mut(), k, &label, key, t, &outcome)
-                        .is_some();
+                    let recovered = recovery.after_update(
+                        &mut self.ekf,
+                        self.observations[k].as_mut(),
+                        k,
+                        &label,
+                        key,
+                        t,
+                        &outcome,
+                    );
                     record_params::<K, NX, NU, NP, M, N>(&mut params, &self.ekf, t, Self::TANGENT_PARAMS);
                     count_row(&mut rows, settings.max_rows)?;
                     if let Some((p, w)) = &mut csv {

@@ -392,10 +392,7 @@ where
     fn try_update(&self, ekf: &mut K, gated: bool) -> Option<bool> {
         let (_, z, d, _) = self.ahead.as_ref()?;
         let (z, d) = (O::from_vector(z), O::Data::from_vector(d));
-        let result = match self.gate.filter(|_| gated) {
-            Some(gate) => ekf.update_gated(&z, &d, gate),
-            None => ekf.update(&z, &d),
-        };
+        let result = ekf.update_with_gate(&z, &d, self.gate.filter(|_| gated));
         let threshold = self.gate.and_then(|g| g.threshold(NZ).ok()).unwrap_or(f64::INFINITY);
         match result {
             Ok(innovation) => Some(innovation.nis <= threshold),

@@ -548,15 +548,23 @@ where
     fn newton(&self, theta: &[f64], curvature: &Curvature) -> Result<Option<(Vec<f64>, u64)>, OfflineError> {
         let Some(step) = curvature.step.as_ref() else { return Ok(None) };
         let at = self.negative_log_likelihood(theta)?.0;
+        Ok(self.backtrack(theta, step, at).map(|(next, _, tries)| (next, tries + 1)))
+    }
+
+    /// theta - length step for the first length of 1, 1/2, 1/4, ... (20 tries) at which -ln L
+    /// falls below `at`: the new theta, its -ln L and the tries; `None` if none does.
+    fn backtrack(&self, theta: &[f64], step: &[f64], at: f64) -> Option<(Vec<f64>, f64, u64)> {
         let mut length = 1.0;
         for tries in 1..=20 {
             let next: Vec<f64> = theta.iter().zip(step).map(|(t, s)| t - length * s).collect();
-            if self.negative_log_likelihood(&next).is_ok_and(|v| v.0 < at) {
-                return Ok(Some((next, tries + 1)));
+            if let Ok((cost, _)) = self.negative_log_likelihood(&next)
+                && cost < at
+            {
+                return Some((next, cost, tries));
             }
             length *= 0.5;
         }
-        Ok(None)
+        None
     }
 
     /// L-BFGS from `start` in Hessian-scaled coordinates, with entry `held.0` held at `held.1`
@@ -827,17 +835,7 @@ where
                     if !size.is_finite() {
                         break;
                     }
-                    // Backtracking: a step that raises -ln L is halved, up to 10 times.
-                    let mut length = 1.0;
-                    let moved = loop {
-                        let next: Vec<f64> = at.iter().zip(&newton).map(|(t, d)| t - length * d).collect();
-                        match self.negative_log_likelihood(&next) {
-                            Ok((c, _)) if c <= cost => break Some((next, c)),
-                            _ if length < 1e-3 => break None,
-                            _ => length *= 0.5,
-                        }
-                    };
-                    let Some((next, c)) = moved else { break };
+                    let Some((next, c, _)) = self.backtrack(&at, &newton, cost) else { break };
                     (at, cost) = (next, c);
                 }
                 Err(OfflineError::ProfileNotConverged { index, value, step })

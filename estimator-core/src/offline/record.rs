@@ -185,10 +185,7 @@ where
     {
         let (_, h) = self.ekf.observation_jacobian::<O, NZ, ND>(data);
         let std = O::noise_std(self.ekf.noise()).to_vector();
-        let outcome = match gate {
-            Some(gate) => self.ekf.update_gated(z, data, gate),
-            None => self.ekf.update(z, data),
-        };
+        let outcome = self.ekf.update_with_gate(z, data, gate);
         let time = self.time();
         let (innovation, fused) = match &outcome {
             Ok(innovation) => (*innovation, true),
