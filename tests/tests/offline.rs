@@ -669,18 +669,17 @@ fn the_batch_robust_sigma_is_the_sandwich_and_covers_where_the_model_is_wrong() 
         noise: OffsetNoise { reading: Reading { y: 0.1 } },
     })
     .expect("valid");
-    let fit = |y: &[f64]| {
-        let log: Vec<Event<OffsetInput, Reading, ReadingData>> = y
-            .iter()
+    let log_of = |y: &[f64]| -> Vec<Event<OffsetInput, Reading, ReadingData>> {
+        y.iter()
             .flat_map(|&y| {
                 [
                     Event::Update { z: Reading { y }, data: ReadingData {} },
                     Event::Predict { input: OffsetInput {}, dt: 0.01 },
                 ]
             })
-            .collect();
-        Batch::new(&filter, &log, &["m"]).solve(100).expect("converges").estimates[0].clone()
+            .collect()
     };
+    let fit = |y: &[f64]| Batch::new(&filter, &log_of(y), &["m"]).solve(100).expect("converges").estimates[0].clone();
     // The closed form, on correlated readings.
     let y = readings(0.7, 500);
     let n = y.len() as f64;
@@ -700,15 +699,7 @@ fn the_batch_robust_sigma_is_the_sandwich_and_covers_where_the_model_is_wrong() 
     // With the noise tuned too: its estimate is the residuals' RMS, and in ln sigma the curvature
     // of n ln sigma + S / (2 sigma^2) at its minimum is 2 n, so the delta method's sigma is
     // sigma / sqrt(2 n).
-    let log: Vec<Event<OffsetInput, Reading, ReadingData>> = y
-        .iter()
-        .flat_map(|&y| {
-            [
-                Event::Update { z: Reading { y }, data: ReadingData {} },
-                Event::Predict { input: OffsetInput {}, dt: 0.01 },
-            ]
-        })
-        .collect();
+    let log = log_of(&y);
     let both = Batch::new(&filter, &log, &["m"])
         .tune(Tune { measurement: true, ..Tune::default() })
         .solve(100)
