@@ -7,6 +7,7 @@ mod delayed;
 mod domains;
 mod health;
 mod identifiability;
+mod iterated_smoother;
 mod linear_kalman;
 mod model_language;
 mod noise_units;

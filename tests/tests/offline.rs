@@ -7,7 +7,7 @@ use estimator_core::nalgebra::{Matrix3, RowVector3, Vector3};
 use estimator_core::offline::diagnostics::{whiteness, windowed_nis};
 use estimator_core::offline::observability::{Verdict, gramian};
 use estimator_core::offline::record::Recorder;
-use estimator_core::offline::smoother::smooth;
+use estimator_core::offline::smoother::{Iterations, smooth, smooth_iterated};
 use estimator_core::{InputNoise, ProcessNoise};
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
@@ -102,6 +102,10 @@ fn the_smoother_equals_the_closed_form_rts_smoother_on_a_linear_model() {
             recorder.predict(&CartInput {}, dts[k]).expect("finite");
         }
     }
+    // The iterated smoother on a linear model: its first pass re-linearises at the same matrices
+    // and moves nothing, so it is the closed form too.
+    let iterated = smooth_iterated(&recorder, Iterations::default()).expect("converges");
+    assert_eq!(iterated.passes, 1);
     let (_, recording) = recorder.finish();
     let smoothed = smooth(&recording).expect("definite");
     let reference = closed_form(
@@ -112,9 +116,12 @@ fn the_smoother_equals_the_closed_form_rts_smoother_on_a_linear_model() {
         Matrix3::from_diagonal(&Vector3::new(1.0, 0.25, 1.0)),
     );
     assert_eq!(smoothed.len(), reference.len());
-    for (k, (s, (x, p))) in smoothed.iter().zip(&reference).enumerate() {
-        assert!((s.mean - x).norm() < 1e-9 * x.abs().max().max(1.0), "mean at {k}: {} vs {x}", s.mean);
-        assert!((s.covariance - p).norm() < 1e-9 * p.abs().max(), "P at {k}: {} vs {p}", s.covariance);
+    assert_eq!(iterated.points.len(), reference.len());
+    for (k, ((s, it), (x, p))) in smoothed.iter().zip(&iterated.points).zip(&reference).enumerate() {
+        for s in [s, it] {
+            assert!((s.mean - x).norm() < 1e-9 * x.abs().max().max(1.0), "mean at {k}: {} vs {x}", s.mean);
+            assert!((s.covariance - p).norm() < 1e-9 * p.abs().max(), "P at {k}: {} vs {p}", s.covariance);
+        }
     }
     // Smoothing uses the future: the first point's sigmas shrink from the prior's (only p + b is
     // measured, so b alone keeps much of its prior).

@@ -7,7 +7,7 @@ use estimator_core::nalgebra::{Vector3, Vector4};
 use estimator_core::offline::identifiability::identifiability;
 use estimator_core::offline::observability::gramian;
 use estimator_core::offline::record::Recorder;
-use estimator_core::offline::smoother::smooth;
+use estimator_core::offline::smoother::{Iterations, smooth, smooth_iterated};
 use estimator_core::rotation::{exp, multiply};
 use estimator_core::sim::rng;
 use estimator_core::{InputNoise, KalmanFilter, NamedVector, ProcessNoise};
@@ -140,6 +140,10 @@ fn the_smoother_runs_on_the_rotation_filter() {
             Event::Heading(z) => recorder.update(&z, &FORWARD).map(|_| ()).expect("heading"),
         }
     }
+    // The iterated smoother re-linearises on the same chart: it converges in a few passes, and its
+    // start is checked with the extended smoother's below.
+    let iterated = smooth_iterated(&recorder, Iterations::default()).expect("converges");
+    assert!(iterated.passes <= 5, "{} passes", iterated.passes);
     let (ekf, recording) = recorder.finish();
     assert_eq!(recording.names, <GyroBiasEkfTangent as NamedVector<6>>::NAMES);
     // The Gramian over the same recording: with gravity and a heading reference, all six degrees
@@ -172,6 +176,29 @@ fn the_smoother_runs_on_the_rotation_filter() {
         assert!(error[i].abs() < 4.0 * sigma[i], "component {i}: error {:e} against sigma {:e}", error[i], sigma[i]);
     }
     assert!(error.norm() < 0.1 * prior_error.norm(), "smoothed start {error} against the prior's {prior_error}");
+    // The iterated start: a unit quaternion, as near the truth, and its sigmas the extended ones
+    // to within 5 % (they differ by up to 3.4 %: the filter linearised the start at its prior);
+    // its move from the extended start inside one sigma (up to 0.49).
+    let it = &iterated.points[0];
+    assert!((it.mean.fixed_rows::<4>(0).norm() - 1.0).abs() < 1e-12);
+    at_start.set_estimate(&GyroBiasEkfAugmented::from_vector(&it.mean)).expect("a unit quaternion");
+    let iterated_error = at_start.tangent_error(&truth_of(&q0, &b));
+    let moved = at_start.tangent_error(&GyroBiasEkfAugmented::from_vector(&first.mean));
+    for i in 0..6 {
+        assert!(
+            iterated_error[i].abs() < 4.0 * it.sigma[i],
+            "component {i}: {:e} against {:e}",
+            iterated_error[i],
+            it.sigma[i]
+        );
+        assert!(
+            (it.sigma[i] / sigma[i] - 1.0).abs() < 0.05,
+            "component {i}: sigma {:e} against {:e}",
+            it.sigma[i],
+            sigma[i]
+        );
+        assert!(moved[i].abs() < sigma[i], "component {i}: moved {:e} against sigma {:e}", moved[i], sigma[i]);
+    }
 }
 
 /// Identifiability on the tangent space of the rotation filter: from exactly level, turning about

@@ -3,7 +3,8 @@
 //! - [`record`]: a [`Recorder`](record::Recorder) runs a filter and keeps, for every step, what
 //!   the offline tools need (filtered and predicted moments, the transition Jacobian, the
 //!   information each update brought, the normalised innovations).
-//! - [`smoother`]: the fixed-interval Rauch-Tung-Striebel smoother over a recording.
+//! - [`smoother`]: the fixed-interval Rauch-Tung-Striebel smoother over a recording, and its
+//!   iterated form, re-linearised about its own trajectory.
 //! - [`observability`]: the observability Gramian of the augmented state over a time window, its
 //!   rank and conditioning, and which named components the data did not pin down.
 //! - [`diagnostics`]: model-mismatch tests on the innovations (whiteness, NIS over a sliding
@@ -29,6 +30,12 @@ pub enum OfflineError {
     /// A predicted covariance the smoother must invert has no Cholesky factor.
     #[error("the predicted covariance at t = {time} s is not positive definite")]
     SingularCovariance { time: f64 },
+    /// The iterated smoother did not converge: `step` is the last pass's largest move, in sigmas.
+    #[error("the iterated smoother did not converge: after {passes} passes it still moves {step:.3e} sigma")]
+    SmootherNotConverged { passes: usize, step: f64 },
+    /// The iterated smoother could not evaluate the model at a point of its trajectory.
+    #[error("the iterated smoother could not re-linearise at t = {time} s: {source}")]
+    Relinearisation { time: f64, source: EstimatorError },
     /// A time window holds no recorded point.
     #[error("the window {from} s to {to} s holds no recorded point")]
     EmptyWindow { from: f64, to: f64 },

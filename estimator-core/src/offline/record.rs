@@ -72,8 +72,34 @@ pub struct Recording<const M: usize, const N: usize> {
     pub innovations: Vec<InnovationRecord>,
 }
 
+/// One output of a fused measurement linearised at a point of the iterated smoother's trajectory:
+/// its residual z (-) h(X), its row of H, and its noise variance. R is diagonal, so the outputs
+/// can be fused one at a time.
+#[derive(Debug, Clone)]
+pub(crate) struct Linearised<const N: usize> {
+    pub(crate) residual: f64,
+    pub(crate) h: SVector<f64, N>,
+    pub(crate) variance: f64,
+}
+
+/// What re-linearises a measurement at another estimate: `filter` is the filter moved there (with
+/// P zero), `z` and `data` the measurement's values.
+pub(crate) type Relinearise<K, const N: usize> = fn(&K, &[f64], &[f64]) -> Result<Vec<Linearised<N>>, EstimatorError>;
+
+/// A fused measurement kept for the iterated smoother, which re-linearises it at each pass.
+#[derive(Debug, Clone)]
+pub(crate) struct Fused<K, const N: usize> {
+    /// The recorded point it was fused at.
+    pub(crate) point: usize,
+    pub(crate) z: Vec<f64>,
+    pub(crate) data: Vec<f64>,
+    pub(crate) linearise: Relinearise<K, N>,
+}
+
 /// Runs a filter of any kind and records it. Use it as the filter itself: `predict`, `update`,
-/// `update_gated`, then [`finish`](Self::finish).
+/// `update_gated`, then [`finish`](Self::finish). It also keeps the filter it started from, every
+/// predict's input and step and every fused measurement, which the iterated smoother
+/// ([`smooth_iterated`](super::smoother::smooth_iterated)) re-linearises.
 #[derive(Debug, Clone)]
 pub struct Recorder<K, const NX: usize, const NU: usize, const NP: usize, const M: usize, const N: usize>
 where
@@ -81,6 +107,40 @@ where
 {
     ekf: K,
     recording: Recording<M, N>,
+    pub(crate) start: K,
+    /// `inputs[k]`: the input and the step of `transitions[k]`.
+    pub(crate) inputs: Vec<(SVector<f64, NU>, f64)>,
+    pub(crate) fused: Vec<Fused<K, N>>,
+}
+
+/// Re-linearises a fused measurement of observation `O` at `filter`'s mean.
+fn relinearise<
+    K,
+    O,
+    const NX: usize,
+    const NU: usize,
+    const NP: usize,
+    const M: usize,
+    const N: usize,
+    const NZ: usize,
+    const ND: usize,
+>(
+    filter: &K,
+    z: &[f64],
+    data: &[f64],
+) -> Result<Vec<Linearised<N>>, EstimatorError>
+where
+    K: KalmanFilter<NX, NU, NP, M, N>,
+    O: Observation<NX, NP, NZ, ND, Noise = NoiseOf<K, NX, NU, NP, M, N>>,
+{
+    let z = O::from_vector(&SVector::from_column_slice(z));
+    let data = O::Data::from_vector(&SVector::from_column_slice(data));
+    let innovation = filter.innovation(&z, &data)?;
+    let (_, h) = filter.observation_jacobian::<O, NZ, ND>(&data);
+    let std = O::noise_std(filter.noise()).to_vector();
+    Ok((0..NZ)
+        .map(|i| Linearised { residual: innovation.residual[i], h: h.row(i).transpose(), variance: std[i] * std[i] })
+        .collect())
 }
 
 impl<K, const NX: usize, const NU: usize, const NP: usize, const M: usize, const N: usize> Recorder<K, NX, NU, NP, M, N>
@@ -104,7 +164,7 @@ where
             transitions: Vec::new(),
             innovations: Vec::new(),
         };
-        Self { ekf, recording }
+        Self { start: ekf.clone(), ekf, recording, inputs: Vec::new(), fused: Vec::new() }
     }
 
     /// The filter being recorded.
@@ -132,6 +192,7 @@ where
     pub fn predict(&mut self, u: &InputOf<K, NX, NU, NP, M, N>, dt: f64) -> Result<(), EstimatorError> {
         let jacobian = self.ekf.transition_jacobian(u, dt);
         self.ekf.predict(u, dt)?;
+        self.inputs.push((u.to_vector(), dt));
         let time = self.time() + dt;
         self.recording.transitions.push(Transition {
             jacobian,
@@ -210,6 +271,12 @@ where
             point.updates += 1;
             point.mean = *self.ekf.mean();
             point.covariance = *self.ekf.covariance();
+            self.fused.push(Fused {
+                point: last,
+                z: z.to_vector().iter().copied().collect(),
+                data: data.to_vector().iter().copied().collect(),
+                linearise: relinearise::<K, O, NX, NU, NP, M, N, NZ, ND>,
+            });
         }
         outcome
     }

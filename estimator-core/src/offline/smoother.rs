@@ -8,9 +8,18 @@
 //! with the differences and the correction taken through the filter's chart (x (+) C (y (-) x):
 //! angles wrapped, rotations turned on the tangent space, as kalmanif's smoother does on a Lie group). For a linear model it is the exact smoother; for a nonlinear
 //! one, the extended RTS smoother, linearised where the filter linearised.
+//!
+//! Where the filter linearised far from the truth (a parameter's prior well off, early in the
+//! run), the extended smoother keeps those Jacobians, and its early points and their sigmas are
+//! wrong. [`smooth_iterated`] is the iterated extended smoother (Bell 1994; Särkkä, *Bayesian
+//! Filtering and Smoothing*, the Gauss-Newton smoother): it re-linearises the whole recorded run
+//! about the last pass's smoothed trajectory and smooths again, until the trajectory stops moving.
+//! Its answer is the maximum a posteriori trajectory, with the Laplace covariance about it.
 
 use super::OfflineError;
-use super::record::Recording;
+use super::record::{Recorder, Recording};
+use crate::filter::{InputOf, KalmanFilter};
+use crate::model::NamedVector;
 use nalgebra::{SMatrix, SVector};
 
 /// One smoothed point.
@@ -74,6 +83,165 @@ pub fn smooth<const M: usize, const N: usize>(
         let p = filtered.covariance + c * (next.covariance - t.covariance) * c.transpose();
         let covariance = (p + p.transpose()) * 0.5;
         out.push(Smoothed::new(recording, filtered.time, mean, covariance));
+    }
+    out.reverse();
+    Ok(out)
+}
+
+/// When the iterated smoother stops: after `max_passes`, or at the first pass that moved no
+/// smoothed component by more than `tolerance` of its smoothed sigma.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Iterations {
+    /// The most passes over the run.
+    pub max_passes: usize,
+    /// The largest move left, in sigmas, at which the trajectory counts as converged.
+    pub tolerance: f64,
+}
+
+impl Default for Iterations {
+    /// 50 passes, 1e-6 sigma: a smooth problem converges in a handful.
+    fn default() -> Self {
+        Self { max_passes: 50, tolerance: 1e-6 }
+    }
+}
+
+/// The iterated smoother's answer.
+#[derive(Debug, Clone, PartialEq)]
+pub struct IteratedSmoothing<const M: usize, const N: usize> {
+    /// One smoothed point per recorded point.
+    pub points: Vec<Smoothed<M, N>>,
+    /// The passes it took, the extended smoother that starts it not counted.
+    pub passes: usize,
+    /// The last pass's largest move, in sigmas (at most the tolerance).
+    pub step: f64,
+}
+
+/// One forward and backward pass about `nominal`: the smoothed corrections to it and their
+/// covariances, on the tangent space at each nominal point.
+type Pass<const N: usize> = Vec<(SVector<f64, N>, SMatrix<f64, N, N>)>;
+
+/// The iterated extended RTS smoother over what `recorder` ran: every fused measurement and every
+/// predict re-linearised about the last pass's smoothed trajectory, starting from the extended
+/// smoother's ([`smooth`]), until a pass moves no component by more than
+/// [`Iterations::tolerance`] of its sigma. A gated-out measurement stays out. A pass whose largest
+/// move grew is taken at half the step from then on (Gauss-Newton with step control), so that a
+/// badly curved problem does not diverge.
+///
+/// Fails with [`OfflineError::SmootherNotConverged`] when it has not converged after
+/// [`Iterations::max_passes`] (or the step was halved ten times), [`OfflineError::Relinearisation`]
+/// when the model cannot be evaluated at a point of the trajectory, and as [`smooth`] does.
+pub fn smooth_iterated<K, const NX: usize, const NU: usize, const NP: usize, const M: usize, const N: usize>(
+    recorder: &Recorder<K, NX, NU, NP, M, N>,
+    iterations: Iterations,
+) -> Result<IteratedSmoothing<M, N>, OfflineError>
+where
+    K: KalmanFilter<NX, NU, NP, M, N>,
+{
+    let recording = recorder.recording();
+    let mut nominal: Vec<SVector<f64, M>> = smooth(recording)?.iter().map(|s| s.mean).collect();
+    if nominal.is_empty() {
+        return Ok(IteratedSmoothing { points: Vec::new(), passes: 0, step: 0.0 });
+    }
+    let mut alpha = 1.0;
+    let mut last_step = f64::INFINITY;
+    let mut halvings = 0;
+    for passes in 1..=iterations.max_passes {
+        let pass = one_pass(recorder, &nominal)?;
+        let step = pass
+            .iter()
+            .flat_map(|(d, p)| (0..N).map(move |i| (d[i], p[(i, i)])))
+            .map(|(d, v)| if v > 0.0 { d.abs() / v.sqrt() } else { 0.0 })
+            .fold(0.0, f64::max);
+        if !step.is_finite() {
+            return Err(OfflineError::SmootherNotConverged { passes, step });
+        }
+        if step <= iterations.tolerance {
+            let points = pass
+                .iter()
+                .zip(&nominal)
+                .zip(&recording.points)
+                .map(|(((d, p), x), point)| Smoothed::new(recording, point.time, recording.chart.boxplus(x, d), *p))
+                .collect();
+            return Ok(IteratedSmoothing { points, passes, step });
+        }
+        if step > last_step {
+            alpha *= 0.5;
+            halvings += 1;
+            if halvings > 10 {
+                return Err(OfflineError::SmootherNotConverged { passes, step });
+            }
+        }
+        last_step = step;
+        for (x, (d, _)) in nominal.iter_mut().zip(&pass) {
+            *x = recording.chart.boxplus(x, &(d * alpha));
+        }
+    }
+    Err(OfflineError::SmootherNotConverged { passes: iterations.max_passes, step: last_step })
+}
+
+/// The Kalman filter and RTS smoother of the run linearised about `nominal`, on the errors
+/// d_k = X_k (-) nominal_k: the predict d' = (f(nominal_k) (-) nominal_k+1) + J d with J and Q at
+/// nominal_k, each fused output's residual z (-) h(nominal_k) - H d with H at nominal_k.
+fn one_pass<K, const NX: usize, const NU: usize, const NP: usize, const M: usize, const N: usize>(
+    recorder: &Recorder<K, NX, NU, NP, M, N>,
+    nominal: &[SVector<f64, M>],
+) -> Result<Pass<N>, OfflineError>
+where
+    K: KalmanFilter<NX, NU, NP, M, N>,
+{
+    let recording = recorder.recording();
+    let chart = &recording.chart;
+    let time = |k: usize| recording.points[k].time;
+    let failed = |k: usize| move |source| OfflineError::Relinearisation { time: time(k), source };
+    // The filter moved to a nominal point with P = 0: its predict gives f and Q there, its
+    // innovation z (-) h there.
+    let mut zero = recorder.start.clone();
+    zero.set_covariance(SMatrix::zeros()).map_err(failed(0))?;
+    let at = |k: usize| -> Result<K, OfflineError> {
+        let mut filter = zero.clone();
+        filter.retract(&chart.boxminus(&nominal[k], zero.mean())).map_err(failed(k))?;
+        Ok(filter)
+    };
+    let n = nominal.len();
+    let mut d = chart.boxminus(recorder.start.mean(), &nominal[0]);
+    let mut p = *recorder.start.covariance();
+    let mut filtered = Vec::with_capacity(n);
+    let mut predicted = Vec::with_capacity(n - 1);
+    let mut fused = recorder.fused.iter().peekable();
+    for k in 0..n {
+        let here = at(k)?;
+        while let Some(m) = fused.next_if(|m| m.point == k) {
+            for row in (m.linearise)(&here, &m.z, &m.data).map_err(failed(k))? {
+                let ph = p * row.h;
+                let s = row.h.dot(&ph) + row.variance;
+                let gain = ph / s;
+                d += gain * (row.residual - row.h.dot(&d));
+                // Joseph form: (I - K h') P (I - K h')' + K r K'.
+                let a = SMatrix::<f64, N, N>::identity() - gain * row.h.transpose();
+                p = a * p * a.transpose() + gain * gain.transpose() * row.variance;
+            }
+        }
+        filtered.push((d, p));
+        if k + 1 < n {
+            let (u, dt) = recorder.inputs[k];
+            let u = InputOf::<K, NX, NU, NP, M, N>::from_vector(&u);
+            let j = here.transition_jacobian(&u, dt);
+            let ahead = here.predicted(&u, dt).map_err(failed(k))?;
+            d = chart.boxminus(ahead.mean(), &nominal[k + 1]) + j * d;
+            let next = j * p * j.transpose() + ahead.covariance();
+            p = (next + next.transpose()) * 0.5;
+            predicted.push((d, p, j));
+        }
+    }
+    let mut out = vec![filtered[n - 1]];
+    for (k, (dp, pp, j)) in predicted.iter().enumerate().rev() {
+        let (df, pf) = &filtered[k];
+        let (ds, ps) = &out[out.len() - 1];
+        let chol = pp.cholesky().ok_or(OfflineError::SingularCovariance { time: time(k + 1) })?;
+        let c = chol.solve(&(j * pf)).transpose();
+        let mean = df + c * (ds - dp);
+        let cov = pf + c * (ps - pp) * c.transpose();
+        out.push((mean, (cov + cov.transpose()) * 0.5));
     }
     out.reverse();
     Ok(out)
