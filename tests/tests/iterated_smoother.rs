@@ -70,7 +70,7 @@ fn charge_filter(s0: f64, capacity: f64) -> Charge {
 /// capacity; the extended smoother carries the early Jacobians of the wrong one back to t = 0.
 #[test]
 fn the_iterated_smoother_covers_a_battery_s_initial_charge() {
-    let (mut extended, mut iterated) = (0, 0);
+    let (mut extended, mut iterated, mut capacity) = (0, 0, 0);
     let mut passes = Vec::new();
     for seed in 0..50 {
         let mut rng = StdRng::seed_from_u64(1000 + seed);
@@ -89,13 +89,18 @@ fn the_iterated_smoother_covers_a_battery_s_initial_charge() {
         let first = &result.points[0];
         let covered = |estimate: f64, sigma: f64| ((estimate - s0) / sigma).abs() < 2.0;
         iterated += usize::from(covered(first.estimate[0], first.sigma[0]));
+        capacity += usize::from(((first.estimate[1] - 2.0) / first.sigma[1]).abs() < 2.0);
         let (_, recording) = recorder.finish();
         let plain = &smooth(&recording).expect("definite")[0];
         extended += usize::from(covered(plain.estimate[0], plain.sigma[0]));
     }
-    println!("initial charge within 2 sigma: extended {extended} / 50, iterated {iterated} / 50; passes {passes:?}");
+    println!(
+        "within 2 sigma: initial charge extended {extended} / 50, iterated {iterated} / 50, capacity (iterated) \
+         {capacity} / 50; passes {passes:?}"
+    );
     // 2 sigma covers 95.4 %: 47.7 of 50, below 44 with probability under 3 %.
     assert!(iterated >= 44, "iterated {iterated} / 50");
+    assert!(capacity >= 44, "capacity {capacity} / 50");
     assert!(iterated > extended, "extended {extended}, iterated {iterated}");
 }
 
