@@ -48,6 +48,31 @@ pub struct ProcessJacobians<const M: usize, const N: usize, const NU: usize, S =
     pub input: SMatrix<S, N, NU>,
 }
 
+/// How a filter's update corrects the mean.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub enum Update {
+    /// One linearisation of h at the predicted estimate: the extended Kalman filter's.
+    #[default]
+    Extended,
+    /// The iterated EKF: Gauss-Newton on the update's MAP cost
+    /// (X (-) X-)' P^-1 (X (-) X-) + (z - h(X))' R^-1 (z - h(X)), h re-linearised at each iterate,
+    /// each step halved until the cost falls (so that it cannot diverge, and a step that leaves
+    /// h's domain is not taken). It stops after `max_iterations` or at a step that moves no
+    /// component by more than `tolerance` of its prior sigma; P is corrected with H at the last
+    /// iterate. The gate and the innovation it returns are the first linearisation's.
+    Iterated {
+        /// The most Gauss-Newton steps (at least 1).
+        max_iterations: u32,
+        /// The step, in prior sigmas, below which it stops.
+        tolerance: f64,
+    },
+}
+
+impl Update {
+    /// The iterated update with 10 iterations at most, stopping at a step of 1e-4 sigma.
+    pub const ITERATED: Update = Update::Iterated { max_iterations: 10, tolerance: 1e-4 };
+}
+
 /// Where a filter's Jacobians come from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Jacobians {
@@ -79,6 +104,7 @@ where
     repairs: u64,
     coarse_noise: u64,
     jacobians: Jacobians,
+    update: Update,
     noise: <F::Model as Model<NX, NU, NP>>::Noise,
     _filter: PhantomData<F>,
 }
@@ -229,6 +255,29 @@ where
     /// Where the filter's Jacobians come from.
     pub fn jacobians(&self) -> Jacobians {
         self.jacobians
+    }
+
+    /// The filter, correcting with `update` from now on ([`Update::ITERATED`] for the iterated
+    /// EKF). Returns [`EstimatorError::InvalidUpdate`] for an iterated update with no iteration or a
+    /// tolerance that is not finite and positive.
+    pub fn with_update(mut self, update: Update) -> Result<Self, EstimatorError> {
+        if let Update::Iterated { max_iterations, tolerance } = update {
+            if max_iterations == 0 {
+                return Err(EstimatorError::InvalidUpdate {
+                    reason: "an iterated update needs at least one iteration",
+                });
+            }
+            if !(tolerance.is_finite() && tolerance > 0.0) {
+                return Err(EstimatorError::InvalidUpdate { reason: "the tolerance must be finite and positive" });
+            }
+        }
+        self.update = update;
+        Ok(self)
+    }
+
+    /// How the filter's update corrects the mean.
+    pub fn update_kind(&self) -> Update {
+        self.update
     }
 
     /// Computes f(X, u), J and Ju on the tangent space at the current estimate, from the source
@@ -492,7 +541,12 @@ where
         let innovation = linearised.innovation;
         check_gate(O::NAME, &innovation, gate)?;
         let half_ln_det = linearised.half_ln_det();
-        let (dx, p) = linearised.correction(&self.p);
+        let (dx, p) = match self.update {
+            Update::Extended => linearised.correction(&self.p),
+            Update::Iterated { max_iterations, tolerance } => {
+                self.iterate(z, data, std, linearised, max_iterations, tolerance)
+            }
+        };
         if !Self::ROTATING {
             // The chart's boxplus without rotations, written as a vector add with the angles
             // wrapped: the update's hot path has no rotation to look for.
@@ -508,6 +562,69 @@ where
         let p = symmetrise(&(g * p * g.transpose()));
         self.commit("update", x, p)?;
         Ok((innovation, half_ln_det))
+    }
+
+    /// The mean moved by `d` on the tangent space: X (+) d, angles wrapped.
+    fn moved(&self, d: &SVector<S, N>) -> SVector<S, M> {
+        if Self::ROTATING {
+            return Self::CHART.boxplus(&self.x, d);
+        }
+        let mut x = self.x;
+        let mut moved = x.fixed_rows_mut::<N>(0);
+        moved += d;
+        wrap_angles(&mut x, &<F::Augmented as NamedVector<M>>::ANGLES);
+        x
+    }
+
+    /// The iterated update's Gauss-Newton iterations from the first linearisation: the correction
+    /// e of the mean at the last accepted iterate, and P corrected with H there. Changes nothing.
+    fn iterate<O, const NZ: usize, const ND: usize>(
+        &self,
+        z: &O,
+        data: &O::Data,
+        std: &SVector<S, NZ>,
+        first: Linearised<N, NZ, S>,
+        max_iterations: u32,
+        tolerance: f64,
+    ) -> (SVector<S, N>, SMatrix<S, N, N>)
+    where
+        O: Observation<NX, NP, NZ, ND>,
+    {
+        // P is positive definite after every committed step; without a factor, the extended update.
+        let Some(prior) = self.p.cholesky() else {
+            return first.correction(&self.p);
+        };
+        let sigma = self.p.diagonal().map(|v| crate::math::sqrt(v.re()));
+        let cost = |e: &SVector<S, N>, at: &Linearised<N, NZ, S>| (e.dot(&prior.solve(e)) + at.measurement_cost()).re();
+        let mut e = SVector::<S, N>::zeros();
+        let mut best = cost(&e, &first);
+        let mut last = first;
+        let mut at = self.clone();
+        for _ in 0..max_iterations {
+            let step = last.target_about(&e) - e;
+            let mut accepted = None;
+            let mut alpha = 1.0;
+            for _ in 0..12 {
+                let trial = e + step * S::from(alpha);
+                at.x = self.moved(&trial);
+                // A trial where h is not finite counts as a cost that did not fall.
+                if let Ok(l) = at.linearise(z, data, std) {
+                    let c = cost(&trial, &l);
+                    if c < best {
+                        accepted = Some((trial, l, c));
+                        break;
+                    }
+                }
+                alpha *= 0.5;
+            }
+            let Some((trial, l, c)) = accepted else { break };
+            let moved = (0..N).map(|i| (trial[i] - e[i]).re().abs() / sigma[i]).fold(0.0, f64::max);
+            (e, last, best) = (trial, l, c);
+            if moved <= tolerance {
+                break;
+            }
+        }
+        (e, last.correction(&self.p).1)
     }
 }
 
@@ -570,6 +687,7 @@ where
             repairs: 0,
             coarse_noise: 0,
             jacobians: Jacobians::Generated,
+            update: Update::Extended,
             noise: init.noise,
             _filter: PhantomData,
         })
@@ -624,6 +742,7 @@ where
             repairs: 0,
             coarse_noise: 0,
             jacobians: self.jacobians,
+            update: self.update,
             noise: self.noise,
             _filter: PhantomData,
         }

@@ -96,6 +96,19 @@ impl<const N: usize, const NZ: usize, S: KernelScalar> Linearised<N, NZ, S> {
         crate::scalar::sum((0..NZ).map(|i| self.chol.l()[(i, i)].ln()))
     }
 
+    /// The iterated update's Gauss-Newton target from an iterate e (on the tangent space at the
+    /// prior mean, h linearised at the iterate): K (r + H e), the prior's correction by the
+    /// measurement linearised there.
+    pub(crate) fn target_about(&self, e: &SVector<S, N>) -> SVector<S, N> {
+        let k = self.chol.solve(&self.gain.pht.transpose()).transpose();
+        k * (self.innovation.residual + self.h * e)
+    }
+
+    /// The measurement's share of the update's MAP cost: r' R^-1 r.
+    pub(crate) fn measurement_cost(&self) -> S {
+        crate::scalar::sum((0..NZ).map(|i| self.innovation.residual[i] * self.innovation.residual[i] / self.r[i]))
+    }
+
     /// The correction K r of the mean and the Joseph-form covariance, with K = P H' S^-1.
     pub(crate) fn correction(&self, p: &SMatrix<S, N, N>) -> (SVector<S, N>, SMatrix<S, N, N>) {
         // K as the solution of S K' = H P (S and P are symmetric).

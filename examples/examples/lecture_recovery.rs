@@ -1,10 +1,12 @@
 //! The lecture scenario without its stationary start, the heading prior 60 or 90 degrees off (its
 //! sigma the lecture's 1 degree: an overconfident start), the lidar at 5 Hz or 1 Hz, through
 //! `estimator-replay` gated at 0.999: how many of 50 seeds converge (final position within 0.1 m,
-//! bias within 3 sigma) with the replay's recovery, without it, and ungated.
+//! bias within 3 sigma) with the replay's recovery, without it, and ungated; and ungated with the
+//! iterated EKF's update.
 //!
 //! `cargo run --release -p examples --example lecture_recovery [seeds]`
 
+use estimator_core::Update;
 use estimator_replay::{Lockout, Settings};
 use examples::lecture::{Scenario, converges_through_replay, deg};
 
@@ -13,24 +15,31 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let dir = std::env::temp_dir().join(format!("lecture-recovery-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
     let gated = Settings { gate_probability: Some(0.999), ..Settings::default() };
+    let ungated = Settings { gate_probability: None, ..Settings::default() };
     let configurations = [
-        ("recovery", gated),
-        ("no recovery", Settings { lockout: Some(Lockout { inflation: 1.0, ..Lockout::default() }), ..gated }),
-        ("ungated", Settings { gate_probability: None, ..Settings::default() }),
+        ("recovery", gated, Update::Extended),
+        (
+            "no recovery",
+            Settings { lockout: Some(Lockout { inflation: 1.0, ..Lockout::default() }), ..gated },
+            Update::Extended,
+        ),
+        ("ungated", ungated, Update::Extended),
+        ("ungated, iterated", ungated, Update::ITERATED),
+        ("recovery, iterated", gated, Update::ITERATED),
     ];
     println!("| lidar | heading error | {} |", configurations.map(|c| c.0).join(" | "));
-    println!("|---|---|---|---|---|");
+    println!("|---|---|{}", "---|".repeat(configurations.len()));
     for period in [0.2, 1.0] {
         for error in [60.0, 90.0] {
-            let mut converged = [0; 3];
+            let mut converged = [0; 5];
             for seed in 0..seeds {
                 let scenario =
                     Scenario { stationary: 0.0, driving: 140.0, lidar_period: period, ..Scenario::lecture(seed) };
                 let data = scenario.simulate();
                 // Half the seeds start turned one way, half the other.
                 let e = if seed % 2 == 0 { deg(error) } else { -deg(error) };
-                for (c, (_, settings)) in configurations.iter().enumerate() {
-                    converged[c] += usize::from(converges_through_replay(&data, &dir, e, *settings)?);
+                for (c, (_, settings, update)) in configurations.iter().enumerate() {
+                    converged[c] += usize::from(converges_through_replay(&data, &dir, e, *settings, *update)?);
                 }
             }
             let cells: Vec<String> = converged.iter().map(|&n| format!("{n} of {seeds}")).collect();

@@ -570,13 +570,14 @@ pub fn write_log(data: &Data, dir: &Path) -> std::io::Result<()> {
 
 /// Case 2's filter started `heading_error` off its true heading (with the lecture's 1 degree
 /// sigma: an overconfident start), replayed through `estimator-replay` from the CSV files of the
-/// run written to `dir`, with `settings`: whether it converged (the final position within
-/// 0.1 m, the bias within 3 sigma).
+/// run written to `dir`, with `settings`, correcting with `update` (the extended or the iterated
+/// EKF's): whether it converged (the final position within 0.1 m, the bias within 3 sigma).
 pub fn converges_through_replay(
     data: &Data,
     dir: &Path,
     heading_error: f64,
     settings: estimator_replay::Settings,
+    update: estimator_core::Update,
 ) -> Result<bool, Box<dyn std::error::Error>> {
     write_log(data, dir)?;
     let (s, x0) = (&data.scenario, data.sim.truth[0]);
@@ -589,7 +590,8 @@ pub fn converges_through_replay(
         input_noise: InputNoise::PerSample(s.input_std),
         params: UnicycleParams { b: 0.0, d: s.lidar_offset },
         noise: UnicycleNoise { range_bearing: s.lidar_std },
-    })?;
+    })?
+    .with_update(update)?;
     let report = estimator_replay::Replay::new(ekf)
         .inputs(dir.join("inputs.csv"))?
         .observation::<RangeBearing, 2, 2>(dir.join("lidar.csv"))?

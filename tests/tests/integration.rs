@@ -8,6 +8,7 @@ mod domains;
 mod health;
 mod identifiability;
 mod iterated_smoother;
+mod iterated_update;
 mod linear_kalman;
 mod model_language;
 mod noise_units;
