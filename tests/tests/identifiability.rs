@@ -287,3 +287,47 @@ fn a_horizon_too_short_is_undecided_and_never_names_the_measured_component() {
     assert_eq!((v.rank, v.rows), (2, 11), "{}", v.verdict());
     assert!(v.verdict().starts_with("not identifiable (rank 2 of 3)"), "{}", v.verdict());
 }
+
+/// The observability Gramian of the two gains along a recorded run: from the filter's own
+/// Jacobians (taken at a and b as they are re-estimated step by step) it finds all three
+/// components observable, information no constant pair of gains could give; along the iterated
+/// smoother's trajectory, where a and b are constant, it finds the product's direction unseen and
+/// names it in a and b, as the identifiability check does; and so it does along the truth.
+#[test]
+fn the_gramian_along_the_smoothed_trajectory_does_not_see_a_product_s_factors() {
+    use estimator_core::KalmanFilter;
+    use estimator_core::nalgebra::Vector3;
+    use estimator_core::offline::observability::{Verdict, gramian, gramian_smoothed};
+    use estimator_core::offline::record::Recorder;
+    use rand_distr::{Distribution, StandardNormal};
+    let mut rng = StdRng::seed_from_u64(5);
+    let (dt, a, b) = (0.1, 2.0, 0.5);
+    let mut x = 0.0;
+    let mut start = gains();
+    // Start the gains off their truth, so that the filter moves them.
+    start.set_estimate(&GainsAugmented { x: 0.0, a: 2.4, b: 0.7 }).expect("valid");
+    let mut recorder = Recorder::new(start);
+    let mut truth = vec![Vector3::new(x, a, b)];
+    for _ in 0..300 {
+        let u = rng.random_range(-1.0..1.0);
+        x += dt * a * b * u;
+        truth.push(Vector3::new(x, a, b));
+        recorder.predict(&ProductInput { u }, dt).expect("finite");
+        let n: f64 = StandardNormal.sample(&mut rng);
+        recorder.update(&Position { p: x + 0.1 * n }, &PositionData {}).expect("finite");
+    }
+    let smoothed = gramian_smoothed(&recorder, 0.0, 30.0).expect("converges");
+    // Along the truth, too: the same verdict.
+    let along_truth = gramian(&recorder.relinearised(&truth).expect("finite"), 0.0, 30.0).expect("points");
+    assert_eq!(along_truth.rank(), 2, "{}", along_truth.report());
+    assert!(recorder.relinearised(&truth[1..]).is_err(), "one mean per point");
+    let (_, recording) = recorder.finish();
+    let online = gramian(&recording, 0.0, 30.0).expect("points");
+    assert_eq!(online.rank(), 3, "{}", online.report());
+    assert_eq!(smoothed.rank(), 2, "{}", smoothed.report());
+    let [vx, va, vb] = smoothed.verdicts();
+    assert_eq!(vx, Verdict::Observable, "{}", smoothed.report());
+    assert_eq!((va, vb), (Verdict::NotObservable, Verdict::NotObservable), "{}", smoothed.report());
+    let unseen = smoothed.direction(0);
+    assert!(unseen.contains(" a") && unseen.contains(" b") && !unseen.contains(" x"), "{unseen}");
+}

@@ -36,6 +36,9 @@ pub enum OfflineError {
     /// The iterated smoother could not evaluate the model at a point of its trajectory.
     #[error("the iterated smoother could not re-linearise at t = {time} s: {source}")]
     Relinearisation { time: f64, source: EstimatorError },
+    /// A trajectory given to re-linearise a recording has not one mean per recorded point.
+    #[error("the trajectory has {given} points, the recording {expected}")]
+    TrajectoryLength { expected: usize, given: usize },
     /// A time window holds no recorded point.
     #[error("the window {from} s to {to} s holds no recorded point")]
     EmptyWindow { from: f64, to: f64 },

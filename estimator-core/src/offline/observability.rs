@@ -8,9 +8,16 @@
 //! eigenvalue of 1 means "as much information along this direction as the prior had": the
 //! verdicts do not depend on the units. Process noise is left out, as in the classical Gramian:
 //! it tells what the data can pin down, not how fast the filter forgets.
+//!
+//! [`gramian`] takes the Jacobians the filter took, at its moving estimates, which can see
+//! directions no trajectory of the model can ([`gramian_smoothed`] says why); [`gramian_smoothed`]
+//! takes them along the iterated smoother's trajectory, and a recording re-linearised along any
+//! other (the truth of a simulation: [`Recorder::relinearised`]) goes to [`gramian`].
 
 use super::OfflineError;
-use super::record::Recording;
+use super::record::{Recorder, Recording};
+use super::smoother::{Iterations, smooth_iterated};
+use crate::filter::KalmanFilter;
 use nalgebra::{SMatrix, SVector};
 
 /// What a window's data alone say about one component.
@@ -213,6 +220,29 @@ pub fn gramian<const M: usize, const N: usize>(
         data_ratio,
         known,
     })
+}
+
+/// The observability over `from <= time <= to` with every Jacobian taken along the iterated
+/// smoother's trajectory ([`smooth_iterated`]) instead of the filter's moving estimates.
+///
+/// Linearising at the moving estimate manufactures information: two gains that enter only as
+/// their product, estimated online, are each re-estimated at every step, and Jacobians taken at
+/// ever new values of the two span directions no constant pair can tell apart, so [`gramian`]
+/// finds them both observable. Along one trajectory of the model, with its constant parameters
+/// constant, the Gramian sees only what the data can: the product case is rank deficient, and the
+/// least observable direction names the combination. Fails as the iterated smoother and
+/// [`Recorder::relinearised`] do.
+pub fn gramian_smoothed<K, const NX: usize, const NU: usize, const NP: usize, const M: usize, const N: usize>(
+    recorder: &Recorder<K, NX, NU, NP, M, N>,
+    from: f64,
+    to: f64,
+) -> Result<Observability<N>, OfflineError>
+where
+    K: KalmanFilter<NX, NU, NP, M, N>,
+{
+    let smoothed = smooth_iterated(recorder, Iterations::default())?;
+    let nominal: Vec<SVector<f64, M>> = smoothed.points.iter().map(|p| p.mean).collect();
+    gramian(&recorder.relinearised(&nominal)?, from, to)
 }
 
 /// The observability over sliding windows of `window` seconds, one ending every `every` seconds

@@ -285,4 +285,52 @@ where
     pub fn finish(self) -> (K, Recording<M, N>) {
         (self.ekf, self.recording)
     }
+
+    /// The filter it started from with P = 0: moved to a point of another trajectory
+    /// ([`moved`](Self::moved)), its predict gives f and Q there, its innovation z (-) h there.
+    pub(crate) fn zeroed_start(&self) -> Result<K, EstimatorError> {
+        let mut zero = self.start.clone();
+        zero.set_covariance(SMatrix::zeros())?;
+        Ok(zero)
+    }
+
+    /// `zero` ([`zeroed_start`](Self::zeroed_start)) moved to the mean `x`.
+    pub(crate) fn moved(zero: &K, x: &SVector<f64, M>) -> Result<K, EstimatorError> {
+        let mut filter = zero.clone();
+        filter.retract(&K::CHART.boxminus(x, zero.mean()))?;
+        Ok(filter)
+    }
+
+    /// The recording with its Jacobians taken along another trajectory, `nominal` (one mean per
+    /// recorded point, in the filter's own coordinates): each transition's J and each point's
+    /// information H' R^-1 H at the nominal mean, the means `nominal`; the covariances and the
+    /// innovations stay the filter's. The observability Gramian along a trajectory that cannot
+    /// manufacture information ([`gramian_smoothed`](super::observability::gramian_smoothed))
+    /// is computed on it. Fails where the model cannot be evaluated, naming the point's time.
+    pub fn relinearised(&self, nominal: &[SVector<f64, M>]) -> Result<Recording<M, N>, super::OfflineError> {
+        let mut out = self.recording.clone();
+        if nominal.len() != out.points.len() {
+            return Err(super::OfflineError::TrajectoryLength { expected: out.points.len(), given: nominal.len() });
+        }
+        let failed = |time: f64| move |source| super::OfflineError::Relinearisation { time, source };
+        let zero = self.zeroed_start().map_err(failed(0.0))?;
+        let mut fused = self.fused.iter().peekable();
+        for (k, x) in nominal.iter().enumerate() {
+            let time = out.points[k].time;
+            let here = Self::moved(&zero, x).map_err(failed(time))?;
+            let mut information = SMatrix::<f64, N, N>::zeros();
+            while let Some(m) = fused.next_if(|m| m.point == k) {
+                for row in (m.linearise)(&here, &m.z, &m.data).map_err(failed(time))? {
+                    information += row.h * row.h.transpose() / row.variance;
+                }
+            }
+            out.points[k].information = information;
+            out.points[k].mean = *x;
+            if let Some((u, dt)) = self.inputs.get(k) {
+                let u = InputOf::<K, NX, NU, NP, M, N>::from_vector(u);
+                out.transitions[k].jacobian = here.transition_jacobian(&u, *dt);
+            }
+        }
+        Ok(out)
+    }
 }

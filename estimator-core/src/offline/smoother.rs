@@ -193,15 +193,8 @@ where
     let chart = &recording.chart;
     let time = |k: usize| recording.points[k].time;
     let failed = |k: usize| move |source| OfflineError::Relinearisation { time: time(k), source };
-    // The filter moved to a nominal point with P = 0: its predict gives f and Q there, its
-    // innovation z (-) h there.
-    let mut zero = recorder.start.clone();
-    zero.set_covariance(SMatrix::zeros()).map_err(failed(0))?;
-    let at = |k: usize| -> Result<K, OfflineError> {
-        let mut filter = zero.clone();
-        filter.retract(&chart.boxminus(&nominal[k], zero.mean())).map_err(failed(k))?;
-        Ok(filter)
-    };
+    let zero = recorder.zeroed_start().map_err(failed(0))?;
+    let at = |k: usize| Recorder::moved(&zero, &nominal[k]).map_err(failed(k));
     let n = nominal.len();
     let mut d = chart.boxminus(recorder.start.mean(), &nominal[0]);
     let mut p = *recorder.start.covariance();
