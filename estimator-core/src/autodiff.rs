@@ -127,3 +127,21 @@ fn discrepancy<'a>(a: impl Iterator<Item = &'a f64>, b: impl Iterator<Item = &'a
     }
     worst
 }
+
+#[cfg(test)]
+mod tests {
+    use super::discrepancy;
+
+    /// max |a - b| / (1 + |b|) over the entries, by hand; NaN as soon as either side is not finite.
+    #[test]
+    fn the_discrepancy_is_the_largest_relative_difference() {
+        let (a, b) = ([1.0, 2.0, -3.0], [1.5, 2.0, -2.0]);
+        // 0.5 / 2.5 = 0.2 and 1 / 3 = 0.333...
+        assert_eq!(discrepancy(a.iter(), b.iter()), 1.0 / 3.0);
+        assert_eq!(discrepancy(b.iter(), b.iter()), 0.0);
+        for bad in [f64::NAN, f64::INFINITY] {
+            assert!(discrepancy([1.0, bad].iter(), [1.0, 2.0].iter()).is_nan());
+            assert!(discrepancy([1.0, 2.0].iter(), [1.0, bad].iter()).is_nan());
+        }
+    }
+}

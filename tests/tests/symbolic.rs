@@ -108,6 +108,28 @@ fn check_model<M, O, const NX: usize, const NU: usize, const NP: usize, const NZ
     assert!(defined * 2 >= points, "{}: only {defined} of {points} points defined", M::NAME);
 }
 
+estimator_core::model! {
+    /// Defined only for x > 0: where it is not, both discrepancies are NaN, not a number that
+    /// passes a threshold.
+    pub model Root {
+        states { x }
+        dynamics(euler) { x = x.sqrt(); }
+        observation Log() { y = x.ln(); }
+        filter RootEkf estimates {}
+    }
+}
+
+#[test]
+fn a_discrepancy_where_the_model_is_not_defined_is_nan() {
+    let (u, p, d) = (SVector::<f64, 0>::zeros(), SVector::<f64, 0>::zeros(), SVector::<f64, 0>::zeros());
+    let bad = SVector::<f64, 1>::new(-1.0);
+    assert!(process_discrepancy::<Root, 1, 0, 0>(&bad, &u, &p, 0.1).is_nan());
+    assert!(observation_discrepancy::<Log, 1, 0, 1, 0>(&bad, &p, &d).is_nan());
+    let good = SVector::<f64, 1>::new(2.0);
+    assert!(process_discrepancy::<Root, 1, 0, 0>(&good, &u, &p, 0.1) < 1e-15);
+    assert!(observation_discrepancy::<Log, 1, 0, 1, 0>(&good, &p, &d) < 1e-15);
+}
+
 #[test]
 fn symbolic_jacobians_equal_dual_numbers_on_every_model() {
     use forms::*;
