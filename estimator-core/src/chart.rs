@@ -5,7 +5,6 @@
 //! component and M = N; every tool that moves or compares means (the smoother, the delayed
 //! filter's rewinds, NEES) goes through the chart, so it works for every filter alike.
 
-use crate::angle::wrap_angle;
 use crate::rotation::{conjugate, exp, log, multiply, right_jacobian, xi};
 use crate::scalar::KernelScalar;
 use nalgebra::{SMatrix, SVector, Vector3, Vector4};
@@ -133,12 +132,12 @@ impl<const M: usize, const N: usize> Chart<M, N> {
 
     /// y (-) x, the tangent vector d with x (+) d = y: plain differences (angles the short way
     /// round), Log(x^-1 (x) y) for each rotation, for quaternions of any positive norm.
-    pub fn boxminus(&self, y: &SVector<f64, M>, x: &SVector<f64, M>) -> SVector<f64, N> {
-        let mut d = SVector::<f64, N>::zeros();
+    pub fn boxminus<S: KernelScalar>(&self, y: &SVector<S, M>, x: &SVector<S, M>) -> SVector<S, N> {
+        let mut d = SVector::<S, N>::zeros();
         for (t, slot) in self.slots.iter().enumerate() {
             match *slot {
                 Slot::Plain { index, angle: false } => d[t] = y[index] - x[index],
-                Slot::Plain { index, angle: true } => d[t] = wrap_angle(y[index] - x[index]),
+                Slot::Plain { index, angle: true } => d[t] = (y[index] - x[index]).wrapped(),
                 Slot::Rotation { start, axis } => {
                     // Log is invariant to a positive scale (atan2(s, w) and v / s are), so
                     // quaternions off the unit sphere need no normalising here.

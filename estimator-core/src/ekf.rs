@@ -24,7 +24,7 @@ use crate::filter::KalmanFilter;
 pub use crate::kernel::Innovation;
 use crate::kernel::{
     Linearised, central_difference, check_gate, checked_init, checked_params, committed, estimated_mask,
-    linearise_measurement, ordinary, retracted,
+    linearise_measurement, ordinary, retracted, validated_measurement,
 };
 use crate::model::{Filter, Model, ModelScalar, NamedVector, Observation, Transform};
 use crate::noise::StepNoise;
@@ -48,10 +48,13 @@ pub struct ProcessJacobians<const M: usize, const N: usize, const NU: usize, S =
     pub input: SMatrix<S, N, NU>,
 }
 
-/// How a filter's update corrects the mean.
+/// The filter's kind: how its predict and update carry the mean and covariance through the
+/// model. One filter, one model declaration, one `Init`; the kind is chosen at run time
+/// ([`Ekf::with_kind`]), and every tool that takes a [`KalmanFilter`](crate::KalmanFilter) takes
+/// every kind.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub enum Update {
-    /// One linearisation of h at the predicted estimate: the extended Kalman filter's.
+pub enum FilterKind {
+    /// The extended Kalman filter: f and h linearised once, at the estimate.
     #[default]
     Extended,
     /// The iterated EKF: Gauss-Newton on the update's MAP cost
@@ -60,17 +63,57 @@ pub enum Update {
     /// h's domain is not taken). It stops after `max_iterations` or at a step that moves no
     /// component by more than `tolerance` of its prior sigma; P is corrected with H at the last
     /// iterate. The gate and the innovation it returns are the first linearisation's.
+    /// Its predict is the extended one.
     Iterated {
         /// The most Gauss-Newton steps (at least 1).
         max_iterations: u32,
         /// The step, in prior sigmas, below which it stops.
         tolerance: f64,
     },
+    /// The unscented (sigma-point) Kalman filter: 2N + 1 points X (+) +-sqrt(N + lambda) L_i
+    /// (P = L L') carried through f and h, their spread giving the predicted covariance, S and the
+    /// cross-covariance, with the differences taken through the chart (angles wrapped, rotations on
+    /// the tangent space, as UKF-M does). The process noise is added as the extended predict adds
+    /// it, integrated over the step through J at the mean; P = P - K S K'.
+    Unscented(SigmaPoints),
 }
 
-impl Update {
+impl FilterKind {
     /// The iterated update with 10 iterations at most, stopping at a step of 1e-4 sigma.
-    pub const ITERATED: Update = Update::Iterated { max_iterations: 10, tolerance: 1e-4 };
+    pub const ITERATED: FilterKind = FilterKind::Iterated { max_iterations: 10, tolerance: 1e-4 };
+    /// The unscented filter with [`SigmaPoints::default`].
+    pub const UNSCENTED: FilterKind = FilterKind::Unscented(SigmaPoints { alpha: 1.0, beta: 2.0, kappa: 0.0 });
+}
+
+/// The scaled unscented transform's parameters (Julier, van der Merwe): lambda =
+/// alpha^2 (N + kappa) - N; mean weights lambda / (N + lambda) at the centre and 1 / (2 (N +
+/// lambda)) at the others, the centre's covariance weight adding 1 - alpha^2 + beta.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SigmaPoints {
+    /// The points' spread (0 < alpha <= 1).
+    pub alpha: f64,
+    /// Prior knowledge of the distribution: 2 is optimal for a Gaussian.
+    pub beta: f64,
+    /// The secondary scaling (N + kappa > 0).
+    pub kappa: f64,
+}
+
+impl Default for SigmaPoints {
+    /// alpha = 1, beta = 2, kappa = 0: the points at +-sqrt(N) sigma, every weight non-negative
+    /// (so the spread is positive semi-definite), and the mean and the variance of a quadratic
+    /// of a Gaussian exact.
+    fn default() -> Self {
+        Self { alpha: 1.0, beta: 2.0, kappa: 0.0 }
+    }
+}
+
+impl SigmaPoints {
+    /// N + lambda, and the weights: the centre's mean and covariance weights, the others'.
+    fn weights(&self, n: usize) -> (f64, f64, f64, f64) {
+        let c = self.alpha * self.alpha * (n as f64 + self.kappa);
+        let lambda = c - n as f64;
+        (c, lambda / c, lambda / c + 1.0 - self.alpha * self.alpha + self.beta, 0.5 / c)
+    }
 }
 
 /// Where a filter's Jacobians come from.
@@ -104,7 +147,7 @@ where
     repairs: u64,
     coarse_noise: u64,
     jacobians: Jacobians,
-    update: Update,
+    kind: FilterKind,
     noise: <F::Model as Model<NX, NU, NP>>::Noise,
     _filter: PhantomData<F>,
 }
@@ -257,27 +300,42 @@ where
         self.jacobians
     }
 
-    /// The filter, correcting with `update` from now on ([`Update::ITERATED`] for the iterated
-    /// EKF). Returns [`EstimatorError::InvalidUpdate`] for an iterated update with no iteration or a
-    /// tolerance that is not finite and positive.
-    pub fn with_update(mut self, update: Update) -> Result<Self, EstimatorError> {
-        if let Update::Iterated { max_iterations, tolerance } = update {
-            if max_iterations == 0 {
-                return Err(EstimatorError::InvalidUpdate {
-                    reason: "an iterated update needs at least one iteration",
-                });
+    /// The filter, of kind `kind` from now on ([`FilterKind::ITERATED`] for the iterated EKF,
+    /// [`FilterKind::UNSCENTED`] for the sigma-point filter). Returns
+    /// [`EstimatorError::InvalidKind`] for an iterated update with no iteration or a tolerance that
+    /// is not finite and positive, or sigma points with alpha outside (0, 1], N + kappa not
+    /// positive or a weight not finite.
+    pub fn with_kind(mut self, kind: FilterKind) -> Result<Self, EstimatorError> {
+        let invalid = |reason| Err(EstimatorError::InvalidKind { reason });
+        match kind {
+            FilterKind::Iterated { max_iterations: 0, .. } => {
+                return invalid("an iterated update needs at least one iteration");
             }
-            if !(tolerance.is_finite() && tolerance > 0.0) {
-                return Err(EstimatorError::InvalidUpdate { reason: "the tolerance must be finite and positive" });
+            FilterKind::Iterated { tolerance, .. } if !(tolerance.is_finite() && tolerance > 0.0) => {
+                return invalid("the tolerance must be finite and positive");
             }
+            FilterKind::Unscented(points) => {
+                if !(points.alpha > 0.0 && points.alpha <= 1.0) {
+                    return invalid("the sigma points' alpha must be in (0, 1]");
+                }
+                let spread = N as f64 + points.kappa;
+                if spread.is_nan() || spread <= 0.0 {
+                    return invalid("the sigma points' N + kappa must be positive");
+                }
+                let (c, wm, wc, wi) = points.weights(N);
+                if ![c, wm, wc, wi].iter().all(|w| w.is_finite()) {
+                    return invalid("the sigma points' weights are not finite");
+                }
+            }
+            _ => {}
         }
-        self.update = update;
+        self.kind = kind;
         Ok(self)
     }
 
-    /// How the filter's update corrects the mean.
-    pub fn update_kind(&self) -> Update {
-        self.update
+    /// The filter's kind.
+    pub fn kind(&self) -> FilterKind {
+        self.kind
     }
 
     /// Computes f(X, u), J and Ju on the tangent space at the current estimate, from the source
@@ -506,7 +564,10 @@ where
         check_step(dt, u, &<<F::Model as Model<NX, NU, NP>>::Input as NamedVector<NU>>::NAMES)?;
         let input_factor = self.step_noise.input_factor(dt);
         let jac = self.linearise_step(u, dt, input_factor.is_some());
-        let mut p = covariance::propagate(&self.p, &jac.state, &Self::MOVING);
+        let (mean, mut p) = match self.kind {
+            FilterKind::Unscented(points) => self.unscented_step(u, dt, points)?,
+            _ => (jac.mean, covariance::propagate(&self.p, &jac.state, &Self::MOVING)),
+        };
         let summed = self.step_noise.add_to(
             &mut p,
             &jac.state,
@@ -516,7 +577,7 @@ where
             &Self::MOVING,
             <F::Model as Model<NX, NU, NP>>::STEP,
         );
-        let mut x = jac.mean;
+        let mut x = mean;
         wrap_angles(&mut x, &<F::Augmented as NamedVector<M>>::ANGLES);
         self.commit("predict", x, p)?;
         self.coarse_noise += u64::from(!summed);
@@ -537,16 +598,27 @@ where
     where
         O: Observation<NX, NP, NZ, ND>,
     {
+        if let FilterKind::Unscented(points) = self.kind {
+            let (innovation, half_ln_det, dx, p) = self.unscented_correction(z, data, std, gate, points)?;
+            return self.commit_correction(dx, p).map(|()| (innovation, half_ln_det));
+        }
         let linearised = self.linearise(z, data, std)?;
         let innovation = linearised.innovation;
         check_gate(O::NAME, &innovation, gate)?;
         let half_ln_det = linearised.half_ln_det();
-        let (dx, p) = match self.update {
-            Update::Extended => linearised.correction(&self.p),
-            Update::Iterated { max_iterations, tolerance } => {
+        let (dx, p) = match self.kind {
+            FilterKind::Iterated { max_iterations, tolerance } => {
                 self.iterate(z, data, std, linearised, max_iterations, tolerance)
             }
+            _ => linearised.correction(&self.p),
         };
+        self.commit_correction(dx, p)?;
+        Ok((innovation, half_ln_det))
+    }
+
+    /// Moves the mean by the correction `dx` through the chart and stores P; with rotations, P is
+    /// reset to the error about the new mean.
+    fn commit_correction(&mut self, dx: SVector<S, N>, p: SMatrix<S, N, N>) -> Result<(), EstimatorError> {
         if !Self::ROTATING {
             // The chart's boxplus without rotations, written as a vector add with the angles
             // wrapped: the update's hot path has no rotation to look for.
@@ -554,14 +626,118 @@ where
             let mut moved = x.fixed_rows_mut::<N>(0);
             moved += &dx;
             wrap_angles(&mut x, &<F::Augmented as NamedVector<M>>::ANGLES);
-            self.commit("update", x, p)?;
-            return Ok((innovation, half_ln_det));
+            return self.commit("update", x, p);
         }
         let x = Self::CHART.boxplus(&self.x, &dx);
         let g = Self::CHART.reset(&dx);
         let p = symmetrise(&(g * p * g.transpose()));
-        self.commit("update", x, p)?;
-        Ok((innovation, half_ln_det))
+        self.commit("update", x, p)
+    }
+
+    /// The sigma points' offsets from the mean on the tangent space, +-sqrt(N + lambda) L_i as the
+    /// columns of two matrices, with P = L L'.
+    fn sigma_offsets(
+        &self,
+        c: f64,
+        step: &'static str,
+    ) -> Result<(SMatrix<S, N, N>, SMatrix<S, N, N>), EstimatorError> {
+        let chol = self.p.cholesky().ok_or(EstimatorError::IndefiniteCovariance { step })?;
+        let l = chol.l() * S::from(crate::math::sqrt(c));
+        Ok((l, -l))
+    }
+
+    /// The unscented predict without the process noise: the predicted mean and the points' spread
+    /// about it.
+    fn unscented_step(
+        &self,
+        u: &SVector<f64, NU>,
+        dt: f64,
+        points: SigmaPoints,
+    ) -> Result<(SVector<S, M>, SMatrix<S, N, N>), EstimatorError> {
+        let (c, wm0, wc0, wi) = points.weights(N);
+        let (plus, minus) = self.sigma_offsets(c, "predict")?;
+        let u = u.map(S::from);
+        let f = |d: &SVector<S, N>| {
+            let y = self.augmented_process(&self.moved(d), &u, dt, identity);
+            if Self::ROTATING { Self::CHART.normalise(&y) } else { y }
+        };
+        let centre = f(&SVector::zeros());
+        // Each point's offset from the centre's image, on the tangent space there.
+        let image = |d: &SVector<S, N>| Self::CHART.boxminus(&f(d), &centre);
+        let (up, down): (SMatrix<S, N, N>, SMatrix<S, N, N>) = (
+            SMatrix::from_columns(&core::array::from_fn::<_, N, _>(|i| image(&plus.column(i).into_owned()))),
+            SMatrix::from_columns(&core::array::from_fn::<_, N, _>(|i| image(&minus.column(i).into_owned()))),
+        );
+        let _ = wm0; // the centre's offset from itself is zero
+        let mean = (up.column_sum() + down.column_sum()) * S::from(wi);
+        let mut p = mean * mean.transpose() * S::from(wc0);
+        for i in 0..N {
+            for d in [up.column(i) - mean, down.column(i) - mean] {
+                p += d * d.transpose() * S::from(wi);
+            }
+        }
+        let x = Self::CHART.boxplus(&centre, &mean);
+        if x.iter().chain(p.iter()).any(|a| !a.re().is_finite()) {
+            return Err(EstimatorError::NonFiniteResult { step: "predict", name: F::NAME });
+        }
+        Ok((x, symmetrise(&p)))
+    }
+
+    /// The unscented update: the innovation, ln det S / 2, the correction K r and P - K S K'.
+    #[allow(clippy::type_complexity)]
+    fn unscented_correction<O, const NZ: usize, const ND: usize>(
+        &self,
+        z: &O,
+        data: &O::Data,
+        std: &SVector<S, NZ>,
+        gate: Option<f64>,
+        points: SigmaPoints,
+    ) -> Result<(Innovation<NZ, S>, S, SVector<S, N>, SMatrix<S, N, N>), EstimatorError>
+    where
+        O: Observation<NX, NP, NZ, ND>,
+    {
+        let observation = O::NAME;
+        let (zv, d) = validated_measurement(z, data)?;
+        let (c, _, wc0, wi) = points.weights(N);
+        let (plus, minus) = self.sigma_offsets(c, "update")?;
+        let h = |offset: &SVector<S, N>| self.augmented_observation::<O, S, NZ, ND>(&self.moved(offset), &d, identity);
+        let centre = h(&SVector::zeros());
+        // Each point's reading less the centre's, angle outputs wrapped.
+        let spread = |offset: &SVector<S, N>| {
+            let mut e = h(offset) - centre;
+            wrap_angles(&mut e, &O::ANGLES);
+            e
+        };
+        let up: [SVector<S, NZ>; N] = core::array::from_fn(|i| spread(&plus.column(i).into_owned()));
+        let down: [SVector<S, NZ>; N] = core::array::from_fn(|i| spread(&minus.column(i).into_owned()));
+        let mean = (up.iter().chain(&down).fold(SVector::<S, NZ>::zeros(), |a, e| a + e)) * S::from(wi);
+        let mut s = mean * mean.transpose() * S::from(wc0);
+        let mut cross = SMatrix::<S, N, NZ>::zeros();
+        for i in 0..N {
+            for (offset, e) in [(plus.column(i), up[i]), (minus.column(i), down[i])] {
+                let e = e - mean;
+                s += e * e.transpose() * S::from(wi);
+                cross += offset * e.transpose() * S::from(wi);
+            }
+        }
+        for i in 0..NZ {
+            s[(i, i)] += std[i] * std[i];
+        }
+        let s = symmetrise(&s);
+        let mut residual = zv.map(S::from) - centre - mean;
+        wrap_angles(&mut residual, &O::ANGLES);
+        if residual.iter().chain(s.iter()).chain(cross.iter()).any(|a| !a.re().is_finite()) {
+            return Err(EstimatorError::NonFiniteResult { step: "update", name: observation });
+        }
+        let chol = s.cholesky().ok_or(EstimatorError::SingularInnovation { observation })?;
+        let nis = residual.dot(&chol.solve(&residual));
+        let innovation = Innovation { residual, covariance: s, nis };
+        check_gate(observation, &innovation, gate)?;
+        let half_ln_det = crate::scalar::sum((0..NZ).map(|i| chol.l()[(i, i)].ln()));
+        // K = C S^-1, solved: S K' = C'.
+        let k = chol.solve(&cross.transpose()).transpose();
+        let p = symmetrise(&(self.p - k * s * k.transpose()));
+        Ok((innovation, half_ln_det, k * residual, p))
     }
 
     /// The mean moved by `d` on the tangent space: X (+) d, angles wrapped.
@@ -687,7 +863,7 @@ where
             repairs: 0,
             coarse_noise: 0,
             jacobians: Jacobians::Generated,
-            update: Update::Extended,
+            kind: FilterKind::Extended,
             noise: init.noise,
             _filter: PhantomData,
         })
@@ -742,7 +918,7 @@ where
             repairs: 0,
             coarse_noise: 0,
             jacobians: self.jacobians,
-            update: self.update,
+            kind: self.kind,
             noise: self.noise,
             _filter: PhantomData,
         }

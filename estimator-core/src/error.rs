@@ -44,9 +44,9 @@ pub enum EstimatorError {
     /// A measurement noise standard deviation is negative or not finite.
     #[error("noise of output `{name}` of observation `{observation}` is invalid: {reason}")]
     InvalidNoise { observation: &'static str, name: &'static str, reason: &'static str },
-    /// An update kind that cannot run ([`Ekf::with_update`](crate::Ekf::with_update)).
+    /// An update kind that cannot run ([`Ekf::with_kind`](crate::Ekf::with_kind)).
     #[error("invalid update: {reason}")]
-    InvalidUpdate { reason: &'static str },
+    InvalidKind { reason: &'static str },
     /// The gate given to an update is invalid: a probability not strictly between 0 and 1, or a
     /// NIS threshold that is not positive.
     #[error("gate {value} is invalid: {reason}")]

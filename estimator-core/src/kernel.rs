@@ -36,6 +36,33 @@ pub(crate) struct Linearised<const N: usize, const NZ: usize, S: KernelScalar = 
     chol: nalgebra::Cholesky<S, nalgebra::Const<NZ>>,
 }
 
+/// A measurement's values and data after the checks every update makes: finite, angles within
+/// +-1e6 rad, `#[positive]` outputs above zero, data finite.
+pub(crate) fn validated_measurement<O, const NX: usize, const NP: usize, const NZ: usize, const ND: usize>(
+    z: &O,
+    data: &O::Data,
+) -> Result<(SVector<f64, NZ>, SVector<f64, ND>), EstimatorError>
+where
+    O: Observation<NX, NP, NZ, ND>,
+{
+    let observation = O::NAME;
+    let z = z.to_vector();
+    check_finite(&z, &O::NAMES, |name, value| EstimatorError::NonFiniteMeasurement { observation, name, value })?;
+    if let Some(i) = (0..NZ).find(|&i| O::ANGLES[i] && z[i].abs() > 1e6) {
+        return Err(EstimatorError::ImplausibleAngle { observation, name: O::NAMES[i], value: z[i] });
+    }
+    if let Some(i) = (0..NZ).find(|&i| O::POSITIVE[i] && z[i] <= 0.0) {
+        return Err(EstimatorError::NotPositiveMeasurement { observation, name: O::NAMES[i], value: z[i] });
+    }
+    let d = data.to_vector();
+    check_finite(&d, &<O::Data as NamedVector<ND>>::NAMES, |name, value| EstimatorError::NonFiniteData {
+        observation,
+        name,
+        value,
+    })?;
+    Ok((z, d))
+}
+
 /// Validates a measurement of `O` and linearises it through `jacobian` (h and H at the estimate,
 /// in the covariance's coordinates): the residual, S, its factor and the NIS. Changes nothing.
 /// `std` holds the measurement's standard deviations, in the filter's scalar.
@@ -59,21 +86,9 @@ where
 {
     let observation = O::NAME;
     let r = std.component_mul(std);
-    let z = z.to_vector();
-    check_finite(&z, &O::NAMES, |name, value| EstimatorError::NonFiniteMeasurement { observation, name, value })?;
-    if let Some(i) = (0..NZ).find(|&i| O::ANGLES[i] && z[i].abs() > 1e6) {
-        return Err(EstimatorError::ImplausibleAngle { observation, name: O::NAMES[i], value: z[i] });
-    }
-    if let Some(i) = (0..NZ).find(|&i| O::POSITIVE[i] && z[i] <= 0.0) {
-        return Err(EstimatorError::NotPositiveMeasurement { observation, name: O::NAMES[i], value: z[i] });
-    }
-    let d = data.to_vector();
-    check_finite(&d, &<O::Data as NamedVector<ND>>::NAMES, |name, value| EstimatorError::NonFiniteData {
-        observation,
-        name,
-        value,
-    })?;
+    let (z, _) = validated_measurement(z, data)?;
     let (h_value, h) = jacobian();
+
     if h_value.iter().chain(h.iter()).any(|a| !a.re().is_finite()) {
         return Err(EstimatorError::NonFiniteResult { step: "update", name: observation });
     }

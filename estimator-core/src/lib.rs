@@ -48,7 +48,7 @@ mod validation;
 
 pub use angle::{wrap_angle, wrap_angles};
 pub use chart::Chart;
-pub use ekf::{Ekf, Init, Innovation, Jacobians, ProcessJacobians, Update};
+pub use ekf::{Ekf, FilterKind, Init, Innovation, Jacobians, ProcessJacobians, SigmaPoints};
 pub use error::EstimatorError;
 pub use estimator_macros::model;
 pub use filter::{InputOf, KalmanFilter, NoiseOf};

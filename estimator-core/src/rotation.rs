@@ -9,7 +9,7 @@
 //! derivatives of the chart, so they come from the same generated code as every other model's.
 
 use crate::scalar::KernelScalar;
-use nalgebra::{ComplexField, SMatrix, Vector3, Vector4};
+use nalgebra::{ComplexField, RealField, SMatrix, Vector3, Vector4};
 
 /// q (x) p, the Hamilton product.
 pub fn multiply<S: KernelScalar>(q: &Vector4<S>, p: &Vector4<S>) -> Vector4<S> {
@@ -22,7 +22,7 @@ pub fn multiply<S: KernelScalar>(q: &Vector4<S>, p: &Vector4<S>) -> Vector4<S> {
 }
 
 /// The conjugate, the inverse of a unit quaternion.
-pub fn conjugate(q: &Vector4<f64>) -> Vector4<f64> {
+pub fn conjugate<S: KernelScalar>(q: &Vector4<S>) -> Vector4<S> {
     Vector4::new(q[0], -q[1], -q[2], -q[3])
 }
 
@@ -37,13 +37,14 @@ pub fn exp<S: KernelScalar>(theta: &Vector3<S>) -> Vector4<S> {
 }
 
 /// Log(q): the rotation vector of a unit quaternion, of the shorter of the two ways (angle <= pi).
-pub fn log(q: &Vector4<f64>) -> Vector3<f64> {
+pub fn log<S: KernelScalar>(q: &Vector4<S>) -> Vector3<S> {
     // q and -q are one rotation: take the one with w >= 0.
-    let q = if q[0] < 0.0 { -q } else { *q };
+    let q = if q[0].re() < 0.0 { -q } else { *q };
     let v = Vector3::new(q[1], q[2], q[3]);
     let s = v.norm();
     // angle = 2 atan2(s, w); angle / s by its series where s is small.
-    let k = if s < 1e-8 { 2.0 / q[0] } else { 2.0 * crate::math::atan2(s, q[0]) / s };
+    let two = S::from(2.0);
+    let k = if s.re() < 1e-8 { two / q[0] } else { two * RealField::atan2(s, q[0]) / s };
     v * k
 }
 

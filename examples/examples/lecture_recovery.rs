@@ -6,7 +6,7 @@
 //!
 //! `cargo run --release -p examples --example lecture_recovery [seeds]`
 
-use estimator_core::Update;
+use estimator_core::FilterKind;
 use estimator_replay::{Lockout, Settings};
 use examples::lecture::{Scenario, converges_through_replay, deg};
 
@@ -17,15 +17,15 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let gated = Settings { gate_probability: Some(0.999), ..Settings::default() };
     let ungated = Settings { gate_probability: None, ..Settings::default() };
     let configurations = [
-        ("recovery", gated, Update::Extended),
+        ("recovery", gated, FilterKind::Extended),
         (
             "no recovery",
             Settings { lockout: Some(Lockout { inflation: 1.0, ..Lockout::default() }), ..gated },
-            Update::Extended,
+            FilterKind::Extended,
         ),
-        ("ungated", ungated, Update::Extended),
-        ("ungated, iterated", ungated, Update::ITERATED),
-        ("recovery, iterated", gated, Update::ITERATED),
+        ("ungated", ungated, FilterKind::Extended),
+        ("ungated, iterated", ungated, FilterKind::ITERATED),
+        ("recovery, iterated", gated, FilterKind::ITERATED),
     ];
     println!("| lidar | heading error | {} |", configurations.map(|c| c.0).join(" | "));
     println!("|---|---|{}", "---|".repeat(configurations.len()));

@@ -577,7 +577,7 @@ pub fn converges_through_replay(
     dir: &Path,
     heading_error: f64,
     settings: estimator_replay::Settings,
-    update: estimator_core::Update,
+    update: estimator_core::FilterKind,
 ) -> Result<bool, Box<dyn std::error::Error>> {
     write_log(data, dir)?;
     let (s, x0) = (&data.scenario, data.sim.truth[0]);
@@ -591,7 +591,7 @@ pub fn converges_through_replay(
         params: UnicycleParams { b: 0.0, d: s.lidar_offset },
         noise: UnicycleNoise { range_bearing: s.lidar_std },
     })?
-    .with_update(update)?;
+    .with_kind(update)?;
     let report = estimator_replay::Replay::new(ekf)
         .inputs(dir.join("inputs.csv"))?
         .observation::<RangeBearing, 2, 2>(dir.join("lidar.csv"))?

@@ -22,3 +22,4 @@ mod rotation_domains;
 mod rotation_tools;
 mod symbolic;
 mod ui;
+mod unscented;

@@ -1,10 +1,10 @@
-//! The iterated EKF's update (`Update::Iterated`) against independent derivations: on a linear
+//! The iterated EKF's update (`FilterKind::Iterated`) against independent derivations: on a linear
 //! sensor it is the extended update; on a curved one its mean is the minimum of the update's MAP
 //! cost written out by hand and its covariance the Joseph form with H at that mean; where
 //! undamped Gauss-Newton runs away (an arctangent read from far off) it still reaches the minimum.
 
 use estimator_core::nalgebra::{Matrix2, RowVector2, Vector2};
-use estimator_core::{EstimatorError, InputNoise, KalmanFilter, ProcessNoise, Update};
+use estimator_core::{EstimatorError, FilterKind, InputNoise, KalmanFilter, ProcessNoise};
 
 estimator_core::model! {
     /// A point in the plane, still; a range sensor at the origin, a position sensor, and a
@@ -73,7 +73,7 @@ fn sigma(filter: &PointEkf) -> Vector2<f64> {
 #[test]
 fn on_a_linear_sensor_the_iterated_update_is_the_extended_one() {
     let extended = point(1.0, -2.0, 0.5, 2.0, 0.1);
-    let mut iterated = extended.clone().with_update(Update::ITERATED).expect("valid");
+    let mut iterated = extended.clone().with_kind(FilterKind::ITERATED).expect("valid");
     let mut plain = extended;
     let z = Position { px: 1.3, py: -1.1 };
     let a = plain.update(&z, &PositionData {}).expect("finite");
@@ -91,7 +91,7 @@ fn on_a_curved_sensor_the_iterated_update_is_the_map_estimate() {
     let (z, noise) = (3.0, 0.01);
     let prior = point(1.0, 0.2, 1.0, 0.3, noise);
     let mut extended = prior.clone();
-    let mut iterated = prior.clone().with_update(Update::ITERATED).expect("valid");
+    let mut iterated = prior.clone().with_kind(FilterKind::ITERATED).expect("valid");
     extended.update(&Range { r: z }, &RangeData {}).expect("finite");
     iterated.update(&Range { r: z }, &RangeData {}).expect("finite");
     let s = sigma(&iterated);
@@ -132,7 +132,7 @@ fn where_undamped_gauss_newton_runs_away_the_iterated_update_reaches_the_minimum
     let at = |x: f64| Vector2::new(x, 0.0);
     assert!(cost(&prior, at(undamped), atan, z, noise) > cost(&prior, at(10.0), atan, z, noise));
     let mut iterated =
-        prior.clone().with_update(Update::Iterated { max_iterations: 100, tolerance: 1e-9 }).expect("valid");
+        prior.clone().with_kind(FilterKind::Iterated { max_iterations: 100, tolerance: 1e-9 }).expect("valid");
     iterated.update(&Saturating { s: z }, &SaturatingData {}).expect("finite");
     let x = iterated.mean()[0];
     assert!((x - 1.5).abs() < 0.01, "x = {x}");
@@ -140,7 +140,8 @@ fn where_undamped_gauss_newton_runs_away_the_iterated_update_reaches_the_minimum
     println!("gradient per sigma {g:e} at {x}");
     assert!(g < 1e-4, "gradient {g:e} at {x}");
     // Few iterations stop early, but never above the prior's cost.
-    let mut short = prior.clone().with_update(Update::Iterated { max_iterations: 2, tolerance: 1e-9 }).expect("valid");
+    let mut short =
+        prior.clone().with_kind(FilterKind::Iterated { max_iterations: 2, tolerance: 1e-9 }).expect("valid");
     short.update(&Saturating { s: z }, &SaturatingData {}).expect("finite");
     assert!(cost(&prior, *short.mean(), atan, z, noise) < cost(&prior, at(10.0), atan, z, noise));
 }
@@ -149,10 +150,10 @@ fn where_undamped_gauss_newton_runs_away_the_iterated_update_reaches_the_minimum
 fn an_iterated_update_without_iterations_or_with_a_bad_tolerance_is_refused() {
     for (max_iterations, tolerance) in [(0, 1e-4), (5, 0.0), (5, -1.0), (5, f64::NAN), (5, f64::INFINITY)] {
         let err =
-            point(0.0, 0.0, 1.0, 1.0, 0.1).with_update(Update::Iterated { max_iterations, tolerance }).unwrap_err();
-        assert!(matches!(err, EstimatorError::InvalidUpdate { .. }), "{max_iterations}, {tolerance}: {err:?}");
+            point(0.0, 0.0, 1.0, 1.0, 0.1).with_kind(FilterKind::Iterated { max_iterations, tolerance }).unwrap_err();
+        assert!(matches!(err, EstimatorError::InvalidKind { .. }), "{max_iterations}, {tolerance}: {err:?}");
     }
-    let ok = point(0.0, 0.0, 1.0, 1.0, 0.1).with_update(Update::ITERATED).expect("valid");
-    assert_eq!(ok.update_kind(), Update::ITERATED);
-    assert_eq!(point(0.0, 0.0, 1.0, 1.0, 0.1).update_kind(), Update::Extended);
+    let ok = point(0.0, 0.0, 1.0, 1.0, 0.1).with_kind(FilterKind::ITERATED).expect("valid");
+    assert_eq!(ok.kind(), FilterKind::ITERATED);
+    assert_eq!(point(0.0, 0.0, 1.0, 1.0, 0.1).kind(), FilterKind::Extended);
 }

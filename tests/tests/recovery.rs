@@ -3,7 +3,7 @@
 //! recovery's candidate relocalises and is adopted; without it nothing converges.
 //! (`cargo run --release -p examples --example lecture_recovery` gives the 50-seed table.)
 
-use estimator_core::Update;
+use estimator_core::FilterKind;
 use estimator_replay::{Lockout, Settings};
 use examples::lecture::{Scenario, converges_through_replay, deg};
 
@@ -21,8 +21,10 @@ fn the_recovery_brings_back_a_filter_started_far_off_at_5_hz_and_1_hz() {
                     Scenario { stationary: 0.0, driving: 140.0, lidar_period: period, ..Scenario::lecture(seed) };
                 let data = scenario.simulate();
                 let e = if seed % 2 == 0 { deg(error) } else { -deg(error) };
-                with += usize::from(converges_through_replay(&data, &dir, e, gated, Update::Extended).expect("runs"));
-                without += usize::from(converges_through_replay(&data, &dir, e, off, Update::Extended).expect("runs"));
+                with +=
+                    usize::from(converges_through_replay(&data, &dir, e, gated, FilterKind::Extended).expect("runs"));
+                without +=
+                    usize::from(converges_through_replay(&data, &dir, e, off, FilterKind::Extended).expect("runs"));
             }
             assert!(with >= 5, "{period} s lidar, {error} deg: {with} of 6 converge with the recovery");
             assert_eq!(without, 0, "{period} s lidar, {error} deg: {without} of 6 converge without it");

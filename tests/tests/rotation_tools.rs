@@ -455,3 +455,38 @@ fn the_batch_fit_runs_on_the_rotation_filter() {
     }
     assert!((fit.negative_log_likelihood - expected).abs() < 1e-12 * expected.abs(), "{fit:?} vs {expected}");
 }
+
+/// The unscented filter on the rotation filter (sigma points X (+) d through Exp, their spread
+/// through Log): over 30 s of gravity and heading fixes, from 0.1 rad off, its final attitude and
+/// biases are within 4 of its sigmas of the truth, and its sigmas within 10 % of the extended
+/// filter's (the run is nearly linear once converged); the quaternion stays of unit norm.
+#[test]
+fn the_unscented_filter_runs_on_the_rotation_filter() {
+    use estimator_core::FilterKind;
+    let log = simulate(6, 30.0, true);
+    let mut ekf = start(log.start);
+    let mut ukf = start(log.start).with_kind(FilterKind::UNSCENTED).expect("valid");
+    for &(_, event) in &log.events {
+        for f in [&mut ekf, &mut ukf] {
+            match event {
+                Event::Gyro(u) => f.predict(&u, DT).expect("predict"),
+                Event::Gravity(z) => f.update(&z, &GravityData {}).map(|_| ()).expect("gravity"),
+                Event::Heading(z) => f.update(&z, &FORWARD).map(|_| ()).expect("heading"),
+            }
+        }
+    }
+    let &(_, q, b) = log.truth.last().expect("truth");
+    let truth = truth_of(&q, &b);
+    let (error, sigma, sigma_ekf) =
+        (ukf.tangent_error(&truth), ukf.covariance().diagonal(), ekf.covariance().diagonal());
+    for i in 0..6 {
+        let s = sigma[i].sqrt();
+        assert!(error[i].abs() < 4.0 * s, "component {i}: error {:e} against sigma {s:e}", error[i]);
+        assert!(
+            (s / sigma_ekf[i].sqrt() - 1.0).abs() < 0.1,
+            "component {i}: sigma {s:e} against {:e}",
+            sigma_ekf[i].sqrt()
+        );
+    }
+    assert!((ukf.mean().fixed_rows::<4>(0).norm() - 1.0).abs() < 1e-12);
+}

@@ -115,7 +115,6 @@ estimator_core::model! {
         states { x }
         dynamics(euler) { x = x.sqrt(); }
         observation Log() { y = x.ln(); }
-        filter RootEkf estimates {}
     }
 }
 
