@@ -191,6 +191,8 @@ pub struct Tuning {
     pub offset_std: f64,
     /// Chi-square gate probability for lidar updates.
     pub gate: f64,
+    /// The filters' kind: extended, iterated or unscented.
+    pub kind: estimator_core::FilterKind,
 }
 
 impl Tuning {
@@ -204,6 +206,7 @@ impl Tuning {
             offset_mean: 0.0,
             offset_std: 0.5,
             gate: 0.999,
+            kind: estimator_core::FilterKind::Extended,
         }
     }
 }
@@ -424,7 +427,8 @@ pub fn run_case(case: Case, data: &Data, tuning: &Tuning) -> Result<Run, Estimat
                 input_noise: InputNoise::PerSample(s.input_std),
                 params: UnicycleParams { b, ..known_offset },
                 noise: noise(data),
-            })?;
+            })?
+            .with_kind(tuning.kind)?;
             run_filter(case, ekf, data, tuning)
         }
         Case::Bias => run_filter(case, bias_filter(data, tuning)?, data, tuning),
@@ -443,7 +447,8 @@ pub fn bias_filter(data: &Data, tuning: &Tuning) -> Result<BiasEkf, EstimatorErr
         input_noise: InputNoise::PerSample(s.input_std),
         params: UnicycleParams { b: 0.0, d: s.lidar_offset },
         noise: noise(data),
-    })
+    })?
+    .with_kind(tuning.kind)
 }
 
 /// Case 3's filter, estimating b and Lx, started at the truth's first pose.
@@ -457,7 +462,8 @@ pub fn bias_offset_filter(data: &Data, tuning: &Tuning) -> Result<BiasOffsetEkf,
         input_noise: InputNoise::PerSample(s.input_std),
         params: UnicycleParams::default(),
         noise: noise(data),
-    })
+    })?
+    .with_kind(tuning.kind)
 }
 
 /// Runs `ekf` over the data as [`run_filter`] does (updates at a step before its predict, the
