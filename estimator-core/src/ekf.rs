@@ -48,6 +48,13 @@ pub struct ProcessJacobians<const M: usize, const N: usize, const NU: usize, S =
     pub input: SMatrix<S, N, NU>,
 }
 
+/// How far, in prior sigmas, one update may move a transformed parameter's theta
+/// (`Ekf::trusted`). Measured (the `filter_kinds` example, a friction from k0 = 1e-6 +- 0.1 with
+/// the unscented filter): 3 sigma left 20 of 50 runs refused, 1 sigma 5, half a sigma none. A
+/// consistent update that would move further is only slowed: its covariance is the one of the
+/// shorter step.
+const TRUST: f64 = 0.5;
+
 /// The filter's kind: how its predict and update carry the mean and covariance through the
 /// model. One filter, one model declaration, one `Init`; the kind is chosen at run time
 /// ([`Ekf::with_kind`]), and every tool that takes a [`KalmanFilter`](crate::KalmanFilter) takes
@@ -617,8 +624,10 @@ where
     }
 
     /// Moves the mean by the correction `dx` through the chart and stores P; with rotations, P is
-    /// reset to the error about the new mean.
+    /// reset to the error about the new mean. A correction that would move a transformed
+    /// parameter's theta by more than half its sigma is cut back to that ([`trusted`](Self::trusted)).
     fn commit_correction(&mut self, dx: SVector<S, N>, p: SMatrix<S, N, N>) -> Result<(), EstimatorError> {
+        let (dx, p) = self.trusted(dx, p);
         if !Self::ROTATING {
             // The chart's boxplus without rotations, written as a vector add with the angles
             // wrapped: the update's hot path has no rotation to look for.
@@ -632,6 +641,35 @@ where
         let g = Self::CHART.reset(&dx);
         let p = symmetrise(&(g * p * g.transpose()));
         self.commit("update", x, p)
+    }
+
+    /// The trust region on a transformed parameter: where the correction K r would move a
+    /// `#[positive]` or `#[bounded]` parameter's theta by more than half its prior sigma (a far prior,
+    /// where the linearised or sigma-point update is least to be believed: from k0 = 1e-6 one
+    /// update took k to 5e19), the gain is scaled by alpha < 1 so that it moves by half a sigma. The
+    /// covariance is the one of that gain, exactly: P - alpha (2 - alpha) K S K', with K S K' =
+    /// P - P+ of the full gain (the Joseph form of alpha K reduces to it for the optimal K), so
+    /// the filter stays consistent with the step it took.
+    fn trusted(&self, dx: SVector<S, N>, p: SMatrix<S, N, N>) -> (SVector<S, N>, SMatrix<S, N, N>) {
+        if F::TRANSFORMS.iter().all(|t| *t == Transform::Identity) {
+            return (dx, p);
+        }
+        let mut alpha = 1.0_f64;
+        for (t, slot) in Self::CHART.slots().iter().enumerate() {
+            if let Slot::Plain { index, .. } = *slot
+                && Self::transform(index) != Transform::Identity
+            {
+                let (step, reach) = (dx[t].re().abs(), TRUST * crate::math::sqrt(self.p[(t, t)].re()));
+                if step > reach {
+                    alpha = alpha.min(reach / step);
+                }
+            }
+        }
+        if alpha >= 1.0 {
+            return (dx, p);
+        }
+        let shrink = S::from(alpha * (2.0 - alpha));
+        (dx * S::from(alpha), self.p - (self.p - p) * shrink)
     }
 
     /// The sigma points' offsets from the mean on the tangent space, +-sqrt(N + lambda) L_i as the
