@@ -102,6 +102,7 @@ impl<const M: usize, const N: usize> Chart<M, N> {
     }
 
     /// `x` with every quaternion scaled to unit norm.
+    #[inline(always)]
     pub(crate) fn normalise<S: KernelScalar>(&self, x: &SVector<S, M>) -> SVector<S, M> {
         let mut out = *x;
         for (_, start) in self.rotations() {
@@ -113,6 +114,7 @@ impl<const M: usize, const N: usize> Chart<M, N> {
 
     /// x (+) d: plain components added (angles wrapped), each quaternion turned by Exp(d) on the
     /// right.
+    #[inline(always)]
     pub fn boxplus<S: KernelScalar>(&self, x: &SVector<S, M>, d: &SVector<S, N>) -> SVector<S, M> {
         let mut out = *x;
         for (t, slot) in self.slots.iter().enumerate() {
@@ -151,6 +153,7 @@ impl<const M: usize, const N: usize> Chart<M, N> {
 
     /// E = d (x (+) d) / d d at d = 0, M x N: the identity on plain components, Xi(q) / 2 on a
     /// rotation's (q (x) Exp(d) = q + Xi(q) d / 2 to first order).
+    #[inline(always)]
     pub(crate) fn retraction<S: KernelScalar>(&self, x: &SVector<S, M>) -> SMatrix<S, M, N> {
         let mut e = SMatrix::<S, M, N>::zeros();
         for (t, slot) in self.slots.iter().enumerate() {
@@ -168,6 +171,7 @@ impl<const M: usize, const N: usize> Chart<M, N> {
     /// D = d (normalise(y) (-) normalise(y0)) / d y at y = y0, N x M, for a y0 that a step left
     /// off the unit sphere: the identity on plain components, 2 Xi(n)' / |y0| on a rotation's, with
     /// n = y0 / |y0| (normalising takes out the radial part, and Xi(n)' n = 0).
+    #[inline(always)]
     pub(crate) fn lift<S: KernelScalar>(&self, y: &SVector<S, M>) -> SMatrix<S, N, M> {
         let mut d = SMatrix::<S, N, M>::zeros();
         for (t, slot) in self.slots.iter().enumerate() {
@@ -188,6 +192,7 @@ impl<const M: usize, const N: usize> Chart<M, N> {
     /// is e' = Log(Exp(-d) Exp(e)), whose derivative at e = d is the right Jacobian of SO(3),
     /// Jr(d) = I - (1 - cos a) / a^2 [d x] + (a - sin a) / a^3 [d x]^2 with a = |d| (Sola's
     /// I - [d x] / 2 to first order). The identity elsewhere.
+    #[inline(always)]
     pub(crate) fn reset<S: KernelScalar>(&self, d: &SVector<S, N>) -> SMatrix<S, N, N> {
         let mut g = SMatrix::<S, N, N>::identity();
         for (t, _) in self.rotations() {

@@ -125,6 +125,7 @@ pub(crate) struct Gain<const N: usize, const NZ: usize, S = f64> {
 }
 
 /// U = P H' and S = H U + diag(r), over the columns of H that are not zero.
+#[inline(always)]
 pub(crate) fn innovation_covariance<S: KernelScalar, const N: usize, const NZ: usize>(
     p: &SMatrix<S, N, N>,
     h: &SMatrix<S, NZ, N>,
@@ -151,6 +152,7 @@ pub(crate) fn innovation_covariance<S: KernelScalar, const N: usize, const NZ: u
 
 /// The Joseph form (I - K H) P (I - K H)' + K diag(r) K', as A - W K' with A = (I - K H) P =
 /// P - K U' and W = A H' - K diag(r), A H' over the nonzero columns of H only.
+#[inline(always)]
 pub(crate) fn joseph<S: KernelScalar, const N: usize, const NZ: usize>(
     p: &SMatrix<S, N, N>,
     h: &SMatrix<S, NZ, N>,

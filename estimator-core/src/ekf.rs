@@ -477,6 +477,7 @@ where
     /// Validates a measurement and linearises h at the estimate: everything an update needs
     /// before it decides to correct. Changes nothing. `std` is valid: the filter's own noise was
     /// checked by `new`, a caller's by `update_with_noise`.
+    #[inline(always)]
     fn linearise<O, const NZ: usize, const ND: usize>(
         &self,
         z: &O,
@@ -490,6 +491,7 @@ where
     }
 
     /// h(X) and Hm = dh/dX in the mean's components, `K` wide, from the source `jacobians` names.
+    #[inline(always)]
     fn mean_observation_jacobian<O, const NZ: usize, const ND: usize, const K: usize>(
         &self,
         d: &SVector<f64, ND>,
@@ -550,6 +552,7 @@ where
     }
 
     /// h(X) and H on the tangent space: the mean's Jacobian composed with the chart's retraction.
+    #[inline(always)]
     fn tangent_observation_jacobian<O, const NZ: usize, const ND: usize>(
         &self,
         data: &O::Data,
@@ -568,13 +571,40 @@ where
     /// The prediction: X = f(X, u) with every quaternion normalised and angles wrapped,
     /// P = J P J' + the step's noise on the tangent space. What [`KalmanFilter::predict`] runs.
     pub(crate) fn step(&mut self, u: &SVector<f64, NU>, dt: f64) -> Result<(), EstimatorError> {
+        if let FilterKind::Unscented(points) = self.kind {
+            return self.step_unscented(u, dt, points);
+        }
         check_step(dt, u, &<<F::Model as Model<NX, NU, NP>>::Input as NamedVector<NU>>::NAMES)?;
         let input_factor = self.step_noise.input_factor(dt);
         let jac = self.linearise_step(u, dt, input_factor.is_some());
-        let (mean, mut p) = match self.kind {
-            FilterKind::Unscented(points) => self.unscented_step(u, dt, points)?,
-            _ => (jac.mean, covariance::propagate(&self.p, &jac.state, &Self::MOVING)),
-        };
+        let p = covariance::propagate(&self.p, &jac.state, &Self::MOVING);
+        self.finish_step(&jac, jac.mean, p, input_factor, dt)
+    }
+
+    /// The unscented filter's prediction: the sigma points' mean and spread, then the step's noise
+    /// as the extended prediction adds it.
+    // Out of line: the extended filter's step stays small enough to inline.
+    #[cold]
+    #[inline(never)]
+    fn step_unscented(&mut self, u: &SVector<f64, NU>, dt: f64, points: SigmaPoints) -> Result<(), EstimatorError> {
+        check_step(dt, u, &<<F::Model as Model<NX, NU, NP>>::Input as NamedVector<NU>>::NAMES)?;
+        let input_factor = self.step_noise.input_factor(dt);
+        let jac = self.linearise_step(u, dt, input_factor.is_some());
+        let (mean, p) = self.unscented_step(u, dt, points)?;
+        self.finish_step(&jac, mean, p, input_factor, dt)
+    }
+
+    /// A prediction's end: the step's noise added to `p` through J, angles wrapped, the result
+    /// checked and stored.
+    #[inline(always)]
+    fn finish_step(
+        &mut self,
+        jac: &ProcessJacobians<M, N, NU, S>,
+        mut x: SVector<S, M>,
+        mut p: SMatrix<S, N, N>,
+        input_factor: Option<f64>,
+        dt: f64,
+    ) -> Result<(), EstimatorError> {
         let summed = self.step_noise.add_to(
             &mut p,
             &jac.state,
@@ -584,7 +614,6 @@ where
             &Self::MOVING,
             <F::Model as Model<NX, NU, NP>>::STEP,
         );
-        let mut x = mean;
         wrap_angles(&mut x, &<F::Augmented as NamedVector<M>>::ANGLES);
         self.commit("predict", x, p)?;
         self.coarse_noise += u64::from(!summed);
@@ -596,6 +625,47 @@ where
     /// innovation and ln det S / 2 (from the factor the update took). What
     /// [`KalmanFilter::fuse`] runs.
     pub(crate) fn correct<O, const NZ: usize, const ND: usize>(
+        &mut self,
+        z: &O,
+        data: &O::Data,
+        std: &SVector<S, NZ>,
+        gate: Option<f64>,
+    ) -> Result<(Innovation<NZ, S>, S), EstimatorError>
+    where
+        O: Observation<NX, NP, NZ, ND>,
+    {
+        if !matches!(self.kind, FilterKind::Extended) {
+            return self.correct_other(z, data, std, gate);
+        }
+        self.correct_extended(z, data, std, gate)
+    }
+
+    /// [`correct`](Self::correct) for the extended filter.
+    #[inline(always)]
+    fn correct_extended<O, const NZ: usize, const ND: usize>(
+        &mut self,
+        z: &O,
+        data: &O::Data,
+        std: &SVector<S, NZ>,
+        gate: Option<f64>,
+    ) -> Result<(Innovation<NZ, S>, S), EstimatorError>
+    where
+        O: Observation<NX, NP, NZ, ND>,
+    {
+        let linearised = self.linearise(z, data, std)?;
+        let innovation = linearised.innovation;
+        check_gate(O::NAME, &innovation, gate)?;
+        let half_ln_det = linearised.half_ln_det();
+        let (dx, p) = linearised.correction(&self.p);
+        self.commit_correction(dx, p)?;
+        Ok((innovation, half_ln_det))
+    }
+
+    /// [`correct`](Self::correct) for the iterated and the unscented filter.
+    // Out of line: the extended filter's update stays small enough to inline.
+    #[cold]
+    #[inline(never)]
+    fn correct_other<O, const NZ: usize, const ND: usize>(
         &mut self,
         z: &O,
         data: &O::Data,
@@ -626,6 +696,7 @@ where
     /// Moves the mean by the correction `dx` through the chart and stores P; with rotations, P is
     /// reset to the error about the new mean. A correction that would move a transformed
     /// parameter's theta by more than half its sigma is cut back to that ([`trusted`](Self::trusted)).
+    #[inline(always)]
     fn commit_correction(&mut self, dx: SVector<S, N>, p: SMatrix<S, N, N>) -> Result<(), EstimatorError> {
         let (dx, p) = self.trusted(dx, p);
         if !Self::ROTATING {
@@ -650,6 +721,7 @@ where
     /// covariance is the one of that gain, exactly: P - alpha (2 - alpha) K S K', with K S K' =
     /// P - P+ of the full gain (the Joseph form of alpha K reduces to it for the optimal K), so
     /// the filter stays consistent with the step it took.
+    #[inline(always)]
     fn trusted(&self, dx: SVector<S, N>, p: SMatrix<S, N, N>) -> (SVector<S, N>, SMatrix<S, N, N>) {
         if F::TRANSFORMS.iter().all(|t| *t == Transform::Identity) {
             return (dx, p);
@@ -686,6 +758,8 @@ where
 
     /// The unscented predict without the process noise: the predicted mean and the points' spread
     /// about it.
+    // Out of line: the extended filter's step stays small enough to inline.
+    #[inline(never)]
     fn unscented_step(
         &self,
         u: &SVector<f64, NU>,
@@ -723,6 +797,8 @@ where
 
     /// The unscented update: the innovation, ln det S / 2, the correction K r and P - K S K'.
     #[allow(clippy::type_complexity)]
+    // Out of line: the extended filter's step stays small enough to inline.
+    #[inline(never)]
     fn unscented_correction<O, const NZ: usize, const ND: usize>(
         &self,
         z: &O,
@@ -792,6 +868,8 @@ where
 
     /// The iterated update's Gauss-Newton iterations from the first linearisation: the correction
     /// e of the mean at the last accepted iterate, and P corrected with H there. Changes nothing.
+    // Out of line: the extended filter's step stays small enough to inline.
+    #[inline(never)]
     fn iterate<O, const NZ: usize, const ND: usize>(
         &self,
         z: &O,

@@ -66,6 +66,7 @@ where
 /// Validates a measurement of `O` and linearises it through `jacobian` (h and H at the estimate,
 /// in the covariance's coordinates): the residual, S, its factor and the NIS. Changes nothing.
 /// `std` holds the measurement's standard deviations, in the filter's scalar.
+#[inline(always)]
 pub(crate) fn linearise_measurement<
     O,
     S: KernelScalar,
@@ -125,6 +126,7 @@ impl<const N: usize, const NZ: usize, S: KernelScalar> Linearised<N, NZ, S> {
     }
 
     /// The correction K r of the mean and the Joseph-form covariance, with K = P H' S^-1.
+    #[inline(always)]
     pub(crate) fn correction(&self, p: &SMatrix<S, N, N>) -> (SVector<S, N>, SMatrix<S, N, N>) {
         // K as the solution of S K' = H P (S and P are symmetric).
         let k = self.chol.solve(&self.gain.pht.transpose()).transpose();

@@ -66,6 +66,29 @@ fn bias_step(c: &mut Criterion) {
     group.finish();
 }
 
+/// The same step in every filter kind: extended, iterated (three Gauss-Newton steps at most, a
+/// tolerance no step meets) and unscented.
+fn kinds_step(c: &mut Criterion) {
+    use estimator_core::FilterKind;
+    let (generated, _) = bias_filters();
+    let mut group = c.benchmark_group("filter kinds: bias filter predict + range-bearing update");
+    let iterated = FilterKind::Iterated { max_iterations: 3, tolerance: 1e-300 };
+    for (name, kind) in
+        [("extended", FilterKind::Extended), ("iterated, 3", iterated), ("unscented", FilterKind::UNSCENTED)]
+    {
+        let filter = generated.clone().with_kind(kind).expect("valid");
+        group.bench_function(name, |b| {
+            b.iter(|| {
+                let mut e = filter.clone();
+                e.predict(black_box(&U), black_box(DT)).expect("finite");
+                black_box(e.update(black_box(&Z), black_box(&LANDMARK)).expect("finite"));
+                e
+            })
+        });
+    }
+    group.finish();
+}
+
 /// One RK4 predict plus one encoder update.
 fn pendulum_step(c: &mut Criterion) {
     let (generated, hand) = pendulum_filters();
@@ -306,5 +329,5 @@ fn attitude_step(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, bias_step, pendulum_step, motor_step, delayed_rewind, scaling, attitude_step);
+criterion_group!(benches, bias_step, kinds_step, pendulum_step, motor_step, delayed_rewind, scaling, attitude_step);
 criterion_main!(benches);
