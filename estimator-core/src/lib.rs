@@ -3,8 +3,10 @@
 //! Declare a model once with [`model!`]; it generates typed structs for the states, inputs,
 //! parameters and measurements, and one filter per `filter` over the augmented state
 //! X = [states; estimated parameters]: an [`Ekf`], whose chart holds plain components, angles,
-//! transformed parameters and unit quaternions alike. Every filter implements [`KalmanFilter`], and every tool (delayed measurements,
-//! the recorder and smoother, identifiability, the replay) takes any filter through it. Jacobians
+//! transformed parameters and unit quaternions alike, of any [`FilterKind`] (extended, iterated,
+//! unscented), chosen at run time. Every filter implements [`KalmanFilter`], and every tool
+//! (delayed measurements, the recorder and smoothers, identifiability, the replay) takes any filter
+//! through it. Jacobians
 //! are differentiated symbolically by the macro, with forward-mode dual numbers as the check and
 //! fallback (feature `std`). See the README for the model language and a worked example.
 //!
