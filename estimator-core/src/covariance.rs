@@ -239,6 +239,34 @@ pub(crate) fn symmetric_eigen<const K: usize>(p: &SMatrix<f64, K, K>) -> (SVecto
     (a.diagonal(), v)
 }
 
+/// A lower-triangular L with L L' = P for a positive semi-definite P: the Cholesky factor, with a
+/// column left zero where its pivot is zero to rounding (a component known exactly, a direction
+/// with no variance), which nalgebra's factor refuses. `None` for a pivot below zero beyond
+/// rounding. What the sigma points spread along: a zero-variance direction gets none.
+pub(crate) fn psd_factor<S: KernelScalar, const K: usize>(p: &SMatrix<S, K, K>) -> Option<SMatrix<S, K, K>> {
+    if let Some(chol) = p.cholesky() {
+        return Some(chol.l());
+    }
+    let scale = p.diagonal().iter().fold(0.0_f64, |a, v| a.max(v.re().abs()));
+    let floor = 1e-12 * scale;
+    let mut l = SMatrix::<S, K, K>::zeros();
+    for j in 0..K {
+        let pivot = p[(j, j)] - sum((0..j).map(|k| l[(j, k)] * l[(j, k)]));
+        if pivot.re() < -floor {
+            return None;
+        }
+        if pivot.re() <= floor {
+            continue;
+        }
+        let d = pivot.sqrt();
+        l[(j, j)] = d;
+        for i in j + 1..K {
+            l[(i, j)] = (p[(i, j)] - sum((0..j).map(|k| l[(i, k)] * l[(j, k)]))) / d;
+        }
+    }
+    Some(l)
+}
+
 /// The nearest symmetric matrix whose eigenvalues are at least a floor of 1e-14 of the largest
 /// (and of 1e-300): P = V max(L, floor) V'. Rare, and kept out of line so that the ordinary step
 /// stays small enough to inline.
@@ -263,6 +291,24 @@ mod tests {
     fn spd() -> Matrix4<f64> {
         let a = Matrix4::new(1.0, 0.2, -0.3, 0.1, 0.0, 2.0, 0.5, -0.2, 0.4, 0.0, 1.5, 0.3, 0.1, -0.6, 0.2, 0.9);
         a * a.transpose() + Matrix4::identity() * 0.1
+    }
+
+    /// The semi-definite factor: Cholesky's where it exists; for a rank-2 P (a zero row and
+    /// column, and a dependent pair) a lower-triangular L with L L' = P; none for an indefinite P.
+    #[test]
+    fn the_semi_definite_factor_reproduces_a_rank_deficient_covariance() {
+        let p = spd();
+        assert_eq!(psd_factor(&p), Some(p.cholesky().expect("definite").l()));
+        let b = Matrix4x2::new(0.0, 0.0, 1.0, 0.5, 2.0, 1.0, -1.0, 3.0);
+        let deficient = b * b.transpose();
+        assert!(deficient.cholesky().is_none());
+        let l = psd_factor(&deficient).expect("semi-definite");
+        assert!((0..4).all(|j| (0..j).all(|i| l[(i, j)] == 0.0)), "lower triangular: {l}");
+        assert!((l * l.transpose() - deficient).amax() < 1e-12 * deficient.amax(), "{}", l * l.transpose());
+        assert_eq!(l.column(0).amax(), 0.0, "the zero variance gets no spread");
+        let mut indefinite = deficient;
+        indefinite[(0, 0)] = -1.0;
+        assert_eq!(psd_factor(&indefinite), None);
     }
 
     #[test]

@@ -745,14 +745,15 @@ where
     }
 
     /// The sigma points' offsets from the mean on the tangent space, +-sqrt(N + lambda) L_i as the
-    /// columns of two matrices, with P = L L'.
+    /// columns of two matrices, with P = L L' (positive semi-definite: a zero-variance direction
+    /// gets no spread).
     fn sigma_offsets(
         &self,
         c: f64,
         step: &'static str,
     ) -> Result<(SMatrix<S, N, N>, SMatrix<S, N, N>), EstimatorError> {
-        let chol = self.p.cholesky().ok_or(EstimatorError::IndefiniteCovariance { step })?;
-        let l = chol.l() * S::from(crate::math::sqrt(c));
+        let l = covariance::psd_factor(&self.p).ok_or(EstimatorError::IndefiniteCovariance { step })?;
+        let l = l * S::from(crate::math::sqrt(c));
         Ok((l, -l))
     }
 

@@ -127,3 +127,41 @@ fn sigma_points_that_cannot_run_are_refused() {
     assert_eq!(SigmaPoints::default(), SigmaPoints { alpha: 1.0, beta: 2.0, kappa: 0.0 });
     assert_eq!(FilterKind::UNSCENTED, FilterKind::Unscented(SigmaPoints::default()));
 }
+
+/// A component known exactly (zero variance at the start, which the filter accepts) has no
+/// Cholesky factor: the sigma points spread along the other directions only, and the unscented
+/// filter is still the Kalman filter on the linear cart. The iterated smoother, which moves a copy
+/// of the filter with P = 0, runs on an unscented recording too, and gives the extended one's.
+#[test]
+fn a_zero_variance_component_and_the_iterated_smoother_run_on_the_unscented_filter() {
+    use estimator_core::offline::record::Recorder;
+    use estimator_core::offline::smoother::{Iterations, smooth_iterated};
+    let init = CartEkfInit {
+        mean: CartEkfAugmented { p: 0.0, v: 1.0 },
+        std: CartEkfAugmented { p: 0.0, v: 0.5 },
+        process_noise: ProcessNoise::Density(CartEkfAugmented { v: 0.3, ..Default::default() }),
+        input_noise: InputNoise::Density(CartInput {}),
+        params: CartParams::default(),
+        noise: CartNoise { position: Position { reading: 0.2 } },
+    };
+    let ekf = CartEkf::new(init).expect("a zero sigma is accepted");
+    let ukf = ekf.clone().with_kind(FilterKind::UNSCENTED).expect("valid");
+    let (mut a, mut b) = (Recorder::new(ekf), Recorder::new(ukf));
+    for k in 0..30 {
+        let z = Position { reading: (k as f64 * 0.1).sin() };
+        for r in [&mut a, &mut b] {
+            r.predict(&CartInput {}, 0.05).expect("finite");
+            r.update(&z, &PositionData {}).expect("finite");
+        }
+        let (x, y) = (a.filter(), b.filter());
+        assert!((x.mean() - y.mean()).amax() < 1e-10, "step {k}: {} vs {}", x.mean(), y.mean());
+        assert!((x.covariance() - y.covariance()).amax() < 1e-10 * x.covariance().amax());
+    }
+    let (sa, sb) = (
+        smooth_iterated(&a, Iterations::default()).expect("extended"),
+        smooth_iterated(&b, Iterations::default()).expect("unscented"),
+    );
+    for (x, y) in sa.points.iter().zip(&sb.points) {
+        assert!((x.mean - y.mean).amax() < 1e-9 && (x.covariance - y.covariance).amax() < 1e-9, "{x:?} vs {y:?}");
+    }
+}
