@@ -75,17 +75,30 @@ pub fn smooth<const M: usize, const N: usize>(
     for (k, t) in recording.transitions.iter().enumerate().rev() {
         let filtered = &points[k];
         let next = &out[out.len() - 1];
-        let chol = t.covariance.cholesky().ok_or(OfflineError::SingularCovariance { time: points[k + 1].time })?;
-        // C' = P_k+1|k^-1 J P_k|k, solved rather than inverted.
-        let c = chol.solve(&(t.jacobian * filtered.covariance)).transpose();
+        let (c, covariance) =
+            backward(&filtered.covariance, &t.covariance, &t.jacobian, &next.covariance, points[k + 1].time)?;
         let step = recording.chart.boxminus(&next.mean, &t.mean);
         let mean = recording.chart.boxplus(&filtered.mean, &(c * step));
-        let p = filtered.covariance + c * (next.covariance - t.covariance) * c.transpose();
-        let covariance = (p + p.transpose()) * 0.5;
         out.push(Smoothed::new(recording, filtered.time, mean, covariance));
     }
     out.reverse();
     Ok(out)
+}
+
+/// One step of the RTS recursion backwards: the gain C = P_k|k J' P_k+1|k^-1 (solved, not
+/// inverted) and the smoothed covariance P_k|k + C (P_k+1|n - P_k+1|k) C'. `time` names the
+/// predicted covariance when it has no Cholesky factor.
+fn backward<const N: usize>(
+    filtered: &SMatrix<f64, N, N>,
+    predicted: &SMatrix<f64, N, N>,
+    jacobian: &SMatrix<f64, N, N>,
+    smoothed_next: &SMatrix<f64, N, N>,
+    time: f64,
+) -> Result<(SMatrix<f64, N, N>, SMatrix<f64, N, N>), OfflineError> {
+    let chol = predicted.cholesky().ok_or(OfflineError::SingularCovariance { time })?;
+    let c = chol.solve(&(jacobian * filtered)).transpose();
+    let p = filtered + c * (smoothed_next - predicted) * c.transpose();
+    Ok((c, (p + p.transpose()) * 0.5))
 }
 
 /// When the iterated smoother stops: after `max_passes`, or at the first pass that moved no
@@ -230,11 +243,8 @@ where
     for (k, (dp, pp, j)) in predicted.iter().enumerate().rev() {
         let (df, pf) = &filtered[k];
         let (ds, ps) = &out[out.len() - 1];
-        let chol = pp.cholesky().ok_or(OfflineError::SingularCovariance { time: time(k + 1) })?;
-        let c = chol.solve(&(j * pf)).transpose();
-        let mean = df + c * (ds - dp);
-        let cov = pf + c * (ps - pp) * c.transpose();
-        out.push((mean, (cov + cov.transpose()) * 0.5));
+        let (c, covariance) = backward(pf, pp, j, ps, time(k + 1))?;
+        out.push((df + c * (ds - dp), covariance));
     }
     out.reverse();
     Ok(out)
