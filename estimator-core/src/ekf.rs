@@ -69,7 +69,9 @@ pub enum FilterKind {
     /// each step halved until the cost falls (so that it cannot diverge, and a step that leaves
     /// h's domain is not taken). It stops after `max_iterations` or at a step that moves no
     /// component by more than `tolerance` of its prior sigma; P is corrected with H at the last
-    /// iterate. The gate and the innovation it returns are the first linearisation's.
+    /// iterate. The gate and the innovation it returns are the first linearisation's. With a P
+    /// that is only semi-definite (a component known exactly) the MAP cost is not defined, and the
+    /// update is the extended one.
     /// Its predict is the extended one.
     Iterated {
         /// The most Gauss-Newton steps (at least 1).

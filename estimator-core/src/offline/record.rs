@@ -2,6 +2,7 @@
 //! innovation diagnostics. Recording never changes the filter: the recorder takes the same
 //! Jacobians the filter takes, from the same estimate, before each step.
 
+use crate::angle::wrap_angles;
 use crate::chart::Chart;
 use crate::error::EstimatorError;
 use crate::filter::{InputOf, KalmanFilter, NoiseOf};
@@ -133,13 +134,17 @@ where
     K: KalmanFilter<NX, NU, NP, M, N>,
     O: Observation<NX, NP, NZ, ND, Noise = NoiseOf<K, NX, NU, NP, M, N>>,
 {
-    let z = O::from_vector(&SVector::from_column_slice(z));
+    // The measurement was validated when it was fused; only the model can fail here.
     let data = O::Data::from_vector(&SVector::from_column_slice(data));
-    let innovation = filter.innovation(&z, &data)?;
-    let (_, h) = filter.observation_jacobian::<O, NZ, ND>(&data);
+    let (predicted, h) = filter.observation_jacobian::<O, NZ, ND>(&data);
+    if predicted.iter().chain(h.iter()).any(|a| !a.is_finite()) {
+        return Err(EstimatorError::NonFiniteResult { step: "update", name: O::NAME });
+    }
+    let mut residual = SVector::<f64, NZ>::from_column_slice(z) - predicted;
+    wrap_angles(&mut residual, &O::ANGLES);
     let std = O::noise_std(filter.noise()).to_vector();
     Ok((0..NZ)
-        .map(|i| Linearised { residual: innovation.residual[i], h: h.row(i).transpose(), variance: std[i] * std[i] })
+        .map(|i| Linearised { residual: residual[i], h: h.row(i).transpose(), variance: std[i] * std[i] })
         .collect())
 }
 
