@@ -155,6 +155,7 @@ where
     step_noise: StepNoise<N, NU, S>,
     repairs: u64,
     coarse_noise: u64,
+    trust_cuts: u64,
     jacobians: Jacobians,
     kind: FilterKind,
     noise: <F::Model as Model<NX, NU, NP>>::Noise,
@@ -700,7 +701,7 @@ where
     /// parameter's theta by more than half its sigma is cut back to that ([`trusted`](Self::trusted)).
     #[inline(always)]
     fn commit_correction(&mut self, dx: SVector<S, N>, p: SMatrix<S, N, N>) -> Result<(), EstimatorError> {
-        let (dx, p) = self.trusted(dx, p);
+        let (dx, p, cut) = self.trusted(dx, p);
         if !Self::ROTATING {
             // The chart's boxplus without rotations, written as a vector add with the angles
             // wrapped: the update's hot path has no rotation to look for.
@@ -708,12 +709,23 @@ where
             let mut moved = x.fixed_rows_mut::<N>(0);
             moved += &dx;
             wrap_angles(&mut x, &<F::Augmented as NamedVector<M>>::ANGLES);
-            return self.commit("update", x, p);
+            self.commit("update", x, p)?;
+        } else {
+            let x = Self::CHART.boxplus(&self.x, &dx);
+            let g = Self::CHART.reset(&dx);
+            let p = symmetrise(&(g * p * g.transpose()));
+            self.commit("update", x, p)?;
         }
-        let x = Self::CHART.boxplus(&self.x, &dx);
-        let g = Self::CHART.reset(&dx);
-        let p = symmetrise(&(g * p * g.transpose()));
-        self.commit("update", x, p)
+        self.trust_cuts += u64::from(cut);
+        Ok(())
+    }
+
+    /// How many updates the trust region on a transformed parameter cut back (each would have
+    /// moved a `#[positive]` or `#[bounded]` theta by more than half its sigma): nonzero means a
+    /// parameter started far from where the data put it, and the filter approached it in
+    /// half-sigma steps rather than at once.
+    pub fn trust_region_cuts(&self) -> u64 {
+        self.trust_cuts
     }
 
     /// The trust region on a transformed parameter: where the correction K r would move a
@@ -724,9 +736,9 @@ where
     /// P - P+ of the full gain (the Joseph form of alpha K reduces to it for the optimal K), so
     /// the filter stays consistent with the step it took.
     #[inline(always)]
-    fn trusted(&self, dx: SVector<S, N>, p: SMatrix<S, N, N>) -> (SVector<S, N>, SMatrix<S, N, N>) {
+    fn trusted(&self, dx: SVector<S, N>, p: SMatrix<S, N, N>) -> (SVector<S, N>, SMatrix<S, N, N>, bool) {
         if F::TRANSFORMS.iter().all(|t| *t == Transform::Identity) {
-            return (dx, p);
+            return (dx, p, false);
         }
         let mut alpha = 1.0_f64;
         for (t, slot) in Self::CHART.slots().iter().enumerate() {
@@ -740,10 +752,10 @@ where
             }
         }
         if alpha >= 1.0 {
-            return (dx, p);
+            return (dx, p, false);
         }
         let shrink = S::from(alpha * (2.0 - alpha));
-        (dx * S::from(alpha), self.p - (self.p - p) * shrink)
+        (dx * S::from(alpha), self.p - (self.p - p) * shrink, true)
     }
 
     /// The sigma points' offsets from the mean on the tangent space, +-sqrt(N + lambda) L_i as the
@@ -981,6 +993,7 @@ where
             step_noise: checked.noise,
             repairs: 0,
             coarse_noise: 0,
+            trust_cuts: 0,
             jacobians: Jacobians::Generated,
             kind: FilterKind::Extended,
             noise: init.noise,
@@ -1036,6 +1049,7 @@ where
             step_noise: self.step_noise.with_scalar(walk, input_std),
             repairs: 0,
             coarse_noise: 0,
+            trust_cuts: 0,
             jacobians: self.jacobians,
             kind: self.kind,
             noise: self.noise,

@@ -97,6 +97,16 @@ fn a_small_prior_converges_without_going_negative() {
         lowest = lowest.min(ekf.estimate().k);
     }
     let k = ekf.estimate().k;
+    // The climb from thirty times too small is taken in cut-back steps, and the filter says so:
+    // 343 of 3000 updates. A start at the truth has a few too (14, the first, most informative
+    // updates), more than twenty times fewer.
+    let mut at_truth = friction(0.3, 0.1).expect("valid");
+    for z in swing(0.3, 30.0, 1) {
+        at_truth.predict(&SwingInput {}, 0.01).expect("finite");
+        at_truth.update(&Encoder { angle: z }, &EncoderData {}).expect("finite");
+    }
+    let (far, near) = (ekf.trust_region_cuts(), at_truth.trust_region_cuts());
+    assert!(far > 20 * near && near > 0, "cuts: from 0.01 {far}, from the truth {near}");
     assert!(lowest > 0.0, "k went to {lowest}");
     assert!((k - 0.3).abs() < 0.03, "k = {k}");
     assert_eq!(ekf.param().k, k, "the model runs with k itself");
