@@ -1,0 +1,71 @@
+//! The filter kinds: extended, iterated and unscented, and the unscented filter's sigma points.
+
+/// The filter's kind: how its predict and update carry the mean and covariance through the
+/// model. One filter, one model declaration, one `Init`; the kind is chosen at run time
+/// ([`Ekf::with_kind`]), and every tool that takes a [`KalmanFilter`](crate::KalmanFilter) takes
+/// every kind.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub enum FilterKind {
+    /// The extended Kalman filter: f and h linearised once, at the estimate.
+    #[default]
+    Extended,
+    /// The iterated EKF: Gauss-Newton on the update's MAP cost
+    /// (X (-) X-)' P^-1 (X (-) X-) + (z - h(X))' R^-1 (z - h(X)), h re-linearised at each iterate,
+    /// each step halved until the cost falls (so that it cannot diverge, and a step that leaves
+    /// h's domain is not taken). It stops after `max_iterations` or at a step that moves no
+    /// component by more than `tolerance` of its prior sigma; P is corrected with H at the last
+    /// iterate. The gate and the innovation it returns are the first linearisation's. With a P
+    /// that is only semi-definite (a component known exactly) the MAP cost is not defined, and the
+    /// update is the extended one.
+    /// Its predict is the extended one.
+    Iterated {
+        /// The most Gauss-Newton steps (at least 1).
+        max_iterations: u32,
+        /// The step, in prior sigmas, below which it stops.
+        tolerance: f64,
+    },
+    /// The unscented (sigma-point) Kalman filter: 2N + 1 points X (+) +-sqrt(N + lambda) L_i
+    /// (P = L L') carried through f and h, their spread giving the predicted covariance, S and the
+    /// cross-covariance, with the differences taken through the chart (angles wrapped, rotations on
+    /// the tangent space, as UKF-M does). The process noise is added as the extended predict adds
+    /// it, integrated over the step through J at the mean; P = P - K S K'.
+    Unscented(SigmaPoints),
+}
+
+impl FilterKind {
+    /// The iterated update with 10 iterations at most, stopping at a step of 1e-4 sigma.
+    pub const ITERATED: FilterKind = FilterKind::Iterated { max_iterations: 10, tolerance: 1e-4 };
+    /// The unscented filter with [`SigmaPoints::default`].
+    pub const UNSCENTED: FilterKind = FilterKind::Unscented(SigmaPoints { alpha: 1.0, beta: 2.0, kappa: 0.0 });
+}
+
+/// The scaled unscented transform's parameters (Julier, van der Merwe): lambda =
+/// alpha^2 (N + kappa) - N; mean weights lambda / (N + lambda) at the centre and 1 / (2 (N +
+/// lambda)) at the others, the centre's covariance weight adding 1 - alpha^2 + beta.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SigmaPoints {
+    /// The points' spread (0 < alpha <= 1).
+    pub alpha: f64,
+    /// Prior knowledge of the distribution: 2 is optimal for a Gaussian.
+    pub beta: f64,
+    /// The secondary scaling (N + kappa > 0).
+    pub kappa: f64,
+}
+
+impl Default for SigmaPoints {
+    /// alpha = 1, beta = 2, kappa = 0: the points at +-sqrt(N) sigma, every weight non-negative
+    /// (so the spread is positive semi-definite), and the mean and the variance of a quadratic
+    /// of a Gaussian exact.
+    fn default() -> Self {
+        Self { alpha: 1.0, beta: 2.0, kappa: 0.0 }
+    }
+}
+
+impl SigmaPoints {
+    /// N + lambda, and the weights: the centre's mean and covariance weights, the others'.
+    pub(super) fn weights(&self, n: usize) -> (f64, f64, f64, f64) {
+        let c = self.alpha * self.alpha * (n as f64 + self.kappa);
+        let lambda = c - n as f64;
+        (c, lambda / c, lambda / c + 1.0 - self.alpha * self.alpha + self.beta, 0.5 / c)
+    }
+}
