@@ -264,8 +264,8 @@ where
                 if spread.is_nan() || spread <= 0.0 {
                     return invalid("the sigma points' N + kappa must be positive");
                 }
-                let (c, wm, wc, wi) = points.weights(N);
-                if ![c, wm, wc, wi].iter().all(|w| w.is_finite()) {
+                let (c, wc, wi) = points.weights(N);
+                if ![c, wc, wi].iter().all(|w| w.is_finite()) {
                     return invalid("the sigma points' weights are not finite");
                 }
             }

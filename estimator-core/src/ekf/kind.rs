@@ -62,10 +62,30 @@ impl Default for SigmaPoints {
 }
 
 impl SigmaPoints {
-    /// N + lambda, and the weights: the centre's mean and covariance weights, the others'.
-    pub(super) fn weights(&self, n: usize) -> (f64, f64, f64, f64) {
+    /// N + lambda, the centre's covariance weight and the other points' weight. The centre's mean
+    /// weight, 1 less the others', is never needed: every point is taken as its offset from the
+    /// centre's image, and the centre's own offset is zero.
+    pub(super) fn weights(&self, n: usize) -> (f64, f64, f64) {
         let c = self.alpha * self.alpha * (n as f64 + self.kappa);
         let lambda = c - n as f64;
-        (c, lambda / c, lambda / c + 1.0 - self.alpha * self.alpha + self.beta, 0.5 / c)
+        (c, lambda / c + 1.0 - self.alpha * self.alpha + self.beta, 0.5 / c)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::SigmaPoints;
+
+    /// The weights against the scaled transform's formulas, written out for N = 4, alpha = 0.5,
+    /// beta = 2, kappa = 1: lambda = 0.25 * 5 - 4 = -2.75, N + lambda = 1.25, the centre's
+    /// covariance weight -2.75 / 1.25 + 1 - 0.25 + 2 = 0.55, the others' 1 / 2.5 = 0.4; and the
+    /// default's, for which the mean weights (lambda / c at the centre) sum to one.
+    #[test]
+    fn weights_follow_the_scaled_unscented_transform() {
+        let (c, wc0, wi) = SigmaPoints { alpha: 0.5, beta: 2.0, kappa: 1.0 }.weights(4);
+        assert!((c - 1.25).abs() < 1e-15 && (wc0 - 0.55).abs() < 1e-15 && (wi - 0.4).abs() < 1e-15);
+        let (c, wc0, wi) = SigmaPoints::default().weights(6);
+        assert_eq!((c, wc0, wi), (6.0, 2.0, 1.0 / 12.0));
+        assert!(((c - 6.0) / c + 12.0 * wi - 1.0).abs() < 1e-15);
     }
 }

@@ -57,7 +57,7 @@ where
         dt: f64,
         points: SigmaPoints,
     ) -> Result<(SVector<S, M>, SMatrix<S, N, N>), EstimatorError> {
-        let (c, wm0, wc0, wi) = points.weights(N);
+        let (c, wc0, wi) = points.weights(N);
         let (plus, minus) = self.sigma_offsets(c, "predict")?;
         let u = u.map(S::from);
         let f = |d: &SVector<S, N>| {
@@ -71,7 +71,6 @@ where
             SMatrix::from_columns(&core::array::from_fn::<_, N, _>(|i| image(&plus.column(i).into_owned()))),
             SMatrix::from_columns(&core::array::from_fn::<_, N, _>(|i| image(&minus.column(i).into_owned()))),
         );
-        let _ = wm0; // the centre's offset from itself is zero
         let mean = (up.column_sum() + down.column_sum()) * S::from(wi);
         let mut p = mean * mean.transpose() * S::from(wc0);
         for i in 0..N {
@@ -103,7 +102,7 @@ where
     {
         let observation = O::NAME;
         let (zv, d) = validated_measurement(z, data)?;
-        let (c, _, wc0, wi) = points.weights(N);
+        let (c, wc0, wi) = points.weights(N);
         let (plus, minus) = self.sigma_offsets(c, "update")?;
         let h = |offset: &SVector<S, N>| self.augmented_observation::<O, S, NZ, ND>(&self.moved(offset), &d, identity);
         let centre = h(&SVector::zeros());
