@@ -13,6 +13,7 @@ mod linear_kalman;
 mod model_language;
 mod noise_units;
 mod offline;
+mod product_symmetry;
 mod readme;
 mod recovery;
 mod rejection;

@@ -1,0 +1,160 @@
+//! Two parameters that enter only as their product: a motor's gain and inverse inertia. No data
+//! tells them apart (scaling one up and the other down by the same factor changes nothing), and
+//! a filter in the wrong coordinates says otherwise. In the parameters' own units the unseen
+//! direction (a, -b) turns as the estimates move, so the extended filter's Jacobians, taken at
+//! the moving estimates, give information along it; declared `#[positive]`, the filter holds
+//! ln a and ln b, in which the symmetry is a translation: the product's logarithm is their sum,
+//! its Jacobian always along (1, 1), and the unseen direction (1, -1) stays unseen, for every
+//! filter kind. (This is the invariant error of the scaling group, as a rotation's error on the
+//! tangent space is the rotation group's.)
+
+use estimator_core::consistency::chi2_interval;
+use estimator_core::offline::observability::gramian;
+use estimator_core::offline::record::Recorder;
+use estimator_core::{FilterKind, InputNoise, KalmanFilter, ProcessNoise};
+use rand::rngs::StdRng;
+use rand::{Rng, SeedableRng};
+use rand_distr::{Distribution, StandardNormal};
+
+estimator_core::model! {
+    /// The motor's speed driven by a command u, the factors in their own units.
+    pub model Motor {
+        states { omega }
+        inputs { u }
+        params { gain = 2.0, inv_inertia = 0.5 }
+        process(dt) { omega = omega + dt * gain * inv_inertia * u; }
+        observation Tachometer() { w = omega; }
+        filter Factors estimates { gain, inv_inertia }
+    }
+}
+
+estimator_core::model! {
+    /// The same motor with both factors kept positive.
+    pub model PositiveMotor {
+        states { omega }
+        inputs { u }
+        params { #[positive] gain = 2.0, #[positive] inv_inertia = 0.5 }
+        process(dt) { omega = omega + dt * gain * inv_inertia * u; }
+        observation Tach() { w = omega; }
+        filter PositiveFactors estimates { gain, inv_inertia }
+    }
+}
+
+const DT: f64 = 0.1;
+const SEEDS: u64 = 50;
+
+/// A run's end: the NEES of the two factors, the product's error, and the recorder.
+type End<K> = (f64, f64, Recorder<K, 1, 1, 2, 3, 3>);
+
+/// 30 s of commands and tachometer readings (0.1 rad/s) from a speed of 0 +- 0.1, the factors
+/// drawn from the filter's own prior (gain 2 +- 0.5, inverse inertia 0.5 +- 0.2: a normal in
+/// their units, or a lognormal of that spread for the positive ones), as the NEES assumes.
+macro_rules! run {
+    ($name:ident, $filter:ident, $init:ident, $mean:ident, $params:ident, $noise:ident, $input:ident,
+     $obs:ident, $data:ident, $field:ident, $draw:expr) => {
+        fn $name(seed: u64, kind: FilterKind) -> End<$filter> {
+            let mut rng = StdRng::seed_from_u64(seed);
+            let normal = |rng: &mut StdRng| -> f64 { StandardNormal.sample(rng) };
+            let filter = $filter::new($init {
+                mean: $mean { omega: 0.0, gain: 2.0, inv_inertia: 0.5 },
+                std: $mean { omega: 0.1, gain: 0.5, inv_inertia: 0.2 },
+                process_noise: ProcessNoise::default(),
+                input_noise: InputNoise::default(),
+                params: $params::default(),
+                noise: $noise { $field: $obs { w: 0.1 } },
+            })
+            .and_then(|f| f.with_kind(kind))
+            .expect("valid");
+            // The factors' prior sigmas as the filter holds them (of ln k when positive).
+            let sigma = |i: usize| filter.covariance()[(i, i)].sqrt();
+            let draw: fn(f64, f64) -> f64 = $draw;
+            let (a, b) = (draw(2.0, sigma(1) * normal(&mut rng)), draw(0.5, sigma(2) * normal(&mut rng)));
+            let mut omega = 0.1 * normal(&mut rng);
+            let mut recorder = Recorder::new(filter);
+            for _ in 0..300 {
+                let u = rng.random_range(-1.0..1.0);
+                omega += DT * a * b * u;
+                recorder.predict(&$input { u }, DT).expect("finite");
+                recorder.update(&$obs { w: omega + 0.1 * normal(&mut rng) }, &$data {}).expect("finite");
+            }
+            let f = recorder.filter();
+            let nees = f.nees_of(&$mean { omega, gain: a, inv_inertia: b }, &[false, true, true]).expect("defined");
+            let e = f.estimate();
+            (nees, e.gain * e.inv_inertia - a * b, recorder)
+        }
+    };
+}
+
+run!(
+    linear,
+    Factors,
+    FactorsInit,
+    FactorsAugmented,
+    MotorParams,
+    MotorNoise,
+    MotorInput,
+    Tachometer,
+    TachometerData,
+    tachometer,
+    |k, e| k + e
+);
+run!(
+    logarithmic,
+    PositiveFactors,
+    PositiveFactorsInit,
+    PositiveFactorsAugmented,
+    PositiveMotorParams,
+    PositiveMotorNoise,
+    PositiveMotorInput,
+    Tach,
+    TachData,
+    tach,
+    |k, e| k * e.exp()
+);
+
+/// The ensemble's average NEES of the factors (2 dof) and the product's RMS error.
+fn ensemble<K>(run: impl Fn(u64) -> (f64, f64, K)) -> (f64, f64) {
+    let ends: Vec<_> = (0..SEEDS).map(run).collect();
+    let n = SEEDS as f64;
+    (ends.iter().map(|e| e.0).sum::<f64>() / n, (ends.iter().map(|e| e.1 * e.1).sum::<f64>() / n).sqrt())
+}
+
+/// 50 runs: every filter finds the product (to 0.05 RMS, for a product near 1). In the factors'
+/// own units the extended and the iterated filter are far more confident than their errors, and
+/// the unscented one less so but still (its points see some of the hyperbola's curvature); in
+/// log coordinates every kind's NEES lies inside its 95 % interval.
+#[test]
+fn a_product_s_factors_are_consistent_in_log_coordinates_with_every_kind() {
+    let (lo, hi) = chi2_interval(2.0 * SEEDS as f64, SEEDS as f64, 0.95);
+    for kind in [FilterKind::Extended, FilterKind::ITERATED, FilterKind::UNSCENTED] {
+        let (anees, product) = ensemble(|s| linear(s, kind));
+        eprintln!("own units, {kind:?}: ANEES {anees:.2} ({lo:.2}-{hi:.2}), product RMSE {product:.4}");
+        // The sigma points see some of the curvature: closer, still outside.
+        let beyond = if matches!(kind, FilterKind::Unscented(_)) { hi } else { 5.0 * hi };
+        assert!(anees > beyond, "own units, {kind:?}: ANEES {anees}");
+        assert!(product < 0.05, "own units, {kind:?}: product RMSE {product}");
+    }
+    for kind in [FilterKind::Extended, FilterKind::ITERATED, FilterKind::UNSCENTED] {
+        let (anees, product) = ensemble(|s| logarithmic(s, kind));
+        eprintln!("log coordinates, {kind:?}: ANEES {anees:.2}, product RMSE {product:.4}");
+        assert!(anees > lo && anees < hi, "{kind:?}: ANEES {anees} outside {lo}-{hi}");
+        assert!(product < 0.05, "{kind:?}: product RMSE {product}");
+    }
+}
+
+/// The Gramian from the filter's own Jacobians: in the factors' units it finds all three
+/// components observable (the information the moving Jacobians manufacture); in log coordinates
+/// it finds the product's direction unseen and names it in the two factors, as the
+/// identifiability check and the Gramian along the smoothed trajectory do.
+#[test]
+fn the_filter_s_own_gramian_sees_the_symmetry_in_log_coordinates() {
+    let (_, _, recorder) = linear(3, FilterKind::Extended);
+    let own_units = gramian(&recorder.finish().1, 0.0, 30.0).expect("points");
+    assert_eq!(own_units.rank(), 3, "{}", own_units.report());
+    let (_, _, recorder) = logarithmic(3, FilterKind::Extended);
+    let g = gramian(&recorder.finish().1, 0.0, 30.0).expect("points");
+    assert_eq!(g.rank(), 2, "{}", g.report());
+    let unseen = g.direction(0);
+    eprintln!("log coordinates: {unseen}");
+    assert!(unseen.contains(" gain") && unseen.contains(" inv_inertia") && !unseen.contains(" omega"), "{unseen}");
+}
