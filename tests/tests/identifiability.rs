@@ -220,6 +220,9 @@ fn broken_models_are_flagged_with_the_right_names() {
         "{}",
         v.verdict()
     );
+    // A product's factors: the unseen direction scales them, and the verdict says what to do.
+    assert_eq!(v.scaling, [true], "{}", v.verdict());
+    assert!(v.verdict().contains("declare them #[positive]"), "{}", v.verdict());
 
     let ekf = Offset::new(OffsetInit {
         mean: OffsetAugmented { x: 0.0, y: 0.0, phi: 0.2, d: 0.3 },
@@ -245,6 +248,7 @@ fn broken_models_are_flagged_with_the_right_names() {
     );
     assert!(!v.identifiable());
     assert!(v.verdict().contains("d: not identifiable from these outputs"), "{}", v.verdict());
+    assert_eq!(v.scaling, [false], "one component alone is no scaling");
 }
 
 #[test]

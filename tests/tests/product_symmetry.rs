@@ -9,6 +9,7 @@
 //! tangent space is the rotation group's.)
 
 use estimator_core::consistency::chi2_interval;
+use estimator_core::offline::identifiability::identifiability;
 use estimator_core::offline::observability::gramian;
 use estimator_core::offline::record::Recorder;
 use estimator_core::{FilterKind, InputNoise, KalmanFilter, ProcessNoise};
@@ -157,4 +158,40 @@ fn the_filter_s_own_gramian_sees_the_symmetry_in_log_coordinates() {
     let unseen = g.direction(0);
     eprintln!("log coordinates: {unseen}");
     assert!(unseen.contains(" gain") && unseen.contains(" inv_inertia") && !unseen.contains(" omega"), "{unseen}");
+}
+
+/// The identifiability check calls the factors' unseen direction a scaling and says to declare
+/// them `#[positive]`, in their own units; in log coordinates the same direction is unseen, and
+/// no longer a scaling of what the filter holds.
+#[test]
+fn the_identifiability_check_names_a_scaling_and_what_to_declare() {
+    let mut rng = StdRng::seed_from_u64(4);
+    let command = |r: &mut StdRng| r.random_range(-1.0..1.0);
+    let (_, _, recorder) = linear(0, FilterKind::Extended);
+    let own = identifiability::<_, Tachometer, 1, 1, 2, 3, 3, 1, 0>(
+        &recorder.finish().0,
+        |r| MotorInput { u: command(r) },
+        |_| TachometerData {},
+        10,
+        DT,
+        5,
+        0.5,
+        &mut rng,
+    );
+    eprintln!("{}", own.verdict());
+    assert_eq!((own.rank, own.scaling.as_slice()), (2, &[true][..]), "{}", own.verdict());
+    assert!(own.verdict().contains("gain and inv_inertia enter only as a product or ratio"), "{}", own.verdict());
+    let (_, _, recorder) = logarithmic(0, FilterKind::Extended);
+    let log = identifiability::<_, Tach, 1, 1, 2, 3, 3, 1, 0>(
+        &recorder.finish().0,
+        |r| PositiveMotorInput { u: command(r) },
+        |_| TachData {},
+        10,
+        DT,
+        5,
+        0.5,
+        &mut rng,
+    );
+    assert_eq!((log.rank, log.scaling.as_slice()), (2, &[false][..]), "{}", log.verdict());
+    assert!(!log.verdict().contains("#[positive]"), "{}", log.verdict());
 }

@@ -10,7 +10,7 @@
 //! components down; this one whether any data could.
 
 use crate::filter::{InputOf, KalmanFilter};
-use crate::model::{NamedVector, Observation};
+use crate::model::{NamedVector, Observation, Transform};
 use nalgebra::{DMatrix, SVector};
 use rand::rngs::StdRng;
 use rand_distr::{Distribution, StandardNormal};
@@ -33,6 +33,11 @@ pub struct Identifiability<const N: usize> {
     /// Unit directions, in the components' own units, that the outputs never see: one per
     /// missing rank, from the point of generic rank.
     pub unseen: Vec<SVector<f64, N>>,
+    /// For each unseen direction, whether it is a scaling of parameters held in their own units:
+    /// each named component moved in proportion to its value (v_i = +-c x_i), as when only their
+    /// product or ratio enters. In their logarithms such a direction is fixed, and a filter stays
+    /// consistent along it (`#[positive]`); in their own units it turns as the estimates move.
+    pub scaling: Vec<bool>,
 }
 
 impl<const N: usize> Identifiability<N> {
@@ -74,6 +79,16 @@ impl<const N: usize> Identifiability<N> {
                     ));
                 }
             }
+        }
+        for (v, _) in self.unseen.iter().zip(&self.scaling).filter(|(_, s)| **s) {
+            let names: Vec<&str> = super::terms(v.iter().copied(), &self.names).iter().map(|t| t.1).collect();
+            lines.push(format!(
+                "{} enter only as a product or ratio (the direction scales them): an online filter \
+                 holding them in their own units turns its Jacobians along it and becomes \
+                 overconfident there; declare them #[positive], so that it holds their \
+                 logarithms, in which the direction stays unseen, or fix all but one",
+                names.join(" and ")
+            ));
         }
         let verdict = if self.rows < N { "undecided" } else { "not identifiable" };
         format!("{verdict} (rank {} of {N}): {}", self.rank, lines.join("; "))
@@ -118,7 +133,7 @@ where
     // A component's size where its sigma is zero: a rotation's axes are of order one radian.
     let size = |t: usize| K::CHART.plain_index(t).map_or(1.0, |i| centre[i].abs().max(1.0));
     let scale = SVector::<f64, N>::from_fn(|t, _| if sigma[t] > 0.0 { sigma[t] } else { size(t) });
-    let mut best: Option<(usize, usize, nalgebra::SVD<f64, nalgebra::Dyn, nalgebra::Dyn>)> = None;
+    let mut best: Option<(usize, usize, nalgebra::SVD<f64, nalgebra::Dyn, nalgebra::Dyn>, SVector<f64, M>)> = None;
     for _ in 0..points.max(1) {
         let mut at = ekf.clone();
         let offset = SVector::<f64, N>::from_fn(|t, _| {
@@ -128,6 +143,7 @@ where
         if at.retract(&offset).is_err() {
             continue;
         }
+        let point = *at.mean();
         let mut rows: Vec<f64> = Vec::new();
         let mut phi = nalgebra::SMatrix::<f64, N, N>::identity();
         let mut count = 0;
@@ -155,12 +171,12 @@ where
         let svd = DMatrix::from_row_slice(filled, N, &rows).svd(false, true);
         let largest = svd.singular_values.iter().copied().fold(0.0, f64::max);
         let rank = svd.singular_values.iter().filter(|&&s| s > tolerance * largest).count();
-        if best.as_ref().is_none_or(|(r, _, _)| rank > *r) {
-            best = Some((rank, count, svd));
+        if best.as_ref().is_none_or(|(r, _, _, _)| rank > *r) {
+            best = Some((rank, count, svd, point));
         }
     }
-    let Some((rank, rows, svd)) = best else {
-        return Identifiability { names, rank: 0, points, tolerance, rows: 0, unseen: Vec::new() };
+    let Some((rank, rows, svd, point)) = best else {
+        return Identifiability { names, rank: 0, points, tolerance, rows: 0, unseen: Vec::new(), scaling: Vec::new() };
     };
     // The right singular vectors of the smallest singular values span what is never seen.
     let mut order: Vec<usize> = (0..svd.singular_values.len()).collect();
@@ -177,5 +193,29 @@ where
             .collect(),
         None => Vec::new(),
     };
-    Identifiability { names, rank, points, tolerance, rows, unseen }
+    let scaling = unseen.iter().map(|v| scales::<K, NX, NU, NP, M, N>(v, &point)).collect();
+    Identifiability { names, rank, points, tolerance, rows, unseen, scaling }
+}
+
+/// Whether the unit direction `v` moves the components it names (those `terms` names) in
+/// proportion to their values at `point`, to 10 %: at least two of them, each a parameter held in
+/// its own units (no rotation, no transform) and not zero.
+fn scales<K, const NX: usize, const NU: usize, const NP: usize, const M: usize, const N: usize>(
+    v: &SVector<f64, N>,
+    point: &SVector<f64, M>,
+) -> bool
+where
+    K: KalmanFilter<NX, NU, NP, M, N>,
+{
+    let mut ratios = Vec::new();
+    for (t, w) in v.iter().enumerate().filter(|(_, w)| w.abs() > 0.1) {
+        match K::CHART.plain_index(t) {
+            Some(i) if i >= NX && K::component_transform(i) == Transform::Identity && point[i] != 0.0 => {
+                ratios.push((w / point[i]).abs())
+            }
+            _ => return false,
+        }
+    }
+    let (lo, hi) = ratios.iter().fold((f64::INFINITY, 0.0_f64), |(lo, hi), r| (lo.min(*r), hi.max(*r)));
+    ratios.len() >= 2 && hi <= 1.1 * lo
 }
