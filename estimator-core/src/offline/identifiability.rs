@@ -133,7 +133,8 @@ where
     // A component's size where its sigma is zero: a rotation's axes are of order one radian.
     let size = |t: usize| K::CHART.plain_index(t).map_or(1.0, |i| centre[i].abs().max(1.0));
     let scale = SVector::<f64, N>::from_fn(|t, _| if sigma[t] > 0.0 { sigma[t] } else { size(t) });
-    let mut best: Option<(usize, usize, nalgebra::SVD<f64, nalgebra::Dyn, nalgebra::Dyn>, SVector<f64, M>)> = None;
+    // The point of the largest rank so far: the rank, the rows, their SVD and the mean there.
+    let mut best: Option<(usize, usize, Svd, SVector<f64, M>)> = None;
     for _ in 0..points.max(1) {
         let mut at = ekf.clone();
         let offset = SVector::<f64, N>::from_fn(|t, _| {
@@ -196,6 +197,8 @@ where
     let scaling = unseen.iter().map(|v| scales::<K, NX, NU, NP, M, N>(v, &point)).collect();
     Identifiability { names, rank, points, tolerance, rows, unseen, scaling }
 }
+
+type Svd = nalgebra::SVD<f64, nalgebra::Dyn, nalgebra::Dyn>;
 
 /// Whether the unit direction `v` moves the components it names (those `terms` names) in
 /// proportion to their values at `point`, to 10 %: at least two of them, each a parameter held in
