@@ -157,3 +157,33 @@ fn an_iterated_update_without_iterations_or_with_a_bad_tolerance_is_refused() {
     assert_eq!(ok.kind(), FilterKind::ITERATED);
     assert_eq!(point(0.0, 0.0, 1.0, 1.0, 0.1).kind(), FilterKind::Extended);
 }
+
+/// The stopping rule, against the iterates themselves: with the tolerance never met, n iterations
+/// give the n-th iterate, so the largest move of each (per prior sigma) can be read off; a
+/// tolerance between two of those moves stops at the first iterate that moved less, bit for bit.
+#[test]
+fn the_iterated_update_stops_at_the_first_step_below_its_tolerance() {
+    let (z, noise) = (1.5f64.atan(), 1e-3);
+    let prior = point(10.0, 0.0, 100.0, 1.0, noise);
+    let sigma = sigma(&prior);
+    let after = |max_iterations: u32, tolerance: f64| {
+        let mut f = prior.clone().with_kind(FilterKind::Iterated { max_iterations, tolerance }).expect("valid");
+        f.update(&Saturating { s: z }, &SaturatingData {}).expect("finite");
+        *f.mean()
+    };
+    let iterates: Vec<Vector2<f64>> =
+        std::iter::once(*prior.mean()).chain((1..=10).map(|n| after(n, 1e-300))).collect();
+    let moves: Vec<f64> = iterates.windows(2).map(|w| ((w[1] - w[0]).component_div(&sigma)).abs().max()).collect();
+    println!("moves per sigma: {moves:.3?}");
+    assert!(moves[0] > 0.01 && moves[3] < moves[0], "the iterates move, and settle: {moves:?}");
+    let mut sorted: Vec<f64> = moves.iter().copied().filter(|m| *m > 0.0).collect();
+    sorted.sort_by(f64::total_cmp);
+    let mut checked = 0;
+    for w in sorted.windows(2).filter(|w| w[1] > 1.5 * w[0]) {
+        let tolerance = (w[0] * w[1]).sqrt();
+        let stop = moves.iter().position(|m| *m <= tolerance).map_or(10, |i| i + 1);
+        assert_eq!(after(10, tolerance), iterates[stop], "tolerance {tolerance:e}: the iterate {stop}");
+        checked += 1;
+    }
+    assert!(checked >= 2, "distinct moves: {moves:?}");
+}
