@@ -228,7 +228,7 @@ where
         &self.ekf
     }
 
-    /// The latest time [s].
+    /// The latest time \[s\].
     pub fn time(&self) -> f64 {
         self.time
     }

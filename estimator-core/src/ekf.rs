@@ -75,7 +75,7 @@ pub enum Jacobians {
 ///
 /// Users name it through the alias `model!` generates (`BiasEkf`), never with its const parameters.
 /// Its scalar `S` is `f64`; the batch fit runs the same filter in dual numbers of its unknowns
-/// ([`KernelScalar`]), and only the `f64` filter is a [`KalmanFilter`].
+/// ([`KernelScalar`]), and only the `f64` filter is a \[`KalmanFilter`\].
 pub struct Ekf<F, const NX: usize, const NU: usize, const NP: usize, const M: usize, const N: usize, S = f64>
 where
     F: Filter<NX, NU, NP, M, N>,

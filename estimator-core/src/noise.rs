@@ -56,12 +56,12 @@ impl<U: Default> Default for InputNoise<U> {
 }
 
 /// The density of a noise whose per-sample standard deviation is `sample_std` at sample period
-/// `period` [s]: sample_std * sqrt(period).
+/// `period` \[s\]: sample_std * sqrt(period).
 pub fn density_from_sample_std(sample_std: f64, period: f64) -> f64 {
     sample_std * crate::math::sqrt(period)
 }
 
-/// The density that adds, on a step of `period` [s], the same variance as the lecture's
+/// The density that adds, on a step of `period` \[s\], the same variance as the lecture's
 /// q = (rate * period)^2: rate * sqrt(period).
 pub fn density_from_per_step_rate(rate: f64, period: f64) -> f64 {
     rate * crate::math::sqrt(period)

@@ -2,7 +2,7 @@
 //! components each) and its covariance (three tangent components each).
 //!
 //! Conventions: Hamilton quaternions [w, x, y, z], q maps body vectors to the world, and the error
-//! is local (right): q = q_hat (x) Exp(delta), delta the rotation vector about the body axes [rad].
+//! is local (right): q = q_hat (x) Exp(delta), delta the rotation vector about the body axes \[rad\].
 //! This is the multiplicative EKF of Markley and the error-state filter of Sola ("Quaternion
 //! kinematics for the error-state Kalman filter", 2017), written as the boxplus method of Hertzberg
 //! et al. (2013): the model's own Jacobians, in quaternion components, are composed with the
@@ -26,7 +26,7 @@ pub fn conjugate<S: KernelScalar>(q: &Vector4<S>) -> Vector4<S> {
     Vector4::new(q[0], -q[1], -q[2], -q[3])
 }
 
-/// Exp(theta): the unit quaternion of the rotation vector theta [rad].
+/// Exp(theta): the unit quaternion of the rotation vector theta \[rad\].
 pub fn exp<S: KernelScalar>(theta: &Vector3<S>) -> Vector4<S> {
     let angle = theta.norm();
     let half = S::from(0.5) * angle;

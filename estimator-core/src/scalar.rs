@@ -37,7 +37,7 @@ pub trait KernelScalar: ModelScalar + RealField + Copy {
     where
         O: Observation<NX, NP, NZ, ND>;
 
-    /// P with its eigenvalues raised to a small floor ([`crate::covariance`]'s repair), where the
+    /// P with its eigenvalues raised to a small floor (the covariance module's repair), where the
     /// scalar has the decomposition (`f64`); `None` otherwise, and the step is refused.
     fn repaired<const N: usize>(p: &SMatrix<Self, N, N>) -> Option<SMatrix<Self, N, N>>;
 }

@@ -18,7 +18,7 @@ pub fn rng(seed: u64) -> StdRng {
 /// `truth[k]` and `params[k]` hold at time `k * dt`; `inputs[k]` drives the step from `k` to `k + 1`.
 #[derive(Debug, Clone)]
 pub struct Simulation<S, U, P> {
-    /// The step [s].
+    /// The step \[s\].
     pub dt: f64,
     /// True states, one more than inputs.
     pub truth: Vec<S>,
@@ -40,7 +40,7 @@ impl<S, U, P> Simulation<S, U, P> {
         self.inputs.len()
     }
 
-    /// Time of truth sample `k` [s].
+    /// Time of truth sample `k` \[s\].
     pub fn time(&self, k: usize) -> f64 {
         k as f64 * self.dt
     }
@@ -117,7 +117,7 @@ pub type Visibility<'a, S, D> = Box<dyn Fn(&S, &D) -> bool + Sync + 'a>;
 /// A sensor for observation `O`: its rate, its noise, the candidates it may observe (for example
 /// every landmark), and when a candidate is in view.
 pub struct Sensor<'a, O, D, S> {
-    /// Time between measurements [s].
+    /// Time between measurements \[s\].
     pub period: f64,
     /// Standard deviation of each output.
     pub std: O,

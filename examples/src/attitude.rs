@@ -24,10 +24,10 @@ pub struct Settings {
     /// Fuse only samples whose magnitude is within this of g [m/s^2] (the usual acceleration
     /// detector of attitude filters).
     pub gravity_window: f64,
-    /// The heading reference's rate [Hz] (from the ground truth's attitude, as a magnetometer or a
+    /// The heading reference's rate \[Hz\] (from the ground truth's attitude, as a magnetometer or a
     /// vision system would give it), or none.
     pub heading_rate: Option<f64>,
-    /// The heading reference's standard deviation [rad].
+    /// The heading reference's standard deviation \[rad\].
     pub heading_std: f64,
     /// The prior standard deviation of each gyro bias [rad/s].
     pub bias_prior: f64,
@@ -59,7 +59,7 @@ pub struct EkfRun {
     pub estimate: Baseline,
     /// The standard deviation of each bias [rad/s], per sample.
     pub bias_std: Vec<[f64; 3]>,
-    /// The standard deviation of the attitude about each body axis [rad], per sample.
+    /// The standard deviation of the attitude about each body axis \[rad\], per sample.
     pub attitude_std: Vec<[f64; 3]>,
     /// The NEES of the attitude (3 dof) and of the biases (3 dof) against the ground truth (q and
     /// b_w), per sample where the ground truth has a value (NaN elsewhere).
@@ -268,7 +268,7 @@ pub fn write_log(
 /// the attitude's truth (3 dof) and once against the biases' (3 dof).
 #[derive(Debug, Clone)]
 pub struct Replayed {
-    /// The attitude error angle's RMS over the flight [rad].
+    /// The attitude error angle's RMS over the flight \[rad\].
     pub attitude_rmse: f64,
     /// The mean NEES of the attitude and of the biases.
     pub anees_attitude: f64,

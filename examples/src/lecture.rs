@@ -23,7 +23,7 @@ pub fn deg(d: f64) -> f64 {
 pub enum BiasProfile {
     /// A constant bias [rad/s].
     Constant(f64),
-    /// A slow, temperature-like drift from `start` towards `end` [rad/s] with time constant `tau` [s].
+    /// A slow, temperature-like drift from `start` towards `end` [rad/s] with time constant `tau` \[s\].
     Drifting { start: f64, end: f64, tau: f64 },
 }
 
@@ -42,23 +42,23 @@ impl BiasProfile {
 pub struct Scenario {
     /// Seed of the noise.
     pub seed: u64,
-    /// Step of the speed and gyro signals [s] (T in the lecture).
+    /// Step of the speed and gyro signals \[s\] (T in the lecture).
     pub dt: f64,
-    /// Stationary period at the start [s], for the traditional calibration.
+    /// Stationary period at the start \[s\], for the traditional calibration.
     pub stationary: f64,
-    /// Driving time after it [s].
+    /// Driving time after it \[s\].
     pub driving: f64,
     /// Speed while driving [m/s].
     pub speed: f64,
-    /// Time for one loop [s].
+    /// Time for one loop \[s\].
     pub loop_period: f64,
     /// True gyro bias.
     pub bias: BiasProfile,
-    /// True lidar offset Lx [m].
+    /// True lidar offset Lx \[m\].
     pub lidar_offset: f64,
-    /// Landmark positions [m].
+    /// Landmark positions \[m\].
     pub landmarks: Vec<(f64, f64)>,
-    /// Lidar period [s], maximum range [m] and half field of view [rad].
+    /// Lidar period \[s\], maximum range \[m\] and half field of view \[rad\].
     pub lidar_period: f64,
     pub max_range: f64,
     pub half_fov: f64,
@@ -186,7 +186,7 @@ pub struct Tuning {
     pub bias_std: f64,
     /// Random-walk rate of the bias [rad/s per s]: q44 = (T * bias_drift)^2.
     pub bias_drift: f64,
-    /// Prior mean and standard deviation of the lidar offset [m].
+    /// Prior mean and standard deviation of the lidar offset \[m\].
     pub offset_mean: f64,
     pub offset_std: f64,
     /// Chi-square gate probability for lidar updates.
@@ -270,7 +270,7 @@ pub struct Run {
     pub case: Case,
     /// Component names of the filter's augmented state.
     pub names: Vec<&'static str>,
-    /// Snapshot times [s] and, at each, the estimate, sigmas and truth of the augmented state.
+    /// Snapshot times \[s\] and, at each, the estimate, sigmas and truth of the augmented state.
     pub times: Vec<f64>,
     pub estimates: Vec<Vec<f64>>,
     pub sigmas: Vec<Vec<f64>>,
@@ -279,7 +279,7 @@ pub struct Run {
     pub nees: Vec<f64>,
     /// Time, NIS and gate decision (true = accepted) of every lidar measurement.
     pub nis: Vec<(f64, f64, bool)>,
-    /// Position and heading RMSE over every step [m], [rad].
+    /// Position and heading RMSE over every step \[m\], \[rad\].
     pub position_rmse: f64,
     pub heading_rmse: f64,
     /// Final estimate of b and Lx (estimated, calibrated or fixed).

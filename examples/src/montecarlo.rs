@@ -48,7 +48,7 @@ pub struct CaseSummary {
     pub params: Vec<ParamSummary>,
     /// Lidar updates rejected by the gate, over all runs.
     pub gated: usize,
-    /// Mean position RMSE over runs [m].
+    /// Mean position RMSE over runs \[m\].
     pub position_rmse: f64,
 }
 

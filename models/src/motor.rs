@@ -9,19 +9,19 @@ estimator_core::model! {
         states {
             /// Shaft speed [rad/s].
             w,
-            /// Armature current [A].
+            /// Armature current \[A\].
             i,
         }
         inputs {
-            /// Armature voltage [V].
+            /// Armature voltage \[V\].
             v,
         }
         params {
             /// Torque (and back-emf) constant [N m / A].
             kt = 0.05,
-            /// Armature resistance [ohm].
+            /// Armature resistance \[ohm\].
             r = 1.0,
-            /// Armature inductance [H].
+            /// Armature inductance \[H\].
             l = 1e-3,
             /// Rotor inertia [kg m^2].
             j = 2.5e-4,

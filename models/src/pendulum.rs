@@ -13,7 +13,7 @@ macro_rules! pendulum {
             /// A physical pendulum with viscous friction k1; an encoder measures the angle.
             pub model Pendulum {
                 states {
-                    /// Arm angle; pi hangs down [rad].
+                    /// Arm angle; pi hangs down \[rad\].
                     #[angle] theta,
                     /// Angular rate [rad/s].
                     omega,
@@ -21,9 +21,9 @@ macro_rules! pendulum {
                 params {
                     /// Viscous friction [N m s / rad].
                     k1 = 2.2394e-4,
-                    /// Distance from the pivot to the centre of mass [m].
+                    /// Distance from the pivot to the centre of mass \[m\].
                     a1 = 0.14775490106282646,
-                    /// Mass [kg].
+                    /// Mass \[kg\].
                     m1 = 0.1475845717930773,
                     /// Inertia about the centre of mass [kg m^2].
                     i1 = 0.00010911850520768577,
@@ -63,7 +63,7 @@ pub mod coulomb {
         /// A physical pendulum with viscous friction k1 and Coulomb friction c1.
         pub model CoulombPendulum {
             states {
-                /// Arm angle; pi hangs down [rad].
+                /// Arm angle; pi hangs down \[rad\].
                 #[angle] theta,
                 /// Angular rate [rad/s].
                 omega,
@@ -73,9 +73,9 @@ pub mod coulomb {
                 k1 = 2.2394e-4,
                 /// Coulomb friction torque [N m].
                 c1 = 0.0,
-                /// Distance from the pivot to the centre of mass [m].
+                /// Distance from the pivot to the centre of mass \[m\].
                 a1 = 0.14775490106282646,
-                /// Mass [kg].
+                /// Mass \[kg\].
                 m1 = 0.1475845717930773,
                 /// Inertia about the centre of mass [kg m^2].
                 i1 = 0.00010911850520768577,

@@ -20,7 +20,7 @@ pub struct HandBiasEkf {
     pub drift: f64,
     /// Measurement noise covariance diag(sigma_r^2, sigma_bearing^2).
     pub r: Matrix2<f64>,
-    /// Lidar offset ahead of the axle [m].
+    /// Lidar offset ahead of the axle \[m\].
     pub d: f64,
 }
 
@@ -193,7 +193,7 @@ pub mod bias_step {
     use estimator_core::nalgebra::{Matrix2, Matrix4, Vector4};
     use estimator_core::{InputNoise, ProcessNoise};
 
-    /// The step [s].
+    /// The step \[s\].
     pub const DT: f64 = 0.005;
     /// The speed and turn rate.
     pub const U: UnicycleInput = UnicycleInput { v: 1.0, omega: 0.1 };

@@ -9,7 +9,7 @@ estimator_core::model! {
         params {
             /// Gyroscope bias [rad/s].
             b = 0.0,
-            /// Lidar offset ahead of the axle, "Lx" [m].
+            /// Lidar offset ahead of the axle, "Lx" \[m\].
             d = 0.0,
         }
         process(dt) {

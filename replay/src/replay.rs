@@ -21,7 +21,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 
-/// Above this magnitude [s] a double no longer resolves a microsecond: such times are almost
+/// Above this magnitude \[s\] a double no longer resolves a microsecond: such times are almost
 /// always microseconds or nanoseconds given as seconds.
 pub const MAX_TIME: f64 = 8_589_934_592.0; // 2^33 s, the year 2242 in Unix time
 
@@ -31,7 +31,7 @@ pub const MAX_TIME: f64 = 8_589_934_592.0; // 2^33 s, the year 2242 in Unix time
 /// consistent evidence (the `recovery` module's trial).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Lockout {
-    /// How long every measurement of a stream or key must have been gated [s] ...
+    /// How long every measurement of a stream or key must have been gated \[s\] ...
     pub after: f64,
     /// ... and how many at least, before it counts as a lockout.
     pub min_gated: usize,
@@ -58,13 +58,13 @@ impl Default for Lockout {
 pub struct Settings {
     /// Chi-square gate probability for every observation (`None`: no gate).
     pub gate_probability: Option<f64>,
-    /// Period of the look-ahead rows of the estimates CSV [s] (`None`: only update rows).
+    /// Period of the look-ahead rows of the estimates CSV \[s\] (`None`: only update rows).
     pub snapshot_period: Option<f64>,
     /// Lockout detection and recovery (`None`: off).
     pub lockout: Option<Lockout>,
-    /// The longest step one predict may take [s]; longer gaps are predicted in equal sub-steps.
+    /// The longest step one predict may take \[s\]; longer gaps are predicted in equal sub-steps.
     pub max_step: Option<f64>,
-    /// The longest gap between two events [s]; a longer one is an error naming the row.
+    /// The longest gap between two events \[s\]; a longer one is an error naming the row.
     pub max_gap: f64,
     /// The most rows the estimates CSV may have (about 200 bytes each): a small compressed log
     /// cannot fill the disk.
@@ -184,7 +184,7 @@ pub struct Score {
     /// Per component of the augmented vector: its RMSE, `None` where the truth has no column.
     pub rmse: Vec<Option<f64>>,
     /// Per rotation whose four components the truth has (named by its q_w without the `_w`):
-    /// the RMS of the angle of estimate^-1 truth [rad], which, unlike the components', does not
+    /// the RMS of the angle of estimate^-1 truth \[rad\], which, unlike the components', does not
     /// depend on the quaternion's sign.
     pub rotation_rmse: Vec<(&'static str, f64)>,
     /// NEES over the components the truth has (chi-square with `dof` degrees of freedom when the
@@ -230,7 +230,7 @@ pub struct Report {
     /// The estimate (per component of the mean) and sigma (per degree of freedom) at the end.
     pub estimate: Vec<f64>,
     pub sigma: Vec<f64>,
-    /// First and last event time [s].
+    /// First and last event time \[s\].
     pub span: (f64, f64),
     pub input_rows: usize,
     pub inputs_before_start: usize,

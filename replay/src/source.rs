@@ -13,7 +13,7 @@ use std::rc::Rc;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 
-/// The longest line a table may have [bytes]: no log row comes near it, and a file that is one
+/// The longest line a table may have \[bytes\]: no log row comes near it, and a file that is one
 /// huge line (or a gzip bomb of one) stops here instead of filling memory.
 pub const MAX_LINE: u64 = 1 << 20;
 
@@ -241,7 +241,7 @@ pub struct Table {
 impl Table {
     /// A comma-separated file whose first line (after comments and blank lines) names the
     /// columns. Fields are trimmed; a line whose first non-blank character is `#` is a comment,
-    /// whatever follows (see [`CsvLines`]).
+    /// whatever follows (see `CsvLines`).
     pub fn csv(path: &Path, read: Arc<AtomicU64>) -> Result<Self, ReplayError> {
         let (reader, size) = open(path, read)?;
         let comments = Arc::new(AtomicU64::new(0));
@@ -322,7 +322,7 @@ impl Table {
         &self.path
     }
 
-    /// The file's size on disk [bytes].
+    /// The file's size on disk \[bytes\].
     pub fn size(&self) -> u64 {
         self.size
     }
@@ -465,7 +465,7 @@ impl Table {
         }
     }
 
-    /// Field `i` as a time [s]: a finite number of magnitude below [`MAX_TIME`](crate::replay::MAX_TIME),
+    /// Field `i` as a time \[s\]: a finite number of magnitude below [`MAX_TIME`](crate::replay::MAX_TIME),
     /// where a double still resolves a microsecond. Every stream reads its times through this, so
     /// a log in micro- or nanoseconds is refused at its first row, naming it.
     pub fn time(&self, i: usize) -> Result<f64, ReplayError> {

@@ -11,7 +11,7 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::marker::PhantomData;
 use std::path::Path;
 
-/// The longest key table a replay loads [rows]; a landmark map or a sensor table is far smaller.
+/// The longest key table a replay loads \[rows\]; a landmark map or a sensor table is far smaller.
 pub const MAX_KEYS: usize = 1_000_000;
 
 /// The most rows of one file that may be earlier than a row above them: they are skipped and

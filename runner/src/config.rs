@@ -42,7 +42,7 @@ pub struct InputNoise {
     pub omega: f64,
 }
 
-/// Standard deviations of range [m] and bearing [rad].
+/// Standard deviations of range \[m\] and bearing \[rad\].
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct MeasurementStd {
@@ -86,11 +86,11 @@ pub struct RunConfig {
     pub filter: FilterKind,
     /// Chi-square gate probability for the landmark updates (2 degrees of freedom).
     pub gate_probability: f64,
-    /// Period of the look-ahead rows of the estimates CSV [s].
+    /// Period of the look-ahead rows of the estimates CSV \[s\].
     pub snapshot_period: f64,
-    /// Longest single prediction step [s]; longer gaps between events are split.
+    /// Longest single prediction step \[s\]; longer gaps between events are split.
     pub max_step: f64,
-    /// Longest gap between two events [s]; a longer one is an error.
+    /// Longest gap between two events \[s\]; a longer one is an error.
     pub max_gap: f64,
     /// The most rows the estimates CSV may have.
     pub max_rows: u64,

@@ -69,16 +69,16 @@ enum Command {
         /// Folder for the estimates CSV and the plots.
         #[arg(long, default_value = "out/pendulum")]
         out: PathBuf,
-        /// A TOML file of the constants (a1, m1, i1, g under [physical]), noise and priors.
+        /// A TOML file of the constants (a1, m1, i1, g under \[physical\]), noise and priors.
         #[arg(long)]
         config: Option<PathBuf>,
-        /// Encoder noise [rad].
+        /// Encoder noise \[rad\].
         #[arg(long, allow_hyphen_values = true)]
         encoder_std: Option<f64>,
         /// Random-walk density of the rate [rad/s per sqrt(s)], for what the viscous model misses.
         #[arg(long, allow_hyphen_values = true)]
         omega_walk: Option<f64>,
-        /// The constants: pivot to centre of mass [m], mass [kg], inertia [kg m^2], gravity [m/s^2].
+        /// The constants: pivot to centre of mass \[m\], mass \[kg\], inertia [kg m^2], gravity [m/s^2].
         #[arg(long, allow_hyphen_values = true)]
         a1: Option<f64>,
         #[arg(long, allow_hyphen_values = true)]
@@ -101,7 +101,7 @@ struct RunArgs {
     /// Chi-square gate probability for landmark updates, in (0, 1]; 1 turns the gate off.
     #[arg(long, allow_hyphen_values = true)]
     gate_probability: Option<f64>,
-    /// Standard deviation of the range [m] and of the bearing [rad].
+    /// Standard deviation of the range \[m\] and of the bearing \[rad\].
     #[arg(long, allow_hyphen_values = true)]
     range_std: Option<f64>,
     #[arg(long, allow_hyphen_values = true)]

@@ -24,9 +24,9 @@ pub const AUTHORS_K1: f64 = 2.239_401_254_935_462e-4;
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Physical {
-    /// Pivot to centre of mass [m].
+    /// Pivot to centre of mass \[m\].
     pub a1: f64,
-    /// Mass [kg].
+    /// Mass \[kg\].
     pub m1: f64,
     /// Inertia about the centre of mass [kg m^2].
     pub i1: f64,
@@ -46,7 +46,7 @@ impl Default for Physical {
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct PendulumConfig {
-    /// Encoder noise [rad] (quantisation and jitter).
+    /// Encoder noise \[rad\] (quantisation and jitter).
     pub encoder_std: f64,
     /// Random-walk density of the rate state [rad/s per sqrt(s)]: what the viscous model misses.
     pub omega_walk: f64,
@@ -55,9 +55,9 @@ pub struct PendulumConfig {
     pub k1_std: f64,
     /// Prior sigma of the initial rate [rad/s] (its mean comes from the first 10 ms).
     pub omega_std: f64,
-    /// Period of the look-ahead rows of the estimates CSV [s].
+    /// Period of the look-ahead rows of the estimates CSV \[s\].
     pub snapshot_period: f64,
-    /// Longest RK4 step [s]: a gap in the recording is integrated in steps no longer than this.
+    /// Longest RK4 step \[s\]: a gap in the recording is integrated in steps no longer than this.
     pub max_step: f64,
     /// Chi-square gate probability for the encoder (1 degree of freedom).
     pub gate_probability: f64,

@@ -38,7 +38,7 @@ pub enum Event<U, Z, D> {
     Predict {
         /// The input over the step.
         input: U,
-        /// The step [s].
+        /// The step \[s\].
         dt: f64,
     },
     /// A measurement at the current time.
@@ -300,7 +300,7 @@ where
         Ok(slots)
     }
 
-    /// The names of theta's entries: a parameter's own, "sigma <output>", "q <degree of freedom>"
+    /// The names of theta's entries: a parameter's own, "sigma `<output>`", "q `<degree of freedom>`"
     /// and "q <input>".
     pub fn names(&self) -> Result<Vec<String>, OfflineError> {
         let p = <<F::Model as Model<NX, NU, NP>>::Params as NamedVector<NP>>::NAMES;

@@ -81,7 +81,7 @@ pub fn whiteness(innovations: &[InnovationRecord], observation: &str, lags: usiz
 /// The NIS of one observation averaged over a sliding window of measurements.
 #[derive(Debug, Clone, PartialEq)]
 pub struct WindowedNis {
-    /// The window's last time [s], one per window.
+    /// The window's last time \[s\], one per window.
     pub times: Vec<f64>,
     /// The mean NIS of the window.
     pub means: Vec<f64>,

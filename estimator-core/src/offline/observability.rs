@@ -39,7 +39,7 @@ pub enum Verdict {
 pub struct Observability<const N: usize> {
     /// The augmented components' names.
     pub names: [&'static str; N],
-    /// The window's first and last recorded times [s].
+    /// The window's first and last recorded times \[s\].
     pub from: f64,
     /// See `from`.
     pub to: f64,

@@ -15,7 +15,7 @@ use nalgebra::{SMatrix, SVector};
 /// the covariance's `N` degrees of freedom (M = N without rotations).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Point<const M: usize, const N: usize> {
-    /// Time since the recording started [s].
+    /// Time since the recording started \[s\].
     pub time: f64,
     /// The filtered mean.
     pub mean: SVector<f64, M>,
@@ -43,7 +43,7 @@ pub struct Transition<const M: usize, const N: usize> {
 /// consistent filter gives independent standard normal components.
 #[derive(Debug, Clone, PartialEq)]
 pub struct InnovationRecord {
-    /// Time of the measurement [s].
+    /// Time of the measurement \[s\].
     pub time: f64,
     /// The observation's name.
     pub observation: &'static str,
@@ -182,7 +182,7 @@ where
         &self.recording
     }
 
-    /// The time of the latest point [s].
+    /// The time of the latest point \[s\].
     pub fn time(&self) -> f64 {
         self.last().time
     }

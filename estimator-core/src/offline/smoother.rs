@@ -25,18 +25,18 @@ use nalgebra::{SMatrix, SVector};
 /// One smoothed point.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Smoothed<const M: usize, const N: usize> {
-    /// Time [s].
+    /// Time \[s\].
     pub time: f64,
     /// The smoothed mean in the filter's own coordinates (theta for a `#[positive]` or
-    /// `#[bounded]` parameter), as [`KalmanFilter::mean`](crate::KalmanFilter::mean).
+    /// `#[bounded]` parameter), as [`KalmanFilter::mean`].
     pub mean: SVector<f64, M>,
     /// The smoothed covariance on the tangent space, in those coordinates.
     pub covariance: SMatrix<f64, N, N>,
     /// The smoothed mean in every component's own units (k, not theta), as
-    /// [`KalmanFilter::estimate`](crate::KalmanFilter::estimate).
+    /// [`KalmanFilter::estimate`].
     pub estimate: SVector<f64, M>,
     /// The standard deviations in every degree of freedom's own units, as
-    /// [`KalmanFilter::std`](crate::KalmanFilter::std): a transformed parameter's mapped from
+    /// [`KalmanFilter::std`]: a transformed parameter's mapped from
     /// theta's ([`Transform::std_to_external`](crate::Transform::std_to_external)).
     pub sigma: SVector<f64, N>,
 }

@@ -18,7 +18,7 @@ estimator_core::model! {
         params {
             /// Gyro bias [rad/s].
             b = 0.0,
-            /// Lidar misalignment [rad].
+            /// Lidar misalignment \[rad\].
             #[angle] alpha = 0.0,
         }
         process(dt) {
@@ -40,7 +40,7 @@ pub struct Tracks {
     pub alpha: ParamTrack,
 }
 
-/// The lecture's loop with a 0.4 deg/s bias and a lidar rotated by `alpha` [rad].
+/// The lecture's loop with a 0.4 deg/s bias and a lidar rotated by `alpha` \[rad\].
 pub fn run(seed: u64, alpha: f64) -> Result<Tracks, EstimatorError> {
     let scenario = Scenario::lecture(seed);
     let mut rng = sim::rng(seed);

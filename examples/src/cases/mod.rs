@@ -8,7 +8,7 @@ pub mod unknown_speed;
 /// The track of one estimated parameter over a run.
 #[derive(Debug, Clone, Default)]
 pub struct ParamTrack {
-    /// Times [s], estimates, sigmas and truths.
+    /// Times \[s\], estimates, sigmas and truths.
     pub times: Vec<f64>,
     pub estimates: Vec<f64>,
     pub sigmas: Vec<f64>,

@@ -7,7 +7,7 @@ estimator_core::model! {
     /// A pendulum with viscous friction `k`; theta = 0 hangs down. An encoder measures the angle.
     pub model Pendulum {
         states {
-            /// Angle from the hanging position [rad].
+            /// Angle from the hanging position \[rad\].
             #[angle] theta,
             /// Angular rate [rad/s].
             omega,
@@ -17,7 +17,7 @@ estimator_core::model! {
             k = 0.0,
             /// Gravity [m/s^2].
             g = 9.81,
-            /// Length [m].
+            /// Length \[m\].
             l = 1.0,
         }
         dynamics(rk4) {
