@@ -259,9 +259,13 @@ impl<K> Recovery<K> {
             s.jump = Some(jump);
             s.end = Some(t);
             // The stream's other open lockouts (its keys') were the replaced filter's: they end too.
-            for (_, i) in self.open.extract_if(.., |id, _| id.0 == k) {
-                self.spans[i].end.get_or_insert(t);
-            }
+            let spans = &mut self.spans;
+            self.open.retain(|id, i| {
+                if id.0 == k {
+                    spans[*i].end.get_or_insert(t);
+                }
+                id.0 != k
+            });
             self.gated_since.retain(|id, _| id.0 != k);
             return true;
         }
