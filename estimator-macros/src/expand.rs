@@ -68,8 +68,13 @@ pub fn expand(model: &Model) -> TokenStream {
         _ => quote!(#rt::StepKind::Map),
     };
 
+    let model_doc = docs.is_empty().then(|| {
+        let doc = format!("The model `{name}`, as declared.");
+        quote!(#[doc = #doc])
+    });
     quote! {
         #(#docs)*
+        #model_doc
         #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
         #vis struct #name;
 
@@ -130,7 +135,18 @@ fn named_struct(
     let k = lit(fields.len());
     let names: Vec<&Ident> = fields.iter().map(|f| &f.name).collect();
     let name_strs: Vec<String> = names.iter().map(|n| n.to_string()).collect();
-    let docs = fields.iter().map(|f| &f.docs);
+    // A field the declaration leaves undocumented still gets a line, so that a crate with
+    // `#![deny(missing_docs)]` can declare models without documenting every name.
+    let docs: Vec<Vec<Attribute>> = fields
+        .iter()
+        .map(|f| match f.docs.is_empty() {
+            true => {
+                let doc = format!("`{}`, as declared in the model.", f.name);
+                vec![syn::parse_quote!(#[doc = #doc])]
+            }
+            false => f.docs.clone(),
+        })
+        .collect();
     let angles = fields.iter().map(|f| f.angle);
     // Only a struct with a `#[positive]` output says so; the others keep the trait's default.
     let positive = fields.iter().any(|f| f.positive).then(|| {

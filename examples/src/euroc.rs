@@ -36,7 +36,9 @@ const TIME_TOLERANCE: f64 = 1e-4;
 pub struct ImuSample {
     /// Seconds since the first IMU sample.
     pub t: f64,
+    /// The angular rate about the body axes \[rad/s\].
     pub gyro: [f64; 3],
+    /// The specific force along the body axes \[m/s^2\].
     pub accel: [f64; 3],
 }
 
@@ -55,7 +57,9 @@ pub struct TruthSample {
 /// The recording: every IMU sample and every ground-truth sample, both in time order.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Recording {
+    /// The IMU samples.
     pub imu: Vec<ImuSample>,
+    /// The ground-truth samples.
     pub truth: Vec<TruthSample>,
     /// The first IMU timestamp, UNIX ns: the origin of every `t`.
     pub t0_ns: i64,

@@ -24,7 +24,14 @@ pub enum BiasProfile {
     /// A constant bias [rad/s].
     Constant(f64),
     /// A slow, temperature-like drift from `start` towards `end` [rad/s] with time constant `tau` \[s\].
-    Drifting { start: f64, end: f64, tau: f64 },
+    Drifting {
+        /// The bias at the start [rad/s].
+        start: f64,
+        /// The bias it drifts towards [rad/s].
+        end: f64,
+        /// The time constant \[s\].
+        tau: f64,
+    },
 }
 
 impl BiasProfile {
@@ -60,7 +67,9 @@ pub struct Scenario {
     pub landmarks: Vec<(f64, f64)>,
     /// Lidar period \[s\], maximum range \[m\] and half field of view \[rad\].
     pub lidar_period: f64,
+    /// The lidar's maximum range \[m\].
     pub max_range: f64,
+    /// Half its field of view \[rad\].
     pub half_fov: f64,
     /// Noise of the speed and gyro signals.
     pub input_std: UnicycleInput,
@@ -161,8 +170,11 @@ impl Scenario {
 
 /// One simulated run: truth, inputs and lidar measurements.
 pub struct Data {
+    /// The scenario it was simulated from.
     pub scenario: Scenario,
+    /// The true states and the measured inputs at every step.
     pub sim: Simulation<UnicycleState, UnicycleInput, UnicycleParams>,
+    /// The lidar's range-bearing measurements.
     pub measurements: Vec<Measurement<RangeBearing, RangeBearingData>>,
 }
 
@@ -183,11 +195,13 @@ pub struct Tuning {
     pub pose_std: (f64, f64, f64),
     /// Prior mean and standard deviation of the bias [rad/s]: p44(0) = bias_std^2.
     pub bias_mean: f64,
+    /// The bias's prior standard deviation [rad/s].
     pub bias_std: f64,
     /// Random-walk rate of the bias [rad/s per s]: q44 = (T * bias_drift)^2.
     pub bias_drift: f64,
     /// Prior mean and standard deviation of the lidar offset \[m\].
     pub offset_mean: f64,
+    /// The offset's prior standard deviation \[m\].
     pub offset_std: f64,
     /// Chi-square gate probability for lidar updates.
     pub gate: f64,
@@ -246,7 +260,9 @@ pub struct ParamResult {
     pub name: &'static str,
     /// Final estimate, its sigma (0 when the filter holds it fixed) and the final truth.
     pub estimate: f64,
+    /// Its final sigma (0 when the filter holds it fixed).
     pub sigma: f64,
+    /// The final truth.
     pub truth: f64,
     /// Prior sigma, for the observability test.
     pub prior_sigma: f64,
@@ -267,13 +283,17 @@ impl ParamResult {
 /// Everything recorded from one filter over one run.
 #[derive(Debug, Clone)]
 pub struct Run {
+    /// The lecture's case.
     pub case: Case,
     /// Component names of the filter's augmented state.
     pub names: Vec<&'static str>,
     /// Snapshot times \[s\] and, at each, the estimate, sigmas and truth of the augmented state.
     pub times: Vec<f64>,
+    /// The estimate at each snapshot.
     pub estimates: Vec<Vec<f64>>,
+    /// The sigmas at each.
     pub sigmas: Vec<Vec<f64>>,
+    /// The truth at each.
     pub truths: Vec<Vec<f64>>,
     /// NEES at each snapshot (dimension = names.len()).
     pub nees: Vec<f64>,
@@ -281,6 +301,7 @@ pub struct Run {
     pub nis: Vec<(f64, f64, bool)>,
     /// Position and heading RMSE over every step \[m\], \[rad\].
     pub position_rmse: f64,
+    /// The heading's RMSE \[rad\].
     pub heading_rmse: f64,
     /// Final estimate of b and Lx (estimated, calibrated or fixed).
     pub params: Vec<ParamResult>,

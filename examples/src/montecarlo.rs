@@ -10,18 +10,22 @@ use estimator_core::montecarlo::monte_carlo;
 /// The ensemble statistics of one parameter of one case.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ParamSummary {
+    /// The parameter's name.
     pub name: &'static str,
     /// Mean and standard deviation over runs of the final error (estimate - truth).
     pub error_mean: f64,
+    /// The final error's standard deviation over runs.
     pub error_std: f64,
     /// Mean over runs of the filter's own final sigma: close to `error_std` when consistent.
     pub sigma_mean: f64,
     /// Median convergence time over the runs that converged, and how many did.
     pub convergence_median: Option<f64>,
+    /// How many runs converged.
     pub converged: usize,
     /// Runs in which the variance shrank enough for the parameter to count as observable, out of
     /// the runs where the test applies (a prior sigma of zero has nothing to shrink).
     pub observable: usize,
+    /// The runs where the observability test applies.
     pub tested: usize,
 }
 
@@ -35,7 +39,9 @@ impl ParamSummary {
 /// The ensemble statistics of one case.
 #[derive(Debug, Clone)]
 pub struct CaseSummary {
+    /// The lecture's case.
     pub case: Case,
+    /// The runs.
     pub runs: usize,
     /// Dimension of the filter's augmented state.
     pub dim: usize,
@@ -43,6 +49,7 @@ pub struct CaseSummary {
     pub nees: ConsistencyReport,
     /// NIS averaged over every measurement of every run (gated ones included), and its 95 % interval.
     pub nis_mean: f64,
+    /// The NIS mean's 95 % interval.
     pub nis_interval: (f64, f64),
     /// Estimated parameters only.
     pub params: Vec<ParamSummary>,

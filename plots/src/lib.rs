@@ -48,7 +48,9 @@ pub fn legend_line(c: RGBColor) -> impl Fn((i32, i32)) -> PathElement<(i32, i32)
 
 /// One path in the plane.
 pub struct PathSeries<'a> {
+    /// The legend's entry.
     pub label: &'a str,
+    /// The path's (x, y) points, in order.
     pub points: Vec<(f64, f64)>,
     /// Palette index; `None` draws the truth in black.
     pub color: Option<usize>,
@@ -277,17 +279,25 @@ fn draw_trajectory(
 
 /// An estimate over time with its standard deviation.
 pub struct BandSeries<'a> {
+    /// The legend's entry.
     pub label: &'a str,
+    /// The times \[s\], one per estimate.
     pub times: &'a [f64],
+    /// The estimates, in the panel's units.
     pub estimates: Vec<f64>,
+    /// Their standard deviations: the band is +-2 of them.
     pub sigmas: Vec<f64>,
+    /// Palette index.
     pub color: usize,
 }
 
 /// One panel: estimates with +-2 sigma bands and, optionally, the truth or a reference over time.
 pub struct Panel<'a> {
+    /// The panel's title.
     pub title: String,
+    /// The y axis's label, with its unit.
     pub y_label: String,
+    /// The estimates drawn with their bands.
     pub series: Vec<BandSeries<'a>>,
     /// Label and (time, value) points of the reference line.
     pub reference: Option<(String, Vec<(f64, f64)>)>,

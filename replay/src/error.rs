@@ -8,25 +8,66 @@ use std::path::PathBuf;
 pub enum ReplayError {
     /// A file could not be opened, read or written.
     #[error("{}: {action}: {source}", shown(path))]
-    Io { path: PathBuf, action: &'static str, source: std::io::Error },
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// What could not be done, as the message says it ("cannot write").
+        action: &'static str,
+        /// The system's error.
+        source: std::io::Error,
+    },
     /// A row or header is malformed.
     #[error("{}:{line}: {message}", shown(path))]
-    Parse { path: PathBuf, line: u64, message: String },
+    Parse {
+        /// The file.
+        path: PathBuf,
+        /// The line, from 1.
+        line: u64,
+        /// What is wrong, with the column and the value.
+        message: String,
+    },
     /// The header of a file does not match what the model needs.
     #[error("{}: {message}", shown(path))]
-    Columns { path: PathBuf, message: String },
+    Columns {
+        /// The file.
+        path: PathBuf,
+        /// Which columns are missing, unknown or repeated.
+        message: String,
+    },
     /// The log's times cannot drive a filter (a gap far too long, times too large to resolve).
     #[error("{}:{line}: {message}", shown(path))]
-    Time { path: PathBuf, line: u64, message: String },
+    Time {
+        /// The file.
+        path: PathBuf,
+        /// The line, from 1.
+        line: u64,
+        /// What is wrong with the time.
+        message: String,
+    },
     /// A setting of the replay is invalid.
     #[error("invalid setting `{setting}`: {message}")]
-    Setting { setting: &'static str, message: String },
+    Setting {
+        /// The setting's name.
+        setting: &'static str,
+        /// Why its value is refused.
+        message: String,
+    },
     /// The filter rejected something the replay cannot skip (its own predict failed).
     #[error("{context}: {source}")]
-    Filter { context: String, source: estimator_core::EstimatorError },
+    Filter {
+        /// Where in the log: the time and the step.
+        context: String,
+        /// The filter's error.
+        source: estimator_core::EstimatorError,
+    },
     /// Writing an output (a plot) failed.
     #[error("{}: {message}", shown(path))]
-    Output { path: PathBuf, message: String },
+    Output {
+        /// The file.
+        path: PathBuf,
+        /// Why it could not be written.
+        message: String,
+    },
 }
 
 /// A path as it may appear in a message: control characters escaped (a file name can hold an

@@ -166,13 +166,21 @@ impl Settings {
 /// states (in their sigmas before), and when it ended (`None`: never).
 #[derive(Debug, Clone, PartialEq)]
 pub struct LockoutSpan {
+    /// The stream, or `<stream> key <id>` for one key's lockout.
     pub stream: String,
+    /// When all its measurements began to be gated \[s\].
     pub start: f64,
+    /// When the lockout was detected \[s\].
     pub detected: f64,
+    /// Candidates tried (each a filter with its covariance inflated).
     pub inflations: usize,
+    /// Candidates the measurements contradicted.
     pub refused: usize,
+    /// Measurements the adopted candidate admitted.
     pub admitted: usize,
+    /// How far the adopted candidate moved the states, in their sigmas before (`None`: none adopted).
     pub jump: Option<f64>,
+    /// When it ended \[s\] (`None`: never).
     pub end: Option<f64>,
 }
 
@@ -192,63 +200,86 @@ pub struct Score {
     pub dof: usize,
     /// Truth rows whose NEES is defined (finite); the mean and share are over these.
     pub nees_count: usize,
+    /// The NEES's mean over those rows.
     pub nees_mean: f64,
+    /// The share of those rows whose NEES lies inside `nees_interval`.
     pub nees_inside: f64,
+    /// The two-sided 95 % chi-square interval of one NEES with `dof` degrees of freedom.
     pub nees_interval: (f64, f64),
-    /// Truth rows not scored because their squared error overflows, and the first one's line.
+    /// Truth rows not scored because their squared error overflows.
     pub unscored: usize,
+    /// The first such row's line.
     pub first_unscored: Option<u64>,
 }
 
 /// One scored time: the estimate and the truth of the components the truth has.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TrackPoint {
+    /// The truth row's time \[s\].
     pub t: f64,
+    /// The estimate of each component the truth has.
     pub estimate: Vec<f64>,
+    /// The truth of each, in the same order.
     pub truth: Vec<f64>,
 }
 
 /// A parameter's estimate over time, decimated, for its plot.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ParamSeries {
+    /// The parameter's name in the model.
     pub name: &'static str,
+    /// The snapshot times \[s\].
     pub times: Vec<f64>,
+    /// Its estimate at each, in its own units.
     pub values: Vec<f64>,
+    /// Its sigma at each.
     pub sigmas: Vec<f64>,
 }
 
 /// What a replay did.
 #[derive(Debug, Clone)]
 pub struct Report {
-    /// The filter's name and its mean's components (a rotation's four quaternion components).
+    /// The filter's name.
     pub filter: &'static str,
+    /// Its mean's components (a rotation's four quaternion components).
     pub names: Vec<&'static str>,
     /// The degrees of freedom of its covariance (a rotation's three axes), as `sigma` lists them.
     pub sigma_names: Vec<&'static str>,
     /// Which components are parameters (not states): those of the mean from this index on.
     pub states: usize,
-    /// The estimate (per component of the mean) and sigma (per degree of freedom) at the end.
+    /// The estimate at the end, per component of the mean.
     pub estimate: Vec<f64>,
+    /// The sigma at the end, per degree of freedom.
     pub sigma: Vec<f64>,
     /// First and last event time \[s\].
     pub span: (f64, f64),
+    /// Input rows read.
     pub input_rows: usize,
+    /// Input rows before the start of the replay, skipped.
     pub inputs_before_start: usize,
     /// When the log starts before its first input row: the time of that row (the input was zero until then).
     pub zero_input_until: Option<f64>,
-    /// Input and truth rows that went back in time (skipped), and truth rows before the start.
+    /// Input rows that went back in time, skipped.
     pub inputs_late: usize,
+    /// Truth rows that went back in time, skipped.
     pub truth_late: usize,
-    /// The first such row of each, by line.
+    /// The first late input row's line.
     pub inputs_first_late: Option<u64>,
+    /// The first late truth row's line.
     pub truth_first_late: Option<u64>,
-    /// Comment lines skipped in the inputs and the truth.
+    /// Comment lines skipped in the inputs.
     pub input_comments: usize,
+    /// Comment lines skipped in the truth.
     pub truth_comments: usize,
+    /// Truth rows before the start of the replay, skipped.
     pub truth_before_start: usize,
+    /// Each observation stream's counts.
     pub streams: Vec<StreamReport>,
+    /// The components of the mean that the truth has a column for, by index.
     pub truth_columns: Vec<usize>,
+    /// The score against the truth, if one was given.
     pub score: Option<Score>,
+    /// Every lockout found, in the order they began.
     pub lockouts: Vec<LockoutSpan>,
     /// Whether lockouts were looked for at all (`Settings::lockout`).
     pub lockout_detection: bool,
@@ -259,6 +290,7 @@ pub struct Report {
     pub health: HealthReport,
     /// Estimate against truth at the truth times (decimated), and the parameters over time.
     pub track: Vec<TrackPoint>,
+    /// Each estimated parameter over time (decimated).
     pub parameters: Vec<ParamSeries>,
     /// The whole estimate at the snapshot times (decimated): the path, without truth too.
     pub path: Vec<(f64, Vec<f64>)>,

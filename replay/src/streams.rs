@@ -214,8 +214,9 @@ pub(crate) enum Outcome {
 /// Counts of one observation stream, for the summary.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct StreamReport {
-    /// The observation's name, and with its file.
+    /// The observation's name.
     pub observation: &'static str,
+    /// The observation's name with its file, as the summary shows it.
     pub label: String,
     /// Rows read.
     pub rows: usize,
@@ -225,14 +226,17 @@ pub struct StreamReport {
     pub gated: usize,
     /// Updates the filter rejected as invalid (a landmark at the sensor), with the first reason.
     pub invalid: usize,
+    /// The first invalid update's reason.
     pub first_invalid: Option<String>,
     /// Rows whose key is in no table, with the first few keys.
     pub unknown_keys: usize,
+    /// The first few unknown keys.
     pub unknown_examples: Vec<i64>,
     /// Rows whose key the table marks as ignored.
     pub ignored_keys: usize,
     /// Rows earlier than the filter's time when they came (the file went back in time), skipped.
     pub late: usize,
+    /// The first late row's line.
     pub first_late_line: Option<u64>,
     /// Rows before the start of the replay, skipped.
     pub before_start: usize,

@@ -38,7 +38,9 @@ impl FilterKind {
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct InputNoise {
+    /// The speed command's \[m/s sqrt(s)\].
     pub v: f64,
+    /// The yaw rate command's \[rad/s sqrt(s)\].
     pub omega: f64,
 }
 
@@ -46,7 +48,9 @@ pub struct InputNoise {
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct MeasurementStd {
+    /// The range's \[m\].
     pub range: f64,
+    /// The bearing's \[rad\].
     pub bearing: f64,
 }
 
@@ -54,8 +58,11 @@ pub struct MeasurementStd {
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Pose {
+    /// East \[m\].
     pub x: f64,
+    /// North \[m\].
     pub y: f64,
+    /// Heading \[rad\].
     pub phi: f64,
 }
 
@@ -63,8 +70,11 @@ pub struct Pose {
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ParamPrior {
+    /// The prior mean.
     pub mean: f64,
+    /// The prior standard deviation.
     pub std: f64,
+    /// The random walk's density per sqrt(s) (0: a constant).
     #[serde(default)]
     pub walk: f64,
 }
@@ -73,9 +83,13 @@ pub struct ParamPrior {
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct LockoutConfig {
+    /// Whether lockouts are looked for.
     pub enabled: bool,
+    /// How long \[s\] every measurement must have been gated before a lockout is declared.
     pub after: f64,
+    /// How many gated measurements that takes at least.
     pub min_gated: usize,
+    /// The factor a candidate's covariance is inflated by.
     pub inflation: f64,
 }
 
@@ -83,6 +97,7 @@ pub struct LockoutConfig {
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct RunConfig {
+    /// Which filter: plain, with a gyro bias, or with a bias and a speed scale.
     pub filter: FilterKind,
     /// Chi-square gate probability for the landmark updates (2 degrees of freedom).
     pub gate_probability: f64,
@@ -94,13 +109,19 @@ pub struct RunConfig {
     pub max_gap: f64,
     /// The most rows the estimates CSV may have.
     pub max_rows: u64,
+    /// The commands' noise densities.
     pub input_noise: InputNoise,
+    /// The landmark measurements' standard deviations.
     pub measurement_std: MeasurementStd,
     /// The start pose; without it, the first truth pose (and no truth is an error).
     pub initial_pose: Option<Pose>,
+    /// The start pose's prior standard deviations.
     pub pose_std: Pose,
+    /// The gyro bias's prior \[rad/s\].
     pub bias: ParamPrior,
+    /// The speed scale's prior (1: the odometry is right).
     pub scale: ParamPrior,
+    /// Lockout detection and recovery.
     pub lockout: LockoutConfig,
 }
 
@@ -132,10 +153,23 @@ impl Default for RunConfig {
 /// Why a configuration was rejected.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
+    /// The file could not be read.
     #[error("{}: cannot read: {source}", estimator_replay::error::shown(path))]
-    Io { path: std::path::PathBuf, source: std::io::Error },
+    Io {
+        /// The file.
+        path: std::path::PathBuf,
+        /// The system's error.
+        source: std::io::Error,
+    },
+    /// The file is not valid TOML for a run, or a value is out of its range.
     #[error("{}: {}", estimator_replay::error::shown(path), estimator_replay::error::escaped(message))]
-    Toml { path: std::path::PathBuf, message: String },
+    Toml {
+        /// The file.
+        path: std::path::PathBuf,
+        /// What is wrong, with the line and the key.
+        message: String,
+    },
+    /// A setting the replay refuses.
     #[error("{0}")]
     Invalid(#[from] estimator_replay::ReplayError),
 }

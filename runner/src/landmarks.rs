@@ -18,10 +18,24 @@ pub enum Layout {
     /// Robot `robot` (1-5) of an MRCLAM dataset folder: `RobotN_Odometry.dat`,
     /// `RobotN_Measurement.dat`, `Landmark_Groundtruth.dat`, `Barcodes.dat` and, when present,
     /// `RobotN_Groundtruth.dat`, each possibly gzipped.
-    Mrclam { dir: PathBuf, robot: u32 },
+    Mrclam {
+        /// The dataset's folder.
+        dir: PathBuf,
+        /// The robot, 1 to 5.
+        robot: u32,
+    },
     /// The generic CSV layout: `time,v,omega`; `time,landmark,range,bearing`; `landmark,xa,ya`
     /// (or `id,x,y`); and optionally `time,x,y,phi`.
-    Csv { inputs: PathBuf, observations: PathBuf, landmarks: PathBuf, truth: Option<PathBuf> },
+    Csv {
+        /// The commands, `time,v,omega`.
+        inputs: PathBuf,
+        /// The landmark measurements, `time,landmark,range,bearing`.
+        observations: PathBuf,
+        /// The landmarks' positions, `landmark,xa,ya`.
+        landmarks: PathBuf,
+        /// The true poses, `time,x,y,phi`, if any.
+        truth: Option<PathBuf>,
+    },
 }
 
 /// Finds `name` or `name.gz` in `dir`.

@@ -50,8 +50,9 @@ pub struct PendulumConfig {
     pub encoder_std: f64,
     /// Random-walk density of the rate state [rad/s per sqrt(s)]: what the viscous model misses.
     pub omega_walk: f64,
-    /// Prior mean and sigma of k1 [N m s / rad].
+    /// Prior mean of k1 [N m s / rad].
     pub k1_mean: f64,
+    /// Prior sigma of k1 [N m s / rad].
     pub k1_std: f64,
     /// Prior sigma of the initial rate [rad/s] (its mean comes from the first 10 ms).
     pub omega_std: f64,

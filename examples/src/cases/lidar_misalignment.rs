@@ -36,7 +36,9 @@ estimator_core::model! {
 
 /// The tracks of the bias and the misalignment over one run.
 pub struct Tracks {
+    /// The gyro bias's.
     pub bias: ParamTrack,
+    /// The lidar misalignment's.
     pub alpha: ParamTrack,
 }
 

@@ -8,10 +8,13 @@ pub mod unknown_speed;
 /// The track of one estimated parameter over a run.
 #[derive(Debug, Clone, Default)]
 pub struct ParamTrack {
-    /// Times \[s\], estimates, sigmas and truths.
+    /// Times \[s\].
     pub times: Vec<f64>,
+    /// The estimate at each.
     pub estimates: Vec<f64>,
+    /// Its sigma at each.
     pub sigmas: Vec<f64>,
+    /// The truth at each.
     pub truths: Vec<f64>,
 }
 

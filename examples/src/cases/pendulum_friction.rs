@@ -34,12 +34,19 @@ estimator_core::model! {
 /// The run: k steps from `k_before` to `k_after` at `switch_at`.
 #[derive(Debug, Clone, Copy)]
 pub struct FrictionChange {
+    /// The simulation's seed.
     pub seed: u64,
+    /// The step \[s\].
     pub dt: f64,
+    /// The run's length \[s\].
     pub duration: f64,
+    /// When the friction changes \[s\].
     pub switch_at: f64,
+    /// The friction before \[1/s\].
     pub k_before: f64,
+    /// The friction after \[1/s\].
     pub k_after: f64,
+    /// The encoder's standard deviation \[rad\].
     pub encoder_std: f64,
     /// Random-walk rate of k in the filter [1/s per s]; 0 says "friction is constant".
     pub k_drift: f64,

@@ -20,6 +20,7 @@ estimator_core::model! {
     }
 }
 
+/// Replays the committed Victoria Park slice through `CarEkf`, writing the outputs to `out`.
 pub fn run(out: &str) -> Result<estimator_replay::Report, Box<dyn std::error::Error>> {
     use estimator_core::{InputNoise, ProcessNoise};
     let data = concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/victoria_park");
