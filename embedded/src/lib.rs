@@ -6,7 +6,7 @@
 //! cargo build -p estimator-embedded --release --target thumbv7em-none-eabihf
 //! ```
 //!
-//! `bias_ekf_step` is one predict and one range-bearing update, the code whose size the README
+//! `bias_ekf_step` is one predict and one range-bearing update, the code whose size docs/performance.md
 //! reports.
 #![no_std]
 

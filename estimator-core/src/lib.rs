@@ -8,7 +8,7 @@
 //! (delayed measurements, the recorder and smoothers, identifiability, the replay) takes any filter
 //! through it. Jacobians
 //! are differentiated symbolically by the macro, with forward-mode dual numbers as the check and
-//! fallback (feature `std`). See the README for the model language and a worked example.
+//! fallback (feature `std`). See the README and docs/ for the model language and a worked example.
 //!
 //! Layers, bottom up: validation and linear algebra (`math`, `covariance`, `angle`, `rotation`),
 //! the scalar the arithmetic runs in (`scalar`: f64, or the batch fit's dual numbers), the chart

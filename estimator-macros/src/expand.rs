@@ -844,7 +844,7 @@ fn expand_process_linearisation(model: &Model) -> TokenStream {
         };
     }
     // A continuous model's stages are composed numerically unless the model asks for the step
-    // unrolled: measured faster (see the README's performance section).
+    // unrolled: measured faster (see docs/performance.md).
     let kind = &decl.process.as_ref().expect("checked").kind;
     let stages = !matches!(kind, Discretisation::Discrete { .. }) && decl.jacobians == Jacobians::Symbolic;
     let (mut g, f) = process_graph(model, !stages);

@@ -22,32 +22,9 @@ use proc_macro::TokenStream;
 ///
 /// # Grammar
 ///
-/// ```text
-/// model      := doc* jacobians? vis? "model" Name "{" section* "}"
-/// jacobians  := "#[jacobians(" ("symbolic" | "unrolled" | "autodiff") ")]"
-///                                                        how J and H are taken (below)
-/// section    := "states" "{" var,* "}"                   each `#[angle]` state is wrapped to (-pi, pi]
-///             | "inputs" "{" name,* "}"                  known signals, such as v and omega
-///             | "params" "{" (var "=" f64-expr),* "}"    nominal values, overridable at run time
-///             | "process" "(" dt ")" "{" stmt* "}"       discrete time: `x = ...` gives x(k+1)
-///             | "dynamics" "(" ("euler" | "rk4") ")" "{" stmt* "}"
-///                                                        continuous time: `x = ...` gives dx/dt
-///             | doc* "observation" Name "(" data,* ")" "{" stmt* "}"
-///                                                        `out = ...` defines an output; `#[angle]` wraps its innovation
-///             | doc* "filter" Name "estimates" "{" param,* "}"
-/// var        := doc* "#[angle]"? name
-/// stmt       := "let" name "=" expr ";" | "#[angle]"? name "=" expr ";"
-/// expr       := expr ("+" | "-" | "*" | "/") expr | "-" expr | "(" expr ")"
-///             | float-literal | name | CONSTANT | path::to::CONSTANT
-///             | expr "." method "(" args ")"
-/// ```
+/// The one grammar of the model language, which `docs/model-language.md` links to:
 ///
-/// Bodies are ordinary Rust over `f64` (`2.0 * x`, `phi.cos()`, `dy.atan2(dx)`, `r.powi(2)`,
-/// `std::f64::consts::PI`). The macro differentiates them at compile time and emits straight-line
-/// code for the values and every nonzero Jacobian entry (`symbolic`, the default; a continuous
-/// model's stages are composed at run time, or, with `unrolled`, the whole step is one
-/// expression); it also emits them generic over dual numbers, which `autodiff` uses instead.
-/// Every right-hand side of `process` reads the values before the step.
+#[doc = include_str!("grammar.md")]
 ///
 /// # Generated items, for `model Unicycle` with `observation RangeBearing` and `filter BiasEkf`
 ///

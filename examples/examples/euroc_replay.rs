@@ -1,4 +1,4 @@
-//! EuRoC V1_02_medium through `estimator-replay`: the EKF rows of the README's attitude table,
+//! EuRoC V1_02_medium through `estimator-replay`: the EKF rows of docs/rotations.md's attitude table,
 //! from CSV files in the model's own words (the gyro as inputs, gravity and the heading reference
 //! as observations, the ground truth scored by the replay), beside the EKF driven directly.
 //!

@@ -1,4 +1,4 @@
-//! The README's noise-units table, measured with the filter itself: the sigma of the gyro bias b
+//! The noise-units table of docs/noise.md, measured with the filter itself: the sigma of the gyro bias b
 //! and of the heading phi after 10 minutes without any measurement, at 200 Hz and at 20 Hz, under
 //! the density forms and under the lecture's per-step forms with the same numbers.
 

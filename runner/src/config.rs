@@ -20,7 +20,7 @@ pub enum FilterKind {
 }
 
 impl FilterKind {
-    /// Every filter, in the README table's order.
+    /// Every filter, in the order of docs/real-data.md's table.
     pub const ALL: [FilterKind; 3] = [FilterKind::Plain, FilterKind::Bias, FilterKind::BiasScale];
 
     /// The name used on the command line and in files.
@@ -128,7 +128,7 @@ pub struct RunConfig {
 impl Default for RunConfig {
     /// Defaults for MRCLAM, chosen for consistency rather than for the lowest error: with them the
     /// mean pose NEES against the Vicon truth is near its 3 degrees of freedom on Dataset 6 (the
-    /// README's table). The commands are loose (the robots slip and lag the command), the
+    /// docs/real-data.md's table). The commands are loose (the robots slip and lag the command), the
     /// camera's range and bearing are good to about 0.15 m and 0.05 rad, the bias is within a
     /// few tens of mrad/s and the scale within 20 %.
     fn default() -> Self {

@@ -39,7 +39,7 @@ enum Command {
         #[command(flatten)]
         run: RunArgs,
     },
-    /// A landmark-robot log in the generic CSV layout (see the README).
+    /// A landmark-robot log in the generic CSV layout (see docs/real-data.md).
     Csv {
         #[arg(long)]
         inputs: PathBuf,
@@ -52,7 +52,7 @@ enum Command {
         #[command(flatten)]
         run: RunArgs,
     },
-    /// The README's table: every filter on all five robots of an MRCLAM dataset.
+    /// The table of docs/real-data.md: every filter on all five robots of an MRCLAM dataset.
     MrclamTable {
         #[arg(long, default_value = "data/mrclam6")]
         dir: PathBuf,

@@ -83,7 +83,7 @@ fn friction_walking(k0: f64, sk: f64, walk: f64) -> Result<Friction, EstimatorEr
 /// From k0 = 0.01 (true 0.3, thirty times smaller) the estimate climbs and never leaves k > 0;
 /// reported in k's own units. From 1e-6 the log-space EKF runs away (to k = 5e19 in one update,
 /// or to a confident wrong value with a narrow prior): a limit of one linearisation per step, in
-/// the README's "Positive and bounded parameters".
+/// docs/model-language.md's "Positive and bounded parameters".
 #[test]
 fn a_small_prior_converges_without_going_negative() {
     let readings = swing(0.3, 30.0, 1);

@@ -167,7 +167,7 @@ fn correlations<const N: usize>(p: &SMatrix<f64, N, N>) -> SMatrix<f64, N, N> {
 
 /// One 1 s step against 100 steps of 10 ms, for each noise source alone and for both: the
 /// covariance each adds within 1 % (Frobenius) and every correlation of what it adds within 0.01;
-/// and every correlation of the whole P within 0.01. Returns the worst figures, for the README.
+/// and every correlation of the whole P within 0.01. Returns the worst figures, for docs/noise.md.
 fn step_invariance<const N: usize>(
     model: &str,
     whole_p: bool,

@@ -162,7 +162,7 @@ fn simulated_attitude_and_biases_are_consistent() {
 /// yaw sigma grows past half a radian. (It still falls to about 40 % of the prior: spurious
 /// information from linearising gravity at an estimate tilted by its own error, the EKF's known
 /// inconsistency in unobservable directions; over 20 such runs the b_z errors are 2.4 times their
-/// sigma, RMS. See the README.) A platform that tilts turns its body z away from the vertical, and
+/// sigma, RMS. See docs/rotations.md.) A platform that tilts turns its body z away from the vertical, and
 /// gravity then sees the z-bias too.
 #[test]
 fn the_z_bias_is_observable_only_with_a_heading_reference_when_level() {
@@ -194,7 +194,7 @@ fn the_z_bias_is_observable_only_with_a_heading_reference_when_level() {
         assert!(r.final_std.b_x < 0.1 * prior && r.final_std.b_y < 0.1 * prior, "{:?}", r.final_std);
     }
     // The sigma that shrank without a heading reference is not believable: over 20 level runs
-    // the z-bias errors are well beyond it (the README's figure, printed with --nocapture).
+    // the z-bias errors are well beyond it (docs/rotations.md's figure, printed with --nocapture).
     let z2: f64 = (0..20)
         .map(|seed| simulate(seed, false, 60.0, 0.0))
         .map(|r| (r.final_error.b_z / r.final_std.b_z).powi(2))

@@ -1,6 +1,6 @@
 //! A firmware image that holds `bias_ekf_step` and what it calls, nothing else: link it with
 //! `--entry=bias_ekf_step` and its text size is the code a Cortex-M4F needs for one predict and
-//! one update. See the README's performance section.
+//! one update. See docs/performance.md.
 #![no_std]
 #![no_main]
 

@@ -1,4 +1,4 @@
-//! The README's user example on the real Victoria Park log: the speed scale and steering offset
+//! The replay page's user example (docs/replay.md) on the real Victoria Park log: the speed scale and steering offset
 //! come out where a calibrated car would have them, and the GPS keeps the filter locked on.
 
 #[path = "../examples/victoria_park.rs"]
