@@ -122,6 +122,52 @@ type Ring<
 
 /// A filter of any kind that fuses measurements of observation `O` at their own time, within a
 /// window.
+///
+/// # Example
+///
+/// A reading that arrives late is fused at its own time: the result equals the filter that got
+/// it in time order.
+///
+/// ```
+/// use estimator_core::KalmanFilter;
+/// use estimator_core::delayed::Delayed;
+///
+/// estimator_core::model! {
+///     pub model Cart {
+///         states { p, v }
+///         inputs { a }
+///         process(dt) {
+///             p = p + dt * v;
+///             v = v + dt * a;
+///         }
+///         observation Position() { reading = p; }
+///         filter CartEkf estimates {}
+///     }
+/// }
+/// # fn cart() -> CartEkf {
+/// #     CartEkf::new(CartEkfInit {
+/// #         mean: CartEkfAugmented { p: 0.0, v: 1.0 },
+/// #         std: CartEkfAugmented { p: 0.1, v: 0.1 },
+/// #         process_noise: estimator_core::ProcessNoise::default(),
+/// #         input_noise: estimator_core::InputNoise::Density(CartInput { a: 0.1 }),
+/// #         params: CartParams {},
+/// #         noise: CartNoise { position: Position { reading: 0.05 } },
+/// #     })
+/// #     .expect("valid")
+/// # }
+/// let mut late = Delayed::new(cart(), 0.5, 100)?;
+/// let mut ordered = cart();
+/// for k in 0..10 {
+///     late.predict(&CartInput { a: 0.0 }, 0.01)?;
+///     ordered.predict(&CartInput { a: 0.0 }, 0.01)?;
+///     if k == 4 {
+///         ordered.update(&Position { reading: 0.06 }, &PositionData {})?;
+///     }
+/// }
+/// late.update(&Position { reading: 0.06 }, &PositionData {}, 0.05)?; // measured at t = 0.05 s
+/// assert!((late.filter().mean() - ordered.mean()).abs().max() < 1e-12);
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
 pub struct Delayed<
     K,
     O,

@@ -75,7 +75,58 @@ pub enum Jacobians {
 ///
 /// Users name it through the alias `model!` generates (`BiasEkf`), never with its const parameters.
 /// Its scalar `S` is `f64`; the batch fit runs the same filter in dual numbers of its unknowns
-/// ([`KernelScalar`]), and only the `f64` filter is a \[`KalmanFilter`\].
+/// ([`KernelScalar`]), and only the `f64` filter is a [`KalmanFilter`](crate::KalmanFilter).
+///
+/// # Example
+///
+/// A cart read by a position sensor: the update pulls the position towards the reading and
+/// shrinks its sigma; a reading the filter cannot use is refused and changes nothing.
+///
+/// ```
+/// use estimator_core::{InputNoise, KalmanFilter, ProcessNoise};
+///
+/// estimator_core::model! {
+///     pub model Cart {
+///         states { p, v }
+///         inputs { a }
+///         process(dt) {
+///             p = p + dt * v;
+///             v = v + dt * a;
+///         }
+///         observation Position() { reading = p; }
+///         filter CartEkf estimates {}
+///     }
+/// }
+/// # fn unused() -> CartEkf {
+/// #     CartEkf::new(CartEkfInit {
+/// #         mean: CartEkfAugmented { p: 0.0, v: 1.0 },
+/// #         std: CartEkfAugmented { p: 0.1, v: 0.1 },
+/// #         process_noise: estimator_core::ProcessNoise::default(),
+/// #         input_noise: estimator_core::InputNoise::Density(CartInput { a: 0.1 }),
+/// #         params: CartParams {},
+/// #         noise: CartNoise { position: Position { reading: 0.05 } },
+/// #     })
+/// #     .expect("valid")
+/// # }
+/// let mut ekf = CartEkf::new(CartEkfInit {
+///     mean: CartEkfAugmented { p: 0.0, v: 1.0 },
+///     std: CartEkfAugmented { p: 0.1, v: 0.1 },
+///     process_noise: ProcessNoise::default(),
+///     input_noise: InputNoise::Density(CartInput { a: 0.1 }),
+///     params: CartParams {},
+///     noise: CartNoise { position: Position { reading: 0.05 } },
+/// })?;
+/// ekf.predict(&CartInput { a: 0.0 }, 0.1)?;
+/// assert!((ekf.estimate().p - 0.1).abs() < 1e-12); // p + dt v
+/// let prior = ekf.std().p;
+/// let innovation = ekf.update(&Position { reading: 0.2 }, &PositionData {})?;
+/// assert!((innovation.residual[0] - 0.1).abs() < 1e-12);
+/// assert!(ekf.estimate().p > 0.1 && ekf.std().p < prior);
+/// let before = ekf.clone();
+/// assert!(ekf.update(&Position { reading: f64::NAN }, &PositionData {}).is_err());
+/// assert_eq!(ekf.mean(), before.mean());
+/// # Ok::<(), estimator_core::EstimatorError>(())
+/// ```
 pub struct Ekf<F, const NX: usize, const NU: usize, const NP: usize, const M: usize, const N: usize, S = f64>
 where
     F: Filter<NX, NU, NP, M, N>,

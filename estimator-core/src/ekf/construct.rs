@@ -26,7 +26,7 @@ where
     /// norm, or a standard deviation or noise density is negative, not finite or so large that its
     /// square overflows, a `#[positive]` or `#[bounded]` mean is outside its domain, or a
     /// `#[bounded]` parameter's sigma is beyond f64 in the filter's logit coordinate (see
-    /// \[`Transform::std_to_internal`\]), and [`EstimatorError::InvalidNoise`] if a measurement noise is.
+    /// [`Transform::std_to_internal`](crate::model::Transform::std_to_internal)), and [`EstimatorError::InvalidNoise`] if a measurement noise is.
     pub fn new(init: InitOf<F, NX, NU, NP, M, N>) -> Result<Self, EstimatorError> {
         let () = Self::CONSISTENT;
         let mean = Self::checked_external_mean(&init.mean.to_vector())?;

@@ -2,7 +2,7 @@
 
 /// The filter's kind: how its predict and update carry the mean and covariance through the
 /// model. One filter, one model declaration, one `Init`; the kind is chosen at run time
-/// (\[`Ekf::with_kind`\]), and every tool that takes a [`KalmanFilter`](crate::KalmanFilter) takes
+/// ([`Ekf::with_kind`](crate::Ekf::with_kind)), and every tool that takes a [`KalmanFilter`](crate::KalmanFilter) takes
 /// every kind.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub enum FilterKind {

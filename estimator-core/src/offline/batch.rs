@@ -78,8 +78,45 @@ pub type LogEvent<
 /// A batch problem: the filter, a log of its inputs and of one observation's measurements, and
 /// the names of the known parameters to estimate.
 ///
-/// ```ignore
-/// let fit = Batch::new(&filter, &log, &["k1"]).tune(Tune { measurement: true, ..Tune::default() }).solve(100)?;
+/// # Example
+///
+/// A speed decaying at a rate c = 0.8 that the filter holds at 0.5: the fit finds it from 50
+/// readings, its sigma from the likelihood's curvature.
+///
+/// ```
+/// use estimator_core::offline::batch::{Batch, Event};
+/// use estimator_core::{InputNoise, ProcessNoise};
+///
+/// estimator_core::model! {
+///     pub model Drag {
+///         states { v }
+///         params { c = 0.5 }
+///         process(dt) { v = v - dt * c * v; }
+///         observation Speed() { s = v; }
+///         filter DragEkf estimates {}
+///     }
+/// }
+///
+/// let filter = DragEkf::new(DragEkfInit {
+///     mean: DragEkfAugmented { v: 1.0 },
+///     std: DragEkfAugmented { v: 0.01 },
+///     process_noise: ProcessNoise::default(),
+///     input_noise: InputNoise::Density(DragInput {}),
+///     params: DragParams::default(),
+///     noise: DragNoise { speed: Speed { s: 0.01 } },
+/// })?;
+/// let (mut v, mut log) = (1.0_f64, Vec::new());
+/// for k in 0..50 {
+///     v -= 0.1 * 0.8 * v;
+///     let wobble = 0.01 * [0.3, -1.1, 0.7, 1.4, -0.6][k % 5]; // a fixed noise sequence
+///     log.push(Event::Predict { input: DragInput {}, dt: 0.1 });
+///     log.push(Event::Update { z: Speed { s: v + wobble }, data: SpeedData {} });
+/// }
+/// let fit = Batch::new(&filter, &log, &["c"]).solve(100)?;
+/// let c = &fit.estimates[0];
+/// assert_eq!(c.name, "c");
+/// assert!((c.value - 0.8).abs() < 3.0 * c.sigma && c.sigma < 0.05, "{c:?}");
+/// # Ok::<(), Box<dyn std::error::Error>>(())
 /// ```
 pub struct Batch<
     'a,

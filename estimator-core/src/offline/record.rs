@@ -101,6 +101,49 @@ pub(crate) struct Fused<K, const N: usize> {
 /// `update_gated`, then [`finish`](Self::finish). It also keeps the filter it started from, every
 /// predict's input and step and every fused measurement, which the iterated smoother
 /// ([`smooth_iterated`](super::smoother::smooth_iterated)) re-linearises.
+///
+/// # Example
+///
+/// The smoothed estimate at the start uses every later reading, so its sigma is below the
+/// filter's there.
+///
+/// ```
+/// use estimator_core::offline::{record::Recorder, smoother};
+///
+/// estimator_core::model! {
+///     pub model Cart {
+///         states { p, v }
+///         inputs { a }
+///         process(dt) {
+///             p = p + dt * v;
+///             v = v + dt * a;
+///         }
+///         observation Position() { reading = p; }
+///         filter CartEkf estimates {}
+///     }
+/// }
+/// # fn cart() -> CartEkf {
+/// #     CartEkf::new(CartEkfInit {
+/// #         mean: CartEkfAugmented { p: 0.0, v: 1.0 },
+/// #         std: CartEkfAugmented { p: 0.1, v: 0.1 },
+/// #         process_noise: estimator_core::ProcessNoise::default(),
+/// #         input_noise: estimator_core::InputNoise::Density(CartInput { a: 0.1 }),
+/// #         params: CartParams {},
+/// #         noise: CartNoise { position: Position { reading: 0.05 } },
+/// #     })
+/// #     .expect("valid")
+/// # }
+/// let mut run = Recorder::new(cart());
+/// for k in 1..=20 {
+///     run.predict(&CartInput { a: 0.0 }, 0.1)?;
+///     run.update(&Position { reading: 0.1 * k as f64 }, &PositionData {})?;
+/// }
+/// let (_, recording) = run.finish();
+/// let smoothed = smoother::smooth(&recording)?;
+/// let (first, filtered) = (&smoothed[0], &recording.points[0]);
+/// assert!(first.covariance[(1, 1)] < filtered.covariance[(1, 1)]);
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
 #[derive(Debug, Clone)]
 pub struct Recorder<K, const NX: usize, const NU: usize, const NP: usize, const M: usize, const N: usize>
 where
