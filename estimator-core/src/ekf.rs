@@ -67,7 +67,7 @@ pub enum Jacobians {
     /// Dual numbers through the augmented model at run time, whatever the model declares: the
     /// independent check of the generated Jacobians.
     #[cfg(feature = "std")]
-    DualNumbers,
+    Autodiff,
 }
 
 /// An Extended Kalman Filter over the mean X = [x; p_e] (`M` components) of filter `F`, with its
@@ -374,7 +374,7 @@ where
                 S::generated_process::<F::Model, NX, NU, NP>(&xs, u, &p, dt, with_input, &Self::ESTIMATED_MASK)
             }
             #[cfg(feature = "std")]
-            Jacobians::DualNumbers => None,
+            Jacobians::Autodiff => None,
         };
         let Some(l) = generated else {
             return self.mean_jacobians_dual(u, dt, with_input);
@@ -489,7 +489,7 @@ where
         let generated = match self.jacobians {
             Jacobians::Generated => S::generated_observation::<O, NX, NP, NZ, ND>(&xs, &p, d, &Self::ESTIMATED_MASK),
             #[cfg(feature = "std")]
-            Jacobians::DualNumbers => None,
+            Jacobians::Autodiff => None,
         };
         let Some(l) = generated else {
             return self.mean_observation_jacobian_dual::<O, NZ, ND, K>(d);

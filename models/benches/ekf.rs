@@ -39,7 +39,7 @@ fn bias_step(c: &mut Criterion) {
     let (generated, hand) = bias_filters();
     let z = Z;
     let mut group = c.benchmark_group("bias filter: predict + range-bearing update");
-    let dual = generated.clone().with_jacobians(Jacobians::DualNumbers);
+    let dual = generated.clone().with_jacobians(Jacobians::Autodiff);
     for (name, filter) in [("generated", &generated), ("dual numbers", &dual)] {
         group.bench_function(name, |b| {
             b.iter(|| {
@@ -93,7 +93,7 @@ fn kinds_step(c: &mut Criterion) {
 fn pendulum_step(c: &mut Criterion) {
     let (generated, hand) = pendulum_filters();
     let mut group = c.benchmark_group("pendulum filter (RK4): predict + encoder update");
-    let dual = generated.clone().with_jacobians(Jacobians::DualNumbers);
+    let dual = generated.clone().with_jacobians(Jacobians::Autodiff);
     for (name, filter) in [("generated", &generated), ("dual numbers", &dual)] {
         group.bench_function(name, |b| {
             b.iter(|| {
@@ -163,7 +163,7 @@ fn motor_step(c: &mut Criterion) {
     })
     .expect("valid");
     let at_rest = DcMotorInput { v: 0.0 };
-    for jacobians in [Jacobians::Generated, Jacobians::DualNumbers] {
+    for jacobians in [Jacobians::Generated, Jacobians::Autodiff] {
         let name = if jacobians == Jacobians::Generated { "generated" } else { "dual numbers" };
         let filter = speed.clone().with_jacobians(jacobians);
         group.bench_function(format!("{name}, estimating nothing"), |b| {

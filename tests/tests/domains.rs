@@ -144,15 +144,14 @@ fn jacobians_through_the_map_are_right() {
     })
     .expect("valid");
     let generated = ekf.process_jacobians(&SwingInput {}, 0.01);
-    let dual = ekf.clone().with_jacobians(Jacobians::DualNumbers).process_jacobians(&SwingInput {}, 0.01);
+    let dual = ekf.clone().with_jacobians(Jacobians::Autodiff).process_jacobians(&SwingInput {}, 0.01);
     let fd = ekf.process_jacobians_fd(&SwingInput {}, 0.01, 1e-6);
     assert!((generated.state - dual.state).norm() < 1e-13, "{} vs {}", generated.state, dual.state);
     assert!((generated.state - fd.state).norm() < 1e-7);
     assert!(generated.state[(1, 2)] != 0.0 && generated.state[(1, 3)] != 0.0);
     // H through the maps: dk/dtheta = k for the log, (k - lo)(hi - k)/(hi - lo) for the logit.
     let (_, h) = ekf.observation_jacobian::<Drag, 1, 0>(&DragData {});
-    let (_, h_dual) =
-        ekf.clone().with_jacobians(Jacobians::DualNumbers).observation_jacobian::<Drag, 1, 0>(&DragData {});
+    let (_, h_dual) = ekf.clone().with_jacobians(Jacobians::Autodiff).observation_jacobian::<Drag, 1, 0>(&DragData {});
     let (_, h_fd) = ekf.observation_jacobian_fd::<Drag, 1, 0>(&DragData {}, 1e-6);
     let by_hand = [0.0, 0.25, -0.4 * 0.25, 0.1 * (11.0 - 5.0) * (15.0 - 11.0) / 10.0];
     for (c, want) in by_hand.iter().enumerate() {

@@ -222,7 +222,7 @@ fn atan2_jacobian_is_right_dead_ahead_along_each_axis() {
             assert!((h - h_fd).norm() < 1e-12, "({xa}, {ya}): value {h} vs {h_fd}");
             assert!((jac - jac_fd).norm() < 1e-6, "({xa}, {ya}), phi {phi}: H {jac} vs {jac_fd}");
             // The dual numbers too: num-dual's own atan2 goes through atan(y / x), NaN at x = 0.
-            let dual = ekf.clone().with_jacobians(Jacobians::DualNumbers);
+            let dual = ekf.clone().with_jacobians(Jacobians::Autodiff);
             let (_, jac_dual) = dual.observation_jacobian::<RangeBearing, 2, 2>(&data);
             assert!(
                 jac_dual.iter().all(|v| v.is_finite()) && (jac - jac_dual).norm() < 1e-12,
@@ -335,7 +335,7 @@ fn tanh_is_differentiable_far_into_saturation() {
         .expect("valid");
         let (_, h) = ekf.observation_jacobian::<Reading, 1, 0>(&ReadingData {});
         let (_, h_dual) =
-            ekf.clone().with_jacobians(Jacobians::DualNumbers).observation_jacobian::<Reading, 1, 0>(&ReadingData {});
+            ekf.clone().with_jacobians(Jacobians::Autodiff).observation_jacobian::<Reading, 1, 0>(&ReadingData {});
         let slope = 1.0 - x.tanh().powi(2);
         assert!(h_dual.iter().all(|v| v.is_finite()) && (h - h_dual).norm() < 1e-15, "x = {x}: {h} vs {h_dual}");
         assert!((h[(0, 0)] - slope).abs() < 1e-15 && (h[(0, 1)] - x * slope).abs() < 1e-14, "x = {x}: {h}");

@@ -124,7 +124,7 @@ fn jacobians_of_the_scale_beside_the_rotation_agree_with_differences() {
     }
 }
 
-/// `with_jacobians(Jacobians::DualNumbers)` on the rotation filter: dual numbers through the
+/// `with_jacobians(Jacobians::Autodiff)` on the rotation filter: dual numbers through the
 /// augmented model (ln s mapped back inside), composed with the same chart, give the generated
 /// J, Ju and H to rounding, and the two filters stay together over a run.
 #[test]
@@ -134,8 +134,8 @@ fn dual_number_jacobians_on_the_rotation_filter_agree_with_the_generated_ones() 
         let q = random_unit(&mut rng);
         let b = Vector3::from_fn(|_, _| rng.random_range(-0.1..0.1));
         let generated = filter(q, b, rng.random_range(0.5..2.0));
-        let dual = generated.clone().with_jacobians(Jacobians::DualNumbers);
-        assert_eq!(dual.jacobians(), Jacobians::DualNumbers);
+        let dual = generated.clone().with_jacobians(Jacobians::Autodiff);
+        assert_eq!(dual.jacobians(), Jacobians::Autodiff);
         let w = Vector3::from_fn(|_, _| rng.random_range(-3.0..3.0));
         let u = ScaledAttitudeInput { w_x: w[0], w_y: w[1], w_z: w[2] };
         let (a, d) = (generated.process_jacobians(&u, 0.05), dual.process_jacobians(&u, 0.05));
@@ -147,7 +147,7 @@ fn dual_number_jacobians_on_the_rotation_filter_agree_with_the_generated_ones() 
     }
     let q = random_unit(&mut rng);
     let mut generated = filter(q, Vector3::zeros(), 1.0);
-    let mut dual = generated.clone().with_jacobians(Jacobians::DualNumbers);
+    let mut dual = generated.clone().with_jacobians(Jacobians::Autodiff);
     for k in 0..400 {
         let t = k as f64 * DT;
         let u = ScaledAttitudeInput { w_x: (1.1 * t).cos(), w_y: 0.6 * (0.7 * t).sin(), w_z: 0.3 };

@@ -211,8 +211,8 @@ fn symbolic_filters_equal_dual_number_filters_over_3000_steps() {
         noise: UnicycleNoise { range_bearing: RangeBearing { range: 0.1, bearing: 0.02 } },
     };
     let mut symbolic = BiasOffsetEkf::new(init).expect("valid");
-    let mut dual = BiasOffsetEkf::new(init).expect("valid").with_jacobians(Jacobians::DualNumbers);
-    assert_eq!(dual.jacobians(), Jacobians::DualNumbers);
+    let mut dual = BiasOffsetEkf::new(init).expect("valid").with_jacobians(Jacobians::Autodiff);
+    assert_eq!(dual.jacobians(), Jacobians::Autodiff);
     let mut rng = StdRng::seed_from_u64(9);
     let landmarks = [(5.0, 5.0), (-4.0, 6.0), (0.0, -7.0)];
     for k in 0..3000 {
@@ -244,7 +244,7 @@ fn symbolic_filters_equal_dual_number_filters_over_3000_steps() {
         noise: PendulumNoise { encoder: Encoder { angle: 1e-3 } },
     };
     let mut symbolic = FrictionEkf::new(init).expect("valid");
-    let mut dual = FrictionEkf::new(init).expect("valid").with_jacobians(Jacobians::DualNumbers);
+    let mut dual = FrictionEkf::new(init).expect("valid").with_jacobians(Jacobians::Autodiff);
     // The same model with its RK4 step unrolled into one expression.
     use models::pendulum::unrolled as u;
     let mut unrolled = u::FrictionEkf::new(u::FrictionEkfInit {
@@ -283,7 +283,7 @@ fn symbolic_filters_equal_dual_number_filters_over_3000_steps() {
         noise: DcMotorNoise { tachometer: Tachometer { speed: 0.5 } },
     };
     let mut symbolic = TorqueConstantEkf::new(init).expect("valid");
-    let mut dual = TorqueConstantEkf::new(init).expect("valid").with_jacobians(Jacobians::DualNumbers);
+    let mut dual = TorqueConstantEkf::new(init).expect("valid").with_jacobians(Jacobians::Autodiff);
     for k in 0..3000 {
         let u = DcMotorInput { v: if k / 500 % 2 == 0 { 6.0 } else { -3.0 } };
         symbolic.predict(&u, 0.001).expect("finite");
