@@ -40,7 +40,7 @@ pub fn start() -> Option<BiasEkf> {
         process_noise: ProcessNoise::Density(BiasEkfAugmented { b: 1e-4, ..Default::default() }),
         input_noise: InputNoise::Density(UnicycleInput { v: 0.05, omega: 0.02 }),
         params: UnicycleParams::default(),
-        noise: UnicycleNoise { range_bearing: RangeBearing { range: 0.1, bearing: 0.01 } },
+        measurement_noise: UnicycleNoise { range_bearing: RangeBearing { range: 0.1, bearing: 0.01 } },
     })
     .ok()
 }

@@ -151,7 +151,7 @@ type Ring<
 /// #         process_noise: estimator_core::ProcessNoise::default(),
 /// #         input_noise: estimator_core::InputNoise::Density(CartInput { a: 0.1 }),
 /// #         params: CartParams {},
-/// #         noise: CartNoise { position: Position { reading: 0.05 } },
+/// #         measurement_noise: CartNoise { position: Position { reading: 0.05 } },
 /// #     })
 /// #     .expect("valid")
 /// # }

@@ -104,7 +104,7 @@ pub enum Jacobians {
 /// #         process_noise: estimator_core::ProcessNoise::default(),
 /// #         input_noise: estimator_core::InputNoise::Density(CartInput { a: 0.1 }),
 /// #         params: CartParams {},
-/// #         noise: CartNoise { position: Position { reading: 0.05 } },
+/// #         measurement_noise: CartNoise { position: Position { reading: 0.05 } },
 /// #     })
 /// #     .expect("valid")
 /// # }
@@ -114,7 +114,7 @@ pub enum Jacobians {
 ///     process_noise: ProcessNoise::default(),
 ///     input_noise: InputNoise::Density(CartInput { a: 0.1 }),
 ///     params: CartParams {},
-///     noise: CartNoise { position: Position { reading: 0.05 } },
+///     measurement_noise: CartNoise { position: Position { reading: 0.05 } },
 /// })?;
 /// ekf.predict(&CartInput { a: 0.0 }, 0.1)?;
 /// assert!((ekf.estimate().p - 0.1).abs() < 1e-12); // p + dt v

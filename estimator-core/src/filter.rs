@@ -37,7 +37,7 @@ pub struct Init<A, U, P, R, T = A> {
     /// Values of the parameters; those the filter does not estimate are known constants.
     pub params: P,
     /// Standard deviation of every output of every observation model.
-    pub noise: R,
+    pub measurement_noise: R,
 }
 
 /// The model's input type of filter `K`.
@@ -135,7 +135,7 @@ pub trait KalmanFilter<const NX: usize, const NU: usize, const NP: usize, const 
     where
         O: Observation<NX, NP, NZ, ND, Noise = NoiseOf<Self, NX, NU, NP, M, N>>,
     {
-        let std = O::noise_std(self.noise());
+        let std = O::noise_std(self.measurement_noise());
         self.fuse(z, data, &std, None)
     }
 
@@ -167,7 +167,7 @@ pub trait KalmanFilter<const NX: usize, const NU: usize, const NP: usize, const 
         O: Observation<NX, NP, NZ, ND, Noise = NoiseOf<Self, NX, NU, NP, M, N>>,
     {
         let threshold = gate.map(|g| g.threshold(NZ)).transpose()?;
-        let std = O::noise_std(self.noise());
+        let std = O::noise_std(self.measurement_noise());
         self.fuse(z, data, &std, threshold)
     }
 
@@ -193,7 +193,7 @@ pub trait KalmanFilter<const NX: usize, const NU: usize, const NP: usize, const 
     fn covariance(&self) -> &SMatrix<f64, N, N>;
 
     /// The measurement noise table the filter was built with.
-    fn noise(&self) -> &NoiseOf<Self, NX, NU, NP, M, N>;
+    fn measurement_noise(&self) -> &NoiseOf<Self, NX, NU, NP, M, N>;
 
     /// The estimate of every state component and estimated parameter, by name, in their own units.
     fn estimate(&self) -> Self::Estimate;
@@ -208,7 +208,7 @@ pub trait KalmanFilter<const NX: usize, const NU: usize, const NP: usize, const 
 
     /// Every parameter: the current estimate of those the filter estimates, the known value of the
     /// others.
-    fn param(&self) -> <Self::Model as Model<NX, NU, NP>>::Params;
+    fn params(&self) -> <Self::Model as Model<NX, NU, NP>>::Params;
 
     /// Replaces the mean, given in its own units. Returns [`EstimatorError::InvalidInit`], and
     /// changes nothing, if it is not finite or outside a component's domain.

@@ -62,7 +62,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 omega: density_from_sample_std(s.input_std.omega, s.dt),
             }),
             params: UnicycleParams { b: run.params[0].estimate, d: run.params[1].estimate },
-            noise: UnicycleNoise { range_bearing: s.lidar_std },
+            measurement_noise: UnicycleNoise { range_bearing: s.lidar_std },
         })
         .map_err(|e| format!("seed {seed}: {e}"))?;
         let batch = Batch::new(&filter, &log, &["b", "d"]);

@@ -27,7 +27,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         process_noise: ProcessNoise::default(),
         input_noise: InputNoise::Density(AttitudeInput { w_x: d, w_y: d, w_z: d }),
         params: AttitudeParams::default(),
-        noise: AttitudeNoise {
+        measurement_noise: AttitudeNoise {
             gravity: Gravity { f_x: g, f_y: g, f_z: g },
             heading: Heading { azimuth: settings.heading_std },
         },

@@ -139,7 +139,7 @@ fn friction() -> Result<(), Box<dyn std::error::Error>> {
                     process_noise: ProcessNoise::Density(FrictionAugmented { omega: 1e-3, ..Default::default() }),
                     input_noise: InputNoise::Density(SwingInput {}),
                     params: SwingParams::default(),
-                    noise: SwingNoise { encoder: Encoder { angle: 1e-3 } },
+                    measurement_noise: SwingNoise { encoder: Encoder { angle: 1e-3 } },
                 })?
                 .with_kind(kind)?;
                 let ran = swing(seed).iter().try_for_each(|z| {
@@ -181,7 +181,7 @@ fn battery() -> Result<(), Box<dyn std::error::Error>> {
                 process_noise: ProcessNoise::Density(ChargeAugmented { s: 1e-5, capacity: 0.0 }),
                 input_noise: InputNoise::Density(CellInput { i: 0.0 }),
                 params: CellParams::default(),
-                noise: CellNoise { terminal: Terminal { v: 0.01 } },
+                measurement_noise: CellNoise { terminal: Terminal { v: 0.01 } },
             })?
             .with_kind(kind)?;
             for k in 0..1500 {

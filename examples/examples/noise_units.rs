@@ -27,7 +27,7 @@ fn sigmas(rate_hz: f64, densities: bool) -> Result<(f64, f64), EstimatorError> {
         process_noise,
         input_noise,
         params: UnicycleParams::default(),
-        noise: UnicycleNoise { range_bearing: RangeBearing { range: 0.05, bearing: 0.01 } },
+        measurement_noise: UnicycleNoise { range_bearing: RangeBearing { range: 0.05, bearing: 0.01 } },
     })?;
     let steps = (600.0 * rate_hz).round() as usize;
     for _ in 0..steps {

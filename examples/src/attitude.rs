@@ -110,7 +110,7 @@ pub fn start_filter(rec: &Recording, settings: &Settings) -> Result<GyroBiasEkf,
         }),
         input_noise: InputNoise::Density(AttitudeInput { w_x: d, w_y: d, w_z: d }),
         params: AttitudeParams::default(),
-        noise: AttitudeNoise {
+        measurement_noise: AttitudeNoise {
             gravity: Gravity { f_x: settings.gravity_std, f_y: settings.gravity_std, f_z: settings.gravity_std },
             heading: Heading { azimuth: settings.heading_std },
         },

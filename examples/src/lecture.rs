@@ -389,7 +389,7 @@ where
     run.position_rmse = (sq_pos / count).sqrt();
     run.heading_rmse = (sq_phi / count).sqrt();
     let truth_params = sim.params[sim.steps()];
-    let param = ekf.param();
+    let param = ekf.params();
     let std = ekf.std().to_vector();
     for (i, name) in ["b", "d"].into_iter().enumerate() {
         let slot = run.names.iter().position(|n| *n == name);
@@ -447,7 +447,7 @@ pub fn run_case(case: Case, data: &Data, tuning: &Tuning) -> Result<Run, Estimat
                 process_noise: ProcessNoise::PerStepRate(PoseEkfAugmented::default()),
                 input_noise: InputNoise::PerSample(s.input_std),
                 params: UnicycleParams { b, ..known_offset },
-                noise: noise(data),
+                measurement_noise: noise(data),
             })?
             .with_kind(tuning.kind)?;
             run_filter(case, ekf, data, tuning)
@@ -467,7 +467,7 @@ pub fn bias_filter(data: &Data, tuning: &Tuning) -> Result<BiasEkf, EstimatorErr
         process_noise: ProcessNoise::PerStepRate(BiasEkfAugmented { b: tuning.bias_drift, ..Default::default() }),
         input_noise: InputNoise::PerSample(s.input_std),
         params: UnicycleParams { b: 0.0, d: s.lidar_offset },
-        noise: noise(data),
+        measurement_noise: noise(data),
     })?
     .with_kind(tuning.kind)
 }
@@ -482,7 +482,7 @@ pub fn bias_offset_filter(data: &Data, tuning: &Tuning) -> Result<BiasOffsetEkf,
         process_noise: ProcessNoise::PerStepRate(BiasOffsetEkfAugmented { b: tuning.bias_drift, ..Default::default() }),
         input_noise: InputNoise::PerSample(s.input_std),
         params: UnicycleParams::default(),
-        noise: noise(data),
+        measurement_noise: noise(data),
     })?
     .with_kind(tuning.kind)
 }
@@ -616,7 +616,7 @@ pub fn converges_through_replay(
         process_noise: ProcessNoise::PerStepRate(BiasEkfAugmented { b: tuning.bias_drift, ..Default::default() }),
         input_noise: InputNoise::PerSample(s.input_std),
         params: UnicycleParams { b: 0.0, d: s.lidar_offset },
-        noise: UnicycleNoise { range_bearing: s.lidar_std },
+        measurement_noise: UnicycleNoise { range_bearing: s.lidar_std },
     })?
     .with_kind(update)?;
     let report = estimator_replay::Replay::new(ekf)

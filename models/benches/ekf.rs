@@ -21,7 +21,7 @@ fn pendulum_filters() -> (FrictionEkf, HandPendulumEkf) {
         process_noise: ProcessNoise::Density(FrictionEkfAugmented { k1: 1e-5, ..Default::default() }),
         input_noise: InputNoise::Density(PendulumInput {}),
         params: PendulumParams::default(),
-        noise: PendulumNoise { encoder: Encoder { angle: 1e-3 } },
+        measurement_noise: PendulumNoise { encoder: Encoder { angle: 1e-3 } },
     })
     .expect("valid");
     let hand = HandPendulumEkf {
@@ -114,7 +114,7 @@ fn pendulum_step(c: &mut Criterion) {
             process_noise: ProcessNoise::Density(u::FrictionEkfAugmented { k1: 1e-5, ..Default::default() }),
             input_noise: InputNoise::Density(u::PendulumInput {}),
             params: u::PendulumParams::default(),
-            noise: u::PendulumNoise { encoder: u::Encoder { angle: 1e-3 } },
+            measurement_noise: u::PendulumNoise { encoder: u::Encoder { angle: 1e-3 } },
         })
         .expect("valid")
     };
@@ -150,7 +150,7 @@ fn motor_step(c: &mut Criterion) {
         process_noise: ProcessNoise::Density(SpeedEkfAugmented::default()),
         input_noise: InputNoise::Density(DcMotorInput { v: 0.01 }),
         params: DcMotorParams::default(),
-        noise: DcMotorNoise { tachometer: Tachometer { speed: 0.01 } },
+        measurement_noise: DcMotorNoise { tachometer: Tachometer { speed: 0.01 } },
     })
     .expect("valid");
     let kt = TorqueConstantEkf::new(TorqueConstantEkfInit {
@@ -159,7 +159,7 @@ fn motor_step(c: &mut Criterion) {
         process_noise: ProcessNoise::Density(TorqueConstantEkfAugmented::default()),
         input_noise: InputNoise::Density(DcMotorInput { v: 0.01 }),
         params: DcMotorParams::default(),
-        noise: DcMotorNoise { tachometer: Tachometer { speed: 0.01 } },
+        measurement_noise: DcMotorNoise { tachometer: Tachometer { speed: 0.01 } },
     })
     .expect("valid");
     let at_rest = DcMotorInput { v: 0.0 };
@@ -239,7 +239,7 @@ macro_rules! scaling_case {
             process_noise: ProcessNoise::Density(Aug::default()),
             input_noise: InputNoise::Density(LandmarksInput { v: 0.05, omega: 0.02 }),
             params: LandmarksParams::default(),
-            noise: LandmarksNoise { range_bearing: RangeBearing { range: 0.1, bearing: 0.01 } },
+            measurement_noise: LandmarksNoise { range_bearing: RangeBearing { range: 0.1, bearing: 0.01 } },
         })
         .expect("valid");
         let mut select = <RangeBearingData as estimator_core::NamedVector<$n>>::to_vector(&RangeBearingData::default());
@@ -296,7 +296,7 @@ fn attitude_step(c: &mut Criterion) {
                 }),
                 input_noise: InputNoise::Density(m::AttitudeInput { w_x: 1.7e-4, w_y: 1.7e-4, w_z: 1.7e-4 }),
                 params: m::AttitudeParams::default(),
-                noise: m::AttitudeNoise {
+                measurement_noise: m::AttitudeNoise {
                     gravity: m::Gravity { f_x: 2.0, f_y: 2.0, f_z: 2.0 },
                     heading: m::Heading { azimuth: 0.01 },
                 },

@@ -210,7 +210,7 @@ pub mod bias_step {
             process_noise: ProcessNoise::Density(BiasEkfAugmented { b: 1e-4, ..Default::default() }),
             input_noise: InputNoise::Density(UnicycleInput { v: 0.05, omega: 0.02 }),
             params: UnicycleParams { b: 0.0, d: 0.4 },
-            noise: UnicycleNoise { range_bearing: RangeBearing { range: 0.1, bearing: 0.01 } },
+            measurement_noise: UnicycleNoise { range_bearing: RangeBearing { range: 0.1, bearing: 0.01 } },
         })
         .expect("valid constants");
         let hand = HandBiasEkf {

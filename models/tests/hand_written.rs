@@ -18,7 +18,7 @@ fn generated_bias_filter_equals_the_hand_written_one() {
         process_noise: ProcessNoise::Density(BiasEkfAugmented { b: drift, ..Default::default() }),
         input_noise: InputNoise::Density(UnicycleInput { v: sv, omega: sw }),
         params: UnicycleParams { b: 0.0, d },
-        noise: UnicycleNoise { range_bearing: RangeBearing { range: sr, bearing: sb } },
+        measurement_noise: UnicycleNoise { range_bearing: RangeBearing { range: sr, bearing: sb } },
     })
     .expect("valid");
     let mut hand = HandBiasEkf {
@@ -63,7 +63,7 @@ fn generated_pendulum_filter_equals_the_hand_written_one() {
         process_noise: ProcessNoise::Density(FrictionEkfAugmented { k1: drift, ..Default::default() }),
         input_noise: InputNoise::Density(PendulumInput {}),
         params: PendulumParams::default(),
-        noise: PendulumNoise { encoder: Encoder { angle: r } },
+        measurement_noise: PendulumNoise { encoder: Encoder { angle: r } },
     })
     .expect("valid");
     let mut hand = HandPendulumEkf {

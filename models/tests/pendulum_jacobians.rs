@@ -16,7 +16,7 @@ fn ekf(theta: f64, omega: f64, k1: f64) -> FrictionEkf {
         process_noise: ProcessNoise::Density(FrictionEkfAugmented::default()),
         input_noise: InputNoise::Density(PendulumInput {}),
         params: PendulumParams::default(),
-        noise: PendulumNoise { encoder: Encoder { angle: 1e-3 } },
+        measurement_noise: PendulumNoise { encoder: Encoder { angle: 1e-3 } },
     })
     .expect("valid init")
 }

@@ -63,7 +63,7 @@ fn bias_ekf(p: &Point) -> BiasEkf {
         process_noise: ProcessNoise::Density(BiasEkfAugmented::default()),
         input_noise: InputNoise::Density(UnicycleInput { v: 0.1, omega: 0.01 }),
         params: UnicycleParams::default(),
-        noise: noise(),
+        measurement_noise: noise(),
     })
     .expect("valid init")
 }
@@ -75,7 +75,7 @@ fn offset_ekf(p: &Point) -> BiasOffsetEkf {
         process_noise: ProcessNoise::Density(BiasOffsetEkfAugmented::default()),
         input_noise: InputNoise::Density(UnicycleInput { v: 0.1, omega: 0.01 }),
         params: UnicycleParams::default(),
-        noise: noise(),
+        measurement_noise: noise(),
     })
     .expect("valid init")
 }
@@ -214,7 +214,7 @@ fn every_unicycle_filter_matches_finite_differences() {
             process_noise: ProcessNoise::Density(PoseEkfAugmented::default()),
             input_noise: InputNoise::Density(UnicycleInput::default()),
             params: UnicycleParams { b: p.b, d: p.d },
-            noise: noise(),
+            measurement_noise: noise(),
         })
         .expect("valid init");
         macro_rules! check {
@@ -243,7 +243,7 @@ fn the_filters_append_exactly_their_parameters() {
     assert_eq!(UnicycleState::PHI, 2);
     let p = Point { x: 1.0, y: 2.0, phi: 0.3, b: 0.01, d: 0.2, v: 1.0, omega: 0.1, dt: 0.1, xa: 5.0, ya: 5.0 };
     let ekf = offset_ekf(&p);
-    assert_eq!(ekf.param(), UnicycleParams { b: 0.01, d: 0.2 });
+    assert_eq!(ekf.params(), UnicycleParams { b: 0.01, d: 0.2 });
     assert_eq!(ekf.state(), UnicycleState { x: 1.0, y: 2.0, phi: 0.3 });
     assert_eq!(ekf.std().d, 0.1);
     let _: SVector<f64, 5> = *ekf.mean();
@@ -261,7 +261,9 @@ fn commanded_unicycle_matches_finite_differences() {
             process_noise: ProcessNoise::Density(c::BiasScaleEkfAugmented::default()),
             input_noise: InputNoise::Density(c::CommandedUnicycleInput { v: 0.1, omega: 0.1 }),
             params: c::CommandedUnicycleParams::default(),
-            noise: c::CommandedUnicycleNoise { range_bearing: c::RangeBearing { range: 0.1, bearing: 0.01 } },
+            measurement_noise: c::CommandedUnicycleNoise {
+                range_bearing: c::RangeBearing { range: 0.1, bearing: 0.01 },
+            },
         })
         .expect("valid init");
         let u = c::CommandedUnicycleInput { v: p.v, omega: p.omega };

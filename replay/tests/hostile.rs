@@ -23,7 +23,7 @@ fn ekf() -> BiasEkf {
         process_noise: ProcessNoise::default(),
         input_noise: InputNoise::Density(CommandedUnicycleInput { v: 0.05, omega: 0.05 }),
         params: CommandedUnicycleParams::default(),
-        noise: CommandedUnicycleNoise { range_bearing: RangeBearing { range: 0.2, bearing: 0.1 } },
+        measurement_noise: CommandedUnicycleNoise { range_bearing: RangeBearing { range: 0.2, bearing: 0.1 } },
     })
     .expect("valid")
 }

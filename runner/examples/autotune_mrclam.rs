@@ -125,7 +125,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 omega: defaults.input_noise.omega,
             }),
             params: CommandedUnicycleParams { b: 0.0, s: 1.0 },
-            noise: CommandedUnicycleNoise {
+            measurement_noise: CommandedUnicycleNoise {
                 range_bearing: RangeBearing {
                     range: defaults.measurement_std.range,
                     bearing: defaults.measurement_std.bearing,

@@ -90,7 +90,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         process_noise: ProcessNoise::Density(viscous::AngleEkfAugmented { theta: 0.0, omega: c.omega_walk }),
         input_noise: InputNoise::Density(viscous::PendulumInput {}),
         params,
-        noise: viscous::PendulumNoise { encoder: viscous::Encoder { angle: c.encoder_std } },
+        measurement_noise: viscous::PendulumNoise { encoder: viscous::Encoder { angle: c.encoder_std } },
     })?;
     let tune = Tune { measurement: true, process: true, input: false };
     let batch = Batch::new(&filter, &log, &["k1"]).tune(tune);
@@ -128,7 +128,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             i1: physical.i1,
             g: physical.g,
         },
-        noise: coulomb::CoulombPendulumNoise { encoder: coulomb::Encoder { angle: c.encoder_std } },
+        measurement_noise: coulomb::CoulombPendulumNoise { encoder: coulomb::Encoder { angle: c.encoder_std } },
     })?;
     let batch_c = Batch::new(&filter_c, &log_c, &["k1", "c1"]).tune(tune);
     let started = Instant::now();
@@ -154,7 +154,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         }),
         input_noise: InputNoise::default(),
         params: viscous::PendulumParams { k1: q(&fit_viscous, "k1"), ..params },
-        noise: viscous::PendulumNoise { encoder: viscous::Encoder { angle: q(&fit_viscous, "sigma angle") } },
+        measurement_noise: viscous::PendulumNoise {
+            encoder: viscous::Encoder { angle: q(&fit_viscous, "sigma angle") },
+        },
     })?);
     for e in &log {
         match e {
@@ -174,9 +176,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         params: coulomb::CoulombPendulumParams {
             k1: q(&fit_coulomb, "k1"),
             c1: q(&fit_coulomb, "c1"),
-            ..filter_c.param()
+            ..filter_c.params()
         },
-        noise: coulomb::CoulombPendulumNoise { encoder: coulomb::Encoder { angle: q(&fit_coulomb, "sigma angle") } },
+        measurement_noise: coulomb::CoulombPendulumNoise {
+            encoder: coulomb::Encoder { angle: q(&fit_coulomb, "sigma angle") },
+        },
     })?);
     for e in &log_c {
         match e {

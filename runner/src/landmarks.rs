@@ -293,7 +293,7 @@ pub fn run_with_landmarks(
                 process_noise: ProcessNoise::default(),
                 input_noise,
                 params,
-                noise,
+                measurement_noise: noise,
             })
             .map_err(filter_error)?;
             replay(ekf, layout, settings, outputs, keys)
@@ -305,7 +305,7 @@ pub fn run_with_landmarks(
                 process_noise: ProcessNoise::Density(BiasEkfAugmented { b: b.walk, ..Default::default() }),
                 input_noise,
                 params,
-                noise,
+                measurement_noise: noise,
             })
             .map_err(filter_error)?;
             replay(ekf, layout, settings, outputs, keys)
@@ -321,7 +321,7 @@ pub fn run_with_landmarks(
                 }),
                 input_noise,
                 params,
-                noise,
+                measurement_noise: noise,
             })
             .map_err(filter_error)?;
             replay(ekf, layout, settings, outputs, keys)

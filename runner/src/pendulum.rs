@@ -184,7 +184,7 @@ pub fn run(
         process_noise: ProcessNoise::Density(FrictionEkfAugmented { omega: c.omega_walk, ..Default::default() }),
         input_noise: InputNoise::default(),
         params: PendulumParams { k1: c.k1_mean, a1, m1, i1, g },
-        noise: PendulumNoise { encoder: Encoder { angle: c.encoder_std } },
+        measurement_noise: PendulumNoise { encoder: Encoder { angle: c.encoder_std } },
     })
     .map_err(filter_error)?;
     let settings = Settings {

@@ -22,7 +22,7 @@ fn filter() -> BiasEkf {
         process_noise: ProcessNoise::Density(BiasEkfAugmented { b: 1e-3, ..Default::default() }),
         input_noise: InputNoise::Density(UnicycleInput { v: 0.05, omega: 0.02 }),
         params: UnicycleParams { b: 0.0, d: 0.3 },
-        noise: UnicycleNoise { range_bearing: RangeBearing { range: 0.1, bearing: 0.02 } },
+        measurement_noise: UnicycleNoise { range_bearing: RangeBearing { range: 0.1, bearing: 0.02 } },
     })
     .expect("valid")
 }

@@ -47,7 +47,7 @@ fn drain(a0: f64, sa: f64) -> Result<Drain, EstimatorError> {
         process_noise: ProcessNoise::Density(DrainAugmented { level: 1e-3, ..Default::default() }),
         input_noise: InputNoise::Density(TankInput {}),
         params: TankParams::default(),
-        noise: TankNoise { gauge: Gauge { reading: 0.01 }, flow: Flow { flow: 0.01 } },
+        measurement_noise: TankNoise { gauge: Gauge { reading: 0.01 }, flow: Flow { flow: 0.01 } },
     })
 }
 
@@ -76,7 +76,7 @@ fn friction_walking(k0: f64, sk: f64, walk: f64) -> Result<Friction, EstimatorEr
         process_noise: ProcessNoise::Density(FrictionAugmented { omega: 1e-3, k: walk, ..Default::default() }),
         input_noise: InputNoise::Density(SwingInput {}),
         params: SwingParams::default(),
-        noise: SwingNoise { encoder: Encoder { angle: 1e-3 }, drag: Drag { drag: 0.1 } },
+        measurement_noise: SwingNoise { encoder: Encoder { angle: 1e-3 }, drag: Drag { drag: 0.1 } },
     })
 }
 
@@ -109,7 +109,7 @@ fn a_small_prior_converges_without_going_negative() {
     assert!(far > 20 * near && near > 0, "cuts: from 0.01 {far}, from the truth {near}");
     assert!(lowest > 0.0, "k went to {lowest}");
     assert!((k - 0.3).abs() < 0.03, "k = {k}");
-    assert_eq!(ekf.param().k, k, "the model runs with k itself");
+    assert_eq!(ekf.params().k, k, "the model runs with k itself");
 }
 
 /// Over 50 seeds the truth lies inside the reported +-2 sigma (delta method) in at least 42: for
@@ -140,7 +140,7 @@ fn jacobians_through_the_map_are_right() {
         process_noise: ProcessNoise::Density(BothAugmented::default()),
         input_noise: InputNoise::Density(SwingInput {}),
         params: SwingParams::default(),
-        noise: SwingNoise { encoder: Encoder { angle: 1e-3 }, drag: Drag { drag: 0.1 } },
+        measurement_noise: SwingNoise { encoder: Encoder { angle: 1e-3 }, drag: Drag { drag: 0.1 } },
     })
     .expect("valid");
     let generated = ekf.process_jacobians(&SwingInput {}, 0.01);
@@ -178,7 +178,7 @@ fn starts_and_estimates_outside_the_domain_are_refused() {
         process_noise: ProcessNoise::Density(BothAugmented::default()),
         input_noise: InputNoise::Density(SwingInput {}),
         params: SwingParams::default(),
-        noise: SwingNoise { encoder: Encoder { angle: 1e-3 }, drag: Drag { drag: 0.1 } },
+        measurement_noise: SwingNoise { encoder: Encoder { angle: 1e-3 }, drag: Drag { drag: 0.1 } },
     });
     assert!(bad.unwrap_err().to_string().contains("strictly inside its bounds"));
     let mut ekf = friction(0.2, 0.1).expect("valid");

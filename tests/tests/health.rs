@@ -112,7 +112,7 @@ fn turn_ekf(input_noise: InputNoise<TurnInput>) -> TurnEkf {
         process_noise: ProcessNoise::default(),
         input_noise,
         params: TurnParams::default(),
-        noise: TurnNoise {
+        measurement_noise: TurnNoise {
             plain: Plain { bearing: 0.02 },
             wrapped: Wrapped { bearing: 0.02 },
             range: Range { range: 0.1 },
@@ -334,7 +334,7 @@ fn the_online_robust_sigma_covers_where_the_noise_is_correlated() {
             process_noise: ProcessNoise::default(),
             input_noise: InputNoise::Density(ReaderInput {}),
             params: ReaderParams::default(),
-            noise: ReaderNoise { reading: Reading { y: 0.1 } },
+            measurement_noise: ReaderNoise { reading: Reading { y: 0.1 } },
         })
         .expect("valid");
         let mut health = Health::new(&ekf);

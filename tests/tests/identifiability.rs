@@ -21,7 +21,7 @@ fn the_lecture_filters_are_identifiable() {
         process_noise: ProcessNoise::default(),
         input_noise: InputNoise::default(),
         params: UnicycleParams::default(),
-        noise,
+        measurement_noise: noise,
     })
     .expect("valid");
     let input = |r: &mut StdRng| UnicycleInput { v: r.random_range(0.5..1.5), omega: r.random_range(-0.5..0.5) };
@@ -40,7 +40,7 @@ fn the_lecture_filters_are_identifiable() {
         process_noise: ProcessNoise::default(),
         input_noise: InputNoise::default(),
         params: PendulumParams::default(),
-        noise: PendulumNoise { encoder: Encoder { angle: 1e-3 } },
+        measurement_noise: PendulumNoise { encoder: Encoder { angle: 1e-3 } },
     })
     .expect("valid");
     let v = identifiability::<_, Encoder, 2, 0, 5, 3, 3, 1, 0>(
@@ -62,7 +62,7 @@ fn the_lecture_filters_are_identifiable() {
         process_noise: ProcessNoise::default(),
         input_noise: InputNoise::default(),
         params: c::CommandedUnicycleParams::default(),
-        noise: c::CommandedUnicycleNoise { range_bearing: c::RangeBearing { range: 0.1, bearing: 0.01 } },
+        measurement_noise: c::CommandedUnicycleNoise { range_bearing: c::RangeBearing { range: 0.1, bearing: 0.01 } },
     })
     .expect("valid");
     let v = identifiability::<_, c::RangeBearing, 3, 2, 2, 5, 5, 2, 2>(
@@ -87,7 +87,7 @@ fn the_lecture_filters_are_identifiable() {
         process_noise: ProcessNoise::default(),
         input_noise: InputNoise::default(),
         params: DcMotorParams::default(),
-        noise: DcMotorNoise { tachometer: Tachometer { speed: 0.1 } },
+        measurement_noise: DcMotorNoise { tachometer: Tachometer { speed: 0.1 } },
     })
     .expect("valid");
     let v = identifiability::<_, Tachometer, 2, 1, 5, 3, 3, 1, 0>(
@@ -110,7 +110,9 @@ fn the_lecture_filters_are_identifiable() {
         process_noise: ProcessNoise::default(),
         input_noise: InputNoise::default(),
         params: lidar::MisalignedLidarParams::default(),
-        noise: lidar::MisalignedLidarNoise { range_bearing: lidar::RangeBearing { range: 0.1, bearing: 0.01 } },
+        measurement_noise: lidar::MisalignedLidarNoise {
+            range_bearing: lidar::RangeBearing { range: 0.1, bearing: 0.01 },
+        },
     })
     .expect("valid");
     let v = identifiability::<_, lidar::RangeBearing, 3, 2, 2, 5, 5, 2, 2>(
@@ -135,7 +137,9 @@ fn the_lecture_filters_are_identifiable() {
         process_noise: ProcessNoise::default(),
         input_noise: InputNoise::default(),
         params: speed::NoSpeedSensorParams::default(),
-        noise: speed::NoSpeedSensorNoise { range_bearing: speed::RangeBearing { range: 0.1, bearing: 0.01 } },
+        measurement_noise: speed::NoSpeedSensorNoise {
+            range_bearing: speed::RangeBearing { range: 0.1, bearing: 0.01 },
+        },
     })
     .expect("valid");
     let v = identifiability::<_, speed::RangeBearing, 3, 1, 1, 4, 4, 2, 2>(
@@ -195,7 +199,7 @@ fn gains() -> Gains {
         process_noise: ProcessNoise::default(),
         input_noise: InputNoise::default(),
         params: ProductParams::default(),
-        noise: ProductNoise { position: Position { p: 0.1 } },
+        measurement_noise: ProductNoise { position: Position { p: 0.1 } },
     })
     .expect("valid")
 }
@@ -230,7 +234,7 @@ fn broken_models_are_flagged_with_the_right_names() {
         process_noise: ProcessNoise::default(),
         input_noise: InputNoise::default(),
         params: CentredParams::default(),
-        noise: CentredNoise { bearing: Bearing { bearing: 0.01 }, lidar_range: LidarRange { range: 0.05 } },
+        measurement_noise: CentredNoise { bearing: Bearing { bearing: 0.01 }, lidar_range: LidarRange { range: 0.05 } },
     })
     .expect("valid");
     let v = identifiability::<_, Bearing, 3, 2, 1, 4, 4, 1, 2>(

@@ -60,7 +60,7 @@ fn charge_filter(s0: f64, capacity: f64) -> Charge {
         process_noise: ProcessNoise::Density(ChargeAugmented { s: 1e-5, capacity: 0.0 }),
         input_noise: InputNoise::Density(CellInput { i: 0.0 }),
         params: CellParams::default(),
-        noise: CellNoise { terminal: Terminal { v: 0.01 } },
+        measurement_noise: CellNoise { terminal: Terminal { v: 0.01 } },
     })
     .expect("valid")
 }
@@ -166,7 +166,7 @@ fn leak_recorder(u: &[f64], z: &[f64], outlier: Option<usize>) -> Recorder<LeakE
             process_noise: ProcessNoise::PerStepRate(LeakEkfAugmented { x: 0.2, a: 0.05 }),
             input_noise: InputNoise::Density(LeakInput { u: 0.0 }),
             params: LeakParams::default(),
-            noise: LeakNoise { curved: Curved { y: 0.05 } },
+            measurement_noise: LeakNoise { curved: Curved { y: 0.05 } },
         })
         .expect("valid"),
     );

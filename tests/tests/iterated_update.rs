@@ -29,7 +29,7 @@ fn point(x: f64, y: f64, sx: f64, sy: f64, noise: f64) -> PointEkf {
         process_noise: ProcessNoise::Density(PointEkfAugmented::default()),
         input_noise: InputNoise::Density(PointInput {}),
         params: PointParams::default(),
-        noise: PointNoise {
+        measurement_noise: PointNoise {
             range: Range { r: noise },
             position: Position { px: noise, py: noise },
             saturating: Saturating { s: noise },

@@ -60,7 +60,7 @@ fn closed_form(convention: Convention) {
             Convention::PerStep => InputNoise::PerSample(CartInput { a: sigma_a }),
         },
         params: CartParams::default(),
-        noise: CartNoise { position: Position { pos: sigma_z } },
+        measurement_noise: CartNoise { position: Position { pos: sigma_z } },
     })
     .expect("valid init");
 
@@ -128,7 +128,7 @@ fn a_precise_measurement_on_a_large_covariance_keeps_its_variance() {
             process_noise: ProcessNoise::Density(OffsetKfAugmented::default()),
             input_noise: InputNoise::Density(CartInput { a: 0.0 }),
             params: CartParams::default(),
-            noise: CartNoise { position: Position { pos: sigma } },
+            measurement_noise: CartNoise { position: Position { pos: sigma } },
         })
         .expect("valid");
         let p0 = Matrix3::from_diagonal(&Vector3::new(scale, 1.0, var_c));

@@ -59,7 +59,10 @@ fn init_continuous(x: f64, y: f64, phi: f64, b: f64) -> BiasEkf {
         process_noise: ProcessNoise::Density(BiasEkfAugmented { b: 1e-4, ..Default::default() }),
         input_noise: InputNoise::Density(ContinuousUnicycleInput { v: 0.05, omega: 0.02 }),
         params: ContinuousUnicycleParams::default(),
-        noise: ContinuousUnicycleNoise { gps: Gps { east: 0.5, north: 0.5 }, compass: Compass { heading: 0.02 } },
+        measurement_noise: ContinuousUnicycleNoise {
+            gps: Gps { east: 0.5, north: 0.5 },
+            compass: Compass { heading: 0.02 },
+        },
     })
     .expect("valid")
 }
@@ -78,7 +81,7 @@ fn euler_discretisation_equals_the_discrete_model() {
             process_noise: ProcessNoise::Density(discrete::BiasEkfAugmented::default()),
             input_noise: InputNoise::Density(discrete::UnicycleInput::default()),
             params: discrete::UnicycleParams::default(),
-            noise: discrete::UnicycleNoise::default(),
+            measurement_noise: discrete::UnicycleNoise::default(),
         })
         .expect("valid")
         .process_jacobians(&discrete::UnicycleInput { v, omega }, dt);
@@ -113,7 +116,7 @@ fn less_common_methods_differentiate_correctly() {
             process_noise: ProcessNoise::Density(EkfAugmented::default()),
             input_noise: InputNoise::Density(MethodsInput {}),
             params: MethodsParams::default(),
-            noise: MethodsNoise { both: Both { s: 0.1 } },
+            measurement_noise: MethodsNoise { both: Both { s: 0.1 } },
         })
         .expect("valid");
         let (ad, fd) =
@@ -179,7 +182,7 @@ mod vectors {
             process_noise: ProcessNoise::default(),
             input_noise: InputNoise::Density(CompactAttitudeInput { w_x: 1e-3, w_y: 1e-3, w_z: 1e-3 }),
             params: CompactAttitudeParams::default(),
-            noise: CompactAttitudeNoise {
+            measurement_noise: CompactAttitudeNoise {
                 gravity: Gravity { f_x: 0.05, f_y: 0.05, f_z: 0.05 },
                 heading: Heading { azimuth: 0.02 },
             },
@@ -191,7 +194,7 @@ mod vectors {
             process_noise: ProcessNoise::default(),
             input_noise: InputNoise::Density(scalar::AttitudeInput { w_x: 1e-3, w_y: 1e-3, w_z: 1e-3 }),
             params: scalar::AttitudeParams::default(),
-            noise: scalar::AttitudeNoise {
+            measurement_noise: scalar::AttitudeNoise {
                 gravity: scalar::Gravity { f_x: 0.05, f_y: 0.05, f_z: 0.05 },
                 heading: scalar::Heading { azimuth: 0.02 },
             },

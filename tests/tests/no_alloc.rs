@@ -63,7 +63,7 @@ fn bias_filter_steps_do_not_allocate() {
         process_noise: ProcessNoise::Density(BiasOffsetEkfAugmented { b: 1e-4, ..Default::default() }),
         input_noise: InputNoise::Density(UnicycleInput { v: 0.05, omega: 0.02 }),
         params: UnicycleParams::default(),
-        noise: UnicycleNoise { range_bearing: RangeBearing { range: 0.1, bearing: 0.01 } },
+        measurement_noise: UnicycleNoise { range_bearing: RangeBearing { range: 0.1, bearing: 0.01 } },
     })
     .expect("valid");
     let landmark = RangeBearingData { xa: 10.0, ya: 5.0 };
@@ -93,7 +93,7 @@ fn pendulum_rk4_steps_do_not_allocate() {
         process_noise: ProcessNoise::Density(FrictionEkfAugmented::default()),
         input_noise: InputNoise::Density(PendulumInput {}),
         params: PendulumParams::default(),
-        noise: PendulumNoise { encoder: Encoder { angle: 1e-3 } },
+        measurement_noise: PendulumNoise { encoder: Encoder { angle: 1e-3 } },
     })
     .expect("valid");
     let n = allocations_in(|| {
@@ -116,7 +116,7 @@ fn delayed_measurements_do_not_allocate() {
         process_noise: ProcessNoise::Density(BiasEkfAugmented { b: 1e-4, ..Default::default() }),
         input_noise: InputNoise::Density(UnicycleInput { v: 0.05, omega: 0.02 }),
         params: UnicycleParams::default(),
-        noise: UnicycleNoise { range_bearing: RangeBearing { range: 0.1, bearing: 0.01 } },
+        measurement_noise: UnicycleNoise { range_bearing: RangeBearing { range: 0.1, bearing: 0.01 } },
     })
     .expect("valid");
     let mut delayed = estimator_core::delayed::Delayed::new(ekf, 1.0, 100).expect("valid window and capacity");

@@ -26,7 +26,7 @@ fn unicycle(densities: bool) -> BiasEkf {
         process_noise: if densities { ProcessNoise::Density(walk) } else { ProcessNoise::PerStepRate(walk) },
         input_noise: if densities { InputNoise::Density(input) } else { InputNoise::PerSample(input) },
         params: UnicycleParams::default(),
-        noise: UnicycleNoise { range_bearing: RangeBearing { range: 0.05, bearing: 0.01 } },
+        measurement_noise: UnicycleNoise { range_bearing: RangeBearing { range: 0.05, bearing: 0.01 } },
     })
     .expect("valid init")
 }
@@ -51,7 +51,7 @@ fn pendulum(densities: bool) -> FrictionEkf {
         process_noise: if densities { ProcessNoise::Density(walk) } else { ProcessNoise::PerStepRate(walk) },
         input_noise: InputNoise::default(),
         params: PendulumParams { i1: 4.9, ..Default::default() },
-        noise: PendulumNoise { encoder: Encoder { angle: 1e-3 } },
+        measurement_noise: PendulumNoise { encoder: Encoder { angle: 1e-3 } },
     })
     .expect("valid init")
 }
@@ -206,7 +206,7 @@ fn unicycle_sources(sources: Sources, steps: usize) -> SMatrix<f64, 4, 4> {
         process_noise: ProcessNoise::Density(walk),
         input_noise: InputNoise::Density(input),
         params: UnicycleParams::default(),
-        noise: UnicycleNoise { range_bearing: RangeBearing { range: 0.05, bearing: 0.01 } },
+        measurement_noise: UnicycleNoise { range_bearing: RangeBearing { range: 0.05, bearing: 0.01 } },
     })
     .expect("valid init");
     for _ in 0..steps {
@@ -235,7 +235,10 @@ fn continuous_unicycle_sources(sources: Sources, steps: usize) -> SMatrix<f64, 4
         process_noise: ProcessNoise::Density(walk),
         input_noise: InputNoise::Density(input),
         params: ContinuousUnicycleParams::default(),
-        noise: ContinuousUnicycleNoise { gps: Gps { east: 1.0, north: 1.0 }, compass: Compass { heading: 0.1 } },
+        measurement_noise: ContinuousUnicycleNoise {
+            gps: Gps { east: 1.0, north: 1.0 },
+            compass: Compass { heading: 0.1 },
+        },
     })
     .expect("valid init");
     for _ in 0..steps {
@@ -256,7 +259,7 @@ fn pendulum_sources(sources: Sources, steps: usize) -> SMatrix<f64, 3, 3> {
         process_noise: ProcessNoise::Density(walk),
         input_noise: InputNoise::default(),
         params: PendulumParams { i1: 4.9, ..Default::default() },
-        noise: PendulumNoise { encoder: Encoder { angle: 1e-3 } },
+        measurement_noise: PendulumNoise { encoder: Encoder { angle: 1e-3 } },
     })
     .expect("valid init");
     for _ in 0..steps {
@@ -289,7 +292,7 @@ fn attitude_sources(sources: Sources, steps: usize) -> SMatrix<f64, 6, 6> {
         }),
         input_noise: InputNoise::Density(AttitudeInput { w_x: gyro, w_y: gyro, w_z: gyro }),
         params: AttitudeParams::default(),
-        noise: AttitudeNoise {
+        measurement_noise: AttitudeNoise {
             gravity: Gravity { f_x: 0.05, f_y: 0.05, f_z: 0.05 },
             heading: Heading { azimuth: 0.02 },
         },
@@ -350,7 +353,7 @@ fn the_pendulums_walk_over_a_step_is_van_loans() {
                     process_noise: ProcessNoise::Density(FrictionEkfAugmented { k1: q, ..Default::default() }),
                     input_noise: InputNoise::default(),
                     params,
-                    noise: PendulumNoise { encoder: Encoder { angle: 1e-3 } },
+                    measurement_noise: PendulumNoise { encoder: Encoder { angle: 1e-3 } },
                 })
                 .expect("valid init");
                 ekf.predict(&PendulumInput {}, dt).expect("finite");
@@ -388,7 +391,7 @@ fn a_step_too_long_for_the_exact_noise_is_first_order_and_counted() {
         process_noise: ProcessNoise::Density(walk),
         input_noise: InputNoise::default(),
         params: PendulumParams::default(),
-        noise: PendulumNoise { encoder: Encoder { angle: 1e-3 } },
+        measurement_noise: PendulumNoise { encoder: Encoder { angle: 1e-3 } },
     })
     .expect("valid init");
     for _ in 0..100 {

@@ -91,7 +91,7 @@ fn the_smoother_equals_the_closed_form_rts_smoother_on_a_linear_model() {
         process_noise: ProcessNoise::Density(CartEkfAugmented { v: sv, b: sb, ..Default::default() }),
         input_noise: InputNoise::Density(CartInput {}),
         params: CartParams::default(),
-        noise: CartNoise { position: Position { reading: sz } },
+        measurement_noise: CartNoise { position: Position { reading: sz } },
     };
     let mut recorder = Recorder::new(CartEkf::new(init).expect("valid"));
     for k in 0..=steps {
@@ -197,7 +197,7 @@ fn viscous() -> Viscous {
         process_noise: ProcessNoise::Density(ViscousAugmented { omega: 1e-3, ..Default::default() }),
         input_noise: InputNoise::Density(SwingInput {}),
         params: SwingParams::default(),
-        noise: SwingNoise { encoder: Encoder { angle: 2e-3 } },
+        measurement_noise: SwingNoise { encoder: Encoder { angle: 2e-3 } },
     })
     .expect("valid")
 }
@@ -266,7 +266,7 @@ fn swing_filter(k: f64) -> SwingEkf {
         process_noise: ProcessNoise::Density(SwingEkfAugmented { theta: 0.0, omega: 1e-3 }),
         input_noise: InputNoise::Density(SwingInput {}),
         params: SwingParams { k, c: 0.0 },
-        noise: SwingNoise { encoder: Encoder { angle: 5e-3 } },
+        measurement_noise: SwingNoise { encoder: Encoder { angle: 5e-3 } },
     })
     .expect("valid")
 }
@@ -300,7 +300,7 @@ fn the_batch_likelihood_is_the_filters() {
         process_noise: ProcessNoise::Density(SwingEkfAugmented { theta: 0.0, omega: 2e-3 }),
         input_noise: InputNoise::Density(SwingInput {}),
         params: SwingParams { k: 0.07, c: 0.0 },
-        noise: SwingNoise { encoder: Encoder { angle: 4e-3 } },
+        measurement_noise: SwingNoise { encoder: Encoder { angle: 4e-3 } },
     })
     .expect("valid");
     let mut expected = 0.0;
@@ -324,7 +324,7 @@ fn the_batch_likelihood_is_the_filters() {
             process_noise: ProcessNoise::default(),
             input_noise: InputNoise::Density(SwingInput {}),
             params: SwingParams::default(),
-            noise: SwingNoise { encoder: Encoder { angle: 4e-3 } },
+            measurement_noise: SwingNoise { encoder: Encoder { angle: 4e-3 } },
         })
         .expect("valid"),
         &log,
@@ -446,7 +446,7 @@ fn the_batch_likelihood_with_input_noise_is_the_filters() {
         process_noise: ProcessNoise::default(),
         input_noise: InputNoise::Density(UnicycleInput { v: qv, omega: qw }),
         params: UnicycleParams { b: 0.006, d: 0.4 },
-        noise,
+        measurement_noise: noise,
     })
     .expect("valid");
     let start = ekf.clone();
@@ -596,7 +596,7 @@ fn a_batch_fit_names_what_the_log_does_not_determine() {
             process_noise: ProcessNoise::Density(GainsEkfAugmented { x: walk }),
             input_noise: InputNoise::Density(GainsInput {}),
             params: GainsParams { a: 0.6, b: 0.3 },
-            noise: GainsNoise { level: Level { y: 0.01 } },
+            measurement_noise: GainsNoise { level: Level { y: 0.01 } },
         })
         .expect("valid")
     };
@@ -673,7 +673,7 @@ fn the_batch_robust_sigma_is_the_sandwich_and_covers_where_the_model_is_wrong() 
         process_noise: ProcessNoise::default(),
         input_noise: InputNoise::Density(OffsetInput {}),
         params: OffsetParams { m: 0.4 },
-        noise: OffsetNoise { reading: Reading { y: 0.1 } },
+        measurement_noise: OffsetNoise { reading: Reading { y: 0.1 } },
     })
     .expect("valid");
     let log_of = |y: &[f64]| -> Vec<Event<OffsetInput, Reading, ReadingData>> {
@@ -763,7 +763,7 @@ fn a_batch_tunes_the_nonzero_noises_and_counts_its_unknowns() {
             process_noise: ProcessNoise::Density(PoseEkfAugmented { x: 0.0, y: 0.01, phi: 0.0 }),
             input_noise: InputNoise::Density(UnicycleInput { v: 0.02, omega }),
             params: UnicycleParams { b: 0.0, d: 0.4 },
-            noise: UnicycleNoise { range_bearing: RangeBearing { range, bearing: 0.02 } },
+            measurement_noise: UnicycleNoise { range_bearing: RangeBearing { range, bearing: 0.02 } },
         })
         .expect("valid")
     };
@@ -783,7 +783,7 @@ fn a_batch_tunes_the_nonzero_noises_and_counts_its_unknowns() {
         process_noise: ProcessNoise::Density(GyroBiasEkfTangent { b_x: 1e-5, b_y: 1e-5, ..Default::default() }),
         input_noise: InputNoise::Density(AttitudeInput { w_x: 1e-4, w_y: 1e-4, w_z: 1e-4 }),
         params: AttitudeParams::default(),
-        noise: AttitudeNoise {
+        measurement_noise: AttitudeNoise {
             gravity: Gravity { f_x: 0.05, f_y: 0.05, f_z: 0.05 },
             heading: Heading { azimuth: 0.02 },
         },

@@ -62,7 +62,7 @@ macro_rules! run {
                 process_noise: ProcessNoise::default(),
                 input_noise: InputNoise::default(),
                 params: $params::default(),
-                noise: $noise { $field: $obs { w: 0.1 } },
+                measurement_noise: $noise { $field: $obs { w: 0.1 } },
             })
             .and_then(|f| f.with_kind(kind))
             .expect("valid");

@@ -16,7 +16,7 @@ fn init() -> BiasEkfInit {
         }),
         input_noise: InputNoise::Density(UnicycleInput { v: 0.05, omega: 0.01 }),
         params: UnicycleParams::default(),
-        noise: UnicycleNoise { range_bearing: RangeBearing { range: 0.1, bearing: 0.02 } },
+        measurement_noise: UnicycleNoise { range_bearing: RangeBearing { range: 0.1, bearing: 0.02 } },
     }
 }
 
@@ -237,7 +237,7 @@ fn invalid_initial_values_are_named() {
         process_noise: ProcessNoise::Density(BiasEkfAugmented::default()),
         input_noise: InputNoise::Density(UnicycleInput::default()),
         params: UnicycleParams::default(),
-        noise: UnicycleNoise::default(),
+        measurement_noise: UnicycleNoise::default(),
     };
     let err = BiasEkf::new(init).unwrap_err();
     assert_eq!(err.to_string(), "initial `std` of `b` is invalid: a standard deviation must not be negative");
@@ -280,7 +280,7 @@ fn lecture_drift_maps_to_q44() {
 fn new_rejects_noise_that_cannot_work() {
     for (std, reason) in [(-0.1, "must not be negative"), (f64::NAN, "not finite"), (f64::INFINITY, "not finite")] {
         let mut i = init();
-        i.noise.range_bearing.range = std;
+        i.measurement_noise.range_bearing.range = std;
         let err = BiasEkf::new(i).unwrap_err().to_string();
         assert_eq!(
             err,
@@ -351,7 +351,7 @@ fn set_estimate_and_set_known_params_validate_and_take_effect() {
     assert!(e.set_known_params(UnicycleParams { b: 0.0, d: f64::INFINITY }).is_err());
     e.set_known_params(UnicycleParams { b: 0.5, d: 0.4 }).expect("finite");
     // d is known, so it is taken; b is estimated, so the state's value stays.
-    assert_eq!(e.param(), UnicycleParams { b: 0.01, d: 0.4 });
+    assert_eq!(e.params(), UnicycleParams { b: 0.01, d: 0.4 });
     // The initial mean is wrapped too.
     let mut i = init();
     i.mean.phi = -3.5;
@@ -453,7 +453,7 @@ fn an_indefinite_covariance_is_refused_beyond_rounding_and_repaired_within_it() 
         process_noise: ProcessNoise::default(),
         input_noise: InputNoise::Density(UnicycleInput { v: 0.05, omega: 0.01 }),
         params: UnicycleParams::default(),
-        noise: UnicycleNoise { range_bearing: RangeBearing { range: 0.1, bearing: 0.02 } },
+        measurement_noise: UnicycleNoise { range_bearing: RangeBearing { range: 0.1, bearing: 0.02 } },
     })
     .expect("valid");
     let mut rng = rand::rngs::StdRng::seed_from_u64(7);

@@ -18,7 +18,7 @@ fn ekf_at(x: f64, y: f64, phi: f64, b: f64, d: f64) -> BiasOffsetEkf {
         process_noise: ProcessNoise::Density(BiasOffsetEkfAugmented { x: 0.01, y: 0.01, phi: 0.001, b: 1e-4, d: 0.0 }),
         input_noise: InputNoise::Density(UnicycleInput { v: 0.05, omega: 0.02 }),
         params: UnicycleParams::default(),
-        noise: NOISE,
+        measurement_noise: NOISE,
     })
     .expect("valid init")
 }
@@ -74,8 +74,8 @@ fn soak_ten_million_steps() {
     assert_eq!(updates + gated, steps);
     // And the filter still knows where it is and what its parameters are.
     assert!((ekf.state().x - tx).abs() < 0.1 && (ekf.state().y - ty).abs() < 0.1);
-    assert!((ekf.param().b - b_true).abs() < 5.0 * ekf.std().b.max(1e-4));
-    assert!((ekf.param().d - d_true).abs() < 5.0 * ekf.std().d.max(1e-3));
+    assert!((ekf.params().b - b_true).abs() < 5.0 * ekf.std().b.max(1e-4));
+    assert!((ekf.params().d - d_true).abs() < 5.0 * ekf.std().d.max(1e-3));
 }
 
 #[test]
@@ -279,7 +279,7 @@ fn covariance_stays_positive_definite_without_any_process_noise() {
             process_noise: ProcessNoise::default(),
             input_noise: InputNoise::default(),
             params: VanDerPolParams::default(),
-            noise: VanDerPolNoise { position: Position { pos: 0.01 } },
+            measurement_noise: VanDerPolNoise { position: Position { pos: 0.01 } },
         })
         .expect("valid")
     };
@@ -303,7 +303,7 @@ fn covariance_stays_positive_definite_without_any_process_noise() {
         let nees = ekf.nees(&MuEkfAugmented { p: truth[0], q: truth[1], mu: 1.5 });
         assert!(nees.is_some_and(f64::is_finite), "step {k}: NEES undefined");
     }
-    assert!((ekf.param().mu - 1.5).abs() < 0.01, "mu = {}", ekf.param().mu);
+    assert!((ekf.params().mu - 1.5).abs() < 0.01, "mu = {}", ekf.params().mu);
     assert!(ekf.covariance_repairs() > 0, "the repairs are counted");
 }
 
@@ -330,7 +330,7 @@ fn tanh_is_differentiable_far_into_saturation() {
             process_noise: ProcessNoise::Density(GainAugmented::default()),
             input_noise: InputNoise::Density(SaturatingInput::default()),
             params: SaturatingParams::default(),
-            noise: SaturatingNoise { reading: Reading { r: 0.01 } },
+            measurement_noise: SaturatingNoise { reading: Reading { r: 0.01 } },
         })
         .expect("valid");
         let (_, h) = ekf.observation_jacobian::<Reading, 1, 0>(&ReadingData {});

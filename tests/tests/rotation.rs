@@ -215,7 +215,7 @@ fn bad_input_is_refused_and_changes_nothing() {
             process_noise: ProcessNoise::default(),
             input_noise: InputNoise::default(),
             params: AttitudeParams::default(),
-            noise: AttitudeNoise {
+            measurement_noise: AttitudeNoise {
                 gravity: Gravity { f_x: 0.1, f_y: 0.1, f_z: 0.1 },
                 heading: Heading { azimuth: 0.1 },
             },
@@ -349,15 +349,15 @@ fn estimates_parameters_walks_and_repairs_read_back() {
     assert_eq!((e.b_x, e.b_y, e.b_z), (0.01, 0.02, 0.03));
     assert_eq!(ekf.state(), AttitudeState { q_w: q[0], q_x: q[1], q_y: q[2], q_z: q[3] });
     // The estimated biases come from the mean, the known gravity from the table.
-    assert_eq!(ekf.param(), AttitudeParams { b_x: 0.01, b_y: 0.02, b_z: 0.03, g: 9.81 });
+    assert_eq!(ekf.params(), AttitudeParams { b_x: 0.01, b_y: 0.02, b_z: 0.03, g: 9.81 });
     ekf.set_known_params(AttitudeParams { g: 9.80665, b_x: 5.0, ..AttitudeParams::default() }).expect("known");
-    assert_eq!(ekf.param(), AttitudeParams { b_x: 0.01, b_y: 0.02, b_z: 0.03, g: 9.80665 });
+    assert_eq!(ekf.params(), AttitudeParams { b_x: 0.01, b_y: 0.02, b_z: 0.03, g: 9.80665 });
     let (f, _) = ekf.observation_jacobian::<Gravity, 3, 0>(&GravityData {});
     assert!((Vector3::new(f[0], f[1], f[2]).norm() - 9.80665).abs() < 1e-12, "gravity is the known one now");
     let err = ekf.set_known_params(AttitudeParams { g: f64::NAN, ..AttitudeParams::default() }).expect_err("nan");
     assert!(matches!(err, EstimatorError::InvalidInit { field: "params", name: "g", .. }));
     // The augmented truth of a state and parameters.
-    let truth = GyroBiasEkf::augment(&ekf.state(), &ekf.param());
+    let truth = GyroBiasEkf::augment(&ekf.state(), &ekf.params());
     assert!(ekf.nees(&truth).is_some_and(|n| n < 1e-25));
     // A walk per step: P_bb grows by (rate dt)^2, whatever else the step does.
     let mut walking = GyroBiasEkf::new(GyroBiasEkfInit {
@@ -366,7 +366,10 @@ fn estimates_parameters_walks_and_repairs_read_back() {
         process_noise: ProcessNoise::PerStepRate(GyroBiasEkfTangent { b_y: 0.5, ..Default::default() }),
         input_noise: InputNoise::default(),
         params: AttitudeParams::default(),
-        noise: AttitudeNoise { gravity: Gravity { f_x: 0.1, f_y: 0.1, f_z: 0.1 }, heading: Heading { azimuth: 0.1 } },
+        measurement_noise: AttitudeNoise {
+            gravity: Gravity { f_x: 0.1, f_y: 0.1, f_z: 0.1 },
+            heading: Heading { azimuth: 0.1 },
+        },
     })
     .expect("valid");
     let before = walking.covariance()[(4, 4)];
@@ -468,7 +471,7 @@ fn dual_number_jacobians_agree_with_the_symbolic_ones() {
             process_noise: ProcessNoise::default(),
             input_noise: InputNoise::default(),
             params: dual::AttitudeParams::default(),
-            noise: dual::AttitudeNoise {
+            measurement_noise: dual::AttitudeNoise {
                 gravity: dual::Gravity { f_x: 0.05, f_y: 0.05, f_z: 0.05 },
                 heading: dual::Heading { azimuth: 0.02 },
             },

@@ -68,7 +68,7 @@ fn filter(q: Vector4<f64>, b: Vector3<f64>, s: f64) -> ScaleEkf {
             w_z: GYRO_DENSITY,
         }),
         params: ScaledAttitudeParams::default(),
-        noise: ScaledAttitudeNoise {
+        measurement_noise: ScaledAttitudeNoise {
             gravity: Gravity { f_x: 0.05, f_y: 0.05, f_z: 0.05 },
             heading: Heading { azimuth: 0.02 },
         },

@@ -376,7 +376,7 @@ fn retract_moves_the_mean_through_the_chart_and_refuses_non_finite_steps() {
         process_noise: ProcessNoise::Density(BiasEkfAugmented::default()),
         input_noise: InputNoise::Density(UnicycleInput { v: 0.0, omega: 0.0 }),
         params: UnicycleParams::default(),
-        noise: UnicycleNoise { range_bearing: RangeBearing { range: 0.1, bearing: 0.01 } },
+        measurement_noise: UnicycleNoise { range_bearing: RangeBearing { range: 0.1, bearing: 0.01 } },
     })
     .expect("valid");
     plain.retract(&estimator_core::nalgebra::Vector4::new(0.5, -0.5, 0.5, 0.001)).expect("finite");
@@ -406,7 +406,7 @@ fn the_batch_fit_runs_on_the_rotation_filter() {
             process_noise: ProcessNoise::default(),
             input_noise: InputNoise::Density(AttitudeInput { w_x: GYRO_DENSITY, w_y: GYRO_DENSITY, w_z: GYRO_DENSITY }),
             params: AttitudeParams { b_x: b[0], b_y: b[1], b_z: b[2], ..Default::default() },
-            noise: AttitudeNoise {
+            measurement_noise: AttitudeNoise {
                 gravity: Gravity { f_x: 0.05, f_y: 0.05, f_z: 0.05 },
                 heading: Heading { azimuth: 0.02 },
             },

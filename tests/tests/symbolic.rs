@@ -208,7 +208,7 @@ fn symbolic_filters_equal_dual_number_filters_over_3000_steps() {
         process_noise: ProcessNoise::Density(BiasOffsetEkfAugmented { b: 1e-3, ..Default::default() }),
         input_noise: InputNoise::Density(UnicycleInput { v: 0.05, omega: 0.02 }),
         params: UnicycleParams::default(),
-        noise: UnicycleNoise { range_bearing: RangeBearing { range: 0.1, bearing: 0.02 } },
+        measurement_noise: UnicycleNoise { range_bearing: RangeBearing { range: 0.1, bearing: 0.02 } },
     };
     let mut symbolic = BiasOffsetEkf::new(init).expect("valid");
     let mut dual = BiasOffsetEkf::new(init).expect("valid").with_jacobians(Jacobians::Autodiff);
@@ -241,7 +241,7 @@ fn symbolic_filters_equal_dual_number_filters_over_3000_steps() {
         process_noise: ProcessNoise::Density(FrictionEkfAugmented { k1: 1e-5, ..Default::default() }),
         input_noise: InputNoise::Density(PendulumInput {}),
         params: PendulumParams::default(),
-        noise: PendulumNoise { encoder: Encoder { angle: 1e-3 } },
+        measurement_noise: PendulumNoise { encoder: Encoder { angle: 1e-3 } },
     };
     let mut symbolic = FrictionEkf::new(init).expect("valid");
     let mut dual = FrictionEkf::new(init).expect("valid").with_jacobians(Jacobians::Autodiff);
@@ -253,7 +253,7 @@ fn symbolic_filters_equal_dual_number_filters_over_3000_steps() {
         process_noise: ProcessNoise::Density(u::FrictionEkfAugmented { k1: 1e-5, ..Default::default() }),
         input_noise: InputNoise::Density(u::PendulumInput {}),
         params: u::PendulumParams::default(),
-        noise: u::PendulumNoise { encoder: u::Encoder { angle: 1e-3 } },
+        measurement_noise: u::PendulumNoise { encoder: u::Encoder { angle: 1e-3 } },
     })
     .expect("valid");
     for k in 0..3000 {
@@ -280,7 +280,7 @@ fn symbolic_filters_equal_dual_number_filters_over_3000_steps() {
         process_noise: ProcessNoise::Density(TorqueConstantEkfAugmented { kt: 1e-4, ..Default::default() }),
         input_noise: InputNoise::Density(DcMotorInput { v: 0.01 }),
         params: DcMotorParams::default(),
-        noise: DcMotorNoise { tachometer: Tachometer { speed: 0.5 } },
+        measurement_noise: DcMotorNoise { tachometer: Tachometer { speed: 0.5 } },
     };
     let mut symbolic = TorqueConstantEkf::new(init).expect("valid");
     let mut dual = TorqueConstantEkf::new(init).expect("valid").with_jacobians(Jacobians::Autodiff);

@@ -38,7 +38,7 @@ fn quadratic(mu: f64, sigma: f64, r: f64) -> QuadraticEkf {
         process_noise: ProcessNoise::Density(QuadraticEkfAugmented::default()),
         input_noise: InputNoise::Density(QuadraticInput {}),
         params: QuadraticParams::default(),
-        noise: QuadraticNoise { square: Square { y: r }, level: Level { l: r } },
+        measurement_noise: QuadraticNoise { square: Square { y: r }, level: Level { l: r } },
     })
     .expect("valid")
 }
@@ -98,7 +98,7 @@ fn on_a_linear_model_the_unscented_filter_is_the_kalman_filter() {
         process_noise: ProcessNoise::Density(CartEkfAugmented { v: 0.3, ..Default::default() }),
         input_noise: InputNoise::Density(CartInput {}),
         params: CartParams::default(),
-        noise: CartNoise { position: Position { reading: 0.2 } },
+        measurement_noise: CartNoise { position: Position { reading: 0.2 } },
     };
     let mut ekf = CartEkf::new(init).expect("valid");
     let points = SigmaPoints { alpha: 0.5, beta: 2.0, kappa: 1.0 };
@@ -142,7 +142,7 @@ fn a_zero_variance_component_and_the_iterated_smoother_run_on_the_unscented_filt
         process_noise: ProcessNoise::Density(CartEkfAugmented { v: 0.3, ..Default::default() }),
         input_noise: InputNoise::Density(CartInput {}),
         params: CartParams::default(),
-        noise: CartNoise { position: Position { reading: 0.2 } },
+        measurement_noise: CartNoise { position: Position { reading: 0.2 } },
     };
     let ekf = CartEkf::new(init).expect("a zero sigma is accepted");
     let ukf = ekf.clone().with_kind(FilterKind::UNSCENTED).expect("valid");

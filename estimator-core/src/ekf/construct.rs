@@ -35,7 +35,7 @@ where
             init.process_noise,
             init.input_noise,
             init.params,
-            &init.noise,
+            &init.measurement_noise,
         )?;
         // An estimated parameter that cannot move is a known one written as estimated.
         let (std, walk) = (init.std.to_vector(), init.process_noise.split().0.to_vector());
@@ -75,7 +75,7 @@ where
             trust_cuts: 0,
             jacobians: Jacobians::Generated,
             kind: FilterKind::Extended,
-            noise: init.noise,
+            noise: init.measurement_noise,
             _filter: PhantomData,
         })
     }

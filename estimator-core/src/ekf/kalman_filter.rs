@@ -84,7 +84,7 @@ where
         &self.p
     }
 
-    fn noise(&self) -> &<F::Model as Model<NX, NU, NP>>::Noise {
+    fn measurement_noise(&self) -> &<F::Model as Model<NX, NU, NP>>::Noise {
         &self.noise
     }
 
@@ -104,7 +104,7 @@ where
         }))
     }
 
-    fn param(&self) -> <F::Model as Model<NX, NU, NP>>::Params {
+    fn params(&self) -> <F::Model as Model<NX, NU, NP>>::Params {
         NamedVector::from_vector(&self.full_params(&self.x, identity))
     }
 

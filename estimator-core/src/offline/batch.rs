@@ -103,7 +103,7 @@ pub type LogEvent<
 ///     process_noise: ProcessNoise::default(),
 ///     input_noise: InputNoise::Density(DragInput {}),
 ///     params: DragParams::default(),
-///     noise: DragNoise { speed: Speed { s: 0.01 } },
+///     measurement_noise: DragNoise { speed: Speed { s: 0.01 } },
 /// })?;
 /// let (mut v, mut log) = (1.0_f64, Vec::new());
 /// for k in 0..50 {
@@ -303,7 +303,7 @@ where
     /// The measurement standard deviations the filter holds for `O`.
     fn measurement_std(&self) -> SVector<f64, NZ> {
         use crate::filter::KalmanFilter;
-        O::noise_std(self.filter.noise()).to_vector()
+        O::noise_std(self.filter.measurement_noise()).to_vector()
     }
 
     fn slots(&self) -> Result<Vec<Slot>, OfflineError> {

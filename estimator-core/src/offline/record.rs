@@ -129,7 +129,7 @@ pub(crate) struct Fused<K, const N: usize> {
 /// #         process_noise: estimator_core::ProcessNoise::default(),
 /// #         input_noise: estimator_core::InputNoise::Density(CartInput { a: 0.1 }),
 /// #         params: CartParams {},
-/// #         noise: CartNoise { position: Position { reading: 0.05 } },
+/// #         measurement_noise: CartNoise { position: Position { reading: 0.05 } },
 /// #     })
 /// #     .expect("valid")
 /// # }
@@ -185,7 +185,7 @@ where
     }
     let mut residual = SVector::<f64, NZ>::from_column_slice(z) - predicted;
     wrap_angles(&mut residual, &O::ANGLES);
-    let std = O::noise_std(filter.noise()).to_vector();
+    let std = O::noise_std(filter.measurement_noise()).to_vector();
     Ok((0..NZ)
         .map(|i| Linearised { residual: residual[i], h: h.row(i).transpose(), variance: std[i] * std[i] })
         .collect())
@@ -293,7 +293,7 @@ where
         O: Observation<NX, NP, NZ, ND, Noise = NoiseOf<K, NX, NU, NP, M, N>>,
     {
         let (_, h) = self.ekf.observation_jacobian::<O, NZ, ND>(data);
-        let std = O::noise_std(self.ekf.noise()).to_vector();
+        let std = O::noise_std(self.ekf.measurement_noise()).to_vector();
         let outcome = self.ekf.update_with_gate(z, data, gate);
         let time = self.time();
         let (innovation, fused) = match &outcome {

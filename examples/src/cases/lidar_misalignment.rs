@@ -78,7 +78,7 @@ pub fn run(seed: u64, alpha: f64) -> Result<Tracks, EstimatorError> {
             omega: density_from_sample_std(input_std.omega, scenario.dt),
         }),
         params: MisalignedLidarParams::default(),
-        noise: MisalignedLidarNoise { range_bearing: std },
+        measurement_noise: MisalignedLidarNoise { range_bearing: std },
     })?;
     let (mut bias, mut alpha_track) = (ParamTrack::default(), ParamTrack::default());
     sim::replay(
@@ -89,7 +89,7 @@ pub fn run(seed: u64, alpha: f64) -> Result<Tracks, EstimatorError> {
         |_, _| {},
         |k, ekf| {
             if k % 20 == 0 {
-                let (p, s, t) = (ekf.param(), ekf.std(), truth.params[k]);
+                let (p, s, t) = (ekf.params(), ekf.std(), truth.params[k]);
                 bias.push(truth.time(k), p.b, s.b, t.b);
                 alpha_track.push(truth.time(k), p.alpha, s.alpha, t.alpha);
             }

@@ -99,7 +99,7 @@ pub fn run(c: &FrictionChange) -> Result<ParamTrack, EstimatorError> {
         }),
         input_noise: InputNoise::Density(PendulumInput {}),
         params: PendulumParams::default(),
-        noise: PendulumNoise { encoder: Encoder { angle: c.encoder_std } },
+        measurement_noise: PendulumNoise { encoder: Encoder { angle: c.encoder_std } },
     })?;
     let mut track = ParamTrack::default();
     sim::replay(
@@ -110,7 +110,7 @@ pub fn run(c: &FrictionChange) -> Result<ParamTrack, EstimatorError> {
         |_, _| {},
         |k, ekf| {
             if k % 10 == 0 {
-                track.push(truth.time(k), ekf.param().k, ekf.std().k, truth.params[k].k);
+                track.push(truth.time(k), ekf.params().k, ekf.std().k, truth.params[k].k);
             }
         },
     )?;

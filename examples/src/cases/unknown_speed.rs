@@ -67,7 +67,7 @@ pub fn run(seed: u64, v_drift: f64) -> Result<ParamTrack, EstimatorError> {
             omega: density_from_sample_std(scenario.input_std.omega, scenario.dt),
         }),
         params: NoSpeedSensorParams::default(),
-        noise: NoSpeedSensorNoise { range_bearing: std },
+        measurement_noise: NoSpeedSensorNoise { range_bearing: std },
     })?;
     let mut track = ParamTrack::default();
     sim::replay(
@@ -78,7 +78,7 @@ pub fn run(seed: u64, v_drift: f64) -> Result<ParamTrack, EstimatorError> {
         |_, _| {},
         |k, ekf| {
             if k % 20 == 0 {
-                track.push(truth.time(k), ekf.param().v, ekf.std().v, truth.params[k].v);
+                track.push(truth.time(k), ekf.params().v, ekf.std().v, truth.params[k].v);
             }
         },
     )?;

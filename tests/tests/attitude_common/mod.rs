@@ -30,7 +30,7 @@ pub fn filter(q: Vector4<f64>, b: Vector3<f64>, std: GyroBiasEkfTangent) -> Gyro
         }),
         input_noise: InputNoise::Density(AttitudeInput { w_x: GYRO_DENSITY, w_y: GYRO_DENSITY, w_z: GYRO_DENSITY }),
         params: AttitudeParams::default(),
-        noise: AttitudeNoise {
+        measurement_noise: AttitudeNoise {
             gravity: Gravity { f_x: 0.05, f_y: 0.05, f_z: 0.05 },
             heading: Heading { azimuth: 0.02 },
         },

@@ -31,7 +31,7 @@ pub fn run(out: &str) -> Result<estimator_replay::Report, Box<dyn std::error::Er
         process_noise: ProcessNoise::Density(CarEkfAugmented { x: 0.2, y: 0.2, phi: 0.02, ..Default::default() }),
         input_noise: InputNoise::Density(CarInput { v: 0.05, steer: 0.01 }),
         params: CarParams::default(),
-        noise: CarNoise { gps: Gps { east: 3.0, north: 3.0 } },
+        measurement_noise: CarNoise { gps: Gps { east: 3.0, north: 3.0 } },
     })?;
     let report = estimator_replay::Replay::new(ekf)
         .inputs(format!("{data}/inputs.csv.gz"))?

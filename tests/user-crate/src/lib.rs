@@ -83,7 +83,7 @@ pub fn run_friction_filter(seconds: f64, seed: u64) -> Result<(FrictionEkf, f64)
         process_noise: ProcessNoise::Density(FrictionEkfAugmented::default()),
         input_noise: InputNoise::Density(PendulumInput {}),
         params: PendulumParams::default(),
-        noise: PendulumNoise { encoder: Encoder { angle: sigma } },
+        measurement_noise: PendulumNoise { encoder: Encoder { angle: sigma } },
     })?;
     let (mut theta, mut omega) = (1.2, 0.0);
     for _ in 0..(seconds / dt) as usize {

@@ -6,7 +6,7 @@ use pendulum_user::*;
 #[test]
 fn friction_estimate_converges_to_the_truth() {
     let (ekf, k_true) = run_friction_filter(30.0, 7).expect("finite simulation");
-    let (k, sigma) = (ekf.param().k, ekf.std().k);
+    let (k, sigma) = (ekf.params().k, ekf.std().k);
     assert!(sigma < 0.05, "the friction's sigma did not shrink: {sigma}");
     assert!((k - k_true).abs() < 3.0 * sigma.max(1e-3), "k = {k} +- {sigma}, truth {k_true}");
     assert!((k - k_true).abs() < 0.05 * k_true, "k = {k}, truth {k_true}");
