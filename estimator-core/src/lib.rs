@@ -56,8 +56,8 @@ pub use estimator_macros::model;
 pub use filter::{InputOf, KalmanFilter, NoiseOf};
 pub use gate::Gate;
 pub use model::{
-    Filter, Model, ModelScalar, NamedVector, Observation, ObservationLinearisation, ProcessLinearisation, StepKind,
-    Transform,
+    Filter, Model, ModelScalar, NamedVector, Observation, ObservationLinearisation, Observed, ProcessLinearisation,
+    StepKind, Transform,
 };
 pub use nalgebra;
 pub use noise::{InputNoise, ProcessNoise};
@@ -79,8 +79,8 @@ pub mod __private {
     #[cfg(not(feature = "std"))]
     pub use crate::math::Scalar as DualNum;
     pub use crate::model::{
-        Filter, Model, ModelScalar, NamedVector, Observation, ObservationLinearisation, ProcessLinearisation, StepKind,
-        Transform, atan2, check_observation_noise, tanh,
+        Filter, Model, ModelScalar, NamedVector, Observation, ObservationLinearisation, Observed, ProcessLinearisation,
+        StepKind, Transform, atan2, check_observation_noise, tanh,
     };
     pub use nalgebra::SVector;
     #[cfg(feature = "std")]

@@ -116,6 +116,38 @@ where
     })
 }
 
+/// Observation `O` as a value: what a call that must be told which observation to use takes, so
+/// that its sizes are inferred (`model!` gives each observation one, `Gps::observed()`), as in
+/// `Replay::observe(Gps::observed(), path)` or `identifiability(&filter, Gps::observed(), ..)`.
+pub struct Observed<O, const NZ: usize, const ND: usize>(core::marker::PhantomData<fn() -> O>);
+
+impl<O, const NZ: usize, const ND: usize> Observed<O, NZ, ND> {
+    /// The marker.
+    pub const fn new() -> Self {
+        Self(core::marker::PhantomData)
+    }
+}
+
+impl<O, const NZ: usize, const ND: usize> Clone for Observed<O, NZ, ND> {
+    fn clone(&self) -> Self {
+        *self
+    }
+}
+
+impl<O, const NZ: usize, const ND: usize> Copy for Observed<O, NZ, ND> {}
+
+impl<O, const NZ: usize, const ND: usize> Default for Observed<O, NZ, ND> {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl<O, const NZ: usize, const ND: usize> core::fmt::Debug for Observed<O, NZ, ND> {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        write!(f, "Observed<{}>", core::any::type_name::<O>())
+    }
+}
+
 /// An observation model z = h(x, p; data) with `NZ` outputs and `ND` per-measurement data.
 ///
 /// The implementing type is the typed measurement itself, so `ekf.update(&z, &data)` infers the model.

@@ -479,6 +479,14 @@ fn expand_observation(model: &Model, ir: &ObservationIr, obs: &crate::ast::Obser
         #meas_struct
         #data_struct
 
+        impl #name {
+            /// This observation as a value, for the calls that must be told which observation to
+            /// use (the replay's `observe`, `identifiability`): its sizes are inferred from it.
+            pub const fn observed() -> #rt::Observed<#name, #nz, #nd> {
+                #rt::Observed::new()
+            }
+        }
+
         impl #rt::Observation<#nx, #np, #nz, #nd> for #name {
             const NAME: &'static str = #name_str;
             type Data = #data_ty;

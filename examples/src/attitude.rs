@@ -292,9 +292,9 @@ pub fn replay_log(
     use estimator_replay::Replay;
     let run = |truth: &str| -> Result<estimator_replay::Report, Box<dyn std::error::Error>> {
         let mut replay = Replay::new(start_filter(rec, settings)?).inputs(dir.join("inputs.csv"))?;
-        replay = replay.observation::<Gravity, _, _>(dir.join("gravity.csv"))?;
+        replay = replay.observation(Gravity::observed(), dir.join("gravity.csv"))?;
         if settings.heading_rate.is_some() {
-            replay = replay.observation::<Heading, _, _>(dir.join("heading.csv"))?;
+            replay = replay.observation(Heading::observed(), dir.join("heading.csv"))?;
         }
         let s =
             estimator_replay::Settings { gate_probability: None, lockout: None, progress: false, ..Default::default() };

@@ -621,7 +621,7 @@ pub fn converges_through_replay(
     .with_kind(update)?;
     let report = estimator_replay::Replay::new(ekf)
         .inputs(dir.join("inputs.csv"))?
-        .observation::<RangeBearing, 2, 2>(dir.join("lidar.csv"))?
+        .observation(RangeBearing::observed(), dir.join("lidar.csv"))?
         .settings(settings)
         .run(None)?;
     let last = data.sim.truth.last().expect("truth");

@@ -13,7 +13,7 @@
 //! # fn run(ekf: models::pendulum::FrictionEkf) -> Result<(), estimator_replay::ReplayError> {
 //! use models::pendulum::Encoder;
 //! let report = Replay::new(ekf)                     // starts at the first event, from the Init given
-//!     .observation::<Encoder, _, _>("encoder.csv")?   // time,angle
+//!     .observation(Encoder::observed(), "encoder.csv")?   // time,angle
 //!     .truth("truth.csv")?                             // time,theta,omega,k1 (any of them)
 //!     .gate(0.999)
 //!     .snapshots(0.1)

@@ -13,7 +13,7 @@ use crate::streams::{
 use estimator_core::consistency::chi2_quantile;
 use estimator_core::health::{Health, HealthReport};
 use estimator_core::nalgebra::SVector;
-use estimator_core::{InputOf, KalmanFilter, Model, NamedVector, NoiseOf, Observation, wrap_angle};
+use estimator_core::{InputOf, KalmanFilter, Model, NamedVector, NoiseOf, Observation, Observed, wrap_angle};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::fmt;
 use std::io::Write;
@@ -562,8 +562,12 @@ where
     }
 
     /// Measurements of observation `O`, `time,<output names>,<data names>`:
-    /// `.observation::<RangeBearing, _, _>("sightings.csv")`.
-    pub fn observation<O, const NZ: usize, const ND: usize>(self, path: impl AsRef<Path>) -> Result<Self, ReplayError>
+    /// `.observation(RangeBearing::observed(), "sightings.csv")`.
+    pub fn observation<O, const NZ: usize, const ND: usize>(
+        self,
+        _observation: Observed<O, NZ, ND>,
+        path: impl AsRef<Path>,
+    ) -> Result<Self, ReplayError>
     where
         O: Observation<NX, NP, NZ, ND, Noise = NoiseOf<K, NX, NU, NP, M, N>> + 'static,
     {
@@ -575,6 +579,7 @@ where
     /// id in column `key` (a landmark's position by its number).
     pub fn observation_keyed<O, const NZ: usize, const ND: usize>(
         self,
+        _observation: Observed<O, NZ, ND>,
         path: impl AsRef<Path>,
         key: &str,
         table: KeyTable<ND>,

@@ -47,7 +47,7 @@ fn replay(d: &Path, settings: Settings) -> Result<Report, ReplayError> {
     Replay::new(ekf())
         .settings(settings)
         .inputs(d.join("inputs.csv"))?
-        .observation::<RangeBearing, _, _>(d.join("obs.csv"))?
+        .observation(RangeBearing::observed(), d.join("obs.csv"))?
         .run(None)
 }
 
@@ -55,7 +55,7 @@ fn replay(d: &Path, settings: Settings) -> Result<Report, ReplayError> {
 fn with_truth(d: &Path) -> Result<Replay<BiasEkf, 3, 2, 2, 4, 4>, ReplayError> {
     Replay::new(ekf())
         .inputs(d.join("inputs.csv"))?
-        .observation::<RangeBearing, _, _>(d.join("obs.csv"))?
+        .observation(RangeBearing::observed(), d.join("obs.csv"))?
         .truth(d.join("truth.csv"))
 }
 
@@ -183,7 +183,7 @@ fn keyed(d: &Path, table: &str) -> Result<Report, ReplayError> {
     )?;
     Replay::new(ekf())
         .inputs(d.join("inputs.csv"))?
-        .observation_keyed::<RangeBearing, _, _>(d.join("keyed.csv"), "landmark", keys)?
+        .observation_keyed(RangeBearing::observed(), d.join("keyed.csv"), "landmark", keys)?
         .run(None)
 }
 
@@ -529,7 +529,7 @@ fn an_input_inside_the_output_folder_is_refused() {
     let before = std::fs::read(d.join("inputs.csv")).expect("read");
     let e = Replay::new(ekf())
         .inputs(d.join("inputs.csv"))
-        .and_then(|r| r.observation::<RangeBearing, _, _>(d.join("obs.csv")))
+        .and_then(|r| r.observation(RangeBearing::observed(), d.join("obs.csv")))
         .and_then(|r| r.run_to(&d))
         .expect_err("refused")
         .to_string();

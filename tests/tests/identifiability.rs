@@ -29,7 +29,7 @@ fn the_lecture_filters_are_identifiable() {
         let (xa, ya) = landmark(r);
         RangeBearingData { xa, ya }
     };
-    let v = identifiability::<_, RangeBearing, 3, 2, 2, 5, 5, 2, 2>(&ekf, input, data, 10, 0.1, 5, 1.0, &mut rng);
+    let v = identifiability(&ekf, RangeBearing::observed(), input, data, 10, 0.1, 5, 1.0, &mut rng);
     assert!(v.identifiable(), "{}", v.verdict());
     assert!(v.verdict().starts_with("identifiable (rank 5 of 5 at 5 random points"), "{}", v.verdict());
 
@@ -43,8 +43,9 @@ fn the_lecture_filters_are_identifiable() {
         measurement_noise: PendulumNoise { encoder: Encoder { angle: 1e-3 } },
     })
     .expect("valid");
-    let v = identifiability::<_, Encoder, 2, 0, 5, 3, 3, 1, 0>(
+    let v = identifiability(
         &ekf,
+        Encoder::observed(),
         |_| PendulumInput {},
         |_| EncoderData {},
         20,
@@ -65,8 +66,9 @@ fn the_lecture_filters_are_identifiable() {
         measurement_noise: c::CommandedUnicycleNoise { range_bearing: c::RangeBearing { range: 0.1, bearing: 0.01 } },
     })
     .expect("valid");
-    let v = identifiability::<_, c::RangeBearing, 3, 2, 2, 5, 5, 2, 2>(
+    let v = identifiability(
         &ekf,
+        c::RangeBearing::observed(),
         |r| c::CommandedUnicycleInput { v: r.random_range(0.5..1.5), omega: r.random_range(-0.5..0.5) },
         |r| {
             let (xa, ya) = landmark(r);
@@ -90,8 +92,9 @@ fn the_lecture_filters_are_identifiable() {
         measurement_noise: DcMotorNoise { tachometer: Tachometer { speed: 0.1 } },
     })
     .expect("valid");
-    let v = identifiability::<_, Tachometer, 2, 1, 5, 3, 3, 1, 0>(
+    let v = identifiability(
         &ekf,
+        Tachometer::observed(),
         |r| DcMotorInput { v: r.random_range(-6.0..6.0) },
         |_| TachometerData {},
         20,
@@ -115,8 +118,9 @@ fn the_lecture_filters_are_identifiable() {
         },
     })
     .expect("valid");
-    let v = identifiability::<_, lidar::RangeBearing, 3, 2, 2, 5, 5, 2, 2>(
+    let v = identifiability(
         &ekf,
+        lidar::RangeBearing::observed(),
         |r| lidar::MisalignedLidarInput { v: r.random_range(0.5..1.5), omega: r.random_range(-0.5..0.5) },
         |r| {
             let (xa, ya) = landmark(r);
@@ -142,8 +146,9 @@ fn the_lecture_filters_are_identifiable() {
         },
     })
     .expect("valid");
-    let v = identifiability::<_, speed::RangeBearing, 3, 1, 1, 4, 4, 2, 2>(
+    let v = identifiability(
         &ekf,
+        speed::RangeBearing::observed(),
         |r| speed::NoSpeedSensorInput { omega: r.random_range(-0.5..0.5) },
         |r| {
             let (xa, ya) = landmark(r);
@@ -208,8 +213,9 @@ fn gains() -> Gains {
 fn broken_models_are_flagged_with_the_right_names() {
     let mut rng = StdRng::seed_from_u64(2);
     let ekf = gains();
-    let v = identifiability::<_, Position, 1, 1, 2, 3, 3, 1, 0>(
+    let v = identifiability(
         &ekf,
+        Position::observed(),
         |r| ProductInput { u: r.random_range(-1.0..1.0) },
         |_| PositionData {},
         10,
@@ -237,8 +243,9 @@ fn broken_models_are_flagged_with_the_right_names() {
         measurement_noise: CentredNoise { bearing: Bearing { bearing: 0.01 }, lidar_range: LidarRange { range: 0.05 } },
     })
     .expect("valid");
-    let v = identifiability::<_, Bearing, 3, 2, 1, 4, 4, 1, 2>(
+    let v = identifiability(
         &ekf,
+        Bearing::observed(),
         |r| CentredInput { v: r.random_range(0.5..1.5), omega: r.random_range(-0.5..0.5) },
         |r| {
             let (xa, ya) = landmark(r);
@@ -262,8 +269,9 @@ fn a_horizon_too_short_is_undecided_and_never_names_the_measured_component() {
     // verdict must not call the model unidentifiable.
     let mut rng = StdRng::seed_from_u64(3);
     let ekf = gains();
-    let v = identifiability::<_, Position, 1, 1, 2, 3, 3, 1, 0>(
+    let v = identifiability(
         &ekf,
+        Position::observed(),
         |r| ProductInput { u: r.random_range(-1.0..1.0) },
         |_| PositionData {},
         0,
@@ -282,8 +290,9 @@ fn a_horizon_too_short_is_undecided_and_never_names_the_measured_component() {
     assert!(!v.verdict().contains("x:"), "{}", v.verdict());
 
     // Ten steps give the structural answer again, with ten rows or more.
-    let v = identifiability::<_, Position, 1, 1, 2, 3, 3, 1, 0>(
+    let v = identifiability(
         &ekf,
+        Position::observed(),
         |r| ProductInput { u: r.random_range(-1.0..1.0) },
         |_| PositionData {},
         10,

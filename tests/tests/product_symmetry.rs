@@ -168,8 +168,9 @@ fn the_identifiability_check_names_a_scaling_and_what_to_declare() {
     let mut rng = StdRng::seed_from_u64(4);
     let command = |r: &mut StdRng| r.random_range(-1.0..1.0);
     let (_, _, recorder) = linear(0, FilterKind::Extended);
-    let own = identifiability::<_, Tachometer, 1, 1, 2, 3, 3, 1, 0>(
+    let own = identifiability(
         &recorder.finish().0,
+        Tachometer::observed(),
         |r| MotorInput { u: command(r) },
         |_| TachometerData {},
         10,
@@ -182,8 +183,9 @@ fn the_identifiability_check_names_a_scaling_and_what_to_declare() {
     assert_eq!((own.rank, own.scaling.as_slice()), (2, &[true][..]), "{}", own.verdict());
     assert!(own.verdict().contains("gain and inv_inertia enter only as a product or ratio"), "{}", own.verdict());
     let (_, _, recorder) = logarithmic(0, FilterKind::Extended);
-    let log = identifiability::<_, Tach, 1, 1, 2, 3, 3, 1, 0>(
+    let log = identifiability(
         &recorder.finish().0,
+        Tach::observed(),
         |r| PositiveMotorInput { u: command(r) },
         |_| TachData {},
         10,
@@ -194,4 +196,13 @@ fn the_identifiability_check_names_a_scaling_and_what_to_declare() {
     );
     assert_eq!((log.rank, log.scaling.as_slice()), (2, &[false][..]), "{}", log.verdict());
     assert!(!log.verdict().contains("#[positive]"), "{}", log.verdict());
+}
+
+/// The observation as a value names its type, and is the same value however it is made.
+#[test]
+fn an_observation_as_a_value_names_its_type() {
+    let observed = Tachometer::observed();
+    let named = format!("{observed:?}");
+    assert!(named.starts_with("Observed<") && named.ends_with("Tachometer>"), "{named}");
+    assert_eq!(format!("{:?}", estimator_core::Observed::<Tachometer, 1, 0>::default()), named);
 }

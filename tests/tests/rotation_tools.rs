@@ -210,16 +210,7 @@ fn identifiability_names_the_yaw_and_the_vertical_bias_of_a_level_platform() {
     let level = start(Vector4::new(1.0, 0.0, 0.0, 0.0));
     let mut rng = rng(1);
     let turning = |rng: &mut StdRng| AttitudeInput { w_x: 0.0, w_y: 0.0, w_z: rng.random_range(-1.0..1.0) };
-    let v = identifiability::<_, Gravity, 4, 3, 4, 7, 6, 3, 0>(
-        &level,
-        turning,
-        |_| GravityData {},
-        50,
-        0.01,
-        1,
-        0.0,
-        &mut rng,
-    );
+    let v = identifiability(&level, Gravity::observed(), turning, |_| GravityData {}, 50, 0.01, 1, 0.0, &mut rng);
     assert_eq!(v.rank, 4, "{}", v.verdict());
     let verdict = v.verdict();
     assert!(verdict.contains("q_z") && verdict.contains("b_z"), "{verdict}");
@@ -231,16 +222,7 @@ fn identifiability_names_the_yaw_and_the_vertical_bias_of_a_level_platform() {
         w_y: rng.random_range(-1.0..1.0),
         w_z: rng.random_range(-1.0..1.0),
     };
-    let v = identifiability::<_, Gravity, 4, 3, 4, 7, 6, 3, 0>(
-        &level,
-        swinging,
-        |_| GravityData {},
-        50,
-        0.01,
-        3,
-        0.5,
-        &mut rng,
-    );
+    let v = identifiability(&level, Gravity::observed(), swinging, |_| GravityData {}, 50, 0.01, 3, 0.5, &mut rng);
     assert_eq!(v.rank, 5, "{}", v.verdict());
     assert_eq!(v.verdict().matches("not identifiable from these outputs").count(), 1, "{}", v.verdict());
     assert!(v.verdict().contains("q_z: not identifiable"), "{}", v.verdict());
@@ -283,8 +265,8 @@ fn the_rotation_filter_replays_from_csv() {
     let out = dir.path().join("out");
     let report = Replay::new(start(log.start))
         .inputs(write(dir.path(), "gyro.csv", &inputs))
-        .and_then(|r| r.observation::<Gravity, _, _>(write(dir.path(), "gravity.csv", &gravity)))
-        .and_then(|r| r.observation::<Heading, _, _>(write(dir.path(), "heading.csv", &heading)))
+        .and_then(|r| r.observation(Gravity::observed(), write(dir.path(), "gravity.csv", &gravity)))
+        .and_then(|r| r.observation(Heading::observed(), write(dir.path(), "heading.csv", &heading)))
         .and_then(|r| r.truth(write(dir.path(), "truth.csv", &truth)))
         .and_then(|r| r.run_to(&out))
         .expect("the replay runs");
@@ -333,8 +315,8 @@ fn the_rotation_filter_replays_from_csv() {
     );
     let report = Replay::new(start(log.start))
         .inputs(dir.path().join("gyro.csv"))
-        .and_then(|r| r.observation::<Gravity, _, _>(dir.path().join("gravity.csv")))
-        .and_then(|r| r.observation::<Heading, _, _>(dir.path().join("heading.csv")))
+        .and_then(|r| r.observation(Gravity::observed(), dir.path().join("gravity.csv")))
+        .and_then(|r| r.observation(Heading::observed(), dir.path().join("heading.csv")))
         .and_then(|r| r.truth(write(dir.path(), "one.csv", &one)))
         .and_then(|r| r.run(None))
         .expect("the replay runs");

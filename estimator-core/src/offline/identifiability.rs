@@ -10,7 +10,7 @@
 //! components down; this one whether any data could.
 
 use crate::filter::{InputOf, KalmanFilter};
-use crate::model::{NamedVector, Observation, Transform};
+use crate::model::{NamedVector, Observation, Observed, Transform};
 use nalgebra::{DMatrix, SVector};
 use rand::rngs::StdRng;
 use rand_distr::{Distribution, StandardNormal};
@@ -114,6 +114,7 @@ pub fn identifiability<
     const ND: usize,
 >(
     ekf: &K,
+    _observation: Observed<O, NZ, ND>,
     mut input: impl FnMut(&mut StdRng) -> InputOf<K, NX, NU, NP, M, N>,
     mut data: impl FnMut(&mut StdRng) -> O::Data,
     steps: usize,

@@ -35,7 +35,7 @@ pub fn run(out: &str) -> Result<estimator_replay::Report, Box<dyn std::error::Er
     })?;
     let report = estimator_replay::Replay::new(ekf)
         .inputs(format!("{data}/inputs.csv.gz"))?
-        .observation::<Gps, _, _>(format!("{data}/gps.csv.gz"))?
+        .observation(Gps::observed(), format!("{data}/gps.csv.gz"))?
         .gate(0.999)
         .snapshots(0.5)
         .run_to(out)?;
