@@ -118,7 +118,7 @@ where
 
 /// Observation `O` as a value: what a call that must be told which observation to use takes, so
 /// that its sizes are inferred (`model!` gives each observation one, `Gps::observed()`), as in
-/// `Replay::observe(Gps::observed(), path)` or `identifiability(&filter, Gps::observed(), ..)`.
+/// `Replay::observation(Gps::observed(), path)` or `identifiability(&filter, Gps::observed(), ..)`.
 pub struct Observed<O, const NZ: usize, const ND: usize>(core::marker::PhantomData<fn() -> O>);
 
 impl<O, const NZ: usize, const ND: usize> Observed<O, NZ, ND> {

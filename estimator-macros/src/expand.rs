@@ -481,7 +481,7 @@ fn expand_observation(model: &Model, ir: &ObservationIr, obs: &crate::ast::Obser
 
         impl #name {
             /// This observation as a value, for the calls that must be told which observation to
-            /// use (the replay's `observe`, `identifiability`): its sizes are inferred from it.
+            /// use (the replay's `observation`, `identifiability`): its sizes are inferred from it.
             pub const fn observed() -> #rt::Observed<#name, #nz, #nd> {
                 #rt::Observed::new()
             }

@@ -212,7 +212,7 @@ where
     K: KalmanFilter<NX, NU, NP, M, N>,
 {
     let mut ratios = Vec::new();
-    for (t, w) in v.iter().enumerate().filter(|(_, w)| w.abs() > 0.1) {
+    for (t, w) in v.iter().enumerate().filter(|(_, w)| w.abs() > super::NAMED_WEIGHT) {
         match K::CHART.plain_index(t) {
             Some(i) if i >= NX && K::component_transform(i) == Transform::Identity && point[i] != 0.0 => {
                 ratios.push((w / point[i]).abs())

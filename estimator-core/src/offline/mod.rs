@@ -75,11 +75,14 @@ pub enum OfflineError {
     Solver(String),
 }
 
-/// The components of a direction `v` with weight above 0.1, largest first, signed so that the
+/// The weight above which a unit direction's component is named in a verdict.
+pub(crate) const NAMED_WEIGHT: f64 = 0.1;
+
+/// The components of a direction `v` with weight above [`NAMED_WEIGHT`], largest first, signed so that the
 /// largest reads positive: the words of the observability and identifiability reports.
 pub(crate) fn terms<'n>(v: impl IntoIterator<Item = f64>, names: &[&'n str]) -> Vec<(f64, &'n str)> {
     let mut terms: Vec<(f64, &'n str)> =
-        v.into_iter().zip(names).filter(|(w, _)| w.abs() > 0.1).map(|(w, n)| (w, *n)).collect();
+        v.into_iter().zip(names).filter(|(w, _)| w.abs() > NAMED_WEIGHT).map(|(w, n)| (w, *n)).collect();
     terms.sort_by(|a, b| b.0.abs().total_cmp(&a.0.abs()));
     if terms.first().is_some_and(|t| t.0 < 0.0) {
         terms.iter_mut().for_each(|t| t.0 = -t.0);
