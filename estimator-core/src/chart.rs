@@ -152,8 +152,9 @@ impl<const M: usize, const N: usize> Chart<M, N> {
     }
 
     /// E = d (x (+) d) / d d at d = 0, M x N: the identity on plain components, Xi(q) / 2 on a
-    /// rotation's (q (x) Exp(d) = q + Xi(q) d / 2 to first order).
-    #[inline(always)]
+    /// rotation's (q (x) Exp(d) = q + Xi(q) d / 2 to first order). The filters take it through
+    /// [`times_retraction`](Self::times_retraction); the dense matrix is the tests' reference.
+    #[cfg(test)]
     pub(crate) fn retraction<S: KernelScalar>(&self, x: &SVector<S, M>) -> SMatrix<S, M, N> {
         let mut e = SMatrix::<S, M, N>::zeros();
         for (t, slot) in self.slots.iter().enumerate() {
@@ -170,8 +171,9 @@ impl<const M: usize, const N: usize> Chart<M, N> {
 
     /// D = d (normalise(y) (-) normalise(y0)) / d y at y = y0, N x M, for a y0 that a step left
     /// off the unit sphere: the identity on plain components, 2 Xi(n)' / |y0| on a rotation's, with
-    /// n = y0 / |y0| (normalising takes out the radial part, and Xi(n)' n = 0).
-    #[inline(always)]
+    /// n = y0 / |y0| (normalising takes out the radial part, and Xi(n)' n = 0). The filters take
+    /// it through [`lifted`](Self::lifted); the dense matrix is the tests' reference.
+    #[cfg(test)]
     pub(crate) fn lift<S: KernelScalar>(&self, y: &SVector<S, M>) -> SMatrix<S, N, M> {
         let mut d = SMatrix::<S, N, M>::zeros();
         for (t, slot) in self.slots.iter().enumerate() {
@@ -191,14 +193,85 @@ impl<const M: usize, const N: usize> Chart<M, N> {
     /// The covariance reset after an update that moved the mean by d: the error about the new mean
     /// is e' = Log(Exp(-d) Exp(e)), whose derivative at e = d is the right Jacobian of SO(3),
     /// Jr(d) = I - (1 - cos a) / a^2 [d x] + (a - sin a) / a^3 [d x]^2 with a = |d| (Sola's
-    /// I - [d x] / 2 to first order). The identity elsewhere.
-    #[inline(always)]
+    /// I - [d x] / 2 to first order). The identity elsewhere. The filters take it through
+    /// [`reset_covariance`](Self::reset_covariance); the dense matrix is the tests' reference.
+    #[cfg(test)]
     pub(crate) fn reset<S: KernelScalar>(&self, d: &SVector<S, N>) -> SMatrix<S, N, N> {
         let mut g = SMatrix::<S, N, N>::identity();
         for (t, _) in self.rotations() {
             g.fixed_view_mut::<3, 3>(t, t).copy_from(&right_jacobian(&Self::axes(d, t)));
         }
         g
+    }
+}
+
+/// The chart's derivatives applied slot by slot, not as dense products: each is the identity's
+/// on the plain components, so only a rotation's rows or columns take arithmetic (a 3 x 4 or 4 x
+/// 3 block, against the whole M x N matrix).
+impl<const M: usize, const N: usize> Chart<M, N> {
+    /// a E, with E the [`retraction`](Self::retraction) at x: a plain component's column of `a`
+    /// as it is, a rotation's four columns times Xi(q) / 2.
+    #[inline(always)]
+    pub(crate) fn times_retraction<S: KernelScalar, const R: usize>(
+        &self,
+        a: &SMatrix<S, R, M>,
+        x: &SVector<S, M>,
+    ) -> SMatrix<S, R, N> {
+        let mut out = SMatrix::<S, R, N>::zeros();
+        for (t, slot) in self.slots.iter().enumerate() {
+            match *slot {
+                Slot::Plain { index, .. } => out.set_column(t, &a.column(index)),
+                Slot::Rotation { start, axis: 0 } => {
+                    let half = xi(&Self::quaternion(x, start)) * S::from(0.5);
+                    out.fixed_columns_mut::<3>(t).copy_from(&(a.fixed_columns::<4>(start) * half));
+                }
+                Slot::Rotation { .. } => {}
+            }
+        }
+        out
+    }
+
+    /// D a, with D the [`lift`](Self::lift) at y: a plain component's row of `a` as it is, a
+    /// rotation's three rows 2 Xi(n)' / |y| times its four.
+    #[inline(always)]
+    pub(crate) fn lifted<S: KernelScalar, const C: usize>(
+        &self,
+        y: &SVector<S, M>,
+        a: &SMatrix<S, M, C>,
+    ) -> SMatrix<S, N, C> {
+        let mut out = SMatrix::<S, N, C>::zeros();
+        for (t, slot) in self.slots.iter().enumerate() {
+            match *slot {
+                Slot::Plain { index, .. } => out.set_row(t, &a.row(index)),
+                Slot::Rotation { start, axis: 0 } => {
+                    let q = Self::quaternion(y, start);
+                    let norm = q.norm();
+                    let block = xi(&(q / norm)).transpose() * (S::from(2.0) / norm);
+                    out.fixed_rows_mut::<3>(t).copy_from(&(block * a.fixed_rows::<4>(start)));
+                }
+                Slot::Rotation { .. } => {}
+            }
+        }
+        out
+    }
+
+    /// G P G' with G the [`reset`](Self::reset) for the correction d: each rotation's three rows,
+    /// then its three columns, turned by Jr(d); symmetrised.
+    #[inline(always)]
+    pub(crate) fn reset_covariance<S: KernelScalar>(
+        &self,
+        d: &SVector<S, N>,
+        p: &SMatrix<S, N, N>,
+    ) -> SMatrix<S, N, N> {
+        let mut out = *p;
+        for (t, _) in self.rotations() {
+            let jr = right_jacobian(&Self::axes(d, t));
+            let rows = jr * out.fixed_rows::<3>(t);
+            out.fixed_rows_mut::<3>(t).copy_from(&rows);
+            let columns = out.fixed_columns::<3>(t) * jr.transpose();
+            out.fixed_columns_mut::<3>(t).copy_from(&columns);
+        }
+        crate::covariance::symmetrise(&out)
     }
 }
 
@@ -312,6 +385,37 @@ mod tests {
                 let fd = (CHART.boxminus(&(y0 + step), &y0) - CHART.boxminus(&(y0 - step), &y0)) / (2.0 * h);
                 assert!((fd - d.column(j)).norm() < 1e-9, "D column {j}");
             }
+        }
+    }
+
+    /// The slot-by-slot products equal the dense ones to rounding, on a mean with a plain
+    /// component before, between and after two rotations.
+    #[test]
+    fn block_products_equal_the_dense_ones() {
+        const CHART: Chart<11, 9> = Chart::new(&[1, 6], &[false; 11]);
+        let mut seed = 21;
+        for _ in 0..50 {
+            let (q, r) = (unit(&mut seed), unit(&mut seed));
+            let mut x = SVector::<f64, 11>::from_fn(|_, _| random(&mut seed));
+            x.fixed_rows_mut::<4>(1).copy_from(&q);
+            x.fixed_rows_mut::<4>(6).copy_from(&r);
+            let a = SMatrix::<f64, 11, 11>::from_fn(|_, _| random(&mut seed));
+            let d = SVector::<f64, 9>::from_fn(|_, _| random(&mut seed));
+            let p = {
+                let b = SMatrix::<f64, 9, 9>::from_fn(|_, _| random(&mut seed));
+                b * b.transpose()
+            };
+            let y = x * 1.3;
+            let close = |a: &[f64], b: &[f64]| a.iter().zip(b).all(|(u, v)| (u - v).abs() <= 1e-14 * (1.0 + v.abs()));
+            let (e, lift, g) = (CHART.retraction(&x), CHART.lift(&y), CHART.reset(&d));
+            assert!(close(CHART.times_retraction(&a, &x).as_slice(), (a * e).as_slice()), "a E");
+            assert!(close(CHART.lifted(&y, &a).as_slice(), (lift * a).as_slice()), "D a");
+            let reset = CHART.reset_covariance(&d, &p);
+            assert!(
+                close(reset.as_slice(), crate::covariance::symmetrise(&(g * p * g.transpose())).as_slice()),
+                "G P G'"
+            );
+            assert_eq!(reset, reset.transpose());
         }
     }
 }

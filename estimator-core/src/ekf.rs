@@ -23,7 +23,7 @@
 
 use crate::angle::wrap_angles;
 use crate::chart::{Chart, Slot};
-use crate::covariance::{self, symmetrise};
+use crate::covariance;
 use crate::error::EstimatorError;
 pub use crate::filter::Init;
 pub use crate::kernel::Innovation;
@@ -352,11 +352,10 @@ where
         let l = self.mean_jacobians::<M>(u, dt, with_input);
         // A quaternion the step sent to zero or beyond f64 has no direction: normalising and
         // lifting it give NaN, and the predict refuses the step.
-        let lift = Self::CHART.lift(&l.value);
         ProcessJacobians {
             mean: Self::CHART.normalise(&l.value),
-            state: lift * l.state * Self::CHART.retraction(&self.x),
-            input: lift * l.input,
+            state: Self::CHART.lifted(&l.value, &Self::CHART.times_retraction(&l.state, &self.x)),
+            input: Self::CHART.lifted(&l.value, &l.input),
         }
     }
 
@@ -551,7 +550,7 @@ where
             return self.mean_observation_jacobian::<O, NZ, ND, N>(&d);
         }
         let (h, hm) = self.mean_observation_jacobian::<O, NZ, ND, M>(&d);
-        (h, hm * Self::CHART.retraction(&self.x))
+        (h, Self::CHART.times_retraction(&hm, &self.x))
     }
 
     /// The prediction: X = f(X, u) with every quaternion normalised and angles wrapped,
@@ -682,8 +681,7 @@ where
             self.commit("update", x, p)?;
         } else {
             let x = Self::CHART.boxplus(&self.x, &dx);
-            let g = Self::CHART.reset(&dx);
-            let p = symmetrise(&(g * p * g.transpose()));
+            let p = Self::CHART.reset_covariance(&dx, &p);
             self.commit("update", x, p)?;
         }
         self.trust_cuts += u64::from(cut);
