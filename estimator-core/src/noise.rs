@@ -190,14 +190,13 @@ impl<const N: usize, const NU: usize, S: KernelScalar> StepNoise<N, NU, S> {
 /// The density noise of one step of `step`'s kind added to P: the inputs' S / dt through Ju, if
 /// given, then the walk sigma_k^2 dt of each component with a nonzero sigma, if given. For a
 /// model declared with its dynamics (`StepKind::Euler`, `StepKind::Flow`) both are integrated
-/// exactly over the step ([`integrated_noise`]): the covariance that white noise builds up within
-/// the step through every link it feeds (a gyro's noise into the heading, and the heading into the
-/// position), so that slicing a step finer leaves P where it was. For a discrete map
-/// (`StepKind::Map`), whose motion within the step is not declared, and for a step too long for
-/// the series to be summed (it returns false then), to first order: the walk with the one link it
-/// feeds, the input as Ju S Ju' / dt. The filter and the batch likelihood (in dual numbers) both
-/// take their noise from here.
-#[inline(always)]
+/// exactly over the step ([`add_density_walk`], [`add_density_input`]): the covariance that white
+/// noise builds up within the step through every link it feeds (a gyro's noise into the heading,
+/// and the heading into the position), so that slicing a step finer leaves P where it was. For a
+/// discrete map (`StepKind::Map`), whose motion within the step is not declared, and for a step
+/// too long for the series to be summed (it returns false then), to first order: the walk with
+/// the one link it feeds, the input as Ju S Ju' / dt. The filter and the batch likelihood (in
+/// dual numbers) both take their noise from here.
 pub(crate) fn add_density_noise<T: RealField + Copy, const N: usize, const NU: usize>(
     p: &mut SMatrix<T, N, N>,
     j: &SMatrix<T, N, N>,
@@ -208,12 +207,19 @@ pub(crate) fn add_density_noise<T: RealField + Copy, const N: usize, const NU: u
 ) -> bool {
     let mut summed = true;
     if step != StepKind::Map && (input.is_some() || walks(walk).next().is_some()) {
-        let (built, exact) = integrated_noise(j, input, walk, moving, step);
-        if exact {
-            *p += built;
+        // M = J - I (zero in the still rows), and what the series build up, added to P once.
+        let m = j - SMatrix::<T, N, N>::identity();
+        let mut built = SMatrix::<T, N, N>::zeros();
+        if let Some((ju, s)) = input {
+            summed &= add_density_input(&mut built, &m, ju, s, step);
+        }
+        for (k, q) in walks(walk) {
+            summed &= add_density_walk(&mut built, &m, k, q, step);
+        }
+        if summed {
+            add_symmetric(p, &built);
             return true;
         }
-        summed = false;
     }
     if let Some((ju, s)) = input {
         crate::covariance::add_input_noise(p, ju, s, moving);
@@ -232,127 +238,216 @@ fn walks<T: RealField + Copy, const N: usize>(
         .flat_map(|(sigma, dt)| (0..N).filter(|&k| !sigma[k].is_zero()).map(move |k| (k, sigma[k] * sigma[k] * dt)))
 }
 
-/// The most terms the noise's series take. The integral's series (`integrated_noise`) always
-/// converges, its n-th term about |2A|^n / (n + 1)!; where the noise feeds a chain of integrators
-/// (M nilpotent) it ends by itself and is exact. The logarithm a flow needs converges for |M| < 1
-/// only, as |M|^n / n: its truncation is about 1e-15 at |M| = 0.1 (a step a tenth of the model's
-/// time constant), 1e-6 at 0.56 (measured against Van Loan's construction); the tolerance below
-/// stops both at nine digits first.
-pub const CHAIN_TERMS: usize = 40;
+/// The most powers of M = J - I the exact discretisation takes. Where the noise feeds a chain of
+/// integrators (M nilpotent) the series ends by itself and is exact. Otherwise its truncation
+/// error is about |M|^13 / 13! of the noise for an Euler step, and for a flow (RK4), whose series
+/// is that of J^tau, about |M|^13 / 100: 1e-15 at |M| = 0.1 (a step a tenth of the model's time
+/// constant), 1e-7 at 0.56, 3e-4 at 1.45 (measured against Van Loan's construction); the tolerance
+/// below stops it at nine digits first.
+pub const CHAIN_TERMS: usize = 12;
 
-/// A term of a series is negligible below this fraction of the largest earlier one, entry by
-/// entry: nine digits, far finer than any noise density is known, and the series' cost on an
-/// ordinary step (|M| about 0.005 at 200 Hz: four terms).
+/// c_jk = the integral over tau in [0, 1] of C(tau, j) C(tau, k), with C(tau, k) = tau (tau - 1)
+/// ... (tau - k + 1) / k! the binomial coefficient of the fractional power (I + M)^tau = sum_k
+/// C(tau, k) M^k. Exact rationals (1, 1/2, -1/12, 1/24, ...; 1/3, -1/24, ...), computed once.
+#[rustfmt::skip]
+const CHAIN: [[f64; CHAIN_TERMS + 1]; CHAIN_TERMS + 1] = [
+    [1.0, 0.5, -0.08333333333333333, 0.041666666666666664, -0.02638888888888889, 0.01875, -0.014269179894179895, 0.01136739417989418, -0.00935653659611993, 0.00789255401234568, -0.006785849984634707, 0.005924056412337663, -0.005236693257950285],
+    [0.5, 0.3333333333333333, -0.041666666666666664, 0.019444444444444445, -0.011805555555555555, 0.008134920634920636, -0.006043320105820106, 0.004719466490299824, -0.0038193066578483246, 0.0031744862647640425, -0.0026938793106327827, 0.002324301440310865, -0.002032839803853982],
+    [-0.08333333333333333, -0.041666666666666664, 0.008333333333333333, -0.004166666666666667, 0.002628968253968254, -0.0018601190476190475, 0.0014098324514991182, -0.0011188271604938272, 0.0009176148889690557, -0.0007714514941077441, 0.0006612010238622342, -0.000575531621569568, 0.0005073427243764201],
+    [0.041666666666666664, 0.019444444444444445, -0.004166666666666667, 0.0021164021164021165, -0.00134755291005291, 0.0009595458553791887, -0.0007308201058201058, 0.0005822611030944365, -0.0004791247043851211, 0.00040394992662271103, -0.00034707988212245817, 0.00030277603279697633, -0.0002674317893687072],
+    [-0.02638888888888889, -0.011805555555555555, 0.002628968253968254, -0.00134755291005291, 0.0008625440917107584, -0.0006164572310405643, 0.00047084185105018437, -0.0003759883056758057, 0.00030998145441969846, -0.00026177481537207893, 0.00022524429647738318, -0.00019674330251216894, 0.00017397598865424952],
+    [0.01875, 0.008134920634920636, -0.0018601190476190475, 0.0009595458553791887, -0.0006164572310405643, 0.0004417187750521084, -0.0003380468875260542, 0.00027037734366603414, -0.0002232095041339833, 0.00018871377758268741, -0.00016254210975391185, 0.00014210174925316233, -0.0001257583282971527],
+    [-0.014269179894179895, -0.006043320105820106, 0.0014098324514991182, -0.0007308201058201058, 0.00047084185105018437, -0.0003380468875260542, 0.0002590990863560308, -0.000207486890956633, 0.00017146591430703946, -0.00014509433120139483, 0.00012506811550253773, -0.00010941490734114309, 9.689023371082905e-05],
+    [0.01136739417989418, 0.004719466490299824, -0.0011188271604938272, 0.0005822611030944365, -0.0003759883056758057, 0.00027037734366603414, -0.000207486890956633, 0.00016632006049995468, -0.00013755959317121065, 0.00011648545163159897, -0.00010047021696320328, 8.794403826060475e-05, -7.791564940828058e-05],
+    [-0.00935653659611993, -0.0038193066578483246, 0.0009176148889690557, -0.0004791247043851211, 0.00030998145441969846, -0.0002232095041339833, 0.00017146591430703946, -0.00013755959317121065, 0.00011385118393914751, -9.646640829610437e-05, 8.32467212471303e-05, -7.29014549821185e-05, 6.461510692168554e-05],
+    [0.00789255401234568, 0.0031744862647640425, -0.0007714514941077441, 0.00040394992662271103, -0.00026177481537207893, 0.00018871377758268741, -0.00014509433120139483, 0.00011648545163159897, -9.646640829610437e-05, 8.177786713057763e-05, -7.060250692322699e-05, 6.185299090154122e-05, -5.484191050860751e-05],
+    [-0.006785849984634707, -0.0026938793106327827, 0.0006612010238622342, -0.00034707988212245817, 0.00022524429647738318, -0.00016254210975391185, 0.00012506811550253773, -0.00010047021696320328, 8.32467212471303e-05, -7.060250692322699e-05, 6.0978039299372646e-05, -5.3439694430020765e-05, 4.739695427616008e-05],
+    [0.005924056412337663, 0.002324301440310865, -0.000575531621569568, 0.00030277603279697633, -0.00019674330251216894, 0.00014210174925316233, -0.00010941490734114309, 8.794403826060475e-05, -7.29014549821185e-05, 6.185299090154122e-05, -5.3439694430020765e-05, 4.684761426217274e-05, -4.156170367187731e-05],
+    [-0.005236693257950285, -0.002032839803853982, 0.0005073427243764201, -0.0002674317893687072, 0.00017397598865424952, -0.0001257583282971527, 9.689023371082905e-05, -7.791564940828058e-05, 6.461510692168554e-05, -5.484191050860751e-05, 4.739695427616008e-05, -4.156170367187731e-05, 3.688131298873589e-05],
+];
+
+/// c_jk = the integral over tau in [0, 1] of tau^(j + k) / (j! k!) = 1 / ((j + k + 1) j! k!):
+/// the same integral for an Euler step, whose state moves by exp(tau M) = sum_k tau^k M^k / k!.
+const EXP_CHAIN: [[f64; CHAIN_TERMS + 1]; CHAIN_TERMS + 1] = {
+    let mut c = [[0.0; CHAIN_TERMS + 1]; CHAIN_TERMS + 1];
+    let mut factorial = [1.0; CHAIN_TERMS + 1];
+    let mut n = 1;
+    while n <= CHAIN_TERMS {
+        factorial[n] = factorial[n - 1] * n as f64;
+        n += 1;
+    }
+    let mut a = 0;
+    while a <= CHAIN_TERMS {
+        let mut b = 0;
+        while b <= CHAIN_TERMS {
+            c[a][b] = 1.0 / ((a + b + 1) as f64 * factorial[a] * factorial[b]);
+            b += 1;
+        }
+        a += 1;
+    }
+    c
+};
+
+/// The coefficients of the step's kind.
+const fn chain(step: StepKind) -> &'static [[f64; CHAIN_TERMS + 1]; CHAIN_TERMS + 1] {
+    match step {
+        StepKind::Flow => &CHAIN,
+        // A map never reaches the series (`add_density_noise` takes its first-order form).
+        StepKind::Euler | StepKind::Map => &EXP_CHAIN,
+    }
+}
+
+/// A term of the series is negligible below this fraction of the largest earlier one, component
+/// by component: nine digits, far finer than any noise density is known, and the series' cost on
+/// an ordinary step (|M| about 0.005 at 200 Hz: four terms, where the earlier form took two).
 const CHAIN_TOLERANCE: f64 = 1e-9;
 
-/// Where every term is kept, the series counts as summed if its last term is below this fraction
-/// of the largest earlier one: the truncation then stays about as small.
+/// The vectors v_j = M^j g, j = 0, 1, ..., for M = J - I (zero in the rows the step leaves still):
+/// until
+/// one is exactly zero, or every component of it, weighted by its term's coefficient, is below
+/// `CHAIN_TOLERANCE` of that component's largest weighted earlier value (so the test does not mix units),
+/// or `CHAIN_TERMS`. Returns how many, and whether the series counts as summed.
+fn krylov<T: RealField + Copy, const N: usize>(
+    m: &SMatrix<T, N, N>,
+    g: SVector<T, N>,
+    step: StepKind,
+    v: &mut [SVector<T, N>; CHAIN_TERMS + 1],
+) -> (usize, bool) {
+    // Each term weighted by its coefficient c_n0 (1 / (n + 1)! for an Euler step), component by
+    // component, against the largest weighted term so far.
+    let weight = |n: usize| nalgebra::convert::<f64, T>(chain(step)[n][0].abs());
+    let mut largest = g.map(|x| x.abs());
+    v[0] = g;
+    let negligible = |w: T, x: &SVector<T, N>, largest: &SVector<T, N>, tolerance: T| {
+        x.iter().zip(largest.iter()).all(|(x, l)| x.abs() * w <= tolerance * *l)
+    };
+    let tolerance = nalgebra::convert::<f64, T>(CHAIN_TOLERANCE);
+    for n in 1..=CHAIN_TERMS {
+        let next = m * v[n - 1];
+        let w = weight(n);
+        if negligible(w, &next, &largest, tolerance) {
+            return (n, true);
+        }
+        largest.zip_apply(&next, |l, x| *l = l.max(x.abs() * w));
+        v[n] = next;
+    }
+    // Every term kept: summed where the last one is below `SUMMED`, not where the series
+    // converges too slowly or diverges (|M| near or beyond 1: a step as long as the model's
+    // time constants).
+    let last = negligible(weight(CHAIN_TERMS), &v[CHAIN_TERMS], &largest, nalgebra::convert::<f64, T>(SUMMED));
+    (CHAIN_TERMS + 1, last)
+}
+
+/// Where every term is kept, the series counts as summed if its last weighted term is below this
+/// fraction of the largest: the truncation then stays about as small.
 const SUMMED: f64 = 1e-3;
 
-/// Q = the integral over the step of Phi(tau) Qc Phi(tau)', with Phi(tau) the transition of the
-/// linearisation held over a fraction tau of the step and Qc the noise entering over it (each walk
-/// q_k e_k e_k', each input G_i (S_i / dt) G_i'): J^tau for a flow (RK4), exp(tau M) for an Euler
-/// step, with M = J - I (zero in the rows the step leaves still). Written Phi(tau) = exp(tau A)
-/// (A = M for Euler, log(I + M) for a flow), so that Phi X Phi' = exp(tau L)(X) with
-/// L(X) = A X + X A', and the integral is sum_n L^n(Qc) / (n + 1)!: one product A X a term for all
-/// the sources at once. A flow's Ju is dt W B with W = sum_k d_k M^k (d = 1, 1/2, -1/12, ...), so
-/// B dt = W^-1 Ju = sum_k (-1)^k M^k Ju / (k + 1), the series of log(I + M) M^-1. With M = 0 it
-/// is the first-order Ju S Ju' / dt + diag(q). Exactly symmetric. Returns false where a series
-/// could not be summed (|M| near or beyond 1: a step as long as the model's time constants).
-/// Generic over the scalar, so that the batch likelihood (in dual numbers of its unknowns)
-/// integrates the noise as the filter does.
-fn integrated_noise<T: RealField + Copy, const N: usize, const NU: usize>(
-    j: &SMatrix<T, N, N>,
-    input: Option<(&SMatrix<T, N, NU>, &SVector<T, NU>)>,
-    walk: Option<(&SVector<T, N>, T)>,
-    moving: &[bool; N],
+/// Adds to S q sum_jk c_jk v_j v_k' = q times the integral over the step of Phi g g' Phi', with
+/// Phi(tau) the linearised step's transition over a fraction tau of it (J^tau for a flow,
+/// exp(tau M) for an Euler step), for the vectors v_j = M^j g of [`krylov`]; both triangles,
+/// exactly symmetric.
+fn add_chain<T: RealField + Copy, const N: usize>(
+    s: &mut SMatrix<T, N, N>,
+    v: &[SVector<T, N>; CHAIN_TERMS + 1],
+    terms: usize,
+    q: T,
     step: StepKind,
-) -> (SMatrix<T, N, N>, bool) {
-    let m = j - SMatrix::<T, N, N>::identity();
-    let mut summed = true;
-    let generator = match step {
-        StepKind::Flow => {
-            // log(I + M) = M - M^2 / 2 + M^3 / 3 - ...: t_n = -t_{n-1} M n / (n + 1) from t_0 = M.
-            let (a, ok) =
-                series(m, |n, t| moving_product(&m, t, moving) * convert::<T>(-(n as f64) / (n as f64 + 1.0)));
-            summed &= ok;
-            a
+) {
+    let table = chain(step);
+    // The short chains of an ordinary step as fixed-size products V C V' (unrolled by nalgebra).
+    macro_rules! fixed {
+        ($k:literal) => {{
+            let vk = SMatrix::<T, N, $k>::from_fn(|i, a| v[a][i]);
+            let ck = SMatrix::<T, $k, $k>::from_fn(|a, b| nalgebra::convert::<f64, T>(table[a][b]) * q);
+            *s += vk * ck * vk.transpose();
+        }};
+    }
+    match terms {
+        1 => s.ger(q, &v[0], &v[0], T::one()),
+        2 => fixed!(2),
+        3 => fixed!(3),
+        4 => fixed!(4),
+        5 => fixed!(5),
+        _ => {
+            // S += sum_a v_a w_a' with w_a = q sum_b c_ab v_b.
+            for a in 0..terms {
+                let mut w = SVector::<T, N>::zeros();
+                for (b, vb) in v.iter().enumerate().take(terms) {
+                    w.axpy(nalgebra::convert::<f64, T>(table[a][b]) * q, vb, T::one());
+                }
+                s.ger(T::one(), &v[a], &w, T::one());
+            }
         }
-        StepKind::Euler | StepKind::Map => m,
-    };
-    let mut qc = SMatrix::<T, N, N>::zeros();
-    if let Some((ju, var_over_dt)) = input {
+    }
+}
+
+/// P += (S + S') / 2: the noise the chains built up. S + S' is exactly symmetric (its two
+/// triangles add the same two numbers), so a symmetric P stays so.
+pub(crate) fn add_symmetric<T: RealField + Copy, const N: usize>(p: &mut SMatrix<T, N, N>, s: &SMatrix<T, N, N>) {
+    *p += (s + s.transpose()) * nalgebra::convert::<f64, T>(0.5);
+}
+
+/// The density walk of component k over a step, q_k = sigma_k^2 dt, integrated exactly with what
+/// it feeds: q_k times the integral of Phi e_k e_k' Phi' over the step, with Phi(tau) the
+/// transition over a fraction tau of the step of the linearisation held over it (J the step's
+/// Jacobian, M = J - I): J^tau for a flow (RK4), by its binomial series in M; exp(tau M) for an
+/// Euler step. Either way q_k sum_jk c_jk (M^j e_k) (M^k e_k)', whose first terms are the earlier
+/// form q_k [e_k e_k' + (m e_k' + e_k m') / 2 + m m' / 3] (m = M e_k), exact when the walk feeds
+/// one integrator; the rest carry it on down a chain (a bias into a heading into a position).
+/// Generic over the scalar, so that the batch likelihood (in dual numbers of its unknowns)
+/// integrates the walk as the filter does.
+pub(crate) fn add_density_walk<T: RealField + Copy, const N: usize>(
+    s: &mut SMatrix<T, N, N>,
+    m: &SMatrix<T, N, N>,
+    k: usize,
+    qk: T,
+    step: StepKind,
+) -> bool {
+    let mut v = [SVector::<T, N>::zeros(); CHAIN_TERMS + 1];
+    let mut e = SVector::<T, N>::zeros();
+    e[k] = T::one();
+    let (terms, summed) = krylov(m, e, step, &mut v);
+    add_chain(s, &v, terms, qk, step);
+    summed
+}
+
+/// White noise of density S (variance per input, per second) on the inputs, integrated exactly
+/// over the step: the integral of Phi B S B' Phi' with B the continuous input map; per input i,
+/// S_i / dt sum_jk c_jk (M^j g_i) (M^k g_i)' with g_i = B_i dt (`var_over_dt` is S / dt). An Euler
+/// step's Ju is dt B. A flow's is the integral of Phi B, dt W B with W = sum_k d_k M^k (d = 1,
+/// 1/2, -1/12, ...), so B dt = W^-1 Ju = sum_k (-1)^k M^k Ju / (k + 1), the series of
+/// log(I + M) M^-1. With M = 0 it is the earlier Ju S Ju' / dt. Generic over the scalar, as the
+/// walk is.
+pub(crate) fn add_density_input<T: RealField + Copy, const N: usize, const NU: usize>(
+    s: &mut SMatrix<T, N, N>,
+    m: &SMatrix<T, N, N>,
+    ju: &SMatrix<T, N, NU>,
+    var_over_dt: &SVector<T, NU>,
+    step: StepKind,
+) -> bool {
+    let mut v = [SVector::<T, N>::zeros(); CHAIN_TERMS + 1];
+    let mut summed = true;
+    for i in (0..NU).filter(|&i| !var_over_dt[i].is_zero()) {
         let g = match step {
-            // A flow's B dt: t_n = -M t_{n-1} n / (n + 1) from t_0 = Ju.
+            // An Euler step's Ju is dt B itself.
+            StepKind::Euler | StepKind::Map => ju.column(i).into_owned(),
+            // A flow's is W dt B: g = W^-1 Ju_i, from the powers of M.
             StepKind::Flow => {
-                let (g, ok) =
-                    series(*ju, |n, t| moving_product(&m, t, moving) * convert::<T>(-(n as f64) / (n as f64 + 1.0)));
-                summed &= ok;
+                let (terms, inverted) = krylov(m, ju.column(i).into_owned(), StepKind::Flow, &mut v);
+                summed &= inverted;
+                let mut g = SVector::<T, N>::zeros();
+                for (n, vn) in v.iter().enumerate().take(terms) {
+                    let d = nalgebra::convert::<f64, T>(if n % 2 == 0 { 1.0 } else { -1.0 } / (n as f64 + 1.0));
+                    g += vn * d;
+                }
                 g
             }
-            // An Euler step's Ju is dt B itself.
-            StepKind::Euler | StepKind::Map => *ju,
         };
-        for i in (0..NU).filter(|&i| !var_over_dt[i].is_zero()) {
-            qc.ger(var_over_dt[i], &g.column(i), &g.column(i), T::one());
-        }
+        let (terms, chained) = krylov(m, g, step, &mut v);
+        summed &= chained;
+        add_chain(s, &v, terms, var_over_dt[i], step);
     }
-    for (k, q) in walks(walk) {
-        qc[(k, k)] += q;
-    }
-    // t_n = L(t_{n-1}) / (n + 1) = L^n(Qc) / (n + 1)!, each exactly symmetric.
-    let (q, ok) = series(qc, |n, t| {
-        let y = moving_product(&generator, t, moving);
-        (y + y.transpose()) * convert::<T>(1.0 / (n as f64 + 1.0))
-    });
-    (q, summed && ok)
-}
-
-/// a x where a is zero outside the `moving` rows: those rows only.
-#[inline(always)]
-fn moving_product<T: RealField + Copy, const N: usize, const C: usize>(
-    a: &SMatrix<T, N, N>,
-    x: &SMatrix<T, N, C>,
-    moving: &[bool; N],
-) -> SMatrix<T, N, C> {
-    let mut out = SMatrix::<T, N, C>::zeros();
-    for i in (0..N).filter(|&i| moving[i]) {
-        for c in 0..C {
-            out[(i, c)] = a.row(i).tr_dot(&x.column(c));
-        }
-    }
-    out
-}
-
-fn convert<T: RealField + Copy>(v: f64) -> T {
-    nalgebra::convert::<f64, T>(v)
-}
-
-/// t_0 + t_1 + ... with t_n = next(n, t_{n-1}): until a term is exactly zero, or every entry of it
-/// is below `CHAIN_TOLERANCE` of that entry's largest earlier term (so that the test does not mix
-/// units), or `CHAIN_TERMS` terms. Returns the sum and whether it counts as summed: where every
-/// term was kept, whether the last one is below `SUMMED` of the largest earlier.
-#[inline(always)]
-fn series<T: RealField + Copy, const R: usize, const C: usize>(
-    t0: SMatrix<T, R, C>,
-    mut next: impl FnMut(usize, &SMatrix<T, R, C>) -> SMatrix<T, R, C>,
-) -> (SMatrix<T, R, C>, bool) {
-    let below = |t: &SMatrix<T, R, C>, largest: &SMatrix<T, R, C>, tolerance: f64| {
-        let tolerance = convert::<T>(tolerance);
-        t.iter().zip(largest.iter()).all(|(x, l)| x.abs() <= tolerance * *l)
-    };
-    let mut largest = t0.abs();
-    let (mut sum, mut term) = (t0, t0);
-    for n in 1..CHAIN_TERMS {
-        term = next(n, &term);
-        if below(&term, &largest, CHAIN_TOLERANCE) {
-            return (sum, true);
-        }
-        largest.zip_apply(&term, |l, x| *l = l.max(x.abs()));
-        sum += term;
-    }
-    let summed = below(&term, &largest, SUMMED);
-    (sum, summed)
+    summed
 }
 
 impl<const N: usize, const NU: usize, S: KernelScalar> StepNoise<N, NU, S> {
@@ -493,19 +588,6 @@ mod tests {
         }
     }
 
-    /// The noise of one walk or one input alone, through `add_density_noise` with every row moving.
-    fn exact<const NU: usize>(
-        j: &Matrix4<f64>,
-        input: Option<(&SMatrix<f64, 4, NU>, &SVector<f64, NU>)>,
-        walk: Option<(&Vector4<f64>, f64)>,
-        step: StepKind,
-    ) -> Matrix4<f64> {
-        let mut got = Matrix4::zeros();
-        assert!(add_density_noise(&mut got, j, input, walk, &[true; 4], step), "summed");
-        assert_eq!(got, got.transpose(), "exactly symmetric");
-        got
-    }
-
     /// The walk of each component, alone, against Van Loan's Qd, to `bound` of its largest entry,
     /// and the input noise of each input alone; on a chain of integrators exactly (M nilpotent).
     /// The walk of an Euler step too, against Van Loan's for its A = (J - I) / dt.
@@ -514,15 +596,18 @@ mod tests {
         for (name, a, b) in systems() {
             for dt in [0.01, 0.1, 1.0] {
                 for k in 0..4 {
-                    let mut sigma = Vector4::zeros();
-                    sigma[k] = 0.3f64.sqrt();
-                    let e = sigma / sigma[k];
+                    let mut e = Vector4::zeros();
+                    e[k] = 1.0;
                     let (phi, _, want) = van_loan(&a, &b, &(e * e.transpose() * 0.3), dt);
-                    let got = exact::<1>(&phi, None, Some((&sigma, dt)), StepKind::Flow);
+                    let mut got = Matrix4::zeros();
+                    add_density_walk(&mut got, &(phi - Matrix4::identity()), k, 0.3 * dt, StepKind::Flow);
+                    let got = (got + got.transpose()) * 0.5;
                     let err = (got - want).abs().max() / want.abs().max();
                     let bound = bound((phi - Matrix4::identity()).norm());
                     assert!(err < bound, "{name}, dt {dt}, walk of {k}: {err:e}\n{got}\n{want}");
-                    let got = exact::<1>(&(Matrix4::identity() + a * dt), None, Some((&sigma, dt)), StepKind::Euler);
+                    let mut got = Matrix4::zeros();
+                    add_density_walk(&mut got, &(a * dt), k, 0.3 * dt, StepKind::Euler);
+                    let got = (got + got.transpose()) * 0.5;
                     let err = (got - want).abs().max() / want.abs().max();
                     assert!(err < 1e-7, "{name}, dt {dt}, walk of {k}, Euler: {err:e}");
                     // The earlier form (two powers of M) misses what the chain carries further.
@@ -538,78 +623,55 @@ mod tests {
                 for i in 0..2 {
                     let s = if i == 0 { Vector2::new(0.2, 0.0) } else { Vector2::new(0.0, 0.5) };
                     let (phi, ju, want) = van_loan(&a, &b, &(b * Matrix2::from_diagonal(&s) * b.transpose()), dt);
-                    let got = exact(&phi, Some((&ju, &(s / dt))), None, StepKind::Flow);
+                    let mut got = Matrix4::zeros();
+                    add_density_input(&mut got, &(phi - Matrix4::identity()), &ju, &(s / dt), StepKind::Flow);
+                    let got = (got + got.transpose()) * 0.5;
                     let err = (got - want).abs().max() / want.abs().max();
                     let bound = bound((phi - Matrix4::identity()).norm());
                     assert!(err < bound, "{name}, dt {dt}, input {i}: {err:e}\n{got}\n{want}");
                     // An Euler step of the same system (J = I + A dt, Ju = B dt) integrates the
                     // noise over exp(A s), Van Loan's, to the series' truncation.
-                    let got =
-                        exact(&(Matrix4::identity() + a * dt), Some((&(b * dt), &(s / dt))), None, StepKind::Euler);
+                    let mut got = Matrix4::zeros();
+                    add_density_input(&mut got, &(a * dt), &(b * dt), &(s / dt), StepKind::Euler);
+                    let got = (got + got.transpose()) * 0.5;
                     let err = (got - want).abs().max() / want.abs().max();
                     assert!(err < 1e-7, "{name}, dt {dt}, input {i}, Euler: {err:e}");
                 }
-                // Every source at once is the sum of each alone, to rounding: the sources share
-                // the series, not their terms' stopping.
-                let (phi, ju, _) = van_loan(&a, &b, &Matrix4::zeros(), dt);
-                let (sigma, s) = (Vector4::new(0.1, 0.0, 0.3, 0.2), Vector2::new(0.2, 0.5));
-                let all = exact(&phi, Some((&ju, &(s / dt))), Some((&sigma, dt)), StepKind::Flow);
-                let mut each = exact(&phi, Some((&ju, &(s / dt))), None, StepKind::Flow);
-                for k in [0, 2, 3] {
-                    let mut alone = Vector4::zeros();
-                    alone[k] = sigma[k];
-                    each += exact::<1>(&phi, None, Some((&alone, dt)), StepKind::Flow);
-                }
-                let err = (all - each).abs().max() / all.abs().max();
-                assert!(err < bound((phi - Matrix4::identity()).norm()), "{name}, dt {dt}: {err:e}");
             }
         }
     }
 
-    /// Where the series stops, counted on t_n = eps t_{n-1} from t_0 = 1: at eps = 0.01, t_4 = 1e-8
-    /// is above the tolerance 1e-9 and t_5 below, so five terms are kept; at 0.9 it never stops
-    /// (CHAIN_TERMS), and is not summed; at 0.7 it never stops either, but its last term,
-    /// 0.7^39 = 9e-7, is below 1e-3 and it counts as summed; an exact zero ends it at once. Entry
-    /// by entry: a term that is new in an entry (zero before) is never negligible there.
+    /// Where the series stops: on M = eps I with g = e_1, v_n = eps^n e_1 against the tolerance
+    /// 1e-9 / |c_n0| (Flow: 1/2, 1/12, 1/24, 19/720; Euler: 1 / n!). At eps = 0.01, v_3 = 1e-6 is
+    /// above both kinds' tolerances and v_4 = 1e-8 below (Flow 3.8e-8, Euler 2.4e-8), so four
+    /// vectors are kept; at 0.9 (a flow) or 10 (Euler, whose weights fall as 1 / (n + 1)!) it never stops,
+    /// 13; on a chain of two integrators it ends at the
+    /// exact zero, 3; on M = 0 at once, 1.
     #[test]
     fn the_series_stops_where_its_terms_are_negligible() {
-        let run = |t0: SMatrix<f64, 1, 2>, eps: f64| {
-            let mut terms = 1;
-            let (sum, summed) = series(t0, |_, t| {
-                terms += 1;
-                t * eps
-            });
-            (sum, summed, terms)
-        };
-        let one = SMatrix::<f64, 1, 2>::new(1.0, 0.0);
-        let (sum, summed, terms) = run(one, 0.01);
-        assert_eq!((summed, terms), (true, 6), "five kept, the sixth below");
-        assert!((sum[0] - (1.0 + 0.01 + 1e-4 + 1e-6 + 1e-8)).abs() < 1e-18);
-        assert_eq!((run(one, 0.9).1, run(one, 0.9).2), (false, CHAIN_TERMS));
-        assert_eq!((run(one, 0.7).1, run(one, 0.7).2), (true, CHAIN_TERMS));
-        assert_eq!((run(one, 0.0).1, run(one, 0.0).2), (true, 2));
-        // The second entry is zero in t_0 and 1 from t_1 on (a link the first term does not
-        // show): the series goes on while it grows, 1, 2, 3, ... up to CHAIN_TERMS.
-        let mut count = 0;
-        let (sum, summed) = series(one, |_, t| {
-            count += 1;
-            SMatrix::<f64, 1, 2>::new(t[0] * 1e-12, 1.0)
-        });
-        assert!(!summed && count == CHAIN_TERMS - 1, "{count}");
-        assert_eq!(sum[1], (CHAIN_TERMS - 1) as f64);
+        let e1 = Vector4::new(1.0, 0.0, 0.0, 0.0);
+        let mut v = [Vector4::zeros(); CHAIN_TERMS + 1];
+        for step in [StepKind::Flow, StepKind::Euler] {
+            assert_eq!(krylov(&(Matrix4::identity() * 0.01), e1, step, &mut v), (4, true), "{step:?}");
+            assert!((v[3] - e1 * 1e-6).norm() < 1e-20);
+            let never = if step == StepKind::Flow { 0.9 } else { 10.0 };
+            assert_eq!(krylov(&(Matrix4::identity() * never), e1, step, &mut v), (CHAIN_TERMS + 1, false), "{step:?}");
+            let chain = Matrix4::new(0.0, 0.3, 0.0, 0.0, 0.0, 0.0, 0.2, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+            assert_eq!(krylov(&chain, Vector4::new(0.0, 0.0, 1.0, 0.0), step, &mut v), (3, true), "{step:?}");
+            assert_eq!(krylov(&Matrix4::zeros(), e1, step, &mut v), (1, true), "{step:?}");
+        }
     }
 
-    /// A step the series cannot sum (M = 1.5 I, beyond the logarithm's radius; M = 10 I for
-    /// Euler, whose terms grow as 20^n / (n + 1)! for longer than the series is kept): the noise is
+    /// A step the series cannot sum (M = 1.5 I, beyond the binomial series' radius): the noise is
     /// the first-order form exactly, and the call says so; a short step of the same system is
-    /// summed.
+    /// summed. Every term kept but a last one below 1e-3 still counts as summed (M = 0.7 I).
     #[test]
     fn a_step_too_long_for_the_series_takes_the_first_order_form_and_says_so() {
         let moving = [true, true, true, true];
         let ju = Matrix4x2::new(0.1, 0.0, 0.0, 0.2, 0.05, 0.0, 0.0, 0.0);
         let (sigma, s) = (Vector4::new(0.0, 0.0, 0.3, 0.1), Vector2::new(2.0, 3.0));
         for step in [StepKind::Flow, StepKind::Euler] {
-            let j = Matrix4::identity() * if step == StepKind::Flow { 2.5 } else { 31.0 };
+            let j = Matrix4::identity() * if step == StepKind::Flow { 2.5 } else { 11.0 };
             let mut got = Matrix4::zeros();
             assert!(!add_density_noise(&mut got, &j, Some((&ju, &s)), Some((&sigma, 0.5)), &moving, step));
             let mut want = Matrix4::zeros();
@@ -628,6 +690,9 @@ mod tests {
                 step
             ));
         }
+        let mut v = [Vector4::zeros(); CHAIN_TERMS + 1];
+        let e1 = Vector4::new(1.0, 0.0, 0.0, 0.0);
+        assert_eq!(krylov(&(Matrix4::identity() * 0.7), e1, StepKind::Flow, &mut v), (CHAIN_TERMS + 1, true));
         // A discrete map takes the first-order form by design, and that is not a failure.
         let j = Matrix4::identity() * 2.5;
         let mut map = Matrix4::zeros();
@@ -643,6 +708,11 @@ mod tests {
         let m = Matrix4::new(0.0, 0.02, 0.0, 0.0, -0.01, 0.0, 0.03, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
         let short = Matrix4::identity() + m;
         let mut got = Matrix4::zeros();
+        assert!(add_density_noise::<f64, 4, 2>(&mut got, &short, Some((&ju, &s)), None, &moving, StepKind::Flow));
+        let mut exact = Matrix4::zeros();
+        assert!(add_density_input(&mut exact, &m, &ju, &s, StepKind::Flow));
+        assert_eq!(got, (exact + exact.transpose()) * 0.5);
+        let mut got = Matrix4::zeros();
         assert!(add_density_noise::<f64, 4, 2>(&mut got, &short, None, Some((&sigma, 0.5)), &moving, StepKind::Flow));
         let mut first = Matrix4::zeros();
         for k in [2, 3] {
@@ -657,25 +727,6 @@ mod tests {
         assert_eq!(got, want);
         let mut got = Matrix4::zeros();
         assert!(!add_density_noise::<f64, 4, 2>(&mut got, &long, None, Some((&sigma, 0.5)), &moving, StepKind::Flow));
-    }
-
-    /// Rows marked still are never read: the products skip them, so a mask that marks the still
-    /// rows of J gives the dense result, bit for bit.
-    #[test]
-    fn the_still_rows_are_skipped_and_give_the_dense_result() {
-        let m = Matrix4::new(0.0, 0.02, 0.01, 0.0, -0.01, 0.0, 0.03, 0.005, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
-        let ju = Matrix4x2::new(0.1, 0.0, 0.0, 0.2, 0.0, 0.0, 0.0, 0.0);
-        let (sigma, s) = (Vector4::new(0.0, 0.1, 0.3, 0.1), Vector2::new(2.0, 3.0));
-        for step in [StepKind::Flow, StepKind::Euler] {
-            let (mut masked, mut dense) = (Matrix4::zeros(), Matrix4::zeros());
-            let j = Matrix4::identity() + m;
-            let mask = [true, true, false, false];
-            assert!(add_density_noise(&mut masked, &j, Some((&ju, &s)), Some((&sigma, 0.5)), &mask, step));
-            assert!(add_density_noise(&mut dense, &j, Some((&ju, &s)), Some((&sigma, 0.5)), &[true; 4], step));
-            assert_eq!(masked, dense, "{step:?}");
-            assert_eq!(moving_product(&m, &Matrix4::identity(), &mask), m);
-            assert_eq!(moving_product(&m, &Matrix4::identity(), &[false, true, false, false]).row(0).sum(), 0.0);
-        }
     }
 
     use nalgebra::Matrix2;
