@@ -10,7 +10,7 @@
 
 use estimator_core::consistency::chi2_interval;
 use estimator_core::offline::identifiability::identifiability;
-use estimator_core::offline::observability::gramian;
+use estimator_core::offline::observability::{gramian, overconfidence, overconfidence_smoothed};
 use estimator_core::offline::record::Recorder;
 use estimator_core::{FilterKind, InputNoise, KalmanFilter, ProcessNoise};
 use rand::rngs::StdRng;
@@ -158,6 +158,38 @@ fn the_filter_s_own_gramian_sees_the_symmetry_in_log_coordinates() {
     let unseen = g.direction(0);
     eprintln!("log coordinates: {unseen}");
     assert!(unseen.contains(" gain") && unseen.contains(" inv_inertia") && !unseen.contains(" omega"), "{unseen}");
+}
+
+/// The overconfidence check on the filter's own runs, 12 seeds: in the factors' own units the
+/// filter's sigmas fall far below what its data allow (the information its moving Jacobians
+/// manufactured; measured 0.09 to 0.93 of it, 10 of 12 runs flagged), in log coordinates never
+/// (0.92 to 1.00). On the filter's own recording (its own Jacobians, no process noise) the check
+/// shares the filter's mistake, and the closed form of the Kalman filter's information form
+/// says the ratio is exactly 1.
+#[test]
+fn the_overconfidence_check_flags_the_factors_in_their_own_units_only() {
+    let (mut own_flagged, mut log_flagged) = (0, 0);
+    for seed in 0..12 {
+        let (_, _, recorder) = linear(seed, FilterKind::Extended);
+        let own = overconfidence_smoothed(&recorder, 0.0, 30.0).expect("smoothed");
+        eprintln!("own units, seed {seed}: {}", own.report());
+        own_flagged += usize::from(own.overconfident());
+        if own.overconfident() {
+            assert!(own.report().contains("OVERCONFIDENT: along") && !own.combination().is_empty(), "{}", own.report());
+        }
+        let itself = overconfidence(recorder.recording(), 0.0, 30.0).expect("points");
+        assert!((itself.ratio - 1.0).abs() < 1e-6, "against its own Jacobians: {}", itself.ratio);
+        let (_, _, recorder) = logarithmic(seed, FilterKind::Extended);
+        let log = overconfidence_smoothed(&recorder, 0.0, 30.0).expect("smoothed");
+        eprintln!("log coordinates, seed {seed}: {}", log.report());
+        log_flagged += usize::from(log.overconfident());
+        assert!(log.ratio > 0.85, "{}", log.report());
+        if !log.overconfident() {
+            assert!(log.report().contains("no direction claims more"), "{}", log.report());
+        }
+    }
+    assert!(own_flagged >= 9, "own units: {own_flagged} of 12 flagged");
+    assert_eq!(log_flagged, 0, "log coordinates");
 }
 
 /// The identifiability check calls the factors' unseen direction a scaling and says to declare

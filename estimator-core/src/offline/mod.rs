@@ -39,6 +39,9 @@ pub enum OfflineError {
     /// A trajectory given to re-linearise a recording has not one mean per recorded point.
     #[error("the trajectory has {given} points, the recording {expected}")]
     TrajectoryLength { expected: usize, given: usize },
+    /// A matrix an offline check must invert or factor is singular; `what` names it.
+    #[error("{what} is singular")]
+    Singular { what: &'static str },
     /// A time window holds no recorded point.
     #[error("the window {from} s to {to} s holds no recorded point")]
     EmptyWindow { from: f64, to: f64 },

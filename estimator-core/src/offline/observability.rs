@@ -245,6 +245,157 @@ where
     gramian(&recorder.relinearised(&nominal)?, from, to)
 }
 
+/// Where a filter claims more than its data can give: over a window, the filter's covariance at
+/// its end set against the least a consistent filter could claim there. With the window's prior
+/// P0 (the filter's at its start), the information W its measurements carry about the start and
+/// no process noise, a consistent filter's covariance of the start is C = (P0^-1 + W)^-1 =
+/// (I + P0 W)^-1 P0; process noise only adds to it. The filter's own, carried back to the start
+/// through the window's transitions, is F = Phi^-1 P_T Phi^-T. Where F is smaller than C along a
+/// direction, the filter's sigma there is not believable: the information came from its
+/// linearisation, not from the data. Taken on a recording re-linearised along a trajectory that
+/// cannot manufacture information ([`overconfidence_smoothed`]); on the filter's own recording it
+/// shares the filter's mistake and finds nothing.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Overconfidence<const N: usize> {
+    /// The augmented components' names.
+    pub names: [&'static str; N],
+    /// The window's first and last recorded times \[s\].
+    pub from: f64,
+    /// See `from`.
+    pub to: f64,
+    /// The smallest ratio, over every direction, of the filter's sigma to the least a consistent
+    /// filter could claim: sqrt of the smallest eigenvalue of F against C. At least 1 for a
+    /// consistent linear filter.
+    pub ratio: f64,
+    /// The direction of that ratio, in the components' own units at the window's start
+    /// (normalised).
+    pub direction: SVector<f64, N>,
+}
+
+/// A sigma below this share of the least a consistent filter could claim is overconfident: the
+/// NEES along it twice what it should be. A filter in coordinates where its model is nearly
+/// linear stays above 0.9 (a product's factors in log coordinates: 0.92 to 1.00 over 12 runs).
+pub const OVERCONFIDENT: f64 = 0.7;
+
+impl<const N: usize> Overconfidence<N> {
+    /// Whether the filter's sigma along some direction is below [`OVERCONFIDENT`] of what the
+    /// data allow.
+    pub fn overconfident(&self) -> bool {
+        self.ratio < OVERCONFIDENT
+    }
+
+    /// [`direction`](Self::direction) as a combination of the components' names: "0.71 gain -
+    /// 0.71 inv_inertia".
+    pub fn combination(&self) -> String {
+        super::combination(&super::terms(self.direction.iter().copied(), &self.names))
+    }
+
+    /// One line: the verdict, the ratio and the direction.
+    pub fn report(&self) -> String {
+        if self.overconfident() {
+            format!(
+                "over {:.1} s to {:.1} s: OVERCONFIDENT: along {} (the state at {:.1} s, carried to {:.1} s) the \
+                 filter's sigma is {:.3} of the least its data allow; the rest came from its linearisation, not from \
+                 the data, and its sigmas are not to be believed",
+                self.from,
+                self.to,
+                self.combination(),
+                self.from,
+                self.to,
+                self.ratio
+            )
+        } else {
+            format!(
+                "over {:.1} s to {:.1} s: no direction claims more than the data give (smallest ratio {:.3}, along {})",
+                self.from,
+                self.to,
+                self.ratio,
+                self.combination()
+            )
+        }
+    }
+}
+
+/// The [`Overconfidence`] of the filter over the recorded points with `from <= time <= to`, the
+/// transitions and information read from `recording`, the filter's covariances from it too.
+/// Fails for an empty window, or where the window's transitions or its consistent covariance
+/// cannot be inverted or factored (a component with zero variance at the start is left out).
+pub fn overconfidence<const M: usize, const N: usize>(
+    recording: &Recording<M, N>,
+    from: f64,
+    to: f64,
+) -> Result<Overconfidence<N>, OfflineError> {
+    let points = &recording.points;
+    let first = points.iter().position(|p| p.time >= from).filter(|&i| points[i].time <= to);
+    let Some(first) = first else {
+        return Err(OfflineError::EmptyWindow { from, to });
+    };
+    let (mut last, mut phi, mut w) = (first, SMatrix::<f64, N, N>::identity(), SMatrix::<f64, N, N>::zeros());
+    for (k, point) in points.iter().enumerate().skip(first) {
+        if point.time > to {
+            break;
+        }
+        if k > first {
+            phi = recording.transitions[k - 1].jacobian * phi;
+        }
+        if point.updates > 0 {
+            w += phi.transpose() * point.information * phi;
+        }
+        last = k;
+    }
+    let singular = |what| OfflineError::Singular { what };
+    // Components known exactly at the start are decoupled with unit variances.
+    let p0 = points[first].covariance;
+    let known: [bool; N] = core::array::from_fn(|i| p0[(i, i)] <= 0.0);
+    let decoupled = |a: &SMatrix<f64, N, N>| {
+        let a = (a + a.transpose()) * 0.5;
+        SMatrix::<f64, N, N>::from_fn(|i, j| match (known[i], known[j]) {
+            (false, false) => a[(i, j)],
+            _ if i == j => 1.0,
+            _ => 0.0,
+        })
+    };
+    // C = (P0^-1 + W)^-1 = L0 (I + L0' W L0)^-1 L0' with P0 = L0 L0', every factor symmetric
+    // positive definite.
+    let l0 = decoupled(&p0).cholesky().ok_or(singular("the window's starting covariance"))?.l();
+    let k = SMatrix::<f64, N, N>::identity() + l0.transpose() * w * l0;
+    let c = l0 * k.cholesky().ok_or(singular("the window's information"))?.solve(&l0.transpose());
+    let back = phi.try_inverse().ok_or(singular("the window's transition"))?;
+    let f = back * points[last].covariance * back.transpose();
+    let (c, f) = (decoupled(&c), decoupled(&f));
+    // The eigenvalues of F against C: those of L^-1 F L^-T, with C = L L'.
+    let l = c.cholesky().ok_or(singular("the consistent covariance"))?.l();
+    let inv_l = l.try_inverse().ok_or(singular("the consistent covariance's factor"))?;
+    let (values, vectors) = crate::covariance::symmetric_eigen(&(inv_l * f * inv_l.transpose()));
+    let smallest = (0..N).min_by(|&a, &b| values[a].total_cmp(&values[b])).unwrap_or(0);
+    let direction = inv_l.transpose() * vectors.column(smallest);
+    let direction = if direction.norm() > 0.0 { direction.normalize() } else { direction };
+    Ok(Overconfidence {
+        names: recording.names,
+        from: points[first].time,
+        to: points[last].time,
+        ratio: values[smallest].max(0.0).sqrt(),
+        direction,
+    })
+}
+
+/// [`overconfidence`] on the recording re-linearised along the iterated smoother's trajectory,
+/// as [`gramian_smoothed`] takes its Gramian: the filter's covariances against what its data
+/// could give along one trajectory of the model. Fails as the iterated smoother and
+/// [`Recorder::relinearised`] do.
+pub fn overconfidence_smoothed<K, const NX: usize, const NU: usize, const NP: usize, const M: usize, const N: usize>(
+    recorder: &Recorder<K, NX, NU, NP, M, N>,
+    from: f64,
+    to: f64,
+) -> Result<Overconfidence<N>, OfflineError>
+where
+    K: KalmanFilter<NX, NU, NP, M, N>,
+{
+    let smoothed = smooth_iterated(recorder, Iterations::default())?;
+    let nominal: Vec<SVector<f64, M>> = smoothed.points.iter().map(|p| p.mean).collect();
+    overconfidence(&recorder.relinearised(&nominal)?, from, to)
+}
+
 /// The observability over sliding windows of `window` seconds, one ending every `every` seconds
 /// from `window` on: the smallest singular value over time is the picture to look at.
 pub fn over_time<const M: usize, const N: usize>(
