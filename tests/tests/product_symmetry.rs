@@ -177,7 +177,7 @@ fn the_overconfidence_check_flags_the_factors_in_their_own_units_only() {
         if own.overconfident() {
             assert!(own.report().contains("OVERCONFIDENT: along") && !own.combination().is_empty(), "{}", own.report());
         }
-        let itself = overconfidence(recorder.recording(), 0.0, 30.0).expect("points");
+        let itself = overconfidence(recorder.recording(), recorder.recording(), 0.0, 30.0).expect("points");
         assert!((itself.ratio - 1.0).abs() < 1e-6, "against its own Jacobians: {}", itself.ratio);
         let (_, _, recorder) = logarithmic(seed, FilterKind::Extended);
         let log = overconfidence_smoothed(&recorder, 0.0, 30.0).expect("smoothed");

@@ -6,6 +6,8 @@
 use estimator_core::KalmanFilter;
 use estimator_core::consistency::{ConsistencyReport, chi2_interval};
 use estimator_core::nalgebra::{SMatrix, Vector3, Vector4};
+use estimator_core::offline::observability::overconfidence;
+use estimator_core::offline::record::Recorder;
 use estimator_core::rotation::{exp, multiply};
 use estimator_core::sim::rng;
 use estimator_core::{EstimatorError, InputNoise, ProcessNoise};
@@ -90,6 +92,15 @@ struct Run {
 }
 
 fn simulate(seed: u64, heading: bool, seconds: f64, swing: f64) -> Run {
+    simulate_recorded(seed, heading, seconds, swing, false).0
+}
+
+/// A run's recording and its truth at every recorded point.
+type Recorded = (Recorder<GyroBiasEkf, 4, 3, 4, 7, 6>, Vec<SMatrix<f64, 7, 1>>);
+
+/// [`simulate`], the filter run through a [`Recorder`] too when `record` is set (the recording
+/// holds every step, so only the runs that need it keep one).
+fn simulate_recorded(seed: u64, heading: bool, seconds: f64, swing: f64, record: bool) -> (Run, Option<Recorded>) {
     let mut rng = rng(seed);
     let normal = |rng: &mut rand::rngs::StdRng| rng.sample::<f64, _>(StandardNormal);
     // Any yaw; within 30 deg of level when swinging, level when not.
@@ -102,6 +113,10 @@ fn simulate(seed: u64, heading: bool, seconds: f64, swing: f64) -> Run {
     let q0 = multiply(&q, &exp(&start));
     let b0 = b + Vector3::new(normal(&mut rng), normal(&mut rng), normal(&mut rng)) * prior.b_x;
     let mut ekf = filter(q0, b0, prior);
+    let truth_of = |q: &Vector4<f64>, b: &Vector3<f64>| {
+        SMatrix::<f64, 7, 1>::from_column_slice(&[q[0], q[1], q[2], q[3], b[0], b[1], b[2]])
+    };
+    let mut recorder = record.then(|| (Recorder::new(ekf.clone()), vec![truth_of(&q, &b)]));
     let steps = (seconds / DT) as usize;
     let mut nees = Vec::with_capacity(steps / 10);
     let phase = rng.random_range(0.0..6.0);
@@ -112,16 +127,28 @@ fn simulate(seed: u64, heading: bool, seconds: f64, swing: f64) -> Run {
             Vector3::new(0.8 * swing * (1.1 * t + phase).cos(), 0.6 * swing * (0.7 * t).sin(), 0.5 * (0.23 * t).cos());
         let noise = Vector3::new(normal(&mut rng), normal(&mut rng), normal(&mut rng)) * (GYRO_DENSITY / DT.sqrt());
         let reading = w + b + noise;
-        ekf.predict(&AttitudeInput { w_x: reading[0], w_y: reading[1], w_z: reading[2] }, DT).expect("predict");
+        let u = AttitudeInput { w_x: reading[0], w_y: reading[1], w_z: reading[2] };
+        ekf.predict(&u, DT).expect("predict");
         q = multiply(&q, &exp(&(w * DT)));
         b += Vector3::new(normal(&mut rng), normal(&mut rng), normal(&mut rng)) * (BIAS_WALK * DT.sqrt());
+        if let Some((r, truth)) = recorder.as_mut() {
+            r.predict(&u, DT).expect("predict");
+            truth.push(truth_of(&q, &b));
+        }
         if k % 4 == 3 {
             let f = measured_force(&q, &mut rng);
             let z = Gravity { f_x: f[0], f_y: f[1], f_z: f[2] };
             ekf.update(&z, &GravityData {}).expect("gravity update");
+            if let Some((r, _)) = recorder.as_mut() {
+                r.update(&z, &GravityData {}).expect("gravity update");
+            }
         }
         if heading && k % 200 == 199 {
-            ekf.update(&Heading { azimuth: yaw(&q) + 0.02 * normal(&mut rng) }, &FORWARD).expect("heading update");
+            let z = Heading { azimuth: yaw(&q) + 0.02 * normal(&mut rng) };
+            ekf.update(&z, &FORWARD).expect("heading update");
+            if let Some((r, _)) = recorder.as_mut() {
+                r.update(&z, &FORWARD).expect("heading update");
+            }
         }
         if k % 10 == 9 {
             let truth = GyroBiasEkfAugmented { b_x: b[0], b_y: b[1], b_z: b[2], ..quaternion(q) };
@@ -129,7 +156,7 @@ fn simulate(seed: u64, heading: bool, seconds: f64, swing: f64) -> Run {
         }
     }
     let truth = GyroBiasEkfAugmented { b_x: b[0], b_y: b[1], b_z: b[2], ..quaternion(q) };
-    Run { nees, final_error: ekf.error(&truth), final_std: ekf.std() }
+    (Run { nees, final_error: ekf.error(&truth), final_std: ekf.std() }, recorder)
 }
 
 /// 40 runs of 60 s: the ensemble's NEES (6 dof) averaged over time lies inside its 95 % chi-square
@@ -202,6 +229,28 @@ fn the_z_bias_is_observable_only_with_a_heading_reference_when_level() {
         / 20.0;
     eprintln!("level, no heading: z-bias errors {:.2} sigma RMS over 20 runs", z2.sqrt());
     assert!(z2.sqrt() > 1.5, "z-bias errors {:.2} sigma RMS", z2.sqrt());
+}
+
+/// The overconfidence check on the rotation filter, along the simulation's truth: with a heading
+/// reference every direction's sigma is within 5 % of a consistent filter's. Without one, level,
+/// the smallest ratio (printed) lies along the z-bias for seed 7 but stays near 0.8, as it does
+/// when swinging: the z-bias errors of 2.4 sigma come mostly from a mean moved by the spurious
+/// updates, which a comparison of covariances does not see (docs/filter-kinds.md).
+#[test]
+fn the_overconfidence_check_runs_on_the_rotation_filter_along_its_truth() {
+    for seed in [7, 8] {
+        for (heading, swing) in [(true, 0.0), (false, 0.0), (false, 1.0)] {
+            let (_, recorded) = simulate_recorded(seed, heading, 60.0, swing, true);
+            let (recorder, truth) = recorded.expect("recorded");
+            let along_truth = recorder.relinearised(&truth).expect("relinearised");
+            let check = overconfidence(recorder.recording(), &along_truth, 0.0, 60.0).expect("window");
+            eprintln!("seed {seed}, heading {heading}, swing {swing}: {}", check.report());
+            assert!(check.ratio > 0.5 && !check.combination().is_empty(), "{}", check.report());
+            if heading {
+                assert!(check.ratio > 0.95 && !check.overconfident(), "{}", check.report());
+            }
+        }
+    }
 }
 
 /// Bad input is refused with the field named, and the filter stays exactly as it was.

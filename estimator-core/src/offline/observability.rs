@@ -246,15 +246,15 @@ where
 }
 
 /// Where a filter claims more than its data can give: over a window, the filter's covariance at
-/// its end set against the least a consistent filter could claim there. With the window's prior
-/// P0 (the filter's at its start), the information W its measurements carry about the start and
-/// no process noise, a consistent filter's covariance of the start is C = (P0^-1 + W)^-1 =
-/// (I + P0 W)^-1 P0; process noise only adds to it. The filter's own, carried back to the start
-/// through the window's transitions, is F = Phi^-1 P_T Phi^-T. Where F is smaller than C along a
-/// direction, the filter's sigma there is not believable: the information came from its
-/// linearisation, not from the data. Taken on a recording re-linearised along a trajectory that
-/// cannot manufacture information ([`overconfidence_smoothed`]); on the filter's own recording it
-/// shares the filter's mistake and finds nothing.
+/// its end set against a consistent filter's along a trajectory that cannot manufacture
+/// information. That filter starts from the filter's covariance at the window's start and runs
+/// the covariance recursion alone along the trajectory: each predict P = J P J' + Q_k with J taken
+/// along the trajectory and Q_k the filter's own step noise (its predicted covariance less
+/// J_k P_k J_k' in its own Jacobian), each update P = (P^-1 + I_k)^-1 with the information I_k of
+/// the measurements taken along the trajectory. Where the filter's covariance is smaller than that
+/// one along a direction, its sigma there is not believable: the information came from its
+/// linearisation at moving estimates, not from the data. Along the filter's own estimates (its
+/// own recording given twice) the two recursions are one, and the ratio is 1.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Overconfidence<const N: usize> {
     /// The augmented components' names.
@@ -263,23 +263,22 @@ pub struct Overconfidence<const N: usize> {
     pub from: f64,
     /// See `from`.
     pub to: f64,
-    /// The smallest ratio, over every direction, of the filter's sigma to the least a consistent
-    /// filter could claim: sqrt of the smallest eigenvalue of F against C. At least 1 for a
-    /// consistent linear filter.
+    /// The smallest ratio, over every direction at the window's end, of the filter's sigma to a
+    /// consistent filter's: sqrt of the smallest eigenvalue of the one covariance against the
+    /// other.
     pub ratio: f64,
-    /// The direction of that ratio, in the components' own units at the window's start
-    /// (normalised).
+    /// The direction of that ratio, in the components' own units (normalised).
     pub direction: SVector<f64, N>,
 }
 
-/// A sigma below this share of the least a consistent filter could claim is overconfident: the
-/// NEES along it twice what it should be. A filter in coordinates where its model is nearly
-/// linear stays above 0.9 (a product's factors in log coordinates: 0.92 to 1.00 over 12 runs).
+/// A sigma below this share of a consistent filter's is overconfident: the NEES along it twice
+/// what it should be. A filter in coordinates where its model is nearly linear stays above 0.9
+/// (a product's factors in log coordinates: 0.92 to 1.00 over 12 runs).
 pub const OVERCONFIDENT: f64 = 0.7;
 
 impl<const N: usize> Overconfidence<N> {
-    /// Whether the filter's sigma along some direction is below [`OVERCONFIDENT`] of what the
-    /// data allow.
+    /// Whether the filter's sigma along some direction is below [`OVERCONFIDENT`] of a
+    /// consistent filter's.
     pub fn overconfident(&self) -> bool {
         self.ratio < OVERCONFIDENT
     }
@@ -294,14 +293,11 @@ impl<const N: usize> Overconfidence<N> {
     pub fn report(&self) -> String {
         if self.overconfident() {
             format!(
-                "over {:.1} s to {:.1} s: OVERCONFIDENT: along {} (the state at {:.1} s, carried to {:.1} s) the \
-                 filter's sigma is {:.3} of the least its data allow; the rest came from its linearisation, not from \
-                 the data, and its sigmas are not to be believed",
+                "over {:.1} s to {:.1} s: OVERCONFIDENT: along {} the filter's sigma is {:.3} of what its data allow; \
+                 the rest came from its linearisation, not from the data, and its sigmas there are not to be believed",
                 self.from,
                 self.to,
                 self.combination(),
-                self.from,
-                self.to,
                 self.ratio
             )
         } else {
@@ -316,37 +312,49 @@ impl<const N: usize> Overconfidence<N> {
     }
 }
 
-/// The [`Overconfidence`] of the filter over the recorded points with `from <= time <= to`, the
-/// transitions and information read from `recording`, the filter's covariances from it too.
-/// Fails for an empty window, or where the window's transitions or its consistent covariance
-/// cannot be inverted or factored (a component with zero variance at the start is left out).
+/// The [`Overconfidence`] of the filter that made `recording` over its points with
+/// `from <= time <= to`, against a consistent filter along the trajectory `along` was
+/// re-linearised on ([`Recorder::relinearised`]: the smoother's, or a simulation's truth; see
+/// [`overconfidence_smoothed`]). Fails for an empty window, recordings of different lengths, or
+/// where a covariance cannot be factored (a component with zero variance is left out).
 pub fn overconfidence<const M: usize, const N: usize>(
     recording: &Recording<M, N>,
+    along: &Recording<M, N>,
     from: f64,
     to: f64,
 ) -> Result<Overconfidence<N>, OfflineError> {
     let points = &recording.points;
+    if along.points.len() != points.len() || along.transitions.len() != recording.transitions.len() {
+        return Err(OfflineError::TrajectoryLength { expected: points.len(), given: along.points.len() });
+    }
     let first = points.iter().position(|p| p.time >= from).filter(|&i| points[i].time <= to);
     let Some(first) = first else {
         return Err(OfflineError::EmptyWindow { from, to });
     };
-    let (mut last, mut phi, mut w) = (first, SMatrix::<f64, N, N>::identity(), SMatrix::<f64, N, N>::zeros());
-    for (k, point) in points.iter().enumerate().skip(first) {
-        if point.time > to {
+    let singular = |what| OfflineError::Singular { what };
+    let mut p = points[first].covariance;
+    let mut last = first;
+    for k in first + 1..points.len() {
+        if points[k].time > to {
             break;
         }
-        if k > first {
-            phi = recording.transitions[k - 1].jacobian * phi;
+        // The filter's own step noise, and the step along the trajectory.
+        let own = &recording.transitions[k - 1];
+        let q = own.covariance - own.jacobian * points[k - 1].covariance * own.jacobian.transpose();
+        let j = along.transitions[k - 1].jacobian;
+        p = j * p * j.transpose() + (q + q.transpose()) * 0.5;
+        // The update in information form, P (I + I_k P)^-1 = L (I + L' I_k L)^-1 L' with P = L L'.
+        if along.points[k].updates > 0 {
+            let l = p.cholesky().ok_or(singular("the consistent filter's covariance"))?.l();
+            let k_ = SMatrix::<f64, N, N>::identity() + l.transpose() * along.points[k].information * l;
+            p = l * k_.cholesky().ok_or(singular("an update's information"))?.solve(&l.transpose());
         }
-        if point.updates > 0 {
-            w += phi.transpose() * point.information * phi;
-        }
+        p = (p + p.transpose()) * 0.5;
         last = k;
     }
-    let singular = |what| OfflineError::Singular { what };
-    // Components known exactly at the start are decoupled with unit variances.
-    let p0 = points[first].covariance;
-    let known: [bool; N] = core::array::from_fn(|i| p0[(i, i)] <= 0.0);
+    // Components with no variance are decoupled with unit variances in both.
+    let f = points[last].covariance;
+    let known: [bool; N] = core::array::from_fn(|i| f[(i, i)] <= 0.0 || p[(i, i)] <= 0.0);
     let decoupled = |a: &SMatrix<f64, N, N>| {
         let a = (a + a.transpose()) * 0.5;
         SMatrix::<f64, N, N>::from_fn(|i, j| match (known[i], known[j]) {
@@ -355,17 +363,10 @@ pub fn overconfidence<const M: usize, const N: usize>(
             _ => 0.0,
         })
     };
-    // C = (P0^-1 + W)^-1 = L0 (I + L0' W L0)^-1 L0' with P0 = L0 L0', every factor symmetric
-    // positive definite.
-    let l0 = decoupled(&p0).cholesky().ok_or(singular("the window's starting covariance"))?.l();
-    let k = SMatrix::<f64, N, N>::identity() + l0.transpose() * w * l0;
-    let c = l0 * k.cholesky().ok_or(singular("the window's information"))?.solve(&l0.transpose());
-    let back = phi.try_inverse().ok_or(singular("the window's transition"))?;
-    let f = back * points[last].covariance * back.transpose();
-    let (c, f) = (decoupled(&c), decoupled(&f));
+    let (c, f) = (decoupled(&p), decoupled(&f));
     // The eigenvalues of F against C: those of L^-1 F L^-T, with C = L L'.
-    let l = c.cholesky().ok_or(singular("the consistent covariance"))?.l();
-    let inv_l = l.try_inverse().ok_or(singular("the consistent covariance's factor"))?;
+    let l = c.cholesky().ok_or(singular("the consistent filter's covariance"))?.l();
+    let inv_l = l.try_inverse().ok_or(singular("the consistent filter's factor"))?;
     let (values, vectors) = crate::covariance::symmetric_eigen(&(inv_l * f * inv_l.transpose()));
     let smallest = (0..N).min_by(|&a, &b| values[a].total_cmp(&values[b])).unwrap_or(0);
     let direction = inv_l.transpose() * vectors.column(smallest);
@@ -379,10 +380,10 @@ pub fn overconfidence<const M: usize, const N: usize>(
     })
 }
 
-/// [`overconfidence`] on the recording re-linearised along the iterated smoother's trajectory,
-/// as [`gramian_smoothed`] takes its Gramian: the filter's covariances against what its data
-/// could give along one trajectory of the model. Fails as the iterated smoother and
-/// [`Recorder::relinearised`] do.
+/// [`overconfidence`] along the iterated smoother's trajectory, as [`gramian_smoothed`] takes its
+/// Gramian. Fails as the iterated smoother and [`Recorder::relinearised`] do (the smoother does not
+/// converge where a direction is unobservable and moves: give a simulation's truth to
+/// [`overconfidence`] then).
 pub fn overconfidence_smoothed<K, const NX: usize, const NU: usize, const NP: usize, const M: usize, const N: usize>(
     recorder: &Recorder<K, NX, NU, NP, M, N>,
     from: f64,
@@ -393,7 +394,7 @@ where
 {
     let smoothed = smooth_iterated(recorder, Iterations::default())?;
     let nominal: Vec<SVector<f64, M>> = smoothed.points.iter().map(|p| p.mean).collect();
-    overconfidence(&recorder.relinearised(&nominal)?, from, to)
+    overconfidence(recorder.recording(), &recorder.relinearised(&nominal)?, from, to)
 }
 
 /// The observability over sliding windows of `window` seconds, one ending every `every` seconds
