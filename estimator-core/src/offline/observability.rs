@@ -240,9 +240,19 @@ pub fn gramian_smoothed<K, const NX: usize, const NU: usize, const NP: usize, co
 where
     K: KalmanFilter<NX, NU, NP, M, N>,
 {
+    gramian(&along_smoothed(recorder)?, from, to)
+}
+
+/// The recording re-linearised along the iterated smoother's trajectory.
+fn along_smoothed<K, const NX: usize, const NU: usize, const NP: usize, const M: usize, const N: usize>(
+    recorder: &Recorder<K, NX, NU, NP, M, N>,
+) -> Result<Recording<M, N>, OfflineError>
+where
+    K: KalmanFilter<NX, NU, NP, M, N>,
+{
     let smoothed = smooth_iterated(recorder, Iterations::default())?;
     let nominal: Vec<SVector<f64, M>> = smoothed.points.iter().map(|p| p.mean).collect();
-    gramian(&recorder.relinearised(&nominal)?, from, to)
+    recorder.relinearised(&nominal)
 }
 
 /// Where a filter claims more than its data can give: over a window, the filter's covariance at
@@ -392,9 +402,7 @@ pub fn overconfidence_smoothed<K, const NX: usize, const NU: usize, const NP: us
 where
     K: KalmanFilter<NX, NU, NP, M, N>,
 {
-    let smoothed = smooth_iterated(recorder, Iterations::default())?;
-    let nominal: Vec<SVector<f64, M>> = smoothed.points.iter().map(|p| p.mean).collect();
-    overconfidence(recorder.recording(), &recorder.relinearised(&nominal)?, from, to)
+    overconfidence(recorder.recording(), &along_smoothed(recorder)?, from, to)
 }
 
 /// The observability over sliding windows of `window` seconds, one ending every `every` seconds
