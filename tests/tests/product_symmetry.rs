@@ -192,6 +192,47 @@ fn the_overconfidence_check_flags_the_factors_in_their_own_units_only() {
     assert_eq!(log_flagged, 0, "log coordinates");
 }
 
+/// The check's window and its refusals: a window ends at its last point within `to`, and on the
+/// filter's own recording is still exactly consistent; a window with no point, or a trajectory
+/// whose points or steps do not match the recording's, is refused; the direction is named with
+/// its weights, largest first, signed so that the largest reads positive.
+#[test]
+fn the_overconfidence_check_reads_its_window_and_refuses_mismatches() {
+    use estimator_core::nalgebra::Vector3;
+    use estimator_core::offline::OfflineError;
+    use estimator_core::offline::observability::Overconfidence;
+    let (_, _, recorder) = linear(5, FilterKind::Extended);
+    let own = recorder.recording();
+    let end = own.points[100].time;
+    let early = overconfidence(own, own, 0.0, end).expect("window");
+    assert!(early.to == end && early.from == 0.0, "{} to {} for {end}", early.from, early.to);
+    assert!((early.ratio - 1.0).abs() < 1e-6, "{}", early.ratio);
+    let late = overconfidence(own, own, 20.0, 30.0).expect("window");
+    assert!(late.from >= 20.0 && late.from < 20.2, "{}", late.from);
+    assert!(matches!(overconfidence(own, own, 100.0, 200.0), Err(OfflineError::EmptyWindow { .. })));
+    let mut fewer_steps = own.clone();
+    fewer_steps.transitions.pop();
+    let mut fewer_points = own.clone();
+    fewer_points.points.pop();
+    for cut in [&fewer_steps, &fewer_points] {
+        let err = overconfidence(own, cut, 0.0, 30.0).expect_err("mismatched");
+        assert!(matches!(err, OfflineError::TrajectoryLength { .. }), "{err:?}");
+    }
+    let named = Overconfidence {
+        names: ["omega", "gain", "inv_inertia"],
+        from: 0.0,
+        to: 1.0,
+        ratio: 0.5,
+        direction: Vector3::new(0.05, -0.8, 0.6),
+    };
+    assert_eq!(named.combination(), "0.80 gain - 0.60 inv_inertia");
+    assert!(named.overconfident() && !Overconfidence { ratio: 0.75, ..named.clone() }.overconfident());
+    // Below the threshold, not at it.
+    let at = Overconfidence { ratio: estimator_core::offline::observability::OVERCONFIDENT, ..named.clone() };
+    assert!(!at.overconfident());
+    assert!(named.report().contains("OVERCONFIDENT: along 0.80 gain - 0.60 inv_inertia the filter's sigma is 0.500"));
+}
+
 /// The identifiability check calls the factors' unseen direction a scaling and says to declare
 /// them `#[positive]`, in their own units; in log coordinates the same direction is unseen, and
 /// no longer a scaling of what the filter holds.

@@ -245,6 +245,10 @@ fn the_overconfidence_check_runs_on_the_rotation_filter_along_its_truth() {
             let along_truth = recorder.relinearised(&truth).expect("relinearised");
             let check = overconfidence(recorder.recording(), &along_truth, 0.0, 60.0).expect("window");
             eprintln!("seed {seed}, heading {heading}, swing {swing}: {}", check.report());
+            // Against itself, the filter's own step noise and Jacobians: the same recursion but for
+            // the rotation's reset after each update, which the check leaves out (measured 0.94).
+            let itself = overconfidence(recorder.recording(), recorder.recording(), 0.0, 60.0).expect("window");
+            assert!((itself.ratio - 1.0).abs() < 0.1, "against itself: {}", itself.ratio);
             assert!(check.ratio > 0.5 && !check.combination().is_empty(), "{}", check.report());
             if heading {
                 assert!(check.ratio > 0.95 && !check.overconfident(), "{}", check.report());

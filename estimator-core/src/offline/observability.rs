@@ -326,7 +326,7 @@ impl<const N: usize> Overconfidence<N> {
 /// `from <= time <= to`, against a consistent filter along the trajectory `along` was
 /// re-linearised on ([`Recorder::relinearised`]: the smoother's, or a simulation's truth; see
 /// [`overconfidence_smoothed`]). Fails for an empty window, recordings of different lengths, or
-/// where a covariance cannot be factored (a component with zero variance is left out).
+/// where a covariance cannot be factored (a component known exactly, with zero variance).
 pub fn overconfidence<const M: usize, const N: usize>(
     recording: &Recording<M, N>,
     along: &Recording<M, N>,
@@ -362,18 +362,8 @@ pub fn overconfidence<const M: usize, const N: usize>(
         p = (p + p.transpose()) * 0.5;
         last = k;
     }
-    // Components with no variance are decoupled with unit variances in both.
     let f = points[last].covariance;
-    let known: [bool; N] = core::array::from_fn(|i| f[(i, i)] <= 0.0 || p[(i, i)] <= 0.0);
-    let decoupled = |a: &SMatrix<f64, N, N>| {
-        let a = (a + a.transpose()) * 0.5;
-        SMatrix::<f64, N, N>::from_fn(|i, j| match (known[i], known[j]) {
-            (false, false) => a[(i, j)],
-            _ if i == j => 1.0,
-            _ => 0.0,
-        })
-    };
-    let (c, f) = (decoupled(&p), decoupled(&f));
+    let c = (p + p.transpose()) * 0.5;
     // The eigenvalues of F against C: those of L^-1 F L^-T, with C = L L'.
     let l = c.cholesky().ok_or(singular("the consistent filter's covariance"))?.l();
     let inv_l = l.try_inverse().ok_or(singular("the consistent filter's factor"))?;
