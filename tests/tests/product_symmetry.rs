@@ -174,6 +174,7 @@ fn the_overconfidence_check_flags_the_factors_in_their_own_units_only() {
         let own = overconfidence_smoothed(&recorder, 0.0, 30.0).expect("smoothed");
         eprintln!("own units, seed {seed}: {}", own.report());
         own_flagged += usize::from(own.overconfident());
+        assert!((own.direction.norm() - 1.0).abs() < 1e-12, "a unit direction: {}", own.direction);
         if own.overconfident() {
             assert!(own.report().contains("OVERCONFIDENT: along") && !own.combination().is_empty(), "{}", own.report());
         }
