@@ -231,28 +231,34 @@ impl<const M: usize, const N: usize> Chart<M, N> {
         out
     }
 
-    /// D a, with D the [`lift`](Self::lift) at y: a plain component's row of `a` as it is, a
-    /// rotation's three rows 2 Xi(n)' / |y| times its four.
+    /// (D a, D b), with D the [`lift`](Self::lift) at y: a plain component's row as it is, a
+    /// rotation's three rows 2 Xi(n)' / |y| times its four; each rotation's block computed once for
+    /// both (the step's J and Ju).
     #[inline(always)]
-    pub(crate) fn lifted<S: KernelScalar, const C: usize>(
+    pub(crate) fn lifted<S: KernelScalar, const C: usize, const C2: usize>(
         &self,
         y: &SVector<S, M>,
         a: &SMatrix<S, M, C>,
-    ) -> SMatrix<S, N, C> {
-        let mut out = SMatrix::<S, N, C>::zeros();
+        b: &SMatrix<S, M, C2>,
+    ) -> (SMatrix<S, N, C>, SMatrix<S, N, C2>) {
+        let (mut da, mut db) = (SMatrix::<S, N, C>::zeros(), SMatrix::<S, N, C2>::zeros());
         for (t, slot) in self.slots.iter().enumerate() {
             match *slot {
-                Slot::Plain { index, .. } => out.set_row(t, &a.row(index)),
+                Slot::Plain { index, .. } => {
+                    da.set_row(t, &a.row(index));
+                    db.set_row(t, &b.row(index));
+                }
                 Slot::Rotation { start, axis: 0 } => {
                     let q = Self::quaternion(y, start);
                     let norm = q.norm();
                     let block = xi(&(q / norm)).transpose() * (S::from(2.0) / norm);
-                    out.fixed_rows_mut::<3>(t).copy_from(&(block * a.fixed_rows::<4>(start)));
+                    da.fixed_rows_mut::<3>(t).copy_from(&(block * a.fixed_rows::<4>(start)));
+                    db.fixed_rows_mut::<3>(t).copy_from(&(block * b.fixed_rows::<4>(start)));
                 }
                 Slot::Rotation { .. } => {}
             }
         }
-        out
+        (da, db)
     }
 
     /// G P G' with G the [`reset`](Self::reset) for the correction d: each rotation's three rows,
@@ -409,7 +415,10 @@ mod tests {
             let close = |a: &[f64], b: &[f64]| a.iter().zip(b).all(|(u, v)| (u - v).abs() <= 1e-14 * (1.0 + v.abs()));
             let (e, lift, g) = (CHART.retraction(&x), CHART.lift(&y), CHART.reset(&d));
             assert!(close(CHART.times_retraction(&a, &x).as_slice(), (a * e).as_slice()), "a E");
-            assert!(close(CHART.lifted(&y, &a).as_slice(), (lift * a).as_slice()), "D a");
+            let b = SMatrix::<f64, 11, 2>::from_fn(|_, _| random(&mut seed));
+            let (da, db) = CHART.lifted(&y, &a, &b);
+            assert!(close(da.as_slice(), (lift * a).as_slice()), "D a");
+            assert!(close(db.as_slice(), (lift * b).as_slice()), "D b");
             let reset = CHART.reset_covariance(&d, &p);
             assert!(
                 close(reset.as_slice(), crate::covariance::symmetrise(&(g * p * g.transpose())).as_slice()),

@@ -352,11 +352,8 @@ where
         let l = self.mean_jacobians::<M>(u, dt, with_input);
         // A quaternion the step sent to zero or beyond f64 has no direction: normalising and
         // lifting it give NaN, and the predict refuses the step.
-        ProcessJacobians {
-            mean: Self::CHART.normalise(&l.value),
-            state: Self::CHART.lifted(&l.value, &Self::CHART.times_retraction(&l.state, &self.x)),
-            input: Self::CHART.lifted(&l.value, &l.input),
-        }
+        let (state, input) = Self::CHART.lifted(&l.value, &Self::CHART.times_retraction(&l.state, &self.x), &l.input);
+        ProcessJacobians { mean: Self::CHART.normalise(&l.value), state, input }
     }
 
     /// f(X, u), Jm and Jum in the mean's components, from the source `jacobians` names: the

@@ -15,7 +15,7 @@
 //! other (the truth of a simulation: [`Recorder::relinearised`]) goes to [`gramian`].
 
 use super::OfflineError;
-use super::record::{Recorder, Recording};
+use super::record::{Point, Recorder, Recording};
 use super::smoother::{Iterations, smooth_iterated};
 use crate::filter::KalmanFilter;
 use nalgebra::{SMatrix, SVector};
@@ -152,6 +152,16 @@ impl<const N: usize> Observability<N> {
     }
 }
 
+/// The first recorded point with `from <= time <= to`: where a window starts.
+fn window_start<const M: usize, const N: usize>(
+    points: &[Point<M, N>],
+    from: f64,
+    to: f64,
+) -> Result<usize, OfflineError> {
+    let first = points.iter().position(|p| p.time >= from).filter(|&i| points[i].time <= to);
+    first.ok_or(OfflineError::EmptyWindow { from, to })
+}
+
 /// The observability over the recorded points with `from <= time <= to`.
 pub fn gramian<const M: usize, const N: usize>(
     recording: &Recording<M, N>,
@@ -159,10 +169,7 @@ pub fn gramian<const M: usize, const N: usize>(
     to: f64,
 ) -> Result<Observability<N>, OfflineError> {
     let points = &recording.points;
-    let first = points.iter().position(|p| p.time >= from).filter(|&i| points[i].time <= to);
-    let Some(first) = first else {
-        return Err(OfflineError::EmptyWindow { from, to });
-    };
+    let first = window_start(points, from, to)?;
     let mut last = first;
     let mut phi = SMatrix::<f64, N, N>::identity();
     let mut w = SMatrix::<f64, N, N>::zeros();
@@ -264,7 +271,9 @@ where
 /// the measurements taken along the trajectory. Where the filter's covariance is smaller than that
 /// one along a direction, its sigma there is not believable: the information came from its
 /// linearisation at moving estimates, not from the data. Along the filter's own estimates (its
-/// own recording given twice) the two recursions are one, and the ratio is 1.
+/// own recording given twice) the two recursions are one, and the ratio is 1; for a filter with
+/// rotations nearly so, since the recursion leaves out the covariance's reset after each update
+/// (the attitude filter against itself: 0.94, a bias of 6 % against the threshold's 30 %).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Overconfidence<const N: usize> {
     /// The augmented components' names.
@@ -337,10 +346,7 @@ pub fn overconfidence<const M: usize, const N: usize>(
     if along.points.len() != points.len() || along.transitions.len() != recording.transitions.len() {
         return Err(OfflineError::TrajectoryLength { expected: points.len(), given: along.points.len() });
     }
-    let first = points.iter().position(|p| p.time >= from).filter(|&i| points[i].time <= to);
-    let Some(first) = first else {
-        return Err(OfflineError::EmptyWindow { from, to });
-    };
+    let first = window_start(points, from, to)?;
     let singular = |what| OfflineError::Singular { what };
     let mut p = points[first].covariance;
     let mut last = first;
@@ -363,9 +369,8 @@ pub fn overconfidence<const M: usize, const N: usize>(
         last = k;
     }
     let f = points[last].covariance;
-    let c = (p + p.transpose()) * 0.5;
-    // The eigenvalues of F against C: those of L^-1 F L^-T, with C = L L'.
-    let l = c.cholesky().ok_or(singular("the consistent filter's covariance"))?.l();
+    // The eigenvalues of F against C = P: those of L^-1 F L^-T, with C = L L'.
+    let l = p.cholesky().ok_or(singular("the consistent filter's covariance"))?.l();
     let inv_l = l.try_inverse().ok_or(singular("the consistent filter's factor"))?;
     let (values, vectors) = crate::covariance::symmetric_eigen(&(inv_l * f * inv_l.transpose()));
     let smallest = (0..N).min_by(|&a, &b| values[a].total_cmp(&values[b])).unwrap_or(0);
