@@ -344,6 +344,7 @@ where
     /// The predicted mean and J, Ju on the tangent space. Without rotations the model's blocks are
     /// placed straight into the N x N matrices; with them, in the mean's components first, then
     /// composed with the chart's derivatives.
+    #[inline(always)]
     fn linearise_step(&self, u: &SVector<f64, NU>, dt: f64, with_input: bool) -> ProcessJacobians<M, N, NU, S> {
         if !Self::ROTATING {
             let l = self.mean_jacobians::<N>(u, dt, with_input);
@@ -358,6 +359,7 @@ where
 
     /// f(X, u), Jm and Jum in the mean's components, from the source `jacobians` names: the
     /// model's generated code where the scalar has it (`f64`), dual numbers otherwise.
+    #[inline(always)]
     fn mean_jacobians<const K: usize>(
         &self,
         u: &SVector<f64, NU>,
@@ -469,7 +471,14 @@ where
     where
         O: Observation<NX, NP, NZ, ND>,
     {
-        linearise_measurement(&self.p, z, data, std, || self.tangent_observation_jacobian::<O, NZ, ND>(data))
+        linearise_measurement(
+            &self.p,
+            z,
+            data,
+            std,
+            #[inline(always)]
+            |d| self.tangent_observation_jacobian::<O, NZ, ND>(d),
+        )
     }
 
     /// h(X) and Hm = dh/dX in the mean's components, `K` wide, from the source `jacobians` names.

@@ -9,7 +9,7 @@ use crate::covariance;
 use crate::error::EstimatorError;
 use crate::model::{Model, NamedVector, Observation};
 use crate::noise::{InputNoise, ProcessNoise, StepNoise};
-use crate::scalar::KernelScalar;
+use crate::scalar::{KernelScalar, all_finite};
 use crate::validation::{check_finite, check_std};
 use nalgebra::{SMatrix, SVector};
 
@@ -80,7 +80,7 @@ pub(crate) fn linearise_measurement<
     z: &O,
     data: &O::Data,
     std: &SVector<S, NZ>,
-    jacobian: impl FnOnce() -> (SVector<S, NZ>, SMatrix<S, NZ, N>),
+    jacobian: impl FnOnce(&O::Data) -> (SVector<S, NZ>, SMatrix<S, NZ, N>),
 ) -> Result<Linearised<N, NZ, S>, EstimatorError>
 where
     O: Observation<NX, NP, NZ, ND>,
@@ -88,16 +88,16 @@ where
     let observation = O::NAME;
     let r = std.component_mul(std);
     let (z, _) = validated_measurement(z, data)?;
-    let (h_value, h) = jacobian();
+    let (h_value, h) = jacobian(data);
 
-    if h_value.iter().chain(h.iter()).any(|a| !a.re().is_finite()) {
+    if !(all_finite(h_value.iter()) & all_finite(h.iter())) {
         return Err(EstimatorError::NonFiniteResult { step: "update", name: observation });
     }
     let mut residual = z.map(S::from) - h_value;
     wrap_angles(&mut residual, &O::ANGLES);
     let gain = covariance::innovation_covariance(p, &h, &r);
     let s = gain.s;
-    if s.iter().any(|a| !a.re().is_finite()) {
+    if !all_finite(s.iter()) {
         return Err(EstimatorError::SingularInnovation { observation });
     }
     let chol = s.cholesky().ok_or(EstimatorError::SingularInnovation { observation })?;
@@ -181,7 +181,7 @@ pub(crate) fn ordinary<S: KernelScalar, const M: usize, const N: usize>(
     x: &SVector<S, M>,
     p: &SMatrix<S, N, N>,
 ) -> bool {
-    x.iter().chain(p.iter()).all(|a| a.re().is_finite()) && p.cholesky().is_some()
+    all_finite(x.iter()) & all_finite(p.iter()) && p.cholesky().is_some()
 }
 
 pub(crate) fn committed<S: KernelScalar, const M: usize, const N: usize>(

@@ -126,3 +126,11 @@ impl<const K: usize> KernelScalar for num_dual::DualSVec64<K> {
 pub(crate) fn sum<S: KernelScalar>(terms: impl Iterator<Item = S>) -> S {
     terms.fold(-S::zero(), |acc, t| acc + t)
 }
+
+/// Whether every value's real part is finite. Folded without an early exit, so that the check of
+/// a whole P on every step compiles to straight-line compares (an `all` that stops at the first
+/// failure cannot be vectorised, and costs more than the Cholesky it guards).
+#[inline(always)]
+pub(crate) fn all_finite<'a, S: KernelScalar + 'a>(values: impl Iterator<Item = &'a S>) -> bool {
+    values.fold(true, |ok, a| ok & a.re().is_finite())
+}
