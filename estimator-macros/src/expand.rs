@@ -880,6 +880,7 @@ fn expand_process_linearisation(model: &Model) -> TokenStream {
     quote! {
         const STILL: [bool; #nxl] = [#(#still),*];
         #[allow(unused_variables, unused_mut, clippy::all)]
+        #[inline]
         #sig { #body }
     }
 }
@@ -955,6 +956,7 @@ fn expand_observation_linearisation(
     let code = emit_linearisation(&mut g, &outputs, &blocks, &out, &var);
     quote! {
         #[allow(unused_variables, unused_mut, clippy::all)]
+        #[inline]
         #sig {
             let mut #out = #rt::ObservationLinearisation::<#nzl, #nxl, #npl>::zeros();
             #code

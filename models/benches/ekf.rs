@@ -3,36 +3,15 @@
 
 use criterion::{BatchSize, BenchmarkId, Criterion, criterion_group, criterion_main};
 use estimator_core::KalmanFilter;
-use estimator_core::nalgebra::{Matrix3, Vector3};
 use estimator_core::{InputNoise, Jacobians, ProcessNoise};
 use models::motor::*;
 use models::pendulum::*;
-use models::reference::HandPendulumEkf;
+use models::reference::{attitude_step, pendulum_step};
 // Shared with `examples/bias_step.rs`, which FilterPy's comparison checks against.
 use models::reference::bias_step::{DT, LANDMARK, U, Z, filters as bias_filters};
 use std::hint::black_box;
 
 mod scaling_models;
-
-fn pendulum_filters() -> (FrictionEkf, HandPendulumEkf) {
-    let generated = FrictionEkf::new(FrictionEkfInit {
-        mean: FrictionEkfAugmented { theta: 2.5, omega: 0.0, k1: 1e-4 },
-        std: FrictionEkfAugmented { theta: 0.01, omega: 0.1, k1: 1e-4 },
-        process_noise: ProcessNoise::Density(FrictionEkfAugmented { k1: 1e-5, ..Default::default() }),
-        input_noise: InputNoise::Density(PendulumInput {}),
-        params: PendulumParams::default(),
-        measurement_noise: PendulumNoise { encoder: Encoder { angle: 1e-3 } },
-    })
-    .expect("valid");
-    let hand = HandPendulumEkf {
-        x: Vector3::new(2.5, 0.0, 1e-4),
-        p: Matrix3::from_diagonal(&Vector3::new(1e-4, 1e-2, 1e-8)),
-        params: PendulumParams::default(),
-        drift: 1e-5,
-        r: 1e-6,
-    };
-    (generated, hand)
-}
 
 /// Predict plus one range-bearing update, from the same state every iteration.
 fn bias_step(c: &mut Criterion) {
@@ -91,15 +70,15 @@ fn kinds_step(c: &mut Criterion) {
 
 /// One RK4 predict plus one encoder update.
 fn pendulum_step(c: &mut Criterion) {
-    let (generated, hand) = pendulum_filters();
+    let (generated, hand) = pendulum_step::filters();
     let mut group = c.benchmark_group("pendulum filter (RK4): predict + encoder update");
     let dual = generated.clone().with_jacobians(Jacobians::Autodiff);
     for (name, filter) in [("generated", &generated), ("dual numbers", &dual)] {
         group.bench_function(name, |b| {
             b.iter(|| {
                 let mut e = filter.clone();
-                e.predict(&PendulumInput {}, black_box(0.001)).expect("finite");
-                black_box(e.update(&Encoder { angle: black_box(2.5001) }, &EncoderData {}).expect("finite"));
+                e.predict(&PendulumInput {}, black_box(pendulum_step::DT)).expect("finite");
+                black_box(e.update(black_box(&pendulum_step::Z), &EncoderData {}).expect("finite"));
                 e
             })
         });
@@ -122,16 +101,17 @@ fn pendulum_step(c: &mut Criterion) {
         use models::pendulum::unrolled as u;
         b.iter(|| {
             let mut e = unrolled.clone();
-            e.predict(&u::PendulumInput {}, black_box(0.001)).expect("finite");
-            black_box(e.update(&u::Encoder { angle: black_box(2.5001) }, &u::EncoderData {}).expect("finite"));
+            e.predict(&u::PendulumInput {}, black_box(pendulum_step::DT)).expect("finite");
+            let z = u::Encoder { angle: pendulum_step::Z.angle };
+            black_box(e.update(black_box(&z), &u::EncoderData {}).expect("finite"));
             e
         })
     });
     group.bench_function("hand-written", |b| {
         b.iter(|| {
             let mut e = hand;
-            e.predict(black_box(0.001));
-            black_box(e.update(black_box(2.5001)));
+            e.predict(black_box(pendulum_step::DT));
+            black_box(e.update(black_box(pendulum_step::Z.angle)));
             e
         })
     });
@@ -272,56 +252,23 @@ fn scaling(c: &mut Criterion) {
 fn attitude_step(c: &mut Criterion) {
     use models::attitude::{self, autodiff};
     let mut group = c.benchmark_group("attitude (error-state, 6 dof): predict + gravity update");
-    let q: [f64; 4] = [0.9, 0.1, -0.3, 0.2];
-    let n = (q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]).sqrt();
-    macro_rules! filter {
-        ($m:path) => {{
-            use $m as m;
-            m::GyroBiasEkf::new(m::GyroBiasEkfInit {
-                mean: m::GyroBiasEkfAugmented {
-                    q_w: q[0] / n,
-                    q_x: q[1] / n,
-                    q_y: q[2] / n,
-                    q_z: q[3] / n,
-                    b_x: 0.01,
-                    b_y: -0.02,
-                    b_z: 0.07,
-                },
-                std: m::GyroBiasEkfTangent { q_x: 0.01, q_y: 0.01, q_z: 0.01, b_x: 1e-3, b_y: 1e-3, b_z: 1e-3 },
-                process_noise: ProcessNoise::Density(m::GyroBiasEkfTangent {
-                    b_x: 1.9e-5,
-                    b_y: 1.9e-5,
-                    b_z: 1.9e-5,
-                    ..Default::default()
-                }),
-                input_noise: InputNoise::Density(m::AttitudeInput { w_x: 1.7e-4, w_y: 1.7e-4, w_z: 1.7e-4 }),
-                params: m::AttitudeParams::default(),
-                measurement_noise: m::AttitudeNoise {
-                    gravity: m::Gravity { f_x: 2.0, f_y: 2.0, f_z: 2.0 },
-                    heading: m::Heading { azimuth: 0.01 },
-                },
-            })
-            .expect("valid")
-        }};
-    }
-    let symbolic = filter!(attitude);
-    let dual = filter!(autodiff);
+    let (symbolic, dual) = attitude_step::filters();
     group.bench_function("generated", |b| {
         b.iter(|| {
             let mut e = symbolic.clone();
-            e.predict(black_box(&attitude::AttitudeInput { w_x: 0.3, w_y: -0.1, w_z: 0.5 }), black_box(0.005))
-                .expect("finite");
-            let z = attitude::Gravity { f_x: 1.0, f_y: 2.0, f_z: 9.5 };
-            black_box(e.update(black_box(&z), &attitude::GravityData {}).expect("finite"));
+            e.predict(black_box(&attitude_step::U), black_box(attitude_step::DT)).expect("finite");
+            black_box(e.update(black_box(&attitude_step::Z), &attitude::GravityData {}).expect("finite"));
             e
         })
     });
     group.bench_function("dual numbers", |b| {
         b.iter(|| {
             let mut e = dual.clone();
-            e.predict(black_box(&autodiff::AttitudeInput { w_x: 0.3, w_y: -0.1, w_z: 0.5 }), black_box(0.005))
-                .expect("finite");
-            let z = autodiff::Gravity { f_x: 1.0, f_y: 2.0, f_z: 9.5 };
+            let u = attitude_step::U;
+            let u = autodiff::AttitudeInput { w_x: u.w_x, w_y: u.w_y, w_z: u.w_z };
+            e.predict(black_box(&u), black_box(attitude_step::DT)).expect("finite");
+            let z = attitude_step::Z;
+            let z = autodiff::Gravity { f_x: z.f_x, f_y: z.f_y, f_z: z.f_z };
             black_box(e.update(black_box(&z), &autodiff::GravityData {}).expect("finite"));
             e
         })

@@ -224,3 +224,92 @@ pub mod bias_step {
         (generated, hand)
     }
 }
+
+/// The pendulum's benchmark step (RK4, an encoder update): the generated filter beside the
+/// hand-written one, at the same start. `benches/ekf.rs` times it, `examples/step_loop.rs` counts
+/// its instructions.
+pub mod pendulum_step {
+    use super::HandPendulumEkf;
+    use crate::pendulum::*;
+    use estimator_core::nalgebra::{Matrix3, Vector3};
+    use estimator_core::{InputNoise, ProcessNoise};
+
+    /// The step \[s\].
+    pub const DT: f64 = 0.001;
+    /// The encoder's reading.
+    pub const Z: Encoder = Encoder { angle: 2.5001 };
+
+    /// The generated and the hand-written filter, at the same start.
+    pub fn filters() -> (FrictionEkf, HandPendulumEkf) {
+        let generated = FrictionEkf::new(FrictionEkfInit {
+            mean: FrictionEkfAugmented { theta: 2.5, omega: 0.0, k1: 1e-4 },
+            std: FrictionEkfAugmented { theta: 0.01, omega: 0.1, k1: 1e-4 },
+            process_noise: ProcessNoise::Density(FrictionEkfAugmented { k1: 1e-5, ..Default::default() }),
+            input_noise: InputNoise::Density(PendulumInput {}),
+            params: PendulumParams::default(),
+            measurement_noise: PendulumNoise { encoder: Encoder { angle: 1e-3 } },
+        })
+        .expect("valid constants");
+        let hand = HandPendulumEkf {
+            x: Vector3::new(2.5, 0.0, 1e-4),
+            p: Matrix3::from_diagonal(&Vector3::new(1e-4, 1e-2, 1e-8)),
+            params: PendulumParams::default(),
+            drift: 1e-5,
+            r: 1e-6,
+        };
+        (generated, hand)
+    }
+}
+
+/// The attitude's benchmark step (an error-state filter, a mean of 7, P of 6): one IMU sample, a
+/// predict with the gyro and an update with the accelerometer. `benches/ekf.rs` times it,
+/// `examples/step_loop.rs` counts its instructions.
+pub mod attitude_step {
+    use crate::attitude::{self, autodiff};
+    use estimator_core::{InputNoise, ProcessNoise};
+
+    /// The step \[s\].
+    pub const DT: f64 = 0.005;
+    /// The gyro's sample.
+    pub const U: attitude::AttitudeInput = attitude::AttitudeInput { w_x: 0.3, w_y: -0.1, w_z: 0.5 };
+    /// The accelerometer's sample.
+    pub const Z: attitude::Gravity = attitude::Gravity { f_x: 1.0, f_y: 2.0, f_z: 9.5 };
+
+    macro_rules! filter {
+        ($m:path) => {{
+            use $m as m;
+            let q: [f64; 4] = [0.9, 0.1, -0.3, 0.2];
+            let n = (q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]).sqrt();
+            m::GyroBiasEkf::new(m::GyroBiasEkfInit {
+                mean: m::GyroBiasEkfAugmented {
+                    q_w: q[0] / n,
+                    q_x: q[1] / n,
+                    q_y: q[2] / n,
+                    q_z: q[3] / n,
+                    b_x: 0.01,
+                    b_y: -0.02,
+                    b_z: 0.07,
+                },
+                std: m::GyroBiasEkfTangent { q_x: 0.01, q_y: 0.01, q_z: 0.01, b_x: 1e-3, b_y: 1e-3, b_z: 1e-3 },
+                process_noise: ProcessNoise::Density(m::GyroBiasEkfTangent {
+                    b_x: 1.9e-5,
+                    b_y: 1.9e-5,
+                    b_z: 1.9e-5,
+                    ..Default::default()
+                }),
+                input_noise: InputNoise::Density(m::AttitudeInput { w_x: 1.7e-4, w_y: 1.7e-4, w_z: 1.7e-4 }),
+                params: m::AttitudeParams::default(),
+                measurement_noise: m::AttitudeNoise {
+                    gravity: m::Gravity { f_x: 2.0, f_y: 2.0, f_z: 2.0 },
+                    heading: m::Heading { azimuth: 0.01 },
+                },
+            })
+            .expect("valid constants")
+        }};
+    }
+
+    /// The filter with the model's generated Jacobians, and the same model's by dual numbers.
+    pub fn filters() -> (attitude::GyroBiasEkf, autodiff::GyroBiasEkf) {
+        (filter!(attitude), filter!(autodiff))
+    }
+}
