@@ -131,6 +131,41 @@ fn the_smoother_equals_the_closed_form_rts_smoother_on_a_linear_model() {
     assert_eq!(smoothed[steps].mean, recording.points[steps].mean);
 }
 
+/// A recording whose predicted covariance has no Cholesky factor (here set to zero by hand, as a
+/// predict that lost definiteness would leave it) is refused, naming the time that step ends at;
+/// a recording with nothing but its start smooths to that start.
+#[test]
+fn the_smoother_refuses_a_singular_predicted_covariance_at_its_time() {
+    let init = CartEkfInit {
+        mean: CartEkfAugmented { p: 0.0, v: 1.0, b: 0.0 },
+        std: CartEkfAugmented { p: 1.0, v: 0.5, b: 1.0 },
+        process_noise: ProcessNoise::Density(CartEkfAugmented { v: 0.3, b: 0.01, ..Default::default() }),
+        input_noise: InputNoise::Density(CartInput {}),
+        params: CartParams::default(),
+        measurement_noise: CartNoise { position: Position { reading: 0.2 } },
+    };
+    let start = Recorder::new(CartEkf::new(init).expect("valid"));
+    let alone = smooth(start.recording()).expect("nothing to factor");
+    assert_eq!(alone.len(), 1);
+    assert_eq!(alone[0].mean, start.recording().points[0].mean);
+    let mut recorder = start;
+    for dt in [0.1, 0.25, 0.5, 0.125] {
+        recorder.predict(&CartInput {}, dt).expect("finite");
+        recorder.update(&Position { reading: 1.0 }, &PositionData {}).expect("finite");
+    }
+    let (_, mut recording) = recorder.finish();
+    smooth(&recording).expect("definite");
+    // The third step (0.25 + 0.1 + 0.5 = 0.85 s at its end).
+    recording.transitions[2].covariance = estimator_core::nalgebra::Matrix3::zeros();
+    match smooth(&recording) {
+        Err(estimator_core::offline::OfflineError::SingularCovariance { time }) => {
+            assert_eq!(time, recording.points[3].time);
+            assert!((time - 0.85).abs() < 1e-12, "{time}");
+        }
+        other => panic!("expected the singular covariance refused, got {other:?}"),
+    }
+}
+
 /// The lecture's answers: while stationary the bias is seen (the bearings drift as the heading
 /// does) but the lidar offset is not (it trades against the position along the heading); while
 /// turning both are; with no landmark in view, nothing is.
