@@ -259,3 +259,67 @@ fn the_iterated_smoother_is_the_map_trajectory_with_its_laplace_covariance() {
         }
     }
 }
+
+estimator_core::model! {
+    /// A constant seen through an arctangent, whose slope falls off on both sides: Gauss-Newton's
+    /// full step from |x| beyond about 1.39 lands further out on the other side, every time.
+    pub model Flat {
+        states { x }
+        process(dt) { x = x; }
+        observation Slope() { reading = x.atan(); }
+        filter FlatEkf estimates {}
+    }
+}
+
+/// A prior 1.5 +- 10 and one reading atan(x) = 0 +- 0.01: the extended update overshoots to
+/// about -1.69 with a small sigma, where the iterated smoother starts.
+fn flat_recorder() -> Recorder<FlatEkf, 1, 0, 0, 1, 1> {
+    let ekf = FlatEkf::new(FlatEkfInit {
+        mean: FlatEkfAugmented { x: 1.5 },
+        std: FlatEkfAugmented { x: 10.0 },
+        process_noise: ProcessNoise::Density(FlatEkfAugmented { x: 0.0 }),
+        input_noise: InputNoise::Density(FlatInput {}),
+        params: FlatParams {},
+        measurement_noise: FlatNoise { slope: Slope { reading: 0.01 } },
+    })
+    .expect("valid");
+    let mut recorder = Recorder::new(ekf);
+    recorder.update(&Slope { reading: 0.0 }, &SlopeData {}).expect("finite");
+    recorder
+}
+
+/// Where full Gauss-Newton passes diverge, the halved ones reach the MAP point, x = 1.5e-6 (the
+/// root of (x - 1.5) / 100 + atan(x) / (1 + x^2) / 1e-4, to first order in x).
+#[test]
+fn the_iterated_smoother_halves_its_step_where_full_passes_diverge() {
+    let recorder = flat_recorder();
+    let start = smooth(recorder.recording()).expect("definite")[0].mean[0];
+    assert!((start + 1.69).abs() < 0.01, "the extended smoother at {start}");
+    let smoothed = smooth_iterated(&recorder, Iterations::default()).expect("converges with halved steps");
+    let x = smoothed.points[0].mean[0];
+    assert!((x - 1.5e-6).abs() < 1e-8, "x = {x} after {} passes", smoothed.passes);
+    // Full steps from -1.69: +2.3, -5.1, +32, ...: more than two passes, the halving among them.
+    assert!(smoothed.passes > 2, "{} passes", smoothed.passes);
+}
+
+/// The step the smoother reports is the pass's largest move in sigmas of the pass's own
+/// covariance: for one pass at the extended estimate, the linear update written out by hand.
+#[test]
+fn the_iterated_smoother_reports_its_move_in_sigmas() {
+    let recorder = flat_recorder();
+    let xn = smooth(recorder.recording()).expect("definite")[0].mean[0];
+    let (d0, p0, r) = (1.5 - xn, 100.0, 1e-4);
+    let (residual, h) = (-xn.atan(), 1.0 / (1.0 + xn * xn));
+    let k = p0 * h / (h * h * p0 + r);
+    let d = d0 + k * (residual - h * d0);
+    let a = 1.0 - k * h;
+    let p = a * a * p0 + k * k * r;
+    let want = d.abs() / p.sqrt();
+    match smooth_iterated(&recorder, Iterations { max_passes: 1, tolerance: 1e-6 }) {
+        Err(OfflineError::SmootherNotConverged { passes: 1, step }) => {
+            assert!((step - want).abs() < 1e-9 * want, "step {step} against {want} by hand");
+            assert!(want > 10.0, "{want}");
+        }
+        other => panic!("expected one pass short of converging, got {other:?}"),
+    }
+}
