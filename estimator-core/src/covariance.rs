@@ -90,6 +90,7 @@ pub(crate) fn add_input_noise<T: nalgebra::RealField + Copy, const N: usize, con
 /// qk [m m' / 3 + (m e_k' + e_k m') / 2 + e_k e_k'] with m the column k of J - I, which is zero
 /// outside the moving rows. Generic over the scalar, so that the batch likelihood (in dual
 /// numbers of its unknowns) integrates the walk as the filter does.
+#[inline(always)]
 pub(crate) fn add_walk<T: nalgebra::RealField + Copy, const N: usize>(
     p: &mut SMatrix<T, N, N>,
     j: &SMatrix<T, N, N>,

@@ -4,6 +4,7 @@
 //! counts.
 //!
 //! `cargo run --release -p models --example step_loop -- CASE [steps]`, CASE one of `bias`,
+//! `bias-predict` and `bias-clone` (its parts: the predict, and the copy each iteration makes),
 //! `bias-hand-written`, `bias-iterated`, `bias-unscented`, `pendulum`, `pendulum-hand-written`,
 //! `attitude`.
 
@@ -31,6 +32,21 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "bias" => bias(FilterKind::Extended)?,
         "bias-iterated" => bias(FilterKind::Iterated { max_iterations: 3, tolerance: 1e-300 })?,
         "bias-unscented" => bias(FilterKind::UNSCENTED)?,
+        "bias-predict" => {
+            let filter = bias_step::filters().0;
+            for _ in 0..steps {
+                let mut e = black_box(&filter).clone();
+                e.predict(black_box(&bias_step::U), black_box(bias_step::DT))?;
+                black_box(e);
+            }
+        }
+        "bias-clone" => {
+            let filter = bias_step::filters().0;
+            for _ in 0..steps {
+                let e = black_box(&filter).clone();
+                black_box(e);
+            }
+        }
         "bias-hand-written" => {
             let hand = bias_step::filters().1;
             for _ in 0..steps {
