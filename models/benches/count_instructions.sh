@@ -17,8 +17,8 @@ count() { # binary case steps
     sed -n 's/.*Collected : \([0-9]*\).*/\1/p'
 }
 steps=10000
-printf '%-24s' case; for b in "${builds[@]}"; do printf ' %14s' "$(basename "$(dirname "$b")")"; done; echo
-for case in bias bias-hand-written bias-iterated bias-unscented pendulum pendulum-hand-written attitude; do
+printf "%-24s" case; for b in "${builds[@]}"; do printf " %14s" "$(basename "$b")"; done; echo
+for case in bias bias-predict bias-clone bias-hand-written bias-iterated bias-unscented pendulum pendulum-hand-written attitude; do
   printf '%-24s' "$case"
   for b in "${builds[@]}"; do
     bin=$b/release/examples/step_loop
