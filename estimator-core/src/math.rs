@@ -62,7 +62,8 @@ pub fn abs(x: f64) -> f64 {
     num_traits::Signed::abs(&x)
 }
 
-/// `num_traits::Signed::signum`: 0 at 0, unlike `f64::signum`.
+/// `num_traits::Signed::signum`, as the generic equations use (the derivative of `abs`): the sign
+/// bit's +-1, so 1 at +0 and -1 at -0, as `f64::signum`; NaN at NaN.
 #[inline(always)]
 pub fn signum(x: f64) -> f64 {
     num_traits::Signed::signum(&x)
@@ -196,6 +197,71 @@ impl Scalar for f64 {
 
 #[cfg(all(test, feature = "std"))]
 mod tests {
+    use num_dual::DualNum;
+
+    /// Bit for bit, or both NaN.
+    fn same(ours: f64, theirs: f64) -> bool {
+        ours.to_bits() == theirs.to_bits() || (ours.is_nan() && theirs.is_nan())
+    }
+
+    /// Every function of the model language gives what num-dual's `DualNum` gives at `f64`, which
+    /// the generic equations (and so the dual-number filter) compute: the symbolic filter's mean is
+    /// the model's own, in and outside each function's domain.
+    #[test]
+    fn each_function_is_num_duals_at_f64() {
+        type Unary = (&'static str, fn(f64) -> f64, fn(&f64) -> f64);
+        let unary: [Unary; 24] = [
+            ("sin", super::sin, DualNum::sin),
+            ("cos", super::cos, DualNum::cos),
+            ("tan", super::tan, DualNum::tan),
+            ("asin", super::asin, DualNum::asin),
+            ("acos", super::acos, DualNum::acos),
+            ("atan", super::atan, DualNum::atan),
+            ("sinh", super::sinh, DualNum::sinh),
+            ("cosh", super::cosh, DualNum::cosh),
+            ("tanh", super::tanh, DualNum::tanh),
+            ("asinh", super::asinh, DualNum::asinh),
+            ("acosh", super::acosh, DualNum::acosh),
+            ("atanh", super::atanh, DualNum::atanh),
+            ("sqrt", super::sqrt, DualNum::sqrt),
+            ("cbrt", super::cbrt, DualNum::cbrt),
+            ("exp", super::exp, DualNum::exp),
+            ("exp2", super::exp2, DualNum::exp2),
+            ("exp_m1", super::exp_m1, DualNum::exp_m1),
+            ("ln", super::ln, DualNum::ln),
+            ("log2", super::log2, DualNum::log2),
+            ("log10", super::log10, DualNum::log10),
+            ("ln_1p", super::ln_1p, DualNum::ln_1p),
+            ("recip", super::recip, DualNum::recip),
+            ("abs", super::abs, |x| num_traits::Signed::abs(x)),
+            ("signum", super::signum, |x| num_traits::Signed::signum(x)),
+        ];
+        let points = [0.0, -0.0, 0.3, -0.7, 1.5, -2.25, 4.0, 1e-3, 30.0];
+        for (name, ours, theirs) in unary {
+            for x in points {
+                assert!(same(ours(x), theirs(&x)), "{name}({x}): {} against {}", ours(x), theirs(&x));
+            }
+        }
+        for x in points {
+            let (s, c) = super::sin_cos(x);
+            let (ds, dc) = DualNum::sin_cos(&x);
+            assert!(same(s, ds) && same(c, dc), "sin_cos({x})");
+            for y in [0.5, -1.25, 2.0, 3.0] {
+                assert!(same(super::atan2(x, y), x.atan2(y)), "atan2({x}, {y})");
+                assert!(same(super::powf(x, y), DualNum::powf(&x, y)), "powf({x}, {y})");
+                assert!(same(super::powd(x, y), DualNum::powd(&x, y)), "powd({x}, {y})");
+                assert!(same(super::log(x, y), DualNum::log(&x, y)), "log({x}, {y})");
+                assert!(same(super::mul_add(x, y, 0.1), DualNum::mul_add(&x, y, 0.1)), "mul_add({x}, {y})");
+            }
+            for n in [-3, -1, 0, 1, 2, 5] {
+                assert!(same(super::powi(x, n), DualNum::powi(&x, n)), "powi({x}, {n})");
+            }
+        }
+        // At zero: the sign bit's signum (abs's derivative on each side), the reciprocal infinite.
+        assert_eq!((super::signum(0.0), super::signum(-0.0), super::recip(0.0)), (1.0, -1.0, f64::INFINITY));
+        assert!(super::signum(f64::NAN).is_nan());
+    }
+
     /// The `no_std` powi gives the standard library's result bit for bit.
     #[test]
     fn powi_by_squaring_is_the_standard_powi() {
