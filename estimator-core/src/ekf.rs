@@ -43,7 +43,7 @@ mod kind;
 mod trust;
 mod unscented;
 
-pub use kind::{FilterKind, SigmaPoints};
+pub use kind::{FilterKind, Jacobians, SigmaPoints};
 
 /// The Jacobians of one prediction step on the tangent space, for inspection and tests, in the
 /// filter's scalar `S`.
@@ -55,19 +55,6 @@ pub struct ProcessJacobians<const M: usize, const N: usize, const NU: usize, S =
     pub state: SMatrix<S, N, N>,
     /// Ju = d (f(X, u + w) (-) f(X, u)) / d w.
     pub input: SMatrix<S, N, NU>,
-}
-
-/// Where a filter's Jacobians come from.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub enum Jacobians {
-    /// The model's generated `linearise` functions: derivatives taken symbolically at compile
-    /// time, or dual numbers for a model declared with `#[jacobians(autodiff)]`.
-    #[default]
-    Generated,
-    /// Dual numbers through the augmented model at run time, whatever the model declares: the
-    /// independent check of the generated Jacobians.
-    #[cfg(feature = "std")]
-    Autodiff,
 }
 
 /// An Extended Kalman Filter over the mean X = [x; p_e] (`M` components) of filter `F`, with its

@@ -1,4 +1,5 @@
-//! The filter kinds: extended, iterated and unscented, and the unscented filter's sigma points.
+//! The filter kinds: extended, iterated and unscented, and the unscented filter's sigma points;
+//! where the Jacobians come from.
 
 /// The filter's kind: how its predict and update carry the mean and covariance through the
 /// model. One filter, one model declaration, one `Init`; the kind is chosen at run time
@@ -88,4 +89,17 @@ mod tests {
         assert_eq!((c, wc0, wi), (6.0, 2.0, 1.0 / 12.0));
         assert!(((c - 6.0) / c + 12.0 * wi - 1.0).abs() < 1e-15);
     }
+}
+
+/// Where a filter's Jacobians come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Jacobians {
+    /// The model's generated `linearise` functions: derivatives taken symbolically at compile
+    /// time, or dual numbers for a model declared with `#[jacobians(autodiff)]`.
+    #[default]
+    Generated,
+    /// Dual numbers through the augmented model at run time, whatever the model declares: the
+    /// independent check of the generated Jacobians.
+    #[cfg(feature = "std")]
+    Autodiff,
 }
