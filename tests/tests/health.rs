@@ -164,6 +164,44 @@ fn a_bearing_without_angle_and_a_parameter_the_log_never_sees_are_named() {
 
 /// Each item's figure against its closed form, from innovations made up for it: what the report
 /// says is what was fed, not only whether it is suspect.
+/// The covariance item counts the filter's repairs (a P made singular, x and d known exactly with
+/// nothing to feed them, is repaired at the next predict), and a parameter whose prior sigma is
+/// zero, set exactly, is never called unobserved.
+#[test]
+fn the_repairs_are_reported_and_an_exact_parameter_is_not_called_unobserved() {
+    let mut ekf = turn_ekf(InputNoise::default());
+    let mut p = *ekf.covariance();
+    for i in 0..4 {
+        for k in [0, 3] {
+            p[(i, k)] = 0.0;
+            p[(k, i)] = 0.0;
+        }
+    }
+    ekf.set_covariance(p).expect("positive semi-definite is accepted");
+    let mut health = Health::new(&ekf);
+    let find = |report: &HealthReport, subject: &str| {
+        report
+            .items
+            .iter()
+            .find(|i| i.subject == subject)
+            .unwrap_or_else(|| panic!("no {subject} in\n{report}"))
+            .clone()
+    };
+    let fresh = find(&health.report(), "covariance");
+    assert_eq!(fresh.finding, "repaired 0 times");
+    assert!(!fresh.suspect(), "{fresh:?}");
+    ekf.predict(&TurnInput { v: 0.0, omega: 0.0 }, 0.1).expect("predicts");
+    health.filter(&ekf);
+    assert_eq!(ekf.covariance_repairs(), 1);
+    let report = health.report();
+    let repaired = find(&report, "covariance");
+    assert_eq!(repaired.finding, "repaired 1 times");
+    assert!(repaired.cause.as_deref().is_some_and(|c| c.contains("indefinite")), "{repaired:?}");
+    let d = find(&report, "d");
+    assert_eq!(d.finding, "sigma fell to 100 % of its prior's at least");
+    assert!(!d.suspect(), "a parameter known exactly is not unobserved: {d:?}");
+}
+
 #[test]
 fn each_item_reports_its_closed_form_figure() {
     use estimator_core::Innovation;
