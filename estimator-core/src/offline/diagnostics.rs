@@ -121,3 +121,88 @@ pub fn windowed_nis(innovations: &[InnovationRecord], observation: &str, window:
     let interval = chi2_interval(dof * window as f64, window as f64, 0.95);
     WindowedNis { times, means, interval }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// An innovation record of `observation`, fused or not, with its NIS the sum of squares.
+    fn record(time: f64, observation: &'static str, normalised: Vec<f64>, fused: bool) -> InnovationRecord {
+        let nis = normalised.iter().map(|e| e * e).sum();
+        InnovationRecord { time, observation, normalised, nis, fused }
+    }
+
+    /// Whiteness on two outputs whose autocorrelations are known in closed form: output 1 alternates
+    /// about an offset of 3 (+1, -1, ...: r1 = -(n - 1) / n, r2 = (n - 2) / n), output 2 runs
+    /// +1, +1, -1, -1, ... (r1 = 1 / n, r2 = -(n - 2) / n), n = 12; gated records and another
+    /// observation's between them are left out. Ljung-Box's chi-square of 4 dof has the survival
+    /// exp(-x / 2) (1 + x / 2).
+    #[test]
+    fn whiteness_is_the_ljung_box_test_of_the_whitened_innovations() {
+        let n = 12;
+        let mut innovations = Vec::new();
+        for t in 0..n {
+            let alternating = if t % 2 == 0 { 1.0 } else { -1.0 };
+            let paired = if t % 4 < 2 { 1.0 } else { -1.0 };
+            innovations.push(record(t as f64, "Gps", vec![3.0 + alternating, paired], true));
+            innovations.push(record(t as f64, "Gps", vec![40.0, -40.0], false));
+            innovations.push(record(t as f64, "Compass", vec![7.0], true));
+        }
+        let white = whiteness(&innovations, "Gps", 2).expect("12 fused records for 2 lags");
+        let nf = n as f64;
+        let (r1, r2) = ([-(nf - 1.0) / nf, 1.0 / nf], [(nf - 2.0) / nf, -(nf - 2.0) / nf]);
+        assert_eq!(white.samples, n);
+        assert_eq!(white.observation, "Gps");
+        assert!((white.autocorrelation[0] - (r1[0] + r1[1]) / 2.0).abs() < 1e-15, "{:?}", white.autocorrelation);
+        assert!(white.autocorrelation[1].abs() < 1e-15, "{:?}", white.autocorrelation);
+        let q = nf
+            * (nf + 2.0)
+            * ((r1[0].powi(2) + r1[1].powi(2)) / (nf - 1.0) + (r2[0].powi(2) + r2[1].powi(2)) / (nf - 2.0));
+        assert!((white.ljung_box - q).abs() < 1e-12 * q, "Q = {} against {q}", white.ljung_box);
+        let p = (-q / 2.0).exp() * (1.0 + q / 2.0);
+        assert!((white.p_value - p).abs() < 1e-9, "p = {} against {p}", white.p_value);
+        assert!(!white.white(), "p = {p}");
+        assert_eq!(white.bound, 1.96 / (2.0 * nf).sqrt());
+        // Lag 1 (|-5 / 12| = 0.417) is outside the bound 0.400, lag 2 (0) inside.
+        assert_eq!(white.outside(), 0.5);
+
+        // Too few records for the lags, no lags, or no such observation: no test.
+        assert!(whiteness(&innovations, "Gps", 3).is_none(), "12 records for 3 lags");
+        assert!(whiteness(&innovations, "Gps", 0).is_none());
+        assert!(whiteness(&innovations, "Lidar", 2).is_none());
+        // A constant output has no autocorrelation (not a division by zero).
+        let flat = whiteness(&innovations, "Compass", 2).expect("12 records");
+        assert_eq!(flat.autocorrelation, vec![0.0, 0.0]);
+        assert_eq!((flat.ljung_box, flat.p_value), (0.0, 1.0));
+        assert!(flat.white());
+    }
+
+    /// The windowed NIS by hand: fused NIS 1, 2, ..., 6 in windows of 3 (a gated record between
+    /// them left out), means 2, 3, 4, 5 at the windows' last times; two outputs, so a window's sum is
+    /// chi-square with 6 dof, whose cdf is 1 - exp(-x / 2) (1 + x / 2 + x^2 / 8).
+    #[test]
+    fn the_windowed_nis_is_each_window_s_mean_against_its_chi_square_interval() {
+        let mut innovations = Vec::new();
+        for k in 1..=6 {
+            let e = (k as f64 / 2.0).sqrt();
+            innovations.push(record(10.0 + k as f64, "Gps", vec![e, e], true));
+            innovations.push(record(10.5 + k as f64, "Gps", vec![9.0, 9.0], false));
+        }
+        let nis = windowed_nis(&innovations, "Gps", 3);
+        assert_eq!(nis.times, vec![13.0, 14.0, 15.0, 16.0]);
+        for (got, want) in nis.means.iter().zip([2.0, 3.0, 4.0, 5.0]) {
+            assert!((got - want).abs() < 1e-14, "{:?}", nis.means);
+        }
+        let cdf = |x: f64| 1.0 - (-x / 2.0).exp() * (1.0 + x / 2.0 + x * x / 8.0);
+        let (lo, hi) = nis.interval;
+        assert!((cdf(3.0 * lo) - 0.025).abs() < 1e-9 && (cdf(3.0 * hi) - 0.975).abs() < 1e-9, "{lo}, {hi}");
+        // The interval is (0.41, 4.82): the last window's mean, 5, is outside.
+        assert_eq!(nis.outside(), 0.25);
+        // A window of 0 is a window of 1: every fused NIS, against one NIS's interval (chi-square
+        // with 2 dof, cdf 1 - exp(-x / 2)).
+        let single = windowed_nis(&innovations, "Gps", 0);
+        assert_eq!(single.means.len(), 6);
+        assert!((single.means[5] - 6.0).abs() < 1e-14);
+        assert!((1.0 - (-single.interval.1 / 2.0).exp() - 0.975).abs() < 1e-9, "{:?}", single.interval);
+    }
+}
