@@ -271,12 +271,12 @@ estimator_core::model! {
     }
 }
 
-/// A prior 1.5 +- 10 and one reading atan(x) = 0 +- 0.01: the extended update overshoots to
-/// about -1.69 with a small sigma, where the iterated smoother starts.
-fn flat_recorder() -> Recorder<FlatEkf, 1, 0, 0, 1, 1> {
+/// A prior `mean` +- `sigma` and one reading atan(x) = 0 +- 0.01: the extended update overshoots
+/// to the other side with a small sigma, where the iterated smoother starts.
+fn flat_recorder(mean: f64, sigma: f64) -> Recorder<FlatEkf, 1, 0, 0, 1, 1> {
     let ekf = FlatEkf::new(FlatEkfInit {
-        mean: FlatEkfAugmented { x: 1.5 },
-        std: FlatEkfAugmented { x: 10.0 },
+        mean: FlatEkfAugmented { x: mean },
+        std: FlatEkfAugmented { x: sigma },
         process_noise: ProcessNoise::Density(FlatEkfAugmented { x: 0.0 }),
         input_noise: InputNoise::Density(FlatInput {}),
         params: FlatParams {},
@@ -288,25 +288,35 @@ fn flat_recorder() -> Recorder<FlatEkf, 1, 0, 0, 1, 1> {
     recorder
 }
 
-/// Where full Gauss-Newton passes diverge, the halved ones reach the MAP point, x = 1.5e-6 (the
-/// root of (x - 1.5) / 100 + atan(x) / (1 + x^2) / 1e-4, to first order in x).
+/// The MAP point of a prior m +- s and the reading atan(x) = 0 +- 0.01: the root of
+/// (x - m) / s^2 + atan(x) / (1 + x^2) / 1e-4, to first order in x (the next term is x^3).
+fn flat_map(m: f64, s: f64) -> f64 {
+    m / (1.0 + s * s * 1e4)
+}
+
+/// From 1.5 +- 3 the extended estimate is -1.69 and full Gauss-Newton passes bounce about
+/// without converging in 50 (+2.4, -5.3, ...; written out in Python, from starts within 1e-6 of
+/// it: none converges); halved where the move grew, they reach the MAP point in a handful. From
+/// 2 +- 3 (the extended estimate -3.5) a step left halved for good does not converge in 50 passes;
+/// doubled back after each shrinking move, it takes 11 (the same Python).
 #[test]
 fn the_iterated_smoother_halves_its_step_where_full_passes_diverge() {
-    let recorder = flat_recorder();
-    let start = smooth(recorder.recording()).expect("definite")[0].mean[0];
-    assert!((start + 1.69).abs() < 0.01, "the extended smoother at {start}");
-    let smoothed = smooth_iterated(&recorder, Iterations::default()).expect("converges with halved steps");
-    let x = smoothed.points[0].mean[0];
-    assert!((x - 1.5e-6).abs() < 1e-8, "x = {x} after {} passes", smoothed.passes);
-    // Full steps from -1.69: +2.3, -5.1, +32, ...: more than two passes, the halving among them.
-    assert!(smoothed.passes > 2, "{} passes", smoothed.passes);
+    for (m, s, most) in [(1.5, 3.0, 10), (2.0, 3.0, 15)] {
+        let recorder = flat_recorder(m, s);
+        let start = smooth(recorder.recording()).expect("definite")[0].mean[0];
+        assert!(start < -1.6, "the extended smoother at {start}");
+        let smoothed = smooth_iterated(&recorder, Iterations::default()).expect("converges with halved steps");
+        let x = smoothed.points[0].mean[0];
+        assert!((x - flat_map(m, s)).abs() < 1e-12, "x = {x} after {} passes", smoothed.passes);
+        assert!((3..=most).contains(&smoothed.passes), "{m} +- {s}: {} passes", smoothed.passes);
+    }
 }
 
 /// The step the smoother reports is the pass's largest move in sigmas of the pass's own
 /// covariance: for one pass at the extended estimate, the linear update written out by hand.
 #[test]
 fn the_iterated_smoother_reports_its_move_in_sigmas() {
-    let recorder = flat_recorder();
+    let recorder = flat_recorder(1.5, 10.0);
     let xn = smooth(recorder.recording()).expect("definite")[0].mean[0];
     let (d0, p0, r) = (1.5 - xn, 100.0, 1e-4);
     let (residual, h) = (-xn.atan(), 1.0 / (1.0 + xn * xn));

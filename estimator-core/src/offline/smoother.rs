@@ -129,6 +129,9 @@ pub struct IteratedSmoothing<const M: usize, const N: usize> {
     pub step: f64,
 }
 
+/// The shortest share of the Gauss-Newton step the iterated smoother takes: ten halvings.
+const SMALLEST_STEP: f64 = 1.0 / 1024.0;
+
 /// One forward and backward pass about `nominal`: the smoothed corrections to it and their
 /// covariances, on the tangent space at each nominal point.
 type Pass<const N: usize> = Vec<(SVector<f64, N>, SMatrix<f64, N, N>)>;
@@ -136,12 +139,13 @@ type Pass<const N: usize> = Vec<(SVector<f64, N>, SMatrix<f64, N, N>)>;
 /// The iterated extended RTS smoother over what `recorder` ran: every fused measurement and every
 /// predict re-linearised about the last pass's smoothed trajectory, starting from the extended
 /// smoother's ([`smooth`]), until a pass moves no component by more than
-/// [`Iterations::tolerance`] of its sigma. A gated-out measurement stays out. A pass whose largest
-/// move grew is taken at half the step from then on (Gauss-Newton with step control), so that a
-/// badly curved problem does not diverge.
+/// [`Iterations::tolerance`] of its sigma. A gated-out measurement stays out. Gauss-Newton with
+/// step control, so that a badly curved problem does not diverge: a pass whose largest move grew
+/// halves the step taken, one whose move shrank doubles it again, up to the full step (a step left
+/// halved for good would converge only linearly, and not at all in the passes allowed).
 ///
 /// Fails with [`OfflineError::SmootherNotConverged`] when it has not converged after
-/// [`Iterations::max_passes`] (or the step was halved ten times), [`OfflineError::Relinearisation`]
+/// [`Iterations::max_passes`] (or the step fell below 1 / 1024 of Gauss-Newton's), [`OfflineError::Relinearisation`]
 /// when the model cannot be evaluated at a point of the trajectory, and as [`smooth`] does.
 pub fn smooth_iterated<K, const NX: usize, const NU: usize, const NP: usize, const M: usize, const N: usize>(
     recorder: &Recorder<K, NX, NU, NP, M, N>,
@@ -157,7 +161,6 @@ where
     }
     let mut alpha = 1.0;
     let mut last_step = f64::INFINITY;
-    let mut halvings = 0;
     for passes in 1..=iterations.max_passes {
         let pass = one_pass(recorder, &nominal)?;
         let step = pass
@@ -179,10 +182,11 @@ where
         }
         if step > last_step {
             alpha *= 0.5;
-            halvings += 1;
-            if halvings > 10 {
+            if alpha < SMALLEST_STEP {
                 return Err(OfflineError::SmootherNotConverged { passes, step });
             }
+        } else if step < last_step {
+            alpha = (2.0 * alpha).min(1.0);
         }
         last_step = step;
         for (x, (d, _)) in nominal.iter_mut().zip(&pass) {
