@@ -379,6 +379,7 @@ mod tests {
 
 /// The eigendecomposition, the repair and the covariance check built on them.
 #[cfg(test)]
+#[cfg(feature = "std")]
 mod decomposition_tests {
     use super::*;
     use crate::error::EstimatorError;

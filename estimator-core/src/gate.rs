@@ -86,6 +86,7 @@ fn quantile(dof: usize, probability: f64) -> f64 {
 }
 
 #[cfg(test)]
+#[cfg(feature = "std")]
 mod tests {
     use super::*;
 

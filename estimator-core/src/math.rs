@@ -195,7 +195,8 @@ impl Scalar for f64 {
     }
 }
 
-#[cfg(all(test, feature = "std"))]
+#[cfg(test)]
+#[cfg(feature = "std")]
 mod tests {
     use num_dual::DualNum;
 
@@ -270,6 +271,88 @@ mod tests {
                 let (ours, std) = (super::powi_by_squaring(x, n), f64::powi(x, n));
                 assert!(ours == std || (ours.is_nan() && std.is_nan()), "{x}^{n}: {ours} vs {std}");
             }
+        }
+    }
+}
+
+/// The `no_std` path (libm) on the host, against the standard library's functions:
+/// `cargo test -p estimator-core --no-default-features --lib` (CI runs it).
+#[cfg(test)]
+#[cfg(not(feature = "std"))]
+mod no_std_tests {
+    extern crate std;
+    use super::Scalar;
+
+    /// Within a few units in the last place (libm and the platform's libm may round apart), or
+    /// both NaN.
+    fn close(ours: f64, theirs: f64) -> bool {
+        ours == theirs
+            || (ours - theirs).abs() <= 4.0 * f64::EPSILON * theirs.abs()
+            || (ours.is_nan() && theirs.is_nan())
+    }
+
+    #[test]
+    fn libm_gives_the_standard_functions() {
+        type Unary = (&'static str, fn(f64) -> f64, fn(f64) -> f64);
+        let unary: [Unary; 22] = [
+            ("sin", super::sin, f64::sin),
+            ("cos", super::cos, f64::cos),
+            ("tan", super::tan, f64::tan),
+            ("asin", super::asin, f64::asin),
+            ("acos", super::acos, f64::acos),
+            ("atan", super::atan, f64::atan),
+            ("sinh", super::sinh, f64::sinh),
+            ("cosh", super::cosh, f64::cosh),
+            ("tanh", super::tanh, f64::tanh),
+            ("asinh", super::asinh, f64::asinh),
+            ("acosh", super::acosh, f64::acosh),
+            ("atanh", super::atanh, f64::atanh),
+            ("sqrt", super::sqrt, f64::sqrt),
+            ("cbrt", super::cbrt, f64::cbrt),
+            ("exp", super::exp, f64::exp),
+            ("exp2", super::exp2, f64::exp2),
+            ("exp_m1", super::exp_m1, f64::exp_m1),
+            ("ln", super::ln, f64::ln),
+            ("log2", super::log2, f64::log2),
+            ("log10", super::log10, f64::log10),
+            ("ln_1p", super::ln_1p, f64::ln_1p),
+            ("recip", super::recip, f64::recip),
+        ];
+        let points = [0.0, -0.0, 0.3, -0.7, 1.5, -2.25, 4.0, 1e-3, 30.0];
+        for (name, ours, theirs) in unary {
+            for x in points {
+                assert!(close(ours(x), theirs(x)), "{name}({x}): {} against {}", ours(x), theirs(x));
+            }
+        }
+        for x in points {
+            let (s, c) = super::sin_cos(x);
+            assert!(close(s, x.sin()) && close(c, x.cos()), "sin_cos({x})");
+            assert_eq!((super::abs(x), super::signum(x)), (x.abs(), x.signum()), "abs, signum({x})");
+            for y in [0.5, -1.25, 2.0, 3.0] {
+                assert!(close(super::atan2(x, y), x.atan2(y)), "atan2({x}, {y})");
+                assert!(close(super::powf(x, y), x.powf(y)), "powf({x}, {y})");
+                assert!(close(super::powd(x, y), x.powf(y)), "powd({x}, {y})");
+                assert!(close(super::log(x, y), x.log(y)), "log({x}, {y})");
+                assert!(close(super::mul_add(x, y, 0.1), x.mul_add(y, 0.1)), "mul_add({x}, {y})");
+            }
+            for n in [-3, -1, 0, 1, 2, 5] {
+                assert_eq!(super::powi(x, n), x.powi(n), "powi({x}, {n})");
+            }
+        }
+    }
+
+    /// The scalar methods the generated generic equations call are the free functions.
+    #[test]
+    fn the_scalar_methods_are_the_functions() {
+        for x in [0.3, 0.7, 1.5, 4.0] {
+            assert_eq!(Scalar::re(&x), x);
+            assert_eq!((Scalar::sin(&x), Scalar::ln_1p(&x)), (super::sin(x), super::ln_1p(x)));
+            assert_eq!(Scalar::sin_cos(&x), super::sin_cos(x));
+            assert_eq!(Scalar::powi(&x, 3), super::powi(x, 3));
+            assert_eq!(Scalar::powf(&x, 0.5), super::powf(x, 0.5));
+            assert_eq!(Scalar::powd(&x, 2.5), super::powd(x, 2.5));
+            assert_eq!(Scalar::log(&x, 3.0), super::log(x, 3.0));
+            assert_eq!(Scalar::mul_add(&x, 2.0, 0.1), super::mul_add(x, 2.0, 0.1));
         }
     }
 }

@@ -395,7 +395,8 @@ pub fn tanh<D: ModelScalar>(x: D) -> D {
     smooth - D::from(smooth.re()) + D::from(value)
 }
 
-#[cfg(all(test, feature = "std"))]
+#[cfg(test)]
+#[cfg(feature = "std")]
 mod tests {
     use super::*;
     use num_dual::Dual64;

@@ -491,6 +491,7 @@ impl<U> InputNoise<U> {
 }
 
 #[cfg(test)]
+#[cfg(feature = "std")]
 mod tests {
     use super::*;
 

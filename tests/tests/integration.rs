@@ -11,6 +11,7 @@ mod iterated_smoother;
 mod iterated_update;
 mod linear_kalman;
 mod model_language;
+mod no_std_path;
 mod noise_units;
 mod offline;
 mod product_symmetry;
