@@ -132,6 +132,20 @@ pub struct IteratedSmoothing<const M: usize, const N: usize> {
 /// The shortest share of the Gauss-Newton step the iterated smoother takes: ten halvings.
 const SMALLEST_STEP: f64 = 1.0 / 1024.0;
 
+/// The share of the Gauss-Newton step the next pass takes, after one whose largest move was
+/// `step` and one before it whose move was `last`: halved where the move grew, doubled back up to
+/// the full step where it shrank, kept on a tie; `None` below [`SMALLEST_STEP`].
+fn next_share(alpha: f64, step: f64, last: f64) -> Option<f64> {
+    if step > last {
+        let half = 0.5 * alpha;
+        (half >= SMALLEST_STEP).then_some(half)
+    } else if step < last {
+        Some((2.0 * alpha).min(1.0))
+    } else {
+        Some(alpha)
+    }
+}
+
 /// One forward and backward pass about `nominal`: the smoothed corrections to it and their
 /// covariances, on the tangent space at each nominal point.
 type Pass<const N: usize> = Vec<(SVector<f64, N>, SMatrix<f64, N, N>)>;
@@ -180,15 +194,10 @@ where
                 .collect();
             return Ok(IteratedSmoothing { points, passes, step });
         }
-        if step > last_step {
-            alpha *= 0.5;
-            if alpha < SMALLEST_STEP {
-                return Err(OfflineError::SmootherNotConverged { passes, step });
-            }
-        } else if step < last_step {
-            alpha = (2.0 * alpha).min(1.0);
-        }
-        last_step = step;
+        let Some(share) = next_share(alpha, step, last_step) else {
+            return Err(OfflineError::SmootherNotConverged { passes, step });
+        };
+        (alpha, last_step) = (share, step);
         for (x, (d, _)) in nominal.iter_mut().zip(&pass) {
             *x = recording.chart.boxplus(x, &(d * alpha));
         }
@@ -252,4 +261,21 @@ where
     }
     out.reverse();
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The step control's rule, case by case.
+    #[test]
+    fn the_step_halves_on_a_growing_move_and_doubles_back_on_a_shrinking_one() {
+        assert_eq!(next_share(1.0, 2.0, 1.0), Some(0.5));
+        assert_eq!(next_share(0.25, 1.0, 2.0), Some(0.5));
+        assert_eq!(next_share(0.75, 1.0, 2.0), Some(1.0), "never beyond the full step");
+        assert_eq!(next_share(0.5, 1.0, 1.0), Some(0.5), "a tie keeps the step");
+        assert_eq!(next_share(1.0, 3.0, f64::INFINITY), Some(1.0), "the first pass takes the full step");
+        assert_eq!(next_share(1.0 / 512.0, 2.0, 1.0), Some(1.0 / 1024.0), "ten halvings are taken");
+        assert_eq!(next_share(1.0 / 1024.0, 2.0, 1.0), None, "an eleventh is not");
+    }
 }
