@@ -132,49 +132,55 @@ mod tests {
         InnovationRecord { time, observation, normalised, nis, fused }
     }
 
-    /// Whiteness on two outputs whose autocorrelations are known in closed form: output 1 alternates
-    /// about an offset of 3 (+1, -1, ...: r1 = -(n - 1) / n, r2 = (n - 2) / n), output 2 runs
-    /// +1, +1, -1, -1, ... (r1 = 1 / n, r2 = -(n - 2) / n), n = 12; gated records and another
-    /// observation's between them are left out. Ljung-Box's chi-square of 4 dof has the survival
-    /// exp(-x / 2) (1 + x / 2).
+    /// Whiteness on two outputs whose autocorrelations are known in closed form (they do not
+    /// depend on the amplitudes): output 1 alternates 3 +- 2 (r_l = (-1)^l (n - l) / n), output 2
+    /// runs 0.5, 0.5, -0.5, -0.5, ... (r1 = 1 / n, r2 = -(n - 2) / n, r3 = -1 / n), n = 16, three
+    /// lags; gated records and another observation's between them are left out. Ljung-Box's
+    /// chi-square of 6 dof has the survival exp(-x / 2) (1 + x / 2 + x^2 / 8).
     #[test]
     fn whiteness_is_the_ljung_box_test_of_the_whitened_innovations() {
-        let n = 12;
+        let n = 16;
         let mut innovations = Vec::new();
         for t in 0..n {
-            let alternating = if t % 2 == 0 { 1.0 } else { -1.0 };
-            let paired = if t % 4 < 2 { 1.0 } else { -1.0 };
+            let alternating = if t % 2 == 0 { 2.0 } else { -2.0 };
+            let paired = if t % 4 < 2 { 0.5 } else { -0.5 };
             innovations.push(record(t as f64, "Gps", vec![3.0 + alternating, paired], true));
             innovations.push(record(t as f64, "Gps", vec![40.0, -40.0], false));
             innovations.push(record(t as f64, "Compass", vec![7.0], true));
         }
-        let white = whiteness(&innovations, "Gps", 2).expect("12 fused records for 2 lags");
+        let white = whiteness(&innovations, "Gps", 3).expect("16 fused records for 3 lags");
         let nf = n as f64;
-        let (r1, r2) = ([-(nf - 1.0) / nf, 1.0 / nf], [(nf - 2.0) / nf, -(nf - 2.0) / nf]);
+        let first = [-(nf - 1.0) / nf, (nf - 2.0) / nf, -(nf - 3.0) / nf];
+        let second = [1.0 / nf, -(nf - 2.0) / nf, -1.0 / nf];
         assert_eq!(white.samples, n);
         assert_eq!(white.observation, "Gps");
-        assert!((white.autocorrelation[0] - (r1[0] + r1[1]) / 2.0).abs() < 1e-15, "{:?}", white.autocorrelation);
-        assert!(white.autocorrelation[1].abs() < 1e-15, "{:?}", white.autocorrelation);
-        let q = nf
-            * (nf + 2.0)
-            * ((r1[0].powi(2) + r1[1].powi(2)) / (nf - 1.0) + (r2[0].powi(2) + r2[1].powi(2)) / (nf - 2.0));
+        for l in 0..3 {
+            let want = (first[l] + second[l]) / 2.0;
+            assert!((white.autocorrelation[l] - want).abs() < 1e-15, "lag {}: {:?}", l + 1, white.autocorrelation);
+        }
+        let q: f64 =
+            (0..3).map(|l| nf * (nf + 2.0) * (first[l].powi(2) + second[l].powi(2)) / (nf - 1.0 - l as f64)).sum();
         assert!((white.ljung_box - q).abs() < 1e-12 * q, "Q = {} against {q}", white.ljung_box);
-        let p = (-q / 2.0).exp() * (1.0 + q / 2.0);
+        let p = (-q / 2.0).exp() * (1.0 + q / 2.0 + q * q / 8.0);
         assert!((white.p_value - p).abs() < 1e-9, "p = {} against {p}", white.p_value);
         assert!(!white.white(), "p = {p}");
         assert_eq!(white.bound, 1.96 / (2.0 * nf).sqrt());
-        // Lag 1 (|-5 / 12| = 0.417) is outside the bound 0.400, lag 2 (0) inside.
-        assert_eq!(white.outside(), 0.5);
+        // Lags 1 and 3 (|-7 / 16| = 0.4375) are outside the bound 0.347, lag 2 (0) inside.
+        assert_eq!(white.outside(), 2.0 / 3.0);
 
         // Too few records for the lags, no lags, or no such observation: no test.
-        assert!(whiteness(&innovations, "Gps", 3).is_none(), "12 records for 3 lags");
+        assert!(whiteness(&innovations, "Gps", 7).is_none(), "16 records for 7 lags");
+        assert!(whiteness(&innovations, "Gps", 6).is_some());
         assert!(whiteness(&innovations, "Gps", 0).is_none());
         assert!(whiteness(&innovations, "Lidar", 2).is_none());
-        // A constant output has no autocorrelation (not a division by zero).
-        let flat = whiteness(&innovations, "Compass", 2).expect("12 records");
+        // A constant output has no autocorrelation (not a division by zero), and nothing outside.
+        let flat = whiteness(&innovations, "Compass", 2).expect("16 records");
         assert_eq!(flat.autocorrelation, vec![0.0, 0.0]);
-        assert_eq!((flat.ljung_box, flat.p_value), (0.0, 1.0));
+        assert_eq!((flat.ljung_box, flat.p_value, flat.outside()), (0.0, 1.0, 0.0));
         assert!(flat.white());
+        // A lag exactly at the bound is inside it.
+        let at_bound = Whiteness { autocorrelation: vec![0.5, -0.5, 0.6], bound: 0.5, ..flat };
+        assert_eq!(at_bound.outside(), 1.0 / 3.0);
     }
 
     /// The windowed NIS by hand: fused NIS 1, 2, ..., 6 in windows of 3 (a gated record between
@@ -198,6 +204,10 @@ mod tests {
         assert!((cdf(3.0 * lo) - 0.025).abs() < 1e-9 && (cdf(3.0 * hi) - 0.975).abs() < 1e-9, "{lo}, {hi}");
         // The interval is (0.41, 4.82): the last window's mean, 5, is outside.
         assert_eq!(nis.outside(), 0.25);
+        // A mean exactly at either end of the interval is inside it.
+        let (lo, hi) = nis.interval;
+        let ends = WindowedNis { means: vec![lo, hi, 0.5 * (lo + hi)], ..nis.clone() };
+        assert_eq!(ends.outside(), 0.0);
         // A window of 0 is a window of 1: every fused NIS, against one NIS's interval (chi-square
         // with 2 dof, cdf 1 - exp(-x / 2)).
         let single = windowed_nis(&innovations, "Gps", 0);
