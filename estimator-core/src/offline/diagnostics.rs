@@ -162,7 +162,9 @@ mod tests {
             (0..3).map(|l| nf * (nf + 2.0) * (first[l].powi(2) + second[l].powi(2)) / (nf - 1.0 - l as f64)).sum();
         assert!((white.ljung_box - q).abs() < 1e-12 * q, "Q = {} against {q}", white.ljung_box);
         let p = (-q / 2.0).exp() * (1.0 + q / 2.0 + q * q / 8.0);
-        assert!((white.p_value - p).abs() < 1e-9, "p = {} against {p}", white.p_value);
+        // p is about 1e-11 here, so 1 - cdf carries the cdf's absolute rounding: relative 1e-3
+        // (5 dof instead of 6 would give 3.8 times less).
+        assert!((white.p_value - p).abs() < 1e-3 * p, "p = {} against {p}", white.p_value);
         assert!(!white.white(), "p = {p}");
         assert_eq!(white.bound, 1.96 / (2.0 * nf).sqrt());
         // Lags 1 and 3 (|-7 / 16| = 0.4375) are outside the bound 0.347, lag 2 (0) inside.
