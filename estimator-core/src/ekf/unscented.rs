@@ -6,7 +6,7 @@ use crate::covariance::{self, symmetrise};
 use crate::error::EstimatorError;
 use crate::kernel::{Innovation, check_gate, validated_measurement};
 use crate::model::{Filter, Model, NamedVector, Observation};
-use crate::scalar::KernelScalar;
+use crate::scalar::{KernelScalar, all_finite};
 use crate::validation::check_step;
 use core::convert::identity;
 use nalgebra::{SMatrix, SVector};
@@ -79,7 +79,7 @@ where
             }
         }
         let x = Self::CHART.boxplus(&centre, &mean);
-        if x.iter().chain(p.iter()).any(|a| !a.re().is_finite()) {
+        if !all_finite(x.iter().chain(p.iter())) {
             return Err(EstimatorError::NonFiniteResult { step: "predict", name: F::NAME });
         }
         Ok((x, symmetrise(&p)))
@@ -130,7 +130,7 @@ where
         let s = symmetrise(&s);
         let mut residual = zv.map(S::from) - centre - mean;
         wrap_angles(&mut residual, &O::ANGLES);
-        if residual.iter().chain(s.iter()).chain(cross.iter()).any(|a| !a.re().is_finite()) {
+        if !all_finite(residual.iter().chain(s.iter()).chain(cross.iter())) {
             return Err(EstimatorError::NonFiniteResult { step: "update", name: observation });
         }
         let chol = s.cholesky().ok_or(EstimatorError::SingularInnovation { observation })?;
