@@ -334,10 +334,10 @@ impl Transform {
                 } else if (r * r).is_finite() {
                     crate::math::sqrt(crate::math::ln_1p(r * r))
                 } else {
-                    // r > 1.3e154: ln(1 + r^2) = 2 ln r + ln(1 + 1 / r^2), with ln r taken
-                    // apart so that r itself may overflow.
-                    let q = k / sigma_k;
-                    crate::math::sqrt(2.0 * (crate::math::ln(sigma_k) - crate::math::ln(k)) + crate::math::ln_1p(q * q))
+                    // r > 1.3e154: ln(1 + r^2) = 2 ln r + ln(1 + 1 / r^2), the second term
+                    // (below 1e-308) far under the first's rounding (it is at least 709); ln r
+                    // taken apart so that r itself may overflow.
+                    crate::math::sqrt(2.0 * (crate::math::ln(sigma_k) - crate::math::ln(k)))
                 }
             }
             // Each term alone: (hi - lo) / ((k - lo)(hi - k)) would lose a product below f64's range.
@@ -389,9 +389,11 @@ pub fn atan2<D: ModelScalar>(y: D, x: D) -> D {
 /// exactly.
 pub fn tanh<D: ModelScalar>(x: D) -> D {
     let value = crate::math::tanh(x.re());
-    let sign = if x.re() < 0.0 { -1.0 } else { 1.0 };
-    let e = (x * D::from(-2.0 * sign)).exp();
-    let smooth = (D::from(1.0) - e) / (D::from(1.0) + e) * D::from(sign);
+    let negative = x.re() < 0.0;
+    // |x| with its derivative; tanh is odd.
+    let e = (if negative { -x } else { x } * D::from(-2.0)).exp();
+    let magnitude = (D::from(1.0) - e) / (D::from(1.0) + e);
+    let smooth = if negative { -magnitude } else { magnitude };
     smooth - D::from(smooth.re()) + D::from(value)
 }
 
@@ -494,5 +496,69 @@ mod tests {
         assert!(close(theta, expected, 1e-15), "{theta} vs {expected}");
         assert_eq!(unit.to_internal(0.5), 0.0);
         assert!(close(unit.to_internal(0.75), 3f64.ln(), 1e-15));
+        assert!(close(unit.to_internal(0.25), -(3f64.ln()), 1e-15));
+        // Bounds away from zero: ln((7 - 5) / (15 - 7)) = -ln 4, sigma 0.2 (1 / 2 + 1 / 8).
+        assert!(close(g.to_internal(7.0), -(4f64.ln()), 1e-15));
+        assert!(close(g.std_to_internal(7.0, 0.2), 0.125, 1e-15));
+        // Beyond theta = 709.8, where exp(theta) overflows: the slope from exp(-theta), tiny and
+        // the same on both sides (the logistic's derivative is even in theta).
+        let far = g.slope(720.0);
+        assert!(far > 0.0 && far == g.slope(-720.0), "{far}");
+    }
+
+    /// theta is NaN outside a domain, its bounds included (they are outside), and inside it the
+    /// logarithm; `outside` says why for the same values.
+    #[test]
+    fn outside_its_domain_a_parameter_has_no_internal_value() {
+        let unit = Transform::Logit { lo: 0.0, hi: 1.0 };
+        for (transform, k) in
+            [(Transform::Log, 0.0), (Transform::Log, -1.0), (unit, 0.0), (unit, 1.0), (unit, -0.5), (unit, 2.0)]
+        {
+            assert!(transform.to_internal(k).is_nan(), "{transform:?} at {k}: {}", transform.to_internal(k));
+            assert!(transform.outside(k).is_some(), "{transform:?} at {k}");
+        }
+        assert!(Transform::Log.outside(f64::NAN).is_some() && unit.outside(f64::NAN).is_some());
+        assert_eq!(Transform::Log.to_internal(f64::MIN_POSITIVE), f64::MIN_POSITIVE.ln());
+        assert_eq!(
+            (Transform::Log.outside(1e-300), unit.outside(1e-300), Transform::Identity.outside(-1.0)),
+            (None, None, None)
+        );
+        assert_eq!(Transform::Identity.to_internal(-3.0), -3.0);
+    }
+
+    /// atan2's value is f64's, bit for bit, and its gradient (-y, x) / (x^2 + y^2) in both
+    /// branches (|x| >= |y| through y / x, else through x / y) and on the axes, x = 0 included.
+    #[test]
+    fn atan2_has_f64_s_value_and_the_exact_gradient_everywhere_but_the_origin() {
+        for (y, x) in
+            [(1.0, 2.0), (2.0, 1.0), (0.5, -1.0), (-1.0, 0.5), (-3.0, -3.0), (0.0, 1.0), (1.0, 0.0), (-2.0, 0.0)]
+        {
+            let dy = atan2(Dual64::from_re(y).derivative(), Dual64::from_re(x));
+            let dx = atan2(Dual64::from_re(y), Dual64::from_re(x).derivative());
+            assert_eq!(dy.re, y.atan2(x), "value at ({y}, {x})");
+            let r2 = x * x + y * y;
+            assert!(
+                (dy.eps - x / r2).abs() < 1e-15 && (dx.eps + y / r2).abs() < 1e-15,
+                "({y}, {x}): {} {}",
+                dy.eps,
+                dx.eps
+            );
+        }
+    }
+
+    /// A logit parameter's sigma back from theta's: the slope times it (the delta method).
+    #[test]
+    fn a_logit_sigma_comes_back_through_the_slope() {
+        let g = Transform::Logit { lo: 5.0, hi: 15.0 };
+        assert!(close(g.std_to_external(0.0, 0.1), 0.25, 1e-15));
+        let theta = g.to_internal(7.0);
+        assert!(close(g.std_to_external(theta, g.std_to_internal(7.0, 0.2)), 0.2, 1e-14));
+        assert_eq!(Transform::Identity.std_to_external(3.0, 0.5), 0.5);
+    }
+
+    /// An observation marker prints the observation it stands for.
+    #[test]
+    fn an_observation_marker_prints_its_observation() {
+        assert_eq!(format!("{:?}", Observed::<u8, 1, 0>::new()), "Observed<u8>");
     }
 }

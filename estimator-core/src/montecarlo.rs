@@ -22,3 +22,13 @@ pub fn monte_carlo<R: Send>(
     bar.finish();
     out
 }
+
+#[cfg(test)]
+mod tests {
+    /// Every seed from the base on, once, the results in seed order whatever the threads did.
+    #[test]
+    fn each_run_gets_its_own_seed_in_order() {
+        assert_eq!(super::monte_carlo(5, 10, "seeds", false, |seed| seed * seed), vec![100, 121, 144, 169, 196]);
+        assert!(super::monte_carlo(0, 10, "none", false, |seed| seed).is_empty());
+    }
+}

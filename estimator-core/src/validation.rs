@@ -115,3 +115,124 @@ pub(crate) fn inflated<const N: usize>(
     let d = factor.map(crate::math::sqrt);
     Ok(symmetrise(&SMatrix::<f64, N, N>::from_fn(|i, j| d[i] * p[(i, j)] * d[j])))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{Matrix2, Vector2, Vector3};
+
+    const NAMES: [&str; 3] = ["a", "b", "c"];
+
+    /// The first non-finite component is the one named, with its value.
+    #[test]
+    fn a_non_finite_value_is_named_with_its_component() {
+        let err = |name, value| EstimatorError::NonFiniteInput { name, value };
+        assert_eq!(check_finite(&Vector3::new(1.0, -1e308, 0.0), &NAMES, err), Ok(()));
+        let v = Vector3::new(1.0, f64::INFINITY, f64::NAN);
+        assert_eq!(
+            check_finite(&v, &NAMES, err),
+            Err(EstimatorError::NonFiniteInput { name: "b", value: f64::INFINITY })
+        );
+    }
+
+    /// A sigma is finite, not negative and has a finite square; zero (of either sign) is one.
+    #[test]
+    fn a_standard_deviation_is_checked_for_sign_size_and_finiteness() {
+        assert_eq!(std_problem(f64::NAN), Some("not finite"));
+        assert_eq!(std_problem(f64::NEG_INFINITY), Some("not finite"));
+        assert_eq!(std_problem(-1e-300), Some("a standard deviation must not be negative"));
+        assert_eq!(std_problem(1.5e154), Some("so large that its square overflows"));
+        for fine in [0.0, -0.0, 1e-300, 1.3e154] {
+            assert_eq!(std_problem(fine), None, "{fine}");
+        }
+        let err = |name, reason| EstimatorError::InvalidInit { field: "std", name, reason };
+        assert_eq!(check_std(&Vector3::new(1.0, 0.0, 2.0), &NAMES, err), Ok(()));
+        assert_eq!(
+            check_std(&Vector3::new(1.0, 0.0, -2.0), &NAMES, err),
+            Err(EstimatorError::InvalidInit {
+                field: "std",
+                name: "c",
+                reason: "a standard deviation must not be negative"
+            })
+        );
+    }
+
+    /// dt must be finite and not negative (zero is a step: a measurement at the same time), the
+    /// inputs finite.
+    #[test]
+    fn a_step_is_checked_for_its_time_step_and_its_inputs() {
+        let (u, names) = (Vector2::new(0.5, -2.0), ["v", "w"]);
+        assert_eq!(check_step(0.0, &u, &names), Ok(()));
+        assert!(
+            matches!(check_step(f64::NAN, &u, &names), Err(EstimatorError::NonFiniteTimeStep { dt }) if dt.is_nan())
+        );
+        assert_eq!(check_step(f64::INFINITY, &u, &names), Err(EstimatorError::NonFiniteTimeStep { dt: f64::INFINITY }));
+        assert_eq!(check_step(-1e-9, &u, &names), Err(EstimatorError::NegativeTimeStep { dt: -1e-9 }));
+        let bad = Vector2::new(0.5, f64::NAN);
+        assert!(
+            matches!(check_step(0.1, &bad, &names), Err(EstimatorError::NonFiniteInput { name: "w", value }) if value.is_nan())
+        );
+    }
+
+    fn invalid(name: &'static str, reason: &'static str) -> Result<Matrix2<f64>, EstimatorError> {
+        Err(EstimatorError::InvalidInit { field: "covariance", name, reason })
+    }
+
+    /// Each refusal names the component: nalgebra stores by columns, so entry (1, 0) is the
+    /// second element, and its row is `b`.
+    #[test]
+    fn a_covariance_s_refusals_name_the_component() {
+        let names = ["a", "b"];
+        let nan_below = Matrix2::new(1.0, 0.0, f64::NAN, 1.0);
+        assert_eq!(checked_covariance(&nan_below, &names, "f"), invalid("b", "not finite"));
+        // Asymmetric by 1e-6 on entries of 1e6: beyond the rounding, whose tolerance is 1e-12 of
+        // the largest entry.
+        let lopsided = Matrix2::new(1e6, 0.0, 1.0, 1e6);
+        assert_eq!(checked_covariance(&lopsided, &names, "f"), invalid("b", "not symmetric"));
+        assert_eq!(
+            checked_covariance(&Matrix2::new(1.0, 0.0, 0.0, -1.0), &names, "f"),
+            invalid("b", "a variance must not be negative")
+        );
+        // Indefinite with positive variances: eigenvalues 3 and -1, the tolerance N eps 3.
+        match checked_covariance(&Matrix2::new(1.0, 2.0, 2.0, 1.0), &names, "f") {
+            Err(EstimatorError::NotPositiveSemiDefinite { filter: "f", smallest, tolerance }) => {
+                assert!((smallest + 1.0).abs() < 1e-14, "{smallest}");
+                assert!((tolerance - 2.0 * f64::EPSILON * 3.0).abs() < 1e-28, "{tolerance}");
+            }
+            other => panic!("{other:?}"),
+        }
+    }
+
+    /// What passes is stored as given where it is semi-definite (a zero variance stays zero, a
+    /// zero matrix stays zero, an asymmetry within rounding is averaged out), repaired only where
+    /// rounding put an eigenvalue below zero.
+    #[test]
+    fn a_covariance_that_passes_is_kept_or_repaired_only_within_rounding() {
+        let names = ["a", "b"];
+        for exact in [Matrix2::new(4.0, 0.0, 0.0, 0.0), Matrix2::zeros(), Matrix2::new(1e6, 0.5, 0.5, 2.0)] {
+            assert_eq!(checked_covariance(&exact, &names, "f"), Ok(exact));
+        }
+        let within = Matrix2::new(1e6, 0.5, 0.5 + 1e-7, 2.0);
+        let kept = checked_covariance(&within, &names, "f").expect("within rounding");
+        assert_eq!(kept[(0, 1)], kept[(1, 0)]);
+        assert!((kept[(0, 1)] - 0.5).abs() < 1e-7);
+        // A variance of -1e-17 beside 1: within 2 eps of zero, raised to 1e-14 of the largest.
+        let repaired = checked_covariance(&Matrix2::new(1.0, 0.0, 0.0, -1e-17), &names, "f").expect("repaired");
+        assert!((repaired[(1, 1)] - 1e-14).abs() < 1e-20 && repaired[(0, 0)] == 1.0, "{repaired}");
+    }
+
+    /// D P D with D = diag(sqrt(factor)); a factor is checked as a sigma is.
+    #[test]
+    fn inflation_scales_rows_and_columns_by_the_factors_square_roots() {
+        let p = Matrix2::new(4.0, 1.0, 1.0, 9.0);
+        assert_eq!(inflated(&p, &Vector2::new(4.0, 1.0), &["a", "b"]), Ok(Matrix2::new(16.0, 2.0, 2.0, 9.0)));
+        assert_eq!(
+            inflated(&p, &Vector2::new(4.0, -1.0), &["a", "b"]),
+            Err(EstimatorError::InvalidInit {
+                field: "inflation factor",
+                name: "b",
+                reason: "a standard deviation must not be negative"
+            })
+        );
+    }
+}

@@ -22,6 +22,7 @@ mod robustness;
 mod rotation;
 mod rotation_domains;
 mod rotation_tools;
+mod simulator;
 mod symbolic;
 mod ui;
 mod unscented;

@@ -105,3 +105,22 @@ pub(crate) fn combination(terms: &[(f64, &str)]) -> String {
     }
     out
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Weights above 0.1 in magnitude only (0.1 itself is not), largest first, the signs turned
+    /// so that the largest reads positive; a largest that is positive already keeps them.
+    #[test]
+    fn a_direction_s_terms_are_its_heavy_components_largest_first() {
+        let names = ["a", "b", "c", "d", "e"];
+        let flipped = terms([0.5, -0.8, 0.1, 0.05, 0.3], &names);
+        assert_eq!(flipped, vec![(0.8, "b"), (-0.5, "a"), (-0.3, "e")]);
+        let kept = terms([-0.5, 0.8, -0.1, 0.05, 0.3], &names);
+        assert_eq!(kept, vec![(0.8, "b"), (-0.5, "a"), (0.3, "e")]);
+        assert_eq!(terms([0.1, -0.1], &names), vec![]);
+        assert_eq!(combination(&kept), "0.80 b - 0.50 a + 0.30 e");
+        assert_eq!(combination(&[(-0.25, "x")]), "-0.25 x");
+    }
+}
