@@ -3,7 +3,7 @@
 //! moments, S, the gain and the posterior are the Gaussian's exact ones (which the default points
 //! reproduce), where the extended filter's miss the variance's terms.
 
-use estimator_core::{EstimatorError, FilterKind, InputNoise, KalmanFilter, ProcessNoise, SigmaPoints};
+use estimator_core::{EstimatorError, FilterKind, InputNoise, KalmanFilter, ProcessNoise, SigmaPoints, wrap_angle};
 
 estimator_core::model! {
     /// x' = -x^2, read through its square and directly.
@@ -28,6 +28,19 @@ estimator_core::model! {
         }
         observation Position() { reading = p; }
         filter CartEkf estimates {}
+    }
+}
+
+estimator_core::model! {
+    /// A heading turned by a rate input, read directly: linear but for the wrap at pi.
+    pub model Compass {
+        states { #[angle] phi }
+        inputs { w }
+        process(dt) {
+            phi = phi + dt * w;
+        }
+        observation Reading() { #[angle] psi = phi; }
+        filter CompassEkf estimates {}
     }
 }
 
@@ -164,4 +177,88 @@ fn a_zero_variance_component_and_the_iterated_smoother_run_on_the_unscented_filt
     for (x, y) in sa.points.iter().zip(&sb.points) {
         assert!((x.mean - y.mean).amax() < 1e-9 && (x.covariance - y.covariance).amax() < 1e-9, "{x:?} vs {y:?}");
     }
+}
+
+/// Round and round past pi: the sigma points straddle the wrap at every crossing, and their
+/// images, their readings and the residual are taken on the circle, so that the unscented filter
+/// stays the Kalman filter of the wrapped residual (the extended filter's), step for step.
+#[test]
+fn across_pi_the_unscented_filter_is_the_kalman_filter_of_the_wrapped_residual() {
+    let init = CompassEkfInit {
+        mean: CompassEkfAugmented { phi: 3.0 },
+        std: CompassEkfAugmented { phi: 0.3 },
+        process_noise: ProcessNoise::Density(CompassEkfAugmented { phi: 0.05 }),
+        input_noise: InputNoise::Density(CompassInput { w: 0.1 }),
+        params: CompassParams::default(),
+        measurement_noise: CompassNoise { reading: Reading { psi: 0.2 } },
+    };
+    let mut ekf = CompassEkf::new(init).expect("valid");
+    let mut ukf = ekf.clone().with_kind(FilterKind::UNSCENTED).expect("valid");
+    let (mut crossings, mut last) = (0, 3.0);
+    for k in 0..200 {
+        let u = CompassInput { w: 2.0 };
+        ekf.predict(&u, 0.05).expect("finite");
+        ukf.predict(&u, 0.05).expect("finite");
+        assert!(
+            wrap_angle(ekf.mean()[0] - ukf.mean()[0]).abs() < 1e-12,
+            "predict {k}: {} vs {}",
+            ekf.mean(),
+            ukf.mean()
+        );
+        assert!((ekf.covariance() - ukf.covariance()).amax() < 1e-12, "predict {k}");
+        // The truth turns at 2 rad/s from 3.1; each reading is given wrapped, as a sensor gives it.
+        let z = Reading { psi: wrap_angle(3.1 + 0.1 * (k + 1) as f64 + 0.05 * (k as f64).sin()) };
+        let (a, b) =
+            (ekf.update(&z, &ReadingData {}).expect("finite"), ukf.update(&z, &ReadingData {}).expect("finite"));
+        assert!((a.residual - b.residual).amax() < 1e-12 && a.residual[0].abs() < 1.0, "update {k}: {a:?} vs {b:?}");
+        assert!((a.nis - b.nis).abs() < 1e-10, "update {k}");
+        assert!(
+            wrap_angle(ekf.mean()[0] - ukf.mean()[0]).abs() < 1e-12,
+            "update {k}: {} vs {}",
+            ekf.mean(),
+            ukf.mean()
+        );
+        assert!((ekf.covariance() - ukf.covariance()).amax() < 1e-12, "update {k}");
+        assert!(ukf.mean()[0].abs() <= std::f64::consts::PI);
+        crossings += usize::from(ukf.mean()[0] < last - std::f64::consts::PI);
+        last = ukf.mean()[0];
+    }
+    assert!(crossings >= 3, "{crossings} crossings of pi");
+}
+
+estimator_core::model! {
+    /// Through a logarithm and a square root: sigma points on the wrong side of zero are NaN.
+    pub model Fragile {
+        states { x }
+        dynamics(euler) {
+            x = x.ln();
+        }
+        observation Root() { r = x.sqrt(); }
+        filter FragileEkf estimates {}
+    }
+}
+
+/// Sigma points that leave the functions' domains make a non-finite predict or update: refused,
+/// naming the step, the filter exactly as it was.
+#[test]
+fn a_non_finite_sigma_point_is_refused_and_changes_nothing() {
+    let init = FragileEkfInit {
+        mean: FragileEkfAugmented { x: 0.5 },
+        std: FragileEkfAugmented { x: 1.0 },
+        process_noise: ProcessNoise::Density(FragileEkfAugmented::default()),
+        input_noise: InputNoise::Density(FragileInput {}),
+        params: FragileParams::default(),
+        measurement_noise: FragileNoise { root: Root { r: 0.1 } },
+    };
+    let mut ukf = FragileEkf::new(init).expect("valid").with_kind(FilterKind::UNSCENTED).expect("valid");
+    let before = ukf.clone();
+    let err = ukf.predict(&FragileInput {}, 0.1).unwrap_err();
+    assert!(matches!(err, EstimatorError::NonFiniteResult { step: "predict", .. }), "{err:?}");
+    let err = ukf.update(&Root { r: 0.7 }, &RootData {}).unwrap_err();
+    assert!(matches!(err, EstimatorError::NonFiniteResult { step: "update", .. }), "{err:?}");
+    assert_eq!((ukf.mean(), ukf.covariance()), (before.mean(), before.covariance()));
+    // The extended filter, linearised at 0.5, takes both.
+    let mut ekf = before.with_kind(FilterKind::Extended).expect("valid");
+    ekf.update(&Root { r: 0.7 }, &RootData {}).expect("finite");
+    ekf.predict(&FragileInput {}, 0.1).expect("finite");
 }
