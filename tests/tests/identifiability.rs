@@ -305,6 +305,78 @@ fn a_horizon_too_short_is_undecided_and_never_names_the_measured_component() {
     assert!(v.verdict().starts_with("not identifiable (rank 2 of 3)"), "{}", v.verdict());
 }
 
+/// As many rows as components decide: three rows for three (two steps) give the product's
+/// unseen direction, not "undecided"; and a component known exactly (a zero sigma) is scaled by
+/// its size, not dropped: x is still seen, and the rank is still two.
+#[test]
+fn as_many_rows_as_components_decide_and_a_zero_sigma_component_is_still_seen() {
+    let mut rng = StdRng::seed_from_u64(4);
+    for x_std in [0.1, 0.0] {
+        let ekf = Gains::new(GainsInit {
+            mean: GainsAugmented { x: 0.0, a: 2.0, b: 0.5 },
+            std: GainsAugmented { x: x_std, a: 0.5, b: 0.5 },
+            process_noise: ProcessNoise::default(),
+            input_noise: InputNoise::default(),
+            params: ProductParams::default(),
+            measurement_noise: ProductNoise { position: Position { p: 0.1 } },
+        })
+        .expect("valid");
+        let v = identifiability(
+            &ekf,
+            Position::observed(),
+            |r| ProductInput { u: r.random_range(-1.0..1.0) },
+            |_| PositionData {},
+            2,
+            0.1,
+            3,
+            0.5,
+            &mut rng,
+        );
+        assert_eq!((v.rank, v.rows), (2, 3), "x sigma {x_std}: {}", v.verdict());
+        assert!(v.verdict().starts_with("not identifiable (rank 2 of 3)"), "x sigma {x_std}: {}", v.verdict());
+        assert!(!v.verdict().contains("too few"), "x sigma {x_std}: {}", v.verdict());
+        assert!(v.unseen[0][0].abs() < 1e-9, "x sigma {x_std}: x named unseen: {:?}", v.unseen);
+    }
+}
+
+estimator_core::model! {
+    /// A sensor that reads nothing of the state: its Jacobian is zero everywhere.
+    pub model Blind {
+        states { x }
+        dynamics(euler) { x = 0.0 * x; }
+        observation Dark() { y = 0.0 * x; }
+        filter BlindEkf estimates {}
+    }
+}
+
+/// Outputs that see nothing: every singular value is zero, and none of them counts (a rank
+/// counted against a zero largest value would call the state identifiable).
+#[test]
+fn outputs_that_see_nothing_have_rank_zero() {
+    let ekf = BlindEkf::new(BlindEkfInit {
+        mean: BlindEkfAugmented { x: 1.0 },
+        std: BlindEkfAugmented { x: 1.0 },
+        process_noise: ProcessNoise::default(),
+        input_noise: InputNoise::default(),
+        params: BlindParams::default(),
+        measurement_noise: BlindNoise { dark: Dark { y: 0.1 } },
+    })
+    .expect("valid");
+    let v = identifiability(
+        &ekf,
+        Dark::observed(),
+        |_| BlindInput {},
+        |_| DarkData {},
+        3,
+        0.1,
+        2,
+        0.5,
+        &mut StdRng::seed_from_u64(6),
+    );
+    assert_eq!((v.rank, v.rows), (0, 4), "{}", v.verdict());
+    assert!(v.verdict().starts_with("not identifiable (rank 0 of 1): x: not identifiable"), "{}", v.verdict());
+}
+
 /// The observability Gramian of the two gains along a recorded run: from the filter's own
 /// Jacobians (taken at a and b as they are re-estimated step by step) it finds all three
 /// components observable, information no constant pair of gains could give; along the iterated
