@@ -198,9 +198,14 @@ estimator_core::model! {
 
 /// The two gains' filter, a and b at 2 and 0.5 (their product 1, as declared).
 fn gains() -> Gains {
+    gains_with_x_std(0.1)
+}
+
+/// The same with x's prior sigma given (0: x known exactly).
+fn gains_with_x_std(x_std: f64) -> Gains {
     Gains::new(GainsInit {
         mean: GainsAugmented { x: 0.0, a: 2.0, b: 0.5 },
-        std: GainsAugmented { x: 0.1, a: 0.5, b: 0.5 },
+        std: GainsAugmented { x: x_std, a: 0.5, b: 0.5 },
         process_noise: ProcessNoise::default(),
         input_noise: InputNoise::default(),
         params: ProductParams::default(),
@@ -312,15 +317,7 @@ fn a_horizon_too_short_is_undecided_and_never_names_the_measured_component() {
 fn as_many_rows_as_components_decide_and_a_zero_sigma_component_is_still_seen() {
     let mut rng = StdRng::seed_from_u64(4);
     for x_std in [0.1, 0.0] {
-        let ekf = Gains::new(GainsInit {
-            mean: GainsAugmented { x: 0.0, a: 2.0, b: 0.5 },
-            std: GainsAugmented { x: x_std, a: 0.5, b: 0.5 },
-            process_noise: ProcessNoise::default(),
-            input_noise: InputNoise::default(),
-            params: ProductParams::default(),
-            measurement_noise: ProductNoise { position: Position { p: 0.1 } },
-        })
-        .expect("valid");
+        let ekf = gains_with_x_std(x_std);
         let v = identifiability(
             &ekf,
             Position::observed(),

@@ -179,6 +179,12 @@ fn a_zero_variance_component_and_the_iterated_smoother_run_on_the_unscented_filt
     }
 }
 
+/// The two filters' means on the circle and covariances to 1e-12.
+fn agree(ekf: &CompassEkf, ukf: &CompassEkf, stage: &str, k: usize) {
+    assert!(wrap_angle(ekf.mean()[0] - ukf.mean()[0]).abs() < 1e-12, "{stage} {k}: {} vs {}", ekf.mean(), ukf.mean());
+    assert!((ekf.covariance() - ukf.covariance()).amax() < 1e-12, "{stage} {k}");
+}
+
 /// Round and round past pi: the sigma points straddle the wrap at every crossing, and their
 /// images, their readings and the residual are taken on the circle, so that the unscented filter
 /// stays the Kalman filter of the wrapped residual (the extended filter's), step for step.
@@ -199,26 +205,14 @@ fn across_pi_the_unscented_filter_is_the_kalman_filter_of_the_wrapped_residual()
         let u = CompassInput { w: 2.0 };
         ekf.predict(&u, 0.05).expect("finite");
         ukf.predict(&u, 0.05).expect("finite");
-        assert!(
-            wrap_angle(ekf.mean()[0] - ukf.mean()[0]).abs() < 1e-12,
-            "predict {k}: {} vs {}",
-            ekf.mean(),
-            ukf.mean()
-        );
-        assert!((ekf.covariance() - ukf.covariance()).amax() < 1e-12, "predict {k}");
+        agree(&ekf, &ukf, "predict", k);
         // The truth turns at 2 rad/s from 3.1; each reading is given wrapped, as a sensor gives it.
         let z = Reading { psi: wrap_angle(3.1 + 0.1 * (k + 1) as f64 + 0.05 * (k as f64).sin()) };
         let (a, b) =
             (ekf.update(&z, &ReadingData {}).expect("finite"), ukf.update(&z, &ReadingData {}).expect("finite"));
         assert!((a.residual - b.residual).amax() < 1e-12 && a.residual[0].abs() < 1.0, "update {k}: {a:?} vs {b:?}");
         assert!((a.nis - b.nis).abs() < 1e-10, "update {k}");
-        assert!(
-            wrap_angle(ekf.mean()[0] - ukf.mean()[0]).abs() < 1e-12,
-            "update {k}: {} vs {}",
-            ekf.mean(),
-            ukf.mean()
-        );
-        assert!((ekf.covariance() - ukf.covariance()).amax() < 1e-12, "update {k}");
+        agree(&ekf, &ukf, "update", k);
         assert!(ukf.mean()[0].abs() <= std::f64::consts::PI);
         crossings += usize::from(ukf.mean()[0] < last - std::f64::consts::PI);
         last = ukf.mean()[0];
