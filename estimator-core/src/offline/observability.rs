@@ -205,7 +205,8 @@ pub fn gramian<const M: usize, const N: usize>(
     let tol = 1e-9 * eigenvalues[N - 1].max(0.0);
     let data_ratio = SVector::<f64, N>::from_fn(|i, _| {
         let unseen: f64 = (0..N).filter(|&j| eigenvalues[j] <= tol).map(|j| directions[(i, j)].powi(2)).sum();
-        if unseen > 1e-6 || eigenvalues[N - 1] <= 0.0 {
+        // Without information every eigenvalue is at most tol = 0, and every component unseen.
+        if unseen > 1e-6 {
             return f64::INFINITY;
         }
         (0..N)
@@ -417,4 +418,199 @@ pub fn over_time<const M: usize, const N: usize>(
         t += every;
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::chart::Chart;
+    use crate::model::Transform;
+    use crate::offline::record::Transition;
+
+    const DT: f64 = 0.5;
+
+    /// A position and a velocity, x(k+1) = x(k) + DT v(k), the position read with variance `r`:
+    /// points at t = 0, 0.5, ..., 3 with [1, 1, 0, 2, 1, 1, 1] readings, the sigmas at t = 0.5
+    /// (2 and `v_sigma`) the window's scale.
+    fn recording(r: f64, v_sigma: f64) -> Recording<2, 2> {
+        let readings = [1, 1, 0, 2, 1, 1, 1];
+        let f = SMatrix::<f64, 2, 2>::new(1.0, DT, 0.0, 1.0);
+        let covariance = SMatrix::<f64, 2, 2>::from_diagonal(&SVector::from([4.0, v_sigma * v_sigma]));
+        let points = readings
+            .iter()
+            .enumerate()
+            .map(|(k, &updates)| Point {
+                time: k as f64 * DT,
+                mean: SVector::zeros(),
+                covariance,
+                information: SMatrix::from_fn(|i, j| if i + j == 0 { updates as f64 / r } else { 0.0 }),
+                updates,
+            })
+            .collect();
+        let transitions =
+            (0..6).map(|_| Transition { jacobian: f, mean: SVector::zeros(), covariance }).collect();
+        Recording {
+            names: ["x", "v"],
+            chart: Chart::new(&[], &[false; 2]),
+            transforms: [Transform::Identity; 2],
+            points,
+            transitions,
+            innovations: Vec::new(),
+        }
+    }
+
+    fn close(a: f64, b: f64) -> bool {
+        (a - b).abs() <= 1e-12 * b.abs()
+    }
+
+    /// The window t in [0.3, 2.5] starts at t = 0.5 and ends at 2.5 inclusive: readings at
+    /// steps a = 0, 2, 3, 4 from its start (2 at a = 2), each H Phi = [1, a DT], so that
+    /// W = sum_a n_a [[1, a DT], [a DT, (a DT)^2]] / r = [[5, 5.5], [5.5, 8.25]] / r, and with
+    /// D = diag(2, 0.5), W~ = [[20, 5.5], [5.5, 2.0625]] * 10 / r. Its eigenvalues, (I + W~)^-1 and
+    /// W~^-1 from the 2x2 formulas; an r of 1e7 (every eigenvalue below 1e-5) as well.
+    #[test]
+    fn a_window_s_gramian_is_the_sum_over_its_readings_of_the_propagated_information() {
+        for r in [0.1, 1e7] {
+            let o = gramian(&recording(r, 0.5), 0.3, 2.5).unwrap();
+            assert_eq!((o.from, o.to, o.updates), (0.5, 2.5, 5));
+            let (a, b, c) = (20.0 / r, 5.5 / r, 2.0625 / r);
+            for (i, j, w) in [(0, 0, a), (0, 1, b), (1, 0, b), (1, 1, c)] {
+                assert!(close(o.gramian[(i, j)], w), "W~[{i}{j}] = {} against {w}", o.gramian[(i, j)]);
+            }
+            let (mean, radius) = ((a + c) / 2.0, (((a - c) / 2.0).powi(2) + b * b).sqrt());
+            assert!(close(o.eigenvalues[0], mean - radius) && close(o.eigenvalues[1], mean + radius));
+            let det = (1.0 + a) * (1.0 + c) - b * b;
+            assert!(close(o.sigma_ratio[0], ((1.0 + c) / det).sqrt()));
+            assert!(close(o.sigma_ratio[1], ((1.0 + a) / det).sqrt()));
+            let det = a * c - b * b;
+            assert!(close(o.data_ratio[0], (c / det).sqrt()) && close(o.data_ratio[1], (a / det).sqrt()));
+            assert_eq!((o.scale, o.known, o.rank()), (SVector::from([2.0, 0.5]), [false; 2], 2));
+            // The eigenvectors: W~ v = lambda v, unit length.
+            for k in 0..2 {
+                let v = o.directions.column(k);
+                assert!((o.gramian * v - v * o.eigenvalues[k]).norm() <= 1e-12 * o.eigenvalues[1]);
+                assert!((v.norm() - 1.0).abs() <= 1e-12);
+            }
+        }
+    }
+
+    /// One time with two readings (t = 1.5, the window [1.2, 1.6]): W~ = diag(2 * 10 * 4, 0), the
+    /// position seen to 1 / sqrt(80) of its sigma, the velocity not at all (its sigma stays);
+    /// a velocity known exactly is known, and the position seen as before.
+    #[test]
+    fn a_single_time_sees_the_read_component_only() {
+        let o = gramian(&recording(0.1, 0.5), 1.2, 1.6).unwrap();
+        assert_eq!((o.from, o.to, o.updates, o.rank()), (1.5, 1.5, 2, 1));
+        assert!(close(o.data_ratio[0], 80f64.sqrt().recip()) && o.data_ratio[1] == f64::INFINITY);
+        assert!(close(o.sigma_ratio[0], 81f64.sqrt().recip()) && close(o.sigma_ratio[1], 1.0));
+        assert_eq!(o.verdicts(), [Verdict::Observable, Verdict::NotObservable]);
+        assert_eq!(o.condition(), f64::INFINITY);
+        let known = gramian(&recording(0.1, 0.0), 1.2, 1.6).unwrap();
+        assert_eq!((known.known, known.scale), ([false, true], SVector::from([2.0, 0.0])));
+        assert!(close(known.data_ratio[0], 80f64.sqrt().recip()));
+        assert_eq!(known.verdicts(), [Verdict::Observable, Verdict::Known]);
+        // No reading in the window (t = 1.0 alone): nothing is seen, rank 0.
+        let none = gramian(&recording(0.1, 0.5), 0.9, 1.1).unwrap();
+        assert_eq!((none.updates, none.rank()), (0, 0));
+        assert_eq!(none.data_ratio, SVector::from([f64::INFINITY; 2]));
+        assert!(none.report().contains("x: not observable in 1.0-1.0 s (no measurement in the window)"));
+    }
+
+    #[test]
+    fn a_window_between_two_times_is_empty() {
+        let err = gramian(&recording(0.1, 0.5), 1.1, 1.4).unwrap_err();
+        assert!(matches!(err, OfflineError::EmptyWindow { from: 1.1, to: 1.4 }), "{err:?}");
+        assert!(gramian(&recording(0.1, 0.5), 3.1, 9.0).is_err());
+    }
+
+    /// Windows of 1 s ending every second from 1 s to the recording's end at 3 s (the last one
+    /// ending exactly there); a window longer than the recording is the whole of it; a step of
+    /// zero gives none.
+    #[test]
+    fn sliding_windows_end_every_step_up_to_the_recording_s_end() {
+        let rec = recording(0.1, 0.5);
+        let windows: Vec<(f64, f64)> = over_time(&rec, 1.0, 1.0).iter().map(|o| (o.from, o.to)).collect();
+        assert_eq!(windows, [(0.0, 1.0), (1.0, 2.0), (2.0, 3.0)]);
+        let whole: Vec<(f64, f64)> = over_time(&rec, 10.0, 1.0).iter().map(|o| (o.from, o.to)).collect();
+        assert_eq!(whole, [(0.0, 3.0)]);
+        assert!(over_time(&rec, 1.0, 0.0).is_empty());
+    }
+
+    /// An observability with the given eigenvalues (smallest first) and ratios, the directions the
+    /// axes, every scale 1.
+    fn with<const N: usize>(eigenvalues: [f64; N], data: [f64; N], sigma: [f64; N]) -> Observability<N> {
+        Observability {
+            names: core::array::from_fn(|i| ["a", "b", "c", "d", "e"][i]),
+            from: 1.0,
+            to: 2.0,
+            updates: 3,
+            gramian: SMatrix::from_diagonal(&SVector::from(eigenvalues)),
+            eigenvalues: SVector::from(eigenvalues),
+            directions: SMatrix::identity(),
+            scale: SVector::repeat(1.0),
+            sigma_ratio: SVector::from(sigma),
+            data_ratio: SVector::from(data),
+            known: [false; N],
+        }
+    }
+
+    /// The rank counts eigenvalues above 1e-9 of the largest, also where the largest is small; the
+    /// condition is infinite where the rank is short, even with a smallest eigenvalue above zero.
+    #[test]
+    fn rank_and_condition_count_eigenvalues_against_the_largest() {
+        assert_eq!(with([0.5, 2.0], [0.0; 2], [0.0; 2]).condition(), 4.0);
+        assert_eq!(with([0.5, 2.0], [0.0; 2], [0.0; 2]).rank(), 2);
+        assert_eq!(with([2e-15, 1e-6], [0.0; 2], [0.0; 2]).rank(), 2);
+        assert!(close(with([2e-15, 1e-6], [0.0; 2], [0.0; 2]).condition(), 5e8));
+        assert_eq!(with([1e-12, 1.0], [0.0; 2], [0.0; 2]).rank(), 1);
+        assert_eq!(with([1e-12, 1.0], [0.0; 2], [0.0; 2]).condition(), f64::INFINITY);
+        assert_eq!(with([-1e-17, 1.0], [0.0; 2], [0.0; 2]).condition(), f64::INFINITY);
+        assert_eq!(with([0.0, 0.0], [0.0; 2], [0.0; 2]).rank(), 0);
+        assert_eq!(with([0.25, 1.0], [0.0; 2], [0.0; 2]).smallest_singular_value(), 0.5);
+        assert_eq!(with([-1e-17, 1.0], [0.0; 2], [0.0; 2]).smallest_singular_value(), 0.0);
+    }
+
+    /// The verdicts' bounds: below 0.5 observable, 0.5 to 2 (both included) weak, above that not
+    /// observable; a zero variance known, whatever its ratio. The report says each in words.
+    #[test]
+    fn the_verdicts_and_the_report_follow_the_data_ratio() {
+        let inf = f64::INFINITY;
+        let mut o = with([0.5, 1.0, 2.0, 3.0, 4.0], [0.49, 0.5, 2.0, 2.01, inf], [0.4, 0.6, 0.5, 0.95, 1.0]);
+        o.known[4] = true;
+        assert_eq!(
+            o.verdicts(),
+            [Verdict::Observable, Verdict::Weak, Verdict::Weak, Verdict::NotObservable, Verdict::Known]
+        );
+        let expected = "over 1.0 s to 2.0 s (3 updates): rank 5 of 5, condition 8.00e0, smallest singular value 0.707\n\
+             \x20 a: observable (data alone: 0.490 of its sigma at the start; with it: 0.400)\n\
+             \x20 b: weakly observable (data alone: 0.500 of its sigma at the start; with it: 0.600)\n\
+             \x20 c: weakly observable (data alone: 2.000 of its sigma at the start; with it: 0.500)\n\
+             \x20 d: not observable in 1.0-2.0 s (sigma stays at 0.950 of its start)\n\
+             \x20 e: known exactly (zero variance at the start)\n\
+             \x20 least observable direction: 1.00 a (information 5.00e-1 of the prior's)\n";
+        assert_eq!(o.report(), expected);
+        // Not observable, the sigma shrinking through the others' priors; the least observable
+        // direction left out once its information reaches the prior's.
+        let o = with([1.0, 2.0], [inf, 0.1], [0.94, 0.1]);
+        let report = o.report();
+        assert!(report.contains(
+            "  a: not observable from the data in 1.0-2.0 s (data alone: inf of its sigma at the start); \
+             its sigma shrinks to 0.940 only through the others' priors\n"
+        ));
+        assert!(!report.contains("least observable"), "{report}");
+    }
+
+    /// A direction is turned into the model's units (D v), normalised, and named; an index past
+    /// the last is the last.
+    #[test]
+    fn a_direction_is_named_in_the_model_s_units() {
+        let mut o = with([1.0, 2.0], [0.0; 2], [0.0; 2]);
+        o.directions = SMatrix::<f64, 2, 2>::new(0.6, -0.8, 0.8, 0.6);
+        o.scale = SVector::from([1.0, 0.5]);
+        // (0.6, 0.4) / |(0.6, 0.4)| = (0.83, 0.55).
+        assert_eq!(o.direction(0), "0.83 a + 0.55 b");
+        // (-0.8, 0.3) / 0.854 = (-0.94, 0.35), the largest turned positive.
+        assert_eq!(o.direction(1), "0.94 a - 0.35 b");
+        assert_eq!(o.direction(7), o.direction(1));
+    }
 }
