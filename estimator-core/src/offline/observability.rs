@@ -563,6 +563,8 @@ mod tests {
         assert_eq!(with([2e-15, 1e-6], [0.0; 2], [0.0; 2]).rank(), 2);
         assert!(close(with([2e-15, 1e-6], [0.0; 2], [0.0; 2]).condition(), 5e8));
         assert_eq!(with([1e-12, 1.0], [0.0; 2], [0.0; 2]).rank(), 1);
+        // 1e-9 of the largest itself is not counted.
+        assert_eq!(with([1e-9, 1.0], [0.0; 2], [0.0; 2]).rank(), 1);
         assert_eq!(with([1e-12, 1.0], [0.0; 2], [0.0; 2]).condition(), f64::INFINITY);
         assert_eq!(with([-1e-17, 1.0], [0.0; 2], [0.0; 2]).condition(), f64::INFINITY);
         assert_eq!(with([0.0, 0.0], [0.0; 2], [0.0; 2]).rank(), 0);
