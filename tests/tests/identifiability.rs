@@ -336,6 +336,121 @@ fn as_many_rows_as_components_decide_and_a_zero_sigma_component_is_still_seen() 
     }
 }
 
+/// The rank does not depend on the units: the two gains' sigmas all a million times smaller or
+/// larger leave the product's direction the one unseen (a rank counted against a tolerance that
+/// is not relative to the largest singular value would find none, or three, of them seen).
+#[test]
+fn the_rank_does_not_depend_on_the_sigmas_scale() {
+    for s in [1e-6, 1.0, 1e6] {
+        let ekf = Gains::new(GainsInit {
+            mean: GainsAugmented { x: 0.0, a: 2.0, b: 0.5 },
+            std: GainsAugmented { x: 0.1 * s, a: 0.5 * s, b: 0.5 * s },
+            process_noise: ProcessNoise::default(),
+            input_noise: InputNoise::default(),
+            params: ProductParams::default(),
+            measurement_noise: ProductNoise { position: Position { p: 0.1 } },
+        })
+        .expect("valid");
+        let v = identifiability(
+            &ekf,
+            Position::observed(),
+            |r| ProductInput { u: r.random_range(-1.0..1.0) },
+            |_| PositionData {},
+            10,
+            0.1,
+            3,
+            0.5,
+            &mut StdRng::seed_from_u64(8),
+        );
+        assert_eq!((v.rank, v.rows), (2, 11), "sigmas times {s}: {}", v.verdict());
+        assert!(v.verdict().contains("trade against each other"), "sigmas times {s}: {}", v.verdict());
+    }
+}
+
+estimator_core::model! {
+    /// Two gains that enter only as their sum.
+    pub model Sum {
+        states { x }
+        inputs { u }
+        params { a = 1.0, b = 2.0 }
+        process(dt) { x = x + dt * (a + b) * u; }
+        observation Level() { p = x; }
+        filter SumGains estimates { a, b }
+    }
+}
+
+/// A sum's factors trade one for one, a direction that moves them by the same amount, not by
+/// the same share (at a = 1 and b = 2 the shares differ by a factor of 2): unseen, and no
+/// scaling; the verdict says nothing of products.
+#[test]
+fn a_sum_s_direction_is_unseen_and_no_scaling() {
+    let ekf = SumGains::new(SumGainsInit {
+        mean: SumGainsAugmented { x: 0.0, a: 1.0, b: 2.0 },
+        std: SumGainsAugmented { x: 0.1, a: 0.1, b: 0.1 },
+        process_noise: ProcessNoise::default(),
+        input_noise: InputNoise::default(),
+        params: SumParams::default(),
+        measurement_noise: SumNoise { level: Level { p: 0.1 } },
+    })
+    .expect("valid");
+    let v = identifiability(
+        &ekf,
+        Level::observed(),
+        |r| SumInput { u: r.random_range(-1.0..1.0) },
+        |_| LevelData {},
+        10,
+        0.1,
+        3,
+        0.5,
+        &mut StdRng::seed_from_u64(10),
+    );
+    assert_eq!((v.rank, v.scaling.as_slice()), (2, &[false][..]), "{}", v.verdict());
+    assert!((v.unseen[0][1].abs() - v.unseen[0][2].abs()).abs() < 1e-9, "{:?}", v.unseen);
+    assert!(v.verdict().contains("trade against each other"), "{}", v.verdict());
+    assert!(!v.verdict().contains("product"), "{}", v.verdict());
+}
+
+estimator_core::model! {
+    /// A level read through its square root: the sensor is undefined below zero.
+    pub model Root {
+        states { x }
+        inputs { u }
+        params { a = 1.0 }
+        process(dt) { x = x + dt * a * u; }
+        observation Sqrt() { r = x.sqrt(); }
+        filter RootEkf estimates { a }
+    }
+}
+
+/// Points where the sensor is undefined (x below zero: their rows are not finite and left out,
+/// rank 0) do not decide: the best point's rank does. From x = -1 with a sigma of 1, most points
+/// fall below zero, the first of them among them; some above, where x and the gain a are seen.
+#[test]
+fn the_best_point_decides_where_the_sensor_is_undefined_at_others() {
+    let ekf = RootEkf::new(RootEkfInit {
+        mean: RootEkfAugmented { x: -1.0, a: 1.0 },
+        std: RootEkfAugmented { x: 1.0, a: 0.5 },
+        process_noise: ProcessNoise::default(),
+        input_noise: InputNoise::default(),
+        params: RootParams::default(),
+        measurement_noise: RootNoise { sqrt: Sqrt { r: 0.1 } },
+    })
+    .expect("valid");
+    let v = identifiability(
+        &ekf,
+        Sqrt::observed(),
+        |r| RootInput { u: r.random_range(-1.0..1.0) },
+        |_| SqrtData {},
+        10,
+        0.1,
+        12,
+        1.0,
+        &mut StdRng::seed_from_u64(9),
+    );
+    assert_eq!(v.rank, 2, "{}", v.verdict());
+    assert!(v.identifiable(), "{}", v.verdict());
+}
+
 estimator_core::model! {
     /// A sensor that reads nothing of the state: its Jacobian is zero everywhere.
     pub model Blind {

@@ -272,6 +272,39 @@ fn the_identifiability_check_names_a_scaling_and_what_to_declare() {
     assert!(!log.verdict().contains("#[positive]"), "{}", log.verdict());
 }
 
+/// In log coordinates the factors' unseen direction is no scaling, even where it moves what the
+/// filter holds in proportion: at gain = e and inv_inertia = 1 / e (log sigmas 0.02 each) the
+/// logarithms are 1 and -1, and the unseen (0.71, -0.71) changes them by the same share. They
+/// are logarithms: the check must not tell the user to declare positive what already is.
+#[test]
+fn a_direction_proportional_to_logarithms_is_no_scaling() {
+    use core::f64::consts::E;
+    let filter = PositiveFactors::new(PositiveFactorsInit {
+        mean: PositiveFactorsAugmented { omega: 0.0, gain: E, inv_inertia: 1.0 / E },
+        std: PositiveFactorsAugmented { omega: 0.1, gain: 0.02 * E, inv_inertia: 0.02 / E },
+        process_noise: ProcessNoise::default(),
+        input_noise: InputNoise::default(),
+        params: PositiveMotorParams::default(),
+        measurement_noise: PositiveMotorNoise { tach: Tach { w: 0.1 } },
+    })
+    .expect("valid");
+    let v = identifiability(
+        &filter,
+        Tach::observed(),
+        |r| PositiveMotorInput { u: r.random_range(-1.0..1.0) },
+        |_| TachData {},
+        10,
+        DT,
+        5,
+        0.5,
+        &mut StdRng::seed_from_u64(5),
+    );
+    assert_eq!((v.rank, v.scaling.as_slice()), (2, &[false][..]), "{}", v.verdict());
+    let direction = &v.unseen[0];
+    assert!((direction[1].abs() - direction[2].abs()).abs() < 1e-6, "{direction:?}");
+    assert!(!v.verdict().contains("#[positive]"), "{}", v.verdict());
+}
+
 /// The observation as a value names its type, and is the same value however it is made.
 #[test]
 fn an_observation_as_a_value_names_its_type() {

@@ -17,6 +17,8 @@
 //! freedom and input densities, estimated as their logarithms so that they stay positive; their
 //! sigmas are reported through the transform (the delta method).
 
+mod schedule;
+
 use super::OfflineError;
 use crate::ekf::Ekf;
 use crate::error::EstimatorError;
@@ -547,37 +549,14 @@ where
     /// [`solve`](Self::solve)'s search, its result returned whether or not it converged: read
     /// [`Solution::convergence`] before trusting it.
     pub fn solve_partial(&self, max_iters: u64) -> Result<Solution, OfflineError> {
-        let mut theta = self.start()?;
-        let (mut iterations, mut evaluations, mut restarts, mut newton_steps) = (0, 0, 0, 0);
-        // Newton steps keep a share of the budget: up to 8, and never more than half of it.
-        let reserve = (max_iters / 2).min(8);
-        loop {
-            let left = max_iters.saturating_sub(iterations + u64::from(newton_steps));
-            let (next, _, it, ev) = self.minimise(&theta, None, left.saturating_sub(reserve).max(left.min(1)))?;
-            theta = next;
-            iterations += it;
-            evaluations += ev;
-            let mut curvature = self.curvature(&theta)?;
-            evaluations += curvature.evaluations;
-            // Newton from where the quasi-Newton search stopped: near a minimum it doubles the
-            // digits each step, where L-BFGS may stop on a cost that barely changes.
-            while !curvature.converged()
-                && curvature.undetermined.is_empty()
-                && newton_steps < 8
-                && iterations + u64::from(newton_steps) < max_iters
-            {
-                let Some((next, ev)) = self.newton(&theta, &curvature)? else { break };
-                theta = next;
-                newton_steps += 1;
-                curvature = self.curvature(&theta)?;
-                evaluations += ev + curvature.evaluations;
-            }
-            let settled = curvature.converged() || !curvature.undetermined.is_empty();
-            if settled || restarts >= 2 || iterations + u64::from(newton_steps) >= max_iters {
-                return self.summarise_at(theta, iterations, evaluations, curvature, restarts, newton_steps);
-            }
-            restarts += 1;
-        }
+        let s = schedule::schedule(
+            max_iters,
+            self.start()?,
+            |theta, budget| self.minimise(theta, None, budget).map(|(next, _, it, ev)| (next, it, ev)),
+            |theta| self.curvature(theta),
+            |theta, curvature| self.newton(theta, curvature),
+        )?;
+        self.summarise_at(s.theta, s.iterations, s.evaluations, s.curvature, s.restarts, s.newton_steps)
     }
 
     /// One Newton step from theta, backtracked until -ln L decreases: the new theta and the
@@ -588,20 +567,9 @@ where
         Ok(self.backtrack(theta, step, at).map(|(next, _, tries)| (next, tries + 1)))
     }
 
-    /// theta - length step for the first length of 1, 1/2, 1/4, ... (20 tries) at which -ln L
-    /// falls below `at`: the new theta, its -ln L and the tries; `None` if none does.
+    /// [`schedule::backtrack`] on -ln L.
     fn backtrack(&self, theta: &[f64], step: &[f64], at: f64) -> Option<(Vec<f64>, f64, u64)> {
-        let mut length = 1.0;
-        for tries in 1..=20 {
-            let next: Vec<f64> = theta.iter().zip(step).map(|(t, s)| t - length * s).collect();
-            if let Ok((cost, _)) = self.negative_log_likelihood(&next)
-                && cost < at
-            {
-                return Some((next, cost, tries));
-            }
-            length *= 0.5;
-        }
-        None
+        schedule::backtrack(theta, step, at, |next| self.negative_log_likelihood(next).ok().map(|(cost, _)| cost))
     }
 
     /// L-BFGS from `start` in Hessian-scaled coordinates, with entry `held.0` held at `held.1`

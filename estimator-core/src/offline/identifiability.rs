@@ -188,10 +188,9 @@ where
         Some(vt) => order
             .iter()
             .take(N - rank)
-            .map(|&i| {
-                let v = SVector::<f64, N>::from_fn(|c, _| vt[(i, c)] * scale[c]);
-                if v.norm() > 0.0 { v.normalize() } else { v }
-            })
+            // Never zero: vt's rows are unit vectors and every scale is positive (a zero sigma is
+            // replaced by the component's size).
+            .map(|&i| SVector::<f64, N>::from_fn(|c, _| vt[(i, c)] * scale[c]).normalize())
             .collect(),
         None => Vec::new(),
     };
