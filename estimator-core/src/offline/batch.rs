@@ -562,9 +562,7 @@ where
     /// One Newton step from theta, backtracked until -ln L decreases: the new theta and the
     /// evaluations it took; `None` where H is not positive definite or no step length helps.
     fn newton(&self, theta: &[f64], curvature: &Curvature) -> Result<Option<(Vec<f64>, u64)>, OfflineError> {
-        let Some(step) = curvature.step.as_ref() else { return Ok(None) };
-        let at = self.negative_log_likelihood(theta)?.0;
-        Ok(self.backtrack(theta, step, at).map(|(next, _, tries)| (next, tries + 1)))
+        schedule::newton(theta, curvature.step.as_deref(), |t| self.negative_log_likelihood(t).map(|(cost, _)| cost))
     }
 
     /// [`schedule::backtrack`] on -ln L.

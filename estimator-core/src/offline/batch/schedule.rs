@@ -62,6 +62,19 @@ pub(super) fn schedule(
     }
 }
 
+/// One Newton step from theta along `step` (`None` where H is not positive definite),
+/// backtracked until `cost` falls below its value at theta: the new theta and the evaluations it
+/// took, the one at theta included; `None` where no step length helps.
+pub(super) fn newton(
+    theta: &[f64],
+    step: Option<&[f64]>,
+    cost: impl Fn(&[f64]) -> Result<f64, OfflineError>,
+) -> Result<Option<(Vec<f64>, u64)>, OfflineError> {
+    let Some(step) = step else { return Ok(None) };
+    let at = cost(theta)?;
+    Ok(backtrack(theta, step, at, |next| cost(next).ok()).map(|(next, _, tries)| (next, tries + 1)))
+}
+
 /// theta - length step for the first length of 1, 1/2, 1/4, ... (20 tries) at which `cost`
 /// (`None` where it cannot be evaluated) falls below `at`: the new theta, its cost and the tries;
 /// `None` if none does.
@@ -200,6 +213,24 @@ mod tests {
             |_, _| Ok(None),
         );
         assert!(matches!(failed, Err(OfflineError::Solver(m)) if m == "curvature"));
+    }
+
+    /// A Newton step counts every evaluation of the cost, the one at theta included; without a
+    /// step it evaluates nothing; a cost that cannot be evaluated at theta is an error.
+    #[test]
+    fn a_newton_step_counts_its_evaluations() {
+        let calls = RefCell::new(0);
+        let cost = |x: &[f64]| {
+            *calls.borrow_mut() += 1;
+            Ok((x[0] - 1.0).powi(2))
+        };
+        // At 0 (cost 1), then 8, 4, 2 and 1 (cost 0): 5 evaluations.
+        assert_eq!(newton(&[0.0], Some(&[-8.0]), cost).unwrap(), Some((vec![1.0], 5)));
+        assert_eq!(*calls.borrow(), 5);
+        assert_eq!(newton(&[0.0], None, cost).unwrap(), None);
+        assert_eq!(*calls.borrow(), 5);
+        let fails = newton(&[0.0], Some(&[-8.0]), |_| Err(OfflineError::Solver("cost".into())));
+        assert!(matches!(fails, Err(OfflineError::Solver(m)) if m == "cost"));
     }
 
     /// From 0 with a step of -8 against (x - 1)^2 at 1: lengths 1, 1/2, 1/4 land on 8, 4, 2
