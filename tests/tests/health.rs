@@ -100,6 +100,7 @@ estimator_core::model! {
         observation Range(xa, ya) {
             range = ((xa - x - d * phi.cos()).powi(2) + (ya - y - d * phi.sin()).powi(2)).sqrt();
         }
+        observation Offset(xa, ya) { dx = xa - x - d; dy = ya - y; }
         filter TurnEkf estimates { d }
     }
 }
@@ -116,6 +117,7 @@ fn turn_ekf(input_noise: InputNoise<TurnInput>) -> TurnEkf {
             plain: Plain { bearing: 0.02 },
             wrapped: Wrapped { bearing: 0.02 },
             range: Range { range: 0.1 },
+            offset: Offset { dx: 0.1, dy: 0.1 },
         },
     })
     .expect("valid")
@@ -236,6 +238,42 @@ fn each_item_reports_its_closed_form_figure() {
     assert!(rho.suspect());
     let nis = item(&report, "Plain", "NIS mean");
     assert!(nis.finding.starts_with("NIS mean 1.250 over 80 innovations"), "{}", nis.finding);
+    // The same pattern with S = 1 (e = 3 and -1: a variance of 4, not 1) is still -1; constant
+    // residuals (no variance at all) are not correlated.
+    let lag_one = |r: [f64; 2]| {
+        let mut h = Health::new(&ekf);
+        for k in 0..80 {
+            h.innovation::<Plain, 3, 1, 1, 2>(&innovation(r[k % 2], 1.0), true);
+        }
+        item(&h.report(), "Plain.bearing", "lag-one").finding
+    };
+    assert_eq!(lag_one([3.0, -1.0]), "lag-one autocorrelation -1.000");
+    assert_eq!(lag_one([0.5, 0.5]), "lag-one autocorrelation +0.000");
+    // At exactly 4 standard errors neither is called: 64 residuals of bias +0.5 (0.5 sqrt(64) =
+    // 4), 16 of lag-one -1 (sqrt(16) = 4; their bias, 2 standard errors, not either).
+    let pattern = |n: usize| {
+        let mut h = Health::new(&ekf);
+        for k in 0..n {
+            h.innovation::<Plain, 3, 1, 1, 2>(&innovation(if k % 2 == 0 { 3.0 } else { -1.0 }, 2.0), true);
+        }
+        h.report()
+    };
+    let bias = item(&pattern(64), "Plain.bearing", "innovation bias +0.500");
+    assert!(!bias.suspect(), "{bias:?}");
+    let sixteen = pattern(16);
+    let rho = item(&sixteen, "Plain.bearing", "lag-one autocorrelation -1.000");
+    assert!(!rho.suspect(), "{rho:?}");
+    assert!(!item(&sixteen, "Plain.bearing", "innovation bias +0.500").suspect());
+    // An output's items from its tenth innovation on.
+    assert!(pattern(9).items.iter().all(|i| i.subject != "Plain.bearing"));
+    item(&pattern(10), "Plain.bearing", "innovation bias");
+    // 3 innovations beyond pi are suspect in 84 (above), not in 400 (below 1 %).
+    let mut h = Health::new(&ekf);
+    for k in 0..400 {
+        let r = if k < 3 { 4.0 } else { 0.05 };
+        h.innovation::<Plain, 3, 1, 1, 2>(&innovation(r, 0.1), true);
+    }
+    assert!(!item(&h.report(), "Plain.bearing", "3 of 400 innovations beyond pi").suspect());
     assert!(!nis.suspect());
     // Residuals of 2 pi + 0.01 and of 4 with a sigma of 0.1: beyond pi, one near a turn.
     health.innovation::<Plain, 3, 1, 1, 2>(&innovation(std::f64::consts::TAU + 0.01, 0.1), false);
@@ -267,6 +305,12 @@ fn each_item_reports_its_closed_form_figure() {
     let truth = item(&health.report(), "truth", "2 of 100 rows");
     assert!(truth.finding.ends_with("for 3 dof, between t = 10 s and 20 s"), "{}", truth.finding);
     assert!(truth.suspect() && truth.cause.as_deref().is_some_and(|c| c.contains("the filter, not the truth")));
+    // A row of another dimension takes its own quantile: a NEES of 18 is beyond chi-square(1)'s
+    // 15.1, within chi-square(3)'s 21.1, both ways round.
+    health.truth(100.0, 18.0, 1);
+    assert!(item(&health.report(), "truth", "3 of 101 rows").finding.contains("for 1 dof"));
+    health.truth(101.0, 18.0, 3);
+    assert!(item(&health.report(), "truth", "3 of 102 rows").finding.contains("for 3 dof"));
 
     // The NIS verdict: its interval is chi-square(80 n) / 80 for 80 innovations; a mean outside it
     // is suspect only off its dimension by a factor of 2 either way, and says which way.
@@ -309,6 +353,12 @@ fn each_item_reports_its_closed_form_figure() {
     }
     let plain = item(&low.report(), "Plain", "NIS mean");
     assert!(plain.cause.as_deref().is_some_and(|c| c.starts_with("the noise of Plain is larger")), "{plain:?}");
+    // Below its interval but within a factor of 2 of its dimension (0.6 against 1): not suspect.
+    for _ in 0..80 {
+        low.innovation::<Wrapped, 3, 1, 1, 2>(&innovation(f64::sqrt(0.6), 1.0), true);
+    }
+    let within = item(&low.report(), "Wrapped", "NIS mean 0.600 over 80");
+    assert!(0.6 < chi2_interval(80.0, 80.0, 0.95).0 && !within.suspect(), "{within:?}");
 
     // A far truth blames the truth only when the innovations are consistent: not when the NIS
     // alone is suspect, nor when the refused share alone is.
@@ -333,6 +383,16 @@ fn each_item_reports_its_closed_form_figure() {
     let mut h = Health::new(&ekf);
     for k in 0..80 {
         h.innovation::<Wrapped, 3, 1, 1, 2>(&innovation(if k % 2 == 0 { 2.0 } else { -2.0 }, 1.0), true);
+    }
+    assert!((h.report().robust_factor - 2.0).abs() < 1e-12, "{}", h.report().robust_factor);
+    // Per output: residuals of +-2 on both of two outputs with S = I have NIS 8 over 2 outputs,
+    // 4 per output, and the same factor.
+    let mut h = Health::new(&ekf);
+    for k in 0..80 {
+        let r = if k % 2 == 0 { 2.0 } else { -2.0 };
+        let pair =
+            Innovation::<2> { residual: SVector::from([r, r]), covariance: SMatrix::identity(), nis: 2.0 * r * r };
+        h.innovation::<Offset, 3, 1, 2, 2>(&pair, true);
     }
     assert!((h.report().robust_factor - 2.0).abs() < 1e-12, "{}", h.report().robust_factor);
     // One far row in 200 is within the 1 % a truth may have.

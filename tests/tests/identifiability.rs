@@ -198,14 +198,19 @@ estimator_core::model! {
 
 /// The two gains' filter, a and b at 2 and 0.5 (their product 1, as declared).
 fn gains() -> Gains {
-    gains_with_x_std(0.1)
+    gains_with_std(0.1, 0.5, 0.5)
 }
 
 /// The same with x's prior sigma given (0: x known exactly).
 fn gains_with_x_std(x_std: f64) -> Gains {
+    gains_with_std(x_std, 0.5, 0.5)
+}
+
+/// The same with the prior sigmas of x, a and b given.
+fn gains_with_std(x: f64, a: f64, b: f64) -> Gains {
     Gains::new(GainsInit {
         mean: GainsAugmented { x: 0.0, a: 2.0, b: 0.5 },
-        std: GainsAugmented { x: x_std, a: 0.5, b: 0.5 },
+        std: GainsAugmented { x, a, b },
         process_noise: ProcessNoise::default(),
         input_noise: InputNoise::default(),
         params: ProductParams::default(),
@@ -342,15 +347,7 @@ fn as_many_rows_as_components_decide_and_a_zero_sigma_component_is_still_seen() 
 #[test]
 fn the_rank_does_not_depend_on_the_sigmas_scale() {
     for s in [1e-6, 1.0, 1e6] {
-        let ekf = Gains::new(GainsInit {
-            mean: GainsAugmented { x: 0.0, a: 2.0, b: 0.5 },
-            std: GainsAugmented { x: 0.1 * s, a: 0.5 * s, b: 0.5 * s },
-            process_noise: ProcessNoise::default(),
-            input_noise: InputNoise::default(),
-            params: ProductParams::default(),
-            measurement_noise: ProductNoise { position: Position { p: 0.1 } },
-        })
-        .expect("valid");
+        let ekf = gains_with_std(0.1 * s, 0.5 * s, 0.5 * s);
         let v = identifiability(
             &ekf,
             Position::observed(),

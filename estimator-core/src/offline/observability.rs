@@ -447,8 +447,7 @@ mod tests {
                 updates,
             })
             .collect();
-        let transitions =
-            (0..6).map(|_| Transition { jacobian: f, mean: SVector::zeros(), covariance }).collect();
+        let transitions = (0..6).map(|_| Transition { jacobian: f, mean: SVector::zeros(), covariance }).collect();
         Recording {
             names: ["x", "v"],
             chart: Chart::new(&[], &[false; 2]),
