@@ -240,24 +240,20 @@ fn each_item_reports_its_closed_form_figure() {
     assert!(nis.finding.starts_with("NIS mean 1.250 over 80 innovations"), "{}", nis.finding);
     // The same pattern with S = 1 (e = 3 and -1: a variance of 4, not 1) is still -1; constant
     // residuals (no variance at all) are not correlated.
-    let lag_one = |r: [f64; 2]| {
+    // n residuals alternating r[0] and r[1] with S = s^2.
+    let alternating = |n: usize, r: [f64; 2], s: f64| {
         let mut h = Health::new(&ekf);
-        for k in 0..80 {
-            h.innovation::<Plain, 3, 1, 1, 2>(&innovation(r[k % 2], 1.0), true);
+        for k in 0..n {
+            h.innovation::<Plain, 3, 1, 1, 2>(&innovation(r[k % 2], s), true);
         }
-        item(&h.report(), "Plain.bearing", "lag-one").finding
+        h.report()
     };
+    let lag_one = |r: [f64; 2]| item(&alternating(80, r, 1.0), "Plain.bearing", "lag-one").finding;
     assert_eq!(lag_one([3.0, -1.0]), "lag-one autocorrelation -1.000");
     assert_eq!(lag_one([0.5, 0.5]), "lag-one autocorrelation +0.000");
     // At exactly 4 standard errors neither is called: 64 residuals of bias +0.5 (0.5 sqrt(64) =
     // 4), 16 of lag-one -1 (sqrt(16) = 4; their bias, 2 standard errors, not either).
-    let pattern = |n: usize| {
-        let mut h = Health::new(&ekf);
-        for k in 0..n {
-            h.innovation::<Plain, 3, 1, 1, 2>(&innovation(if k % 2 == 0 { 3.0 } else { -1.0 }, 2.0), true);
-        }
-        h.report()
-    };
+    let pattern = |n: usize| alternating(n, [3.0, -1.0], 2.0);
     let bias = item(&pattern(64), "Plain.bearing", "innovation bias +0.500");
     assert!(!bias.suspect(), "{bias:?}");
     let sixteen = pattern(16);

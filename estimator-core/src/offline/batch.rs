@@ -559,15 +559,19 @@ where
         self.summarise_at(s.theta, s.iterations, s.evaluations, s.curvature, s.restarts, s.newton_steps)
     }
 
-    /// One Newton step from theta, backtracked until -ln L decreases: the new theta and the
-    /// evaluations it took; `None` where H is not positive definite or no step length helps.
+    /// -ln L at theta, the cost the Newton steps and the backtracking read.
+    fn cost(&self, theta: &[f64]) -> Result<f64, OfflineError> {
+        self.negative_log_likelihood(theta).map(|(cost, _)| cost)
+    }
+
+    /// [`schedule::newton`] on -ln L, along the curvature's step.
     fn newton(&self, theta: &[f64], curvature: &Curvature) -> Result<Option<(Vec<f64>, u64)>, OfflineError> {
-        schedule::newton(theta, curvature.step.as_deref(), |t| self.negative_log_likelihood(t).map(|(cost, _)| cost))
+        schedule::newton(theta, curvature.step.as_deref(), |t| self.cost(t))
     }
 
     /// [`schedule::backtrack`] on -ln L.
     fn backtrack(&self, theta: &[f64], step: &[f64], at: f64) -> Option<(Vec<f64>, f64, u64)> {
-        schedule::backtrack(theta, step, at, |next| self.negative_log_likelihood(next).ok().map(|(cost, _)| cost))
+        schedule::backtrack(theta, step, at, |t| self.cost(t).ok())
     }
 
     /// L-BFGS from `start` in Hessian-scaled coordinates, with entry `held.0` held at `held.1`
