@@ -69,7 +69,16 @@ fn a_consistent_run_is_healthy_and_a_wrong_unit_or_a_corrupt_truth_is_named() {
     // Ranges given in centimetres: the NIS and the gate say so, by the observation's name.
     let report = monitored(&data, |z| RangeBearing { range: 100.0 * z.range, ..z }, |_, t| t);
     let s = suspects(&report);
+    assert!(!report.healthy(), "{s:?}");
     assert!(s.iter().any(|l| l.starts_with("RangeBearing: NIS mean") && l.contains("a wrong unit")), "{s:?}");
+    // The printed report: one line per item, the suspect ones with their cause.
+    let text = report.to_string();
+    assert_eq!(text.lines().count(), report.items.len(), "{text}");
+    assert!(
+        text.lines().any(|l| l.starts_with("  SUSPECT  RangeBearing: NIS mean") && l.contains("a wrong unit")),
+        "{text}"
+    );
+    assert!(text.lines().any(|l| l == "  ok       covariance: repaired 0 times"), "{text}");
     assert!(s.iter().any(|l| l.starts_with("RangeBearing: ") && l.contains("measurements refused")), "{s:?}");
     // A truth whose heading is a radian off for a third of the run, while the innovations are
     // consistent: the truth is named suspect, not the filter.
