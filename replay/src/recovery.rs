@@ -276,3 +276,6 @@ impl<K> Recovery<K> {
         false
     }
 }
+
+#[cfg(test)]
+mod tests;
