@@ -461,3 +461,50 @@ fn a_candidate_whose_predict_fails_is_dropped() {
     // Without a candidate the step is not taken.
     recovery.advance(|_: &mut BiasEkf| -> Result<(), EstimatorError> { panic!("no candidate to step") });
 }
+
+#[test]
+fn where_measurements_are_sparse_the_evidence_count_decides() {
+    // Every 2 s: the lockout opens at 8 s (five gated), the candidate relocalises on five from
+    // 10 s to 18 s, and its test from 20 s has its 5 s at 26 s but its fifth measurement only at
+    // 28 s.
+    let mut filter = ekf();
+    let mut recovery = Recovery::new(&filter, Some(LOCKOUT));
+    let mut script = Script::default();
+    let every_2_s = |a: u32, b: u32| (a..=b).map(|i| 2.0 * f64::from(i));
+    feed(&mut recovery, &mut filter, &mut script, every_2_s(0, 3), |_| gated());
+    assert!(!recovery.locked());
+    feed(&mut recovery, &mut filter, &mut script, every_2_s(4, 4), |_| gated());
+    assert!(recovery.locked() && recovery.candidate.is_some());
+    assert_eq!(feed(&mut recovery, &mut filter, &mut script, every_2_s(5, 14), |_| gated()), [28.0]);
+    assert_eq!(script.gated.borrow().iter().filter(|g| **g).count(), 5);
+}
+
+#[test]
+fn another_stream_s_lockout_outlives_this_stream_s_recovery() {
+    // Streams 0 and 1 both gated from the start (stream 1 half a second later): both lock out;
+    // the candidate is stream 0's, and its adoption at 16 s ends stream 0's lockout alone.
+    let mut filter = ekf();
+    let mut recovery = Recovery::new(&filter, Some(LOCKOUT));
+    let mut script = Script::default();
+    let mut adopted = Vec::new();
+    for t in seconds(0, 16) {
+        for (k, t) in [(0, t), (1, t + 0.5)] {
+            if recovery.after_update(&mut filter, &mut script, k, "RangeBearing", None, t, &gated()) {
+                adopted.push(t);
+            }
+        }
+    }
+    assert_eq!(adopted, [16.0]);
+    assert_eq!(recovery.spans.len(), 2, "{:?}", recovery.spans);
+    assert_eq!((recovery.spans[0].end, recovery.spans[1].end), (Some(16.0), None), "{:?}", recovery.spans);
+    assert!(recovery.locked(), "stream 1 is still locked out");
+    // Stream 1 gated on: its clock was kept, so its lockout is detected again 5 s and five gated
+    // after the last detection (15.5 s), and a candidate for it opens then.
+    for t in [17.5, 18.5, 19.5] {
+        recovery.after_update(&mut filter, &mut script, 1, "RangeBearing", None, t, &gated());
+        assert!(recovery.candidate.is_none());
+    }
+    recovery.after_update(&mut filter, &mut script, 1, "RangeBearing", None, 20.5, &gated());
+    let c = recovery.candidate.as_ref().expect("stream 1's candidate");
+    assert_eq!((c.stream, c.span), (1, 1));
+}
