@@ -1,0 +1,39 @@
+//! What the replay's test files share: a temporary folder, the bias filter, and a good log.
+
+use estimator_core::{InputNoise, ProcessNoise};
+use models::commanded::*;
+use std::path::{Path, PathBuf};
+
+pub fn dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("replay-test-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).expect("temp dir");
+    d
+}
+
+pub fn ekf() -> BiasEkf {
+    BiasEkf::new(BiasEkfInit {
+        mean: BiasEkfAugmented { x: 0.0, y: 0.0, phi: 0.0, b: 0.0 },
+        std: BiasEkfAugmented { x: 0.1, y: 0.1, phi: 0.1, b: 0.01 },
+        process_noise: ProcessNoise::default(),
+        input_noise: InputNoise::Density(CommandedUnicycleInput { v: 0.05, omega: 0.05 }),
+        params: CommandedUnicycleParams::default(),
+        measurement_noise: CommandedUnicycleNoise { range_bearing: RangeBearing { range: 0.2, bearing: 0.1 } },
+    })
+    .expect("valid")
+}
+
+/// A landmark at (5, 0); the robot drives along x at 0.5 m/s and sees it every 0.5 s.
+pub fn good_log(d: &Path) {
+    let mut inputs = String::from("time,v,omega\n");
+    let mut obs = String::from("time,range,bearing,xa,ya\n");
+    for k in 0..40 {
+        let t = k as f64 * 0.25;
+        inputs.push_str(&format!("{t},0.5,0.0\n"));
+        if k % 2 == 1 {
+            obs.push_str(&format!("{t},{},0.0,5.0,0.0\n", 5.0 - 0.5 * t));
+        }
+    }
+    std::fs::write(d.join("inputs.csv"), inputs).expect("write");
+    std::fs::write(d.join("obs.csv"), obs).expect("write");
+}

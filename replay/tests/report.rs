@@ -1,0 +1,322 @@
+//! What a replay reports, checked against what it must be: the settings' bounds at their edges,
+//! the report's accessors against its vectors, each line of the summary where its count is 0 and
+//! where it is 1, the score in closed form (a filter that neither moves nor learns), and the run's
+//! own rules (the largest gap, snapshots at event times, sub-steps, inputs that start late).
+
+mod common;
+
+use common::{dir, ekf, good_log};
+use estimator_core::{InputNoise, KalmanFilter, ProcessNoise};
+use estimator_replay::{LockoutSpan, Replay, ReplayError, Report, Settings, StreamReport};
+use models::commanded::*;
+use std::path::Path;
+
+fn replay(d: &Path, settings: Settings) -> Result<Report, ReplayError> {
+    Replay::new(ekf())
+        .settings(settings)
+        .inputs(d.join("inputs.csv"))?
+        .observation(RangeBearing::observed(), d.join("obs.csv"))?
+        .run(None)
+}
+
+fn setting_error(s: Settings) -> Option<&'static str> {
+    match s.validate() {
+        Ok(()) => None,
+        Err(ReplayError::Setting { setting, .. }) => Some(setting),
+        Err(e) => panic!("{e}"),
+    }
+}
+
+#[test]
+fn each_setting_s_bound_is_where_its_message_says() {
+    let d = Settings::default();
+    let cases = [
+        (Settings { gate_probability: Some(0.0), ..d }, Some("gate_probability")),
+        (Settings { gate_probability: Some(1.0), ..d }, Some("gate_probability")),
+        (Settings { gate_probability: Some(1e-300), ..d }, None),
+        (Settings { gate_probability: Some(1.0 - 1e-16), ..d }, None),
+        (Settings { max_gap: 0.0, ..d }, Some("max_gap")),
+        (Settings { max_gap: 1e-300, ..d }, None),
+        // Snapshots: at least 1e-6 s, and at most a million of them in one gap.
+        (Settings { snapshot_period: Some(1e-6), max_gap: 1.0, ..d }, None),
+        (Settings { snapshot_period: Some(0.5e-6), max_gap: 1.0, ..d }, Some("snapshot_period")),
+        (Settings { snapshot_period: Some(1e-3), max_gap: 1e3, ..d }, None),
+        (Settings { snapshot_period: Some(1e-3), max_gap: 1.001e3, ..d }, Some("max_gap")),
+        // Sub-steps: positive, and at most 1e7 of them in one gap.
+        (Settings { max_step: Some(1e-4), max_gap: 1e3, ..d }, None),
+        (Settings { max_step: Some(1e-4), max_gap: 1.001e3, ..d }, Some("max_gap")),
+        (Settings { max_step: Some(-1.0), ..d }, Some("max_step")),
+        (Settings { max_step: Some(f64::INFINITY), ..d }, Some("max_step")),
+    ];
+    for (s, expected) in cases {
+        assert_eq!(setting_error(s), expected, "{s:?}");
+    }
+    let lockout = |f: &dyn Fn(&mut estimator_replay::Lockout)| {
+        let mut l = estimator_replay::Lockout::default();
+        f(&mut l);
+        setting_error(Settings { lockout: Some(l), ..d })
+    };
+    assert_eq!(lockout(&|l| l.after = 0.0), Some("lockout.after"));
+    assert_eq!(lockout(&|l| l.after = f64::INFINITY), Some("lockout.after"));
+    assert_eq!(lockout(&|l| l.after = 1e-300), None);
+    assert_eq!(lockout(&|l| l.inflation = 1.0), None);
+    assert_eq!(lockout(&|l| l.inflation = 1e6), None);
+    assert_eq!(lockout(&|l| l.inflation = 0.999), Some("lockout.inflation"));
+    assert_eq!(lockout(&|l| l.inflation = 1.000001e6), Some("lockout.inflation"));
+    assert_eq!(lockout(&|l| l.evidence = 1), None);
+    assert_eq!(lockout(&|l| l.evidence = 1000), None);
+    assert_eq!(lockout(&|l| l.evidence = 0), Some("lockout.evidence"));
+    assert_eq!(lockout(&|l| l.evidence = 1001), Some("lockout.evidence"));
+    // The start: any finite time below 2^33 s.
+    let max = estimator_replay::replay::MAX_TIME;
+    assert_eq!(setting_error(Settings { start: Some(-max), ..d }), Some("start"));
+    assert_eq!(setting_error(Settings { start: Some(max), ..d }), Some("start"));
+    assert_eq!(setting_error(Settings { start: Some(max - 1.0), ..d }), None);
+    assert_eq!(setting_error(Settings { start: Some(f64::NAN), ..d }), Some("start"));
+}
+
+/// The good log's report.
+fn good() -> Report {
+    let d = dir("report-good");
+    good_log(&d);
+    replay(&d, Settings::default()).expect("runs")
+}
+
+#[test]
+fn the_report_s_accessors_read_its_vectors_by_name() {
+    let r = good();
+    assert_eq!(r.names, ["x", "y", "phi", "b"]);
+    assert_eq!(r.sigma_names, r.names);
+    // The robot drove 4.875 m: x is far from 0 and 1, and its sigma is its own.
+    assert!((r.estimate[0] - 4.875).abs() < 0.1, "{:?}", r.estimate);
+    assert_eq!(r.get("x"), Some((r.estimate[0], r.sigma[0])));
+    assert_eq!(r.get("phi"), Some((r.estimate[2], r.sigma[2])));
+    assert_eq!(r.sigma_of("y"), Some(r.sigma[1]));
+    assert_eq!(r.sigma_of("b"), Some(r.sigma[3]));
+    assert!(r.sigma.windows(2).all(|w| w[0] != w[1]), "distinct sigmas: {:?}", r.sigma);
+    for name in ["", "q", "xa", "X"] {
+        assert_eq!((r.get(name), r.sigma_of(name), r.robust_sigma_of(name), r.rmse(name)), (None, None, None, None));
+    }
+    // The robust sigma: the filter's times the health report's factor.
+    let mut wide = r.clone();
+    wide.health.robust_factor = 3.0;
+    assert_eq!(wide.robust_sigma_of("x"), Some(3.0 * r.sigma[0]));
+    // No truth: no RMSE.
+    assert_eq!(r.rmse("x"), None);
+    // The updates over every stream: accepted, gated, invalid.
+    let stream = |accepted, gated, invalid| StreamReport { accepted, gated, invalid, ..StreamReport::default() };
+    let mut two = r.clone();
+    two.streams = vec![stream(1, 2, 3), stream(10, 20, 30)];
+    assert_eq!(two.updates(), (11, 22, 33));
+    assert_eq!(r.updates(), (20, 0, 0));
+}
+
+#[test]
+fn each_line_of_the_summary_appears_where_its_count_is_not_zero() {
+    let mut base = good();
+    base.health.robust_factor = 1.05;
+    base.streams[0].first_invalid = None;
+    let text = base.to_string();
+    for phrase in [
+        "ignored ids",
+        "unknown ids",
+        "went back in time",
+        "before the start",
+        "comment lines",
+        "first invalid",
+        "no input row until",
+        "not scored",
+        "covariance repaired",
+        "robust +-",
+        "LOCKOUT",
+    ] {
+        assert!(!text.contains(phrase), "{phrase}: {text}");
+    }
+    assert!(text.contains("no truth: the sigmas above are the filter's own claim"), "{text}");
+    assert!(text.contains("  no lockout\n"), "{text}");
+    type Change = fn(&mut Report);
+    let cases: [(Change, &str); 14] = [
+        (|r| r.streams[0].ignored_keys = 1, ", 1 of ignored ids"),
+        (|r| r.streams[0].unknown_keys = 1, ", 1 of unknown ids (e.g. [])"),
+        (|r| r.streams[0].late = 1, ", 1 went back in time and were skipped\n"),
+        (|r| r.streams[0].before_start = 1, ", 1 before the start skipped"),
+        (|r| r.streams[0].comments = 1, ", 1 comment lines"),
+        (|r| r.inputs_before_start = 1, "  1 input rows before the start skipped"),
+        (|r| r.zero_input_until = Some(r.span.0 + 0.5), "no input row until +0.500 s"),
+        (|r| r.inputs_late = 1, "  1 input rows went back in time and were skipped\n"),
+        (|r| r.truth_late = 1, "  1 truth rows went back in time and were skipped\n"),
+        (|r| r.input_comments = 1, "comment lines skipped: 1 in the inputs, 0 in the truth"),
+        (|r| r.truth_comments = 1, "comment lines skipped: 0 in the inputs, 1 in the truth"),
+        (|r| r.truth_before_start = 1, "  1 truth rows before the start not scored"),
+        (|r| r.repairs = 1, "  covariance repaired 1 times"),
+        (|r| r.health.robust_factor = 1.06, "(robust +- "),
+    ];
+    for (change, phrase) in cases {
+        let mut r = base.clone();
+        change(&mut r);
+        let changed = r.to_string();
+        assert!(changed.contains(phrase), "{phrase}: {changed}");
+    }
+    // A lockout that never ended: never recovered if candidates were tried, never ended if not.
+    let lockout = |inflations| LockoutSpan {
+        stream: "obs".into(),
+        start: base.span.0 + 1.0,
+        detected: base.span.0 + 2.0,
+        inflations,
+        refused: inflations,
+        admitted: 0,
+        jump: None,
+        end: None,
+    };
+    for (inflations, phrase) in [(0, "NEVER ENDED"), (2, "NEVER RECOVERED")] {
+        let mut r = base.clone();
+        r.lockouts = vec![lockout(inflations)];
+        let text = r.to_string();
+        assert!(text.contains(phrase) && !text.contains("no lockout"), "{text}");
+    }
+}
+
+/// The pose filter (the bias known: an estimated one would feed phi's variance) with no input
+/// noise, driven by zero inputs and never updated: its mean and covariance never move, so its
+/// errors against a truth are known in closed form.
+fn frozen() -> PlainEkf {
+    PlainEkf::new(PlainEkfInit {
+        mean: PlainEkfAugmented { x: 0.0, y: 0.0, phi: 0.0 },
+        std: PlainEkfAugmented { x: 0.1, y: 0.2, phi: 0.1 },
+        process_noise: ProcessNoise::default(),
+        input_noise: InputNoise::Density(CommandedUnicycleInput { v: 0.0, omega: 0.0 }),
+        params: CommandedUnicycleParams::default(),
+        measurement_noise: CommandedUnicycleNoise { range_bearing: RangeBearing { range: 0.2, bearing: 0.1 } },
+    })
+    .expect("valid")
+}
+
+#[test]
+fn the_score_of_a_frozen_filter_is_its_closed_form() {
+    let d = dir("report-score");
+    let inputs: String = (0..=10).map(|k| format!("{k}.0,0.0,0.0\n")).collect();
+    std::fs::write(d.join("inputs.csv"), format!("time,v,omega\n{inputs}")).expect("write");
+    // One measurement far beyond any gate, so that the stream exists and never moves the filter.
+    std::fs::write(d.join("obs.csv"), "time,range,bearing,xa,ya\n9.9,1000.0,0.0,5.0,0.0\n").expect("write");
+    // Truth at 0.5, 1.5, ...: x = 0.1 j, y = 0.2, phi = 2 pi - 0.1 j (wrapped: an error of 0.1 j).
+    let tau = std::f64::consts::TAU;
+    let truth: String = (0..6).map(|j| format!("{}.5,{},0.2,{}\n", j, 0.1 * j as f64, tau - 0.1 * j as f64)).collect();
+    std::fs::write(d.join("truth.csv"), format!("time,x,y,phi\n{truth}")).expect("write");
+    let r = Replay::new(frozen())
+        .settings(Settings { gate_probability: Some(0.99), ..Settings::default() })
+        .inputs(d.join("inputs.csv"))
+        .and_then(|r| r.observation(RangeBearing::observed(), d.join("obs.csv")))
+        .and_then(|r| r.truth(d.join("truth.csv")))
+        .and_then(|r| r.run(None))
+        .expect("runs");
+    assert_eq!(r.updates(), (0, 1, 0));
+    assert_eq!(r.estimate, [0.0; 3]);
+    let s = r.score.as_ref().expect("scored");
+    assert_eq!((s.count, s.dof, s.nees_count, s.unscored), (6, 3, 6, 0));
+    // Errors (-0.1 j, -0.2, 0.1 j) in sigmas (0.1, 0.2, 0.1): NEES j^2 + 1 + j^2 = 2 j^2 + 1, for
+    // j = 0..5: 1, 3, 9, 19, 33, 51.
+    let nees: Vec<f64> = (0..6).map(|j| 2.0 * f64::from(j * j) + 1.0).collect();
+    let mean = nees.iter().sum::<f64>() / 6.0;
+    assert!((s.nees_mean - mean).abs() < 1e-9 * mean, "{} against {mean}", s.nees_mean);
+    let (lo, hi) = s.nees_interval;
+    assert!((lo - 0.2158).abs() < 1e-4 && (hi - 9.3484).abs() < 1e-4, "the 3-dof 95 % interval: {lo} {hi}");
+    // Inside [0.216, 9.348]: 1, 3 and 9.
+    assert!((s.nees_inside - 0.5).abs() < 1e-12, "{}", s.nees_inside);
+    // RMSE: x sqrt(mean (0.1 j)^2), y 0.2, phi as x (wrapped); no such component as b.
+    let rms_j = (0.01 * 55.0 / 6.0_f64).sqrt();
+    let rmse = [r.rmse("x"), r.rmse("y"), r.rmse("phi"), r.rmse("b")];
+    assert!(rmse[0].is_some_and(|v| (v - rms_j).abs() < 1e-12), "{rmse:?}");
+    assert!(rmse[1].is_some_and(|v| (v - 0.2).abs() < 1e-12), "{rmse:?}");
+    assert!(rmse[2].is_some_and(|v| (v - rms_j).abs() < 1e-9), "{rmse:?}");
+    assert_eq!(rmse[3], None);
+    assert!(r.to_string().contains(&format!("NEES (3 dof): mean {mean:.2}; 50 % of the rows inside")), "{r}");
+}
+
+#[test]
+fn a_gap_of_exactly_max_gap_is_allowed() {
+    let d = dir("report-gap");
+    good_log(&d);
+    // Events every 0.25 s.
+    assert!(replay(&d, Settings { max_gap: 0.25, ..Settings::default() }).is_ok());
+    let e = replay(&d, Settings { max_gap: 0.2499, ..Settings::default() }).expect_err("too long");
+    assert!(e.to_string().contains("longer than max_gap = 0.2499 s"), "{e}");
+}
+
+#[test]
+fn snapshots_fall_on_event_times_too_and_sub_steps_are_the_filter_s() {
+    let d = dir("report-snapshots");
+    good_log(&d);
+    let out = d.join("out");
+    Replay::new(ekf())
+        .settings(Settings { snapshot_period: Some(0.25), ..Settings::default() })
+        .inputs(d.join("inputs.csv"))
+        .and_then(|r| r.observation(RangeBearing::observed(), d.join("obs.csv")))
+        .and_then(|r| r.run_to(&out))
+        .expect("runs");
+    let text = std::fs::read_to_string(out.join("estimates.csv")).expect("written");
+    // Every grid time from the first event (0 s) up to the last (9.75 s), each an event time.
+    let snapshots: Vec<f64> = text
+        .lines()
+        .filter(|l| l.split(',').nth(1) == Some("predict"))
+        .map(|l| l.split(',').next().and_then(|t| t.parse().ok()).expect("time"))
+        .collect();
+    let grid: Vec<f64> = (0..39).map(|k| 0.25 * f64::from(k)).collect();
+    assert_eq!(snapshots, grid);
+
+    // Sub-steps of at most 0.1 s: the filter driven by hand in 3 steps of 0.25 / 3 per interval.
+    let turning = dir("report-substeps");
+    let inputs: String = (0..8).map(|k| format!("{},0.5,0.4\n", 0.25 * f64::from(k))).collect();
+    std::fs::write(turning.join("inputs.csv"), format!("time,v,omega\n{inputs}")).expect("write");
+    std::fs::write(turning.join("obs.csv"), "time,range,bearing,xa,ya\n1.75,4.2,0.3,5.0,0.0\n").expect("write");
+    let r = Replay::new(ekf())
+        .settings(Settings { max_step: Some(0.1), ..Settings::default() })
+        .inputs(turning.join("inputs.csv"))
+        .and_then(|r| r.observation(RangeBearing::observed(), turning.join("obs.csv")))
+        .and_then(|r| r.run(None))
+        .expect("runs");
+    let mut hand = ekf();
+    let u = CommandedUnicycleInput { v: 0.5, omega: 0.4 };
+    for _ in 0..7 {
+        for _ in 0..3 {
+            hand.predict(&u, 0.25 / 3.0).expect("predicts");
+        }
+    }
+    hand.update(&RangeBearing { range: 4.2, bearing: 0.3 }, &RangeBearingData { xa: 5.0, ya: 0.0 }).expect("fuses");
+    assert_eq!(r.estimate, hand.mean().iter().copied().collect::<Vec<_>>());
+    assert_eq!(r.sigma, hand.covariance().diagonal().map(f64::sqrt).iter().copied().collect::<Vec<_>>());
+}
+
+#[test]
+fn inputs_that_start_late_or_before_the_start_are_reported() {
+    let d = dir("report-late-inputs");
+    good_log(&d);
+    let good = replay(&d, Settings::default()).expect("runs");
+    assert_eq!((good.zero_input_until, good.inputs_before_start), (None, 0));
+    // Inputs from 1 s on, measurements from 0.25 s: zero input until 1 s (0.75 s after the start).
+    let text = std::fs::read_to_string(d.join("inputs.csv")).expect("read");
+    let late: Vec<&str> = text.lines().enumerate().filter(|(i, _)| *i == 0 || *i > 4).map(|(_, l)| l).collect();
+    std::fs::write(d.join("inputs.csv"), late.join("\n")).expect("write");
+    let r = replay(&d, Settings::default()).expect("runs");
+    assert_eq!((r.zero_input_until, r.span.0, r.input_rows), (Some(1.0), 0.25, 36));
+    assert!(r.to_string().contains("no input row until +0.750 s"), "{r}");
+    // A start at 2 s: the inputs before it are counted, the last one held.
+    good_log(&d);
+    let r = replay(&d, Settings { start: Some(2.0), ..Settings::default() }).expect("runs");
+    assert_eq!((r.inputs_before_start, r.input_rows, r.zero_input_until), (8, 32, None));
+}
+
+#[test]
+fn a_failed_predict_names_the_input_row_in_force() {
+    let d = dir("report-in-force");
+    good_log(&d);
+    // A speed that overflows the position at the next predict.
+    let text = std::fs::read_to_string(d.join("inputs.csv")).expect("read");
+    let bad: Vec<String> = text
+        .lines()
+        .enumerate()
+        .map(|(i, l)| if i == 5 { l.replace(",0.5,", ",1e308,") } else { l.to_string() })
+        .collect();
+    std::fs::write(d.join("inputs.csv"), bad.join("\n")).expect("write");
+    let e = replay(&d, Settings::default()).expect_err("overflows").to_string();
+    assert!(e.contains("predict with the input of ") && e.contains("inputs.csv:6 in force"), "{e}");
+}
