@@ -45,6 +45,9 @@ fn each_setting_s_bound_is_where_its_message_says() {
         // Sub-steps: positive, and at most 1e7 of them in one gap.
         (Settings { max_step: Some(1e-4), max_gap: 1e3, ..d }, None),
         (Settings { max_step: Some(1e-4), max_gap: 1.001e3, ..d }, Some("max_gap")),
+        // Exactly at both bounds (1e-6 x 1e6 and 1e-7 x 1e7 are 1 in floating point too).
+        (Settings { snapshot_period: Some(1.0), max_gap: 1e6, ..d }, None),
+        (Settings { max_step: Some(1.0), max_gap: 1e7, ..d }, None),
         (Settings { max_step: Some(-1.0), ..d }, Some("max_step")),
         (Settings { max_step: Some(f64::INFINITY), ..d }, Some("max_step")),
     ];
@@ -200,7 +203,7 @@ fn the_score_of_a_frozen_filter_is_its_closed_form() {
     std::fs::write(d.join("obs.csv"), "time,range,bearing,xa,ya\n9.9,1000.0,0.0,5.0,0.0\n").expect("write");
     // Truth at 0.5, 1.5, ...: x = 0.1 j, y = 0.2, phi = 2 pi - 0.1 j (wrapped: an error of 0.1 j).
     let tau = std::f64::consts::TAU;
-    let truth: String = (0..6).map(|j| format!("{}.5,{},0.2,{}\n", j, 0.1 * j as f64, tau - 0.1 * j as f64)).collect();
+    let truth: String = (0..7).map(|j| format!("{}.5,{},0.2,{}\n", j, 0.1 * j as f64, tau - 0.1 * j as f64)).collect();
     std::fs::write(d.join("truth.csv"), format!("time,x,y,phi\n{truth}")).expect("write");
     let r = Replay::new(frozen())
         .settings(Settings { gate_probability: Some(0.99), ..Settings::default() })
@@ -212,24 +215,35 @@ fn the_score_of_a_frozen_filter_is_its_closed_form() {
     assert_eq!(r.updates(), (0, 1, 0));
     assert_eq!(r.estimate, [0.0; 3]);
     let s = r.score.as_ref().expect("scored");
-    assert_eq!((s.count, s.dof, s.nees_count, s.unscored), (6, 3, 6, 0));
+    assert_eq!((s.count, s.dof, s.nees_count, s.unscored), (7, 3, 7, 0));
     // Errors (-0.1 j, -0.2, 0.1 j) in sigmas (0.1, 0.2, 0.1): NEES j^2 + 1 + j^2 = 2 j^2 + 1, for
-    // j = 0..5: 1, 3, 9, 19, 33, 51.
-    let nees: Vec<f64> = (0..6).map(|j| 2.0 * f64::from(j * j) + 1.0).collect();
-    let mean = nees.iter().sum::<f64>() / 6.0;
+    // j = 0..6: 1, 3, 9, 19, 33, 51, 73.
+    let nees: Vec<f64> = (0..7).map(|j| 2.0 * f64::from(j * j) + 1.0).collect();
+    let mean = nees.iter().sum::<f64>() / 7.0;
     assert!((s.nees_mean - mean).abs() < 1e-9 * mean, "{} against {mean}", s.nees_mean);
     let (lo, hi) = s.nees_interval;
     assert!((lo - 0.2158).abs() < 1e-4 && (hi - 9.3484).abs() < 1e-4, "the 3-dof 95 % interval: {lo} {hi}");
-    // Inside [0.216, 9.348]: 1, 3 and 9.
-    assert!((s.nees_inside - 0.5).abs() < 1e-12, "{}", s.nees_inside);
+    // Inside [0.216, 9.348]: 1, 3 and 9 (four above it).
+    assert!((s.nees_inside - 3.0 / 7.0).abs() < 1e-12, "{}", s.nees_inside);
     // RMSE: x sqrt(mean (0.1 j)^2), y 0.2, phi as x (wrapped); no such component as b.
-    let rms_j = (0.01 * 55.0 / 6.0_f64).sqrt();
+    let rms_j = (0.01 * 91.0 / 7.0_f64).sqrt();
     let rmse = [r.rmse("x"), r.rmse("y"), r.rmse("phi"), r.rmse("b")];
     assert!(rmse[0].is_some_and(|v| (v - rms_j).abs() < 1e-12), "{rmse:?}");
     assert!(rmse[1].is_some_and(|v| (v - 0.2).abs() < 1e-12), "{rmse:?}");
     assert!(rmse[2].is_some_and(|v| (v - rms_j).abs() < 1e-9), "{rmse:?}");
     assert_eq!(rmse[3], None);
-    assert!(r.to_string().contains(&format!("NEES (3 dof): mean {mean:.2}; 50 % of the rows inside")), "{r}");
+    let text = r.to_string();
+    assert!(text.contains(&format!("NEES (3 dof): mean {mean:.2}; 43 % of the rows inside")), "{text}");
+    assert!(text.contains("  RMSE at 7 truth times: x ") && !text.contains("not scored"), "{text}");
+    // The truth rows before a start at 2 s are counted, not scored.
+    let late = Replay::new(frozen())
+        .settings(Settings { start: Some(2.0), gate_probability: Some(0.99), ..Settings::default() })
+        .inputs(d.join("inputs.csv"))
+        .and_then(|r| r.observation(RangeBearing::observed(), d.join("obs.csv")))
+        .and_then(|r| r.truth(d.join("truth.csv")))
+        .and_then(|r| r.run(None))
+        .expect("runs");
+    assert_eq!((late.truth_before_start, late.score.as_ref().map(|s| s.count)), (2, Some(5)));
 }
 
 #[test]
@@ -265,9 +279,7 @@ fn snapshots_fall_on_event_times_too_and_sub_steps_are_the_filter_s() {
 
     // Sub-steps of at most 0.1 s: the filter driven by hand in 3 steps of 0.25 / 3 per interval.
     let turning = dir("report-substeps");
-    let inputs: String = (0..8).map(|k| format!("{},0.5,0.4\n", 0.25 * f64::from(k))).collect();
-    std::fs::write(turning.join("inputs.csv"), format!("time,v,omega\n{inputs}")).expect("write");
-    std::fs::write(turning.join("obs.csv"), "time,range,bearing,xa,ya\n1.75,4.2,0.3,5.0,0.0\n").expect("write");
+    turning_log(&turning);
     let r = Replay::new(ekf())
         .settings(Settings { max_step: Some(0.1), ..Settings::default() })
         .inputs(turning.join("inputs.csv"))
@@ -319,4 +331,111 @@ fn a_failed_predict_names_the_input_row_in_force() {
     std::fs::write(d.join("inputs.csv"), bad.join("\n")).expect("write");
     let e = replay(&d, Settings::default()).expect_err("overflows").to_string();
     assert!(e.contains("predict with the input of ") && e.contains("inputs.csv:6 in force"), "{e}");
+}
+
+/// The turning robot's log: inputs every 0.25 s to 1.75 s, a landmark sighting at 1.75 s.
+fn turning_log(d: &Path) {
+    let inputs: String = (0..8).map(|k| format!("{},0.5,0.4\n", 0.25 * f64::from(k))).collect();
+    std::fs::write(d.join("inputs.csv"), format!("time,v,omega\n{inputs}")).expect("write");
+    std::fs::write(d.join("obs.csv"), "time,range,bearing,xa,ya\n1.75,4.2,0.3,5.0,0.0\n").expect("write");
+}
+
+#[test]
+fn the_truth_is_scored_after_a_measurement_at_its_time_and_a_look_goes_on_from_the_last() {
+    let d = dir("report-ties");
+    turning_log(&d);
+    // A truth row at 0.35 s between the snapshots at 0.3 and 0.4 s, and one at the sighting's
+    // time: the first is the look from 0.25 s continued from the snapshot at 0.3 s, the second
+    // the filter after the sighting.
+    std::fs::write(d.join("truth.csv"), "time,x,y,phi\n0.35,0.0,0.0,0.0\n1.75,0.0,0.0,0.0\n").expect("write");
+    let r = Replay::new(ekf())
+        .settings(Settings { snapshot_period: Some(0.1), ..Settings::default() })
+        .inputs(d.join("inputs.csv"))
+        .and_then(|r| r.observation(RangeBearing::observed(), d.join("obs.csv")))
+        .and_then(|r| r.truth(d.join("truth.csv")))
+        .and_then(|r| r.run(None))
+        .expect("runs");
+    let u = CommandedUnicycleInput { v: 0.5, omega: 0.4 };
+    let mut hand = ekf();
+    hand.predict(&u, 0.25).expect("predicts");
+    // The snapshot grid's third time, as the replay computes it (0.30000000000000004).
+    let ts = 3.0 * 0.1;
+    let mut look = hand.clone();
+    look.predict(&u, ts - 0.25).expect("predicts");
+    look.predict(&u, 0.35 - ts).expect("predicts");
+    let mut direct = hand.clone();
+    direct.predict(&u, 0.35 - 0.25).expect("predicts");
+    assert_ne!(look.mean(), direct.mean(), "the two ways differ at rounding at least");
+    assert_eq!(r.track[0].estimate, look.mean().iter().take(3).copied().collect::<Vec<_>>());
+    for k in 2..8 {
+        hand.predict(&u, 0.25 * f64::from(k) - 0.25 * f64::from(k - 1)).expect("predicts");
+    }
+    hand.update(&RangeBearing { range: 4.2, bearing: 0.3 }, &RangeBearingData { xa: 5.0, ya: 0.0 }).expect("fuses");
+    assert_eq!(r.track[1].estimate, hand.mean().iter().take(3).copied().collect::<Vec<_>>());
+}
+
+#[test]
+fn each_parameter_s_series_is_its_estimate_and_sigma_at_each_update() {
+    let d = dir("report-params");
+    good_log(&d);
+    let out = d.join("out");
+    let filter = BiasScaleEkf::new(BiasScaleEkfInit {
+        mean: BiasScaleEkfAugmented { x: 0.0, y: 0.0, phi: 0.0, b: 0.0, s: 1.0 },
+        std: BiasScaleEkfAugmented { x: 0.1, y: 0.1, phi: 0.1, b: 0.01, s: 0.05 },
+        process_noise: ProcessNoise::default(),
+        input_noise: InputNoise::Density(CommandedUnicycleInput { v: 0.05, omega: 0.05 }),
+        params: CommandedUnicycleParams::default(),
+        measurement_noise: CommandedUnicycleNoise { range_bearing: RangeBearing { range: 0.2, bearing: 0.1 } },
+    })
+    .expect("valid");
+    let r = Replay::new(filter)
+        .inputs(d.join("inputs.csv"))
+        .and_then(|r| r.observation(RangeBearing::observed(), d.join("obs.csv")))
+        .and_then(|r| r.run_to(&out))
+        .expect("runs");
+    let names: Vec<&str> = r.parameters.iter().map(|p| p.name).collect();
+    assert_eq!(names, ["b", "s"]);
+    // The update rows of the estimates: time, then the mean (x, y, phi, b, s), then the sigmas.
+    let text = std::fs::read_to_string(out.join("estimates.csv")).expect("written");
+    let rows: Vec<Vec<f64>> = text
+        .lines()
+        .filter(|l| l.split(',').nth(1) == Some("update"))
+        .map(|l| l.split(',').filter_map(|v| v.parse().ok()).collect())
+        .collect();
+    assert_eq!(rows.len(), 20);
+    for (j, p) in r.parameters.iter().enumerate() {
+        assert_eq!(p.times.len(), 20, "{}", p.name);
+        for (i, row) in rows.iter().enumerate() {
+            // The CSV has the row's time to 1e-6 and values to ten digits.
+            let (t, value, sigma) = (row[0], row[4 + j], row[9 + j]);
+            assert!((p.times[i] - t).abs() < 1e-6, "{} {i}: {} against {t}", p.name, p.times[i]);
+            assert!(
+                (p.values[i] - value).abs() <= 1e-9 * value.abs().max(1e-3),
+                "{} {i}: {} against {value}",
+                p.name,
+                p.values[i]
+            );
+            assert!((p.sigmas[i] - sigma).abs() <= 1e-9 * sigma, "{} {i}: {} against {sigma}", p.name, p.sigmas[i]);
+        }
+    }
+    assert_eq!(r.parameters[1].values.last(), Some(&r.estimate[4]));
+    assert_eq!(r.parameters[1].sigmas.last(), Some(&r.sigma[4]));
+}
+
+#[test]
+fn the_estimates_may_have_exactly_max_rows_rows() {
+    let d = dir("report-rows");
+    good_log(&d);
+    let run = |max_rows: u64| {
+        Replay::new(ekf())
+            .settings(Settings { snapshot_period: Some(0.1), max_rows, ..Settings::default() })
+            .inputs(d.join("inputs.csv"))
+            .and_then(|r| r.observation(RangeBearing::observed(), d.join("obs.csv")))
+            .and_then(|r| r.run_to(d.join("out")))
+    };
+    run(1_000_000).expect("runs");
+    let rows = std::fs::read_to_string(d.join("out/estimates.csv")).expect("written").lines().count() as u64 - 1;
+    assert!(run(rows).is_ok(), "{rows} rows within a limit of {rows}");
+    let e = run(rows - 1).expect_err("one row too many").to_string();
+    assert!(e.contains(&format!("the estimates would exceed {} rows", rows - 1)), "{e}");
 }
