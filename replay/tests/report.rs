@@ -388,13 +388,18 @@ fn each_parameter_s_series_is_its_estimate_and_sigma_at_each_update() {
         measurement_noise: CommandedUnicycleNoise { range_bearing: RangeBearing { range: 0.2, bearing: 0.1 } },
     })
     .expect("valid");
+    // A truth of the second parameter (and of x): its plot has the truth beside it.
+    std::fs::write(d.join("truth.csv"), "time,x,s\n0.0,0.0,1.0\n5.0,2.5,1.0\n").expect("write");
     let r = Replay::new(filter)
         .inputs(d.join("inputs.csv"))
         .and_then(|r| r.observation(RangeBearing::observed(), d.join("obs.csv")))
+        .and_then(|r| r.truth(d.join("truth.csv")))
         .and_then(|r| r.run_to(&out))
         .expect("runs");
     let names: Vec<&str> = r.parameters.iter().map(|p| p.name).collect();
     assert_eq!(names, ["b", "s"]);
+    let svg = std::fs::read_to_string(out.join("parameters.svg")).expect("plotted");
+    assert_eq!(svg.matches("truth").count(), 1, "one truth, s's");
     // The update rows of the estimates: time, then the mean (x, y, phi, b, s), then the sigmas.
     let text = std::fs::read_to_string(out.join("estimates.csv")).expect("written");
     let rows: Vec<Vec<f64>> = text
@@ -438,4 +443,120 @@ fn the_estimates_may_have_exactly_max_rows_rows() {
     assert!(run(rows).is_ok(), "{rows} rows within a limit of {rows}");
     let e = run(rows - 1).expect_err("one row too many").to_string();
     assert!(e.contains(&format!("the estimates would exceed {} rows", rows - 1)), "{e}");
+}
+
+/// The attitude filter with its biases known, no gyro noise and zero rates: its attitude and
+/// covariance never move (a gravity reading far off is gated).
+fn frozen_attitude() -> models::attitude::AttitudeEkf {
+    use models::attitude::*;
+    AttitudeEkf::new(AttitudeEkfInit {
+        mean: AttitudeEkfAugmented { q_w: 1.0, ..Default::default() },
+        std: AttitudeEkfTangent { q_x: 0.1, q_y: 0.1, q_z: 0.1 },
+        process_noise: ProcessNoise::default(),
+        input_noise: InputNoise::Density(AttitudeInput { w_x: 0.0, w_y: 0.0, w_z: 0.0 }),
+        params: AttitudeParams::default(),
+        measurement_noise: AttitudeNoise {
+            gravity: Gravity { f_x: 0.1, f_y: 0.1, f_z: 0.1 },
+            heading: Heading { azimuth: 0.05 },
+        },
+    })
+    .expect("valid")
+}
+
+/// An IMU log at rest: zero rates every second to 10 s, one gravity reading upside down at 10 s.
+fn resting_imu(d: &Path) {
+    let inputs: String = (0..=10).map(|k| format!("{k}.0,0.0,0.0,0.0\n")).collect();
+    std::fs::write(d.join("inputs.csv"), format!("time,w_x,w_y,w_z\n{inputs}")).expect("write");
+    std::fs::write(d.join("gravity.csv"), "time,f_x,f_y,f_z\n10.0,0.0,0.0,-9.81\n").expect("write");
+}
+
+#[test]
+fn a_rotation_is_scored_by_its_error_angle_whatever_the_quaternion_s_sign() {
+    use models::attitude::Gravity;
+    let d = dir("report-rotation");
+    resting_imu(&d);
+    // The truth turned 0.1 j about x at 0.5 + j s, its quaternion negated on odd rows.
+    let truth: String = (0..7)
+        .map(|j| {
+            let (half, sign) = (0.05 * f64::from(j), if j % 2 == 1 { -1.0 } else { 1.0 });
+            format!("{}.5,{},{},0.0,0.0\n", j, sign * half.cos(), sign * half.sin())
+        })
+        .collect();
+    std::fs::write(d.join("truth.csv"), format!("time,q_w,q_x,q_y,q_z\n{truth}")).expect("write");
+    let r = Replay::new(frozen_attitude())
+        .settings(Settings { gate_probability: Some(0.99), ..Settings::default() })
+        .inputs(d.join("inputs.csv"))
+        .and_then(|r| r.observation(Gravity::observed(), d.join("gravity.csv")))
+        .and_then(|r| r.truth(d.join("truth.csv")))
+        .and_then(|r| r.run(None))
+        .expect("runs");
+    assert_eq!(r.updates(), (0, 1, 0));
+    let s = r.score.as_ref().expect("scored");
+    assert_eq!((s.count, s.dof, s.nees_count), (7, 3, 7));
+    // Error angles 0.1 j: RMS sqrt(0.01 x 91 / 7); NEES (0.1 j / 0.1)^2 = j^2, mean 13.
+    let rms = (0.01 * 91.0 / 7.0_f64).sqrt();
+    assert_eq!(s.rotation_rmse.len(), 1);
+    assert_eq!(s.rotation_rmse[0].0, "q");
+    assert!((s.rotation_rmse[0].1 - rms).abs() < 1e-12, "{:?} against {rms}", s.rotation_rmse);
+    assert!((s.nees_mean - 13.0).abs() < 1e-9, "{}", s.nees_mean);
+    // The summary gives the angle and leaves the quaternion's components out.
+    let text = r.to_string();
+    assert!(text.contains("  scored at 7 truth times\n"), "{text}");
+    assert!(text.contains(&format!("  attitude error q: {:.4} deg RMS", rms.to_degrees())), "{text}");
+    assert!(!text.contains("q_w ") && !text.contains("q_x "), "{text}");
+}
+
+#[test]
+fn a_rotation_filter_s_parameter_series_reads_their_own_sigmas() {
+    use models::attitude::*;
+    let d = dir("report-rotation-params");
+    resting_imu(&d);
+    let filter = GyroBiasEkf::new(GyroBiasEkfInit {
+        mean: GyroBiasEkfAugmented { q_w: 1.0, ..Default::default() },
+        std: GyroBiasEkfTangent { q_x: 0.1, q_y: 0.1, q_z: 0.1, b_x: 0.01, b_y: 0.02, b_z: 0.03 },
+        process_noise: ProcessNoise::default(),
+        input_noise: InputNoise::Density(AttitudeInput { w_x: 1e-3, w_y: 1e-3, w_z: 1e-3 }),
+        params: AttitudeParams::default(),
+        measurement_noise: AttitudeNoise {
+            gravity: Gravity { f_x: 0.1, f_y: 0.1, f_z: 0.1 },
+            heading: Heading { azimuth: 0.05 },
+        },
+    })
+    .expect("valid");
+    let r = Replay::new(filter)
+        .inputs(d.join("inputs.csv"))
+        .and_then(|r| r.observation(Gravity::observed(), d.join("gravity.csv")))
+        .and_then(|r| r.run(None))
+        .expect("runs");
+    let names: Vec<&str> = r.parameters.iter().map(|p| p.name).collect();
+    assert_eq!(names, ["b_x", "b_y", "b_z"]);
+    assert_eq!(r.sigma_names, ["q_x", "q_y", "q_z", "b_x", "b_y", "b_z"]);
+    for (j, p) in r.parameters.iter().enumerate() {
+        // The mean holds the quaternion's four components, the tangent its three axes.
+        assert_eq!(p.values.last(), Some(&r.estimate[4 + j]), "{}", p.name);
+        assert_eq!(p.sigmas.last(), Some(&r.sigma[3 + j]), "{}", p.name);
+    }
+}
+
+#[test]
+fn a_truth_whose_every_row_overflows_scores_nothing() {
+    let d = dir("report-unscored");
+    good_log(&d);
+    let truth: String = (0..5).map(|k| format!("{k}.0,1e200,0.0,0.0\n")).collect();
+    std::fs::write(d.join("truth.csv"), format!("time,x,y,phi\n{truth}")).expect("write");
+    let r = Replay::new(ekf())
+        .inputs(d.join("inputs.csv"))
+        .and_then(|r| r.observation(RangeBearing::observed(), d.join("obs.csv")))
+        .and_then(|r| r.truth(d.join("truth.csv")))
+        .and_then(|r| r.run(None))
+        .expect("runs");
+    let s = r.score.as_ref().expect("a score that says so");
+    assert_eq!((s.count, s.unscored, s.nees_count), (0, 5, 0));
+    assert!(s.rmse.iter().all(Option::is_none), "{:?}", s.rmse);
+    assert!(s.nees_mean.is_nan(), "{}", s.nees_mean);
+    let text = r.to_string();
+    assert!(
+        text.contains("NEES (3 dof): not defined at any truth row") && text.contains("5 truth rows not scored"),
+        "{text}"
+    );
 }
