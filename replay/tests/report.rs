@@ -475,11 +475,14 @@ fn a_rotation_is_scored_by_its_error_angle_whatever_the_quaternion_s_sign() {
     use models::attitude::Gravity;
     let d = dir("report-rotation");
     resting_imu(&d);
-    // The truth turned 0.1 j about x at 0.5 + j s, its quaternion negated on odd rows.
+    // The truth turned 0.1 j about the axis (1, 2, 3) / sqrt(14) at 0.5 + j s, its quaternion
+    // negated on odd rows.
+    let n = [1.0, 2.0, 3.0].map(|c: f64| c / 14.0_f64.sqrt());
     let truth: String = (0..7)
         .map(|j| {
             let (half, sign) = (0.05 * f64::from(j), if j % 2 == 1 { -1.0 } else { 1.0 });
-            format!("{}.5,{},{},0.0,0.0\n", j, sign * half.cos(), sign * half.sin())
+            let (w, v) = (sign * half.cos(), n.map(|c| sign * half.sin() * c));
+            format!("{}.5,{w},{},{},{}\n", j, v[0], v[1], v[2])
         })
         .collect();
     std::fs::write(d.join("truth.csv"), format!("time,q_w,q_x,q_y,q_z\n{truth}")).expect("write");
@@ -504,6 +507,17 @@ fn a_rotation_is_scored_by_its_error_angle_whatever_the_quaternion_s_sign() {
     assert!(text.contains("  scored at 7 truth times\n"), "{text}");
     assert!(text.contains(&format!("  attitude error q: {:.4} deg RMS", rms.to_degrees())), "{text}");
     assert!(!text.contains("q_w ") && !text.contains("q_x "), "{text}");
+    // A truth whose every row overflows: nothing scored, no attitude error.
+    std::fs::write(d.join("truth.csv"), "time,q_w,q_x,q_y,q_z\n1.0,1e200,0.0,0.0,0.0\n").expect("write");
+    let r = Replay::new(frozen_attitude())
+        .settings(Settings { gate_probability: Some(0.99), ..Settings::default() })
+        .inputs(d.join("inputs.csv"))
+        .and_then(|r| r.observation(Gravity::observed(), d.join("gravity.csv")))
+        .and_then(|r| r.truth(d.join("truth.csv")))
+        .and_then(|r| r.run(None))
+        .expect("runs");
+    let s = r.score.as_ref().expect("a score that says so");
+    assert_eq!((s.count, s.unscored, s.rotation_rmse.len()), (0, 1, 0));
 }
 
 #[test]
