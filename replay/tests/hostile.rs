@@ -4,7 +4,7 @@
 
 mod common;
 
-use common::{dir, ekf, good_log};
+use common::{dir, ekf, good_log, rewrite_lines};
 use estimator_replay::{KeyTable, Replay, ReplayError, Report, Settings};
 use models::commanded::*;
 use proptest::prelude::*;
@@ -638,20 +638,14 @@ fn a_run_that_gates_most_measurements_warns_and_says_when_detection_is_off() {
     let d = dir("mostly-gated");
     good_log(&d);
     // Every range 3 m too long: 15 sigma.
-    let text = std::fs::read_to_string(d.join("obs.csv")).expect("read");
-    let shifted: Vec<String> = text
-        .lines()
-        .enumerate()
-        .map(|(i, l)| {
-            if i == 0 {
-                return l.to_string();
-            }
-            let mut f: Vec<String> = l.split(',').map(str::to_string).collect();
-            f[1] = format!("{}", f[1].parse::<f64>().expect("range") + 3.0);
-            f.join(",")
-        })
-        .collect();
-    std::fs::write(d.join("obs.csv"), shifted.join("\n") + "\n").expect("write");
+    rewrite_lines(&d, "obs.csv", |i, l| {
+        if i == 0 {
+            return Some(l.to_string());
+        }
+        let mut f: Vec<String> = l.split(',').map(str::to_string).collect();
+        f[1] = format!("{}", f[1].parse::<f64>().expect("range") + 3.0);
+        Some(f.join(","))
+    });
     let r = replay(&d, Settings { gate_probability: Some(0.999), lockout: None, ..Settings::default() }).expect("runs");
     let s = &r.streams[0];
     assert!(s.gated >= 10 && 2 * s.gated > s.accepted + s.gated, "{} gated of {}", s.gated, s.accepted + s.gated);

@@ -5,7 +5,7 @@
 
 mod common;
 
-use common::{dir, ekf, good_log};
+use common::{dir, ekf, good_log, rewrite_lines};
 use estimator_core::{InputNoise, KalmanFilter, ProcessNoise};
 use estimator_replay::{LockoutSpan, Replay, ReplayError, Report, Settings, StreamReport};
 use models::commanded::*;
@@ -305,9 +305,7 @@ fn inputs_that_start_late_or_before_the_start_are_reported() {
     let good = replay(&d, Settings::default()).expect("runs");
     assert_eq!((good.zero_input_until, good.inputs_before_start), (None, 0));
     // Inputs from 1 s on, measurements from 0.25 s: zero input until 1 s (0.75 s after the start).
-    let text = std::fs::read_to_string(d.join("inputs.csv")).expect("read");
-    let late: Vec<&str> = text.lines().enumerate().filter(|(i, _)| *i == 0 || *i > 4).map(|(_, l)| l).collect();
-    std::fs::write(d.join("inputs.csv"), late.join("\n")).expect("write");
+    rewrite_lines(&d, "inputs.csv", |i, l| (i == 0 || i > 4).then(|| l.to_string()));
     let r = replay(&d, Settings::default()).expect("runs");
     assert_eq!((r.zero_input_until, r.span.0, r.input_rows), (Some(1.0), 0.25, 36));
     assert!(r.to_string().contains("no input row until +0.750 s"), "{r}");
@@ -322,13 +320,7 @@ fn a_failed_predict_names_the_input_row_in_force() {
     let d = dir("report-in-force");
     good_log(&d);
     // A speed that overflows the position at the next predict.
-    let text = std::fs::read_to_string(d.join("inputs.csv")).expect("read");
-    let bad: Vec<String> = text
-        .lines()
-        .enumerate()
-        .map(|(i, l)| if i == 5 { l.replace(",0.5,", ",1e308,") } else { l.to_string() })
-        .collect();
-    std::fs::write(d.join("inputs.csv"), bad.join("\n")).expect("write");
+    rewrite_lines(&d, "inputs.csv", |i, l| Some(if i == 5 { l.replace(",0.5,", ",1e308,") } else { l.to_string() }));
     let e = replay(&d, Settings::default()).expect_err("overflows").to_string();
     assert!(e.contains("predict with the input of ") && e.contains("inputs.csv:6 in force"), "{e}");
 }

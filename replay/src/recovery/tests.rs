@@ -120,6 +120,15 @@ fn seconds(a: u32, b: u32) -> impl Iterator<Item = f64> {
     (a..=b).map(f64::from)
 }
 
+/// The bias filter with its stream locked out at 5 s (gated every second from 0 s) and a
+/// candidate opened, the script's tries still to come.
+fn locked_out(script: &mut Script) -> (BiasEkf, Recovery<BiasEkf>) {
+    let mut filter = ekf();
+    let mut recovery = Recovery::new(&filter, Some(LOCKOUT));
+    feed(&mut recovery, &mut filter, script, seconds(0, 5), |_| gated());
+    (filter, recovery)
+}
+
 fn diagonal<const N: usize>(p: &SMatrix<f64, N, N>) -> Vec<f64> {
     p.diagonal().iter().copied().collect()
 }
@@ -194,10 +203,8 @@ fn a_lockout_opens_after_its_time_and_its_count_and_a_candidate_is_widened() {
 
 #[test]
 fn a_candidate_relocalises_ungated_then_passes_the_gated_test_and_replaces_the_filter() {
-    let mut filter = ekf();
-    let mut recovery = Recovery::new(&filter, Some(LOCKOUT));
     let mut script = Script::default();
-    feed(&mut recovery, &mut filter, &mut script, seconds(0, 5), |_| gated());
+    let (mut filter, mut recovery) = locked_out(&mut script);
     // The candidate's first try turns its heading by 0.3 and moves its bias by 0.05 (it
     // relocalises).
     script.shift.replace(vec![0.0, 0.0, 0.3, 0.05]);
@@ -221,24 +228,18 @@ fn a_candidate_relocalises_ungated_then_passes_the_gated_test_and_replaces_the_f
 #[test]
 fn the_relocalisation_needs_its_run_in_a_row_and_is_dropped_at_its_limit() {
     // Four would-pass, one would-not, then five: the run restarts, and the test begins at 16 s.
-    let mut filter = ekf();
-    let mut recovery = Recovery::new(&filter, Some(LOCKOUT));
     let mut script = Script::answering([Some(true); 4].into_iter().chain([Some(false)]));
-    feed(&mut recovery, &mut filter, &mut script, seconds(0, 5), |_| gated());
+    let (mut filter, mut recovery) = locked_out(&mut script);
     let adopted = feed(&mut recovery, &mut filter, &mut script, seconds(6, 21), |_| gated());
     assert_eq!(adopted, [21.0]);
     assert_eq!(script.gated.borrow().iter().filter(|g| !**g).count(), 10);
     // An invalid try (None) neither counts nor breaks the run.
-    let mut filter = ekf();
-    let mut recovery = Recovery::new(&filter, Some(LOCKOUT));
     let mut script = Script::answering([Some(true), Some(true), None, Some(true), Some(true), Some(true)]);
-    feed(&mut recovery, &mut filter, &mut script, seconds(0, 5), |_| gated());
+    let (mut filter, mut recovery) = locked_out(&mut script);
     assert_eq!(feed(&mut recovery, &mut filter, &mut script, seconds(6, 17), |_| gated()), [17.0]);
     // A candidate that never relocalises is dropped 8 `after` (40 s) after its start.
-    let mut filter = ekf();
-    let mut recovery = Recovery::new(&filter, Some(LOCKOUT));
     let mut script = Script::answering([Some(false); 100]);
-    feed(&mut recovery, &mut filter, &mut script, seconds(0, 5), |_| gated());
+    let (mut filter, mut recovery) = locked_out(&mut script);
     feed(&mut recovery, &mut filter, &mut script, seconds(6, 45), |_| gated());
     assert!(recovery.candidate.is_some() && recovery.spans[0].refused == 0, "kept until 46 s");
     feed(&mut recovery, &mut filter, &mut script, seconds(46, 46), |_| gated());
@@ -314,10 +315,8 @@ fn an_undecided_test_is_dropped_after_four_times_its_span() {
 
 #[test]
 fn the_filter_s_accepted_measurement_ends_its_lockout_and_other_streams_do_not_count() {
-    let mut filter = ekf();
-    let mut recovery = Recovery::new(&filter, Some(LOCKOUT));
     let mut script = Script::default();
-    feed(&mut recovery, &mut filter, &mut script, seconds(0, 5), |_| gated());
+    let (mut filter, mut recovery) = locked_out(&mut script);
     assert!(recovery.locked());
     // The filter takes one at 6 s: the lockout ends there, and its gated count starts again.
     feed(&mut recovery, &mut filter, &mut script, seconds(6, 6), |_| accepted());
@@ -329,10 +328,8 @@ fn the_filter_s_accepted_measurement_ends_its_lockout_and_other_streams_do_not_c
     assert!(recovery.locked() && recovery.spans.len() == 2 && recovery.spans[1].start == 7.0);
 
     // Another stream's measurements are fused into the candidate but are not its evidence.
-    let mut filter = ekf();
-    let mut recovery = Recovery::new(&filter, Some(LOCKOUT));
     let mut script = Script::default();
-    feed(&mut recovery, &mut filter, &mut script, seconds(0, 5), |_| gated());
+    let (mut filter, mut recovery) = locked_out(&mut script);
     for t in seconds(6, 40) {
         assert!(!recovery.after_update(&mut filter, &mut script, 1, "Other", None, t, &accepted()));
     }

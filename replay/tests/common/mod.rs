@@ -37,3 +37,11 @@ pub fn good_log(d: &Path) {
     std::fs::write(d.join("inputs.csv"), inputs).expect("write");
     std::fs::write(d.join("obs.csv"), obs).expect("write");
 }
+
+/// Rewrites the file `name` in `d` line by line: `edit(i, line)` is line i's new text (`None`
+/// drops it; line 0 is the header).
+pub fn rewrite_lines(d: &Path, name: &str, edit: impl Fn(usize, &str) -> Option<String>) {
+    let text = std::fs::read_to_string(d.join(name)).expect("read");
+    let lines: Vec<String> = text.lines().enumerate().filter_map(|(i, l)| edit(i, l)).collect();
+    std::fs::write(d.join(name), lines.join("\n") + "\n").expect("write");
+}
