@@ -4,20 +4,12 @@
 
 mod common;
 
-use common::{dir, ekf, good_log, rewrite_lines};
+use common::{dir, ekf, good_log, replay, rewrite_lines};
 use estimator_replay::{KeyTable, Replay, ReplayError, Report, Settings};
 use models::commanded::*;
 use proptest::prelude::*;
 use std::io::Write;
 use std::path::Path;
-
-fn replay(d: &Path, settings: Settings) -> Result<Report, ReplayError> {
-    Replay::new(ekf())
-        .settings(settings)
-        .inputs(d.join("inputs.csv"))?
-        .observation(RangeBearing::observed(), d.join("obs.csv"))?
-        .run(None)
-}
 
 /// The good log with `truth.csv` beside it, ready to run.
 fn with_truth(d: &Path) -> Result<Replay<BiasEkf, 3, 2, 2, 4, 4>, ReplayError> {

@@ -5,19 +5,11 @@
 
 mod common;
 
-use common::{dir, ekf, good_log, rewrite_lines};
+use common::{dir, ekf, good_log, replay, rewrite_lines};
 use estimator_core::{InputNoise, KalmanFilter, ProcessNoise};
 use estimator_replay::{LockoutSpan, Replay, ReplayError, Report, Settings, StreamReport};
 use models::commanded::*;
 use std::path::Path;
-
-fn replay(d: &Path, settings: Settings) -> Result<Report, ReplayError> {
-    Replay::new(ekf())
-        .settings(settings)
-        .inputs(d.join("inputs.csv"))?
-        .observation(RangeBearing::observed(), d.join("obs.csv"))?
-        .run(None)
-}
 
 fn setting_error(s: Settings) -> Option<&'static str> {
     match s.validate() {

@@ -1,6 +1,7 @@
 //! What the replay's test files share: a temporary folder, the bias filter, and a good log.
 
 use estimator_core::{InputNoise, ProcessNoise};
+use estimator_replay::{Replay, ReplayError, Report, Settings};
 use models::commanded::*;
 use std::path::{Path, PathBuf};
 
@@ -36,6 +37,15 @@ pub fn good_log(d: &Path) {
     }
     std::fs::write(d.join("inputs.csv"), inputs).expect("write");
     std::fs::write(d.join("obs.csv"), obs).expect("write");
+}
+
+/// The good log's files in `d` replayed through the bias filter with `settings`.
+pub fn replay(d: &Path, settings: Settings) -> Result<Report, ReplayError> {
+    Replay::new(ekf())
+        .settings(settings)
+        .inputs(d.join("inputs.csv"))?
+        .observation(RangeBearing::observed(), d.join("obs.csv"))?
+        .run(None)
 }
 
 /// Rewrites the file `name` in `d` line by line: `edit(i, line)` is line i's new text (`None`
