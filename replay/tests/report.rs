@@ -197,13 +197,16 @@ fn the_score_of_a_frozen_filter_is_its_closed_form() {
     let tau = std::f64::consts::TAU;
     let truth: String = (0..7).map(|j| format!("{}.5,{},0.2,{}\n", j, 0.1 * j as f64, tau - 0.1 * j as f64)).collect();
     std::fs::write(d.join("truth.csv"), format!("time,x,y,phi\n{truth}")).expect("write");
-    let r = Replay::new(frozen())
-        .settings(Settings { gate_probability: Some(0.99), ..Settings::default() })
-        .inputs(d.join("inputs.csv"))
-        .and_then(|r| r.observation(RangeBearing::observed(), d.join("obs.csv")))
-        .and_then(|r| r.truth(d.join("truth.csv")))
-        .and_then(|r| r.run(None))
-        .expect("runs");
+    let scored = |start| {
+        Replay::new(frozen())
+            .settings(Settings { start, gate_probability: Some(0.99), ..Settings::default() })
+            .inputs(d.join("inputs.csv"))
+            .and_then(|r| r.observation(RangeBearing::observed(), d.join("obs.csv")))
+            .and_then(|r| r.truth(d.join("truth.csv")))
+            .and_then(|r| r.run(None))
+            .expect("runs")
+    };
+    let r = scored(None);
     assert_eq!(r.updates(), (0, 1, 0));
     assert_eq!(r.estimate, [0.0; 3]);
     let s = r.score.as_ref().expect("scored");
@@ -228,13 +231,7 @@ fn the_score_of_a_frozen_filter_is_its_closed_form() {
     assert!(text.contains(&format!("NEES (3 dof): mean {mean:.2}; 43 % of the rows inside")), "{text}");
     assert!(text.contains("  RMSE at 7 truth times: x ") && !text.contains("not scored"), "{text}");
     // The truth rows before a start at 2 s are counted, not scored.
-    let late = Replay::new(frozen())
-        .settings(Settings { start: Some(2.0), gate_probability: Some(0.99), ..Settings::default() })
-        .inputs(d.join("inputs.csv"))
-        .and_then(|r| r.observation(RangeBearing::observed(), d.join("obs.csv")))
-        .and_then(|r| r.truth(d.join("truth.csv")))
-        .and_then(|r| r.run(None))
-        .expect("runs");
+    let late = scored(Some(2.0));
     assert_eq!((late.truth_before_start, late.score.as_ref().map(|s| s.count)), (2, Some(5)));
 }
 
@@ -470,13 +467,16 @@ fn a_rotation_is_scored_by_its_error_angle_whatever_the_quaternion_s_sign() {
         })
         .collect();
     std::fs::write(d.join("truth.csv"), format!("time,q_w,q_x,q_y,q_z\n{truth}")).expect("write");
-    let r = Replay::new(frozen_attitude())
-        .settings(Settings { gate_probability: Some(0.99), ..Settings::default() })
-        .inputs(d.join("inputs.csv"))
-        .and_then(|r| r.observation(Gravity::observed(), d.join("gravity.csv")))
-        .and_then(|r| r.truth(d.join("truth.csv")))
-        .and_then(|r| r.run(None))
-        .expect("runs");
+    let scored = || {
+        Replay::new(frozen_attitude())
+            .settings(Settings { gate_probability: Some(0.99), ..Settings::default() })
+            .inputs(d.join("inputs.csv"))
+            .and_then(|r| r.observation(Gravity::observed(), d.join("gravity.csv")))
+            .and_then(|r| r.truth(d.join("truth.csv")))
+            .and_then(|r| r.run(None))
+            .expect("runs")
+    };
+    let r = scored();
     assert_eq!(r.updates(), (0, 1, 0));
     let s = r.score.as_ref().expect("scored");
     assert_eq!((s.count, s.dof, s.nees_count), (7, 3, 7));
@@ -493,13 +493,7 @@ fn a_rotation_is_scored_by_its_error_angle_whatever_the_quaternion_s_sign() {
     assert!(!text.contains("q_w ") && !text.contains("q_x "), "{text}");
     // A truth whose every row overflows: nothing scored, no attitude error.
     std::fs::write(d.join("truth.csv"), "time,q_w,q_x,q_y,q_z\n1.0,1e200,0.0,0.0,0.0\n").expect("write");
-    let r = Replay::new(frozen_attitude())
-        .settings(Settings { gate_probability: Some(0.99), ..Settings::default() })
-        .inputs(d.join("inputs.csv"))
-        .and_then(|r| r.observation(Gravity::observed(), d.join("gravity.csv")))
-        .and_then(|r| r.truth(d.join("truth.csv")))
-        .and_then(|r| r.run(None))
-        .expect("runs");
+    let r = scored();
     let s = r.score.as_ref().expect("a score that says so");
     assert_eq!((s.count, s.unscored, s.rotation_rmse.len()), (0, 1, 0));
 }
