@@ -417,7 +417,7 @@ impl fmt::Display for Report {
             let rotation = |n: &str| {
                 s.rotation_rmse
                     .iter()
-                    .any(|(r, _)| n.strip_prefix(r).is_some_and(|c| c.len() == 2 && c.starts_with('_')))
+                    .any(|(r, _)| n.strip_prefix(r).is_some_and(|c| matches!(c, "_w" | "_x" | "_y" | "_z")))
             };
             let rmse: Vec<String> = self
                 .names

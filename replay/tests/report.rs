@@ -552,3 +552,102 @@ fn a_truth_whose_every_row_overflows_scores_nothing() {
         "{text}"
     );
 }
+
+/// A turntable's attitude beside a parameter whose name begins with the rotation's (`q_b`, the
+/// rate sensor's bias) and a state that a zero rate overflows (`s`, the time a radian takes): a
+/// model written for the summary's rules on names and for a predict that fails before the inputs.
+mod turntable {
+    estimator_core::model! {
+        /// A turntable spun about its vertical axis at the rate `w`, read with the bias `q_b`.
+        pub model Turntable {
+            states {
+                /// Table to world.
+                #[rotation] q,
+                /// Seconds per radian [s/rad].
+                s,
+            }
+            inputs { w }
+            params { q_b = 0.0 }
+            dynamics(rk4) {
+                let r = w - q_b;
+                q_w = -0.5 * q_z * r;
+                q_x = 0.5 * q_y * r;
+                q_y = -0.5 * q_x * r;
+                q_z = 0.5 * q_w * r;
+                s = 1.0 / w;
+            }
+            /// The bias read by a reference sensor.
+            observation Reference() { o = q_b; }
+            /// The attitude, the seconds per radian and the bias.
+            filter TurntableEkf estimates { q_b }
+        }
+    }
+}
+
+fn turntable() -> turntable::TurntableEkf {
+    use turntable::*;
+    TurntableEkf::new(TurntableEkfInit {
+        mean: TurntableEkfAugmented { q_w: 1.0, q_b: 0.1, ..Default::default() },
+        std: TurntableEkfTangent { q_x: 0.1, q_y: 0.1, q_z: 0.1, s: 1.0, q_b: 0.1 },
+        process_noise: ProcessNoise::default(),
+        input_noise: InputNoise::Density(TurntableInput { w: 0.0 }),
+        params: TurntableParams::default(),
+        measurement_noise: TurntableNoise { reference: Reference { o: 0.1 } },
+    })
+    .expect("valid")
+}
+
+/// The turntable's log: the rate 1 rad/s every 0.5 s from `first` to 3 s, references at 0.25 s and 3 s.
+fn turntable_log(d: &Path, first: u32) {
+    let inputs: String = (first..=6).map(|k| format!("{},1.0\n", 0.5 * f64::from(k))).collect();
+    std::fs::write(d.join("inputs.csv"), format!("time,w\n{inputs}")).expect("write");
+    std::fs::write(d.join("reference.csv"), "time,o\n0.25,0.0\n3.0,0.0\n").expect("write");
+}
+
+fn turntable_replay(d: &Path, truth: bool) -> Result<Report, ReplayError> {
+    let r = Replay::new(turntable())
+        .inputs(d.join("inputs.csv"))
+        .and_then(|r| r.observation(turntable::Reference::observed(), d.join("reference.csv")))?;
+    let r = if truth { r.truth(d.join("truth.csv"))? } else { r };
+    r.run(None)
+}
+
+#[test]
+fn a_parameter_named_like_a_rotation_s_component_is_in_the_summary() {
+    let d = dir("report-turntable");
+    turntable_log(&d, 0);
+    // The truth: the table's attitude, and the bias at zero.
+    let truth: String = (1..=6)
+        .map(|k| {
+            let half = 0.25 * f64::from(k);
+            format!("{},{},0.0,0.0,{},0.0\n", 0.5 * f64::from(k), half.cos(), half.sin())
+        })
+        .collect();
+    std::fs::write(d.join("truth.csv"), format!("time,q_w,q_x,q_y,q_z,q_b\n{truth}")).expect("write");
+    let r = turntable_replay(&d, true).expect("runs");
+    let s = r.score.as_ref().expect("scored");
+    assert_eq!(s.rotation_rmse.len(), 1);
+    let q_b = r.names.iter().position(|&n| n == "q_b").expect("estimated");
+    let rmse = s.rmse[q_b].expect("scored");
+    // The summary gives the rotation's angle and the bias's RMSE, and none of the quaternion's
+    // components.
+    let text = r.to_string();
+    assert!(text.contains("attitude error q: "), "{text}");
+    assert!(text.contains(&format!("q_b {rmse:.4}")), "{text}");
+    for c in ["q_w ", "q_x ", "q_y ", "q_z "] {
+        assert!(!text.contains(c), "{c} in {text}");
+    }
+}
+
+#[test]
+fn a_predict_that_fails_before_the_first_input_row_says_so() {
+    let d = dir("report-turntable-zero");
+    // The rate's first row at 1 s, the first reference at 0.25 s: until 1 s the rate is zero, and
+    // a radian takes forever.
+    turntable_log(&d, 2);
+    let e = turntable_replay(&d, false).expect_err("overflows").to_string();
+    assert!(e.contains("with the zero input before the first input row"), "{e}");
+    // From the first row on, the predict goes through.
+    turntable_log(&d, 0);
+    assert!(turntable_replay(&d, false).is_ok());
+}
