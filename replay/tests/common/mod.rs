@@ -1,5 +1,8 @@
 //! What the replay's test files share: a temporary folder, the bias filter, and a good log.
 
+// Each test file uses a part of it.
+#![allow(dead_code)]
+
 use estimator_core::{InputNoise, ProcessNoise};
 use estimator_replay::{Replay, ReplayError, Report, Settings};
 use models::commanded::*;
