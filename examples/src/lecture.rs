@@ -290,11 +290,11 @@ pub struct Run {
     /// Snapshot times \[s\] and, at each, the estimate, sigmas and truth of the augmented state.
     pub times: Vec<f64>,
     /// The estimate at each snapshot.
-    pub estimates: Vec<Vec<f64>>,
+    pub estimates: Rows,
     /// The sigmas at each.
-    pub sigmas: Vec<Vec<f64>>,
+    pub sigmas: Rows,
     /// The truth at each.
-    pub truths: Vec<Vec<f64>>,
+    pub truths: Rows,
     /// NEES at each snapshot (dimension = names.len()).
     pub nees: Vec<f64>,
     /// Time, NIS and gate decision (true = accepted) of every lidar measurement.
@@ -329,6 +329,57 @@ impl Run {
     }
 }
 
+/// Rows of one width in one buffer: a run's snapshots without an allocation for each (a Monte
+/// Carlo ensemble records hundreds per run).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Rows {
+    width: usize,
+    values: Vec<f64>,
+}
+
+impl Rows {
+    /// No rows yet, room for `rows` of `width` values.
+    pub fn with_capacity(width: usize, rows: usize) -> Self {
+        Rows { width, values: Vec::with_capacity(width * rows) }
+    }
+
+    /// Appends a row of exactly the width's values.
+    pub fn push(&mut self, row: &[f64]) {
+        assert_eq!(row.len(), self.width, "a row of {} values in rows of {}", row.len(), self.width);
+        self.values.extend_from_slice(row);
+    }
+
+    /// The number of rows.
+    pub fn len(&self) -> usize {
+        self.values.len().checked_div(self.width).unwrap_or(0)
+    }
+
+    /// No rows.
+    pub fn is_empty(&self) -> bool {
+        self.values.is_empty()
+    }
+
+    /// The rows in order.
+    pub fn iter(&self) -> std::slice::ChunksExact<'_, f64> {
+        self.values.chunks_exact(self.width.max(1))
+    }
+}
+
+impl std::ops::Index<usize> for Rows {
+    type Output = [f64];
+    fn index(&self, i: usize) -> &[f64] {
+        &self.values[i * self.width..(i + 1) * self.width]
+    }
+}
+
+impl<'a> IntoIterator for &'a Rows {
+    type Item = &'a [f64];
+    type IntoIter = std::slice::ChunksExact<'a, f64>;
+    fn into_iter(self) -> Self::IntoIter {
+        self.iter()
+    }
+}
+
 /// Snapshot rate of the recorded traces [s].
 const SNAPSHOT: f64 = 0.1;
 
@@ -347,13 +398,16 @@ where
     let prior_sigma = ekf.std().to_vector();
     let gate = Gate::probability(tuning.gate);
     let every = (SNAPSHOT / sim.dt).round() as usize;
+    // Every buffer sized once: a snapshot at every `every` steps and at the last, a NIS for each
+    // measurement.
+    let rows = sim.steps().checked_div(every).unwrap_or(0) + 2;
     let mut run = Run {
         case,
         names,
         times: Vec::new(),
-        estimates: Vec::new(),
-        sigmas: Vec::new(),
-        truths: Vec::new(),
+        estimates: Rows::default(),
+        sigmas: Rows::default(),
+        truths: Rows::default(),
         nees: Vec::new(),
         nis: Vec::new(),
         position_rmse: 0.0,
@@ -361,8 +415,14 @@ where
         params: Vec::new(),
     };
     let (mut sq_pos, mut sq_phi) = (0.0, 0.0);
-    let mut nis = Vec::new();
-    let mut snapshots = (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let mut nis = Vec::with_capacity(data.measurements.len());
+    let mut snapshots = (
+        Vec::with_capacity(rows),
+        Rows::with_capacity(N, rows),
+        Rows::with_capacity(N, rows),
+        Rows::with_capacity(N, rows),
+        Vec::with_capacity(rows),
+    );
     let on_update = |k: usize, outcome: &Result<Innovation<2>, EstimatorError>| match outcome {
         Ok(innovation) => nis.push((sim.time(k), innovation.nis, true)),
         Err(EstimatorError::Gated { nis: value, .. }) => nis.push((sim.time(k), *value, false)),
@@ -376,9 +436,9 @@ where
         if k.is_multiple_of(every) || k == sim.steps() {
             let truth_aug = Ekf::<F, 3, 2, 2, N, N>::augment(truth, &sim.params[k]);
             snapshots.0.push(sim.time(k));
-            snapshots.1.push(ekf.mean().iter().copied().collect());
-            snapshots.2.push(ekf.std().to_vector().iter().copied().collect());
-            snapshots.3.push(truth_aug.to_vector().iter().copied().collect());
+            snapshots.1.push(ekf.mean().as_slice());
+            snapshots.2.push(ekf.std().to_vector().as_slice());
+            snapshots.3.push(truth_aug.to_vector().as_slice());
             snapshots.4.push(ekf.nees(&truth_aug).unwrap_or(f64::NAN));
         }
     };
@@ -631,4 +691,30 @@ pub fn converges_through_replay(
     let bias = data.sim.params.last().expect("params").b;
     let e = ((x - last.x).powi(2) + (y - last.y).powi(2)).sqrt();
     Ok(e < 0.1 && (b - bias).abs() < 3.0 * sb)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Rows;
+
+    /// Rows pushed one by one read back by index and in order, each of the width's values.
+    #[test]
+    fn rows_read_back_as_pushed() {
+        let mut rows = Rows::with_capacity(3, 1);
+        assert_eq!((rows.is_empty(), rows.len(), rows.iter().next()), (true, 0, None));
+        rows.push(&[1.0, 2.0, 3.0]);
+        rows.push(&[4.0, 5.0, 6.0]);
+        assert_eq!((rows.len(), rows.is_empty()), (2, false));
+        assert_eq!((&rows[0], &rows[1]), (&[1.0, 2.0, 3.0][..], &[4.0, 5.0, 6.0][..]));
+        let all: Vec<&[f64]> = (&rows).into_iter().collect();
+        assert_eq!(all, [&[1.0, 2.0, 3.0][..], &[4.0, 5.0, 6.0][..]]);
+        // No width: no rows, whatever is asked.
+        assert_eq!((Rows::default().len(), Rows::default().iter().count()), (0, 0));
+    }
+
+    #[test]
+    #[should_panic(expected = "a row of 2 values in rows of 3")]
+    fn a_row_of_another_width_is_refused() {
+        Rows::with_capacity(3, 1).push(&[1.0, 2.0]);
+    }
 }

@@ -129,15 +129,14 @@ pub fn ensemble(
         let data = scenario(seed).simulate();
         cases.iter().map(|&c| run_case(c, &data, tuning)).collect::<Result<Vec<Run>, _>>()
     });
-    let per_run = per_run.into_iter().collect::<Result<Vec<_>, _>>()?;
-    Ok(cases
-        .iter()
-        .enumerate()
-        .map(|(i, &case)| {
-            let runs: Vec<Run> = per_run.iter().map(|r| r[i].clone()).collect();
-            summarise(case, &runs)
-        })
-        .collect())
+    // Regrouped by case, each run moved, not copied.
+    let mut by_case: Vec<Vec<Run>> = cases.iter().map(|_| Vec::with_capacity(runs)).collect();
+    for run in per_run {
+        for (case, r) in by_case.iter_mut().zip(run?) {
+            case.push(r);
+        }
+    }
+    Ok(cases.iter().zip(&by_case).map(|(&case, runs)| summarise(case, runs)).collect())
 }
 
 /// The Monte Carlo table: one row per case, one line per estimated parameter.

@@ -142,3 +142,27 @@ fn plots_are_written_with_labelled_axes() {
     }
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn an_ensemble_of_several_cases_summarises_each_case_s_own_runs() {
+    let tuning = Tuning::lecture();
+    let cases = [Case::Simple, Case::Bias, Case::BiasOffset];
+    let together = ensemble(Scenario::lecture, &tuning, &cases, 3, 40, "test", false).expect("finite runs");
+    // Each case's summary is that of its runs made one seed after another.
+    for (&case, summary) in cases.iter().zip(&together) {
+        let runs: Vec<_> = (40..43)
+            .map(|seed| run_case(case, &Scenario::lecture(seed).simulate(), &tuning).expect("finite"))
+            .collect();
+        let alone = examples::montecarlo::summarise(case, &runs);
+        assert_eq!((summary.case, summary.runs, summary.dim), (case, 3, alone.dim));
+        assert_eq!(summary.position_rmse, alone.position_rmse);
+        assert_eq!(summary.nees.mean, alone.nees.mean);
+        assert_eq!(summary.nis_mean, alone.nis_mean);
+        assert_eq!(summary.params.len(), alone.params.len());
+        for (p, q) in summary.params.iter().zip(&alone.params) {
+            assert_eq!((p.name, p.error_mean, p.sigma_mean), (q.name, q.error_mean, q.sigma_mean));
+        }
+    }
+    // The cases' state sizes tell their summaries apart.
+    assert_eq!(together.iter().map(|s| s.dim).collect::<Vec<_>>(), [3, 4, 5]);
+}
