@@ -235,17 +235,10 @@ fn symbolic_filters_equal_dual_number_filters_over_3000_steps() {
     }
 
     use models::pendulum::*;
-    let init = FrictionEkfInit {
-        mean: FrictionEkfAugmented { theta: 2.5, omega: 0.0, k1: 1e-4 },
-        std: FrictionEkfAugmented { theta: 0.01, omega: 0.1, k1: 1e-4 },
-        process_noise: ProcessNoise::Density(FrictionEkfAugmented { k1: 1e-5, ..Default::default() }),
-        input_noise: InputNoise::Density(PendulumInput {}),
-        params: PendulumParams::default(),
-        measurement_noise: PendulumNoise { encoder: Encoder { angle: 1e-3 } },
-    };
-    let mut symbolic = FrictionEkf::new(init).expect("valid");
-    let mut dual = FrictionEkf::new(init).expect("valid").with_jacobians(Jacobians::Autodiff);
-    // The same model with its RK4 step unrolled into one expression.
+    // The benchmark's pendulum filter, its Jacobians generated and from dual numbers.
+    let (mut symbolic, _) = models::reference::pendulum_step::filters();
+    let mut dual = symbolic.clone().with_jacobians(Jacobians::Autodiff);
+    // The same model with its RK4 step unrolled into one expression, at the same start.
     use models::pendulum::unrolled as u;
     let mut unrolled = u::FrictionEkf::new(u::FrictionEkfInit {
         mean: u::FrictionEkfAugmented { theta: 2.5, omega: 0.0, k1: 1e-4 },
