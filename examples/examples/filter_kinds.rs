@@ -4,7 +4,8 @@
 //!
 //! 1. The lecture's Monte Carlo (case 2, the bias, 100 runs): ANEES against its 95 % interval.
 //! 2. The lecture without its stationary start, 60 and 90 deg of initial heading error, ungated,
-//!    lidar at 5 Hz and 1 Hz (50 seeds): how many converge.
+//!    lidar at 5 Hz and 1 Hz (50 seeds), the heading's prior sigma the lecture's 1 deg or 60 deg:
+//!    how many converge.
 //! 3. A `#[positive]` friction (true k = 0.3) from k0 = 1e-6 and 1e-3 (sigma 0.1), 30 s of swing
 //!    (50 seeds): refused steps, and how often the final k is within 2 sigma.
 //! 4. A battery's `#[positive]` capacity with its prior 13 % high (40 seeds): how often the final
@@ -87,25 +88,29 @@ fn lecture_anees() -> Result<(), Box<dyn std::error::Error>> {
 
 fn lecture_heading() -> Result<(), Box<dyn std::error::Error>> {
     println!("\n## 2. No stationary start, heading prior off, ungated (50 seeds)\n");
-    println!("| lidar | heading error | {} |", KINDS.map(|k| k.0).join(" | "));
-    println!("|---|---|---|---|---|");
+    println!("| lidar | heading error | heading sigma | {} |", KINDS.map(|k| k.0).join(" | "));
+    println!("|---|---|---|---|---|---|");
     let dir = std::env::temp_dir().join(format!("filter-kinds-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
     let ungated = Settings { gate_probability: None, ..Settings::default() };
-    for period in [0.2, 1.0] {
-        for error in [60.0, 90.0] {
-            let mut converged = [0; 3];
-            for seed in 0..50 {
-                let scenario =
-                    Scenario { stationary: 0.0, driving: 140.0, lidar_period: period, ..Scenario::lecture(seed) };
-                let data = scenario.simulate();
-                let e = if seed % 2 == 0 { deg(error) } else { -deg(error) };
-                for (c, (_, kind)) in KINDS.iter().enumerate() {
-                    converged[c] += usize::from(converges_through_replay(&data, &dir, e, ungated, *kind)?);
+    // The lecture's 1 degree, which believes the wrong start, and 60 degrees, which owns up to it.
+    for sigma in [Tuning::lecture().pose_std.2, deg(60.0)] {
+        for period in [0.2, 1.0] {
+            for error in [60.0, 90.0] {
+                let mut converged = [0; 3];
+                for seed in 0..50 {
+                    let scenario =
+                        Scenario { stationary: 0.0, driving: 140.0, lidar_period: period, ..Scenario::lecture(seed) };
+                    let data = scenario.simulate();
+                    let e = if seed % 2 == 0 { deg(error) } else { -deg(error) };
+                    for (c, (_, kind)) in KINDS.iter().enumerate() {
+                        converged[c] += usize::from(converges_through_replay(&data, &dir, e, sigma, ungated, *kind)?);
+                    }
                 }
+                let cells: Vec<String> = converged.iter().map(|n| format!("{n} of 50")).collect();
+                let sigma = sigma.to_degrees();
+                println!("| {:.0} Hz | {error:.0} deg | {sigma:.0} deg | {} |", 1.0 / period, cells.join(" | "));
             }
-            let cells: Vec<String> = converged.iter().map(|n| format!("{n} of 50")).collect();
-            println!("| {:.0} Hz | {error:.0} deg | {} |", 1.0 / period, cells.join(" | "));
         }
     }
     std::fs::remove_dir_all(&dir).ok();

@@ -8,7 +8,7 @@
 
 use estimator_core::FilterKind;
 use estimator_replay::{Lockout, Settings};
-use examples::lecture::{Scenario, converges_through_replay, deg};
+use examples::lecture::{Scenario, Tuning, converges_through_replay, deg};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let seeds: u64 = std::env::args().nth(1).map_or(Ok(50), |s| s.parse())?;
@@ -16,6 +16,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     std::fs::create_dir_all(&dir)?;
     let gated = Settings { gate_probability: Some(0.999), ..Settings::default() };
     let ungated = Settings { gate_probability: None, ..Settings::default() };
+    let lecture_std = Tuning::lecture().pose_std.2;
     let configurations = [
         ("recovery", gated, FilterKind::Extended),
         (
@@ -39,7 +40,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 // Half the seeds start turned one way, half the other.
                 let e = if seed % 2 == 0 { deg(error) } else { -deg(error) };
                 for (c, (_, settings, update)) in configurations.iter().enumerate() {
-                    converged[c] += usize::from(converges_through_replay(&data, &dir, e, *settings, *update)?);
+                    converged[c] +=
+                        usize::from(converges_through_replay(&data, &dir, e, lecture_std, *settings, *update)?);
                 }
             }
             let cells: Vec<String> = converged.iter().map(|&n| format!("{n} of {seeds}")).collect();

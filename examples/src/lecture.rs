@@ -655,24 +655,26 @@ pub fn write_log(data: &Data, dir: &Path) -> std::io::Result<()> {
     Ok(())
 }
 
-/// Case 2's filter started `heading_error` off its true heading (with the lecture's 1 degree
-/// sigma: an overconfident start), replayed through `estimator-replay` from the CSV files of the
-/// run written to `dir`, with `settings`, correcting with `update` (the extended or the iterated
-/// EKF's): whether it converged (the final position within 0.1 m, the bias within 3 sigma).
+/// Case 2's filter started `heading_error` off its true heading with the sigma `heading_std`
+/// (the lecture's, `Tuning::lecture().pose_std.2`, is 1 degree: an overconfident start for an
+/// error of tens of degrees), replayed through `estimator-replay` from the CSV files of the run written to
+/// `dir`, with `settings`, correcting with `update` (the filter's kind): whether it converged
+/// (the final position within 0.1 m, the bias within 3 sigma).
 pub fn converges_through_replay(
     data: &Data,
     dir: &Path,
     heading_error: f64,
+    heading_std: f64,
     settings: estimator_replay::Settings,
     update: estimator_core::FilterKind,
 ) -> Result<bool, Box<dyn std::error::Error>> {
     write_log(data, dir)?;
     let (s, x0) = (&data.scenario, data.sim.truth[0]);
     let tuning = Tuning::lecture();
-    let (sx, sy, sphi) = tuning.pose_std;
+    let (sx, sy, _) = tuning.pose_std;
     let ekf = BiasEkf::new(BiasEkfInit {
         mean: BiasEkfAugmented { x: x0.x, y: x0.y, phi: x0.phi + heading_error, b: tuning.bias_mean },
-        std: BiasEkfAugmented { x: sx, y: sy, phi: sphi, b: tuning.bias_std },
+        std: BiasEkfAugmented { x: sx, y: sy, phi: heading_std, b: tuning.bias_std },
         process_noise: ProcessNoise::PerStepRate(BiasEkfAugmented { b: tuning.bias_drift, ..Default::default() }),
         input_noise: InputNoise::PerSample(s.input_std),
         params: UnicycleParams { b: 0.0, d: s.lidar_offset },

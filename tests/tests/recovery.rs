@@ -5,7 +5,7 @@
 
 use estimator_core::FilterKind;
 use estimator_replay::{Lockout, Settings};
-use examples::lecture::{Scenario, converges_through_replay, deg};
+use examples::lecture::{Scenario, Tuning, converges_through_replay, deg};
 
 #[test]
 fn the_recovery_brings_back_a_filter_started_far_off_at_5_hz_and_1_hz() {
@@ -13,6 +13,7 @@ fn the_recovery_brings_back_a_filter_started_far_off_at_5_hz_and_1_hz() {
     std::fs::create_dir_all(&dir).expect("temp dir");
     let gated = Settings { gate_probability: Some(0.999), ..Settings::default() };
     let off = Settings { lockout: Some(Lockout { inflation: 1.0, ..Lockout::default() }), ..gated };
+    let lecture_std = Tuning::lecture().pose_std.2;
     for period in [0.2, 1.0] {
         for error in [60.0, 90.0] {
             let (mut with, mut without) = (0, 0);
@@ -21,14 +22,41 @@ fn the_recovery_brings_back_a_filter_started_far_off_at_5_hz_and_1_hz() {
                     Scenario { stationary: 0.0, driving: 140.0, lidar_period: period, ..Scenario::lecture(seed) };
                 let data = scenario.simulate();
                 let e = if seed % 2 == 0 { deg(error) } else { -deg(error) };
-                with +=
-                    usize::from(converges_through_replay(&data, &dir, e, gated, FilterKind::Extended).expect("runs"));
-                without +=
-                    usize::from(converges_through_replay(&data, &dir, e, off, FilterKind::Extended).expect("runs"));
+                with += usize::from(
+                    converges_through_replay(&data, &dir, e, lecture_std, gated, FilterKind::Extended).expect("runs"),
+                );
+                without += usize::from(
+                    converges_through_replay(&data, &dir, e, lecture_std, off, FilterKind::Extended).expect("runs"),
+                );
             }
             assert!(with >= 5, "{period} s lidar, {error} deg: {with} of 6 converge with the recovery");
             assert_eq!(without, 0, "{period} s lidar, {error} deg: {without} of 6 converge without it");
         }
     }
     std::fs::remove_dir_all(dir).ok();
+}
+
+/// With a heading sigma that owns up to the error (60 degrees for errors of 60 and 90), the
+/// iterated filter converges ungated, no recovery needed, on the seeds where the lecture's 1
+/// degree sigma does not.
+#[test]
+fn an_honest_heading_prior_converges_with_the_iterated_filter_where_an_overconfident_one_does_not() {
+    let dir = std::env::temp_dir().join(format!("recovery-honest-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    let ungated = Settings { gate_probability: None, ..Settings::default() };
+    let (lecture_std, honest) = (Tuning::lecture().pose_std.2, deg(60.0));
+    let (mut overconfident, mut owned) = (0, 0);
+    // Seeds of the 1 Hz, 90 degree case (`examples/filter_kinds.rs`, section 2).
+    for seed in 0..8 {
+        let scenario = Scenario { stationary: 0.0, driving: 140.0, lidar_period: 1.0, ..Scenario::lecture(seed) };
+        let data = scenario.simulate();
+        let e = if seed % 2 == 0 { deg(90.0) } else { -deg(90.0) };
+        let converges =
+            |std| converges_through_replay(&data, &dir, e, std, ungated, FilterKind::ITERATED).expect("runs");
+        overconfident += usize::from(converges(lecture_std));
+        owned += usize::from(converges(honest));
+    }
+    std::fs::remove_dir_all(dir).ok();
+    assert_eq!(owned, 8, "{owned} of 8 converge from the honest prior");
+    assert!(overconfident < 8, "{overconfident} of 8 converge from the overconfident one");
 }
