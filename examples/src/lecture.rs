@@ -691,8 +691,13 @@ pub fn converges_through_replay(
     let (y, _) = report.get("y").expect("y");
     let (b, sb) = report.get("b").expect("b");
     let bias = data.sim.params.last().expect("params").b;
-    let e = ((x - last.x).powi(2) + (y - last.y).powi(2)).sqrt();
-    Ok(e < 0.1 && (b - bias).abs() < 3.0 * sb)
+    Ok(converged((x - last.x, y - last.y), (b - bias, sb)))
+}
+
+/// A run converged: its final position `error` within 0.1 m of the truth, and its bias's error
+/// within 3 of its sigma, both strictly.
+fn converged(error: (f64, f64), (bias_error, bias_sigma): (f64, f64)) -> bool {
+    (error.0.powi(2) + error.1.powi(2)).sqrt() < 0.1 && bias_error.abs() < 3.0 * bias_sigma
 }
 
 #[cfg(test)]
@@ -712,6 +717,16 @@ mod tests {
         assert_eq!(all, [&[1.0, 2.0, 3.0][..], &[4.0, 5.0, 6.0][..]]);
         // No width: no rows, whatever is asked.
         assert_eq!((Rows::default().len(), Rows::default().iter().count()), (0, 0));
+    }
+
+    /// Converged: within 0.1 m (the distance, not either axis) and 3 sigmas, each bound excluded.
+    #[test]
+    fn a_run_converges_strictly_inside_both_bounds() {
+        use super::converged;
+        assert!(converged((0.05, -0.05), (-0.29, 0.1)));
+        // 0.06 and 0.08 are 0.1 m apart; 0.2 on one axis is beyond whatever the other.
+        assert!(!converged((0.06, 0.08), (0.0, 0.1)) && !converged((0.2, 0.0), (0.0, 0.1)));
+        assert!(!converged((0.0, 0.0), (-3.0, 1.0)) && !converged((0.0, 0.0), (3.5, 1.0)));
     }
 
     #[test]
