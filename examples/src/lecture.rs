@@ -726,7 +726,10 @@ mod tests {
         assert!(converged((0.05, -0.05), (-0.29, 0.1)));
         // 0.06 and 0.08 are 0.1 m apart; 0.2 on one axis is beyond whatever the other.
         assert!(!converged((0.06, 0.08), (0.0, 0.1)) && !converged((0.2, 0.0), (0.0, 0.1)));
+        assert!(!converged((0.08, 0.07), (0.0, 0.1)));
         assert!(!converged((0.0, 0.0), (-3.0, 1.0)) && !converged((0.0, 0.0), (3.5, 1.0)));
+        // 3 sigmas of 0.1 are 0.3.
+        assert!(!converged((0.0, 0.0), (0.5, 0.1)));
     }
 
     #[test]
