@@ -4,8 +4,8 @@
 
 mod common;
 
-use common::{dir, ekf, good_log, replay, rewrite_lines};
-use estimator_replay::{KeyTable, Replay, ReplayError, Report, Settings};
+use common::{dir, ekf, good_log, keyed_replay, landmarks, replay, rewrite_lines};
+use estimator_replay::{Replay, ReplayError, Report, Settings};
 use models::commanded::*;
 use proptest::prelude::*;
 use std::io::Write;
@@ -135,16 +135,7 @@ fn every_member_of_a_multi_member_gzip_is_read() {
 }
 
 fn keyed(d: &Path, table: &str) -> Result<Report, ReplayError> {
-    std::fs::write(d.join("landmarks.csv"), table).expect("write");
-    let keys = KeyTable::read(
-        estimator_replay::Table::csv(&d.join("landmarks.csv"), Default::default())?,
-        "landmark",
-        &["xa", "ya"],
-    )?;
-    Replay::new(ekf())
-        .inputs(d.join("inputs.csv"))?
-        .observation_keyed(RangeBearing::observed(), d.join("keyed.csv"), "landmark", keys)?
-        .run(None)
+    keyed_replay(d, landmarks(d, table)?)
 }
 
 #[test]

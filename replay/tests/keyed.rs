@@ -4,24 +4,17 @@
 
 mod common;
 
-use common::{dir, ekf, good_log};
+use common::{dir, good_log, keyed_replay, landmarks};
 use estimator_core::nalgebra::Vector2;
+use estimator_replay::KeyTable;
 use estimator_replay::streams::MAX_KEYS;
-use estimator_replay::{KeyTable, Replay, ReplayError, Report, Table};
-use models::commanded::*;
 use std::fmt::Write;
-use std::path::Path;
-
-fn read(d: &Path, text: &str) -> Result<KeyTable<2>, ReplayError> {
-    std::fs::write(d.join("landmarks.csv"), text).expect("write");
-    KeyTable::read(Table::csv(&d.join("landmarks.csv"), Default::default())?, "landmark", &["xa", "ya"])
-}
 
 #[test]
 fn a_key_table_holds_each_key_once_with_its_data_in_the_model_s_order() {
     let d = dir("keyed-table");
     // The file's columns in another order than the model's data (xa, ya).
-    let t = read(&d, "ya,landmark,xa\n2.0,7,1.0\n4.0,3,3.0\n").expect("reads");
+    let t = landmarks(&d, "ya,landmark,xa\n2.0,7,1.0\n4.0,3,3.0\n").expect("reads");
     assert_eq!((t.len(), t.is_empty()), (2, false));
     assert_eq!(t.get(7), Some(&Vector2::new(1.0, 2.0)));
     assert_eq!(t.get(3), Some(&Vector2::new(3.0, 4.0)));
@@ -47,18 +40,11 @@ fn a_key_table_holds_at_most_max_keys() {
     for k in 0..MAX_KEYS {
         writeln!(text, "{k},1,2").expect("write");
     }
-    assert_eq!(read(&d, &text).expect("exactly the most").len(), MAX_KEYS);
+    assert_eq!(landmarks(&d, &text).expect("exactly the most").len(), MAX_KEYS);
     writeln!(text, "{MAX_KEYS},1,2").expect("write");
-    let e = read(&d, &text).expect_err("one key too many").to_string();
+    let e = landmarks(&d, &text).expect_err("one key too many").to_string();
     // The header is line 1, the keys from line 2: the one too many is on line MAX_KEYS + 2.
     assert!(e.contains(&format!("landmarks.csv:{}: more than {MAX_KEYS} keys", MAX_KEYS + 2)), "{e}");
-}
-
-fn keyed(d: &Path, keys: KeyTable<2>) -> Result<Report, ReplayError> {
-    Replay::new(ekf())
-        .inputs(d.join("inputs.csv"))?
-        .observation_keyed(RangeBearing::observed(), d.join("keyed.csv"), "landmark", keys)?
-        .run(None)
 }
 
 #[test]
@@ -80,7 +66,7 @@ fn a_keyed_stream_counts_ignored_and_unknown_keys_apart_and_names_five_unknown()
     let mut keys = KeyTable::new();
     keys.insert(7, Vector2::new(5.0, 0.0));
     keys.ignore(9);
-    let r = keyed(&d, keys).expect("runs");
+    let r = keyed_replay(&d, keys).expect("runs");
     let s = &r.streams[0];
     assert_eq!((s.rows, s.accepted, s.ignored_keys, s.unknown_keys), (11, 2, 2, 7));
     assert_eq!(s.unknown_examples, [11, 12, 13, 14, 15]);
@@ -90,9 +76,9 @@ fn a_keyed_stream_counts_ignored_and_unknown_keys_apart_and_names_five_unknown()
     for id in ids {
         others.ignore(id);
     }
-    let r = keyed(&d, others).expect("runs");
+    let r = keyed_replay(&d, others).expect("runs");
     assert_eq!((r.streams[0].accepted, r.streams[0].ignored_keys), (0, 11));
     // One that holds nothing at all is an error.
-    let e = keyed(&d, KeyTable::new()).expect_err("empty").to_string();
+    let e = keyed_replay(&d, KeyTable::new()).expect_err("empty").to_string();
     assert!(e.contains("the table its `landmark` column looks up is empty"), "{e}");
 }

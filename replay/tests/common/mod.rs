@@ -4,7 +4,7 @@
 #![allow(dead_code)]
 
 use estimator_core::{InputNoise, ProcessNoise};
-use estimator_replay::{Replay, ReplayError, Report, Settings};
+use estimator_replay::{KeyTable, Replay, ReplayError, Report, Settings, Table};
 use models::commanded::*;
 use std::path::{Path, PathBuf};
 
@@ -57,4 +57,19 @@ pub fn rewrite_lines(d: &Path, name: &str, edit: impl Fn(usize, &str) -> Option<
     let text = std::fs::read_to_string(d.join(name)).expect("read");
     let lines: Vec<String> = text.lines().enumerate().filter_map(|(i, l)| edit(i, l)).collect();
     std::fs::write(d.join(name), lines.join("\n") + "\n").expect("write");
+}
+
+/// The landmark table `text` (`landmark,xa,ya` rows), written to `landmarks.csv` in `d` and read.
+pub fn landmarks(d: &Path, text: &str) -> Result<KeyTable<2>, ReplayError> {
+    std::fs::write(d.join("landmarks.csv"), text).expect("write");
+    KeyTable::read(Table::csv(&d.join("landmarks.csv"), Default::default())?, "landmark", &["xa", "ya"])
+}
+
+/// The inputs and the sightings `keyed.csv` in `d` replayed through the bias filter, each
+/// sighting's landmark looked up in `keys` by its `landmark` column.
+pub fn keyed_replay(d: &Path, keys: KeyTable<2>) -> Result<Report, ReplayError> {
+    Replay::new(ekf())
+        .inputs(d.join("inputs.csv"))?
+        .observation_keyed(RangeBearing::observed(), d.join("keyed.csv"), "landmark", keys)?
+        .run(None)
 }
