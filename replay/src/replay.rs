@@ -189,7 +189,9 @@ pub struct LockoutSpan {
 pub struct Score {
     /// Truth rows scored.
     pub count: usize,
-    /// Per component of the augmented vector: its RMSE, `None` where the truth has no column.
+    /// Per component of the augmented vector: its RMSE, `None` where the truth has no column and
+    /// for a rotation's four components, whose errors depend on the quaternion's sign (the
+    /// rotation's error angle is in `rotation_rmse`).
     pub rmse: Vec<Option<f64>>,
     /// Per rotation whose four components the truth has (named by its q_w without the `_w`):
     /// the RMS of the angle of estimate^-1 truth \[rad\], which, unlike the components', does not
@@ -412,20 +414,8 @@ impl fmt::Display for Report {
             writeln!(f, "  {} truth rows before the start not scored", self.truth_before_start)?;
         }
         if let Some(s) = &self.score {
-            // A scored rotation's components are left out: their errors depend on the quaternion's
-            // sign, and its error angle says it.
-            let rotation = |n: &str| {
-                s.rotation_rmse
-                    .iter()
-                    .any(|(r, _)| n.strip_prefix(r).is_some_and(|c| matches!(c, "_w" | "_x" | "_y" | "_z")))
-            };
-            let rmse: Vec<String> = self
-                .names
-                .iter()
-                .zip(&s.rmse)
-                .filter(|(n, _)| !rotation(n))
-                .filter_map(|(n, r)| r.map(|r| format!("{n} {r:.4}")))
-                .collect();
+            let rmse: Vec<String> =
+                self.names.iter().zip(&s.rmse).filter_map(|(n, r)| r.map(|r| format!("{n} {r:.4}"))).collect();
             if rmse.is_empty() {
                 writeln!(f, "  scored at {} truth times", s.count)?;
             } else {
@@ -1165,6 +1155,8 @@ struct LoopState<const M: usize, const N: usize> {
     /// three when the truth has its whole quaternion).
     scored: [bool; N],
     sq: Vec<f64>,
+    /// The mean's components that belong to a rotation: no RMSE of their own.
+    quaternion: [bool; M],
     /// The scored rotations (tangent index of the first axis, mean index of q_w) and their sums
     /// of squared error angles.
     rotations: Vec<(usize, usize)>,
@@ -1189,6 +1181,7 @@ impl<const M: usize, const N: usize> LoopState<M, N> {
             truth_columns: truth_columns.to_vec(),
             scored,
             sq: vec![0.0; M],
+            quaternion: std::array::from_fn(|i| chart.rotations().any(|(_, start)| (start..start + 4).contains(&i))),
             rotation_sq: vec![0.0; rotations.len()],
             rotations,
             count: 0,
@@ -1262,7 +1255,7 @@ impl<const M: usize, const N: usize> LoopState<M, N> {
             return None;
         }
         let mut rmse = vec![None; n];
-        for &i in self.truth_columns.iter().filter(|_| self.count > 0) {
+        for &i in self.truth_columns.iter().filter(|&&i| self.count > 0 && !self.quaternion[i]) {
             rmse[i] = Some((self.sq[i] / self.count as f64).sqrt());
         }
         let k = self.nees_count.max(1) as f64;

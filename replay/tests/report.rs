@@ -486,6 +486,10 @@ fn a_rotation_is_scored_by_its_error_angle_whatever_the_quaternion_s_sign() {
     assert_eq!(s.rotation_rmse[0].0, "q");
     assert!((s.rotation_rmse[0].1 - rms).abs() < 1e-12, "{:?} against {rms}", s.rotation_rmse);
     assert!((s.nees_mean - 13.0).abs() < 1e-9, "{}", s.nees_mean);
+    // The quaternion's components have no RMSE of their own: theirs would depend on the sign.
+    for c in ["q_w", "q_x", "q_y", "q_z"] {
+        assert_eq!(r.rmse(c), None, "{c}");
+    }
     // The summary gives the angle and leaves the quaternion's components out.
     let text = r.to_string();
     assert!(text.contains("  scored at 7 truth times\n"), "{text}");
