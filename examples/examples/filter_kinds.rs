@@ -16,7 +16,7 @@
 use estimator_core::nalgebra::SVector;
 use estimator_core::{FilterKind, InputNoise, KalmanFilter, Model, ProcessNoise};
 use estimator_replay::Settings;
-use examples::lecture::{Case, Scenario, Tuning, converges_through_replay, deg};
+use examples::lecture::{Case, Scenario, Tuning, converges_through_replay, deg, far_start};
 use examples::montecarlo::ensemble;
 use rand::SeedableRng;
 use rand::rngs::StdRng;
@@ -99,10 +99,7 @@ fn lecture_heading() -> Result<(), Box<dyn std::error::Error>> {
             for error in [60.0, 90.0] {
                 let mut converged = [0; 3];
                 for seed in 0..50 {
-                    let scenario =
-                        Scenario { stationary: 0.0, driving: 140.0, lidar_period: period, ..Scenario::lecture(seed) };
-                    let data = scenario.simulate();
-                    let e = if seed % 2 == 0 { deg(error) } else { -deg(error) };
+                    let (data, e) = far_start(seed, period, deg(error));
                     for (c, (_, kind)) in KINDS.iter().enumerate() {
                         converged[c] += usize::from(converges_through_replay(&data, &dir, e, sigma, ungated, *kind)?);
                     }

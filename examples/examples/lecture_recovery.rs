@@ -8,7 +8,7 @@
 
 use estimator_core::FilterKind;
 use estimator_replay::{Lockout, Settings};
-use examples::lecture::{Scenario, Tuning, converges_through_replay, deg};
+use examples::lecture::{Tuning, converges_through_replay, deg, far_start};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let seeds: u64 = std::env::args().nth(1).map_or(Ok(50), |s| s.parse())?;
@@ -34,11 +34,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         for error in [60.0, 90.0] {
             let mut converged = [0; 5];
             for seed in 0..seeds {
-                let scenario =
-                    Scenario { stationary: 0.0, driving: 140.0, lidar_period: period, ..Scenario::lecture(seed) };
-                let data = scenario.simulate();
-                // Half the seeds start turned one way, half the other.
-                let e = if seed % 2 == 0 { deg(error) } else { -deg(error) };
+                let (data, e) = far_start(seed, period, deg(error));
                 for (c, (_, settings, update)) in configurations.iter().enumerate() {
                     converged[c] +=
                         usize::from(converges_through_replay(&data, &dir, e, lecture_std, *settings, *update)?);

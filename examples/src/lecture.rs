@@ -631,6 +631,14 @@ pub fn table(runs: &[Run]) -> String {
     out
 }
 
+/// The lecture's far start: no stationary start, 140 s of driving, the lidar every
+/// `lidar_period` s, simulated from `seed`; with the heading error a filter is to start with,
+/// `error` turned one way on even seeds and the other way on odd ones.
+pub fn far_start(seed: u64, lidar_period: f64, error: f64) -> (Data, f64) {
+    let scenario = Scenario { stationary: 0.0, driving: 140.0, lidar_period, ..Scenario::lecture(seed) };
+    (scenario.simulate(), if seed.is_multiple_of(2) { error } else { -error })
+}
+
 /// Writes the run's inputs (`time,v,omega`) and lidar (`time,range,bearing,xa,ya`) as CSV files in `dir`.
 pub fn write_log(data: &Data, dir: &Path) -> std::io::Result<()> {
     let sim = &data.sim;

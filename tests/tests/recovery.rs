@@ -5,7 +5,7 @@
 
 use estimator_core::FilterKind;
 use estimator_replay::{Lockout, Settings};
-use examples::lecture::{Scenario, Tuning, converges_through_replay, deg};
+use examples::lecture::{Tuning, converges_through_replay, deg, far_start};
 
 #[test]
 fn the_recovery_brings_back_a_filter_started_far_off_at_5_hz_and_1_hz() {
@@ -18,10 +18,7 @@ fn the_recovery_brings_back_a_filter_started_far_off_at_5_hz_and_1_hz() {
         for error in [60.0, 90.0] {
             let (mut with, mut without) = (0, 0);
             for seed in 0..6 {
-                let scenario =
-                    Scenario { stationary: 0.0, driving: 140.0, lidar_period: period, ..Scenario::lecture(seed) };
-                let data = scenario.simulate();
-                let e = if seed % 2 == 0 { deg(error) } else { -deg(error) };
+                let (data, e) = far_start(seed, period, deg(error));
                 with += usize::from(
                     converges_through_replay(&data, &dir, e, lecture_std, gated, FilterKind::Extended).expect("runs"),
                 );
@@ -48,9 +45,7 @@ fn an_honest_heading_prior_converges_with_the_iterated_filter_where_an_overconfi
     let (mut overconfident, mut owned) = (0, 0);
     // Seeds of the 1 Hz, 90 degree case (`examples/filter_kinds.rs`, section 2).
     for seed in 0..8 {
-        let scenario = Scenario { stationary: 0.0, driving: 140.0, lidar_period: 1.0, ..Scenario::lecture(seed) };
-        let data = scenario.simulate();
-        let e = if seed % 2 == 0 { deg(90.0) } else { -deg(90.0) };
+        let (data, e) = far_start(seed, 1.0, deg(90.0));
         let converges =
             |std| converges_through_replay(&data, &dir, e, std, ungated, FilterKind::ITERATED).expect("runs");
         overconfident += usize::from(converges(lecture_std));
