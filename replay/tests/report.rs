@@ -5,7 +5,7 @@
 
 mod common;
 
-use common::{dir, ekf, good_log, replay, rewrite_lines};
+use common::{dir, ekf, good_log, gyro_bias, replay, rewrite_lines};
 use estimator_core::{InputNoise, KalmanFilter, ProcessNoise};
 use estimator_replay::{LockoutSpan, Replay, ReplayError, Report, Settings, StreamReport};
 use models::commanded::*;
@@ -507,18 +507,8 @@ fn a_rotation_filter_s_parameter_series_reads_their_own_sigmas() {
     use models::attitude::*;
     let d = dir("report-rotation-params");
     resting_imu(&d);
-    let filter = GyroBiasEkf::new(GyroBiasEkfInit {
-        mean: GyroBiasEkfAugmented { q_w: 1.0, ..Default::default() },
-        std: GyroBiasEkfTangent { q_x: 0.1, q_y: 0.1, q_z: 0.1, b_x: 0.01, b_y: 0.02, b_z: 0.03 },
-        process_noise: ProcessNoise::default(),
-        input_noise: InputNoise::Density(AttitudeInput { w_x: 1e-3, w_y: 1e-3, w_z: 1e-3 }),
-        params: AttitudeParams::default(),
-        measurement_noise: AttitudeNoise {
-            gravity: Gravity { f_x: 0.1, f_y: 0.1, f_z: 0.1 },
-            heading: Heading { azimuth: 0.05 },
-        },
-    })
-    .expect("valid");
+    // Three distinct bias sigmas: each series must read its own.
+    let filter = gyro_bias([0.01, 0.02, 0.03]);
     let r = Replay::new(filter)
         .inputs(d.join("inputs.csv"))
         .and_then(|r| r.observation(Gravity::observed(), d.join("gravity.csv")))

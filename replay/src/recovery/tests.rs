@@ -5,13 +5,17 @@
 use super::*;
 use crate::error::ReplayError;
 use crate::streams::{Ahead, StreamReport};
+use estimator_core::EstimatorError;
 use estimator_core::health::Health;
 use estimator_core::nalgebra::SMatrix;
-use estimator_core::{EstimatorError, InputNoise, ProcessNoise};
 use models::commanded::*;
 use std::cell::{Cell, RefCell};
 use std::collections::VecDeque;
 use std::path::Path;
+
+#[path = "../../tests/common/filters.rs"]
+mod filters;
+use filters::{ekf, gyro_bias};
 
 /// A stream whose candidate tries answer from a script (`Some(true)` once it runs out), and which
 /// records the gate flag of every try. `shift` moves the candidate along the tangent at its next
@@ -68,19 +72,6 @@ where
 }
 
 const LOCKOUT: Lockout = Lockout { after: 5.0, min_gated: 5, inflation: 25.0, evidence: 5 };
-
-/// The bias filter: pose sigmas 0.1, the bias's 0.01.
-fn ekf() -> BiasEkf {
-    BiasEkf::new(BiasEkfInit {
-        mean: BiasEkfAugmented { x: 0.0, y: 0.0, phi: 0.0, b: 0.0 },
-        std: BiasEkfAugmented { x: 0.1, y: 0.1, phi: 0.1, b: 0.01 },
-        process_noise: ProcessNoise::default(),
-        input_noise: InputNoise::Density(CommandedUnicycleInput { v: 0.05, omega: 0.05 }),
-        params: CommandedUnicycleParams::default(),
-        measurement_noise: CommandedUnicycleNoise { range_bearing: RangeBearing { range: 0.2, bearing: 0.1 } },
-    })
-    .expect("valid")
-}
 
 fn gated() -> Outcome {
     Outcome::Gated { nis: 100.0 }
@@ -403,19 +394,7 @@ fn a_parameter_is_widened_at_most_to_its_prior_times_the_inflation() {
 
 #[test]
 fn a_rotation_filter_s_states_are_its_tangent_s_rotation_axes() {
-    use models::attitude::*;
-    let mut filter = GyroBiasEkf::new(GyroBiasEkfInit {
-        mean: GyroBiasEkfAugmented { q_w: 1.0, ..Default::default() },
-        std: GyroBiasEkfTangent { q_x: 0.1, q_y: 0.1, q_z: 0.1, b_x: 0.01, b_y: 0.01, b_z: 0.01 },
-        process_noise: ProcessNoise::default(),
-        input_noise: InputNoise::Density(AttitudeInput { w_x: 1e-3, w_y: 1e-3, w_z: 1e-3 }),
-        params: AttitudeParams::default(),
-        measurement_noise: AttitudeNoise {
-            gravity: Gravity { f_x: 0.1, f_y: 0.1, f_z: 0.1 },
-            heading: Heading { azimuth: 0.05 },
-        },
-    })
-    .expect("valid");
+    let mut filter = gyro_bias([0.01; 3]);
     let mut recovery = Recovery::new(&filter, Some(LOCKOUT));
     // A second candidate: the three rotation axes times 25^2, the biases capped at 25.
     let mut script = Script::answering([Some(false); 100]);

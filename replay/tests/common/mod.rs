@@ -3,28 +3,19 @@
 // Each test file uses a part of it.
 #![allow(dead_code)]
 
-use estimator_core::{InputNoise, ProcessNoise};
 use estimator_replay::{KeyTable, Replay, ReplayError, Report, Settings, Table};
 use models::commanded::*;
 use std::path::{Path, PathBuf};
+
+mod filters;
+#[allow(unused_imports)]
+pub use filters::{ekf, gyro_bias};
 
 pub fn dir(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("replay-test-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).expect("temp dir");
     d
-}
-
-pub fn ekf() -> BiasEkf {
-    BiasEkf::new(BiasEkfInit {
-        mean: BiasEkfAugmented { x: 0.0, y: 0.0, phi: 0.0, b: 0.0 },
-        std: BiasEkfAugmented { x: 0.1, y: 0.1, phi: 0.1, b: 0.01 },
-        process_noise: ProcessNoise::default(),
-        input_noise: InputNoise::Density(CommandedUnicycleInput { v: 0.05, omega: 0.05 }),
-        params: CommandedUnicycleParams::default(),
-        measurement_noise: CommandedUnicycleNoise { range_bearing: RangeBearing { range: 0.2, bearing: 0.1 } },
-    })
-    .expect("valid")
 }
 
 /// A landmark at (5, 0); the robot drives along x at 0.5 m/s and sees it every 0.5 s.
