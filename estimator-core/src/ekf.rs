@@ -36,6 +36,7 @@ use core::convert::identity;
 use core::marker::PhantomData;
 use nalgebra::{SMatrix, SVector};
 
+mod consider;
 mod construct;
 mod iterated;
 mod kalman_filter;
@@ -126,6 +127,8 @@ where
     repairs: u64,
     coarse_noise: u64,
     trust_cuts: u64,
+    /// The tangent components the data never move (consider states, [`with_considered`](Self::with_considered)).
+    considered: [bool; N],
     jacobians: Jacobians,
     kind: FilterKind,
     noise: <F::Model as Model<NX, NU, NP>>::Noise,

@@ -47,6 +47,10 @@ pub enum EstimatorError {
     /// An update kind that cannot run ([`Ekf::with_kind`](crate::Ekf::with_kind)).
     #[error("invalid update: {reason}")]
     InvalidKind { reason: &'static str },
+    /// A name given to [`Ekf::with_considered`](crate::Ekf::with_considered) that is not one of the
+    /// filter's tangent components.
+    #[error("filter `{filter}` has no component `{name}` to consider")]
+    UnknownComponent { filter: &'static str, name: &'static str },
     /// The gate given to an update is invalid: a probability not strictly between 0 and 1, or a
     /// NIS threshold that is not positive.
     #[error("gate {value} is invalid: {reason}")]

@@ -243,6 +243,9 @@ fn broken_models_are_flagged_with_the_right_names() {
     // A product's factors: the unseen direction scales them, and the verdict says what to do.
     assert_eq!(v.scaling, [true], "{}", v.verdict());
     assert!(v.verdict().contains("declare them #[positive]"), "{}", v.verdict());
+    // Each factor is seen by itself: nothing to consider.
+    assert!(v.unseen_components().is_empty(), "{}", v.verdict());
+    assert!(!v.verdict().contains("consider"), "{}", v.verdict());
 
     let ekf = Offset::new(OffsetInit {
         mean: OffsetAugmented { x: 0.0, y: 0.0, phi: 0.2, d: 0.3 },
@@ -270,6 +273,8 @@ fn broken_models_are_flagged_with_the_right_names() {
     assert!(!v.identifiable());
     assert!(v.verdict().contains("d: not identifiable from these outputs"), "{}", v.verdict());
     assert_eq!(v.scaling, [false], "one component alone is no scaling");
+    assert_eq!(v.unseen_components(), ["d"]);
+    assert!(v.verdict().contains("consider them (`with_considered(&[\"d\"])`)"), "{}", v.verdict());
 }
 
 #[test]
@@ -298,6 +303,8 @@ fn a_horizon_too_short_is_undecided_and_never_names_the_measured_component() {
     }
     assert!(v.verdict().starts_with("undecided (rank 1 of 3): too few outputs to decide: 1 rows"), "{}", v.verdict());
     assert!(!v.verdict().contains("x:"), "{}", v.verdict());
+    // Nor does it tell a filter to hold components it has not decided about.
+    assert!(!v.verdict().contains("consider"), "{}", v.verdict());
 
     // Ten steps give the structural answer again, with ten rows or more.
     let v = identifiability(

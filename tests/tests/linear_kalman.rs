@@ -148,3 +148,64 @@ fn a_precise_measurement_on_a_large_covariance_keeps_its_variance() {
         assert!((simple / closed_form - 1.0).abs() > 100.0, "the simple form {simple:e} vs {closed_form:e}");
     }
 }
+
+/// A considered offset is the Schmidt-Kalman filter, for every kind: written here with plain
+/// matrices, the gain's offset row set to zero and P by the Joseph form of that gain, the offset
+/// and its variance never move while the position and velocity take the gain that accounts for
+/// it. On this linear model the iterated and the unscented filter are the same filter.
+#[test]
+fn a_considered_offset_is_the_schmidt_kalman_filter_for_every_kind() {
+    use estimator_core::{EstimatorError, FilterKind};
+    let (sigma_a, sigma_z) = (0.3, 0.5);
+    let start = || {
+        OffsetKf::new(OffsetKfInit {
+            mean: OffsetKfAugmented { p: 1.0, v: -0.5, c: 0.4 },
+            std: OffsetKfAugmented { p: 2.0, v: 1.0, c: 3.0 },
+            process_noise: ProcessNoise::Density(OffsetKfAugmented::default()),
+            input_noise: InputNoise::PerSample(CartInput { a: sigma_a }),
+            params: CartParams::default(),
+            measurement_noise: CartNoise { position: Position { pos: sigma_z } },
+        })
+        .expect("valid init")
+    };
+    let err = start().with_considered(&["c", "d"]).expect_err("no component d");
+    assert_eq!(err, EstimatorError::UnknownComponent { filter: "OffsetKf", name: "d" });
+    assert_eq!(err.to_string(), "filter `OffsetKf` has no component `d` to consider");
+    assert_eq!(start().considered(), [false; 3]);
+    for kind in [FilterKind::Extended, FilterKind::ITERATED, FilterKind::UNSCENTED] {
+        let mut ekf = start().with_kind(kind).and_then(|f| f.with_considered(&["c"])).expect("valid");
+        assert_eq!(ekf.considered(), [false, false, true]);
+        let mut x = Vector3::new(1.0, -0.5, 0.4);
+        let mut p = Matrix3::from_diagonal(&Vector3::new(4.0, 1.0, 9.0));
+        let h = RowVector3::new(1.0, 0.0, 1.0);
+        let r = sigma_z * sigma_z;
+        let mut rng = StdRng::seed_from_u64(12);
+        for k in 0..200 {
+            let (dt, a) = (rng.random_range(0.01..0.2), rng.random_range(-1.0..1.0));
+            ekf.predict(&CartInput { a }, dt).expect("finite");
+            let f = Matrix3::new(1.0, dt, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0);
+            let g = Matrix3x1::new(0.5 * dt * dt, dt, 0.0);
+            x = f * x + g * a;
+            p = f * p * f.transpose() + g * (sigma_a * sigma_a) * g.transpose();
+            let z = rng.random_range(-5.0..5.0);
+            ekf.update(&Position { pos: z }, &PositionData {}).expect("finite");
+            let s = (h * p * h.transpose())[0] + r;
+            let mut gain = p * h.transpose() / s;
+            gain[2] = 0.0;
+            x += gain * (z - (h * x)[0]);
+            let i_kh = Matrix3::identity() - gain * h;
+            p = i_kh * p * i_kh.transpose() + gain * r * gain.transpose();
+            // The unscented predict averages its points, which moves c by rounding only.
+            assert!((ekf.mean()[2] - 0.4).abs() < 1e-12, "{kind:?} step {k}: the considered offset moved");
+            assert!((ekf.covariance()[(2, 2)] - 9.0).abs() < 1e-12, "{kind:?} step {k}: its variance moved");
+            assert!((ekf.mean() - x).norm() < 1e-9, "{kind:?} step {k}: x {} vs {x}", ekf.mean());
+            assert!(
+                (ekf.covariance() - p).norm() < 1e-9 * p.norm(),
+                "{kind:?} step {k}: P {} vs {p}",
+                ekf.covariance()
+            );
+        }
+        // Nothing considered again: the ordinary filter.
+        assert_eq!(ekf.with_considered(&[]).expect("none").considered(), [false; 3]);
+    }
+}

@@ -92,15 +92,23 @@ struct Run {
 }
 
 fn simulate(seed: u64, heading: bool, seconds: f64, swing: f64) -> Run {
-    simulate_recorded(seed, heading, seconds, swing, false).0
+    simulate_recorded(seed, heading, seconds, swing, false, &[]).0
 }
 
 /// A run's recording and its truth at every recorded point.
 type Recorded = (Recorder<GyroBiasEkf, 4, 3, 4, 7, 6>, Vec<SMatrix<f64, 7, 1>>);
 
 /// [`simulate`], the filter run through a [`Recorder`] too when `record` is set (the recording
-/// holds every step, so only the runs that need it keep one).
-fn simulate_recorded(seed: u64, heading: bool, seconds: f64, swing: f64, record: bool) -> (Run, Option<Recorded>) {
+/// holds every step, so only the runs that need it keep one), and the components `considered`
+/// held ([`estimator_core::Ekf::with_considered`]).
+fn simulate_recorded(
+    seed: u64,
+    heading: bool,
+    seconds: f64,
+    swing: f64,
+    record: bool,
+    considered: &[&'static str],
+) -> (Run, Option<Recorded>) {
     let mut rng = rng(seed);
     let normal = |rng: &mut rand::rngs::StdRng| rng.sample::<f64, _>(StandardNormal);
     // Any yaw; within 30 deg of level when swinging, level when not.
@@ -112,7 +120,7 @@ fn simulate_recorded(seed: u64, heading: bool, seconds: f64, swing: f64, record:
     let start = Vector3::new(normal(&mut rng), normal(&mut rng), normal(&mut rng)) * prior.q_x;
     let q0 = multiply(&q, &exp(&start));
     let b0 = b + Vector3::new(normal(&mut rng), normal(&mut rng), normal(&mut rng)) * prior.b_x;
-    let mut ekf = filter(q0, b0, prior);
+    let mut ekf = filter(q0, b0, prior).with_considered(considered).expect("the filter's names");
     let truth_of = |q: &Vector4<f64>, b: &Vector3<f64>| {
         SMatrix::<f64, 7, 1>::from_column_slice(&[q[0], q[1], q[2], q[3], b[0], b[1], b[2]])
     };
@@ -231,6 +239,42 @@ fn the_z_bias_is_observable_only_with_a_heading_reference_when_level() {
     assert!(z2.sqrt() > 1.5, "z-bias errors {:.2} sigma RMS", z2.sqrt());
 }
 
+/// The consistent variant where the data cannot see a direction and no symmetry says so: the
+/// identifiability check names the yaw and the z-bias of a level platform (`rotation_tools.rs`),
+/// and the filter considers the z-bias (a Schmidt consider component): over the same 20 level
+/// runs without a heading reference its errors are within their sigma, about 1 RMS where the
+/// plain filter's are 2.4, and its sigma is the prior's, which no data reduced. The x and y
+/// biases are still learnt (to the same sigma within 5 %), and the swinging platform, where
+/// gravity does see the z-bias, is not a case for it.
+#[test]
+fn considering_the_z_bias_of_a_level_platform_keeps_it_consistent() {
+    let rms = |runs: &[Run], f: &dyn Fn(&Run) -> f64| (runs.iter().map(|r| f(r).powi(2)).sum::<f64>() / 20.0).sqrt();
+    let plain: Vec<Run> = (0..20).map(|seed| simulate(seed, false, 60.0, 0.0)).collect();
+    let held: Vec<Run> = (0..20).map(|seed| simulate_recorded(seed, false, 60.0, 0.0, false, &["b_z"]).0).collect();
+    let z = |r: &Run| r.final_error.b_z / r.final_std.b_z;
+    let (plain_z, held_z) = (rms(&plain, &z), rms(&held, &z));
+    let x = |r: &Run| r.final_error.b_x / r.final_std.b_x;
+    eprintln!(
+        "level, no heading, 20 runs: z-bias errors {plain_z:.2} sigma RMS, {held_z:.2} with b_z considered; \
+         x-bias {:.2} and {:.2}",
+        rms(&plain, &x),
+        rms(&held, &x)
+    );
+    assert!(plain_z > 1.5, "the plain filter: {plain_z:.2}");
+    assert!(held_z < 1.3, "b_z considered: {held_z:.2}");
+    // Its sigma is the prior's and the walk's over the 60 s, nothing less.
+    let expected = (0.03_f64.powi(2) + BIAS_WALK.powi(2) * 60.0).sqrt();
+    for (p, h) in plain.iter().zip(&held) {
+        assert!(
+            (h.final_std.b_z / expected - 1.0).abs() < 1e-3,
+            "b_z sigma {:e} against {expected:e}",
+            h.final_std.b_z
+        );
+        assert!((h.final_std.b_x / p.final_std.b_x - 1.0).abs() < 0.05, "{:?} against {:?}", h.final_std, p.final_std);
+        assert!(h.final_std.b_x < 0.1 * 0.03 && h.final_std.b_y < 0.1 * 0.03, "{:?}", h.final_std);
+    }
+}
+
 /// The overconfidence check on the rotation filter, along the simulation's truth: with a heading
 /// reference every direction's sigma is within 5 % of a consistent filter's. Without one, level,
 /// the smallest ratio (printed) lies along the z-bias for seed 7 but stays near 0.8, as it does
@@ -240,7 +284,7 @@ fn the_z_bias_is_observable_only_with_a_heading_reference_when_level() {
 fn the_overconfidence_check_runs_on_the_rotation_filter_along_its_truth() {
     for seed in [7, 8] {
         for (heading, swing) in [(true, 0.0), (false, 0.0), (false, 1.0)] {
-            let (_, recorded) = simulate_recorded(seed, heading, 60.0, swing, true);
+            let (_, recorded) = simulate_recorded(seed, heading, 60.0, swing, true, &[]);
             let (recorder, truth) = recorded.expect("recorded");
             let along_truth = recorder.relinearised(&truth).expect("relinearised");
             let check = overconfidence(recorder.recording(), &along_truth, 0.0, 60.0).expect("window");

@@ -217,6 +217,9 @@ fn identifiability_names_the_yaw_and_the_vertical_bias_of_a_level_platform() {
     for seen in ["q_x", "q_y", "b_x", "b_y"] {
         assert!(!verdict.contains(seen), "{seen} named in {verdict}");
     }
+    // Each is unseen by itself, whatever basis of the plane the directions are: the names to consider.
+    assert_eq!(v.unseen_components(), ["q_z", "b_z"], "{verdict}");
+    assert!(verdict.contains("consider them (`with_considered(&[\"q_z\", \"b_z\"])`)"), "{verdict}");
     let swinging = |rng: &mut StdRng| AttitudeInput {
         w_x: rng.random_range(-1.0..1.0),
         w_y: rng.random_range(-1.0..1.0),
@@ -226,6 +229,10 @@ fn identifiability_names_the_yaw_and_the_vertical_bias_of_a_level_platform() {
     assert_eq!(v.rank, 5, "{}", v.verdict());
     assert_eq!(v.verdict().matches("not identifiable from these outputs").count(), 1, "{}", v.verdict());
     assert!(v.verdict().contains("q_z: not identifiable"), "{}", v.verdict());
+    // The turn about the vertical is not one body axis at a tilted point (the verdict names its
+    // largest part), so no component is unseen by itself and none is to be considered.
+    assert!(v.unseen_components().is_empty(), "{}", v.verdict());
+    assert!(!v.verdict().contains("consider"), "{}", v.verdict());
 }
 
 fn write(dir: &std::path::Path, name: &str, text: &str) -> std::path::PathBuf {

@@ -1,6 +1,8 @@
-//! The trust region on a transformed parameter's update.
+//! The update's gain shaped: the trust region on a transformed parameter's update, and the
+//! considered components held.
 
 use super::Ekf;
+use super::consider::shaped_covariance;
 use crate::chart::Slot;
 use crate::model::{Filter, Transform};
 use crate::scalar::KernelScalar;
@@ -27,17 +29,27 @@ where
         self.trust_cuts
     }
 
-    /// The trust region on a transformed parameter: where the correction K r would move a
+    /// The update's correction and covariance as the filter takes them: considered components
+    /// held (their rows of the gain zeroed, [`with_considered`](Self::with_considered)), and the
+    /// trust region on a transformed parameter: where the correction K r would move a
     /// `#[positive]` or `#[bounded]` parameter's theta by more than half its prior sigma (a far prior,
     /// where the linearised or sigma-point update is least to be believed: from k0 = 1e-6 one
     /// update took k to 5e19), the gain is scaled by alpha < 1 so that it moves by half a sigma. The
     /// covariance is the one of that gain, exactly: P - alpha (2 - alpha) K S K', with K S K' =
     /// P - P+ of the full gain (the Joseph form of alpha K reduces to it for the optimal K), so
-    /// the filter stays consistent with the step it took.
+    /// the filter stays consistent with the step it took; with considered components,
+    /// [`shaped_covariance`]'s.
     #[inline(always)]
     pub(super) fn trusted(&self, dx: SVector<S, N>, p: SMatrix<S, N, N>) -> (SVector<S, N>, SMatrix<S, N, N>, bool) {
-        if F::TRANSFORMS.iter().all(|t| *t == Transform::Identity) {
+        let considering = self.considered.iter().any(|&c| c);
+        if !considering && F::TRANSFORMS.iter().all(|t| *t == Transform::Identity) {
             return (dx, p, false);
+        }
+        let mut dx = dx;
+        for (t, &c) in self.considered.iter().enumerate() {
+            if c {
+                dx[t] = S::zero();
+            }
         }
         let mut alpha = 1.0_f64;
         for (t, slot) in Self::CHART.slots().iter().enumerate() {
@@ -50,7 +62,11 @@ where
                 }
             }
         }
-        if alpha >= 1.0 {
+        let cut = alpha < 1.0;
+        if considering {
+            return (dx * S::from(alpha), shaped_covariance(&self.p, &p, alpha, &self.considered), cut);
+        }
+        if !cut {
             return (dx, p, false);
         }
         let shrink = S::from(alpha * (2.0 - alpha));

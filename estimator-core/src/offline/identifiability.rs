@@ -46,6 +46,24 @@ impl<const N: usize> Identifiability<N> {
         self.rank == N
     }
 
+    /// The components that are unseen by themselves: those whose axis lies in the span of the
+    /// [`unseen`](Self::unseen) directions (a level platform's `q_z` and `b_z`, whichever basis
+    /// of that plane the directions are), in the components' order. These are the names to give
+    /// [`Ekf::with_considered`](crate::Ekf::with_considered), so that a filter keeps their
+    /// prior's sigma instead of learning them from its own linearisation. A combination that is
+    /// unseen while each of its components is seen (a product's factors) names none.
+    pub fn unseen_components(&self) -> Vec<&'static str> {
+        // An orthonormal basis of the unseen span (Gram-Schmidt), then each axis's projection on it.
+        let mut basis: Vec<SVector<f64, N>> = Vec::new();
+        for v in &self.unseen {
+            let rest = basis.iter().fold(*v, |r, b| r - b * b.dot(v));
+            if rest.norm() > 1e-6 {
+                basis.push(rest.normalize());
+            }
+        }
+        (0..N).filter(|&i| basis.iter().map(|b| b[i] * b[i]).sum::<f64>() > 1.0 - 1e-6).map(|i| self.names[i]).collect()
+    }
+
     /// The verdict in the model's names: "identifiable", or each unseen direction, as a single
     /// component ("d: not identifiable from these outputs") or a combination ("b and d trade
     /// against each other: 0.71 b + 0.71 d"); "undecided" when the horizon gave fewer rows than
@@ -88,6 +106,16 @@ impl<const N: usize> Identifiability<N> {
                  overconfident there; declare them #[positive], so that it holds their \
                  logarithms, in which the direction stays unseen, or fix all but one",
                 names.join(" and ")
+            ));
+        }
+        let alone = self.unseen_components();
+        if self.rows >= N && !alone.is_empty() {
+            lines.push(format!(
+                "a filter linearised at its moving estimate still learns {} from its own Jacobians \
+                 and becomes overconfident there; consider them (`with_considered(&[{}])`), so that \
+                 it keeps their prior's sigma",
+                alone.join(" and "),
+                alone.iter().map(|n| format!("\"{n}\"")).collect::<Vec<_>>().join(", ")
             ));
         }
         let verdict = if self.rows < N { "undecided" } else { "not identifiable" };
