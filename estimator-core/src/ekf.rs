@@ -129,6 +129,8 @@ where
     trust_cuts: u64,
     /// The tangent components the data never move (consider states, [`with_considered`](Self::with_considered)).
     considered: [bool; N],
+    /// The rotations' world axes the data never turn ([`with_considered_world`](Self::with_considered_world)).
+    considered_world: [bool; N],
     jacobians: Jacobians,
     kind: FilterKind,
     noise: <F::Model as Model<NX, NU, NP>>::Noise,

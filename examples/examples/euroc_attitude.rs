@@ -30,6 +30,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let settings = Settings::default();
     let ekf = run_ekf(&rec, &settings)?;
     let ekf_none = run_ekf(&rec, &Settings { heading_rate: None, ..settings })?;
+    // x is the IMU's vertical axis: its bias and the turn about it are what gravity cannot see.
+    let ekf_held = run_ekf(&rec, &Settings { heading_rate: None, considered_world: &["q_z"], ..settings })?;
+    let ekf_held_bias =
+        run_ekf(&rec, &Settings { heading_rate: None, considered: &["b_x"], considered_world: &["q_z"], ..settings })?;
     let ekf_every = run_ekf(&rec, &Settings { gravity_every: 1, gravity_window: f64::INFINITY, ..settings })?;
     let mahony = euroc::mahony(&rec, 0.5, 0.05, Some(200.0));
     let mahony_slow = euroc::mahony(&rec, 0.5, 0.05, Some(1.0));
@@ -62,13 +66,20 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     row(&rec, "EKF, datasheet densities", "1 Hz", &ekf.estimate, nees(&ekf));
     row(&rec, "EKF, every accelerometer sample", "1 Hz", &ekf_every.estimate, nees(&ekf_every));
     row(&rec, "EKF, datasheet densities", "none", &ekf_none.estimate, nees(&ekf_none));
+    row(&rec, "EKF, the world's yaw held", "none", &ekf_held.estimate, nees(&ekf_held));
+    row(&rec, "EKF, the world's yaw and the vertical bias held", "none", &ekf_held_bias.estimate, nees(&ekf_held_bias));
     row(&rec, "Mahony kp 0.5 ki 0.05", "200 Hz", &mahony, None);
     row(&rec, "Mahony kp 0.5 ki 0.05", "1 Hz", &mahony_slow, None);
     row(&rec, "Mahony kp 0.5 ki 0.05", "none", &mahony_none, None);
     row(&rec, "Madgwick beta 0.1 (no bias)", "200 Hz", &madgwick, None);
     row(&rec, "gyro averaged at rest, integrated", "none", &resting, None);
     println!();
-    for (name, r) in [("EKF", &ekf), ("EKF without heading", &ekf_none)] {
+    for (name, r) in [
+        ("EKF", &ekf),
+        ("EKF without heading", &ekf_none),
+        ("EKF without heading, world yaw held", &ekf_held),
+        ("EKF without heading, world yaw and b_x held", &ekf_held_bias),
+    ] {
         let sd = r.bias_std.last().copied().unwrap_or([f64::NAN; 3]);
         println!(
             "{name}: final bias sigma ({:.1e}, {:.1e}, {:.1e}) rad/s; {} gravity and {} heading updates",

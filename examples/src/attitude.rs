@@ -31,6 +31,12 @@ pub struct Settings {
     pub heading_std: f64,
     /// The prior standard deviation of each gyro bias [rad/s].
     pub bias_prior: f64,
+    /// Tangent components the filter considers rather than estimates
+    /// ([`estimator_core::Ekf::with_considered`]): none by default.
+    pub considered: &'static [&'static str],
+    /// The world axes whose turn the filter holds ([`estimator_core::Ekf::with_considered_world`]):
+    /// none by default.
+    pub considered_world: &'static [&'static str],
 }
 
 impl Default for Settings {
@@ -47,6 +53,8 @@ impl Default for Settings {
             heading_rate: Some(1.0),
             heading_std: 0.01,
             bias_prior: 0.05,
+            considered: &[],
+            considered_world: &[],
         }
     }
 }
@@ -114,7 +122,9 @@ pub fn start_filter(rec: &Recording, settings: &Settings) -> Result<GyroBiasEkf,
             gravity: Gravity { f_x: settings.gravity_std, f_y: settings.gravity_std, f_z: settings.gravity_std },
             heading: Heading { azimuth: settings.heading_std },
         },
-    })
+    })?
+    .with_considered(settings.considered)?
+    .with_considered_world(settings.considered_world)
 }
 
 /// The ground truth's first sample, where the run starts.

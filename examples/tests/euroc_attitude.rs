@@ -69,6 +69,26 @@ fn without_a_heading_reference_p_shows_the_vertical_bias_unobservable() {
     assert!(b[1] < 2.0 * a[1], "y-bias sigma {:e} without against {:e} with", b[1], a[1]);
 }
 
+/// Without a heading reference, holding the turn about the world's vertical (gravity never sees
+/// it) keeps the tilt better than with the plain filter (RMSE 1.81 against 2.55 deg) and the
+/// attitude's ANEES a third of the plain filter's; the vertical bias still runs, by more than 5
+/// of its sigmas (the target, every bias within 3 sigma of b_w, is not met by it).
+#[test]
+fn holding_the_world_yaw_keeps_the_tilt_without_a_heading_reference() {
+    let rec = euroc::load().expect("the committed slice");
+    let none = Settings { heading_rate: None, ..Settings::default() };
+    let plain = run_ekf(&rec, &none).expect("the run");
+    let held = run_ekf(&rec, &Settings { considered_world: &["q_z"], ..none }).expect("the run");
+    let (plain_tilt, _) = euroc::rms_tilt_heading_deg(&rec, &plain.estimate);
+    let (held_tilt, _) = euroc::rms_tilt_heading_deg(&rec, &held.estimate);
+    assert!(held_tilt < 2.0 && plain_tilt > 2.4, "tilt {held_tilt:.2} deg held, {plain_tilt:.2} plain");
+    let (a, b) = (mean_finite(&held.nees_attitude), mean_finite(&plain.nees_attitude));
+    assert!(a < 0.5 * b, "attitude ANEES {a:.1} held, {b:.1} plain");
+    let end = rec.truth.last().expect("truth").bias;
+    let (bias, sd) = (late_bias(&rec, &held.estimate, 10.0), held.bias_std.last().copied().expect("a run"));
+    assert!((bias[0] - end[0]).abs() > 5.0 * sd[0], "x-bias {:e} against b_w {:e}, sigma {:e}", bias[0], end[0], sd[0]);
+}
+
 /// A heading rate that is not a rate is refused before the run, not looped on.
 #[test]
 fn a_heading_rate_that_is_not_positive_is_refused() {

@@ -8,7 +8,7 @@ use estimator_core::consistency::{ConsistencyReport, chi2_interval};
 use estimator_core::nalgebra::{SMatrix, Vector3, Vector4};
 use estimator_core::offline::observability::overconfidence;
 use estimator_core::offline::record::Recorder;
-use estimator_core::rotation::{exp, multiply};
+use estimator_core::rotation::{conjugate, exp, multiply};
 use estimator_core::sim::rng;
 use estimator_core::{EstimatorError, InputNoise, ProcessNoise};
 use models::attitude::*;
@@ -81,6 +81,12 @@ fn the_quaternion_stays_unit_over_a_million_steps() {
     assert_eq!(ekf.covariance_repairs(), 0);
 }
 
+/// The vector v turned by the unit quaternion q: q (0, v) q*.
+fn rotate(q: &Vector4<f64>, v: &Vector3<f64>) -> Vector3<f64> {
+    let r = multiply(&multiply(q, &Vector4::new(0.0, v[0], v[1], v[2])), &conjugate(q));
+    Vector3::new(r[1], r[2], r[3])
+}
+
 /// One simulated run: the truth turns by the exact exponential of the true rate over each step,
 /// the gyro reads the rate plus the bias plus white noise of the datasheet density, the bias
 /// walks at its datasheet density; the accelerometer sees gravity (no linear acceleration) with
@@ -89,6 +95,9 @@ struct Run {
     nees: Vec<f64>,
     final_error: GyroBiasEkfTangent,
     final_std: GyroBiasEkfTangent,
+    /// The final error of the turn about the world's vertical, w' e with w = R' e_z the vertical in
+    /// body axes, and its sigma, sqrt(w' P w).
+    world_yaw: (f64, f64),
 }
 
 fn simulate(seed: u64, heading: bool, seconds: f64, swing: f64) -> Run {
@@ -109,6 +118,20 @@ fn simulate_recorded(
     record: bool,
     considered: &[&'static str],
 ) -> (Run, Option<Recorded>) {
+    simulate_holding(seed, heading, seconds, swing, record, considered, &[])
+}
+
+/// [`simulate_recorded`], holding the turns about the world axes `world`
+/// ([`estimator_core::Ekf::with_considered_world`]) too.
+fn simulate_holding(
+    seed: u64,
+    heading: bool,
+    seconds: f64,
+    swing: f64,
+    record: bool,
+    considered: &[&'static str],
+    world: &[&'static str],
+) -> (Run, Option<Recorded>) {
     let mut rng = rng(seed);
     let normal = |rng: &mut rand::rngs::StdRng| rng.sample::<f64, _>(StandardNormal);
     // Any yaw; within 30 deg of level when swinging, level when not.
@@ -120,7 +143,10 @@ fn simulate_recorded(
     let start = Vector3::new(normal(&mut rng), normal(&mut rng), normal(&mut rng)) * prior.q_x;
     let q0 = multiply(&q, &exp(&start));
     let b0 = b + Vector3::new(normal(&mut rng), normal(&mut rng), normal(&mut rng)) * prior.b_x;
-    let mut ekf = filter(q0, b0, prior).with_considered(considered).expect("the filter's names");
+    let mut ekf = filter(q0, b0, prior)
+        .with_considered(considered)
+        .and_then(|f| f.with_considered_world(world))
+        .expect("the filter's names");
     let truth_of = |q: &Vector4<f64>, b: &Vector3<f64>| {
         SMatrix::<f64, 7, 1>::from_column_slice(&[q[0], q[1], q[2], q[3], b[0], b[1], b[2]])
     };
@@ -164,7 +190,14 @@ fn simulate_recorded(
         }
     }
     let truth = GyroBiasEkfAugmented { b_x: b[0], b_y: b[1], b_z: b[2], ..quaternion(q) };
-    (Run { nees, final_error: ekf.error(&truth), final_std: ekf.std() }, recorder)
+    let error = ekf.error(&truth);
+    let m = ekf.mean();
+    let vertical = rotate(&conjugate(&Vector4::new(m[0], m[1], m[2], m[3])), &Vector3::z());
+    let world_yaw = (
+        vertical.dot(&Vector3::new(error.q_x, error.q_y, error.q_z)),
+        (vertical.transpose() * ekf.covariance().fixed_view::<3, 3>(0, 0) * vertical)[0].sqrt(),
+    );
+    (Run { nees, final_error: error, final_std: ekf.std(), world_yaw }, recorder)
 }
 
 /// 40 runs of 60 s: the ensemble's NEES (6 dof) averaged over time lies inside its 95 % chi-square
@@ -273,6 +306,66 @@ fn considering_the_z_bias_of_a_level_platform_keeps_it_consistent() {
         assert!((h.final_std.b_x / p.final_std.b_x - 1.0).abs() < 0.05, "{:?} against {:?}", h.final_std, p.final_std);
         assert!(h.final_std.b_x < 0.1 * 0.03 && h.final_std.b_y < 0.1 * 0.03, "{:?}", h.final_std);
     }
+}
+
+/// Holding the turn about the world's vertical: gravity never sees it, whatever the tilt, but a
+/// filter linearised at its tilted estimate learns it, since the body axes it corrects turn with
+/// the estimate. Over 20 runs of a platform swinging within 30 deg of level without a heading
+/// reference, the world yaw's errors against the sigma the filter gives them (printed): the
+/// plain filter's beyond it, the held one's within; the biases are still seen (every one within
+/// 4 sigma, and the z-bias learnt, as the tilts let gravity see it).
+#[test]
+fn holding_the_world_yaw_keeps_a_swinging_platform_consistent_about_the_vertical() {
+    let rms = |runs: &[Run], f: &dyn Fn(&Run) -> f64| (runs.iter().map(|r| f(r).powi(2)).sum::<f64>() / 20.0).sqrt();
+    let plain: Vec<Run> = (0..20).map(|seed| simulate(seed, false, 60.0, 1.0)).collect();
+    let held: Vec<Run> = (0..20).map(|seed| simulate_holding(seed, false, 60.0, 1.0, false, &[], &["q_z"]).0).collect();
+    let yaw = |r: &Run| r.world_yaw.0 / r.world_yaw.1;
+    let (plain_yaw, held_yaw) = (rms(&plain, &yaw), rms(&held, &yaw));
+    eprintln!("swinging, no heading, 20 runs: world yaw errors {plain_yaw:.2} sigma RMS, {held_yaw:.2} held");
+    assert!(held_yaw < 1.3, "held: {held_yaw:.2}");
+    assert!(plain_yaw > 1.5 * held_yaw, "plain {plain_yaw:.2} against held {held_yaw:.2}");
+    for r in &held {
+        assert!(r.world_yaw.1 > 0.1, "the yaw's sigma stays large: {:e}", r.world_yaw.1);
+        for (e, s) in [
+            (r.final_error.b_x, r.final_std.b_x),
+            (r.final_error.b_y, r.final_std.b_y),
+            (r.final_error.b_z, r.final_std.b_z),
+        ] {
+            assert!(e.abs() < 4.0 * s, "bias error {e:e} against sigma {s:e}");
+        }
+        assert!(r.final_std.b_z < 0.1 * 0.03, "the z-bias is seen: {:e}", r.final_std.b_z);
+    }
+}
+
+/// One update of a filter tilted 30 deg, yaw and tilt correlated: holding the world's z axis, the
+/// correction turns the estimate about no world axis with a z component (the world-frame turn
+/// q+ q*, to rounding), where the plain update's has one; holding the body's z instead leaves the
+/// body-axes correction's z at zero. A bias is no rotation's axis and is refused.
+#[test]
+fn a_held_world_axis_is_never_turned_about() {
+    let q = multiply(&exp(&Vector3::new(0.0, 0.0, 0.7)), &exp(&Vector3::new(0.5, 0.1, 0.0)));
+    let mut start = filter(q, Vector3::zeros(), tangent_std(0.2, 0.01));
+    let mut p = *start.covariance();
+    p[(0, 2)] = 0.02;
+    p[(2, 0)] = 0.02;
+    start.set_covariance(p).expect("positive definite");
+    let z = Gravity { f_x: 1.0, f_y: -2.0, f_z: 9.0 };
+    let turn = |world: &[&'static str], body: &[&'static str]| {
+        let mut ekf = start.clone().with_considered_world(world).and_then(|f| f.with_considered(body)).expect("names");
+        let before = Vector4::from_fn(|i, _| ekf.mean()[i]);
+        ekf.update(&z, &GravityData {}).expect("update");
+        let after = Vector4::from_fn(|i, _| ekf.mean()[i]);
+        let body_turn = estimator_core::rotation::log(&multiply(&conjugate(&before), &after));
+        (estimator_core::rotation::log(&multiply(&after, &conjugate(&before))), body_turn)
+    };
+    let (plain, _) = turn(&[], &[]);
+    let (held, _) = turn(&["q_z"], &[]);
+    let (_, body) = turn(&[], &["q_z"]);
+    assert!(plain[2].abs() > 1e-3, "the plain update turns about the world's z: {plain}");
+    assert!(held[2].abs() < 1e-15 && held.norm() > 1e-2, "held: {held}");
+    assert!(body[2].abs() < 1e-15 && body.norm() > 1e-2, "body z held: {body}");
+    let err = start.with_considered_world(&["b_z"]).expect_err("a bias");
+    assert_eq!(err, EstimatorError::UnknownComponent { filter: "GyroBiasEkf", name: "b_z" });
 }
 
 /// The overconfidence check on the rotation filter, along the simulation's truth: with a heading

@@ -6,10 +6,12 @@
 //! EKF2 inhibits states the same way (their gains set to zero).
 
 use super::Ekf;
+use crate::chart::Slot;
 use crate::error::EstimatorError;
 use crate::model::{Filter, NamedVector};
+use crate::rotation::{conjugate, multiply};
 use crate::scalar::KernelScalar;
-use nalgebra::SMatrix;
+use nalgebra::{SMatrix, Vector3, Vector4};
 
 impl<F, const NX: usize, const NU: usize, const NP: usize, const M: usize, const N: usize, S>
     Ekf<F, NX, NU, NP, M, N, S>
@@ -21,18 +23,24 @@ where
     /// considered before; none by default): every kind's update leaves them and their variances
     /// as they were, and moves the other components with the gain that is optimal given that
     /// (Schmidt's), so P stays the covariance of the filter's actual error. The predict still
-    /// propagates them, with their noise. Name a rotation's axis by its tangent name (`q_z`, about
-    /// the body's z axis). Returns [`EstimatorError::UnknownComponent`] for a name that is not a
-    /// tangent component of the filter.
+    /// propagates them, with their noise. A rotation's tangent names (`q_x`, `q_y`, `q_z`) are
+    /// turns about the body's axes; [`with_considered_world`](Self::with_considered_world) holds
+    /// turns about the world's. Returns [`EstimatorError::UnknownComponent`] for a name that is not
+    /// a tangent component of the filter.
     pub fn with_considered(mut self, names: &[&'static str]) -> Result<Self, EstimatorError> {
-        let all = <F::Tangent as NamedVector<N>>::NAMES;
-        let mut considered = [false; N];
-        for &name in names {
-            let t = all.iter().position(|&n| n == name);
-            let t = t.ok_or(EstimatorError::UnknownComponent { filter: F::NAME, name })?;
-            considered[t] = true;
-        }
-        self.considered = considered;
+        self.considered = Self::named(names, |_| true)?;
+        Ok(self)
+    }
+
+    /// The filter, holding the turns about the world's axes that `names` give by a rotation's
+    /// tangent names (`q_z`: the turn about the world's z axis, a yaw when z is up), replacing any
+    /// held before: no update turns the rotation about them, wherever the estimate points the
+    /// body. This is the direction gravity can never see, whatever the tilt (a body axis is it only
+    /// while the platform is level). Returns [`EstimatorError::UnknownComponent`] for a name that
+    /// is not a rotation's tangent component.
+    pub fn with_considered_world(mut self, names: &[&'static str]) -> Result<Self, EstimatorError> {
+        let rotation = |t: usize| matches!(Self::CHART.slots()[t], Slot::Rotation { .. });
+        self.considered_world = Self::named(names, rotation)?;
         Ok(self)
     }
 
@@ -41,35 +49,92 @@ where
     pub fn considered(&self) -> [bool; N] {
         self.considered
     }
+
+    /// Which world axes are held ([`with_considered_world`](Self::with_considered_world)), by the
+    /// rotation's tangent slots.
+    pub fn considered_world(&self) -> [bool; N] {
+        self.considered_world
+    }
+
+    /// The mask of `names` over the tangent, each of which `allowed` must accept.
+    fn named(names: &[&'static str], allowed: impl Fn(usize) -> bool) -> Result<[bool; N], EstimatorError> {
+        let all = <F::Tangent as NamedVector<N>>::NAMES;
+        let mut mask = [false; N];
+        for &name in names {
+            let t = all.iter().position(|&n| n == name).filter(|&t| allowed(t));
+            mask[t.ok_or(EstimatorError::UnknownComponent { filter: F::NAME, name })?] = true;
+        }
+        Ok(mask)
+    }
+
+    /// Whether anything is considered.
+    #[inline(always)]
+    pub(super) fn considering(&self) -> bool {
+        self.considered.iter().chain(&self.considered_world).any(|&c| c)
+    }
+
+    /// The projection that holds the considered directions: the identity less each considered
+    /// plain component's axis, and, in each rotation's 3 x 3 block, less an orthonormal basis of
+    /// its considered body axes and of its held world axes in body coordinates (R' e at the
+    /// current estimate). Computed from the real parts: the batch fit does not differentiate it.
+    pub(super) fn holding(&self) -> SMatrix<S, N, N> {
+        let mut m = SMatrix::<f64, N, N>::identity();
+        for (t, slot) in Self::CHART.slots().iter().enumerate() {
+            if let Slot::Plain { .. } = slot
+                && self.considered[t]
+            {
+                m[(t, t)] = 0.0;
+            }
+        }
+        for (t, start) in Self::CHART.rotations() {
+            let q = Vector4::from_fn(|i, _| self.x[start + i].re());
+            let mut basis = [Vector3::<f64>::zeros(); 3];
+            let mut count = 0;
+            for axis in 0..3 {
+                let mut held = [None, None];
+                if self.considered[t + axis] {
+                    held[0] = Some(Vector3::ith(axis, 1.0));
+                }
+                if self.considered_world[t + axis] {
+                    // The world's axis in body coordinates: q* (0, e) q.
+                    let e = Vector4::from_fn(|i, _| if i == axis + 1 { 1.0 } else { 0.0 });
+                    let v = multiply(&multiply(&conjugate(&q), &e), &q);
+                    held[1] = Some(Vector3::new(v[1], v[2], v[3]));
+                }
+                for v in held.into_iter().flatten() {
+                    let rest = basis[..count].iter().fold(v, |r, b| r - b * b.dot(&v));
+                    if rest.norm() > 1e-9 && count < 3 {
+                        basis[count] = rest.normalize();
+                        count += 1;
+                    }
+                }
+            }
+            let mut block = m.fixed_view_mut::<3, 3>(t, t);
+            for b in &basis[..count] {
+                block -= b * b.transpose();
+            }
+        }
+        m.map(S::from)
+    }
 }
 
-/// The covariance after the gain alpha M K, where M zeroes the considered components' rows and K
-/// is the gain the update computed, given P and that gain's P+: P - alpha (M D + D M) + alpha^2 M
-/// D M, with D = P - P+. This is the Joseph form of alpha M K for any K that is optimal for its
-/// linearisation or sigma points (then K H P = K S K' = D), so it needs no K: every kind's update
-/// shares it. With nothing considered it is P - alpha (2 - alpha) D; at alpha = 1, the
-/// considered block keeps P's, the cross-blocks take the full update's, the rest the full P+.
+/// The covariance after the gain alpha M K, where M is the symmetric projection that holds the
+/// considered directions ([`Ekf::holding`]) and K the gain the update computed, given P and that
+/// gain's P+: P - alpha (M D + D M) + alpha^2 M D M, with D = P - P+. This is the Joseph form of
+/// alpha M K for any K that is optimal for its linearisation or sigma points (then K H P = K S K'
+/// = D), so it needs no K: every kind's update shares it. With nothing considered it is P - alpha
+/// (2 - alpha) D; at alpha = 1 with components considered, their block keeps P's, the
+/// cross-blocks take the full update's, the rest the full P+ (Schmidt's filter).
 pub(super) fn shaped_covariance<S: KernelScalar, const N: usize>(
     p: &SMatrix<S, N, N>,
     full: &SMatrix<S, N, N>,
     alpha: f64,
-    considered: &[bool; N],
+    m: &SMatrix<S, N, N>,
 ) -> SMatrix<S, N, N> {
     let d = p - full;
-    let mut md = d;
-    for (t, &c) in considered.iter().enumerate() {
-        if c {
-            md.row_mut(t).fill(S::zero());
-        }
-    }
-    let mut mdm = md;
-    for (t, &c) in considered.iter().enumerate() {
-        if c {
-            mdm.column_mut(t).fill(S::zero());
-        }
-    }
+    let md = m * d;
     let a = S::from(alpha);
-    let out = p - (md + md.transpose()) * a + mdm * (a * a);
+    let out = p - (md + md.transpose()) * a + md * m.transpose() * (a * a);
     crate::covariance::symmetrise(&out)
 }
 
@@ -79,7 +144,8 @@ mod tests {
     use nalgebra::{Matrix2, SMatrix, SVector};
 
     /// Against the Joseph form of the gain alpha M K itself, for a random P, H and R: every mask
-    /// over four components and alpha 1, 0.3 and 0 (P unchanged).
+    /// over four components at alpha 1, 0.3 and 0 (P unchanged), and the projection off a
+    /// direction that is no axis.
     #[test]
     fn the_shaped_covariance_is_the_joseph_form_of_the_shaped_gain() {
         #[rustfmt::skip]
@@ -99,14 +165,15 @@ mod tests {
             i_kh * p * i_kh.transpose() + k * r * k.transpose()
         };
         let full = joseph(&k);
+        let w = SVector::<f64, 4>::new(0.3, -0.5, 0.8, 0.1).normalize();
         for bits in 0..16_u32 {
-            let considered: [bool; 4] = core::array::from_fn(|t| bits >> t & 1 == 1);
-            let m =
-                SMatrix::<f64, 4, 4>::from_diagonal(&SVector::from_fn(|t, _| if considered[t] { 0.0 } else { 1.0 }));
-            for alpha in [1.0, 0.3, 0.0] {
+            let held: [bool; 4] = core::array::from_fn(|t| bits >> t & 1 == 1);
+            let m = SMatrix::<f64, 4, 4>::from_diagonal(&SVector::from_fn(|t, _| if held[t] { 0.0 } else { 1.0 }));
+            let off_w = SMatrix::<f64, 4, 4>::identity() - w * w.transpose();
+            for (m, alpha) in [(m, 1.0), (m, 0.3), (m, 0.0), (off_w, 1.0), (off_w, 0.6)] {
                 let expected = joseph(&(m * k * alpha));
-                let shaped = shaped_covariance(&p, &full, alpha, &considered);
-                assert!((shaped - expected).norm() < 1e-12, "{considered:?} alpha {alpha}:\n{shaped}\n{expected}");
+                let shaped = shaped_covariance(&p, &full, alpha, &m);
+                assert!((shaped - expected).norm() < 1e-12, "{held:?} alpha {alpha}:\n{shaped}\n{expected}");
                 assert_eq!(shaped, shaped.transpose());
             }
         }

@@ -41,16 +41,12 @@ where
     /// [`shaped_covariance`]'s.
     #[inline(always)]
     pub(super) fn trusted(&self, dx: SVector<S, N>, p: SMatrix<S, N, N>) -> (SVector<S, N>, SMatrix<S, N, N>, bool) {
-        let considering = self.considered.iter().any(|&c| c);
+        let considering = self.considering();
         if !considering && F::TRANSFORMS.iter().all(|t| *t == Transform::Identity) {
             return (dx, p, false);
         }
-        let mut dx = dx;
-        for (t, &c) in self.considered.iter().enumerate() {
-            if c {
-                dx[t] = S::zero();
-            }
-        }
+        let holding = considering.then(|| self.holding());
+        let dx = holding.as_ref().map_or(dx, |m| m * dx);
         let mut alpha = 1.0_f64;
         for (t, slot) in Self::CHART.slots().iter().enumerate() {
             if let Slot::Plain { index, .. } = *slot
@@ -63,8 +59,8 @@ where
             }
         }
         let cut = alpha < 1.0;
-        if considering {
-            return (dx * S::from(alpha), shaped_covariance(&self.p, &p, alpha, &self.considered), cut);
+        if let Some(m) = holding {
+            return (dx * S::from(alpha), shaped_covariance(&self.p, &p, alpha, &m), cut);
         }
         if !cut {
             return (dx, p, false);
