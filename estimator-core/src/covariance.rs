@@ -30,6 +30,15 @@ impl<const C: usize> NonzeroColumns<C> {
         cols
     }
 
+    /// Every column: what a dense product reads.
+    fn all() -> Self {
+        let mut list = [0; C];
+        for (j, c) in list.iter_mut().enumerate() {
+            *c = j;
+        }
+        Self { list, len: C }
+    }
+
     fn iter(&self) -> impl Iterator<Item = usize> + '_ {
         self.list[..self.len].iter().copied()
     }
@@ -125,6 +134,12 @@ pub(crate) struct Gain<const N: usize, const NZ: usize, S = f64> {
     cols: NonzeroColumns<N>,
 }
 
+/// Up to this many tangent components the update's products are dense: skipping H's zero
+/// columns costs more in bookkeeping than it saves (the bias filter's step, N = 4: 2674 against
+/// 2819 instructions). Beyond it an observation reads a few of many columns (a landmark of a map
+/// in the state), and the products run over those alone.
+const DENSE_UP_TO: usize = 8;
+
 /// U = P H' and S = H U + diag(r), over the columns of H that are not zero.
 #[inline(always)]
 pub(crate) fn innovation_covariance<S: KernelScalar, const N: usize, const NZ: usize>(
@@ -132,6 +147,17 @@ pub(crate) fn innovation_covariance<S: KernelScalar, const N: usize, const NZ: u
     h: &SMatrix<S, NZ, N>,
     r: &SVector<S, NZ>,
 ) -> Gain<N, NZ, S> {
+    if N <= DENSE_UP_TO {
+        let pht = p * h.transpose();
+        let mut s = h * pht;
+        for w in 0..NZ {
+            for z in 0..w {
+                s[(w, z)] = s[(z, w)];
+            }
+            s[(w, w)] += r[w];
+        }
+        return Gain { pht, s, cols: NonzeroColumns::all() };
+    }
     let cols = NonzeroColumns::of(h);
     let mut pht = SMatrix::<S, N, NZ>::zeros();
     for z in 0..NZ {
@@ -161,6 +187,20 @@ pub(crate) fn joseph<S: KernelScalar, const N: usize, const NZ: usize>(
     k: &SMatrix<S, N, NZ>,
     gain: &Gain<N, NZ, S>,
 ) -> SMatrix<S, N, N> {
+    if N <= DENSE_UP_TO {
+        let a = p - k * gain.pht.transpose();
+        let mut w = a * h.transpose();
+        for z in 0..NZ {
+            w.column_mut(z).axpy(-r[z], &k.column(z), S::one());
+        }
+        let mut out = a - w * k.transpose();
+        for col in 0..N {
+            for row in 0..col {
+                out[(col, row)] = out[(row, col)];
+            }
+        }
+        return out;
+    }
     let pht = &gain.pht;
     let mut a = *p;
     for z in 0..NZ {
@@ -361,7 +401,7 @@ mod tests {
     #[test]
     fn the_update_equals_the_dense_joseph_form() {
         let p = spd();
-        // h reads columns 0 and 2 only.
+        // h reads columns 0 and 2 only; N = 4 takes the dense products.
         let h = nalgebra::Matrix2x4::new(0.6, 0.0, -0.8, 0.0, 0.1, 0.0, 0.3, 0.0);
         let r = Vector2::new(0.04, 0.01);
         let g = innovation_covariance(&p, &h, &r);
@@ -373,6 +413,34 @@ mod tests {
         let dense = ikh * p * ikh.transpose() + k * Matrix2::from_diagonal(&r) * k.transpose();
         let out = joseph(&p, &h, &r, &k, &g);
         assert!((out - dense).norm() < 1e-14, "{out} vs {dense}");
+        assert_eq!(out, out.transpose());
+    }
+
+    /// Beyond `DENSE_UP_TO` the products skip H's zero columns: the same S, gain and Joseph form
+    /// as the dense products, on a map-like state where h reads 3 of 12 columns.
+    #[test]
+    fn the_update_over_the_columns_h_reads_equals_the_dense_joseph_form() {
+        const N: usize = 12;
+        assert!(N > DENSE_UP_TO);
+        let m = SMatrix::<f64, N, N>::from_fn(|i, j| ((3 * i + j) as f64).sin());
+        let p = m * m.transpose() + SMatrix::<f64, N, N>::identity();
+        let mut h = SMatrix::<f64, 2, N>::zeros();
+        for (c, (a, b)) in [(0, (0.6, 0.1)), (5, (-0.8, 0.3)), (11, (0.2, -0.7))] {
+            h[(0, c)] = a;
+            h[(1, c)] = b;
+        }
+        let r = Vector2::new(0.04, 0.01);
+        let g = innovation_covariance(&p, &h, &r);
+        assert_eq!(g.cols.list[..g.cols.len], [0, 5, 11]);
+        let s_dense = h * p * h.transpose() + Matrix2::from_diagonal(&r);
+        assert!((g.pht - p * h.transpose()).norm() < 1e-13);
+        assert!((g.s - s_dense).norm() < 1e-13);
+        assert_eq!(g.s, g.s.transpose());
+        let k = g.pht * s_dense.try_inverse().expect("invertible");
+        let ikh = SMatrix::<f64, N, N>::identity() - k * h;
+        let dense = ikh * p * ikh.transpose() + k * Matrix2::from_diagonal(&r) * k.transpose();
+        let out = joseph(&p, &h, &r, &k, &g);
+        assert!((out - dense).norm() < 1e-12, "{out} vs {dense}");
         assert_eq!(out, out.transpose());
     }
 }
