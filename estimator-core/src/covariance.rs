@@ -421,7 +421,7 @@ mod tests {
     #[test]
     fn the_update_over_the_columns_h_reads_equals_the_dense_joseph_form() {
         const N: usize = 12;
-        assert!(N > DENSE_UP_TO);
+        const { assert!(N > DENSE_UP_TO) };
         let m = SMatrix::<f64, N, N>::from_fn(|i, j| ((3 * i + j) as f64).sin());
         let p = m * m.transpose() + SMatrix::<f64, N, N>::identity();
         let mut h = SMatrix::<f64, 2, N>::zeros();
