@@ -101,6 +101,51 @@ impl<const M: usize, const N: usize> Chart<M, N> {
         })
     }
 
+    /// The projection M that holds the considered directions at the mean `x`: the identity less
+    /// each `considered` plain component's axis, and, in each rotation's 3 x 3 block, less an
+    /// orthonormal basis of its `considered` body axes and of its `world` axes in body
+    /// coordinates (R' e). A gain M K moves nothing along them; the filters' updates and the
+    /// smoothers' gains share it.
+    pub(crate) fn holding(&self, considered: &[bool; N], world: &[bool; N], x: &SVector<f64, M>) -> SMatrix<f64, N, N> {
+        let mut m = SMatrix::<f64, N, N>::identity();
+        for (t, slot) in self.slots.iter().enumerate() {
+            if let Slot::Plain { .. } = slot
+                && considered[t]
+            {
+                m[(t, t)] = 0.0;
+            }
+        }
+        for (t, start) in self.rotations() {
+            let q = Self::quaternion(x, start);
+            let mut basis = [Vector3::<f64>::zeros(); 3];
+            let mut count = 0;
+            for axis in 0..3 {
+                let mut held = [None, None];
+                if considered[t + axis] {
+                    held[0] = Some(Vector3::ith(axis, 1.0));
+                }
+                if world[t + axis] {
+                    // The world's axis in body coordinates: q* (0, e) q.
+                    let e = Vector4::from_fn(|i, _| if i == axis + 1 { 1.0 } else { 0.0 });
+                    let v = multiply(&multiply(&conjugate(&q), &e), &q);
+                    held[1] = Some(Vector3::new(v[1], v[2], v[3]));
+                }
+                for v in held.into_iter().flatten() {
+                    let rest = basis[..count].iter().fold(v, |r, b| r - b * b.dot(&v));
+                    if rest.norm() > 1e-9 && count < 3 {
+                        basis[count] = rest.normalize();
+                        count += 1;
+                    }
+                }
+            }
+            let mut block = m.fixed_view_mut::<3, 3>(t, t);
+            for b in &basis[..count] {
+                block -= b * b.transpose();
+            }
+        }
+        m
+    }
+
     /// `x` with every quaternion scaled to unit norm.
     #[inline(always)]
     pub(crate) fn normalise<S: KernelScalar>(&self, x: &SVector<S, M>) -> SVector<S, M> {
@@ -425,6 +470,39 @@ mod tests {
                 "G P G'"
             );
             assert_eq!(reset, reset.transpose());
+        }
+    }
+
+    /// The projection that holds directions, by hand: a plain component's axis, a world axis in
+    /// body coordinates (R' e_z = e_y after a quarter turn about x), a body axis beside it, the
+    /// same axis named twice (held once, not twice), and at any attitude a symmetric projection
+    /// with the world's z in its null space.
+    #[test]
+    fn holding_projects_out_the_held_directions() {
+        const CHART: Chart<6, 5> = Chart::new(&[1], &[false; 6]);
+        let at = |q: &Vector4<f64>| SVector::<f64, 6>::from_column_slice(&[0.3, q[0], q[1], q[2], q[3], -0.2]);
+        let diagonal = |d: [f64; 5]| SMatrix::<f64, 5, 5>::from_diagonal(&SVector::from(d));
+        let (none, z, plain) = ([false; 5], [false, false, false, true, false], [true, false, false, false, false]);
+        let level = at(&Vector4::new(1.0, 0.0, 0.0, 0.0));
+        let quarter = at(&crate::rotation::exp(&Vector3::new(core::f64::consts::FRAC_PI_2, 0.0, 0.0)));
+        let close =
+            |a: SMatrix<f64, 5, 5>, b: SMatrix<f64, 5, 5>| assert!((a - b).abs().max() < 1e-12, "{a} against {b}");
+        close(CHART.holding(&plain, &none, &level), diagonal([0.0, 1.0, 1.0, 1.0, 1.0]));
+        close(CHART.holding(&none, &z, &level), diagonal([1.0, 1.0, 1.0, 0.0, 1.0]));
+        close(CHART.holding(&none, &z, &quarter), diagonal([1.0, 1.0, 0.0, 1.0, 1.0]));
+        close(CHART.holding(&z, &z, &quarter), diagonal([1.0, 1.0, 0.0, 0.0, 1.0]));
+        close(CHART.holding(&z, &z, &level), diagonal([1.0, 1.0, 1.0, 0.0, 1.0]));
+        close(CHART.holding(&none, &none, &quarter), SMatrix::identity());
+        let mut seed = 11;
+        for run in 0..20 {
+            let q = unit(&mut seed);
+            let x = at(&q);
+            let m = CHART.holding(&plain, &z, &x);
+            close(m, m.transpose());
+            close(m * m, m);
+            let v = multiply(&multiply(&conjugate(&q), &Vector4::new(0.0, 0.0, 0.0, 1.0)), &q);
+            let world_z = SVector::<f64, 5>::from_column_slice(&[0.0, v[1], v[2], v[3], 0.0]);
+            assert!((m * world_z).norm() < 1e-12 && (m.trace() - 3.0).abs() < 1e-12, "run {run}: {m}");
         }
     }
 }

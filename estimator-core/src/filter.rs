@@ -235,6 +235,12 @@ pub trait KalmanFilter<const NX: usize, const NU: usize, const NP: usize, const 
     /// filter is surer than it should be and the gate rejects every measurement.
     fn inflate_covariance(&mut self, factor: &Self::Tangent) -> Result<(), EstimatorError>;
 
+    /// The directions no update moves, as masks over the tangent: the considered components
+    /// ([`Ekf::with_considered`](crate::Ekf::with_considered)) and the rotations' held world axes
+    /// ([`Ekf::with_considered_world`](crate::Ekf::with_considered_world)). The recorder keeps
+    /// them, so that the smoothers hold the same directions.
+    fn held(&self) -> ([bool; N], [bool; N]);
+
     /// How many times rounding left P indefinite after a step and the filter repaired it;
     /// nonzero means the model has directions with no noise at all.
     fn covariance_repairs(&self) -> u64;

@@ -8,6 +8,7 @@ use estimator_core::consistency::{ConsistencyReport, chi2_interval};
 use estimator_core::nalgebra::{SMatrix, Vector3, Vector4};
 use estimator_core::offline::observability::overconfidence;
 use estimator_core::offline::record::Recorder;
+use estimator_core::offline::smoother::{Iterations, smooth, smooth_iterated};
 use estimator_core::rotation::{conjugate, exp, multiply};
 use estimator_core::sim::rng;
 use estimator_core::{EstimatorError, InputNoise, ProcessNoise};
@@ -101,29 +102,17 @@ struct Run {
 }
 
 fn simulate(seed: u64, heading: bool, seconds: f64, swing: f64) -> Run {
-    simulate_recorded(seed, heading, seconds, swing, false, &[]).0
+    simulate_recorded(seed, heading, seconds, swing, false, &[], &[]).0
 }
 
 /// A run's recording and its truth at every recorded point.
 type Recorded = (Recorder<GyroBiasEkf, 4, 3, 4, 7, 6>, Vec<SMatrix<f64, 7, 1>>);
 
 /// [`simulate`], the filter run through a [`Recorder`] too when `record` is set (the recording
-/// holds every step, so only the runs that need it keep one), and the components `considered`
-/// held ([`estimator_core::Ekf::with_considered`]).
+/// holds every step, so only the runs that need it keep one), the components `considered` held
+/// ([`estimator_core::Ekf::with_considered`]) and the turns about the world axes `world` too
+/// ([`estimator_core::Ekf::with_considered_world`]).
 fn simulate_recorded(
-    seed: u64,
-    heading: bool,
-    seconds: f64,
-    swing: f64,
-    record: bool,
-    considered: &[&'static str],
-) -> (Run, Option<Recorded>) {
-    simulate_holding(seed, heading, seconds, swing, record, considered, &[])
-}
-
-/// [`simulate_recorded`], holding the turns about the world axes `world`
-/// ([`estimator_core::Ekf::with_considered_world`]) too.
-fn simulate_holding(
     seed: u64,
     heading: bool,
     seconds: f64,
@@ -283,7 +272,8 @@ fn the_z_bias_is_observable_only_with_a_heading_reference_when_level() {
 fn considering_the_z_bias_of_a_level_platform_keeps_it_consistent() {
     let rms = |runs: &[Run], f: &dyn Fn(&Run) -> f64| (runs.iter().map(|r| f(r).powi(2)).sum::<f64>() / 20.0).sqrt();
     let plain: Vec<Run> = (0..20).map(|seed| simulate(seed, false, 60.0, 0.0)).collect();
-    let held: Vec<Run> = (0..20).map(|seed| simulate_recorded(seed, false, 60.0, 0.0, false, &["b_z"]).0).collect();
+    let held: Vec<Run> =
+        (0..20).map(|seed| simulate_recorded(seed, false, 60.0, 0.0, false, &["b_z"], &[]).0).collect();
     let z = |r: &Run| r.final_error.b_z / r.final_std.b_z;
     let (plain_z, held_z) = (rms(&plain, &z), rms(&held, &z));
     let x = |r: &Run| r.final_error.b_x / r.final_std.b_x;
@@ -318,7 +308,8 @@ fn considering_the_z_bias_of_a_level_platform_keeps_it_consistent() {
 fn holding_the_world_yaw_keeps_a_swinging_platform_consistent_about_the_vertical() {
     let rms = |runs: &[Run], f: &dyn Fn(&Run) -> f64| (runs.iter().map(|r| f(r).powi(2)).sum::<f64>() / 20.0).sqrt();
     let plain: Vec<Run> = (0..20).map(|seed| simulate(seed, false, 60.0, 1.0)).collect();
-    let held: Vec<Run> = (0..20).map(|seed| simulate_holding(seed, false, 60.0, 1.0, false, &[], &["q_z"]).0).collect();
+    let held: Vec<Run> =
+        (0..20).map(|seed| simulate_recorded(seed, false, 60.0, 1.0, false, &[], &["q_z"]).0).collect();
     let yaw = |r: &Run| r.world_yaw.0 / r.world_yaw.1;
     let (plain_yaw, held_yaw) = (rms(&plain, &yaw), rms(&held, &yaw));
     eprintln!("swinging, no heading, 20 runs: world yaw errors {plain_yaw:.2} sigma RMS, {held_yaw:.2} held");
@@ -352,6 +343,9 @@ fn a_held_world_axis_is_never_turned_about() {
     let z = Gravity { f_x: 1.0, f_y: -2.0, f_z: 9.0 };
     let turn = |world: &[&'static str], body: &[&'static str]| {
         let mut ekf = start.clone().with_considered_world(world).and_then(|f| f.with_considered(body)).expect("names");
+        // The masks name the held slots, q_z being the third of (q_x, q_y, q_z, b_x, b_y, b_z).
+        let slot = |names: &[&'static str]| core::array::from_fn::<bool, 6, _>(|i| i == 2 && !names.is_empty());
+        assert_eq!((ekf.considered_world(), ekf.considered()), (slot(world), slot(body)));
         let before = Vector4::from_fn(|i, _| ekf.mean()[i]);
         ekf.update(&z, &GravityData {}).expect("update");
         let after = Vector4::from_fn(|i, _| ekf.mean()[i]);
@@ -368,6 +362,78 @@ fn a_held_world_axis_is_never_turned_about() {
     assert_eq!(err, EstimatorError::UnknownComponent { filter: "GyroBiasEkf", name: "b_z" });
 }
 
+/// The smoothers hold what the filter held. Level, no heading, the z bias considered: at every
+/// point both smoothers' z bias and its sigma are the filter's, to rounding. Over 20 runs the
+/// smoothed z bias at the start stays consistent, where the same recording smoothed as if nothing
+/// were held moves it (figures printed). Swinging with the world's z held, the smoothed world yaw
+/// at the start is consistent too.
+#[test]
+fn the_smoothers_hold_what_the_filter_held() {
+    type Points = [estimator_core::offline::smoother::Smoothed<7, 6>];
+    // Normalised errors at every 100th point: the z bias, and the turn about the world's vertical.
+    let z_bias = |run: &Points, truth: &[SMatrix<f64, 7, 1>]| -> Vec<f64> {
+        run.iter().zip(truth).step_by(100).map(|(s, x)| (s.mean[6] - x[6]) / s.sigma[5]).collect()
+    };
+    let world_yaw = |run: &Points, truth: &[SMatrix<f64, 7, 1>], chart: &estimator_core::Chart<7, 6>| -> Vec<f64> {
+        let turn = |s: &estimator_core::offline::smoother::Smoothed<7, 6>, x: &SMatrix<f64, 7, 1>| {
+            let m = s.mean;
+            let vertical = rotate(&conjugate(&Vector4::new(m[0], m[1], m[2], m[3])), &Vector3::z());
+            let error = chart.boxminus(x, &m).fixed_rows::<3>(0).into_owned();
+            vertical.dot(&error) / (vertical.transpose() * s.covariance.fixed_view::<3, 3>(0, 0) * vertical)[0].sqrt()
+        };
+        run.iter().zip(truth).step_by(100).map(|(s, x)| turn(s, x)).collect()
+    };
+    let rms = |v: &[f64]| (v.iter().map(|a| a * a).sum::<f64>() / v.len() as f64).sqrt();
+    let (mut held, mut unheld) = (Vec::new(), Vec::new());
+    for seed in 0..20 {
+        let (_, recorded) = simulate_recorded(seed, false, 60.0, 0.0, true, &["b_z"], &[]);
+        let (recorder, truth) = recorded.expect("recorded");
+        let recording = recorder.recording();
+        let smoothed = smooth(recording).expect("smoothed");
+        for (s, f) in smoothed.iter().zip(&recording.points) {
+            let (sv, fv) = (s.covariance[(5, 5)], f.covariance[(5, 5)]);
+            assert!((s.mean[6] - f.mean[6]).abs() < 1e-12, "t = {}: b_z moved", s.time);
+            assert!((sv - fv).abs() < 1e-9 * fv, "t = {}: var {sv:e} against {fv:e}", s.time);
+        }
+        let mut as_if_unheld = recording.clone();
+        as_if_unheld.considered = [false; 6];
+        held.extend(z_bias(&smoothed, &truth));
+        unheld.extend(z_bias(&smooth(&as_if_unheld).expect("smoothed"), &truth));
+    }
+    let (held, unheld) = (rms(&held), rms(&unheld));
+    eprintln!(
+        "level, b_z held, 20 runs: smoothed z-bias errors {held:.2} sigma RMS, {unheld:.2} smoothed as if not held"
+    );
+    assert!(held < 1.3, "held: {held:.2} sigma RMS");
+    let (mut held, mut unheld) = (Vec::new(), Vec::new());
+    for seed in 0..20 {
+        let (_, recorded) = simulate_recorded(seed, false, 60.0, 1.0, true, &[], &["q_z"]);
+        let (recorder, truth) = recorded.expect("recorded");
+        let recording = recorder.recording();
+        let mut as_if_unheld = recording.clone();
+        as_if_unheld.considered_world = [false; 6];
+        held.extend(world_yaw(&smooth(recording).expect("smoothed"), &truth, &recording.chart));
+        unheld.extend(world_yaw(&smooth(&as_if_unheld).expect("smoothed"), &truth, &recording.chart));
+    }
+    let (held, unheld) = (rms(&held), rms(&unheld));
+    eprintln!(
+        "swinging, world z held, 20 runs: smoothed world-yaw errors {held:.2} sigma RMS, {unheld:.2} as if not held"
+    );
+    assert!(held < 1.3, "world yaw: {held:.2} sigma RMS");
+    // The iterated smoother converges only with the unseen yaw held as well (the identifiability
+    // verdict's q_z and b_z): otherwise the yaw moves from pass to pass.
+    for seed in 0..3 {
+        let (_, recorded) = simulate_recorded(seed, false, 60.0, 0.0, true, &["q_z", "b_z"], &[]);
+        let (recorder, _) = recorded.expect("recorded");
+        let iterated = smooth_iterated(&recorder, Iterations::default()).expect("converges");
+        for (s, f) in iterated.points.iter().zip(&recorder.recording().points) {
+            let (sv, fv) = (s.covariance[(5, 5)], f.covariance[(5, 5)]);
+            assert!((s.mean[6] - f.mean[6]).abs() < 1e-12, "iterated, t = {}: b_z moved", s.time);
+            assert!((sv - fv).abs() < 1e-9 * fv, "iterated, t = {}: var {sv:e} against {fv:e}", s.time);
+        }
+    }
+}
+
 /// The overconfidence check on the rotation filter, along the simulation's truth: with a heading
 /// reference every direction's sigma is within 5 % of a consistent filter's. Without one, level,
 /// the smallest ratio (printed) lies along the z-bias for seed 7 but stays near 0.8, as it does
@@ -377,7 +443,7 @@ fn a_held_world_axis_is_never_turned_about() {
 fn the_overconfidence_check_runs_on_the_rotation_filter_along_its_truth() {
     for seed in [7, 8] {
         for (heading, swing) in [(true, 0.0), (false, 0.0), (false, 1.0)] {
-            let (_, recorded) = simulate_recorded(seed, heading, 60.0, swing, true, &[]);
+            let (_, recorded) = simulate_recorded(seed, heading, 60.0, swing, true, &[], &[]);
             let (recorder, truth) = recorded.expect("recorded");
             let along_truth = recorder.relinearised(&truth).expect("relinearised");
             let check = overconfidence(recorder.recording(), &along_truth, 0.0, 60.0).expect("window");

@@ -9,9 +9,8 @@ use super::Ekf;
 use crate::chart::Slot;
 use crate::error::EstimatorError;
 use crate::model::{Filter, NamedVector};
-use crate::rotation::{conjugate, multiply};
 use crate::scalar::KernelScalar;
-use nalgebra::{SMatrix, Vector3, Vector4};
+use nalgebra::SMatrix;
 
 impl<F, const NX: usize, const NU: usize, const NP: usize, const M: usize, const N: usize, S>
     Ekf<F, NX, NU, NP, M, N, S>
@@ -73,48 +72,11 @@ where
         self.considered.iter().chain(&self.considered_world).any(|&c| c)
     }
 
-    /// The projection that holds the considered directions: the identity less each considered
-    /// plain component's axis, and, in each rotation's 3 x 3 block, less an orthonormal basis of
-    /// its considered body axes and of its held world axes in body coordinates (R' e at the
-    /// current estimate). Computed from the real parts: the batch fit does not differentiate it.
+    /// The projection that holds the considered directions at the current estimate
+    /// ([`Chart::holding`](crate::chart::Chart::holding)), from the real parts: the batch fit does not differentiate it.
     pub(super) fn holding(&self) -> SMatrix<S, N, N> {
-        let mut m = SMatrix::<f64, N, N>::identity();
-        for (t, slot) in Self::CHART.slots().iter().enumerate() {
-            if let Slot::Plain { .. } = slot
-                && self.considered[t]
-            {
-                m[(t, t)] = 0.0;
-            }
-        }
-        for (t, start) in Self::CHART.rotations() {
-            let q = Vector4::from_fn(|i, _| self.x[start + i].re());
-            let mut basis = [Vector3::<f64>::zeros(); 3];
-            let mut count = 0;
-            for axis in 0..3 {
-                let mut held = [None, None];
-                if self.considered[t + axis] {
-                    held[0] = Some(Vector3::ith(axis, 1.0));
-                }
-                if self.considered_world[t + axis] {
-                    // The world's axis in body coordinates: q* (0, e) q.
-                    let e = Vector4::from_fn(|i, _| if i == axis + 1 { 1.0 } else { 0.0 });
-                    let v = multiply(&multiply(&conjugate(&q), &e), &q);
-                    held[1] = Some(Vector3::new(v[1], v[2], v[3]));
-                }
-                for v in held.into_iter().flatten() {
-                    let rest = basis[..count].iter().fold(v, |r, b| r - b * b.dot(&v));
-                    if rest.norm() > 1e-9 && count < 3 {
-                        basis[count] = rest.normalize();
-                        count += 1;
-                    }
-                }
-            }
-            let mut block = m.fixed_view_mut::<3, 3>(t, t);
-            for b in &basis[..count] {
-                block -= b * b.transpose();
-            }
-        }
-        m.map(S::from)
+        let x = self.x.map(|a| a.re());
+        Self::CHART.holding(&self.considered, &self.considered_world, &x).map(S::from)
     }
 }
 

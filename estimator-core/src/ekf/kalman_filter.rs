@@ -135,6 +135,10 @@ where
         self.commit("inflate_covariance", self.x, p)
     }
 
+    fn held(&self) -> ([bool; N], [bool; N]) {
+        (self.considered(), self.considered_world())
+    }
+
     fn covariance_repairs(&self) -> u64 {
         self.repairs
     }

@@ -455,6 +455,8 @@ mod tests {
             points,
             transitions,
             innovations: Vec::new(),
+            considered: [false; 2],
+            considered_world: [false; 2],
         }
     }
 

@@ -71,6 +71,20 @@ pub struct Recording<const M: usize, const N: usize> {
     pub transitions: Vec<Transition<M, N>>,
     /// Every measurement's whitened innovation, fused or gated out.
     pub innovations: Vec<InnovationRecord>,
+    /// The tangent components the filter held ([`KalmanFilter::held`]): the smoothers hold them
+    /// too.
+    pub considered: [bool; N],
+    /// The rotations' world axes the filter held, by their tangent slots.
+    pub considered_world: [bool; N],
+}
+
+impl<const M: usize, const N: usize> Recording<M, N> {
+    /// The projection that holds the filter's held directions at the mean `x`, or `None` where the
+    /// filter held none.
+    pub(crate) fn holding(&self, x: &SVector<f64, M>) -> Option<SMatrix<f64, N, N>> {
+        let any = self.considered.iter().chain(&self.considered_world).any(|&h| h);
+        any.then(|| self.chart.holding(&self.considered, &self.considered_world, x))
+    }
 }
 
 /// One output of a fused measurement linearised at a point of the iterated smoother's trajectory:
@@ -204,6 +218,7 @@ where
             information: SMatrix::zeros(),
             updates: 0,
         };
+        let (considered, considered_world) = ekf.held();
         let recording = Recording {
             names: <K::Tangent as NamedVector<N>>::NAMES,
             chart: K::CHART,
@@ -211,6 +226,8 @@ where
             points: vec![first],
             transitions: Vec::new(),
             innovations: Vec::new(),
+            considered,
+            considered_world,
         };
         Self { start: ekf.clone(), ekf, recording, inputs: Vec::new(), fused: Vec::new() }
     }

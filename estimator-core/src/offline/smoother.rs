@@ -15,6 +15,11 @@
 //! Filtering and Smoothing*, the Gauss-Newton smoother): it re-linearises the whole recorded run
 //! about the last pass's smoothed trajectory and smooths again, until the trajectory stops moving.
 //! Its answer is the maximum a posteriori trajectory, with the Laplace covariance about it.
+//!
+//! A filter that held directions (consider components, held world axes: [`KalmanFilter::held`])
+//! is smoothed holding them too: the backward gain is M C, M the projection that holds them at the
+//! filtered mean, so that a held component's smoothed mean and sigma are the filter's, and the
+//! iterated smoother's forward pass holds them in its gain.
 
 use super::OfflineError;
 use super::record::{Recorder, Recording};
@@ -75,8 +80,15 @@ pub fn smooth<const M: usize, const N: usize>(
     for (k, t) in recording.transitions.iter().enumerate().rev() {
         let filtered = &points[k];
         let next = &out[out.len() - 1];
-        let (c, covariance) =
-            backward(&filtered.covariance, &t.covariance, &t.jacobian, &next.covariance, points[k + 1].time)?;
+        let holding = recording.holding(&filtered.mean);
+        let (c, covariance) = backward(
+            &filtered.covariance,
+            &t.covariance,
+            &t.jacobian,
+            &next.covariance,
+            holding.as_ref(),
+            points[k + 1].time,
+        )?;
         let step = recording.chart.boxminus(&next.mean, &t.mean);
         let mean = recording.chart.boxplus(&filtered.mean, &(c * step));
         out.push(Smoothed::new(recording, filtered.time, mean, covariance));
@@ -86,18 +98,32 @@ pub fn smooth<const M: usize, const N: usize>(
 }
 
 /// One step of the RTS recursion backwards: the gain C = P_k|k J' P_k+1|k^-1 (solved, not
-/// inverted) and the smoothed covariance P_k|k + C (P_k+1|n - P_k+1|k) C'. `time` names the
-/// predicted covariance when it has no Cholesky factor.
+/// inverted) and the smoothed covariance P_k|k + A, A = C (P_k+1|n - P_k+1|k) C'. `time` names
+/// the predicted covariance when it has no Cholesky factor.
+///
+/// Where the filter held directions (a Schmidt filter, [`KalmanFilter::held`]), `holding` is the
+/// projection M that holds them and the smoother holds them too: the gain is M C, and with
+/// Q = I - M the covariance is P_k|k + A - Q A Q. The held block keeps the filter's, the rest is
+/// the extended smoother's; it is the unheld smoother's covariance plus -Q A Q, positive
+/// semi-definite, so never surer than a smoother that may move the held directions.
 fn backward<const N: usize>(
     filtered: &SMatrix<f64, N, N>,
     predicted: &SMatrix<f64, N, N>,
     jacobian: &SMatrix<f64, N, N>,
     smoothed_next: &SMatrix<f64, N, N>,
+    holding: Option<&SMatrix<f64, N, N>>,
     time: f64,
 ) -> Result<(SMatrix<f64, N, N>, SMatrix<f64, N, N>), OfflineError> {
     let chol = predicted.cholesky().ok_or(OfflineError::SingularCovariance { time })?;
     let c = chol.solve(&(jacobian * filtered)).transpose();
-    let p = filtered + c * (smoothed_next - predicted) * c.transpose();
+    let a = c * (smoothed_next - predicted) * c.transpose();
+    let (c, p) = match holding {
+        None => (c, filtered + a),
+        Some(m) => {
+            let q = SMatrix::<f64, N, N>::identity() - m;
+            (m * c, filtered + a - q * a * q)
+        }
+    };
     Ok((c, (p + p.transpose()) * 0.5))
 }
 
@@ -229,11 +255,17 @@ where
     let mut fused = recorder.fused.iter().peekable();
     for k in 0..n {
         let here = at(k)?;
+        let holding = recording.holding(&nominal[k]);
         while let Some(m) = fused.next_if(|m| m.point == k) {
             for row in (m.linearise)(&here, &m.z, &m.data).map_err(failed(k))? {
                 let ph = p * row.h;
                 let s = row.h.dot(&ph) + row.variance;
-                let gain = ph / s;
+                // A held direction is held here as in the filter; Joseph's form is exact for
+                // any gain.
+                let gain = match &holding {
+                    Some(m) => m * (ph / s),
+                    None => ph / s,
+                };
                 d += gain * (row.residual - row.h.dot(&d));
                 // Joseph form: (I - K h') P (I - K h')' + K r K'.
                 let a = SMatrix::<f64, N, N>::identity() - gain * row.h.transpose();
@@ -256,7 +288,8 @@ where
     for (k, (dp, pp, j)) in predicted.iter().enumerate().rev() {
         let (df, pf) = &filtered[k];
         let (ds, ps) = &out[out.len() - 1];
-        let (c, covariance) = backward(pf, pp, j, ps, time(k + 1))?;
+        let holding = recording.holding(&nominal[k]);
+        let (c, covariance) = backward(pf, pp, j, ps, holding.as_ref(), time(k + 1))?;
         out.push((df + c * (ds - dp), covariance));
     }
     out.reverse();
@@ -277,5 +310,26 @@ mod tests {
         assert_eq!(next_share(1.0, 3.0, f64::INFINITY), Some(1.0), "the first pass takes the full step");
         assert_eq!(next_share(1.0 / 512.0, 2.0, 1.0), Some(1.0 / 1024.0), "ten halvings are taken");
         assert_eq!(next_share(1.0 / 1024.0, 2.0, 1.0), None, "an eleventh is not");
+    }
+
+    /// A held component (the third) is not moved and keeps the filter's variance; the covariance
+    /// is the unheld one's plus a positive semi-definite term, so positive definite itself.
+    #[test]
+    fn a_held_component_keeps_the_filtered_moments_and_the_rest_is_not_surer() {
+        let filtered = SMatrix::<f64, 3, 3>::new(2.0, 0.6, 0.5, 0.6, 1.0, 0.3, 0.5, 0.3, 0.8);
+        let jacobian = SMatrix::<f64, 3, 3>::new(1.0, 0.1, 0.2, 0.0, 1.0, 0.1, 0.0, 0.0, 1.0);
+        let predicted = jacobian * filtered * jacobian.transpose() + SMatrix::<f64, 3, 3>::identity() * 0.1;
+        let smoothed_next = predicted * 0.4;
+        let m = SMatrix::<f64, 3, 3>::from_diagonal(&SVector::from([1.0, 1.0, 0.0]));
+        let (c, free) = backward(&filtered, &predicted, &jacobian, &smoothed_next, None, 1.0).expect("definite");
+        let (held_c, held) =
+            backward(&filtered, &predicted, &jacobian, &smoothed_next, Some(&m), 1.0).expect("definite");
+        assert_eq!(held_c.row(2).abs().max(), 0.0);
+        assert_eq!(held_c.rows(0, 2), c.rows(0, 2));
+        assert!((held[(2, 2)] - filtered[(2, 2)]).abs() < 1e-15);
+        assert!((held.fixed_view::<2, 2>(0, 0) - free.fixed_view::<2, 2>(0, 0)).abs().max() < 1e-15);
+        assert!(held[(2, 2)] > free[(2, 2)] + 1e-3, "the unheld smoother is surer along it");
+        assert!((held - free).symmetric_eigenvalues().min() > -1e-15);
+        assert!(held.symmetric_eigenvalues().min() > 0.0);
     }
 }
