@@ -485,8 +485,10 @@ mod tests {
         let (none, z, plain) = ([false; 5], [false, false, false, true, false], [true, false, false, false, false]);
         let level = at(&Vector4::new(1.0, 0.0, 0.0, 0.0));
         let quarter = at(&crate::rotation::exp(&Vector3::new(core::f64::consts::FRAC_PI_2, 0.0, 0.0)));
-        let close =
-            |a: SMatrix<f64, 5, 5>, b: SMatrix<f64, 5, 5>| assert!((a - b).abs().max() < 1e-12, "{a} against {b}");
+        // Every entry compared, so that a NaN fails.
+        let close = |a: SMatrix<f64, 5, 5>, b: SMatrix<f64, 5, 5>| {
+            assert!(a.iter().zip(&b).all(|(x, y)| (x - y).abs() < 1e-12), "{a} against {b}")
+        };
         close(CHART.holding(&plain, &none, &level), diagonal([0.0, 1.0, 1.0, 1.0, 1.0]));
         close(CHART.holding(&none, &z, &level), diagonal([1.0, 1.0, 1.0, 0.0, 1.0]));
         close(CHART.holding(&none, &z, &quarter), diagonal([1.0, 1.0, 0.0, 1.0, 1.0]));

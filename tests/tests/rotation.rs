@@ -363,10 +363,10 @@ fn a_held_world_axis_is_never_turned_about() {
 }
 
 /// The smoothers hold what the filter held. Level, no heading, the z bias considered: at every
-/// point both smoothers' z bias and its sigma are the filter's, to rounding. Over 20 runs the
-/// smoothed z bias at the start stays consistent, where the same recording smoothed as if nothing
-/// were held moves it (figures printed). Swinging with the world's z held, the smoothed world yaw
-/// at the start is consistent too.
+/// point both smoothers' z bias and its sigma are the filter's, to rounding, and over 20 runs its
+/// smoothed errors stay consistent (the same recordings smoothed as if nothing were held
+/// printed beside). Swinging with the world's z held, the smoothed world yaw is consistent too.
+/// The iterated smoother's seen biases lie within a sigma of the extended smoother's.
 #[test]
 fn the_smoothers_hold_what_the_filter_held() {
     type Points = [estimator_core::offline::smoother::Smoothed<7, 6>];
@@ -426,11 +426,20 @@ fn the_smoothers_hold_what_the_filter_held() {
         let (_, recorded) = simulate_recorded(seed, false, 60.0, 0.0, true, &["q_z", "b_z"], &[]);
         let (recorder, _) = recorded.expect("recorded");
         let iterated = smooth_iterated(&recorder, Iterations::default()).expect("converges");
-        for (s, f) in iterated.points.iter().zip(&recorder.recording().points) {
+        let extended = smooth(recorder.recording()).expect("smoothed");
+        let mut apart = 0.0_f64;
+        for ((s, f), e) in iterated.points.iter().zip(&recorder.recording().points).zip(&extended) {
             let (sv, fv) = (s.covariance[(5, 5)], f.covariance[(5, 5)]);
             assert!((s.mean[6] - f.mean[6]).abs() < 1e-12, "iterated, t = {}: b_z moved", s.time);
             assert!((sv - fv).abs() < 1e-9 * fv, "iterated, t = {}: var {sv:e} against {fv:e}", s.time);
+            // The seen biases: where the model is nearly linear, the MAP trajectory lies close to
+            // the extended smoother's.
+            for i in [3, 4] {
+                apart = apart.max((s.mean[i + 1] - e.mean[i + 1]).abs() / e.sigma[i]);
+            }
         }
+        eprintln!("seed {seed}: iterated and extended smoothed x, y biases at most {apart:.3} sigma apart");
+        assert!(apart < 1.0, "seed {seed}: {apart:.3} sigma apart");
     }
 }
 
