@@ -51,6 +51,12 @@ pub enum EstimatorError {
     /// filter's tangent components.
     #[error("filter `{filter}` has no component `{name}` to consider")]
     UnknownComponent { filter: &'static str, name: &'static str },
+    /// A name given to [`Ekf::with_considered_world`](crate::Ekf::with_considered_world) that is
+    /// a tangent component of the filter but not a rotation's.
+    #[error(
+        "`{name}` of filter `{filter}` is not a rotation's axis: a world axis is held by a rotation's tangent name (q_x, q_y, q_z)"
+    )]
+    NotARotationAxis { filter: &'static str, name: &'static str },
     /// The gate given to an update is invalid: a probability not strictly between 0 and 1, or a
     /// NIS threshold that is not positive.
     #[error("gate {value} is invalid: {reason}")]

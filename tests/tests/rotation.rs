@@ -358,8 +358,11 @@ fn a_held_world_axis_is_never_turned_about() {
     assert!(plain[2].abs() > 1e-3, "the plain update turns about the world's z: {plain}");
     assert!(held[2].abs() < 1e-15 && held.norm() > 1e-2, "held: {held}");
     assert!(body[2].abs() < 1e-15 && body.norm() > 1e-2, "body z held: {body}");
-    let err = start.with_considered_world(&["b_z"]).expect_err("a bias");
-    assert_eq!(err, EstimatorError::UnknownComponent { filter: "GyroBiasEkf", name: "b_z" });
+    let err = start.clone().with_considered_world(&["b_z"]).expect_err("a bias");
+    assert_eq!(err, EstimatorError::NotARotationAxis { filter: "GyroBiasEkf", name: "b_z" });
+    assert!(err.to_string().contains("`b_z` of filter `GyroBiasEkf` is not a rotation's axis"), "{err}");
+    let err = start.clone().with_considered_world(&["q_w"]).expect_err("no tangent component");
+    assert_eq!(err, EstimatorError::UnknownComponent { filter: "GyroBiasEkf", name: "q_w" });
 }
 
 /// The smoothers hold what the filter held. Level, no heading, the z bias considered: at every

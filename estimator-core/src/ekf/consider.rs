@@ -24,10 +24,14 @@ where
     /// (Schmidt's), so P stays the covariance of the filter's actual error. The predict still
     /// propagates them, with their noise. A rotation's tangent names (`q_x`, `q_y`, `q_z`) are
     /// turns about the body's axes; [`with_considered_world`](Self::with_considered_world) holds
-    /// turns about the world's. Returns [`EstimatorError::UnknownComponent`] for a name that is not
-    /// a tangent component of the filter.
+    /// turns about the world's. The names are the filter's tangent components, the fields of its
+    /// `Tangent` (as [`std`](crate::KalmanFilter::std) gives them): the states, the estimated
+    /// parameters, a rotation's three axes. A name read at run time can be matched against
+    /// [`NamedVector::NAMES`] of the tangent, which are `'static`.
+    /// Returns [`EstimatorError::UnknownComponent`] for a name that is not a tangent component of
+    /// the filter.
     pub fn with_considered(mut self, names: &[&'static str]) -> Result<Self, EstimatorError> {
-        self.considered = Self::named(names, |_| true)?;
+        self.considered = Self::named(names, false)?;
         Ok(self)
     }
 
@@ -36,10 +40,10 @@ where
     /// held before: no update turns the rotation about them, wherever the estimate points the
     /// body. This is the direction gravity can never see, whatever the tilt (a body axis is it only
     /// while the platform is level). Returns [`EstimatorError::UnknownComponent`] for a name that
-    /// is not a rotation's tangent component.
+    /// is not a tangent component, [`EstimatorError::NotARotationAxis`] for one that is not a
+    /// rotation's.
     pub fn with_considered_world(mut self, names: &[&'static str]) -> Result<Self, EstimatorError> {
-        let rotation = |t: usize| matches!(Self::CHART.slots()[t], Slot::Rotation { .. });
-        self.considered_world = Self::named(names, rotation)?;
+        self.considered_world = Self::named(names, true)?;
         Ok(self)
     }
 
@@ -55,13 +59,17 @@ where
         self.considered_world
     }
 
-    /// The mask of `names` over the tangent, each of which `allowed` must accept.
-    fn named(names: &[&'static str], allowed: impl Fn(usize) -> bool) -> Result<[bool; N], EstimatorError> {
+    /// The mask of `names` over the tangent; with `rotations`, each must be a rotation's axis.
+    fn named(names: &[&'static str], rotations: bool) -> Result<[bool; N], EstimatorError> {
         let all = <F::Tangent as NamedVector<N>>::NAMES;
         let mut mask = [false; N];
         for &name in names {
-            let t = all.iter().position(|&n| n == name).filter(|&t| allowed(t));
-            mask[t.ok_or(EstimatorError::UnknownComponent { filter: F::NAME, name })?] = true;
+            let filter = F::NAME;
+            let t = all.iter().position(|&n| n == name).ok_or(EstimatorError::UnknownComponent { filter, name })?;
+            if rotations && !matches!(Self::CHART.slots()[t], Slot::Rotation { .. }) {
+                return Err(EstimatorError::NotARotationAxis { filter, name });
+            }
+            mask[t] = true;
         }
         Ok(mask)
     }
