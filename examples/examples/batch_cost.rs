@@ -8,9 +8,8 @@
 //! `cargo run --release -p examples --example batch_cost [-- --repeats 5]`
 
 use clap::Parser;
-use estimator_core::noise::density_from_sample_std;
+use estimator_core::KalmanFilter;
 use estimator_core::offline::batch::{Batch, Event};
-use estimator_core::{InputNoise, KalmanFilter, ProcessNoise};
 use examples::lecture::{Scenario, Tuning};
 use models::unicycle::*;
 use std::time::Instant;
@@ -33,32 +32,8 @@ fn median(mut v: Vec<f64>) -> f64 {
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args = Args::parse();
     let data = Scenario { driving: 480.0, ..Scenario::lecture(args.seed) }.simulate();
-    let s = &data.scenario;
-    let mut log = Vec::with_capacity(data.sim.steps() + data.measurements.len());
-    let mut next = 0;
-    for k in 0..=data.sim.steps() {
-        while next < data.measurements.len() && data.measurements[next].step == k {
-            let m = &data.measurements[next];
-            log.push(Event::Update { z: m.z, data: m.data });
-            next += 1;
-        }
-        if k < data.sim.steps() {
-            log.push(Event::Predict { input: data.sim.inputs[k], dt: data.sim.dt });
-        }
-    }
-    let tuning = Tuning::lecture();
-    let (x0, (sx, sy, sphi)) = (data.sim.truth[0], tuning.pose_std);
-    let filter = PoseEkf::new(PoseEkfInit {
-        mean: PoseEkfAugmented { x: x0.x, y: x0.y, phi: x0.phi },
-        std: PoseEkfAugmented { x: sx, y: sy, phi: sphi },
-        process_noise: ProcessNoise::default(),
-        input_noise: InputNoise::Density(UnicycleInput {
-            v: density_from_sample_std(s.input_std.v, s.dt),
-            omega: density_from_sample_std(s.input_std.omega, s.dt),
-        }),
-        params: UnicycleParams { b: 0.0, d: 0.3 },
-        measurement_noise: UnicycleNoise { range_bearing: s.lidar_std },
-    })?;
+    let log = data.batch_log();
+    let filter = data.batch_filter(&Tuning::lecture(), UnicycleParams { b: 0.0, d: 0.3 })?;
     let batch = Batch::new(&filter, &log, &["b", "d"]);
     let theta = batch.start()?;
     let predicts = log.iter().filter(|e| matches!(e, Event::Predict { .. })).count();
@@ -109,5 +84,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "b = {:.5} +- {:.5}, Lx = {:.4} +- {:.4}",
         fit.estimates[0].value, fit.estimates[0].sigma, fit.estimates[1].value, fit.estimates[1].sigma
     );
+    // A fit that stopped early would time a different amount of work: say so.
+    if !fit.convergence.converged {
+        println!(
+            "WARNING: the fit did not converge (gradient norm {:.3e}), so its time per iteration is not a converged fit's",
+            fit.convergence.gradient_norm
+        );
+    }
     Ok(())
 }

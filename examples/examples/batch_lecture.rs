@@ -7,9 +7,7 @@
 
 use clap::Parser;
 use estimator_core::montecarlo::monte_carlo;
-use estimator_core::noise::density_from_sample_std;
-use estimator_core::offline::batch::{Batch, Event};
-use estimator_core::{InputNoise, ProcessNoise};
+use estimator_core::offline::batch::Batch;
 use examples::lecture::{Case, Scenario, Tuning, run_case};
 use models::unicycle::*;
 
@@ -37,34 +35,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let started = std::time::Instant::now();
     let outcomes = monte_carlo(args.runs, args.seed, "batch b, Lx", true, |seed| {
         let data = Scenario::lecture(seed).simulate();
-        let s = &data.scenario;
-        let mut log = Vec::with_capacity(data.sim.steps() + data.measurements.len());
-        let mut next = 0;
-        for k in 0..=data.sim.steps() {
-            while next < data.measurements.len() && data.measurements[next].step == k {
-                let m = &data.measurements[next];
-                log.push(Event::Update { z: m.z, data: m.data });
-                next += 1;
-            }
-            if k < data.sim.steps() {
-                log.push(Event::Predict { input: data.sim.inputs[k], dt: data.sim.dt });
-            }
-        }
+        let log = data.batch_log();
         // The online filter first; the batch starts from its estimate, as one would.
         let run = run_case(Case::BiasOffset, &data, &tuning).map_err(|e| format!("seed {seed}: {e}"))?;
-        let (x0, (sx, sy, sphi)) = (data.sim.truth[0], tuning.pose_std);
-        let filter = PoseEkf::new(PoseEkfInit {
-            mean: PoseEkfAugmented { x: x0.x, y: x0.y, phi: x0.phi },
-            std: PoseEkfAugmented { x: sx, y: sy, phi: sphi },
-            process_noise: ProcessNoise::default(),
-            input_noise: InputNoise::Density(UnicycleInput {
-                v: density_from_sample_std(s.input_std.v, s.dt),
-                omega: density_from_sample_std(s.input_std.omega, s.dt),
-            }),
-            params: UnicycleParams { b: run.params[0].estimate, d: run.params[1].estimate },
-            measurement_noise: UnicycleNoise { range_bearing: s.lidar_std },
-        })
-        .map_err(|e| format!("seed {seed}: {e}"))?;
+        let params = UnicycleParams { b: run.params[0].estimate, d: run.params[1].estimate };
+        let filter = data.batch_filter(&tuning, params).map_err(|e| format!("seed {seed}: {e}"))?;
         let batch = Batch::new(&filter, &log, &["b", "d"]);
         // The sightings the batch's filter gates out at that start stay out of the fit.
         let gate = estimator_core::consistency::chi2_quantile(2.0, tuning.gate);

@@ -4,6 +4,8 @@
 
 use estimator_core::KalmanFilter;
 use estimator_core::consistency::is_observable;
+use estimator_core::noise::density_from_sample_std;
+use estimator_core::offline::batch::Event;
 use estimator_core::offline::record::{Recorder, Recording};
 use estimator_core::sim::{self, Measurement, Sensor, Simulation};
 use estimator_core::{Ekf, EstimatorError, Filter, Gate, Innovation, NamedVector, wrap_angle};
@@ -176,6 +178,43 @@ pub struct Data {
     pub sim: Simulation<UnicycleState, UnicycleInput, UnicycleParams>,
     /// The lidar's range-bearing measurements.
     pub measurements: Vec<Measurement<RangeBearing, RangeBearingData>>,
+}
+
+impl Data {
+    /// The run as a batch fit's log: at each step its sightings, then the predict to the next.
+    pub fn batch_log(&self) -> Vec<Event<UnicycleInput, RangeBearing, RangeBearingData>> {
+        let steps = self.sim.steps();
+        let mut log = Vec::with_capacity(steps + self.measurements.len());
+        let mut next = 0;
+        for k in 0..=steps {
+            while next < self.measurements.len() && self.measurements[next].step == k {
+                let m = &self.measurements[next];
+                log.push(Event::Update { z: m.z, data: m.data });
+                next += 1;
+            }
+            if k < steps {
+                log.push(Event::Predict { input: self.sim.inputs[k], dt: self.sim.dt });
+            }
+        }
+        log
+    }
+
+    /// The pose filter a batch fit of `params` runs: the truth's first pose with the tuning's
+    /// sigmas, the scenario's input sigmas as densities, `params` held known.
+    pub fn batch_filter(&self, tuning: &Tuning, params: UnicycleParams) -> Result<PoseEkf, EstimatorError> {
+        let (s, x0, (sx, sy, sphi)) = (&self.scenario, self.sim.truth[0], tuning.pose_std);
+        PoseEkf::new(PoseEkfInit {
+            mean: PoseEkfAugmented { x: x0.x, y: x0.y, phi: x0.phi },
+            std: PoseEkfAugmented { x: sx, y: sy, phi: sphi },
+            process_noise: ProcessNoise::default(),
+            input_noise: InputNoise::Density(UnicycleInput {
+                v: density_from_sample_std(s.input_std.v, s.dt),
+                omega: density_from_sample_std(s.input_std.omega, s.dt),
+            }),
+            params,
+            measurement_noise: UnicycleNoise { range_bearing: s.lidar_std },
+        })
+    }
 }
 
 /// A bias drift that tracks the drifting scenario: 0.175 deg/s per s, so q44 = (T * 0.175 deg/s/s)^2.
