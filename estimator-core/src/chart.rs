@@ -101,6 +101,13 @@ impl<const M: usize, const N: usize> Chart<M, N> {
         })
     }
 
+    /// Whether the masks hold anything: where they do not, [`holding`](Self::holding) is the
+    /// identity and the filters and smoothers skip it.
+    #[inline(always)]
+    pub(crate) fn holds_any(considered: &[bool; N], world: &[bool; N]) -> bool {
+        considered.iter().chain(world).any(|&h| h)
+    }
+
     /// The projection M that holds the considered directions at the mean `x`: the identity less
     /// each `considered` plain component's axis, and, in each rotation's 3 x 3 block, less an
     /// orthonormal basis of its `considered` body axes and of its `world` axes in body

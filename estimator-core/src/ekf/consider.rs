@@ -77,7 +77,7 @@ where
     /// Whether anything is considered.
     #[inline(always)]
     pub(super) fn considering(&self) -> bool {
-        self.considered.iter().chain(&self.considered_world).any(|&c| c)
+        crate::chart::Chart::<M, N>::holds_any(&self.considered, &self.considered_world)
     }
 
     /// The projection that holds the considered directions at the current estimate

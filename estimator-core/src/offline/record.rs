@@ -82,7 +82,7 @@ impl<const M: usize, const N: usize> Recording<M, N> {
     /// The projection that holds the filter's held directions at the mean `x`, or `None` where the
     /// filter held none.
     pub(crate) fn holding(&self, x: &SVector<f64, M>) -> Option<SMatrix<f64, N, N>> {
-        let any = self.considered.iter().chain(&self.considered_world).any(|&h| h);
+        let any = Chart::<M, N>::holds_any(&self.considered, &self.considered_world);
         any.then(|| self.chart.holding(&self.considered, &self.considered_world, x))
     }
 }

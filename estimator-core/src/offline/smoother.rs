@@ -19,7 +19,9 @@
 //! A filter that held directions (consider components, held world axes: [`KalmanFilter::held`])
 //! is smoothed holding them too: the backward gain is M C, M the projection that holds them at the
 //! filtered mean, so that a held component's smoothed mean and sigma are the filter's, and the
-//! iterated smoother's forward pass holds them in its gain.
+//! iterated smoother's forward pass holds them in its gain. Its answer is then the fixed point of
+//! the held passes, not the maximum a posteriori trajectory: the held directions keep what the
+//! filter gave them.
 
 use super::OfflineError;
 use super::record::{Recorder, Recording};
@@ -252,17 +254,20 @@ where
     let mut p = *recorder.start.covariance();
     let mut filtered = Vec::with_capacity(n);
     let mut predicted = Vec::with_capacity(n - 1);
+    let mut holdings = Vec::with_capacity(n);
     let mut fused = recorder.fused.iter().peekable();
     for k in 0..n {
         let here = at(k)?;
-        let holding = recording.holding(&nominal[k]);
+        // The projection at nominal_k, for this point's updates and its backward gain.
+        holdings.push(recording.holding(&nominal[k]));
+        let holding = &holdings[k];
         while let Some(m) = fused.next_if(|m| m.point == k) {
             for row in (m.linearise)(&here, &m.z, &m.data).map_err(failed(k))? {
                 let ph = p * row.h;
                 let s = row.h.dot(&ph) + row.variance;
                 // A held direction is held here as in the filter; Joseph's form is exact for
                 // any gain.
-                let gain = match &holding {
+                let gain = match holding {
                     Some(m) => m * (ph / s),
                     None => ph / s,
                 };
@@ -288,8 +293,7 @@ where
     for (k, (dp, pp, j)) in predicted.iter().enumerate().rev() {
         let (df, pf) = &filtered[k];
         let (ds, ps) = &out[out.len() - 1];
-        let holding = recording.holding(&nominal[k]);
-        let (c, covariance) = backward(pf, pp, j, ps, holding.as_ref(), time(k + 1))?;
+        let (c, covariance) = backward(pf, pp, j, ps, holdings[k].as_ref(), time(k + 1))?;
         out.push((df + c * (ds - dp), covariance));
     }
     out.reverse();
