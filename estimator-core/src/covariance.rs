@@ -44,6 +44,22 @@ impl<const C: usize> NonzeroColumns<C> {
     }
 }
 
+/// Column i of y plus a times column k of x, one product and one sum an entry: nalgebra's
+/// `axpy` computes a x 1 + 1 y, which costs three products where the scalar is dual numbers (the
+/// batch fit's), and gives the same value in `f64`.
+#[inline(always)]
+fn add_scaled<S: KernelScalar, const R: usize, const C: usize, const D: usize>(
+    y: &mut SMatrix<S, R, C>,
+    i: usize,
+    a: S,
+    x: &SMatrix<S, R, D>,
+    k: usize,
+) {
+    for r in 0..R {
+        y[(r, i)] += a * x[(r, k)];
+    }
+}
+
 /// J P J' where the rows of J not marked `moving` are the identity's.
 pub(crate) fn propagate<S: KernelScalar, const N: usize>(
     p: &SMatrix<S, N, N>,
@@ -56,7 +72,7 @@ pub(crate) fn propagate<S: KernelScalar, const N: usize>(
         for k in 0..N {
             let jik = j[(i, k)];
             if !jik.is_zero() {
-                t.column_mut(i).axpy(jik, &p.column(k), S::one());
+                add_scaled(&mut t, i, jik, p, k);
             }
         }
     }
@@ -162,7 +178,7 @@ pub(crate) fn innovation_covariance<S: KernelScalar, const N: usize, const NZ: u
     let mut pht = SMatrix::<S, N, NZ>::zeros();
     for z in 0..NZ {
         for c in cols.iter() {
-            pht.column_mut(z).axpy(h[(z, c)], &p.column(c), S::one());
+            add_scaled(&mut pht, z, h[(z, c)], p, c);
         }
     }
     let mut s = SMatrix::<S, NZ, NZ>::zeros();
@@ -191,7 +207,7 @@ pub(crate) fn joseph<S: KernelScalar, const N: usize, const NZ: usize>(
         let a = p - k * gain.pht.transpose();
         let mut w = a * h.transpose();
         for z in 0..NZ {
-            w.column_mut(z).axpy(-r[z], &k.column(z), S::one());
+            add_scaled(&mut w, z, -r[z], k, z);
         }
         let mut out = a - w * k.transpose();
         for col in 0..N {
@@ -205,15 +221,15 @@ pub(crate) fn joseph<S: KernelScalar, const N: usize, const NZ: usize>(
     let mut a = *p;
     for z in 0..NZ {
         for c in 0..N {
-            a.column_mut(c).axpy(-pht[(c, z)], &k.column(z), S::one());
+            add_scaled(&mut a, c, -pht[(c, z)], k, z);
         }
     }
     let mut w = SMatrix::<S, N, NZ>::zeros();
     for z in 0..NZ {
         for c in gain.cols.iter() {
-            w.column_mut(z).axpy(h[(z, c)], &a.column(c), S::one());
+            add_scaled(&mut w, z, h[(z, c)], &a, c);
         }
-        w.column_mut(z).axpy(-r[z], &k.column(z), S::one());
+        add_scaled(&mut w, z, -r[z], k, z);
     }
     let mut out = SMatrix::<S, N, N>::zeros();
     for col in 0..N {

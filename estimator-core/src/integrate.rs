@@ -40,14 +40,15 @@ pub fn rk4<D: ModelScalar, const NX: usize>(
 /// x + dt g, with J = I + dt G_x, Ju = dt G_u, Jp = dt G_p. `input` and `params` say which
 /// blocks `g` filled, as for [`rk4_linearised`]; scaling the others' zeros costs as little as
 /// skipping them.
-pub fn euler_linearised<const NX: usize, const NU: usize, const NP: usize>(
-    x: &SVector<f64, NX>,
+pub fn euler_linearised<S: crate::KernelScalar, const NX: usize, const NU: usize, const NP: usize>(
+    x: &SVector<S, NX>,
     dt: f64,
     _input: bool,
     _params: &[bool; NP],
-    g: impl Fn(&SVector<f64, NX>) -> ProcessLinearisation<NX, NU, NP>,
-) -> ProcessLinearisation<NX, NU, NP> {
+    g: impl Fn(&SVector<S, NX>) -> ProcessLinearisation<NX, NU, NP, S>,
+) -> ProcessLinearisation<NX, NU, NP, S> {
     let l = g(x);
+    let dt = S::from(dt);
     ProcessLinearisation {
         value: x + l.value * dt,
         state: SMatrix::identity() + l.state * dt,
@@ -61,18 +62,18 @@ pub fn euler_linearised<const NX: usize, const NU: usize, const NP: usize>(
 /// blocks asked for are composed: Ju if `input`, and the columns of Jp marked in `params` (the
 /// parameters the filter estimates); the others stay zero. The value is computed in the same
 /// order as [`rk4`], so it equals the generic step's bit for bit.
-pub fn rk4_linearised<const NX: usize, const NU: usize, const NP: usize>(
-    x: &SVector<f64, NX>,
+pub fn rk4_linearised<S: crate::KernelScalar, const NX: usize, const NU: usize, const NP: usize>(
+    x: &SVector<S, NX>,
     dt: f64,
     input: bool,
     params: &[bool; NP],
-    g: impl Fn(&SVector<f64, NX>) -> ProcessLinearisation<NX, NU, NP>,
-) -> ProcessLinearisation<NX, NU, NP> {
-    let (h, half) = (dt, 0.5 * dt);
-    let eye = SMatrix::<f64, NX, NX>::identity();
+    g: impl Fn(&SVector<S, NX>) -> ProcessLinearisation<NX, NU, NP, S>,
+) -> ProcessLinearisation<NX, NU, NP, S> {
+    let (h, half) = (S::from(dt), S::from(0.5 * dt));
+    let eye = SMatrix::<S, NX, NX>::identity();
     let wanted = || (0..NP).filter(|&j| params[j]);
     // A stage from the previous one's slope k and its derivatives, stepped by `by`.
-    let stage = |prev: &ProcessLinearisation<NX, NU, NP>, by: f64| {
+    let stage = |prev: &ProcessLinearisation<NX, NU, NP, S>, by: S| {
         let mut l = g(&(x + prev.value * by));
         let gx = l.state;
         l.state = gx * (eye + prev.state * by);
@@ -89,19 +90,19 @@ pub fn rk4_linearised<const NX: usize, const NU: usize, const NP: usize>(
     let k2 = stage(&k1, half);
     let k3 = stage(&k2, half);
     let k4 = stage(&k3, h);
-    let w = h * (1.0 / 6.0);
+    let (two, w) = (S::from(2.0), h * S::from(1.0 / 6.0));
     let mut out = ProcessLinearisation {
-        value: x + (k1.value + (k2.value + k3.value) * 2.0 + k4.value) * w,
-        state: eye + (k1.state + (k2.state + k3.state) * 2.0 + k4.state) * w,
+        value: x + (k1.value + (k2.value + k3.value) * two + k4.value) * w,
+        state: eye + (k1.state + (k2.state + k3.state) * two + k4.state) * w,
         input: SMatrix::zeros(),
         params: SMatrix::zeros(),
     };
     if input {
-        out.input = (k1.input + (k2.input + k3.input) * 2.0 + k4.input) * w;
+        out.input = (k1.input + (k2.input + k3.input) * two + k4.input) * w;
     }
     for j in wanted() {
         let column =
-            (k1.params.column(j) + (k2.params.column(j) + k3.params.column(j)) * 2.0 + k4.params.column(j)) * w;
+            (k1.params.column(j) + (k2.params.column(j) + k3.params.column(j)) * two + k4.params.column(j)) * w;
         out.params.set_column(j, &column);
     }
     out

@@ -181,7 +181,7 @@ pub(crate) fn ordinary<S: KernelScalar, const M: usize, const N: usize>(
     x: &SVector<S, M>,
     p: &SMatrix<S, N, N>,
 ) -> bool {
-    all_finite(x.iter()) & all_finite(p.iter()) && p.cholesky().is_some()
+    all_finite(x.iter()) & all_finite(p.iter()) && S::definite(p)
 }
 
 pub(crate) fn committed<S: KernelScalar, const M: usize, const N: usize>(

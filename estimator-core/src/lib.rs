@@ -68,9 +68,27 @@ pub mod prelude {
     pub use crate::{Ekf, EstimatorError, Gate, Init, InputNoise, KalmanFilter, NamedVector, ProcessNoise};
 }
 
+/// Generated code that only exists with `std` (the Jacobians in dual numbers a batch fit takes):
+/// the macro cannot see the features of `estimator-core`, so the runtime decides.
+#[cfg(feature = "std")]
+#[doc(hidden)]
+#[macro_export]
+macro_rules! __std_only {
+    ($($item:tt)*) => { $($item)* };
+}
+
+/// Without `std`: nothing.
+#[cfg(not(feature = "std"))]
+#[doc(hidden)]
+#[macro_export]
+macro_rules! __std_only {
+    ($($item:tt)*) => {};
+}
+
 /// What generated code names; not part of the public API.
 #[doc(hidden)]
 pub mod __private {
+    pub use crate::__std_only as std_only;
     pub use crate::EstimatorError;
     #[cfg(feature = "std")]
     pub use crate::autodiff;
@@ -82,6 +100,7 @@ pub mod __private {
         Filter, Model, ModelScalar, NamedVector, Observation, ObservationLinearisation, Observed, ProcessLinearisation,
         StepKind, Transform, atan2, check_observation_noise, tanh,
     };
+    pub use crate::scalar::KernelScalar;
     pub use nalgebra::SVector;
     #[cfg(feature = "std")]
     pub use num_dual::DualNum;

@@ -77,6 +77,23 @@ pub trait Model<const NX: usize, const NU: usize, const NP: usize> {
         params: &[bool; NP],
     ) -> ProcessLinearisation<NX, NU, NP>;
 
+    /// [`linearise_process`](Self::linearise_process) with the states and parameters in scalar
+    /// `D` (dual numbers of a batch fit's unknowns), the inputs and `dt` `f64`: the same
+    /// straight-line code, so the fit's gradient takes first derivatives of the generated
+    /// Jacobians rather than nested dual numbers through the model. `None` where the model has no
+    /// generated Jacobians (`#[jacobians(autodiff)]`), and the filter nests dual numbers.
+    #[cfg(feature = "std")]
+    fn linearise_process_in<D: crate::KernelScalar>(
+        _x: &SVector<D, NX>,
+        _u: &SVector<f64, NU>,
+        _p: &SVector<D, NP>,
+        _dt: f64,
+        _input: bool,
+        _params: &[bool; NP],
+    ) -> Option<ProcessLinearisation<NX, NU, NP, D>> {
+        None
+    }
+
     /// Checks every observation's noise table entry (finite, not negative), so that a filter is
     /// rejected when it is built rather than at every update. `model!` generates it.
     fn validate_noise(_noise: &Self::Noise) -> Result<(), crate::EstimatorError> {
@@ -173,6 +190,17 @@ pub trait Observation<const NX: usize, const NP: usize, const NZ: usize, const N
         data: &SVector<f64, ND>,
         params: &[bool; NP],
     ) -> ObservationLinearisation<NZ, NX, NP>;
+
+    /// [`linearise`](Self::linearise) in scalar `D`, as [`Model::linearise_process_in`].
+    #[cfg(feature = "std")]
+    fn linearise_in<D: crate::KernelScalar>(
+        _x: &SVector<D, NX>,
+        _p: &SVector<D, NP>,
+        _data: &SVector<f64, ND>,
+        _params: &[bool; NP],
+    ) -> Option<ObservationLinearisation<NZ, NX, NP, D>> {
+        None
+    }
 }
 
 /// One step of a process model and its Jacobians, in the model's own coordinates, in scalar `S`
@@ -189,7 +217,9 @@ pub struct ProcessLinearisation<const NX: usize, const NU: usize, const NP: usiz
     pub params: SMatrix<S, NX, NP>,
 }
 
-impl<const NX: usize, const NU: usize, const NP: usize> ProcessLinearisation<NX, NU, NP> {
+impl<const NX: usize, const NU: usize, const NP: usize, S: nalgebra::Scalar + num_traits::Zero>
+    ProcessLinearisation<NX, NU, NP, S>
+{
     /// All zeros; generated code fills in the entries that are not structurally zero.
     pub fn zeros() -> Self {
         Self { value: SVector::zeros(), state: SMatrix::zeros(), input: SMatrix::zeros(), params: SMatrix::zeros() }
@@ -207,7 +237,9 @@ pub struct ObservationLinearisation<const NZ: usize, const NX: usize, const NP: 
     pub params: SMatrix<S, NZ, NP>,
 }
 
-impl<const NZ: usize, const NX: usize, const NP: usize> ObservationLinearisation<NZ, NX, NP> {
+impl<const NZ: usize, const NX: usize, const NP: usize, S: nalgebra::Scalar + num_traits::Zero>
+    ObservationLinearisation<NZ, NX, NP, S>
+{
     /// All zeros; generated code fills in the entries that are not structurally zero.
     pub fn zeros() -> Self {
         Self { value: SVector::zeros(), state: SMatrix::zeros(), params: SMatrix::zeros() }

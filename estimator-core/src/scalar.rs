@@ -14,8 +14,9 @@ pub trait KernelScalar: ModelScalar + RealField + Copy {
     /// shifted by its real part's wrap, its derivatives kept (a wrap is a shift by 2 pi k).
     fn wrapped(self) -> Self;
 
-    /// The model's generated step and Jacobians at this scalar, where it has them (`f64`);
-    /// `None` for the others, which take dual numbers through the model's own equations.
+    /// The model's generated step and Jacobians at this scalar: `f64`'s code, or, for dual
+    /// numbers, the same code generic over the scalar ([`Model::linearise_process_in`]); `None`
+    /// where the model has none, and the filter takes dual numbers through its own equations.
     fn generated_process<Mo, const NX: usize, const NU: usize, const NP: usize>(
         x: &SVector<Self, NX>,
         u: &SVector<f64, NU>,
@@ -36,6 +37,11 @@ pub trait KernelScalar: ModelScalar + RealField + Copy {
     ) -> Option<ObservationLinearisation<NZ, NX, NP, Self>>
     where
         O: Observation<NX, NP, NZ, ND>;
+
+    /// Whether P has a Cholesky factor. For dual numbers, whether their real part has, which is
+    /// the same answer (the factor's pivots are the real part's): the derivatives are not carried
+    /// through a factor nobody reads.
+    fn definite<const N: usize>(p: &SMatrix<Self, N, N>) -> bool;
 
     /// P with its eigenvalues raised to a small floor (the covariance module's repair), where the
     /// scalar has the decomposition (`f64`); `None` otherwise, and the step is refused.
@@ -76,6 +82,11 @@ impl KernelScalar for f64 {
         Some(O::linearise(x, p, data, params))
     }
 
+    #[inline(always)]
+    fn definite<const N: usize>(p: &SMatrix<f64, N, N>) -> bool {
+        p.cholesky().is_some()
+    }
+
     fn repaired<const N: usize>(p: &SMatrix<f64, N, N>) -> Option<SMatrix<f64, N, N>> {
         Some(crate::covariance::positive_definite(p))
     }
@@ -91,29 +102,33 @@ impl<const K: usize> KernelScalar for num_dual::DualSVec64<K> {
     }
 
     fn generated_process<Mo, const NX: usize, const NU: usize, const NP: usize>(
-        _: &SVector<Self, NX>,
-        _: &SVector<f64, NU>,
-        _: &SVector<Self, NP>,
-        _: f64,
-        _: bool,
-        _: &[bool; NP],
+        x: &SVector<Self, NX>,
+        u: &SVector<f64, NU>,
+        p: &SVector<Self, NP>,
+        dt: f64,
+        input: bool,
+        params: &[bool; NP],
     ) -> Option<ProcessLinearisation<NX, NU, NP, Self>>
     where
         Mo: Model<NX, NU, NP>,
     {
-        None
+        Mo::linearise_process_in(x, u, p, dt, input, params)
     }
 
     fn generated_observation<O, const NX: usize, const NP: usize, const NZ: usize, const ND: usize>(
-        _: &SVector<Self, NX>,
-        _: &SVector<Self, NP>,
-        _: &SVector<f64, ND>,
-        _: &[bool; NP],
+        x: &SVector<Self, NX>,
+        p: &SVector<Self, NP>,
+        data: &SVector<f64, ND>,
+        params: &[bool; NP],
     ) -> Option<ObservationLinearisation<NZ, NX, NP, Self>>
     where
         O: Observation<NX, NP, NZ, ND>,
     {
-        None
+        O::linearise_in(x, p, data, params)
+    }
+
+    fn definite<const N: usize>(p: &SMatrix<Self, N, N>) -> bool {
+        p.map(|v| v.re).cholesky().is_some()
     }
 
     fn repaired<const N: usize>(_: &SMatrix<Self, N, N>) -> Option<SMatrix<Self, N, N>> {

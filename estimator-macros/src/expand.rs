@@ -771,42 +771,59 @@ struct Block {
 /// The body of a linearisation: the value and the always-wanted blocks first, then the others
 /// inside `if`, so a filter that estimates one of ten parameters computes one column, and what
 /// they share with the value is computed once. Structural zeros stay at the zeros `out` starts
-/// from.
+/// from. With `dual`, the code is generic over the scalar `__D` (the variables whose slots it
+/// marks are `__D`, the rest `f64`), and every entry of `out` is `__D`.
 fn emit_linearisation(
     g: &mut Graph,
     outputs: &[Id],
     blocks: &[Block],
     out: &Ident,
     var: &dyn Fn(usize) -> TokenStream,
+    dual: Option<&dyn Fn(usize) -> bool>,
 ) -> TokenStream {
     let rt = rt();
-    // The assignments of some columns of a block, and the nodes they read.
-    let assign = |g: &mut Graph, block: &Block, columns: std::ops::Range<usize>| -> (TokenStream, Vec<Id>) {
+    // The entries (field, row, column, node) of some columns of a block.
+    let entries = |g: &mut Graph, block: &Block, columns: std::ops::Range<usize>| -> Vec<(Ident, usize, usize, Id)> {
         let field = format_ident!("{}", block.field);
-        let (mut code, mut needed) = (TokenStream::new(), Vec::new());
+        let mut entries = Vec::new();
         for j in columns {
             for (i, &f) in outputs.iter().enumerate() {
-                let Some(d) = g.derivative(f, block.first + j).filter(|&d| !g.is_zero(d)) else { continue };
-                needed.push(d);
-                let (n, i, j) = (node_name(d), lit(i), lit(j));
-                code.extend(quote!(#out.#field[(#i, #j)] = #n;));
+                if let Some(d) = g.derivative(f, block.first + j).filter(|&d| !g.is_zero(d)) {
+                    entries.push((field.clone(), i, j, d));
+                }
             }
         }
-        (code, needed)
+        entries
     };
-    let mut needed: Vec<Id> = outputs.to_vec();
-    let mut assignments = TokenStream::new();
-    for (i, &f) in outputs.iter().enumerate() {
-        let (n, i) = (node_name(f), lit(i));
-        assignments.extend(quote!(#out.value[#i] = #n;));
-    }
+    // The assignments of entries; in generic code an `f64` node is lifted to `__D`.
+    let assign = |entries: &[(Ident, usize, usize, Id)], duals: Option<&[bool]>| -> TokenStream {
+        let mut code = TokenStream::new();
+        for (field, i, j, d) in entries {
+            let n = node_name(*d);
+            let value = match duals {
+                Some(duals) if !duals[*d] => quote!(<__D as ::core::convert::From<f64>>::from(#n)),
+                _ => quote!(#n),
+            };
+            let index = if field == "value" {
+                let i = lit(*i);
+                quote!([#i])
+            } else {
+                let (i, j) = (lit(*i), lit(*j));
+                quote!([(#i, #j)])
+            };
+            code.extend(quote!(#out.#field #index = #value;));
+        }
+        code
+    };
+    let mut wanted: Vec<(Ident, usize, usize, Id)> =
+        outputs.iter().enumerate().map(|(i, &f)| (format_ident!("value"), i, 0, f)).collect();
     for block in blocks.iter().filter(|b| matches!(b.when, When::Always)) {
-        let (code, reads) = assign(g, block, 0..block.width);
-        assignments.extend(code);
-        needed.extend(reads);
+        wanted.extend(entries(g, block, 0..block.width));
     }
-    let (mut code, available) = g.emit(&needed, &[], &rt, var);
-    code.extend(assignments);
+    let duals = dual.map(|dual| g.duals(dual));
+    let needed: Vec<Id> = wanted.iter().map(|e| e.3).collect();
+    let (mut code, available) = g.emit(&needed, &[], &rt, var, duals.as_deref());
+    code.extend(assign(&wanted, duals.as_deref()));
     for block in blocks {
         let groups: Vec<(TokenStream, std::ops::Range<usize>)> = match &block.when {
             When::Always => continue,
@@ -819,11 +836,14 @@ fn emit_linearisation(
                 .collect(),
         };
         for (flag, columns) in groups {
-            let (assignments, reads) = assign(g, block, columns);
-            if reads.is_empty() {
+            let wanted = entries(g, block, columns);
+            if wanted.is_empty() {
                 continue;
             }
-            let (lets, _) = g.emit(&reads, &available, &rt, var);
+            let duals = dual.map(|dual| g.duals(dual));
+            let reads: Vec<Id> = wanted.iter().map(|e| e.3).collect();
+            let (lets, _) = g.emit(&reads, &available, &rt, var, duals.as_deref());
+            let assignments = assign(&wanted, duals.as_deref());
             code.extend(quote!(if #flag { #lets #assignments }));
         }
     }
@@ -855,33 +875,55 @@ fn expand_process_linearisation(model: &Model) -> TokenStream {
     // unrolled: measured faster (see docs/performance.md).
     let kind = &decl.process.as_ref().expect("checked").kind;
     let stages = !matches!(kind, Discretisation::Discrete { .. }) && decl.jacobians == Jacobians::Symbolic;
-    let (mut g, f) = process_graph(model, !stages);
+    let (g, f) = process_graph(model, !stages);
     // Still: the step is x_i itself, or the derivative is zero.
     let still: Vec<bool> = (0..nx).map(|i| if stages { g.is_zero(f[i]) } else { g.is_var(f[i], i) }).collect();
-    let out = format_ident!("__out");
     let x = if stages { quote!(__z) } else { quote!(__x) };
     let var = slots(vec![(x.clone(), nx), (quote!(__u), nu), (quote!(__p), np)]);
-    let blocks = [
-        Block { field: "state", first: 0, width: nx, when: When::Always },
-        Block { field: "input", first: nx, width: nu, when: When::Flag(quote!(__input)) },
-        Block { field: "params", first: nx + nu, width: np, when: When::Flags(quote!(__params)) },
-    ];
-    let code = emit_linearisation(&mut g, &f, &blocks, &out, &var);
-    let mut body = quote! {
-        let mut #out = #rt::ProcessLinearisation::<#nxl, #nul, #npl>::zeros();
-        #code
-        #out
-    };
-    if stages {
+    // The body at `f64`, or generic over the scalar `__D` of the states and parameters.
+    let body = |generic: bool| {
+        let (mut g, out) = (g.clone(), format_ident!("__out"));
+        let blocks = [
+            Block { field: "state", first: 0, width: nx, when: When::Always },
+            Block { field: "input", first: nx, width: nu, when: When::Flag(quote!(__input)) },
+            Block { field: "params", first: nx + nu, width: np, when: When::Flags(quote!(__params)) },
+        ];
+        let dual = |slot: usize| slot < nx || slot >= nx + nu;
+        let scalar = if generic { quote!(__D) } else { quote!(f64) };
+        let code =
+            emit_linearisation(&mut g, &f, &blocks, &out, &var, generic.then_some(&dual as &dyn Fn(usize) -> bool));
+        let body = quote! {
+            let mut #out = #rt::ProcessLinearisation::<#nxl, #nul, #npl, #scalar>::zeros();
+            #code
+            #out
+        };
+        if !stages {
+            return body;
+        }
         let integrator =
             if matches!(kind, Discretisation::Euler) { quote!(euler_linearised) } else { quote!(rk4_linearised) };
-        body = quote!(#rt::#integrator(__x, __dt, __input, __params, |#x: &#rt::SVector<f64, #nxl>| { #body }));
-    }
+        quote!(#rt::#integrator(__x, __dt, __input, __params, |#x: &#rt::SVector<#scalar, #nxl>| { #body }))
+    };
+    let (body, generic) = (body(false), body(true));
     quote! {
         const STILL: [bool; #nxl] = [#(#still),*];
         #[allow(unused_variables, unused_mut, clippy::all)]
         #[inline]
         #sig { #body }
+        #rt::std_only! {
+            #[allow(unused_variables, unused_mut, clippy::all)]
+            #[inline]
+            fn linearise_process_in<__D: #rt::KernelScalar>(
+                __x: &#rt::SVector<__D, #nxl>,
+                __u: &#rt::SVector<f64, #nul>,
+                __p: &#rt::SVector<__D, #npl>,
+                __dt: f64,
+                __input: bool,
+                __params: &[bool; #npl],
+            ) -> ::core::option::Option<#rt::ProcessLinearisation<#nxl, #nul, #npl, __D>> {
+                ::core::option::Option::Some({ #generic })
+            }
+        }
     }
 }
 
@@ -947,20 +989,46 @@ fn expand_observation_linearisation(
             StmtIr::Assign(i) => outputs[*i] = g.lower(&ir.outputs[*i].1, &env),
         }
     }
-    let out = format_ident!("__out");
     let var = slots(vec![(quote!(__x), nx), (quote!(__p), np)]);
-    let blocks = [
-        Block { field: "state", first: 0, width: nx, when: When::Always },
-        Block { field: "params", first: nx, width: np, when: When::Flags(quote!(__params)) },
-    ];
-    let code = emit_linearisation(&mut g, &outputs, &blocks, &out, &var);
+    // The body at `f64`, or generic over the scalar `__D` of the states and parameters.
+    let body = |generic: bool| {
+        let (mut g, out) = (g.clone(), format_ident!("__out"));
+        let blocks = [
+            Block { field: "state", first: 0, width: nx, when: When::Always },
+            Block { field: "params", first: nx, width: np, when: When::Flags(quote!(__params)) },
+        ];
+        let scalar = if generic { quote!(__D) } else { quote!(f64) };
+        let every = |_: usize| true;
+        let code = emit_linearisation(
+            &mut g,
+            &outputs,
+            &blocks,
+            &out,
+            &var,
+            generic.then_some(&every as &dyn Fn(usize) -> bool),
+        );
+        quote! {
+            let mut #out = #rt::ObservationLinearisation::<#nzl, #nxl, #npl, #scalar>::zeros();
+            #code
+            #out
+        }
+    };
+    let (body, generic) = (body(false), body(true));
     quote! {
         #[allow(unused_variables, unused_mut, clippy::all)]
         #[inline]
-        #sig {
-            let mut #out = #rt::ObservationLinearisation::<#nzl, #nxl, #npl>::zeros();
-            #code
-            #out
+        #sig { #body }
+        #rt::std_only! {
+            #[allow(unused_variables, unused_mut, clippy::all)]
+            #[inline]
+            fn linearise_in<__D: #rt::KernelScalar>(
+                __x: &#rt::SVector<__D, #nxl>,
+                __p: &#rt::SVector<__D, #npl>,
+                __data: &#rt::SVector<f64, #ndl>,
+                __params: &[bool; #npl],
+            ) -> ::core::option::Option<#rt::ObservationLinearisation<#nzl, #nxl, #npl, __D>> {
+                ::core::option::Option::Some({ #generic })
+            }
         }
     }
 }

@@ -35,6 +35,7 @@ enum Op {
 }
 
 /// An expression graph with common subexpressions shared.
+#[derive(Clone)]
 pub struct Graph {
     nodes: Vec<Op>,
     index: HashMap<Op, Id>,
@@ -388,16 +389,32 @@ impl Graph {
         Some(self.mul(scale, da))
     }
 
+    /// Which nodes depend on a variable whose slot `dual` marks: in code generic over the scalar
+    /// (`__D`, dual numbers of a batch fit's unknowns), these are `__D` and the others stay `f64`.
+    pub fn duals(&self, dual: &dyn Fn(usize) -> bool) -> Vec<bool> {
+        let mut duals: Vec<bool> = Vec::with_capacity(self.nodes.len());
+        for (id, op) in self.nodes.iter().enumerate() {
+            let d = match op {
+                Op::Var(slot) => dual(*slot),
+                _ => self.children(id).iter().any(|&c| duals[c]),
+            };
+            duals.push(d);
+        }
+        duals
+    }
+
     /// Straight-line code for the nodes `outputs` need that are not `available` already, in
     /// dependency order: `let __sN: f64 = ...;` (see [`node_name`]), variables bound by
-    /// `var(slot)`. A `sin` and a `cos` of one argument are computed together. Returns the code and
-    /// what is available after it.
+    /// `var(slot)`. A `sin` and a `cos` of one argument are computed together. With `duals`
+    /// ([`Graph::duals`]) the marked nodes are `__D`, computed by num-dual's `DualNum`, and mix with
+    /// the `f64` ones as dual-by-`f64` operations. Returns the code and what is available after it.
     pub fn emit(
         &self,
         outputs: &[Id],
         available: &[bool],
         rt: &TokenStream,
         var: &dyn Fn(usize) -> TokenStream,
+        duals: Option<&[bool]>,
     ) -> (TokenStream, Vec<bool>) {
         let mut available = available.to_vec();
         available.resize(self.nodes.len(), false);
@@ -423,6 +440,12 @@ impl Graph {
         for (id, op) in self.nodes.iter().enumerate().filter(|(id, _)| needed[*id]) {
             let name = node_name(id);
             let n = node_name;
+            if let Some(duals) = duals.filter(|d| d[id]) {
+                if let Some(line) = self.emit_dual(id, op, duals, &pairs, rt, var) {
+                    code.extend(line);
+                }
+                continue;
+            }
             let line = match op {
                 Op::Var(slot) => {
                     let e = var(*slot);
@@ -471,6 +494,86 @@ impl Graph {
             *a |= n;
         }
         (code, available)
+    }
+
+    /// One dual node's `let` (`None` for the second of a `sin_cos` pair): the operand that is
+    /// `f64` goes on the right of `+` and `*`, and is lifted where num-dual takes no `f64`.
+    fn emit_dual(
+        &self,
+        id: Id,
+        op: &Op,
+        duals: &[bool],
+        pairs: &HashMap<Id, (Option<Id>, Option<Id>)>,
+        rt: &TokenStream,
+        var: &dyn Fn(usize) -> TokenStream,
+    ) -> Option<TokenStream> {
+        let name = node_name(id);
+        let n = node_name;
+        let lift = |a: Id| {
+            let v = n(a);
+            if duals[a] { quote!(#v) } else { quote!(<__D as ::core::convert::From<f64>>::from(#v)) }
+        };
+        let e = match op {
+            Op::Var(slot) => var(*slot),
+            Op::Neg(a) => {
+                let a = n(*a);
+                quote!(-#a)
+            }
+            Op::Add(a, b) | Op::Mul(a, b) => {
+                let op = if matches!(op, Op::Add(..)) { quote!(+) } else { quote!(*) };
+                let (a, b) = if duals[*a] { (*a, *b) } else { (*b, *a) };
+                let (a, b) = (n(a), n(b));
+                quote!(#a #op #b)
+            }
+            Op::Sub(a, b) | Op::Div(a, b) => {
+                let op = if matches!(op, Op::Sub(..)) { quote!(-) } else { quote!(/) };
+                let (a, b) = (lift(*a), n(*b));
+                quote!(#a #op #b)
+            }
+            Op::Powi(a, k) => {
+                let a = n(*a);
+                quote!(#rt::DualNum::powi(&#a, #k))
+            }
+            Op::Call(f, args) if (f == "sin" || f == "cos") && matches!(pairs[&args[0]], (Some(_), Some(_))) => {
+                let (Some(s), Some(c)) = pairs[&args[0]] else { unreachable!("matched") };
+                if id != s.min(c) {
+                    return None;
+                }
+                let (s, c, a) = (n(s), n(c), n(args[0]));
+                return Some(quote!(let (#s, #c): (__D, __D) = #rt::DualNum::sin_cos(&#a);));
+            }
+            Op::Call(f, args) => {
+                let method = format_ident!("{}", f);
+                let a = args.first().map(|&a| lift(a));
+                match f.as_str() {
+                    "atan2" => {
+                        let b = lift(args[1]);
+                        quote!(#rt::atan2(#a, #b))
+                    }
+                    "tanh" => quote!(#rt::tanh(#a)),
+                    "abs" | "signum" => quote!(#rt::Signed::#method(&#a)),
+                    // A constant exponent or base stays `f64`, as `DualNum` takes it.
+                    "powf" | "log" if !duals[args[1]] => {
+                        let c = n(args[1]);
+                        quote!(#rt::DualNum::#method(&#a, #c))
+                    }
+                    "powf" => {
+                        let c = n(args[1]);
+                        quote!(#rt::DualNum::powd(&#a, #c))
+                    }
+                    "log" => {
+                        let base = n(args[1]);
+                        quote!((#rt::DualNum::ln(&#a) / #rt::DualNum::ln(&#base)))
+                    }
+                    _ => {
+                        let rest = args[1..].iter().map(|&a| lift(a));
+                        quote!(#rt::DualNum::#method(&#a #(, #rest)*))
+                    }
+                }
+            }
+            Op::Leaf(_) | Op::Num(_) => unreachable!("constants are never dual"),
+        };
+        Some(quote!(let #name: __D = #e;))
     }
 
     fn atom(&self, id: Id) -> TokenStream {
@@ -705,6 +808,8 @@ mod tests {
                     }
                 }
                 syn::Expr::Unary(u) => -value(&u.expr, locals, x),
+                // The generic code's `&a` receivers, as `DualNum`'s methods take them.
+                syn::Expr::Reference(r) => value(&r.expr, locals, x),
                 syn::Expr::Paren(p) => value(&p.expr, locals, x),
                 syn::Expr::Binary(b) => {
                     let (l, r) = (value(&b.left, locals, x), value(&b.right, locals, x));
@@ -719,7 +824,8 @@ mod tests {
                     let syn::Expr::Path(f) = c.func.as_ref() else { panic!("a function") };
                     let f = f.path.segments.last().expect("a name").ident.to_string();
                     let args: Vec<f64> = c.args.iter().map(|a| value(a, locals, x)).collect();
-                    apply(&f, &args)
+                    // `<__D as From<f64>>::from`: at f64, the value itself.
+                    if f == "from" { args[0] } else { apply(&f, &args) }
                 }
                 other => panic!("not straight-line code: {}", other.to_token_stream()),
             }
@@ -767,8 +873,8 @@ mod tests {
             let da: Vec<Id> = (0..3).filter_map(|s| g.derivative(a, s)).collect();
             let x: Vec<f64> = (0..3).map(|_| rng.next() * 2.0 - 1.0).collect();
             let leaf = |l: &TokenStream| l.to_string().parse::<f64>().expect("a literal");
-            let (first, available) = g.emit(&[a], &[], &rt, &var);
-            let (second, _) = g.emit(&[b].iter().chain(&da).copied().collect::<Vec<_>>(), &available, &rt, &var);
+            let (first, available) = g.emit(&[a], &[], &rt, &var, None);
+            let (second, _) = g.emit(&[b].iter().chain(&da).copied().collect::<Vec<_>>(), &available, &rt, &var, None);
             let locals = run_emitted(quote!(#first #second), &x);
             for id in [a, b].into_iter().chain(da) {
                 let (want, got) = (g.evaluate(id, &x, &leaf), locals[&node_name(id).to_string()]);
@@ -784,12 +890,59 @@ mod tests {
         assert!(checked > 3000, "only {checked} nodes checked");
     }
 
+    /// The code generic over the scalar computes every node as the graph does (run at `f64`, as
+    /// the interpreter reads `__D`), and types as `__D` exactly the nodes that depend on a dual
+    /// slot: slot 1 stands for an input, which stays `f64`, and what reads only it and literals
+    /// is computed in `f64`.
+    #[test]
+    fn generic_code_computes_the_graph_and_types_what_depends_on_the_duals() {
+        let mut rng = Lcg(31);
+        let rt = quote!(rt);
+        let var = |slot: usize| {
+            let x = format_ident!("x{}", slot);
+            quote!(#x)
+        };
+        let dual = |slot: usize| slot != 1;
+        let (mut checked, mut typed) = (0, [0, 0]);
+        for _ in 0..1500 {
+            let (t, u) = (random(&mut rng, 4), random(&mut rng, 3));
+            let mut g = Graph::new();
+            let (a, b) = (build(&mut g, &t), build(&mut g, &u));
+            let da: Vec<Id> = (0..3).filter_map(|s| g.derivative(a, s)).collect();
+            let duals = g.duals(&dual);
+            let x: Vec<f64> = (0..3).map(|_| rng.next() * 2.0 - 1.0).collect();
+            let leaf = |l: &TokenStream| l.to_string().parse::<f64>().expect("a literal");
+            let (first, available) = g.emit(&[a], &[], &rt, &var, Some(&duals));
+            let rest: Vec<Id> = [b].iter().chain(&da).copied().collect();
+            let (second, _) = g.emit(&rest, &available, &rt, &var, Some(&duals));
+            let text = quote!(#first #second).to_string();
+            let locals = run_emitted(quote!(#first #second), &x);
+            for id in [a, b].into_iter().chain(da) {
+                let (want, got) = (g.evaluate(id, &x, &leaf), locals[&node_name(id).to_string()]);
+                if want.is_finite() {
+                    assert!(want == got || (want - got).abs() <= 1e-15 * want.abs(), "{t:?}: {got} vs {want}");
+                    checked += 1;
+                }
+            }
+            for (id, &d) in duals.iter().enumerate() {
+                let name = node_name(id);
+                let (f64_let, dual_let) = (format!("let {name} : f64 ="), format!("let {name} : __D ="));
+                if text.contains(&f64_let) || text.contains(&dual_let) {
+                    assert_eq!(text.contains(&dual_let), d, "{t:?}: node {id}'s type");
+                    typed[usize::from(d)] += 1;
+                }
+            }
+        }
+        assert!(checked > 3000, "only {checked} nodes checked");
+        assert!(typed[0] > 1000 && typed[1] > 1000, "types checked: {typed:?}");
+    }
+
     /// Non-finite literals (a folded 1 / 0) are emitted as the constants they are.
     #[test]
     fn non_finite_literals_are_emitted_as_themselves() {
         let mut g = Graph::new();
         let ids = [g.num(f64::INFINITY), g.num(f64::NEG_INFINITY), g.num(f64::NAN), g.num(-0.25)];
-        let (code, _) = g.emit(&ids, &[], &quote!(rt), &|_| unreachable!("no variables"));
+        let (code, _) = g.emit(&ids, &[], &quote!(rt), &|_| unreachable!("no variables"), None);
         let locals = run_emitted(code, &[]);
         let got: Vec<f64> = ids.iter().map(|id| locals[&node_name(*id).to_string()]).collect();
         assert_eq!((got[0], got[1], got[3]), (f64::INFINITY, f64::NEG_INFINITY, -0.25));

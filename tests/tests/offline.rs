@@ -315,8 +315,21 @@ fn swing_batch<'a>(
     Batch::new(&swing_filter(k), log, estimate).tune(tune)
 }
 
+use estimator_core::Jacobians;
 use estimator_core::offline::OfflineError;
 use estimator_core::offline::batch::{Batch, Event, Tune};
+
+/// Two likelihoods and gradients equal to rounding: the batch's pass with the model's generated
+/// Jacobians in dual numbers of its unknowns against the pass that nests dual numbers through the
+/// model's own equations for them, an independent derivation of the same derivatives.
+pub(crate) fn assert_same_gradient(generated: (f64, &[f64]), nested: (f64, Vec<f64>)) {
+    assert!((generated.0 - nested.0).abs() <= 1e-12 * nested.0.abs(), "{} vs {}", generated.0, nested.0);
+    assert_eq!(generated.1.len(), nested.1.len());
+    let scale = nested.1.iter().fold(1.0f64, |m, g| m.max(g.abs()));
+    for (i, (g, n)) in generated.1.iter().zip(&nested.1).enumerate() {
+        assert!((g - n).abs() <= 1e-9 * scale, "entry {i}: {g} vs {n}");
+    }
+}
 
 /// The batch's likelihood is the filter's: at theta, -ln L equals the one summed from the
 /// innovations of the same filter run online with theta's values, to rounding (the batch's
@@ -377,9 +390,14 @@ fn the_batch_likelihood_is_the_filters() {
 #[test]
 fn the_batch_gradient_matches_finite_differences() {
     let log = swing_log(0.1, 2e-3, 800, 6);
-    let batch = swing_batch(&log, &["k"], Tune { measurement: true, process: true, input: false }, 0.05);
+    let tune = Tune { measurement: true, process: true, input: false };
+    let batch = swing_batch(&log, &["k"], tune, 0.05);
     let theta = vec![0.08, (3e-3f64).ln(), (1.5e-3f64).ln()];
     let (value, gradient) = batch.value_and_gradient(&theta).expect("runs");
+    // The generated RK4 stages in dual numbers of the unknowns (tanh, sin and k's column) give
+    // what nested dual numbers through the model's own equations give.
+    let nested = Batch::new(&swing_filter(0.05).with_jacobians(Jacobians::Autodiff), &log, &["k"]).tune(tune);
+    assert_same_gradient((value, &gradient), nested.value_and_gradient(&theta).expect("runs"));
     assert!((value - batch.negative_log_likelihood(&theta).expect("runs").0).abs() < 1e-9 * value.abs());
     for i in 0..theta.len() {
         let h = 1e-6 * theta[i].abs().max(1e-2);
@@ -515,9 +533,14 @@ fn the_batch_likelihood_with_input_noise_is_the_filters() {
     }
     let phi: Vec<f64> = data.sim.truth.iter().map(|t| t.phi).collect();
     assert!(phi.windows(2).any(|w| (w[1] - w[0]).abs() > 6.0), "the heading wraps");
-    let batch = Batch::new(&start, &whole, &["b"]).tune(Tune { measurement: false, process: false, input: true });
+    let tune = Tune { measurement: false, process: false, input: true };
+    let batch = Batch::new(&start, &whole, &["b"]).tune(tune);
     let theta = [0.0065, (0.03f64).ln(), (0.012f64).ln()];
     let (value, gradient) = batch.value_and_gradient(&theta).expect("runs");
+    // The range and bearing's generated code (atan2, the square root) and the discrete step's in
+    // dual numbers: the nested passes' gradient, the heading's wraps included.
+    let nested = Batch::new(&start.clone().with_jacobians(Jacobians::Autodiff), &whole, &["b"]).tune(tune);
+    assert_same_gradient((value, &gradient), nested.value_and_gradient(&theta).expect("runs"));
     let nll = |t: &[f64]| batch.negative_log_likelihood(t).expect("runs").0;
     assert!((value - nll(&theta)).abs() < 1e-9 * value.abs(), "{value} vs {}", nll(&theta));
     for i in 0..3 {

@@ -414,6 +414,11 @@ fn the_batch_fit_runs_on_the_rotation_filter() {
     let batch = Batch::new(&filter([0.0; 3]), &events, &["b_x", "b_y", "b_z"]);
     let theta = [0.01, -0.01, 0.05];
     let (value, gradient) = batch.value_and_gradient(&theta).expect("runs");
+    // The quaternion's RK4 stages and the gravity reading, generated, in dual numbers of the three
+    // biases: the gradient of nested dual numbers through the model.
+    let nested = filter([0.0; 3]).with_jacobians(estimator_core::Jacobians::Autodiff);
+    let nested = Batch::new(&nested, &events, &["b_x", "b_y", "b_z"]);
+    crate::offline::assert_same_gradient((value, &gradient), nested.value_and_gradient(&theta).expect("runs"));
     for i in 0..3 {
         let (mut up, mut down) = (theta, theta);
         up[i] += 1e-6;

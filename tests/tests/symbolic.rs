@@ -104,8 +104,64 @@ fn check_model<M, O, const NX: usize, const NU: usize, const NP: usize, const NZ
         defined += 1;
         assert!(fp < 1e-13, "{}: process differs by {fp:e} at x = {x}, u = {u}, p = {p}", M::NAME);
         assert!(fo < 1e-13, "{}: {} differs by {fo:e} at x = {x}, p = {p}", M::NAME, O::NAME);
+        check_generic::<M, O, NX, NU, NP, NZ, ND>(&mut rng, &x, &u, &p, &d, dt);
     }
     assert!(defined * 2 >= points, "{}: only {defined} of {points} points defined", M::NAME);
+}
+
+/// The generated code generic over the scalar (what a batch fit runs, in dual numbers of its
+/// unknowns) at x + e dx, p + e dp: its real parts are the `f64` code's, and its derivatives, the
+/// second derivatives of the model, equal central differences of the `f64` code along (dx, dp).
+/// The kernel takes it for dual numbers (`KernelScalar::generated_process`).
+fn check_generic<M, O, const NX: usize, const NU: usize, const NP: usize, const NZ: usize, const ND: usize>(
+    rng: &mut StdRng,
+    x: &SVector<f64, NX>,
+    u: &SVector<f64, NU>,
+    p: &SVector<f64, NP>,
+    d: &SVector<f64, ND>,
+    dt: f64,
+) where
+    M: Model<NX, NU, NP>,
+    O: Observation<NX, NP, NZ, ND>,
+{
+    use estimator_core::KernelScalar;
+    use num_dual::{Derivative, DualSVec64};
+    let (dx, dp) = (uniform::<NX>(rng, -1.0, 1.0), uniform::<NP>(rng, -1.0, 1.0));
+    let seeded = |v: f64, e: f64| DualSVec64::<1>::new(v, Derivative::some(SVector::from([e])));
+    let xd = x.zip_map(&dx, seeded);
+    let pd = p.zip_map(&dp, seeded);
+    let all = [true; NP];
+    let generic = <DualSVec64<1> as KernelScalar>::generated_process::<M, NX, NU, NP>(&xd, u, &pd, dt, true, &all)
+        .unwrap_or_else(|| panic!("{}: no generic process code", M::NAME));
+    let observed = <DualSVec64<1> as KernelScalar>::generated_observation::<O, NX, NP, NZ, ND>(&xd, &pd, d, &all)
+        .unwrap_or_else(|| panic!("{}: no generic code for {}", M::NAME, O::NAME));
+    let h = 1e-6;
+    let at = |s: f64| (x + dx * s, p + dp * s);
+    let ((xu, pu), (xl, pl)) = (at(h), at(-h));
+    let (fu, fl, f0) = (
+        M::linearise_process(&xu, u, &pu, dt, true, &all),
+        M::linearise_process(&xl, u, &pl, dt, true, &all),
+        M::linearise_process(x, u, p, dt, true, &all),
+    );
+    let (ou, ol, o0) = (O::linearise(&xu, &pu, d, &all), O::linearise(&xl, &pl, d, &all), O::linearise(x, p, d, &all));
+    // Each generic entry against the f64 code's value and its central difference.
+    let check = |what: &str, g: &[DualSVec64<1>], zero: &[f64], up: &[f64], down: &[f64]| {
+        for (i, g) in g.iter().enumerate() {
+            let (re, de) = (g.re, g.eps.0.as_ref().map_or(0.0, |e| e[0]));
+            let fd = (up[i] - down[i]) / (2.0 * h);
+            let scale = zero[i].abs().max(1.0);
+            assert!((re - zero[i]).abs() <= 1e-14 * scale, "{}: {what}[{i}] real part {re} vs {}", M::NAME, zero[i]);
+            let fd_scale = fd.abs().max(up[i].abs()).max(1.0);
+            assert!((de - fd).abs() <= 1e-5 * fd_scale, "{}: {what}[{i}] derivative {de} vs {fd}", M::NAME);
+        }
+    };
+    check("f", generic.value.as_slice(), f0.value.as_slice(), fu.value.as_slice(), fl.value.as_slice());
+    check("J", generic.state.as_slice(), f0.state.as_slice(), fu.state.as_slice(), fl.state.as_slice());
+    check("Ju", generic.input.as_slice(), f0.input.as_slice(), fu.input.as_slice(), fl.input.as_slice());
+    check("Jp", generic.params.as_slice(), f0.params.as_slice(), fu.params.as_slice(), fl.params.as_slice());
+    check("h", observed.value.as_slice(), o0.value.as_slice(), ou.value.as_slice(), ol.value.as_slice());
+    check("H", observed.state.as_slice(), o0.state.as_slice(), ou.state.as_slice(), ol.state.as_slice());
+    check("Hp", observed.params.as_slice(), o0.params.as_slice(), ou.params.as_slice(), ol.params.as_slice());
 }
 
 estimator_core::model! {
@@ -136,10 +192,18 @@ fn symbolic_jacobians_equal_dual_numbers_on_every_model() {
     check_model::<rk4_stages::Oscillator, rk4_stages::Tip, 3, 1, 3, 2, 1>(2, (-3.0, 3.0));
     check_model::<rk4_unrolled::Oscillator, rk4_unrolled::Tip, 3, 1, 3, 2, 1>(3, (-3.0, 3.0));
     check_model::<euler_stages::Oscillator, euler_stages::Tip, 3, 1, 3, 2, 1>(4, (-3.0, 3.0));
+    // `#[jacobians(autodiff)]` has no generated code: the kernel nests dual numbers for it.
+    let (x, u, p) = (SVector::<f64, 3>::zeros(), SVector::<f64, 1>::zeros(), SVector::<f64, 3>::zeros());
+    let (xd, pd) = (x.map(num_dual::DualSVec64::<1>::from), p.map(num_dual::DualSVec64::<1>::from));
+    assert!(
+        <rk4_dual::Oscillator as Model<3, 1, 3>>::linearise_process_in(&xd, &u, &pd, 0.1, true, &[true; 3]).is_none()
+    );
     check_model::<models::unicycle::Unicycle, models::unicycle::RangeBearing, 3, 2, 2, 2, 2>(5, (-5.0, 5.0));
     check_model::<models::commanded::CommandedUnicycle, models::commanded::RangeBearing, 3, 2, 2, 2, 2>(6, (-5.0, 5.0));
     check_model::<models::pendulum::Pendulum, models::pendulum::Encoder, 2, 0, 5, 1, 0>(7, (-3.0, 3.0));
     check_model::<models::motor::DcMotor, models::motor::Tachometer, 2, 1, 5, 1, 0>(9, (0.01, 2.0));
+    check_model::<models::attitude::Attitude, models::attitude::Heading, 4, 3, 4, 1, 3>(14, (-1.0, 1.0));
+    check_model::<models::attitude::Attitude, models::attitude::Gravity, 4, 3, 4, 3, 0>(15, (-1.0, 1.0));
     // The models declared outside the models crate, as users would: the examples' and a user crate's.
     use examples::cases::{lidar_misalignment as lidar, pendulum_friction as friction, unknown_speed as speed};
     check_model::<lidar::MisalignedLidar, lidar::RangeBearing, 3, 2, 2, 2, 2>(10, (-5.0, 5.0));
