@@ -937,6 +937,66 @@ mod tests {
         assert!(typed[0] > 1000 && typed[1] > 1000, "types checked: {typed:?}");
     }
 
+    /// What the `f64` interpreter above cannot tell apart, in the generic code's text: atan2 and
+    /// tanh go to the runtime's own (num-dual's are NaN at x = 0 and beyond |x| = 710), abs and
+    /// signum to `Signed`, a constant exponent or base stays `f64` (a dual one is `powd`, or a
+    /// quotient of logarithms), and a sine and cosine of one dual argument are one `sin_cos`,
+    /// emitted before anything reads either.
+    #[test]
+    fn generic_code_calls_the_dual_safe_functions() {
+        let mut g = Graph::new();
+        let (x, input, y) = (g.var(0), g.var(1), g.var(2));
+        let sin = g.call("sin", vec![x]);
+        let reads_sin = g.mul(sin, input);
+        let cos = g.call("cos", vec![x]);
+        let (c, base) = (g.leaf(quote!(1.7)), g.leaf(quote!(3.0)));
+        let outputs = [
+            reads_sin,
+            cos,
+            g.call("atan2", vec![x, input]),
+            g.call("tanh", vec![x]),
+            g.call("abs", vec![x]),
+            g.call("signum", vec![y]),
+            g.call("powf", vec![x, c]),
+            g.call("powf", vec![x, y]),
+            g.call("log", vec![x, base]),
+            g.call("log", vec![x, y]),
+        ];
+        let duals = g.duals(&|slot| slot != 1);
+        let (code, _) = g.emit(
+            &outputs,
+            &[],
+            &quote!(rt),
+            &|slot| {
+                let v = format_ident!("x{}", slot);
+                quote!(#v)
+            },
+            Some(&duals),
+        );
+        let text = code.to_string();
+        let (n, lifted) = (
+            |id: Id| node_name(id).to_string(),
+            |id: Id| format!("< __D as :: core :: convert :: From < f64 >> :: from ({})", node_name(id)),
+        );
+        let has = |want: String| assert!(text.contains(&want), "no `{want}` in {text}");
+        has(format!("rt :: atan2 ({} , {})", n(x), lifted(input)));
+        has(format!("rt :: tanh ({})", n(x)));
+        has(format!("rt :: Signed :: abs (& {})", n(x)));
+        has(format!("rt :: Signed :: signum (& {})", n(y)));
+        has(format!("rt :: DualNum :: powf (& {} , {})", n(x), n(c)));
+        has(format!("rt :: DualNum :: powd (& {} , {})", n(x), n(y)));
+        has(format!("rt :: DualNum :: log (& {} , {})", n(x), n(base)));
+        has(format!("(rt :: DualNum :: ln (& {}) / rt :: DualNum :: ln (& {}))", n(x), n(y)));
+        assert_eq!(text.matches("sin_cos").count(), 1, "{text}");
+        assert!(!text.contains("DualNum :: sin (") && !text.contains("DualNum :: cos ("), "{text}");
+        let pair = text.find("sin_cos").expect("the pair");
+        let reader = text.find(&format!("let {} :", n(reads_sin))).expect("its reader");
+        assert!(pair < reader, "the pair after its reader: {text}");
+        // The literals and the input's reads are f64, as is nothing that reads a dual.
+        has(format!("let {} : f64 = 1.7 ;", n(c)));
+        has(format!("let {} : __D = {} * {} ;", n(reads_sin), n(sin), n(input)));
+    }
+
     /// Non-finite literals (a folded 1 / 0) are emitted as the constants they are.
     #[test]
     fn non_finite_literals_are_emitted_as_themselves() {
