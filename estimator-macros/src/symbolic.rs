@@ -855,26 +855,29 @@ mod tests {
         locals
     }
 
-    /// The emitted code computes every requested node as the graph does, in two passes that share
-    /// what the first made available (as the generated Jacobian code does after the values).
-    #[test]
-    fn emitted_code_computes_the_graph() {
-        let mut rng = Lcg(29);
+    /// Emits 1500 random expressions and their derivatives in two passes that share what the
+    /// first made available (as the generated Jacobian code does after the values), runs the code
+    /// and checks every node against the graph; with `dual`, the code generic over the scalar, and
+    /// each `let`'s type. Returns the nodes checked and the `f64` and `__D` lets typed.
+    fn check_emission(seed: u64, dual: Option<&dyn Fn(usize) -> bool>) -> (usize, [usize; 2]) {
+        let mut rng = Lcg(seed);
         let rt = quote!(rt);
         let var = |slot: usize| {
             let x = format_ident!("x{}", slot);
             quote!(#x)
         };
-        let mut checked = 0;
+        let (mut checked, mut typed) = (0, [0, 0]);
         for _ in 0..1500 {
             let (t, u) = (random(&mut rng, 4), random(&mut rng, 3));
             let mut g = Graph::new();
             let (a, b) = (build(&mut g, &t), build(&mut g, &u));
             let da: Vec<Id> = (0..3).filter_map(|s| g.derivative(a, s)).collect();
+            let duals = dual.map(|dual| g.duals(dual));
             let x: Vec<f64> = (0..3).map(|_| rng.next() * 2.0 - 1.0).collect();
             let leaf = |l: &TokenStream| l.to_string().parse::<f64>().expect("a literal");
-            let (first, available) = g.emit(&[a], &[], &rt, &var, None);
-            let (second, _) = g.emit(&[b].iter().chain(&da).copied().collect::<Vec<_>>(), &available, &rt, &var, None);
+            let (first, available) = g.emit(&[a], &[], &rt, &var, duals.as_deref());
+            let rest: Vec<Id> = [b].iter().chain(&da).copied().collect();
+            let (second, _) = g.emit(&rest, &available, &rt, &var, duals.as_deref());
             let locals = run_emitted(quote!(#first #second), &x);
             for id in [a, b].into_iter().chain(da) {
                 let (want, got) = (g.evaluate(id, &x, &leaf), locals[&node_name(id).to_string()]);
@@ -884,9 +887,27 @@ mod tests {
                 }
             }
             // The second pass recomputes nothing the first made available.
-            let text = second.to_string();
-            assert!(!text.contains(&format!("let {} ", node_name(a))), "{t:?}: the first output recomputed");
+            assert!(
+                !second.to_string().contains(&format!("let {} ", node_name(a))),
+                "{t:?}: the first output recomputed"
+            );
+            let text = quote!(#first #second).to_string();
+            for (id, &d) in duals.iter().flatten().enumerate() {
+                let name = node_name(id);
+                let (f64_let, dual_let) = (format!("let {name} : f64 ="), format!("let {name} : __D ="));
+                if text.contains(&f64_let) || text.contains(&dual_let) {
+                    assert_eq!(text.contains(&dual_let), d, "{t:?}: node {id}'s type");
+                    typed[usize::from(d)] += 1;
+                }
+            }
         }
+        (checked, typed)
+    }
+
+    /// The `f64` code computes every requested node as the graph does.
+    #[test]
+    fn emitted_code_computes_the_graph() {
+        let (checked, _) = check_emission(29, None);
         assert!(checked > 3000, "only {checked} nodes checked");
     }
 
@@ -896,43 +917,7 @@ mod tests {
     /// is computed in `f64`.
     #[test]
     fn generic_code_computes_the_graph_and_types_what_depends_on_the_duals() {
-        let mut rng = Lcg(31);
-        let rt = quote!(rt);
-        let var = |slot: usize| {
-            let x = format_ident!("x{}", slot);
-            quote!(#x)
-        };
-        let dual = |slot: usize| slot != 1;
-        let (mut checked, mut typed) = (0, [0, 0]);
-        for _ in 0..1500 {
-            let (t, u) = (random(&mut rng, 4), random(&mut rng, 3));
-            let mut g = Graph::new();
-            let (a, b) = (build(&mut g, &t), build(&mut g, &u));
-            let da: Vec<Id> = (0..3).filter_map(|s| g.derivative(a, s)).collect();
-            let duals = g.duals(&dual);
-            let x: Vec<f64> = (0..3).map(|_| rng.next() * 2.0 - 1.0).collect();
-            let leaf = |l: &TokenStream| l.to_string().parse::<f64>().expect("a literal");
-            let (first, available) = g.emit(&[a], &[], &rt, &var, Some(&duals));
-            let rest: Vec<Id> = [b].iter().chain(&da).copied().collect();
-            let (second, _) = g.emit(&rest, &available, &rt, &var, Some(&duals));
-            let text = quote!(#first #second).to_string();
-            let locals = run_emitted(quote!(#first #second), &x);
-            for id in [a, b].into_iter().chain(da) {
-                let (want, got) = (g.evaluate(id, &x, &leaf), locals[&node_name(id).to_string()]);
-                if want.is_finite() {
-                    assert!(want == got || (want - got).abs() <= 1e-15 * want.abs(), "{t:?}: {got} vs {want}");
-                    checked += 1;
-                }
-            }
-            for (id, &d) in duals.iter().enumerate() {
-                let name = node_name(id);
-                let (f64_let, dual_let) = (format!("let {name} : f64 ="), format!("let {name} : __D ="));
-                if text.contains(&f64_let) || text.contains(&dual_let) {
-                    assert_eq!(text.contains(&dual_let), d, "{t:?}: node {id}'s type");
-                    typed[usize::from(d)] += 1;
-                }
-            }
-        }
+        let (checked, typed) = check_emission(31, Some(&|slot| slot != 1));
         assert!(checked > 3000, "only {checked} nodes checked");
         assert!(typed[0] > 1000 && typed[1] > 1000, "types checked: {typed:?}");
     }
