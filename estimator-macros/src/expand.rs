@@ -820,10 +820,9 @@ fn emit_linearisation(
     for block in blocks.iter().filter(|b| matches!(b.when, When::Always)) {
         wanted.extend(entries(g, block, 0..block.width));
     }
-    let duals = dual.map(|dual| g.duals(dual));
-    let needed: Vec<Id> = wanted.iter().map(|e| e.3).collect();
-    let (mut code, available) = g.emit(&needed, &[], &rt, var, duals.as_deref());
-    code.extend(assign(&wanted, duals.as_deref()));
+    // The optional blocks' entries, each group under its flag: every derivative exists after
+    // this, so the graph's dual nodes are known once.
+    let mut optional = Vec::new();
     for block in blocks {
         let groups: Vec<(TokenStream, std::ops::Range<usize>)> = match &block.when {
             When::Always => continue,
@@ -836,18 +835,42 @@ fn emit_linearisation(
                 .collect(),
         };
         for (flag, columns) in groups {
-            let wanted = entries(g, block, columns);
-            if wanted.is_empty() {
-                continue;
+            let group = entries(g, block, columns);
+            if !group.is_empty() {
+                optional.push((flag, group));
             }
-            let duals = dual.map(|dual| g.duals(dual));
-            let reads: Vec<Id> = wanted.iter().map(|e| e.3).collect();
-            let (lets, _) = g.emit(&reads, &available, &rt, var, duals.as_deref());
-            let assignments = assign(&wanted, duals.as_deref());
-            code.extend(quote!(if #flag { #lets #assignments }));
         }
     }
+    let duals = dual.map(|dual| g.duals(dual));
+    let needed: Vec<Id> = wanted.iter().map(|e| e.3).collect();
+    let (mut code, available) = g.emit(&needed, &[], &rt, var, duals.as_deref());
+    code.extend(assign(&wanted, duals.as_deref()));
+    for (flag, group) in optional {
+        let reads: Vec<Id> = group.iter().map(|e| e.3).collect();
+        let (lets, _) = g.emit(&reads, &available, &rt, var, duals.as_deref());
+        let assignments = assign(&group, duals.as_deref());
+        code.extend(quote!(if #flag { #lets #assignments }));
+    }
     code
+}
+
+/// A linearisation's body twice from one graph: at `f64`, and generic over the scalar `__D`, in
+/// which the variables whose slots `dual` marks are `__D` (the inputs and data stay `f64`).
+/// `body(scalar, code)` wraps the assignments of `__out` into the function's body.
+fn linearisation_bodies(
+    g: Graph,
+    outputs: &[Id],
+    blocks: &[Block],
+    var: &dyn Fn(usize) -> TokenStream,
+    dual: &dyn Fn(usize) -> bool,
+    body: &dyn Fn(TokenStream, TokenStream) -> TokenStream,
+) -> (TokenStream, TokenStream) {
+    let out = format_ident!("__out");
+    let mut generic = g.clone();
+    let mut g = g;
+    let plain = emit_linearisation(&mut g, outputs, blocks, &out, var, None);
+    let dual = emit_linearisation(&mut generic, outputs, blocks, &out, var, Some(dual));
+    (body(quote!(f64), plain), body(quote!(__D), dual))
 }
 
 /// `linearise_process` (f, J, Ju, Jp as straight-line code) and `STILL`.
@@ -880,22 +903,16 @@ fn expand_process_linearisation(model: &Model) -> TokenStream {
     let still: Vec<bool> = (0..nx).map(|i| if stages { g.is_zero(f[i]) } else { g.is_var(f[i], i) }).collect();
     let x = if stages { quote!(__z) } else { quote!(__x) };
     let var = slots(vec![(x.clone(), nx), (quote!(__u), nu), (quote!(__p), np)]);
-    // The body at `f64`, or generic over the scalar `__D` of the states and parameters.
-    let body = |generic: bool| {
-        let (mut g, out) = (g.clone(), format_ident!("__out"));
-        let blocks = [
-            Block { field: "state", first: 0, width: nx, when: When::Always },
-            Block { field: "input", first: nx, width: nu, when: When::Flag(quote!(__input)) },
-            Block { field: "params", first: nx + nu, width: np, when: When::Flags(quote!(__params)) },
-        ];
-        let dual = |slot: usize| slot < nx || slot >= nx + nu;
-        let scalar = if generic { quote!(__D) } else { quote!(f64) };
-        let code =
-            emit_linearisation(&mut g, &f, &blocks, &out, &var, generic.then_some(&dual as &dyn Fn(usize) -> bool));
+    let blocks = [
+        Block { field: "state", first: 0, width: nx, when: When::Always },
+        Block { field: "input", first: nx, width: nu, when: When::Flag(quote!(__input)) },
+        Block { field: "params", first: nx + nu, width: np, when: When::Flags(quote!(__params)) },
+    ];
+    let body = |scalar: TokenStream, code: TokenStream| {
         let body = quote! {
-            let mut #out = #rt::ProcessLinearisation::<#nxl, #nul, #npl, #scalar>::zeros();
+            let mut __out = #rt::ProcessLinearisation::<#nxl, #nul, #npl, #scalar>::zeros();
             #code
-            #out
+            __out
         };
         if !stages {
             return body;
@@ -904,7 +921,9 @@ fn expand_process_linearisation(model: &Model) -> TokenStream {
             if matches!(kind, Discretisation::Euler) { quote!(euler_linearised) } else { quote!(rk4_linearised) };
         quote!(#rt::#integrator(__x, __dt, __input, __params, |#x: &#rt::SVector<#scalar, #nxl>| { #body }))
     };
-    let (body, generic) = (body(false), body(true));
+    // The states and parameters are the batch's dual numbers; the inputs stay `f64`.
+    let dual = |slot: usize| slot < nx || slot >= nx + nu;
+    let (body, generic) = linearisation_bodies(g, &f, &blocks, &var, &dual, &body);
     quote! {
         const STILL: [bool; #nxl] = [#(#still),*];
         #[allow(unused_variables, unused_mut, clippy::all)]
@@ -990,30 +1009,19 @@ fn expand_observation_linearisation(
         }
     }
     let var = slots(vec![(quote!(__x), nx), (quote!(__p), np)]);
-    // The body at `f64`, or generic over the scalar `__D` of the states and parameters.
-    let body = |generic: bool| {
-        let (mut g, out) = (g.clone(), format_ident!("__out"));
-        let blocks = [
-            Block { field: "state", first: 0, width: nx, when: When::Always },
-            Block { field: "params", first: nx, width: np, when: When::Flags(quote!(__params)) },
-        ];
-        let scalar = if generic { quote!(__D) } else { quote!(f64) };
-        let every = |_: usize| true;
-        let code = emit_linearisation(
-            &mut g,
-            &outputs,
-            &blocks,
-            &out,
-            &var,
-            generic.then_some(&every as &dyn Fn(usize) -> bool),
-        );
+    let blocks = [
+        Block { field: "state", first: 0, width: nx, when: When::Always },
+        Block { field: "params", first: nx, width: np, when: When::Flags(quote!(__params)) },
+    ];
+    let body = |scalar: TokenStream, code: TokenStream| {
         quote! {
-            let mut #out = #rt::ObservationLinearisation::<#nzl, #nxl, #npl, #scalar>::zeros();
+            let mut __out = #rt::ObservationLinearisation::<#nzl, #nxl, #npl, #scalar>::zeros();
             #code
-            #out
+            __out
         }
     };
-    let (body, generic) = (body(false), body(true));
+    // The states and parameters are the batch's dual numbers; the data stay `f64`.
+    let (body, generic) = linearisation_bodies(g, &outputs, &blocks, &var, &|_| true, &body);
     quote! {
         #[allow(unused_variables, unused_mut, clippy::all)]
         #[inline]
